@@ -1,0 +1,1 @@
+"""Plants: the swarm's dynamics behind one interface (see :mod:`cosim.plants.base`)."""

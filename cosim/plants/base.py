@@ -1,0 +1,59 @@
+"""The plant interface shared by every fidelity and transport.
+
+Frame: a local Cartesian frame, ``x`` east, ``y`` north, ``z`` up (ENU), in
+metres, origin at the scenario's reference point. Planar scenarios (m = 2) use
+``(x, y)`` only; the aircraft plants hold altitude there. Heading ``chi`` is
+measured from +x towards +y (counter-clockwise), so a ground velocity is
+``V cos(gamma) (cos chi, sin chi)``.
+
+A plant advances all N agents of the swarm by one control period under a
+zero-order hold of the commanded acceleration. The run loop only ever sees
+this interface; it does not know whether the plant lives in-process or behind
+a socket.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+__all__ = ["PlantState", "Plant"]
+
+
+@dataclass
+class PlantState:
+    """What the controllers may measure of the swarm.
+
+    Attributes
+    ----------
+    pos_m : (N, m) float array, local ENU position, m.
+    vel_mps : (N, m) float array, ENU ground velocity, m/s.
+    extra : per-agent arrays of shape (N,) or (N, k) that a fidelity adds
+        (``airspeed_mps``, ``bank_rad``, ``roll_rad``/``pitch_rad``/``yaw_rad``,
+        ``alt_m``...). Telemetry records them; controllers ignore them.
+    """
+
+    pos_m: np.ndarray
+    vel_mps: np.ndarray
+    extra: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """N agents' dynamics, stepped under a zero-order-hold acceleration command."""
+
+    n_agents: int
+    dim: int
+
+    def state(self) -> PlantState:
+        """The current measured state (copies; the caller may keep them)."""
+
+    def step(self, accel_cmd_mps2: np.ndarray) -> None:
+        """Advance by one control period holding ``accel_cmd_mps2`` ((N, m), m/s^2, ENU)."""
+
+    def counters(self) -> dict[str, list[int]]:
+        """Per-agent event counts (saturations, fallbacks...), each a list of N ints."""
+
+    def close(self) -> None:
+        """Release resources (processes, sockets, JSBSim instances)."""
