@@ -1,0 +1,320 @@
+r"""Feedback linearisation of the point-mass aircraft: desired accelerations to (phi, L, T).
+
+This layer belongs to the UAV (flight-computer) side: the flocking controller
+only speaks ENU accelerations, the flight computer turns them into bank, lift
+and thrust for the point-mass model of :mod:`cosim.flight.pointmass` [Me99].
+
+Frame: local ENU (x east, y north, z up); heading ``chi`` from +x towards +y;
+bank ``phi > 0`` turns towards +chi (left), see :mod:`cosim.flight.pointmass`.
+
+The inverse
+-----------
+With the velocity-frame unit vectors :math:`\mathbf t, \mathbf n, \mathbf e`
+of :func:`cosim.flight.pointmass.path_axes` and a desired ENU acceleration
+:math:`\mathbf u = (u_x, u_y, u_h)`, the model's acceleration is
+:math:`\dot{\mathbf v} = \dot V\mathbf t + V\dot\gamma\,\mathbf n +
+V\cos\gamma\,\dot\chi\,\mathbf e`. Projecting :math:`\mathbf u + g\mathbf z`
+on the triad and substituting the model equations gives three independent
+channels:
+
+.. math::
+
+    A &= u_x\cos\chi + u_y\sin\chi \\
+    B &= (\mathbf u + g\mathbf z)\cdot\mathbf n = (u_h + g)\cos\gamma - A\sin\gamma
+       = L\cos\phi / m \\
+    C &= \mathbf u\cdot\mathbf e = u_y\cos\chi - u_x\sin\chi = L\sin\phi / m \\
+    T &= m\left[(u_h + g)\sin\gamma + A\cos\gamma\right] + D(V, L)
+
+so :math:`\phi = \operatorname{atan2}(C, B)` and :math:`L = m\sqrt{B^2 + C^2}`
+(facts.md; checked by substitution: :math:`\mathbf u\cdot\mathbf t = \dot V`,
+:math:`\mathbf u\cdot\mathbf n = V\dot\gamma`, :math:`\mathbf u\cdot\mathbf e =
+V\cos\gamma\,\dot\chi`). ``atan2`` rather than ``atan(C/B)`` keeps the sign of
+the lift: with :math:`L \ge 0`, :math:`B < 0` would need :math:`|\phi| > \pi/2`.
+
+Saturation (project choices, documented here)
+----------------------------------------------
+The lift vector :math:`(B, C)` (per unit mass) must lie in the sector
+:math:`L \ge 0`, :math:`|\phi| \le \phi_{max}`, :math:`L \le L_{max}(V) =
+\min(n_{max} m g, C_{L,max} q S)`. When it does not, the vertical-plane
+component is kept first and the lateral one gets what is left:
+
+.. math::
+
+    B' = \operatorname{clip}(B, 0, L_{max}/m), \qquad
+    C' = \operatorname{sign}(C)\min\left(|C|,\ B'\tan\phi_{max},\
+         \sqrt{(L_{max}/m)^2 - B'^2}\right)
+
+Reason: the paper's experiment is planar; holding altitude is what makes the
+2-D double integrator a valid model, so a turn demand beyond the envelope is
+flown as the tightest *level* turn rather than a climbing one (a Euclidean
+projection onto the sector would climb). Negative lift is not modelled (the
+parameters carry no negative load-factor limit), so a push-over command
+(:math:`B < 0`, e.g. :math:`u_h < -g` in level flight) would need an inverted
+bank: it is counted as a ``bank`` saturation and flown with :math:`L = 0`,
+:math:`\phi = 0` (ballistic, :math:`B' = C' = 0`).
+
+Along the track the desired :math:`\dot V = \mathbf u\cdot\mathbf t` is first
+limited by the minimum-airspeed guard
+
+.. math:: \dot V \ge -(V - V_{min}) / \tau_{guard}
+
+(so V approaches :math:`V_{min}` no faster than exponentially with time
+constant :math:`\tau_{guard}` and is pushed back up below it; far from
+:math:`V_{min}` the bound is far below anything the drag can give), then the
+thrust (computed with the drag of the *saturated* lift) is clipped to
+:math:`[0, T_{max}]`.
+
+A limit "bites" for an aircraft when the desired command violates it: ``bank``
+(:math:`|\operatorname{atan2}(C, B)| > \phi_{max}`, including every
+:math:`B < 0`), ``load_factor`` (:math:`m\sqrt{B^2 + C^2} > L_{max}(V)`, the
+load-factor and the :math:`C_{L,max}` lift limits together), ``airspeed_min``
+(guard active), ``thrust_max`` / ``thrust_min`` (required thrust outside
+:math:`[0, T_{max}]`). The achieved acceleration is always computed by the
+point-mass model from the saturated controls
+(:func:`cosim.flight.pointmass.accel_enu_mps2`), never assumed.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Mapping
+
+import numpy as np
+
+from cosim.flight import pointmass as pm
+from cosim.flight.params import G_MPS2, AircraftParams
+
+__all__ = ["SATURATION_KINDS", "AltitudeHold", "FBLResult", "invert", "FeedbackLinearisation"]
+
+#: The kinds of saturation events the layer detects and counts.
+SATURATION_KINDS = ("bank", "load_factor", "thrust_max", "thrust_min", "airspeed_min")
+
+#: Default time constant of the minimum-airspeed guard, s (project choice).
+AIRSPEED_GUARD_TAU_S = 1.0
+
+
+@dataclass(frozen=True)
+class AltitudeHold:
+    r"""Altitude-hold loop of the planar mode: a PD law on altitude and climb rate.
+
+    .. math::
+
+        u_h = \operatorname{clip}\left(\omega^2 (h_{ref} - h) - 2\zeta\omega\,\dot h,\
+              -a_{max},\ a_{max}\right), \qquad \dot h = V\sin\gamma
+
+    With the exact inverse the closed loop is :math:`\ddot h + 2\zeta\omega\dot h
+    + \omega^2 h = \omega^2 h_{ref}`. Defaults (project choices; the paper gives
+    none): :math:`\omega = 1` rad/s, :math:`\zeta = 1` (critically damped, so
+    :math:`k_h = 1\ \mathrm{s^{-2}}`, :math:`k_{\dot h} = 2\ \mathrm{s^{-1}}`), and
+    :math:`a_{max} = 3` m/s^2 so that a large altitude error cannot take more
+    than about 0.3 g of the lift away from the horizontal (flocking) demand.
+    """
+
+    omega_rad_s: float = 1.0
+    zeta: float = 1.0
+    accel_max_mps2: float = 3.0
+
+    def __post_init__(self) -> None:
+        for name in ("omega_rad_s", "zeta", "accel_max_mps2"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"AltitudeHold.{name} must be a positive number, got {v!r}")
+
+    @property
+    def kp_per_s2(self) -> float:
+        """Altitude-error gain, 1/s^2."""
+        return self.omega_rad_s ** 2
+
+    @property
+    def kd_per_s(self) -> float:
+        """Climb-rate gain, 1/s."""
+        return 2.0 * self.zeta * self.omega_rad_s
+
+    def accel_mps2(self, alt_m: np.ndarray, climb_mps: np.ndarray,
+                   alt_ref_m: np.ndarray | float) -> np.ndarray:
+        """Desired vertical acceleration u_h, (N,) m/s^2 (up positive)."""
+        u = self.kp_per_s2 * (np.asarray(alt_ref_m, dtype=float) - alt_m) - self.kd_per_s * climb_mps
+        return np.clip(u, -self.accel_max_mps2, self.accel_max_mps2)
+
+
+@dataclass
+class FBLResult:
+    """Output of one evaluation of the inverse for N aircraft.
+
+    Attributes
+    ----------
+    bank_rad, lift_N, thrust_N : (N,) saturated controls (bank > 0 turns towards +chi).
+    drag_N : (N,) drag at the saturated lift, N.
+    lift_max_N : (N,) lift limit min(n_max m g, CL_max q S) at the current airspeed, N.
+    accel_desired_mps2 : (N, 3) ENU desired acceleration that was inverted (in the
+        planar mode its z column is the altitude-hold output u_h).
+    accel_achieved_mps2 : (N, 3) ENU acceleration the point-mass model produces with
+        the saturated controls at this state (equals the desired where nothing bit).
+    saturated : kind -> (N,) bool, which limits bit at this call (see
+        :data:`SATURATION_KINDS`).
+    """
+
+    bank_rad: np.ndarray
+    lift_N: np.ndarray
+    thrust_N: np.ndarray
+    drag_N: np.ndarray
+    lift_max_N: np.ndarray
+    accel_desired_mps2: np.ndarray
+    accel_achieved_mps2: np.ndarray
+    saturated: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def controls(self) -> np.ndarray:
+        """(N, 3) control array (bank_rad, lift_N, thrust_N) for the point-mass model."""
+        return np.stack([self.bank_rad, self.lift_N, self.thrust_N], axis=1)
+
+    @property
+    def any_saturated(self) -> np.ndarray:
+        """(N,) bool, any limit bit for that aircraft."""
+        return np.logical_or.reduce([self.saturated[k] for k in SATURATION_KINDS])
+
+
+def _check_state(state: np.ndarray) -> np.ndarray:
+    state = np.asarray(state, dtype=float)
+    if state.ndim != 2 or state.shape[1] != 6:
+        raise ValueError(f"state must be an (N, 6) array, got shape {state.shape}")
+    if np.any(state[:, pm.IV] <= 0.0) or np.any(np.abs(state[:, pm.IGAMMA]) >= 0.5 * np.pi):
+        raise ValueError("the inverse needs V > 0 and |gamma| < pi/2 for every aircraft")
+    return state
+
+
+def _lift_channel(params: AircraftParams, b: np.ndarray, c: np.ndarray,
+                  lmax_N: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+    """Saturate the lift vector (B, C) (m/s^2); return bank_rad, lift_N and the bits."""
+    m = params.mass_kg
+    bits = {
+        "bank": np.abs(np.arctan2(c, b)) > params.bank_max_rad,
+        "load_factor": m * np.hypot(b, c) > lmax_N,
+    }
+    lmax = lmax_N / m
+    b_s = np.clip(b, 0.0, lmax)
+    c_cap = np.minimum(b_s * math.tan(params.bank_max_rad),
+                       np.sqrt(np.maximum(lmax * lmax - b_s * b_s, 0.0)))
+    c_s = np.where(np.abs(c) <= c_cap, c, np.sign(c) * c_cap)
+    return np.arctan2(c_s, b_s), m * np.hypot(b_s, c_s), bits
+
+
+def invert(params: AircraftParams, state: np.ndarray, accel_des_mps2: np.ndarray, *,
+           airspeed_guard_tau_s: float = AIRSPEED_GUARD_TAU_S) -> FBLResult:
+    r"""Stateless saturated inverse: desired ENU accelerations to (phi, L, T).
+
+    Parameters
+    ----------
+    params : the aircraft.
+    state : (N, 6) point-mass state (see :mod:`cosim.flight.pointmass`), V > 0,
+        :math:`|\gamma| < \pi/2`.
+    accel_des_mps2 : (N, 3) desired ENU acceleration :math:`(\ddot x, \ddot y, \ddot h)`, m/s^2.
+    airspeed_guard_tau_s : time constant of the minimum-airspeed guard, s.
+
+    Returns
+    -------
+    FBLResult
+        Saturated controls, the saturation bits and the achieved acceleration
+        (module docstring for the equations and the saturation policy).
+    """
+    state = _check_state(state)
+    u = np.asarray(accel_des_mps2, dtype=float)
+    if u.shape != (state.shape[0], 3):
+        raise ValueError(f"accel_des_mps2 must have shape ({state.shape[0]}, 3), got {u.shape}")
+    m = params.mass_kg
+    v = state[:, pm.IV]
+    sg = np.sin(state[:, pm.IGAMMA])
+    t, n, e = pm.path_axes(state)
+    f = u + np.array([0.0, 0.0, G_MPS2])           # specific force the aircraft must make
+    b = np.einsum("ij,ij->i", f, n)
+    c = np.einsum("ij,ij->i", u, e)
+    lmax_N = params.lift_max_N(v)
+    bank, lift, bits = _lift_channel(params, b, c, lmax_N)
+
+    vdot_des = np.einsum("ij,ij->i", u, t)
+    vdot_min = -(v - params.airspeed_min_mps) / airspeed_guard_tau_s
+    bits["airspeed_min"] = vdot_des < vdot_min
+    vdot = np.maximum(vdot_des, vdot_min)
+    drag = params.drag_N(v, lift)
+    thrust_req = m * (vdot + G_MPS2 * sg) + drag
+    bits["thrust_max"] = thrust_req > params.thrust_max_N
+    bits["thrust_min"] = thrust_req < 0.0
+    thrust = np.clip(thrust_req, 0.0, params.thrust_max_N)
+
+    controls = np.stack([bank, lift, thrust], axis=1)
+    achieved = pm.accel_enu_mps2(state, controls, params)
+    return FBLResult(bank_rad=bank, lift_N=lift, thrust_N=thrust, drag_N=drag, lift_max_N=lmax_N,
+                     accel_desired_mps2=u.copy(), accel_achieved_mps2=achieved,
+                     saturated={k: bits[k] for k in SATURATION_KINDS})
+
+
+class FeedbackLinearisation:
+    """The flight computer's FBL layer for N aircraft, with saturation counters.
+
+    Parameters
+    ----------
+    params : the aircraft (all N share it).
+    n_agents : N.
+    altitude_hold : the planar mode's altitude loop (:class:`AltitudeHold`).
+    airspeed_guard_tau_s : minimum-airspeed guard time constant, s.
+
+    Notes
+    -----
+    ``counters`` holds, per kind, an (N,) int array of saturation events. Each
+    call to :meth:`full` or :meth:`planar` with ``count=True`` adds one per
+    aircraft and kind that bit; a caller that evaluates the layer several times
+    per control period (the point-mass plant does) passes ``count=False`` and
+    calls :meth:`record` once per period with the OR of the bits.
+    """
+
+    def __init__(self, params: AircraftParams, n_agents: int, *,
+                 altitude_hold: AltitudeHold | None = None,
+                 airspeed_guard_tau_s: float = AIRSPEED_GUARD_TAU_S) -> None:
+        if not (isinstance(airspeed_guard_tau_s, (int, float)) and airspeed_guard_tau_s > 0):
+            raise ValueError(f"airspeed_guard_tau_s must be > 0, got {airspeed_guard_tau_s!r}")
+        self.params = params
+        self.n_agents = int(n_agents)
+        self.altitude_hold = altitude_hold if altitude_hold is not None else AltitudeHold()
+        self.airspeed_guard_tau_s = float(airspeed_guard_tau_s)
+        self.counters: dict[str, np.ndarray] = {
+            k: np.zeros(self.n_agents, dtype=np.int64) for k in SATURATION_KINDS}
+
+    def full(self, state: np.ndarray, accel_enu_mps2: np.ndarray, *,
+             count: bool = True) -> FBLResult:
+        """3-D mode: invert a desired (N, 3) ENU acceleration, m/s^2."""
+        res = invert(self.params, state, accel_enu_mps2,
+                     airspeed_guard_tau_s=self.airspeed_guard_tau_s)
+        if count:
+            self.record(res.saturated)
+        return res
+
+    def planar(self, state: np.ndarray, accel_xy_mps2: np.ndarray,
+               alt_ref_m: np.ndarray | float, *, count: bool = True) -> FBLResult:
+        r"""Planar mode: desired (N, 2) horizontal ENU acceleration plus altitude hold.
+
+        The vertical demand is :math:`u_h` of :class:`AltitudeHold` from the
+        altitude ``state[:, IH]``, the climb rate :math:`V\sin\gamma` and
+        ``alt_ref_m`` ((N,) or scalar, m).
+        """
+        state = _check_state(state)
+        a_xy = np.asarray(accel_xy_mps2, dtype=float)
+        if a_xy.shape != (state.shape[0], 2):
+            raise ValueError(f"accel_xy_mps2 must have shape ({state.shape[0]}, 2), "
+                             f"got {a_xy.shape}")
+        climb = state[:, pm.IV] * np.sin(state[:, pm.IGAMMA])
+        u_h = self.altitude_hold.accel_mps2(state[:, pm.IH], climb, alt_ref_m)
+        return self.full(state, np.column_stack([a_xy, u_h]), count=count)
+
+    def record(self, saturated: Mapping[str, np.ndarray]) -> None:
+        """Add one event per aircraft for each kind whose (N,) bool array is set."""
+        for k in SATURATION_KINDS:
+            self.counters[k] += np.asarray(saturated[k], dtype=bool)
+
+    def counts(self) -> dict[str, list[int]]:
+        """The counters as plain lists of N ints, keyed by kind."""
+        return {k: [int(x) for x in v] for k, v in self.counters.items()}
+
+    def reset_counters(self) -> None:
+        """Set every counter to zero."""
+        for v in self.counters.values():
+            v[:] = 0
