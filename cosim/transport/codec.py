@@ -1,0 +1,305 @@
+"""MAVLink 2 framing, signing and checking of UDP datagrams, without sockets.
+
+:class:`Mavlink2Codec` packs typed pymavlink messages into signed MAVLink 2
+frames and splits a received datagram (one or more concatenated frames)
+into accepted messages, counting every byte or frame it drops in
+:class:`LinkCounters`. It never raises on received bytes.
+
+Why not pymavlink's stream parser (``MAVLink.parse_char`` /
+``parse_buffer``): it keeps partial frames across calls, so a truncated
+datagram corrupts the next one; without ``robust_parsing`` it raises on
+garbage; and it folds every failure into one ``BAD_DATA`` message whose only
+discriminant is a reason string. Here each datagram is framed on its own
+(UDP preserves boundaries) and each failure has its own counter.
+
+Why not pymavlink's signature check (``MAVLink.check_signature``, used by
+``decode`` when ``signing.secret_key`` is set): in pymavlink 2.4.50 it
+records the packet's signing timestamp for the stream *before* comparing
+the signature, so one forged packet with a large timestamp makes every
+later genuine packet of that stream "old" and rejected. Here the signature
+is verified first and only a verified timestamp is recorded. pymavlink is
+still used to pack and sign (``MAVLink_message.pack`` with
+``MAVLink.signing``) and to unpack payloads (``MAVLink.decode``, on a
+decoder instance without a key).
+
+Order of checks per frame, each with its counter: MAVLink 1 magic
+(``mavlink1``), complete header and frame (``truncated``), incompatibility
+flags other than "signed" (``unsupported_flags``), message id in the
+dialect (``unknown_msg``), CRC with CRC_EXTRA (``bad_crc``), signature
+(``bad_signature``, ``replayed``, ``unsigned``), payload unpacking
+(``decode_error``), target system/component (``wrong_target``). Bytes
+outside any frame are counted in ``not_mavlink_bytes``.
+"""
+from __future__ import annotations
+
+import hashlib
+import hmac
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from cosim.errors import ScenarioError
+from cosim.transport.dialect import cosim as mavlink
+from cosim.transport.keys import check_key
+
+__all__ = ["LinkCounters", "Decoded", "Mavlink2Codec", "signing_time_now"]
+
+_MAGIC_V2 = 0xFD
+_MAGIC_V1 = 0xFE
+_HEADER_V2 = 10
+_CRC_LEN = 2
+_SIG_LEN = 13
+_IFLAG_SIGNED = 0x01
+#: Signing timestamps count 10 us since 2015-01-01T00:00:00Z (MAVLink message signing).
+_SIGNING_EPOCH_UNIX_S = 1420070400
+#: A new signing stream may start at most one minute behind our clock (as in the C library).
+_NEW_STREAM_WINDOW_10US = 60 * 100_000
+
+
+def signing_time_now() -> int:
+    """Current MAVLink signing time: units of 10 us since 2015-01-01 UTC."""
+    return int((time.time() - _SIGNING_EPOCH_UNIX_S) * 100_000)
+
+
+@dataclass
+class LinkCounters:
+    """Everything a link received, sent and dropped, as plain ints.
+
+    Receive side (per frame unless noted): ``rx_datagrams``, ``rx_bytes``;
+    ``accepted`` messages handed on (after the stamp filter in the link);
+    drops: ``not_mavlink_bytes`` (bytes outside any frame), ``mavlink1``
+    (MAVLink 1 frames, refused), ``truncated`` (frame cut short by the end
+    of the datagram), ``unsupported_flags``, ``unknown_msg`` (id not in the
+    dialect), ``bad_crc``, ``bad_signature`` (signature does not match our
+    key), ``replayed`` (valid signature but signing timestamp not newer
+    than the stream's last, or a new stream over a minute old),
+    ``unsigned`` (no signature while signing is required), ``decode_error``,
+    ``wrong_target`` (addressed to another system/component), ``stale`` and
+    ``duplicate`` (simulation stamp older than / equal to the stream's last),
+    ``rx_errors`` (socket errors on receive). ``accepted_unsigned`` counts
+    unsigned messages let through by ``accept_unsigned=True`` (not a drop).
+
+    Send side: ``tx_messages``, ``tx_datagrams``, ``tx_bytes``; drops:
+    ``tx_errors`` (socket errors), ``tx_no_remote`` (no peer address known yet).
+    """
+
+    rx_datagrams: int = 0
+    rx_bytes: int = 0
+    accepted: int = 0
+    accepted_unsigned: int = 0
+    not_mavlink_bytes: int = 0
+    mavlink1: int = 0
+    truncated: int = 0
+    unsupported_flags: int = 0
+    unknown_msg: int = 0
+    bad_crc: int = 0
+    bad_signature: int = 0
+    replayed: int = 0
+    unsigned: int = 0
+    decode_error: int = 0
+    wrong_target: int = 0
+    stale: int = 0
+    duplicate: int = 0
+    rx_errors: int = 0
+    tx_messages: int = 0
+    tx_datagrams: int = 0
+    tx_bytes: int = 0
+    tx_errors: int = 0
+    tx_no_remote: int = 0
+
+    #: The receive-side drop counters (frames or, for not_mavlink_bytes, bytes).
+    RX_DROPS = ("not_mavlink_bytes", "mavlink1", "truncated", "unsupported_flags", "unknown_msg",
+                "bad_crc", "bad_signature", "replayed", "unsigned", "decode_error",
+                "wrong_target", "stale", "duplicate", "rx_errors")
+
+    def as_dict(self) -> dict[str, int]:
+        return asdict(self)
+
+    def rx_dropped(self) -> int:
+        """Sum of the receive-side drop counters."""
+        return sum(getattr(self, name) for name in self.RX_DROPS)
+
+
+@dataclass(frozen=True, slots=True)
+class Decoded:
+    """One message that passed every check of :meth:`Mavlink2Codec.decode_datagram`.
+
+    ``authenticated`` is True when the frame's signature was verified with our
+    key; False for an unsigned frame let through by ``accept_unsigned`` or any
+    frame on a link without a key.
+    """
+
+    msg: Any  # a pymavlink MAVLink_message of the cosim dialect
+    sysid: int
+    compid: int
+    authenticated: bool
+
+
+class Mavlink2Codec:
+    """Pack and check MAVLink 2 frames for one endpoint (sysid, compid).
+
+    Parameters
+    ----------
+    sysid, compid : this endpoint's MAVLink ids, stamped on every frame sent and
+        used to drop received messages whose target_system/target_component
+        name someone else (0 is broadcast).
+    signing_key : 32-byte key, or None for no signing at all (nothing signed,
+        nothing checked: only for tests and trusted set-ups).
+    accept_unsigned : with a key, let unsigned frames through (counted in
+        ``accepted_unsigned``) instead of dropping them (``unsigned``).
+        Wrongly signed frames are always dropped.
+    link_id : the signing link id written into outgoing signatures.
+    counters : a :class:`LinkCounters` to update (a new one by default).
+    """
+
+    def __init__(self, sysid: int, compid: int, signing_key: bytes | None,
+                 accept_unsigned: bool = False, *, link_id: int = 0,
+                 counters: LinkCounters | None = None) -> None:
+        if not 1 <= sysid <= 255 or not 0 <= compid <= 255 or not 0 <= link_id <= 255:
+            raise ScenarioError(f"MAVLink ids out of range: sysid {sysid} (1..255), "
+                                f"compid {compid} (0..255), link_id {link_id} (0..255)")
+        self.sysid = sysid
+        self.compid = compid
+        self.accept_unsigned = bool(accept_unsigned)
+        self.counters = counters if counters is not None else LinkCounters()
+        self._key = None if signing_key is None else check_key(signing_key)
+        # Packing/signing state: seq and the signing timestamp live here.
+        self._tx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        if self._key is not None:
+            self._tx.signing.secret_key = self._key
+            self._tx.signing.link_id = link_id
+            self._tx.signing.sign_outgoing = True
+            self._tx.signing.timestamp = signing_time_now()
+        # Payload unpacking only: no key, so decode() checks no signature (we do).
+        self._rx = mavlink.MAVLink(None)
+        self._stream_sig_ts: dict[tuple[int, int, int], int] = {}
+
+    @property
+    def signing(self) -> bool:
+        return self._key is not None
+
+    # --- send ---------------------------------------------------------------
+
+    def pack(self, msg: mavlink.MAVLink_message) -> bytes:
+        """One MAVLink 2 frame for ``msg`` (signed if we have a key); advances seq.
+
+        Each call makes a new frame (new seq, new signing timestamp), so a
+        re-send after a timeout is never mistaken for a replay.
+        Raises ValueError if a field does not fit its wire type.
+        """
+        if self._key is not None:
+            # Follow the wall clock (the spec's rule) instead of pymavlink's +1 per frame only.
+            now = signing_time_now()
+            if now > self._tx.signing.timestamp:
+                self._tx.signing.timestamp = now
+        try:
+            buf = msg.pack(self._tx)
+        except Exception as exc:  # struct.error, OverflowError, TypeError from field packing
+            raise ValueError(f"cannot pack {msg.get_type()}: {exc}") from exc
+        self._tx.seq = (self._tx.seq + 1) & 0xFF
+        return buf
+
+    # --- receive -------------------------------------------------------------
+
+    def decode_datagram(self, data: bytes) -> list[Decoded]:
+        """Every acceptable message in one datagram, in order; drops counted. Never raises."""
+        out: list[Decoded] = []
+        try:
+            self._split(bytes(data), out)
+        except Exception:  # a bug here must not take the process down on hostile input
+            self.counters.decode_error += 1
+        return out
+
+    def _split(self, data: bytes, out: list[Decoded]) -> None:
+        c = self.counters
+        n = len(data)
+        i = 0
+        while i < n:
+            magic = data[i]
+            if magic == _MAGIC_V2:
+                if n - i < _HEADER_V2 + _CRC_LEN:
+                    c.truncated += 1
+                    return
+                iflags = data[i + 2]
+                flen = _HEADER_V2 + data[i + 1] + _CRC_LEN + (_SIG_LEN if iflags & _IFLAG_SIGNED else 0)
+                if n - i < flen:
+                    c.truncated += 1
+                    return
+                self._frame(data[i:i + flen], iflags, out)
+                i += flen
+            elif magic == _MAGIC_V1:
+                c.mavlink1 += 1
+                i += min(8 + data[i + 1], n - i) if i + 1 < n else 1
+            else:
+                j = _next_magic(data, i)
+                c.not_mavlink_bytes += j - i
+                i = j
+
+    def _frame(self, frame: bytes, iflags: int, out: list[Decoded]) -> None:
+        c = self.counters
+        if iflags & ~_IFLAG_SIGNED:
+            c.unsupported_flags += 1
+            return
+        msgid = frame[7] | (frame[8] << 8) | (frame[9] << 16)
+        msgtype = mavlink.mavlink_map.get(msgid)
+        if msgtype is None:
+            c.unknown_msg += 1
+            return
+        crc_end = _HEADER_V2 + frame[1]
+        crc = mavlink.x25crc(frame[1:crc_end])
+        crc.accumulate(bytes((msgtype.crc_extra,)))
+        if crc.crc != frame[crc_end] | (frame[crc_end + 1] << 8):
+            c.bad_crc += 1
+            return
+        signed = bool(iflags & _IFLAG_SIGNED)
+        authenticated = False
+        if self._key is not None:
+            if signed:
+                if not self._signature_ok(frame):
+                    return
+                authenticated = True
+            elif self.accept_unsigned:
+                c.accepted_unsigned += 1
+            else:
+                c.unsigned += 1
+                return
+        try:
+            msg = self._rx.decode(bytearray(frame))
+        except Exception:
+            c.decode_error += 1
+            return
+        if not self._for_us(msg):
+            c.wrong_target += 1
+            return
+        out.append(Decoded(msg, frame[5], frame[6], authenticated))
+
+    def _signature_ok(self, frame: bytes) -> bool:
+        """Verify the signature, then the stream's timestamp; count a failure."""
+        assert self._key is not None
+        digest = hashlib.sha256(self._key + frame[:-6]).digest()[:6]
+        if not hmac.compare_digest(digest, frame[-6:]):
+            self.counters.bad_signature += 1
+            return False
+        stream = (frame[-13], frame[5], frame[6])  # (link_id, sysid, compid)
+        ts = int.from_bytes(frame[-12:-6], "little")
+        last = self._stream_sig_ts.get(stream)
+        too_old = (ts + _NEW_STREAM_WINDOW_10US < signing_time_now()) if last is None else ts <= last
+        if too_old:
+            self.counters.replayed += 1
+            return False
+        self._stream_sig_ts[stream] = ts
+        return True
+
+    def _for_us(self, msg: mavlink.MAVLink_message) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return ts in (0, self.sysid) and tc in (0, self.compid)
+
+
+def _next_magic(data: bytes, start: int) -> int:
+    """Index of the next MAVLink magic byte at or after ``start``, or len(data)."""
+    a = data.find(b"\xfd", start)
+    b = data.find(b"\xfe", start)
+    if a < 0:
+        return len(data) if b < 0 else b
+    return a if b < 0 or a < b else b

@@ -1,0 +1,278 @@
+"""A MAVLink 2 link over one UDP socket: send typed messages, receive checked ones.
+
+:class:`MavlinkUdpLink` is deliberately small (style note 10: the opposite of
+``mavutil``): settings are constructor arguments, no environment variables
+or module globals, no dialect chosen at import, every dropped byte or frame
+counted in :attr:`MavlinkUdpLink.counters`, socket errors counted rather
+than swallowed or raised. Framing and signing are in
+:class:`~cosim.transport.codec.Mavlink2Codec`; stale/duplicate filtering by
+simulation stamp is :class:`~cosim.transport.stamps.StampFilter`.
+
+Example (controller side of UAV 3, plant already listening on port 14560)::
+
+    key = load_signing_key()                      # COSIM_MAVLINK_KEY
+    with MavlinkUdpLink(("127.0.0.1", 0), ("127.0.0.1", 14560),
+                        sysid=sysid_for_uav(3), compid=COMPID_CONTROLLER,
+                        signing_key=key) as link:
+        rx = link.recv(timeout_s=0.05)
+        if rx is not None and rx.msg.get_type() == "COSIM_STATE":
+            state = decode_state(rx.msg)
+            link.send(encode_setpoint(accel, step_to_time_ms(state.step, 20_000),
+                                      rx.sysid, rx.compid))
+"""
+from __future__ import annotations
+
+import select
+import socket
+import time
+from collections import deque
+from collections.abc import Hashable, Iterable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from cosim.errors import ScenarioError
+from cosim.transport.codec import Decoded, LinkCounters, Mavlink2Codec
+from cosim.transport.dialect import cosim as mavlink
+from cosim.transport.messages import DEFAULT_STAMP_RULES, StampRule
+from cosim.transport.stamps import StampFilter, Verdict
+
+__all__ = ["MavlinkUdpLink", "Received", "Address"]
+
+Address = tuple[str, int]
+_MAX_DATAGRAM = 65535
+
+
+@dataclass(frozen=True, slots=True)
+class Received:
+    """One accepted message.
+
+    Attributes
+    ----------
+    msg : the pymavlink message (``msg.get_type()``, fields as attributes).
+    sysid, compid : the sender's ids from the frame header.
+    authenticated : signature verified with the link's key.
+    stamp : the simulation stamp the stamp rule read (None if the type has no rule).
+    addr : the UDP address it came from.
+    """
+
+    msg: Any
+    sysid: int
+    compid: int
+    authenticated: bool
+    stamp: int | None
+    addr: Address
+
+
+class MavlinkUdpLink:
+    """MAVLink 2 over UDP for one endpoint.
+
+    Parameters
+    ----------
+    local_addr : (host, port) to bind; port 0 picks a free one (see :attr:`local_addr`).
+    remote_addr : (host, port) to send to, or None to learn it from the first
+        accepted message (authenticated, when signing is on) and follow the
+        latest one after that.
+    sysid, compid : this endpoint's MAVLink ids (UAV index + 1; plant 1, controller 191).
+    signing_key : 32-byte key; outgoing frames are signed, incoming frames must be
+        signed with it. None turns signing off entirely.
+    accept_unsigned : with a key, accept unsigned frames too (counted).
+    link_id : signing link id of outgoing frames.
+    stamp_rules : message name -> rule giving ``(subkey, stamp)``; messages of these
+        types are dropped as stale/duplicate per stream ``(sysid, compid, msgid,
+        subkey)``. Default :data:`~cosim.transport.messages.DEFAULT_STAMP_RULES`;
+        ``{}`` disables the filter (use :attr:`stamps` or your own StampFilter).
+    max_datagram_bytes : largest datagram :meth:`send_many` builds (frames never split).
+
+    Every method that reads the network returns normally whatever arrives; only
+    set-up mistakes raise (ScenarioError) and packing a field out of range raises
+    ValueError.
+    """
+
+    def __init__(self, local_addr: Address, remote_addr: Address | None, sysid: int, compid: int,
+                 signing_key: bytes | None, accept_unsigned: bool = False, *, link_id: int = 0,
+                 stamp_rules: Mapping[str, StampRule] | None = None,
+                 max_datagram_bytes: int = 1400) -> None:
+        self.counters = LinkCounters()
+        self._codec = Mavlink2Codec(sysid, compid, signing_key, accept_unsigned,
+                                    link_id=link_id, counters=self.counters)
+        self._rules = self._rules_by_id(DEFAULT_STAMP_RULES if stamp_rules is None else stamp_rules)
+        self.stamps = StampFilter()
+        self._remote = remote_addr
+        self._learn_remote = remote_addr is None
+        self._max_datagram = int(max_datagram_bytes)
+        self._queue: deque[Received] = deque()
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._sock.setblocking(False)
+            self._sock.bind(local_addr)
+        except OSError as exc:
+            self._sock.close()
+            raise ScenarioError(f"cannot bind MAVLink UDP link to {local_addr}: {exc}") from exc
+
+    @staticmethod
+    def _rules_by_id(rules: Mapping[str, StampRule]) -> dict[int, StampRule]:
+        by_id: dict[int, StampRule] = {}
+        for name, rule in rules.items():
+            msgid = getattr(mavlink, f"MAVLINK_MSG_ID_{name}", None)
+            if msgid is None:
+                raise ScenarioError(f"stamp rule for unknown MAVLink message {name!r}")
+            by_id[msgid] = rule
+        return by_id
+
+    # --- addresses, lifetime --------------------------------------------------------
+
+    @property
+    def local_addr(self) -> Address:
+        """The bound (host, port)."""
+        return self._sock.getsockname()
+
+    @property
+    def remote_addr(self) -> Address | None:
+        """Where :meth:`send` goes (given, or learned)."""
+        return self._remote
+
+    @property
+    def sysid(self) -> int:
+        return self._codec.sysid
+
+    @property
+    def compid(self) -> int:
+        return self._codec.compid
+
+    def fileno(self) -> int:
+        """The socket's descriptor, for a caller's own ``select``/``selectors`` loop."""
+        return self._sock.fileno()
+
+    def close(self) -> None:
+        self._sock.close()
+
+    def __enter__(self) -> MavlinkUdpLink:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- send ---------------------------------------------------------------------
+
+    def send(self, msg: mavlink.MAVLink_message, addr: Address | None = None) -> bool:
+        """Pack (sign) ``msg`` into its own datagram and send it; False if it was not sent.
+
+        Call again with the same message to re-send: it is re-packed with a new
+        seq and signing timestamp, and the receiver's stamp filter decides
+        whether the content is new.
+        """
+        return self._send_datagram(self._codec.pack(msg), 1, addr)
+
+    def send_many(self, msgs: Iterable[mavlink.MAVLink_message], addr: Address | None = None) -> bool:
+        """Send several messages, concatenated into as few datagrams as fit
+        ``max_datagram_bytes`` (e.g. a swarm's 13 COSIM_STATE frames, 114 bytes each
+        signed). True if every datagram was sent."""
+        ok = True
+        chunk: list[bytes] = []
+        size = 0
+        for frame in (self._codec.pack(m) for m in msgs):
+            if chunk and size + len(frame) > self._max_datagram:
+                ok &= self._send_datagram(b"".join(chunk), len(chunk), addr)
+                chunk, size = [], 0
+            chunk.append(frame)
+            size += len(frame)
+        if chunk:
+            ok &= self._send_datagram(b"".join(chunk), len(chunk), addr)
+        return ok
+
+    def _send_datagram(self, data: bytes, n_msgs: int, addr: Address | None) -> bool:
+        c = self.counters
+        dest = addr if addr is not None else self._remote
+        if dest is None:
+            c.tx_no_remote += n_msgs
+            return False
+        try:
+            self._sock.sendto(data, dest)
+        except OSError:  # buffer full (BlockingIOError), unreachable, closed...
+            c.tx_errors += n_msgs
+            return False
+        c.tx_messages += n_msgs
+        c.tx_datagrams += 1
+        c.tx_bytes += len(data)
+        return True
+
+    # --- receive ------------------------------------------------------------------
+
+    def recv(self, timeout_s: float = 0.0) -> Received | None:
+        """The next accepted message, waiting at most ``timeout_s`` seconds (0: poll).
+
+        Returns None on timeout. Dropped input is counted, never raised. Under a
+        flood of rejected datagrams the call still returns by its deadline (it
+        checks the clock every 256 datagrams).
+        """
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        while True:
+            reads = 0
+            while not self._queue and self._read_one():
+                reads += 1
+                if reads % 256 == 0 and time.monotonic() >= deadline:
+                    break
+            if self._queue:
+                return self._queue.popleft()
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0 or not self._wait_readable(remaining):
+                return None
+
+    def recv_all(self, max_datagrams: int = 4096) -> list[Received]:
+        """Every accepted message available now (reading at most ``max_datagrams``), no waiting."""
+        for _ in range(max_datagrams):
+            if not self._read_one():
+                break
+        out = list(self._queue)
+        self._queue.clear()
+        return out
+
+    def _wait_readable(self, timeout_s: float) -> bool:
+        try:
+            readable, _, _ = select.select([self._sock], [], [], timeout_s)
+        except (OSError, ValueError):  # closed socket, interrupted
+            self.counters.rx_errors += 1
+            return False
+        return bool(readable)
+
+    def _read_one(self) -> bool:
+        """Read and process one datagram; False when none is waiting."""
+        try:
+            data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
+        except (BlockingIOError, InterruptedError):
+            return False
+        except OSError:  # e.g. ECONNREFUSED after an ICMP port unreachable
+            self.counters.rx_errors += 1
+            return False
+        c = self.counters
+        c.rx_datagrams += 1
+        c.rx_bytes += len(data)
+        for d in self._codec.decode_datagram(data):
+            self._accept(d, addr)
+        return True
+
+    def _accept(self, d: Decoded, addr: Address) -> None:
+        c = self.counters
+        stamp = None
+        rule = self._rules.get(d.msg.id)
+        if rule is not None:
+            try:
+                subkey, stamp = rule(d.msg)
+            except Exception:
+                c.decode_error += 1
+                return
+            verdict = self.stamps.judge(self._stream(d, subkey), stamp)
+            if verdict is Verdict.DUPLICATE:
+                c.duplicate += 1
+                return
+            if verdict is Verdict.STALE:
+                c.stale += 1
+                return
+        c.accepted += 1
+        if self._learn_remote and (d.authenticated or not self._codec.signing):
+            self._remote = addr
+        self._queue.append(Received(d.msg, d.sysid, d.compid, d.authenticated, stamp, addr))
+
+    @staticmethod
+    def _stream(d: Decoded, subkey: Hashable) -> Hashable:
+        return (d.sysid, d.compid, d.msg.id, subkey)
