@@ -1,0 +1,193 @@
+"""The Layer-2 geometric "cage" controller (b3), its desired configuration
+(Lemma 1: (bb1)-(b1)) and the energy function H of (H).
+
+The desired cage is a regular s-gon of radius delta_bar centred on the
+malicious agent, in the horizontal plane, with its vertices assigned to the
+neighbours in order of their initial bearing and rotated to fit those
+bearings in the least-squares sense.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .graph import Geometry
+from .potentials import cage_gradient, cage_potential
+
+__all__ = [
+    "Cage",
+    "make_cage",
+    "cage_bound_H_bar",
+    "layer2_accel",
+    "lyapunov_H",
+]
+
+
+@dataclass(frozen=True)
+class Cage:
+    """The desired configuration of Layers 1-2.
+
+    Attributes
+    ----------
+    malicious : id of the malicious agent i_f.
+    members : (s,) ids of its neighbours (Layer 2), in vertex order.
+    offsets_m : (s, m) desired :math:`x^*_{j i_f} = x_j - x_{i_f}`, m (ENU).
+    radius_m : delta_bar, m.
+    """
+
+    malicious: int
+    members: tuple[int, ...]
+    offsets_m: np.ndarray
+    radius_m: float
+
+    @property
+    def group(self) -> list[int]:
+        """V_g = {i_f} + N(i_f): the malicious agent first, then the members."""
+        return [self.malicious, *self.members]
+
+    def index(self):
+        """Cached fancy indices: (g x g), (members x g), (members x members)."""
+        cache = self.__dict__.get("_index")
+        if cache is None:
+            g = self.group
+            cache = (np.ix_(g, g), np.ix_(g[1:], g), np.ix_(g[1:], g[1:]),
+                     self.desired_relative())
+            object.__setattr__(self, "_index", cache)
+        return cache
+
+    def group_offsets(self) -> np.ndarray:
+        """(s+1, m) desired positions of V_g relative to i_f (row 0 is zero)."""
+        return np.vstack([np.zeros((1, self.offsets_m.shape[1])), self.offsets_m])
+
+    def desired_relative(self) -> np.ndarray:
+        """(s+1, s+1, m) :math:`x^*_{ij} = x^*_i - x^*_j` over V_g."""
+        off = self.group_offsets()
+        return off[:, None, :] - off[None, :, :]
+
+
+def make_cage(pos_m: np.ndarray, malicious: int, members, radius_m: float) -> Cage:
+    """Regular polygon of radius ``radius_m`` around ``malicious`` fitted to bearings.
+
+    Satisfies (bb1) :math:`|x^*_{i_fj}| = \\bar\\delta` and (b1)
+    :math:`\\sum_j x^*_{i_fj} = 0` by construction. Vertex k of the sorted
+    neighbours sits at angle :math:`\\theta_0 + 2\\pi k/s`, with
+    :math:`\\theta_0` the circular mean of :math:`\\beta_k - 2\\pi k/s`
+    (the rotation minimising the bearing misfit).
+
+    Parameters
+    ----------
+    pos_m : (N, m) initial positions, m.
+    members : ids of N(i_f) at t = 0 (at least 2, Assumption 3).
+    """
+    members = [int(j) for j in members]
+    s = len(members)
+    if s < 2:
+        raise ValueError("a cage needs at least two neighbours (Assumption 3)")
+    rel = pos_m[members] - pos_m[malicious]
+    bearings = np.arctan2(rel[:, 1], rel[:, 0])
+    order = np.argsort(bearings)
+    slots = 2.0 * np.pi * np.arange(s) / s
+    diff = bearings[order] - slots
+    theta0 = np.arctan2(np.mean(np.sin(diff)), np.mean(np.cos(diff)))
+    angles = theta0 + slots
+    offsets = np.zeros((s, pos_m.shape[1]))
+    offsets[:, 0] = radius_m * np.cos(angles)
+    offsets[:, 1] = radius_m * np.sin(angles)
+    return Cage(malicious, tuple(members[i] for i in order), offsets, float(radius_m))
+
+
+def _bound_hatV(x_ij, x_star, R_m):
+    """hat-V'(0) of (barH): hat-V without the H_bar-dependent terms (an upper bound)."""
+    e2 = np.sum((x_ij - x_star) ** 2, axis=-1)
+    r = np.linalg.norm(x_ij, axis=-1)
+    return e2 / (R_m - r) + e2 / r
+
+
+def cage_bound_H_bar(pos_m, vel_mps, cage: Cage, adj, R_m, kappa_x, gamma_inv_max,
+                     k_bound, k_hat0) -> float:
+    """The bound H_bar of (barH) from the initial state.
+
+    .. math::
+        \\bar H = \\sum_{j} \\Big(\\kappa_x \\hat V'_{ji_f}(0)
+        + \\frac{\\kappa_x}{2}\\sum_{i} \\hat V'_{ji}(0)
+        + \\tfrac12 |v_j(0) - v_{i_f}(0)|^2\\Big)
+        + \\tfrac12 \\lambda_{\\max}(\\Gamma_k^{-1}) \\sum_q (\\bar k_q + |\\hat k_q(0)|)^2
+    """
+    g = cage.group
+    xs = cage.desired_relative()
+    x = pos_m[g][:, None, :] - pos_m[g][None, :, :]
+    a = adj[np.ix_(g, g)]
+    total = 0.0
+    for jj in range(1, len(g)):
+        total += kappa_x * _bound_hatV(x[jj, 0], xs[jj, 0], R_m)
+        for ii in range(1, len(g)):
+            if ii != jj and a[jj, ii]:
+                total += 0.5 * kappa_x * _bound_hatV(x[jj, ii], xs[jj, ii], R_m)
+        dv = vel_mps[g[jj]] - vel_mps[g[0]]
+        total += 0.5 * float(dv @ dv)
+    kb = np.asarray(k_bound, float) + np.abs(np.asarray(k_hat0, float))
+    return float(total + 0.5 * gamma_inv_max * float(kb @ kb))
+
+
+def layer2_accel(geo: Geometry, cage: Cage, kappa_v: float, kappa_x: float, R_m: float,
+                 H_bar: float, imath: float, feedforward: np.ndarray,
+                 include_malicious: bool = True) -> np.ndarray:
+    """The geometric configuration controller (b3) for every Layer-2 agent.
+
+    .. math::
+        u_j = -\\kappa_v \\sum_{p} (v_j - v_p)
+              - \\kappa_x \\sum_{p} \\nabla_{x_j} \\hat V_{jp}(x_{jp})
+              - C_{i_f} \\hat k,
+        \\qquad p \\in \\mathcal N(j) \\cap \\mathcal V_g
+
+    The proof of Theorem 1 ((b5) and the end of Part A) sums over
+    :math:`\\mathcal N(j) \\cap \\mathcal V_g`, which includes the malicious
+    agent; (b3) as printed sums over :math:`\\mathcal V_l` (Layer 2 only).
+    ``include_malicious=False`` gives the printed version.
+
+    Parameters
+    ----------
+    feedforward : (m,) the compensation :math:`C_{i_f}\\hat k`, m/s^2.
+
+    Returns
+    -------
+    (s, m) accelerations of ``cage.members`` in order, m/s^2.
+    """
+    _, mg, _, xs_all = cage.index()
+    mask = geo.adj[mg]
+    if not include_malicious:
+        mask = mask.copy()
+        mask[:, 0] = False
+    x = geo.x_ij[mg]
+    v = geo.v_ij[mg]
+    xs = xs_all[1:]
+    with np.errstate(divide="ignore", invalid="ignore"):  # the j == p diagonal is masked
+        grad = cage_gradient(x, xs, R_m, H_bar, imath)
+    w = mask.astype(float)
+    align = np.einsum("jp,jpk->jk", w, v)
+    pot = np.einsum("jp,jpk->jk", w, np.where(mask[..., None], grad, 0.0))
+    return -kappa_v * align - kappa_x * pot - feedforward[None, :]
+
+
+def lyapunov_H(geo: Geometry, cage: Cage, kappa_x: float, R_m: float, H_bar: float,
+               imath: float, k_term: float) -> float:
+    """The energy function (H) of Layers 1-2.
+
+    .. math::
+        H = \\kappa_x \\sum_j \\hat V_{j i_f}
+          + \\frac{\\kappa_x}{2}\\sum_j \\sum_{i\\in\\mathcal N(i_f)\\cap\\mathcal N(j)} \\hat V_{ji}
+          + \\tfrac12 \\sum_j |v_j - v_{i_f}|^2 + \\tfrac12 \\tilde k^T \\Gamma_k^{-1} \\tilde k
+
+    ``k_term`` is the last term (from the estimator).
+    """
+    g = cage.group
+    gg, _, mm, xs = cage.index()
+    x = geo.x_ij[gg]
+    pot = cage_potential(x[1:, 0], xs[1:, 0], R_m, H_bar, imath)
+    a = geo.adj[mm]
+    with np.errstate(divide="ignore", invalid="ignore"):  # the diagonal is masked
+        pair = np.where(a, cage_potential(x[1:, 1:], xs[1:, 1:], R_m, H_bar, imath), 0.0)
+    dv = geo.v_ij[g[1:], g[0]]
+    return float(kappa_x * pot.sum() + 0.5 * kappa_x * pair.sum()
+                 + 0.5 * np.sum(dv * dv) + k_term)

@@ -1,0 +1,111 @@
+"""The filter-based estimator of the malicious gains: (filter1), (filter2), (estimate).
+
+The filters
+
+.. math::
+    \\dot v^F = -a v^F + a v_{i_f},\\quad v^F(0) = v_{i_f}(0)
+    \\qquad
+    \\dot C^F = -a C^F + C_{i_f},\\quad C^F(0) = 0
+
+make :math:`v_{i_f} - v^F = -C^F k` (filter3) hold for all time, so the
+estimate can be driven by the measurable error :math:`C^F \\hat k + v_{i_f} - v^F
+= -C^F \\tilde k`. The update law (estimate) as printed is
+
+.. math::
+    \\dot{\\hat k} = -\\Gamma_k C_{i_f}^T \\sum_j (v_j - v_{i_f})
+                   - \\Gamma_k (C^F)^T (C^F \\hat k + v_{i_f} - v^F).
+
+Differentiating H of (H) along (b3) gives the cross term
+:math:`+\\tilde k^T C_{i_f}^T \\sum_j (v_j - v_{i_f})` from the velocity part;
+the printed first term adds a second copy of it instead of cancelling it, so
+(b7) does not follow. ``sign="proof"`` (the default) uses
+:math:`+\\Gamma_k C_{i_f}^T \\sum_j (v_j - v_{i_f})`, which cancels it and gives
+(b7); ``sign="printed"`` keeps the literal law. See README, "Notes on the paper".
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["EstimatorConfig", "ParameterEstimator"]
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Settings of the estimator.
+
+    Attributes
+    ----------
+    a : filter gain a > 0, 1/s.
+    gamma : (3, 3) positive-definite gain matrix Gamma_k (k_r may be 1e5 times k_v,
+        so a diagonal with very different entries is the usual choice).
+    k_hat0 : (3,) initial estimate of (k_v, k_a, k_r).
+    sign : "proof" (consistent with (b7)) or "printed" (literal (estimate)).
+    """
+
+    a: float
+    gamma: np.ndarray
+    k_hat0: np.ndarray
+    sign: str = "proof"
+
+    def __post_init__(self):
+        g = np.asarray(self.gamma, dtype=float)
+        if g.shape != (3, 3) or not np.allclose(g, g.T):
+            raise ValueError("estimator gamma must be a symmetric 3x3 matrix")
+        if np.min(np.linalg.eigvalsh(g)) <= 0.0:
+            raise ValueError("estimator gamma must be positive definite")
+        if self.a <= 0.0:
+            raise ValueError("estimator filter gain a must be > 0")
+        if self.sign not in ("proof", "printed"):
+            raise ValueError(f"estimator sign must be 'proof' or 'printed', not {self.sign!r}")
+        object.__setattr__(self, "gamma", g)
+        object.__setattr__(self, "k_hat0", np.asarray(self.k_hat0, dtype=float).reshape(3))
+
+
+class ParameterEstimator:
+    """State (v^F, C^F, k_hat) of the estimator, advanced by forward Euler.
+
+    Parameters
+    ----------
+    config : EstimatorConfig.
+    v_if0_mps : (m,) the malicious agent's initial velocity, for v^F(0).
+    """
+
+    def __init__(self, config: EstimatorConfig, v_if0_mps: np.ndarray):
+        self.config = config
+        m = len(v_if0_mps)
+        self.v_F = np.array(v_if0_mps, dtype=float)
+        self.C_F = np.zeros((m, 3))
+        self.k_hat = config.k_hat0.copy()
+        self._gamma_inv = np.linalg.inv(config.gamma)
+
+    def derivatives(self, C: np.ndarray, v_if: np.ndarray, sum_vj_minus_vif: np.ndarray):
+        """Right-hand sides of (filter1), (filter2) and (estimate).
+
+        Parameters
+        ----------
+        C : (m, 3) regressor C_{i_f} as the Layer-2 agents compute it.
+        v_if : (m,) malicious agent's velocity, m/s.
+        sum_vj_minus_vif : (m,) :math:`\\sum_{j} (v_j - v_{i_f})` over Layer 2, m/s.
+        """
+        a, gamma = self.config.a, self.config.gamma
+        dv_F = -a * self.v_F + a * v_if
+        dC_F = -a * self.C_F + C
+        cross = gamma @ (C.T @ sum_vj_minus_vif)
+        if self.config.sign == "printed":
+            cross = -cross
+        fit = gamma @ (self.C_F.T @ (self.C_F @ self.k_hat + v_if - self.v_F))
+        return dv_F, dC_F, cross - fit
+
+    def advance(self, derivs, dt_s: float) -> None:
+        """One forward-Euler step of length dt_s with derivatives from :meth:`derivatives`."""
+        dv_F, dC_F, dk = derivs
+        self.v_F = self.v_F + dt_s * dv_F
+        self.C_F = self.C_F + dt_s * dC_F
+        self.k_hat = self.k_hat + dt_s * dk
+
+    def lyapunov_term(self, k_true: np.ndarray) -> float:
+        """:math:`\\frac12 \\tilde k^T \\Gamma_k^{-1} \\tilde k`, the last term of (H)."""
+        kt = np.asarray(k_true, dtype=float) - self.k_hat
+        return 0.5 * float(kt @ self._gamma_inv @ kt)
