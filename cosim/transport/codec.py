@@ -76,7 +76,8 @@ class LinkCounters:
     ``unsigned`` (no signature while signing is required), ``decode_error``,
     ``wrong_target`` (addressed to another system/component), ``stale`` and
     ``duplicate`` (simulation stamp older than / equal to the stream's last),
-    ``rx_errors`` (socket errors on receive). ``accepted_unsigned`` counts
+    ``rx_errors`` (socket errors on receive), ``rx_kernel_drops`` (datagrams the
+    kernel discarded, receive buffer full; Linux only, cumulative). ``accepted_unsigned`` counts
     unsigned messages let through by ``accept_unsigned=True`` (not a drop).
 
     Send side: ``tx_messages``, ``tx_datagrams``, ``tx_bytes``; drops:
@@ -101,6 +102,7 @@ class LinkCounters:
     stale: int = 0
     duplicate: int = 0
     rx_errors: int = 0
+    rx_kernel_drops: int = 0
     tx_messages: int = 0
     tx_datagrams: int = 0
     tx_bytes: int = 0
@@ -110,7 +112,7 @@ class LinkCounters:
     #: The receive-side drop counters (frames or, for not_mavlink_bytes, bytes).
     RX_DROPS = ("not_mavlink_bytes", "mavlink1", "truncated", "unsupported_flags", "unknown_msg",
                 "bad_crc", "bad_signature", "replayed", "unsigned", "decode_error",
-                "wrong_target", "stale", "duplicate", "rx_errors")
+                "wrong_target", "stale", "duplicate", "rx_errors", "rx_kernel_drops")
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)

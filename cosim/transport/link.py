@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import select
 import socket
+import struct
+import sys
 import time
 from collections import deque
 from collections.abc import Hashable, Iterable, Mapping
@@ -40,6 +42,10 @@ __all__ = ["MavlinkUdpLink", "Received", "Address"]
 
 Address = tuple[str, int]
 _MAX_DATAGRAM = 65535
+#: Linux SO_RXQ_OVFL (asm-generic/socket.h): the kernel reports, with each datagram,
+#: how many datagrams it has dropped on this socket so far (receive buffer full).
+_SO_RXQ_OVFL = 40
+_OVFL_CMSG_SPACE = socket.CMSG_SPACE(4) if hasattr(socket, "CMSG_SPACE") else 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -82,6 +88,11 @@ class MavlinkUdpLink:
         subkey)``. Default :data:`~cosim.transport.messages.DEFAULT_STAMP_RULES`;
         ``{}`` disables the filter (use :attr:`stamps` or your own StampFilter).
     max_datagram_bytes : largest datagram :meth:`send_many` builds (frames never split).
+    rcvbuf_bytes : SO_RCVBUF to request (Linux doubles it and caps it at
+        ``net.core.rmem_max``); the default 212992 B holds about 250 small
+        datagrams. On Linux, datagrams the kernel dropped because the buffer was
+        full are counted in ``rx_kernel_drops`` (reported with the next datagram
+        that does arrive).
 
     Every method that reads the network returns normally whatever arrives; only
     set-up mistakes raise (ScenarioError) and packing a field out of range raises
@@ -91,7 +102,7 @@ class MavlinkUdpLink:
     def __init__(self, local_addr: Address, remote_addr: Address | None, sysid: int, compid: int,
                  signing_key: bytes | None, accept_unsigned: bool = False, *, link_id: int = 0,
                  stamp_rules: Mapping[str, StampRule] | None = None,
-                 max_datagram_bytes: int = 1400) -> None:
+                 max_datagram_bytes: int = 1400, rcvbuf_bytes: int | None = None) -> None:
         self.counters = LinkCounters()
         self._codec = Mavlink2Codec(sysid, compid, signing_key, accept_unsigned,
                                     link_id=link_id, counters=self.counters)
@@ -104,10 +115,22 @@ class MavlinkUdpLink:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self._sock.setblocking(False)
+            if rcvbuf_bytes is not None:
+                self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, int(rcvbuf_bytes))
             self._sock.bind(local_addr)
         except OSError as exc:
             self._sock.close()
             raise ScenarioError(f"cannot bind MAVLink UDP link to {local_addr}: {exc}") from exc
+        self._kernel_drops = self._enable_kernel_drop_count()
+
+    def _enable_kernel_drop_count(self) -> bool:
+        if not sys.platform.startswith("linux") or not _OVFL_CMSG_SPACE:
+            return False
+        try:
+            self._sock.setsockopt(socket.SOL_SOCKET, _SO_RXQ_OVFL, 1)
+        except OSError:
+            return False
+        return True
 
     @staticmethod
     def _rules_by_id(rules: Mapping[str, StampRule]) -> dict[int, StampRule]:
@@ -130,6 +153,17 @@ class MavlinkUdpLink:
     def remote_addr(self) -> Address | None:
         """Where :meth:`send` goes (given, or learned)."""
         return self._remote
+
+    @remote_addr.setter
+    def remote_addr(self, addr: Address | None) -> None:
+        """Set the peer (None: learn it again from the next accepted message)."""
+        self._remote = addr
+        self._learn_remote = addr is None
+
+    @property
+    def rcvbuf_bytes(self) -> int:
+        """The socket's receive buffer size as the kernel reports it."""
+        return self._sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
 
     @property
     def sysid(self) -> int:
@@ -237,14 +271,20 @@ class MavlinkUdpLink:
 
     def _read_one(self) -> bool:
         """Read and process one datagram; False when none is waiting."""
+        c = self.counters
         try:
-            data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
+            if self._kernel_drops:
+                data, ancillary, _flags, addr = self._sock.recvmsg(_MAX_DATAGRAM, _OVFL_CMSG_SPACE)
+                for level, kind, value in ancillary:
+                    if level == socket.SOL_SOCKET and kind == _SO_RXQ_OVFL and len(value) >= 4:
+                        c.rx_kernel_drops = max(c.rx_kernel_drops, struct.unpack("=I", value[:4])[0])
+            else:
+                data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
         except (BlockingIOError, InterruptedError):
             return False
         except OSError:  # e.g. ECONNREFUSED after an ICMP port unreachable
-            self.counters.rx_errors += 1
+            c.rx_errors += 1
             return False
-        c = self.counters
         c.rx_datagrams += 1
         c.rx_bytes += len(data)
         for d in self._codec.decode_datagram(data):
