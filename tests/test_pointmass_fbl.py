@@ -10,6 +10,7 @@ Frame: ENU, heading chi from +x (east) towards +y (north); bank > 0 turns toward
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -166,6 +167,17 @@ def test_params_integer_values_accepted(tmp_path):
     assert isinstance(p.mass_kg, float) and p.mass_kg == 11.0
 
 
+_REPO_PARAMS = sorted((Path(__file__).resolve().parents[1] / "aircraft").glob("*/params.toml"))
+
+
+@pytest.mark.skipif(not _REPO_PARAMS, reason="no aircraft/<model>/params.toml in the tree yet")
+@pytest.mark.parametrize("path", _REPO_PARAMS, ids=lambda q: q.parent.name)
+def test_repository_aircraft_params_load(path):
+    """The JSBSim model's parameter file loads, and its stall speed agrees with its polar."""
+    p = AircraftParams.from_toml(path)
+    assert p.stall_speed_1g_mps == pytest.approx(p.stall_speed_1g_polar_mps, rel=0.05)
+
+
 # --------------------------------------------------------------------------- model
 def test_model_derivative_matches_vector_force_balance(params):
     rng = np.random.default_rng(1)
@@ -275,6 +287,8 @@ def test_saturation_bank(params):
     assert res.bank_rad[0] == pytest.approx(p.bank_max_rad, abs=1e-12)
     assert ach[0, 2] == pytest.approx(0.0, abs=1e-9)                  # altitude kept first
     assert ach[0] @ e[0] == pytest.approx(G_MPS2 * math.tan(p.bank_max_rad), rel=1e-9)
+    t, _, _ = pm.path_axes(x)
+    assert ach[0] @ t[0] == pytest.approx(0.0, abs=1e-9)      # thrust uses the flown lift's drag
 
 
 def test_saturation_load_factor_and_cl_max(params):
@@ -296,6 +310,7 @@ def test_saturation_load_factor_and_cl_max(params):
     res, ach = _check_saturated(p, x, a, {"load_factor"})
     assert ach[0, 2] == pytest.approx(G_MPS2, rel=1e-9)
     assert ach[0] @ e[0] == pytest.approx(G_MPS2 * math.sqrt(2.5 ** 2 - 4.0), rel=1e-9)
+    assert ach[0] @ pm.path_axes(x)[0][0] == pytest.approx(0.0, abs=1e-9)
 
 
 def test_saturation_thrust_max_and_min(params):
