@@ -11,16 +11,22 @@ in ``n_substeps = dt_s * physics_rate_hz`` RK4 steps (an integer, else the
 constructor refuses). The commanded acceleration is held over the period
 (zero-order hold, as the Plant protocol says). By default the FBL layer (the
 flight computer) is re-evaluated at every physics substep from the current
-state, its controls held over that substep only. Why: the protocol asks for
-a zero-order hold of the *acceleration*; re-evaluating the inverse realises
-exactly that (inside the envelope, up to the RK4 error of one substep), so
-the point-mass plant differs from the ideal double integrator only where a
-limit bites. Evaluating it once per period would hold bank, lift and thrust
-instead, and the acceleration would rotate with the velocity during the
-period, an error of order (a / V) dt that is an artefact of the sampling,
-not a property of the aircraft. It also matches the JSBSim plant, whose
-flight-control system runs inside the physics step. ``fbl_every_substep=False``
-selects the once-per-period variant, for comparison.
+state, its controls held over that substep only (a flight computer sampling
+at the physics rate). Why: the protocol asks for a zero-order hold of the
+*acceleration*; re-evaluating the inverse realises that inside the envelope
+up to an error of first order in the *physics* step (bank, lift and thrust
+are held over one substep while the velocity frame turns), so the point-mass
+plant differs from the ideal double integrator essentially only where a limit
+bites. Evaluated once per period, bank, lift and thrust would be held over
+the whole period and the acceleration would turn with the velocity, an error
+of first order in the *control* period that no physics rate removes: an
+artefact of the sampling, not a property of the aircraft. (Measured, 5
+aircraft, random |a_i| <= 0.7 m/s^2 for 5 s, position error against the
+double integrator: 2.3e-4 m at 100 Hz and 2.3e-5 m at 1000 Hz per substep,
+dt = 0.02 s; 7.0e-3 m once per period at dt = 0.1 s whatever the physics
+rate.) It also matches the JSBSim plant, whose flight-control system runs
+inside the physics step. ``fbl_every_substep=False`` selects the
+once-per-period variant, for comparison.
 
 Saturation counters count *control periods*: a kind is counted once for an
 aircraft in a period if it bit at any substep of that period, so the counts do
