@@ -75,10 +75,12 @@ class LinkCounters:
     than the stream's last, or a new stream over a minute old),
     ``unsigned`` (no signature while signing is required), ``decode_error``,
     ``wrong_target`` (addressed to another system/component), ``stale`` and
-    ``duplicate`` (simulation stamp older than / equal to the stream's last),
+    ``duplicate`` (simulation stamp older than / equal to the stream's last; these
+    two and ``accepted`` are counted by the link, after its stamp filter),
     ``rx_errors`` (socket errors on receive), ``rx_kernel_drops`` (datagrams the
     kernel discarded, receive buffer full; Linux only, cumulative). ``accepted_unsigned`` counts
-    unsigned messages let through by ``accept_unsigned=True`` (not a drop).
+    accepted messages that were not authenticated (``accept_unsigned=True``,
+    or no key at all); not a drop.
 
     Send side: ``tx_messages``, ``tx_datagrams``, ``tx_bytes``; drops:
     ``tx_errors`` (socket errors), ``tx_no_remote`` (no peer address known yet).
@@ -147,8 +149,8 @@ class Mavlink2Codec:
         name someone else (0 is broadcast).
     signing_key : 32-byte key, or None for no signing at all (nothing signed,
         nothing checked: only for tests and trusted set-ups).
-    accept_unsigned : with a key, let unsigned frames through (counted in
-        ``accepted_unsigned``) instead of dropping them (``unsigned``).
+    accept_unsigned : with a key, let unsigned frames through (``Decoded.authenticated``
+        False) instead of dropping them (``unsigned``).
         Wrongly signed frames are always dropped.
     link_id : the signing link id written into outgoing signatures.
     counters : a :class:`LinkCounters` to update (a new one by default).
@@ -260,9 +262,7 @@ class Mavlink2Codec:
                 if not self._signature_ok(frame):
                     return
                 authenticated = True
-            elif self.accept_unsigned:
-                c.accepted_unsigned += 1
-            else:
+            elif not self.accept_unsigned:
                 c.unsigned += 1
                 return
         try:

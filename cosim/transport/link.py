@@ -309,6 +309,8 @@ class MavlinkUdpLink:
                 c.stale += 1
                 return
         c.accepted += 1
+        if not d.authenticated:
+            c.accepted_unsigned += 1
         if self._learn_remote and (d.authenticated or not self._codec.signing):
             self._remote = addr
         self._queue.append(Received(d.msg, d.sysid, d.compid, d.authenticated, stamp, addr))
