@@ -207,7 +207,7 @@ def test_rk4_converges_at_fourth_order(params):
     assert 10.0 < e1 / e2 < 22.0
 
 
-# --------------------------------------------------------------------------- FBL inside the envelope
+# ------------------------------------------------------------------- FBL inside the envelope
 def test_fbl_exact_inside_envelope_1000_random(params):
     """Random states and flyable commands: the model reproduces the command to 1e-9.
 

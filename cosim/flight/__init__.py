@@ -6,7 +6,8 @@
 - :mod:`cosim.flight.fbl`: desired ENU accelerations to bank, lift and thrust, with
   honest saturation and per-aircraft saturation counters.
 """
-from cosim.flight.fbl import SATURATION_KINDS, AltitudeHold, FBLResult, FeedbackLinearisation, invert
+from cosim.flight.fbl import (SATURATION_KINDS, AltitudeHold, FBLResult, FeedbackLinearisation,
+                              invert)
 from cosim.flight.params import G_MPS2, AircraftParams, load_params
 
 __all__ = ["G_MPS2", "AircraftParams", "load_params", "SATURATION_KINDS", "AltitudeHold",

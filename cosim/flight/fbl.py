@@ -133,7 +133,8 @@ class AltitudeHold:
     def accel_mps2(self, alt_m: np.ndarray, climb_mps: np.ndarray,
                    alt_ref_m: np.ndarray | float) -> np.ndarray:
         """Desired vertical acceleration u_h, (N,) m/s^2 (up positive)."""
-        u = self.kp_per_s2 * (np.asarray(alt_ref_m, dtype=float) - alt_m) - self.kd_per_s * climb_mps
+        err_m = np.asarray(alt_ref_m, dtype=float) - alt_m
+        u = self.kp_per_s2 * err_m - self.kd_per_s * climb_mps
         return np.clip(u, -self.accel_max_mps2, self.accel_max_mps2)
 
 

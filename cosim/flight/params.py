@@ -171,7 +171,10 @@ class AircraftParams:
 
     @property
     def induced_drag_factor(self) -> float:
-        r"""Induced-drag factor :math:`k = 1 / (\pi e AR)` of the polar :math:`C_D = C_{D0} + k C_L^2`."""
+        r"""Induced-drag factor :math:`k = 1 / (\pi e AR)`.
+
+        The polar is :math:`C_D = C_{D0} + k C_L^2`.
+        """
         return 1.0 / (math.pi * self.oswald_e * self.aspect_ratio)
 
     @property
@@ -220,7 +223,10 @@ class AircraftParams:
         return np.minimum(self.load_factor_max * self.weight_N, aero)
 
     def alpha_rad(self, airspeed_mps, lift_N) -> np.ndarray:
-        r"""Angle of attack for a lift, :math:`\alpha = (C_L - C_{L0}) / C_{L\alpha}`, rad (linear range)."""
+        r"""Angle of attack for a lift, rad (linear lift curve).
+
+        .. math:: \alpha = (C_L - C_{L0}) / C_{L\alpha}
+        """
         return (self.lift_coefficient(airspeed_mps, lift_N) - self.cl0) / self.cl_alpha_per_rad
 
 

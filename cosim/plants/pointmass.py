@@ -132,7 +132,8 @@ class PointMassPlant:
         bad = np.flatnonzero((airspeed < p.airspeed_min_mps) | (airspeed > p.airspeed_max_mps))
         if bad.size:
             raise ScenarioError(
-                f"initial airspeed of agents {bad.tolist()} ({airspeed[bad].round(3).tolist()} m/s) "
+                f"initial airspeed of agents {bad.tolist()} "
+                f"({airspeed[bad].round(3).tolist()} m/s) "
                 f"is outside [airspeed_min_mps, airspeed_max_mps] = [{p.airspeed_min_mps}, "
                 f"{p.airspeed_max_mps}]: change 'ground_speed_mps' or the aircraft")
         alt = _per_agent("alt_m", alt_m, n)
