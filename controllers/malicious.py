@@ -53,3 +53,41 @@ def regressor(geo: Geometry, i_f: int, nbr: np.ndarray, R_m: float, E: float) ->
 def malicious_accel(C: np.ndarray, k: np.ndarray) -> np.ndarray:
     """(a3)-(aa3) in regressor form: :math:`u_{i_f} = -C_{i_f} k`, (m,) m/s^2."""
     return -C @ k
+
+
+def balance_point(pos_m: np.ndarray, i_f: int, nbrs, R_m: float, E: float,
+                  gains: MaliciousGains, iters: int = 50) -> np.ndarray:
+    """Where the malicious agent's potential force from ``nbrs`` vanishes.
+
+    Solves :math:`\\sum_j (k_a \\nabla V_{a,i_fj} + k_r \\nabla V_{r,i_fj}) = 0`
+    for :math:`x_{i_f}` by Newton's method from the neighbours' centroid
+    (finite-difference Jacobian). With k_r = 450000 a start off this point
+    gives an initial acceleration of order 1e5 m/s^2; scenarios may start the
+    malicious agent here instead.
+
+    Returns
+    -------
+    (m,) position, m.
+    """
+    from .potentials import bounded_gradient_factors
+
+    p = pos_m[list(nbrs)]
+
+    def force(x):
+        d = x[None, :] - p
+        r = np.sqrt(np.sum(d * d, axis=1))
+        pr, pa = bounded_gradient_factors(r, R_m, E)
+        return ((gains.k_a * pa + gains.k_r * pr)[:, None] * d).sum(axis=0)
+
+    x = p.mean(axis=0)
+    m = len(x)
+    for _ in range(iters):
+        f = force(x)
+        h = 1e-6
+        J = np.column_stack([(force(x + h * e) - force(x - h * e)) / (2 * h)
+                             for e in np.eye(m)])
+        step = np.linalg.lstsq(J, f, rcond=None)[0]
+        x = x - step
+        if np.max(np.abs(step)) < 1e-12:
+            break
+    return x

@@ -1,0 +1,97 @@
+"""The ``cosim`` command line.
+
+``cosim run SCENARIO [--plant P] [--controller C] [--duration S] [--seed N] [--out DIR]``
+runs a scenario headless and writes summary.json, telemetry.parquet and
+swarm.parquet into DIR. A failed run exits non-zero with a one-line reason on
+stderr, after writing what it had.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from .errors import ScenarioError, SimulationError
+
+__all__ = ["main"]
+
+
+def _add_run(sub) -> None:
+    p = sub.add_parser("run", help="run a scenario headless",
+                       description="Run a scenario headless and write its outputs.")
+    p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/paper_13uav.toml")
+    p.add_argument("--plant", choices=("ideal", "pointmass", "jsbsim"),
+                   help="plant fidelity (default: the scenario's [sim].plant)")
+    p.add_argument("--controller", choices=("paper", "paper-literal", "conventional"),
+                   help="control laws (default: the scenario's [sim].controller)")
+    p.add_argument("--duration", type=float, metavar="S", help="simulated seconds")
+    p.add_argument("--seed", type=int, metavar="N", help="seed of the initial speeds/headings")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="output directory (default runs/<scenario>-<controller>-<plant>-seed<N>)")
+    p.add_argument("--transport", choices=("inproc",), default="inproc",
+                   help="where plants and controllers run (in this process)")
+    p.add_argument("--allow-assumption-violations", action="store_true",
+                   help="run an initial state that violates Assumptions 2-4 (for studies)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+
+
+def _print_summary(s: dict, out: Path) -> None:
+    f = s["final"]
+    lines = [
+        f"{s['scenario']}: {s['controller']} controller, {s['plant']} plant, seed {s['seed']}",
+        f"  outcome              {s['outcome']}",
+        f"  containment error    {f['containment_error_m']:.4g} m   (Layer 2 to UAV "
+        f"{s['malicious'][0]} vs {s['layer2']})",
+        f"  velocity spread      {f['velocity_spread_mps']:.4g} m/s",
+        f"  min separation       {s['min_separation_m']:.3f} m at t = {s['min_separation_t_s']:.2f} s",
+        f"  edges lost           {s['edges_lost']} of {s['edges_initial']}",
+    ]
+    if s["estimate"]["k_hat"] is not None:
+        kh = ", ".join(f"{x:.4g}" for x in s["estimate"]["k_hat"])
+        kt = ", ".join(f"{x:.4g}" for x in s["estimate"]["k_true"])
+        lines.append(f"  k_hat                ({kh})  true ({kt})")
+        ly = s["lyapunov"]
+        if ly["H0"] is not None:
+            lines.append(f"  H                    {ly['H0']:.6g} -> {ly['H_final']:.6g} "
+                         f"(max rise {ly['max_increase']:.3g})")
+    lines.append(f"  {s['sim_time_s']:.1f} s simulated in {s['wall_time_s']:.1f} s "
+                 f"({s['real_time_factor']:.2f}x real time)")
+    lines.append(f"  outputs in {out}/")
+    print("\n".join(lines))
+
+
+def _cmd_run(args) -> int:
+    from .run import RunOptions, default_out_dir, execute
+    from .scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    opts = RunOptions(plant=args.plant, controller=args.controller, duration_s=args.duration,
+                      seed=args.seed, out_dir=args.out, transport=args.transport,
+                      allow_violations=args.allow_assumption_violations)
+    out = Path(opts.out_dir or default_out_dir(sc, opts))
+    opts.out_dir = out
+    summary, code = execute(sc, opts)
+    if not args.quiet:
+        _print_summary(summary, out)
+    if code:
+        print(f"cosim: run failed: {summary['error']}", file=sys.stderr)
+    return code
+
+
+def main(argv=None) -> int:
+    os.environ.setdefault("JSBSIM_DEBUG", "0")
+    parser = argparse.ArgumentParser(
+        prog="cosim", description="Flocking against a malicious agent: co-simulation.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_run(sub)
+    args = parser.parse_args(argv)
+    try:
+        return {"run": _cmd_run}[args.command](args)
+    except (ScenarioError, SimulationError) as exc:
+        print(f"cosim: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

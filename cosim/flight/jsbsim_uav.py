@@ -1,0 +1,503 @@
+"""One JSBSim fixed-wing UAV with its inner loops, in the project's local ENU frame.
+
+:class:`JsbsimUav` owns one ``jsbsim.FGFDMExec`` running the model
+``aircraft/<model>/<model>.xml`` of this repository (default
+``aerosonde_uav``, the Beard & McLain Aerosonde-class airframe). The model
+carries its own inner loops (``aircraft/<model>/Systems/autopilot.xml``,
+executed by JSBSim at the physics rate); this wrapper only writes their three
+commands and reads the state:
+
+* ``set_command(bank_rad, load_factor, thrust_N)`` -> ``ap/bank-cmd-rad``,
+  ``ap/nz-cmd``, ``ap/thrust-cmd-N``;
+* ``step(n)`` runs ``n`` physics steps;
+* ``state()`` / the properties return SI values in the local ENU frame.
+
+Frames and units
+----------------
+SI everywhere (m, s, rad, N, kg). The local frame is the one of
+:mod:`cosim.plants.base`: ``x`` east, ``y`` north, ``z`` up, origin at the
+reference point ``(ref_lat_deg, ref_lon_deg)`` on the WGS84 ellipsoid (height
+0). Heading ``chi`` is measured from +x (east) towards +y (north),
+counter-clockwise; JSBSim's true heading ``psi`` (from north, clockwise) is
+``psi = pi/2 - chi``.
+
+ENU <-> geodetic is a flat-earth (local tangent plane) conversion about the
+reference point, with the WGS84 radii of curvature at the reference latitude
+``lat0``::
+
+    R_N = a / sqrt(1 - e2 sin^2 lat0)          (prime vertical)
+    R_M = a (1 - e2) / (1 - e2 sin^2 lat0)^1.5 (meridian)
+    x = (lon - lon0) * R_N * cos(lat0)
+    y = (lat - lat0) * R_M
+    z = h                     (JSBSim position/h-sl-ft, metres above the ellipsoid)
+
+with geodetic latitude (``position/lat-geod-rad``) and longitude
+(``position/long-gc-rad``); the inverse is used for the initial position.
+The scale error of this plane is about h/R (1.6e-5 at 100 m) plus the
+curvature term d^2/(2R) in z (0.08 m at 1 km from the origin); it is the same
+for every UAV, so inter-agent distances are affected at the 1e-5 level.
+Velocities are JSBSim's Earth-relative NED ground velocity rotated to ENU.
+JSBSim itself integrates the full rotating, ellipsoidal Earth.
+
+Trim
+----
+The constructor trims in straight, wings-level, level flight (relative to
+the air mass) with its own Newton solver instead of JSBSim's built-in trim:
+unknowns alpha, elevator bias (``ap/elevator-trim-rad``) and thrust; residuals
+the body accelerations udot, wdot, qdot as computed by JSBSim itself
+(``reset_to_initial_conditions`` with the autopilot integrators held at
+zero). The requested ground speed and course ``chi`` are converted to an air
+velocity with the horizontal wind; a vertical wind, and turbulence, are
+applied after the trim.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+os.environ.setdefault("JSBSIM_DEBUG", "0")  # silence JSBSim's banner
+import jsbsim  # noqa: E402
+
+__all__ = ["JsbsimUav", "UavState", "TrimResult", "PROP", "REPO_ROOT"]
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+# Unit conversions (exact definitions).
+FT_M = 0.3048
+LBF_N = 4.4482216152605
+G0_MPS2 = 9.80665  # standard gravity (JSBSim's lbm -> lbf)
+SLUGFT3_KGM3 = 14.59390293720636 / FT_M**3
+
+# WGS84
+WGS84_A_M = 6378137.0
+WGS84_E2 = 6.69437999014e-3
+
+
+class PROP:
+    """Every JSBSim property name used by this module (one place)."""
+
+    # autopilot command interface (aircraft/<model>/Systems/autopilot.xml)
+    BANK_CMD = "ap/bank-cmd-rad"
+    NZ_CMD = "ap/nz-cmd"
+    THRUST_CMD = "ap/thrust-cmd-N"
+    ELEV_TRIM = "ap/elevator-trim-rad"
+    INT_RESET = "ap/integrator-reset"
+    NZ_MEAS = "ap/nz-meas"
+    THRUST = "fcs/thrust-N"
+    MOTOR_STATE = "fcs/motor-lag/initial-integrator-value"  # sets the lag's state
+    ELEV_POS = "fcs/elevator-pos-rad"
+    AIL_POS = "fcs/left-aileron-pos-rad"
+    RUD_POS = "fcs/rudder-pos-rad"
+    # initial conditions
+    IC_LAT = "ic/lat-geod-rad"
+    IC_LON = "ic/long-gc-rad"
+    IC_H = "ic/h-sl-ft"
+    IC_TERRAIN = "ic/terrain-elevation-ft"
+    IC_VT = "ic/vt-fps"
+    IC_ALPHA = "ic/alpha-rad"
+    IC_BETA = "ic/beta-rad"
+    IC_GAMMA = "ic/gamma-rad"
+    IC_PHI = "ic/phi-rad"
+    IC_PSI = "ic/psi-true-rad"
+    IC_WIND_MAG = "ic/vw-mag-fps"
+    IC_WIND_DIR = "ic/vw-dir-deg"
+    # state
+    LAT = "position/lat-geod-rad"
+    LON = "position/long-gc-rad"
+    H = "position/h-sl-ft"
+    V_N = "velocities/v-north-fps"
+    V_E = "velocities/v-east-fps"
+    V_D = "velocities/v-down-fps"
+    VT = "velocities/vt-fps"
+    P = "velocities/p-rad_sec"
+    Q = "velocities/q-rad_sec"
+    R = "velocities/r-rad_sec"
+    PHI = "attitude/phi-rad"
+    THETA = "attitude/theta-rad"
+    PSI = "attitude/psi-rad"
+    ALPHA = "aero/alpha-rad"
+    BETA = "aero/beta-rad"
+    FWX = "forces/fwx-aero-lbs"
+    FWZ = "forces/fwz-aero-lbs"
+    UDOT = "accelerations/udot-ft_sec2"
+    VDOT = "accelerations/vdot-ft_sec2"
+    WDOT = "accelerations/wdot-ft_sec2"
+    PDOT = "accelerations/pdot-rad_sec2"
+    QDOT = "accelerations/qdot-rad_sec2"
+    RDOT = "accelerations/rdot-rad_sec2"
+    RHO = "atmosphere/rho-slugs_ft3"
+    MASS_W = "inertia/weight-lbs"
+    SIM_TIME = "simulation/sim-time-sec"
+    # wind and turbulence
+    WIND_N = "atmosphere/wind-north-fps"
+    WIND_E = "atmosphere/wind-east-fps"
+    WIND_D = "atmosphere/wind-down-fps"
+    TURB_TYPE = "atmosphere/turb-type"
+    TURB_W20 = "atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"
+    TURB_SEV = "atmosphere/turbulence/milspec/severity"
+    SEED_ATM = "atmosphere/randomseed"
+    SEED_SIM = "simulation/randomseed"
+
+
+# FGFDMExec::ResetToInitialConditions mode flag (FGFDMExec.h)
+_DONT_EXECUTE_RUN_IC = 0x2
+
+TURB_MILSPEC_DRYDEN = 3  # JSBSim atmosphere/turb-type: MIL-F-8785C / MIL-HDBK-1797 Dryden
+
+
+@dataclass
+class UavState:
+    """Measured state of one UAV (SI, local ENU)."""
+
+    t_s: float
+    pos_m: np.ndarray  # (3,) x east, y north, z up (altitude above the ellipsoid)
+    vel_mps: np.ndarray  # (3,) ground velocity, ENU
+    airspeed_mps: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float  # ENU heading chi of the body x axis (from east, CCW)
+    alpha_rad: float
+    beta_rad: float
+    lift_N: float
+    drag_N: float
+    load_factor: float  # (lift + T sin alpha) / weight, as the autopilot measures it
+    thrust_N: float
+
+
+@dataclass
+class TrimResult:
+    """Straight-and-level trim found by :meth:`JsbsimUav.trim`."""
+
+    airspeed_mps: float
+    alpha_rad: float
+    elevator_rad: float  # total elevator deflection
+    elevator_bias_rad: float  # ap/elevator-trim-rad
+    thrust_N: float
+    residual: np.ndarray  # (udot m/s^2, wdot m/s^2, qdot rad/s^2) at the solution
+    iterations: int
+
+
+def _wrap_pi(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class JsbsimUav:
+    """One JSBSim UAV (its own FGFDMExec), trimmed in straight level flight.
+
+    Parameters
+    ----------
+    model : aircraft name, ``aircraft/<model>/<model>.xml`` under ``root_dir``.
+    root_dir : JSBSim root (holds ``aircraft/``); default the repository root.
+    rate_hz : physics (and inner-loop) rate, Hz.
+    pos_enu_m : initial (x, y) or (x, y, z) in the local ENU frame, m. A z
+        component is the altitude and then ``alt_m`` must be None.
+    speed_mps : initial ground speed, m/s.
+    chi_rad : initial course, rad, from +x (east) towards +y (north).
+    alt_m : initial altitude above the ellipsoid, m (default 100).
+    wind_ned_mps : constant wind (north, east, down), m/s (velocity of the air).
+    turb_severity : 0 = no turbulence; 1..7 = JSBSim MIL-spec Dryden severity.
+    turb_wind20_mps : wind speed at 20 ft AGL for the Dryden low-altitude model.
+    seed : random seed for the turbulence (repeatable runs).
+    ref_lat_deg, ref_lon_deg : origin of the local frame (WGS84, geodetic).
+        The default latitude 45.5 deg is where JSBSim's effective gravity
+        (WGS84 J2 gravitation minus the centrifugal term) equals standard
+        gravity g0 = 9.80665 m/s^2 to 3e-5, so that load factor 1
+        (lift = m g0 = ``weight_N``) is level flight; at the equator level
+        flight needs n = 0.9973. The Eotvos (Coriolis) term adds
+        +-3e-4 g depending on heading (east: less lift needed).
+
+    Attributes
+    ----------
+    mass_kg, weight_N : mass and standard weight m g0; the autopilot's load
+        factor is (lift + thrust sin(alpha)) / weight_N.
+    trim_result : the :class:`TrimResult` of the initial trim.
+    """
+
+    def __init__(
+        self,
+        model: str = "aerosonde_uav",
+        root_dir: str | os.PathLike | None = None,
+        rate_hz: float = 120.0,
+        pos_enu_m: Sequence[float] = (0.0, 0.0),
+        speed_mps: float = 30.0,
+        chi_rad: float = 0.0,
+        alt_m: float | None = None,
+        wind_ned_mps: Sequence[float] = (0.0, 0.0, 0.0),
+        turb_severity: int = 0,
+        turb_wind20_mps: float = 0.0,
+        seed: int | None = None,
+        ref_lat_deg: float = 45.5,
+        ref_lon_deg: float = 0.0,
+    ) -> None:
+        self.model = model
+        self.root_dir = Path(root_dir) if root_dir is not None else REPO_ROOT
+        self.rate_hz = float(rate_hz)
+        self.dt_s = 1.0 / self.rate_hz
+
+        pos = [float(v) for v in pos_enu_m]
+        if len(pos) == 3:
+            if alt_m is not None:
+                raise ValueError("give the altitude either as pos_enu_m[2] or as alt_m, not both")
+            alt_m = pos[2]
+        elif len(pos) != 2:
+            raise ValueError(f"pos_enu_m must have 2 or 3 components, got {len(pos)}")
+        if alt_m is None:
+            alt_m = 100.0
+
+        self._lat0 = math.radians(ref_lat_deg)
+        self._lon0 = math.radians(ref_lon_deg)
+        s2 = math.sin(self._lat0) ** 2
+        self._r_n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s2)
+        self._r_m = WGS84_A_M * (1.0 - WGS84_E2) / (1.0 - WGS84_E2 * s2) ** 1.5
+        self._r_e_cos = self._r_n * math.cos(self._lat0)
+
+        fdm = jsbsim.FGFDMExec(str(self.root_dir))
+        fdm.set_debug_level(0)
+        fdm.disable_output()
+        if not fdm.load_model(model):
+            raise RuntimeError(f"JSBSim could not load model {model!r} from {self.root_dir}")
+        fdm.set_dt(self.dt_s)
+        self.fdm = fdm
+        pm = fdm.get_property_manager()
+        self._node = {name: pm.get_node(name) for name in _STATE_PROPS}
+        self._n_bank = pm.get_node(PROP.BANK_CMD)
+        self._n_nz = pm.get_node(PROP.NZ_CMD)
+        self._n_thrust = pm.get_node(PROP.THRUST_CMD)
+        fdm.run_ic()  # mass properties are evaluated by the first run
+        self.weight_N = fdm[PROP.MASS_W] * LBF_N
+        self.mass_kg = self.weight_N / G0_MPS2
+
+        # Initial condition: position, then the trim in the air mass.
+        wn, we, wd = (float(v) for v in wind_ned_mps)
+        self.wind_ned_mps = np.array([wn, we, wd])
+        vg_e = speed_mps * math.cos(chi_rad)
+        vg_n = speed_mps * math.sin(chi_rad)
+        va_n, va_e = vg_n - wn, vg_e - we
+        airspeed = math.hypot(va_n, va_e)
+        if airspeed < 1.0:
+            raise ValueError("ground speed minus wind gives an airspeed below 1 m/s")
+        psi = math.atan2(va_e, va_n)  # true heading of the air velocity
+        self._ic = dict(
+            lat=self._lat0 + pos[1] / self._r_m,
+            lon=self._lon0 + pos[0] / self._r_e_cos,
+            h_ft=alt_m / FT_M,
+            psi=psi,
+            wind_n=wn,
+            wind_e=we,
+        )
+        self.trim_result = self.trim(airspeed)
+
+        # After the trim: vertical wind and turbulence (not part of the trim).
+        if wd != 0.0:
+            fdm[PROP.WIND_D] = wd / FT_M
+        if seed is not None:
+            fdm[PROP.SEED_ATM] = int(seed)
+            fdm[PROP.SEED_SIM] = int(seed)
+        if turb_severity:
+            fdm[PROP.TURB_TYPE] = TURB_MILSPEC_DRYDEN
+            fdm[PROP.TURB_W20] = turb_wind20_mps / FT_M
+            fdm[PROP.TURB_SEV] = int(turb_severity)
+        self.set_command(0.0, 1.0, self.trim_result.thrust_N)
+
+    # ------------------------------------------------------------------ trim
+    def _apply_ic(self, airspeed_mps: float, alpha: float) -> None:
+        fdm, ic = self.fdm, self._ic
+        fdm[PROP.IC_TERRAIN] = 0.0
+        fdm[PROP.IC_LAT] = ic["lat"]
+        fdm[PROP.IC_LON] = ic["lon"]
+        fdm[PROP.IC_H] = ic["h_ft"]
+        wn, we = ic["wind_n"], ic["wind_e"]
+        wmag = math.hypot(wn, we)
+        fdm[PROP.IC_WIND_MAG] = wmag / FT_M
+        # ic/vw-dir-deg is the direction the wind blows FROM (checked in the trim)
+        fdm[PROP.IC_WIND_DIR] = math.degrees(math.atan2(-we, -wn)) % 360.0 if wmag > 0 else 0.0
+        fdm[PROP.IC_VT] = airspeed_mps / FT_M
+        fdm[PROP.IC_PSI] = ic["psi"]
+        fdm[PROP.IC_PHI] = 0.0
+        fdm[PROP.IC_BETA] = 0.0
+        fdm[PROP.IC_GAMMA] = 0.0
+        fdm[PROP.IC_ALPHA] = alpha
+
+    def _residual(self, airspeed_mps: float, x: np.ndarray) -> np.ndarray:
+        alpha, bias, thrust = x
+        fdm = self.fdm
+        # Re-initialise every model (filters, integrators) without running the
+        # IC yet: that also zeroes the XML-declared ap/* properties, so they
+        # are written afterwards, then run_ic() evaluates the derivatives.
+        fdm.reset_to_initial_conditions(_DONT_EXECUTE_RUN_IC)
+        self._apply_ic(airspeed_mps, alpha)
+        fdm[PROP.BANK_CMD] = 0.0
+        fdm[PROP.NZ_CMD] = 1.0
+        fdm[PROP.ELEV_TRIM] = bias
+        fdm[PROP.THRUST_CMD] = thrust
+        fdm[PROP.THRUST] = thrust
+        fdm[PROP.MOTOR_STATE] = thrust
+        fdm[PROP.INT_RESET] = 1.0
+        fdm.run_ic()
+        return np.array(
+            [fdm[PROP.UDOT] * FT_M, fdm[PROP.WDOT] * FT_M, fdm[PROP.QDOT]]
+        )
+
+    def trim(self, airspeed_mps: float, tol: float = 1e-7, max_iter: int = 20) -> TrimResult:
+        """Trim in straight level flight at ``airspeed_mps`` and (re)start there.
+
+        Newton iteration on (alpha, elevator bias, thrust) with a finite-
+        difference Jacobian; the residual is JSBSim's own (udot, wdot, qdot).
+        Leaves the simulation at t = 0 in the trimmed state with the
+        integrators released.
+        """
+        x = np.array([0.03, 0.0, 15.0])
+        steps = np.array([1e-5, 1e-5, 1e-3])
+        r = self._residual(airspeed_mps, x)
+        it = 0
+        for it in range(1, max_iter + 1):
+            jac = np.empty((3, 3))
+            for j in range(3):
+                xp = x.copy()
+                xp[j] += steps[j]
+                jac[:, j] = (self._residual(airspeed_mps, xp) - r) / steps[j]
+            dx = np.linalg.solve(jac, -r)
+            dx[0] = max(-0.05, min(0.05, dx[0]))
+            x = x + dx
+            r = self._residual(airspeed_mps, x)
+            if np.max(np.abs(r)) < tol:
+                break
+        else:
+            raise RuntimeError(
+                f"trim at {airspeed_mps} m/s did not converge: residual {r} at {x}"
+            )
+        fdm = self.fdm
+        w_n, w_e = fdm[PROP.WIND_N] * FT_M, fdm[PROP.WIND_E] * FT_M
+        if abs(w_n - self._ic["wind_n"]) > 1e-6 or abs(w_e - self._ic["wind_e"]) > 1e-6:
+            raise RuntimeError(
+                f"JSBSim wind ({w_n:.3f}, {w_e:.3f}) differs from the requested "
+                f"({self._ic['wind_n']:.3f}, {self._ic['wind_e']:.3f}) m/s (IC convention)"
+            )
+        fdm[PROP.INT_RESET] = 0.0
+        return TrimResult(
+            airspeed_mps=float(airspeed_mps),
+            alpha_rad=float(x[0]),
+            elevator_rad=float(fdm[PROP.ELEV_POS]),
+            elevator_bias_rad=float(x[1]),
+            thrust_N=float(x[2]),
+            residual=r,
+            iterations=it,
+        )
+
+    # ------------------------------------------------------------- interface
+    def set_command(self, bank_rad: float, load_factor: float, thrust_N: float) -> None:
+        """Inner-loop set-points: bank angle (rad), load factor L/W, thrust (N)."""
+        self._n_bank.set_double_value(float(bank_rad))
+        self._n_nz.set_double_value(float(load_factor))
+        self._n_thrust.set_double_value(float(thrust_N))
+
+    def step(self, n_physics_steps: int = 1) -> None:
+        """Advance ``n_physics_steps`` steps of ``1/rate_hz`` s."""
+        run = self.fdm.run
+        for _ in range(int(n_physics_steps)):
+            run()
+
+    def _get(self, name: str) -> float:
+        return self._node[name].get_double_value()
+
+    @property
+    def t_s(self) -> float:
+        return self._get(PROP.SIM_TIME)
+
+    @property
+    def pos_m(self) -> np.ndarray:
+        lat, lon = self._get(PROP.LAT), self._get(PROP.LON)
+        return np.array(
+            [
+                _wrap_pi(lon - self._lon0) * self._r_e_cos,
+                (lat - self._lat0) * self._r_m,
+                self._get(PROP.H) * FT_M,
+            ]
+        )
+
+    @property
+    def vel_mps(self) -> np.ndarray:
+        return np.array(
+            [self._get(PROP.V_E) * FT_M, self._get(PROP.V_N) * FT_M, -self._get(PROP.V_D) * FT_M]
+        )
+
+    @property
+    def airspeed_mps(self) -> float:
+        return self._get(PROP.VT) * FT_M
+
+    @property
+    def roll_rad(self) -> float:
+        return self._get(PROP.PHI)
+
+    @property
+    def pitch_rad(self) -> float:
+        return self._get(PROP.THETA)
+
+    @property
+    def yaw_rad(self) -> float:
+        """ENU heading chi of the body x axis: pi/2 - psi, wrapped to [-pi, pi)."""
+        return _wrap_pi(0.5 * math.pi - self._get(PROP.PSI))
+
+    @property
+    def alpha_rad(self) -> float:
+        return self._get(PROP.ALPHA)
+
+    @property
+    def lift_N(self) -> float:
+        return self._get(PROP.FWZ) * LBF_N  # JSBSim reports lift positive
+
+    @property
+    def drag_N(self) -> float:
+        return self._get(PROP.FWX) * LBF_N  # JSBSim reports drag positive
+
+    @property
+    def load_factor(self) -> float:
+        """(lift + thrust sin(alpha)) / weight_N, from this frame's forces.
+
+        The same quantity as the autopilot's ap/nz-meas, which is computed
+        inside the step from the previous frame's forces (one step older).
+        """
+        return (self.lift_N + self.thrust_N * math.sin(self.alpha_rad)) / self.weight_N
+
+    @property
+    def thrust_N(self) -> float:
+        return self._get(PROP.THRUST)
+
+    @property
+    def rho_kgpm3(self) -> float:
+        return self._get(PROP.RHO) * SLUGFT3_KGM3
+
+    def state(self) -> UavState:
+        """All of the read-outs at once."""
+        return UavState(
+            t_s=self.t_s,
+            pos_m=self.pos_m,
+            vel_mps=self.vel_mps,
+            airspeed_mps=self.airspeed_mps,
+            roll_rad=self.roll_rad,
+            pitch_rad=self.pitch_rad,
+            yaw_rad=self.yaw_rad,
+            alpha_rad=self.alpha_rad,
+            beta_rad=self._get(PROP.BETA),
+            lift_N=self.lift_N,
+            drag_N=self.drag_N,
+            load_factor=self.load_factor,
+            thrust_N=self.thrust_N,
+        )
+
+    def close(self) -> None:
+        """Release the FGFDMExec."""
+        self.fdm = None  # type: ignore[assignment]
+        self._node = {}
+
+
+_STATE_PROPS = (
+    PROP.SIM_TIME, PROP.LAT, PROP.LON, PROP.H, PROP.V_N, PROP.V_E, PROP.V_D, PROP.VT,
+    PROP.PHI, PROP.THETA, PROP.PSI, PROP.ALPHA, PROP.BETA, PROP.FWX, PROP.FWZ,
+    PROP.NZ_MEAS, PROP.THRUST, PROP.RHO,
+)

@@ -1,0 +1,54 @@
+"""Swarm metrics and the run's outcome.
+
+Outcome rules (first that applies), thresholds from the scenario's [outcome]:
+
+* ``diverged``: a non-finite state or command, a speed above
+  ``divergence_speed_mps``, or a run that ended on an error;
+* ``collision``: the minimum separation over the run fell below
+  ``collision_distance_m``;
+* ``escaped``: at the end the malicious agent has no neighbour, or a Layer-2
+  agent is no longer its neighbour;
+* ``contained``: at the end the containment error is below
+  ``containment_tol_m`` and the velocity spread below ``velocity_spread_tol_mps``;
+* ``not_converged``: anything else (the swarm may still be settling, or it
+  divided: see ``components_final``).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["velocity_spread", "containment_error", "min_separation", "classify"]
+
+
+def velocity_spread(vel_mps: np.ndarray) -> float:
+    """max_i |v_i - mean(v)|, m/s, for velocities (N, m)."""
+    dv = vel_mps - vel_mps.mean(axis=0)
+    return float(np.sqrt(np.max(np.sum(dv * dv, axis=1))))
+
+
+def containment_error(pos_m: np.ndarray, malicious: int, layer2, radius_m: float) -> float:
+    """max over Layer 2 of | |x_j - x_m| - delta_bar |, m."""
+    d = np.linalg.norm(pos_m[list(layer2)] - pos_m[malicious], axis=1)
+    return float(np.max(np.abs(d - radius_m)))
+
+
+def min_separation(dist_m: np.ndarray) -> float:
+    """Smallest off-diagonal entry of a (N, N) distance matrix, m."""
+    iu = np.triu_indices(dist_m.shape[0], 1)
+    return float(np.min(dist_m[iu]))
+
+
+def classify(*, diverged: bool, min_sep_m: float, malicious_nbrs_final, layer2,
+             containment_m: float, spread_mps: float, thresholds: dict) -> str:
+    """The run's outcome by the rules in the module docstring."""
+    if diverged:
+        return "diverged"
+    if min_sep_m < thresholds["collision_distance_m"]:
+        return "collision"
+    nbrs = set(int(j) for j in malicious_nbrs_final)
+    if not nbrs or not set(layer2) <= nbrs:
+        return "escaped"
+    if (containment_m < thresholds["containment_tol_m"]
+            and spread_mps < thresholds["velocity_spread_tol_mps"]):
+        return "contained"
+    return "not_converged"

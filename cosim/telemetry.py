@@ -1,0 +1,95 @@
+"""Telemetry: every agent's state and control at the output rate, as Parquet.
+
+Two files in the run directory, both readable by ``pandas.read_parquet`` or
+``pyarrow.parquet.read_table``:
+
+* ``telemetry.parquet``: one row per (sample, agent), columns ``step``,
+  ``t_s``, ``agent``, ``layer`` (1 malicious, 2, 3), ``x_m``, ``y_m`` (``z_m``),
+  ``vx_mps``, ``vy_mps`` (``vz_mps``), ``ux_mps2``, ``uy_mps2`` (``uz_mps2``),
+  plus any per-agent extras of the plant (``airspeed_mps``, ``bank_rad``...).
+* ``swarm.parquet``: one row per sample: ``step``, ``t_s``, ``H``,
+  ``k_hat_v``, ``k_hat_a``, ``k_hat_r``, ``velocity_spread_mps``,
+  ``containment_error_m``, ``malicious_accel_mps2``, ``max_control_mps2``,
+  ``min_separation_m``, ``malicious_n_neighbours``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["TelemetryBuffer"]
+
+AXES = ("x", "y", "z")
+
+
+class TelemetryBuffer:
+    """Collects samples in memory (lists of arrays) and writes them in one go."""
+
+    def __init__(self, n_agents: int, dim: int, roles: np.ndarray):
+        self.n, self.dim = n_agents, dim
+        self.roles = np.asarray(roles, dtype=np.int8)
+        self.steps: list[int] = []
+        self.t: list[float] = []
+        self.pos: list[np.ndarray] = []
+        self.vel: list[np.ndarray] = []
+        self.u: list[np.ndarray] = []
+        self.extra: dict[str, list[np.ndarray]] = {}
+        self.swarm: dict[str, list[float]] = {}
+
+    def add(self, step: int, t_s: float, pos, vel, u, extra: dict, swarm: dict) -> None:
+        self.steps.append(step)
+        self.t.append(t_s)
+        self.pos.append(np.array(pos, dtype=float))
+        self.vel.append(np.array(vel, dtype=float))
+        self.u.append(np.array(u, dtype=float))
+        for k, v in extra.items():
+            self.extra.setdefault(k, []).append(np.asarray(v, dtype=float))
+        for k, v in swarm.items():
+            self.swarm.setdefault(k, []).append(float(v))
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Stacked arrays: t_s (S,), pos_m/vel_mps/u_mps2 (S, N, m), extras (S, N, ...)."""
+        out = {"step": np.array(self.steps, dtype=np.int64), "t_s": np.array(self.t)}
+        shape = (0, self.n, self.dim)
+        out["pos_m"] = np.array(self.pos).reshape(shape if not self.pos else (-1, self.n, self.dim))
+        out["vel_mps"] = np.array(self.vel).reshape(out["pos_m"].shape)
+        out["u_mps2"] = np.array(self.u).reshape(out["pos_m"].shape)
+        for k, v in self.extra.items():
+            out[k] = np.array(v)
+        for k, v in self.swarm.items():
+            out["swarm." + k] = np.array(v)
+        return out
+
+    def write(self, run_dir: Path) -> list[Path]:
+        """Write telemetry.parquet and swarm.parquet; returns the paths written."""
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        a = self.arrays()
+        S, N = len(self.t), self.n
+        cols = {
+            "step": np.repeat(a["step"], N),
+            "t_s": np.repeat(a["t_s"], N),
+            "agent": np.tile(np.arange(N, dtype=np.int16), S),
+            "layer": np.tile(self.roles, S),
+        }
+        for k, ax in enumerate(AXES[: self.dim]):
+            cols[f"{ax}_m"] = a["pos_m"][:, :, k].reshape(-1)
+        for k, ax in enumerate(AXES[: self.dim]):
+            cols[f"v{ax}_mps"] = a["vel_mps"][:, :, k].reshape(-1)
+        for k, ax in enumerate(AXES[: self.dim]):
+            cols[f"u{ax}_mps2"] = a["u_mps2"][:, :, k].reshape(-1)
+        for k in self.extra:
+            v = a[k]
+            if v.ndim == 2:
+                cols[k] = v.reshape(-1)
+        paths = [run_dir / "telemetry.parquet", run_dir / "swarm.parquet"]
+        pq.write_table(pa.table(cols), paths[0])
+        swarm = {"step": a["step"], "t_s": a["t_s"]}
+        swarm.update({k: np.array(v) for k, v in self.swarm.items()})
+        pq.write_table(pa.table(swarm), paths[1])
+        return paths
