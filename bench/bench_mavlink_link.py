@@ -47,9 +47,21 @@ PERIOD_US = 20_000
 LO = ("127.0.0.1", 0)
 
 
-def _state(step: int, uav: int = 3) -> AgentState:
+def _make_state(step: int, uav: int = 3) -> AgentState:
     return AgentState(uav, step, step * PERIOD_US, np.array([1.0, 2.0, 3.0]) * step,
                       np.array([30.0, 1.0, 0.0]), np.array([0.0, 0.0, 0.7]))
+
+
+_STATES: list[AgentState] = []
+
+
+def _state(step: int, uav: int = 3) -> AgentState:
+    """Pre-built states (building the numpy arrays is the caller's cost, not the link's)."""
+    if uav != 3:
+        return _make_state(step, uav)
+    while len(_STATES) <= step:
+        _STATES.append(_make_state(len(_STATES)))
+    return _STATES[step]
 
 
 def _median_us(samples_ns: list[int]) -> tuple[float, float]:
@@ -98,8 +110,10 @@ def bench_one_way(n: int) -> tuple[float, float]:
 def bench_batch(n: int) -> tuple[float, float]:
     with MavlinkUdpLink(LO, None, SYSID, COMPID_CONTROLLER, KEY) as rx, \
          MavlinkUdpLink(LO, rx.local_addr, SYSID, COMPID_PLANT, KEY) as tx:
+        swarms = [[_make_state(i + 1, uav) for uav in range(13)] for i in range(max(1, n // 13))]
+
         def swarm(i: int) -> None:
-            tx.send_many([encode_state(_state(i + 1, uav)) for uav in range(13)])
+            tx.send_many([encode_state(s) for s in swarms[i]])
             got = 0
             while got < 13:
                 decode_state(rx.recv(timeout_s=1.0).msg)
@@ -143,7 +157,7 @@ def bench_round_trip(n: int, two_processes: bool) -> tuple[float, float]:
             r = plant.recv(timeout_s=5.0)
             decode_setpoint(r.msg)
 
-        step(-1 + 0)  # warm-up (step 0)
+        step(-1)  # warm-up: state 0
         samples = []
         for k in range(1, n + 1):
             t0 = time.perf_counter_ns()
@@ -163,6 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--n", type=int, default=5000, help="samples per case")
     args = ap.parse_args(argv)
     n = args.n
+    _state(n + 2)
     print(f"python {sys.version.split()[0]}, {os.cpu_count()} CPUs, n = {n}, signed, loopback")
     print(f"{'case':58s} {'median us':>10s} {'p99 us':>9s}")
     rows = list(bench_codec(n).items())

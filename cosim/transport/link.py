@@ -96,7 +96,7 @@ class MavlinkUdpLink:
 
     Every method that reads the network returns normally whatever arrives; only
     set-up mistakes raise (ScenarioError) and packing a field out of range raises
-    ValueError.
+    ValueError. Not thread-safe: use one link per thread.
     """
 
     def __init__(self, local_addr: Address, remote_addr: Address | None, sysid: int, compid: int,
@@ -200,11 +200,13 @@ class MavlinkUdpLink:
     def send_many(self, msgs: Iterable[mavlink.MAVLink_message], addr: Address | None = None) -> bool:
         """Send several messages, concatenated into as few datagrams as fit
         ``max_datagram_bytes`` (e.g. a swarm's 13 COSIM_STATE frames, 114 bytes each
-        signed). True if every datagram was sent."""
+        signed). True if every datagram was sent. All messages are packed before
+        anything is sent, so a field out of range sends nothing."""
+        frames = [self._codec.pack(m) for m in msgs]
         ok = True
         chunk: list[bytes] = []
         size = 0
-        for frame in (self._codec.pack(m) for m in msgs):
+        for frame in frames:
             if chunk and size + len(frame) > self._max_datagram:
                 ok &= self._send_datagram(b"".join(chunk), len(chunk), addr)
                 chunk, size = [], 0

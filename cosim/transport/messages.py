@@ -49,6 +49,7 @@ MAV_COMP_ID_AUTOPILOT1 (1), the controller MAV_COMP_ID_ONBOARD_COMPUTER (191).
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 
@@ -131,7 +132,15 @@ ned_to_enu = enu_to_ned
 def rpy_enu_to_ned(rpy_enu_rad: np.ndarray) -> np.ndarray:
     """(roll, pitch, yaw) FLU/ENU -> FRD/NED, rad: ``(r, -p, pi/2 - y)`` (see module docstring)."""
     r, p, y = np.asarray(rpy_enu_rad, dtype=np.float64)
-    return np.array((r, -p, math.pi / 2 - y))
+    return np.array(_rpy_swap(float(r), float(p), float(y)))
+
+
+def _rpy_swap(r: float, p: float, y: float) -> tuple[float, float, float]:
+    # The same formula both ways: (r, -p, pi/2 - y) is its own inverse.
+    return r, -p, _HALF_PI - y
+
+
+_HALF_PI = math.pi / 2
 
 
 def rpy_ned_to_enu(rpy_ned_rad: np.ndarray) -> np.ndarray:
@@ -163,24 +172,26 @@ class AgentState:
     rpy_enu_rad: np.ndarray
 
 
-def _vec3(name: str, v: np.ndarray) -> np.ndarray:
+def _vec3(name: str, v: np.ndarray) -> list[float]:
+    """A finite (3,) vector as three Python floats (plain floats: the per-message
+    numpy overhead would otherwise dominate the link's cost)."""
     a = np.asarray(v, dtype=np.float64)
     if a.shape != (3,):
         raise ValueError(f"{name} must have shape (3,), got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    xyz = a.tolist()
+    if not (math.isfinite(xyz[0]) and math.isfinite(xyz[1]) and math.isfinite(xyz[2])):
         raise ValueError(f"{name} must be finite, got {a}")
-    return a
+    return xyz
 
 
 def encode_state(state: AgentState) -> mavlink.MAVLink_cosim_state_message:
     """COSIM_STATE for ``state`` (float64 NED on the wire: lossless)."""
-    p = enu_to_ned(_vec3("pos_enu_m", state.pos_enu_m))
-    v = enu_to_ned(_vec3("vel_enu_mps", state.vel_enu_mps))
-    a = rpy_enu_to_ned(_vec3("rpy_enu_rad", state.rpy_enu_rad))
+    pe, pn, pu = _vec3("pos_enu_m", state.pos_enu_m)
+    ve, vn, vu = _vec3("vel_enu_mps", state.vel_enu_mps)
+    r, p, y = _rpy_swap(*_vec3("rpy_enu_rad", state.rpy_enu_rad))
     return mavlink.MAVLink_cosim_state_message(
         int(state.step), int(state.time_usec), int(state.uav_id),
-        float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]), float(v[2]),
-        float(a[0]), float(a[1]), float(a[2]))
+        pn, pe, -pu, vn, ve, -vu, r, p, y)
 
 
 def decode_state(msg: mavlink.MAVLink_cosim_state_message) -> AgentState:
@@ -189,7 +200,7 @@ def decode_state(msg: mavlink.MAVLink_cosim_state_message) -> AgentState:
         uav_id=msg.uav_id, step=msg.step, time_usec=msg.time_usec,
         pos_enu_m=np.array((msg.y, msg.x, -msg.z)),
         vel_enu_mps=np.array((msg.vy, msg.vx, -msg.vz)),
-        rpy_enu_rad=rpy_ned_to_enu((msg.roll, msg.pitch, msg.yaw)))
+        rpy_enu_rad=np.array(_rpy_swap(msg.roll, msg.pitch, msg.yaw)))
 
 
 # --- acceleration set-point -----------------------------------------------------
@@ -219,9 +230,20 @@ def quantize_setpoint(accel_enu_mps2: np.ndarray) -> np.ndarray:
     float32's range (about 3.4e38), which the wire cannot carry.
     """
     a = np.asarray(accel_enu_mps2, dtype=np.float64)
-    if not np.all(np.isfinite(a)) or np.any(np.abs(a) > _F32_MAX):
+    if not np.all(np.abs(a) <= _F32_MAX):  # also false for NaN
         raise ValueError(f"acceleration set-point not representable as finite float32: {a}")
     return a.astype(np.float32).astype(np.float64)
+
+
+def _quantize3(name: str, v: np.ndarray) -> list[float]:
+    """:func:`quantize_setpoint` of one (3,) vector, as Python floats (same rounding)."""
+    xyz = _vec3(name, v)
+    if not (abs(xyz[0]) <= _F32_MAX and abs(xyz[1]) <= _F32_MAX and abs(xyz[2]) <= _F32_MAX):
+        raise ValueError(f"acceleration set-point not representable as finite float32: {xyz}")
+    return _F32.unpack(_F32.pack(*xyz))
+
+
+_F32 = struct.Struct("<3f")
 
 
 def encode_setpoint(accel_enu_mps2: np.ndarray, time_boot_ms: int, target_system: int,
@@ -237,12 +259,11 @@ def encode_setpoint(accel_enu_mps2: np.ndarray, time_boot_ms: int, target_system
         set-point answers (:func:`step_to_time_ms`).
     target_system, target_component : the plant's sysid and compid.
     """
-    a = quantize_setpoint(_vec3("accel_enu_mps2", accel_enu_mps2))
-    n = enu_to_ned(a)
+    ae, an, au = _quantize3("accel_enu_mps2", accel_enu_mps2)
     return mavlink.MAVLink_set_position_target_local_ned_message(
         int(time_boot_ms), int(target_system), int(target_component),
         mavlink.MAV_FRAME_LOCAL_NED, ACCEL_ONLY_TYPE_MASK,
-        0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float(n[0]), float(n[1]), float(n[2]), 0.0, 0.0)
+        0.0, 0.0, 0.0, 0.0, 0.0, 0.0, an, ae, -au, 0.0, 0.0)
 
 
 def decode_setpoint(msg: mavlink.MAVLink_set_position_target_local_ned_message
@@ -256,10 +277,10 @@ def decode_setpoint(msg: mavlink.MAVLink_set_position_target_local_ned_message
         raise WireFormatError(f"set-point frame {msg.coordinate_frame}, expected MAV_FRAME_LOCAL_NED (1)")
     if msg.type_mask != ACCEL_ONLY_TYPE_MASK:
         raise WireFormatError(f"set-point type_mask 0x{msg.type_mask:04X}, expected 0x0C3F")
-    a = np.array((msg.afy, msg.afx, -msg.afz))
-    if not np.all(np.isfinite(a)):
+    a = (msg.afy, msg.afx, -msg.afz)
+    if not (math.isfinite(a[0]) and math.isfinite(a[1]) and math.isfinite(a[2])):
         raise WireFormatError(f"set-point acceleration not finite: {a}")
-    return a, msg.time_boot_ms
+    return np.array(a), msg.time_boot_ms
 
 
 def step_to_time_ms(step: int, period_us: int) -> int:
@@ -298,12 +319,11 @@ def encode_viewer_messages(state: AgentState) -> list:
     are sent as 0.
     """
     t_ms = (int(state.time_usec) // 1000) & 0xFFFFFFFF
-    p = enu_to_ned(_vec3("pos_enu_m", state.pos_enu_m))
-    v = enu_to_ned(_vec3("vel_enu_mps", state.vel_enu_mps))
-    r, pt, y = rpy_enu_to_ned(_vec3("rpy_enu_rad", state.rpy_enu_rad))
+    pe, pn, pu = _vec3("pos_enu_m", state.pos_enu_m)
+    ve, vn, vu = _vec3("vel_enu_mps", state.vel_enu_mps)
+    r, pt, y = _rpy_swap(*_vec3("rpy_enu_rad", state.rpy_enu_rad))
     return [
-        mavlink.MAVLink_local_position_ned_message(
-            t_ms, float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]), float(v[2])),
+        mavlink.MAVLink_local_position_ned_message(t_ms, pn, pe, -pu, vn, ve, -vu),
         mavlink.MAVLink_attitude_message(
             t_ms, _wrap_pi(r), _wrap_pi(pt), _wrap_pi(y), 0.0, 0.0, 0.0),
     ]
