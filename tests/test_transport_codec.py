@@ -5,7 +5,8 @@ import numpy as np
 
 from cosim.transport.codec import Mavlink2Codec
 from cosim.transport.dialect import cosim as mavlink
-from cosim.transport.messages import COMPID_CONTROLLER, COMPID_PLANT, encode_heartbeat, encode_setpoint
+from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, encode_heartbeat,
+                                      encode_setpoint)
 from cosim.transport.stamps import StampFilter, Verdict
 
 KEY = bytes(range(32))
@@ -25,7 +26,9 @@ def test_several_frames_and_garbage_in_one_datagram():
     tx = Mavlink2Codec(4, COMPID_CONTROLLER, KEY)
     rx = Mavlink2Codec(4, COMPID_PLANT, KEY)
     sp = encode_setpoint(np.ones(3), 20, 4)
-    data = b"junk" + tx.pack(sp) + b"\x00\x01" + tx.pack(encode_heartbeat("controller")) + tx.pack(sp)[:30]
+    # packed in wire order: signing timestamps must rise along the stream
+    first, hb, cut = tx.pack(sp), tx.pack(encode_heartbeat("controller")), tx.pack(sp)[:30]
+    data = b"junk" + first + b"\x00\x01" + hb + cut
     out = rx.decode_datagram(data)
     assert [d.msg.get_type() for d in out] == ["SET_POSITION_TARGET_LOCAL_NED", "HEARTBEAT"]
     assert all(d.authenticated and (d.sysid, d.compid) == (4, COMPID_CONTROLLER) for d in out)

@@ -15,7 +15,8 @@ def test_cosim_state_is_float64_and_fits_a_frame():
     assert cls.id == 61500 == mavlink.MAVLINK_MSG_ID_COSIM_STATE
     types = dict(zip(cls.fieldnames, cls.fieldtypes))
     assert types["step"] == types["time_usec"] == "uint64_t" and types["uav_id"] == "uint8_t"
-    assert all(types[f] == "double" for f in ("x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw"))
+    doubles = ("x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw")
+    assert all(types[f] == "double" for f in doubles)
     assert cls.unpacker.size == 89  # + 10 header + 2 CRC + 13 signature = 114 bytes on the wire
     assert mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED == 84  # common.xml is included
 

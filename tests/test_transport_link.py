@@ -124,7 +124,8 @@ def test_batch_of_states_in_few_datagrams(pair):
     states = [AgentState(i, 5, 5 * PERIOD_US, np.full(3, float(i)), np.zeros(3), np.zeros(3))
               for i in range(13)]
     assert plant.send_many([encode_state(s) for s in states])
-    assert plant.counters.tx_messages == 13 and plant.counters.tx_datagrams == 2  # 114 B each, 1400 B max
+    # 114 B per signed frame, 1400 B per datagram at most
+    assert plant.counters.tx_messages == 13 and plant.counters.tx_datagrams == 2
     got = [_recv_type(ctrl, "COSIM_STATE") for _ in range(13)]
     assert [decode_state(r.msg).uav_id for r in got] == list(range(13))
 
@@ -288,7 +289,8 @@ def test_streams_are_separate_per_uav_and_resettable(pair):
     plant, ctrl = pair
     other = AgentState(7, 1, PERIOD_US, np.zeros(3), np.zeros(3), np.zeros(3))
     assert plant.send_many([encode_state(_state(4)), encode_state(other)])  # step 4 and step 1
-    assert [r.stamp for r in (_recv_type(ctrl, "COSIM_STATE"), _recv_type(ctrl, "COSIM_STATE"))] == [4, 1]
+    got = [_recv_type(ctrl, "COSIM_STATE") for _ in range(2)]
+    assert [r.stamp for r in got] == [4, 1]
     ctrl.stamps.reset()  # e.g. the peer restarted its run
     assert plant.send(encode_state(_state(1)))
     assert _recv_type(ctrl, "COSIM_STATE").stamp == 1

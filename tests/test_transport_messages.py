@@ -45,7 +45,8 @@ def test_wire_state_is_ned_and_exact():
     assert (m.x, m.y, m.z) == (200.0, 100.0, -50.0)      # north, east, down
     assert (m.vx, m.vy, m.vz) == (-1.0, 30.0, -2.0)
     back = decode_state(m)
-    assert np.array_equal(back.pos_enu_m, s.pos_enu_m) and np.array_equal(back.vel_enu_mps, s.vel_enu_mps)
+    assert np.array_equal(back.pos_enu_m, s.pos_enu_m)
+    assert np.array_equal(back.vel_enu_mps, s.vel_enu_mps)
     # 1e-6 m lock-step equality needs float64: float32 would lose ~3e-5 m at 500 m
     far = np.array([523.123456789, -1234.56789012, 99.999999])
     assert np.array_equal(decode_state(_wire(encode_state(
@@ -56,7 +57,8 @@ def test_wire_state_is_ned_and_exact():
 # --- attitude ----------------------------------------------------------------------------
 
 def _R_zyx(r, p, y):
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    cr, sr, cp, sp = math.cos(r), math.sin(r), math.cos(p), math.sin(p)
+    cy, sy = math.cos(y), math.sin(y)
     Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
     Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
     Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])

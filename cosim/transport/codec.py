@@ -225,7 +225,8 @@ class Mavlink2Codec:
                     c.truncated += 1
                     return
                 iflags = data[i + 2]
-                flen = _HEADER_V2 + data[i + 1] + _CRC_LEN + (_SIG_LEN if iflags & _IFLAG_SIGNED else 0)
+                sig_len = _SIG_LEN if iflags & _IFLAG_SIGNED else 0
+                flen = _HEADER_V2 + data[i + 1] + _CRC_LEN + sig_len
                 if n - i < flen:
                     c.truncated += 1
                     return
@@ -285,7 +286,10 @@ class Mavlink2Codec:
         stream = (frame[-13], frame[5], frame[6])  # (link_id, sysid, compid)
         ts = int.from_bytes(frame[-12:-6], "little")
         last = self._stream_sig_ts.get(stream)
-        too_old = (ts + _NEW_STREAM_WINDOW_10US < signing_time_now()) if last is None else ts <= last
+        if last is None:
+            too_old = ts + _NEW_STREAM_WINDOW_10US < signing_time_now()
+        else:
+            too_old = ts <= last
         if too_old:
             self.counters.replayed += 1
             return False

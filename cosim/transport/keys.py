@@ -61,7 +61,8 @@ def key_from_hex(text: str, *, source: str = "key") -> bytes:
     try:
         return bytes.fromhex(digits)
     except ValueError:
-        raise ScenarioError(f"{source}: the MAVLink signing key is not hexadecimal; {_HOW}") from None
+        raise ScenarioError(
+            f"{source}: the MAVLink signing key is not hexadecimal; {_HOW}") from None
 
 
 def key_from_file(path: str | os.PathLike[str]) -> bytes:

@@ -197,7 +197,8 @@ class MavlinkUdpLink:
         """
         return self._send_datagram(self._codec.pack(msg), 1, addr)
 
-    def send_many(self, msgs: Iterable[mavlink.MAVLink_message], addr: Address | None = None) -> bool:
+    def send_many(self, msgs: Iterable[mavlink.MAVLink_message],
+                  addr: Address | None = None) -> bool:
         """Send several messages, concatenated into as few datagrams as fit
         ``max_datagram_bytes`` (e.g. a swarm's 13 COSIM_STATE frames, 114 bytes each
         signed). True if every datagram was sent. All messages are packed before
@@ -279,7 +280,8 @@ class MavlinkUdpLink:
                 data, ancillary, _flags, addr = self._sock.recvmsg(_MAX_DATAGRAM, _OVFL_CMSG_SPACE)
                 for level, kind, value in ancillary:
                     if level == socket.SOL_SOCKET and kind == _SO_RXQ_OVFL and len(value) >= 4:
-                        c.rx_kernel_drops = max(c.rx_kernel_drops, struct.unpack("=I", value[:4])[0])
+                        dropped = struct.unpack("=I", value[:4])[0]
+                        c.rx_kernel_drops = max(c.rx_kernel_drops, dropped)
             else:
                 data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
         except (BlockingIOError, InterruptedError):

@@ -210,7 +210,8 @@ ACCEL_ONLY_TYPE_MASK = (
     mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
     | mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE
     | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE
-    | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+    | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+    | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 assert ACCEL_ONLY_TYPE_MASK == 0x0C3F
 
 _F32_MAX = float(np.finfo(np.float32).max)
@@ -274,7 +275,8 @@ def decode_setpoint(msg: mavlink.MAVLink_set_position_target_local_ned_message
     mask is exactly 0x0C3F and the acceleration is finite.
     """
     if msg.coordinate_frame != mavlink.MAV_FRAME_LOCAL_NED:
-        raise WireFormatError(f"set-point frame {msg.coordinate_frame}, expected MAV_FRAME_LOCAL_NED (1)")
+        raise WireFormatError(
+            f"set-point frame {msg.coordinate_frame}, expected MAV_FRAME_LOCAL_NED (1)")
     if msg.type_mask != ACCEL_ONLY_TYPE_MASK:
         raise WireFormatError(f"set-point type_mask 0x{msg.type_mask:04X}, expected 0x0C3F")
     a = (msg.afy, msg.afx, -msg.afz)
@@ -344,7 +346,7 @@ def encode_heartbeat(role: str) -> mavlink.MAVLink_heartbeat_message:
 
 
 def encode_timesync_request(ts1_ns: int) -> mavlink.MAVLink_timesync_message:
-    """TIMESYNC request (tc1 = 0). In lock-step use sim time in ns; in real time a monotonic clock."""
+    """TIMESYNC request (tc1 = 0): sim time in ns in lock-step, a monotonic clock in real time."""
     return mavlink.MAVLink_timesync_message(0, int(ts1_ns))
 
 

@@ -56,7 +56,8 @@ def _header(xml_dir: Path) -> str:
         f"# pymavlink {metadata.version('pymavlink')} mavgen, wire protocol 2.0, language Python3.",
         f"# cosim.xml sha256 {_sha256(XML_PATH)}",
     ]
-    lines += [f"# {name} sha256 {_sha256(xml_dir / name)} (pymavlink dialects/v20)" for name in INCLUDED_XML]
+    lines += [f"# {name} sha256 {_sha256(xml_dir / name)} (pymavlink dialects/v20)"
+              for name in INCLUDED_XML]
     return "\n".join(lines) + "\n"
 
 
