@@ -355,3 +355,48 @@ def test_send_after_close_is_counted_not_raised(pair):
     ctrl.close()
     assert ctrl.send(encode_heartbeat("controller")) is False
     assert ctrl.counters.tx_errors == 1
+
+
+# --- the lock-step contract ------------------------------------------------------------
+
+def _toy_control(pos, vel):
+    """A stand-in flocking law: PD towards a point (ENU, m/s^2)."""
+    return -0.8 * (pos - np.array([100.0, -50.0, 20.0])) - 1.3 * vel
+
+
+def _toy_step(pos, vel, accel, dt=PERIOD_US * 1e-6):
+    vel = vel + dt * accel
+    return pos + dt * vel, vel
+
+
+def test_lockstep_over_udp_reproduces_the_in_process_run_exactly(pair):
+    """Plant and controller exchange COSIM_STATE / set-point per step; the in-process run
+    applies quantize_setpoint to its commands. The trajectories are bit-identical."""
+    plant, ctrl = pair
+    p0, v0 = np.array([0.0, 0.0, 100.0]), np.array([30.0, 5.0, 0.0])
+
+    pos, vel = p0.copy(), v0.copy()
+    ref = []
+    for _ in range(200):
+        pos, vel = _toy_step(pos, vel, quantize_setpoint(_toy_control(pos, vel)))
+        ref.append(pos)
+
+    pos, vel = p0.copy(), v0.copy()
+    got = []
+    for k in range(200):
+        assert plant.send(encode_state(AgentState(UAV, k, k * PERIOD_US, pos, vel, np.zeros(3))))
+        s = decode_state(_recv_type(ctrl, "COSIM_STATE").msg)
+        assert ctrl.send(encode_setpoint(_toy_control(s.pos_enu_m, s.vel_enu_mps),
+                                         step_to_time_ms(s.step, PERIOD_US), SYSID))
+        rx = _recv_type(plant, "SET_POSITION_TARGET_LOCAL_NED")
+        accel, t_ms = decode_setpoint(rx.msg)
+        assert t_ms == step_to_time_ms(k, PERIOD_US)
+        pos, vel = _toy_step(pos, vel, accel)
+        got.append(pos)
+    assert np.array_equal(np.array(got), np.array(ref))
+    assert plant.counters.rx_dropped() == ctrl.counters.rx_dropped() == 0
+
+    pos, vel = p0.copy(), v0.copy()  # without quantize_setpoint the runs part ways
+    for _ in range(200):
+        pos, vel = _toy_step(pos, vel, _toy_control(pos, vel))
+    assert not np.array_equal(pos, ref[-1])
