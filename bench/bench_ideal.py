@@ -1,0 +1,44 @@
+"""Real-time factor of paper_13uav on the ideal plant (in-process).
+
+Usage: python bench/bench_ideal.py [--repeats 3] [--duration 75]
+Prints the median real-time factor (sim time / wall time of the run loop) at
+the scenario's step (500 Hz; the convergence test halves it) and at half that
+step. Target on the 2-core machine: >= 4x real time at the scenario's step.
+"""
+from __future__ import annotations
+
+import argparse
+import re
+import statistics
+import tempfile
+from pathlib import Path
+
+from cosim.run import RunOptions, execute
+from cosim.scenario import parse_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def rtf(rate_hz: int, duration_s: float) -> float:
+    text = (ROOT / "scenarios" / "paper_13uav.toml").read_text()
+    text = re.sub(r"(?m)^control_rate_hz = .*$", f"control_rate_hz = {rate_hz}", text)
+    sc = parse_scenario(text, "paper_13uav.toml")
+    with tempfile.TemporaryDirectory() as tmp:
+        s, _ = execute(sc, RunOptions(out_dir=Path(tmp), duration_s=duration_s))
+    return s["real_time_factor"]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--duration", type=float, default=75.0)
+    a = ap.parse_args()
+    for rate in (500, 1000):
+        runs = [rtf(rate, a.duration) for _ in range(a.repeats)]
+        print(f"paper_13uav ideal, {rate} Hz step, {a.duration:.0f} s: real-time factor "
+              f"median {statistics.median(runs):.2f}x (runs: "
+              f"{', '.join(f'{r:.2f}' for r in runs)})")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,39 @@
+"""Shared helpers: scenario files, edited copies of them, and cached runs."""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from cosim.run import RunOptions, execute
+from cosim.scenario import load_scenario, parse_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIOS = ROOT / "scenarios"
+
+
+def edited(name: str, **keys) -> "object":
+    """Scenario ``name`` with ``key = value`` lines replaced (value as TOML text)."""
+    text = (SCENARIOS / name).read_text()
+    for key, value in keys.items():
+        text, n = re.subn(rf"(?m)^{key} = .*$", f"{key} = {value}", text)
+        assert n == 1, f"{key} not found exactly once in {name}"
+    return parse_scenario(text, f"{name} (edited)")
+
+
+def run_scenario(sc, tmp: Path, **opts) -> dict:
+    summary, code = execute(sc, RunOptions(out_dir=tmp, **opts))
+    summary["exit_code"] = code
+    return summary
+
+
+@pytest.fixture(scope="session")
+def paper_runs(tmp_path_factory):
+    """paper_13uav at its own step (500 Hz) and at half of it (1000 Hz), run once."""
+    out = {}
+    for rate in (500, 1000):
+        sc = edited("paper_13uav.toml", control_rate_hz=rate) if rate != 500 else \
+            load_scenario(SCENARIOS / "paper_13uav.toml")
+        out[rate] = run_scenario(sc, tmp_path_factory.mktemp(f"paper{rate}"))
+    return out

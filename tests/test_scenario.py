@@ -1,0 +1,86 @@
+"""Scenario files are validated on load: errors name the key; assumptions are checked."""
+import subprocess
+import sys
+
+import pytest
+
+from cosim.errors import ScenarioError
+from cosim.initial import initial_state
+from cosim.scenario import load_scenario, parse_scenario
+
+from .conftest import SCENARIOS, edited
+
+TEXT = (SCENARIOS / "paper_13uav.toml").read_text()
+
+
+def test_shipped_scenarios_load():
+    for path in SCENARIOS.glob("*.toml"):
+        load_scenario(path)
+
+
+def test_wrong_type_names_the_key():
+    with pytest.raises(ScenarioError, match=r"\[layer2\]\.kappa_v: expected a number, got str"):
+        parse_scenario(TEXT.replace("kappa_v = 6.0", 'kappa_v = "six"'))
+
+
+def test_missing_key_names_the_key():
+    with pytest.raises(ScenarioError, match=r"\[malicious\]\.k_r: missing required key"):
+        parse_scenario(TEXT.replace("k_r = 450000.0", ""))
+
+
+def test_unknown_key_names_the_key():
+    with pytest.raises(ScenarioError, match=r"unknown key \[swarm\]\.sensing_radius\b"):
+        parse_scenario(TEXT.replace("sensing_radius_m =", "sensing_radius ="))
+
+
+def test_unknown_section_and_bad_choice_are_refused():
+    with pytest.raises(ScenarioError, match=r"unknown section \[layer4\]"):
+        parse_scenario(TEXT + "\n[layer4]\nx = 1\n")
+    with pytest.raises(ScenarioError, match=r"\[estimator\]\.sign: must be one of"):
+        parse_scenario(TEXT.replace('sign = "proof"', 'sign = "flipped"'))
+
+
+def test_wrong_number_of_positions_is_refused():
+    with pytest.raises(ScenarioError, match=r"\[initial\]\.positions_m: expected 13 rows"):
+        parse_scenario(TEXT.replace("  [  25.394,  -17.781],  # 12 Layer 3\n", ""))
+
+
+def test_assumption_4_violation_names_agents():
+    # push UAV 10 out to 14 m: it stays a neighbour of 6 but is too far from 5.
+    sc = edited("paper_13uav.toml", malicious_position='"given"')
+    text = (SCENARIOS / "paper_13uav.toml").read_text().replace(
+        "[   5.000,   -8.660],  # 10", "[   8.000,  -13.856],  # 10")
+    sc = parse_scenario(text)
+    with pytest.raises(ScenarioError, match=r"Assumption 4 violated.*\(5, 10\)"):
+        initial_state(sc, 1)
+    st = initial_state(sc, 1, allow_violations=True)
+    assert any("Assumption 4" in v for v in st.violations)
+
+
+def test_assumption_3_violation_names_the_malicious_agent():
+    text = TEXT
+    for old, new in (("[   9.093,    5.250],  # 2", "[  40.000,   40.000],  # 2"),
+                     ("[  -6.596,    9.420],  # 5", "[  -40.00,   40.000],  # 5"),
+                     ("[ -10.239,   -7.170],  # 7", "[  -40.00,  -40.000],  # 7")):
+        text = text.replace(old, new)
+    sc = parse_scenario(text.replace("layer2 = [2, 5, 7, 10]", "layer2 = [10]"))
+    with pytest.raises(ScenarioError, match=r"Assumption 3 violated: malicious agent 6 has 1"):
+        initial_state(sc, 1)
+
+
+def test_same_seed_same_initial_state_and_seed_changes_it():
+    sc = load_scenario(SCENARIOS / "paper_13uav.toml")
+    a, b, c = initial_state(sc, 7), initial_state(sc, 7), initial_state(sc, 8)
+    assert (a.vel_mps == b.vel_mps).all()
+    assert not (a.vel_mps == c.vel_mps).all()
+    assert ((a.speed_mps > 27) & (a.speed_mps < 35)).all()
+
+
+def test_cli_bad_scenario_exits_nonzero_with_one_line(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(TEXT.replace("kappa_x = 2.0", "kappa_x = true"))
+    p = subprocess.run([sys.executable, "-m", "cosim", "run", str(bad), "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "[layer2].kappa_x" in lines[0]
