@@ -84,3 +84,26 @@ def test_cli_bad_scenario_exits_nonzero_with_one_line(tmp_path):
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "[layer2].kappa_x" in lines[0]
+
+
+def test_cli_numerical_blow_up_exits_nonzero_and_keeps_outputs(tmp_path):
+    """The printed estimator sign throws UAV 6 out at km/s; with a 200 m/s
+    divergence threshold the run stops as "diverged", and writes what it had."""
+    import json
+
+    import pyarrow.parquet as pq
+
+    src = tmp_path / "blowup.toml"
+    src.write_text(TEXT.replace('sign = "proof"', 'sign = "printed"')
+                   .replace("divergence_speed_mps = 10000.0", "divergence_speed_mps = 200.0"))
+    out = tmp_path / "o"
+    p = subprocess.run([sys.executable, "-m", "cosim", "run", str(src), "--out", str(out),
+                        "--duration", "5", "--quiet"], capture_output=True, text=True,
+                       timeout=300)
+    assert p.returncode == 1
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "divergence_speed_mps" in lines[0]
+    s = json.loads((out / "summary.json").read_text())
+    assert s["outcome"] == "diverged" and 0 < s["sim_time_s"] < 5.0
+    t = pq.read_table(out / "telemetry.parquet")
+    assert t.num_rows > 0 and max(t.column("t_s").to_pylist()) <= s["sim_time_s"]
