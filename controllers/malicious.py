@@ -43,11 +43,13 @@ def regressor(geo: Geometry, i_f: int, nbr: np.ndarray, R_m: float, E: float) ->
         proof's assumption holds.
     """
     w = nbr.astype(float)
-    phi_r, phi_a = (f[i_f] for f in geo.factors(R_m, E))
+    phi_r, phi_a = geo.factors(R_m, E)
     x = geo.x_ij[i_f]
-    return np.stack(
-        [w @ geo.v_ij[i_f], (w * phi_a) @ x, (w * phi_r) @ x], axis=1
-    )
+    C = np.empty((x.shape[1], 3))
+    C[:, 0] = w @ geo.v_ij[i_f]
+    C[:, 1] = (w * phi_a[i_f]) @ x
+    C[:, 2] = (w * phi_r[i_f]) @ x
+    return C
 
 
 def malicious_accel(C: np.ndarray, k: np.ndarray) -> np.ndarray:

@@ -127,9 +127,10 @@ class SwarmController:
 
     # ------------------------------------------------------------------ laws
     def _malicious(self, geo: Geometry):
+        """u of the malicious agent from its true neighbour set, and that regressor."""
         i_f = self.cfg.malicious
         C_true = regressor(geo, i_f, geo.adj[i_f], self.cfg.R_m, self.cfg.E)
-        return malicious_accel(C_true, self.k_true)
+        return malicious_accel(C_true, self.k_true), C_true
 
     def _layer3_mask(self, geo: Geometry) -> np.ndarray:
         mask = geo.adj.copy()
@@ -158,12 +159,16 @@ class SwarmController:
             normal = np.ones(self.n, dtype=bool)
             normal[i_f] = False
             u[normal] = conventional_accel(geo, geo.adj, cfg.R_m, cfg.E)[normal]
-            u[i_f] = self._malicious(geo)
+            u[i_f] = self._malicious(geo)[0]
             return info
-        u[i_f] = self._malicious(geo)
-        # Layer 2: the regressor over the neighbours of i_f that Layer 2 knows.
+        u[i_f], C_true = self._malicious(geo)
+        # Layer 2: the regressor over the neighbours of i_f that Layer 2 knows
+        # (the true one exactly when N(i_f) is Layer 2 only).
         known = geo.adj[i_f] & self._l2
-        C_hat = regressor(geo, i_f, known, cfg.R_m, cfg.E)
+        if np.array_equal(known, geo.adj[i_f]):
+            C_hat = C_true
+        else:
+            C_hat = regressor(geo, i_f, known, cfg.R_m, cfg.E)
         est = self.estimator
         ff = C_hat @ est.k_hat
         members = list(self.cage.members)

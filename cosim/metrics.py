@@ -15,6 +15,8 @@ Outcome rules (first that applies), thresholds from the scenario's [outcome]:
 """
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 __all__ = ["velocity_spread", "containment_error", "min_separation", "classify"]
@@ -32,10 +34,14 @@ def containment_error(pos_m: np.ndarray, malicious: int, layer2, radius_m: float
     return float(np.max(np.abs(d - radius_m)))
 
 
+@lru_cache(maxsize=8)
+def _upper(n: int):
+    return np.triu_indices(n, 1)
+
+
 def min_separation(dist_m: np.ndarray) -> float:
     """Smallest off-diagonal entry of a (N, N) distance matrix, m."""
-    iu = np.triu_indices(dist_m.shape[0], 1)
-    return float(np.min(dist_m[iu]))
+    return float(np.min(dist_m[_upper(dist_m.shape[0])]))
 
 
 def classify(*, diverged: bool, min_sep_m: float, malicious_nbrs_final, layer2,
