@@ -7,8 +7,8 @@ carries its own inner loops (``aircraft/<model>/Systems/autopilot.xml``,
 executed by JSBSim at the physics rate); this wrapper only writes their three
 commands and reads the state:
 
-* ``set_command(bank_rad, load_factor, thrust_N)`` -> ``ap/bank-cmd-rad``,
-  ``ap/nz-cmd``, ``ap/thrust-cmd-N``;
+* ``set_command(bank_rad, load_factor, thrust_N)`` -> ``ap/bank-cmd-rad``
+  (= -bank_rad, see below), ``ap/nz-cmd``, ``ap/thrust-cmd-N``;
 * ``step(n)`` runs ``n`` physics steps;
 * ``state()`` / the properties return SI values in the local ENU frame.
 
@@ -20,6 +20,15 @@ reference point ``(ref_lat_deg, ref_lon_deg)`` on the WGS84 ellipsoid (height
 0). Heading ``chi`` is measured from +x (east) towards +y (north),
 counter-clockwise; JSBSim's true heading ``psi`` (from north, clockwise) is
 ``psi = pi/2 - chi``.
+
+Signs of the bank and roll: the point-mass model of the project
+(:mod:`cosim.flight.pointmass`, :mod:`cosim.flight.fbl`) uses bank > 0 for a
+turn towards +chi (left). This wrapper speaks that convention in
+``set_command`` and in ``bank_rad`` / ``roll_rad``; JSBSim and the XML use the
+aerospace one (right wing down > 0), hence the sign flips. ``pitch_rad`` is
+nose up > 0 in both. The bank the autopilot tracks is the wind-axis bank mu
+(lift vector about the air velocity), which is the point-mass model's phi;
+it differs from the Euler roll by ~0.1 deg at 45 deg and alpha 0.055 rad.
 
 ENU <-> geodetic is a flat-earth (local tangent plane) conversion about the
 reference point, with the WGS84 radii of curvature at the reference latitude
@@ -88,6 +97,7 @@ class PROP:
     ELEV_TRIM = "ap/elevator-trim-rad"
     INT_RESET = "ap/integrator-reset"
     NZ_MEAS = "ap/nz-meas"
+    MU = "ap/mu-rad"
     THRUST = "fcs/thrust-N"
     MOTOR_STATE = "fcs/motor-lag/initial-integrator-value"  # sets the lag's state
     ELEV_POS = "fcs/elevator-pos-rad"
@@ -98,12 +108,12 @@ class PROP:
     IC_LON = "ic/long-gc-rad"
     IC_H = "ic/h-sl-ft"
     IC_TERRAIN = "ic/terrain-elevation-ft"
-    IC_VT = "ic/vt-fps"
-    IC_ALPHA = "ic/alpha-rad"
-    IC_BETA = "ic/beta-rad"
-    IC_GAMMA = "ic/gamma-rad"
     IC_PHI = "ic/phi-rad"
+    IC_THETA = "ic/theta-rad"
     IC_PSI = "ic/psi-true-rad"
+    IC_VN = "ic/vn-fps"
+    IC_VE = "ic/ve-fps"
+    IC_VD = "ic/vd-fps"
     IC_WIND_MAG = "ic/vw-mag-fps"
     IC_WIND_DIR = "ic/vw-dir-deg"
     # state
@@ -158,8 +168,9 @@ class UavState:
     pos_m: np.ndarray  # (3,) x east, y north, z up (altitude above the ellipsoid)
     vel_mps: np.ndarray  # (3,) ground velocity, ENU
     airspeed_mps: float
-    roll_rad: float
-    pitch_rad: float
+    roll_rad: float  # Euler roll, > 0 left wing down (project sign, = -JSBSim phi)
+    bank_rad: float  # wind-axis bank mu, > 0 turns towards +chi (as set_command)
+    pitch_rad: float  # Euler pitch, nose up > 0
     yaw_rad: float  # ENU heading chi of the body x axis (from east, CCW)
     alpha_rad: float
     beta_rad: float
@@ -306,22 +317,31 @@ class JsbsimUav:
 
     # ------------------------------------------------------------------ trim
     def _apply_ic(self, airspeed_mps: float, alpha: float) -> None:
+        """Level, wings-level IC in the air mass: attitude, then the NED ground velocity.
+
+        JSBSim's airspeed/alpha IC setters interact with a wind in an
+        order-dependent way; Euler angles plus the Earth-relative NED velocity
+        (air velocity + wind) followed by the wind are unambiguous (checked:
+        the resulting vt, alpha, beta, gamma are the requested ones).
+        """
         fdm, ic = self.fdm, self._ic
+        psi = ic["psi"]
+        wn, we = ic["wind_n"], ic["wind_e"]
         fdm[PROP.IC_TERRAIN] = 0.0
         fdm[PROP.IC_LAT] = ic["lat"]
         fdm[PROP.IC_LON] = ic["lon"]
         fdm[PROP.IC_H] = ic["h_ft"]
-        wn, we = ic["wind_n"], ic["wind_e"]
+        fdm[PROP.IC_PHI] = 0.0
+        fdm[PROP.IC_THETA] = alpha  # level flight: theta = alpha (gamma = 0, beta = 0)
+        fdm[PROP.IC_PSI] = psi
+        fdm[PROP.IC_VN] = (airspeed_mps * math.cos(psi) + wn) / FT_M
+        fdm[PROP.IC_VE] = (airspeed_mps * math.sin(psi) + we) / FT_M
+        fdm[PROP.IC_VD] = 0.0
         wmag = math.hypot(wn, we)
         fdm[PROP.IC_WIND_MAG] = wmag / FT_M
-        # ic/vw-dir-deg is the direction the wind blows FROM (checked in the trim)
-        fdm[PROP.IC_WIND_DIR] = math.degrees(math.atan2(-we, -wn)) % 360.0 if wmag > 0 else 0.0
-        fdm[PROP.IC_VT] = airspeed_mps / FT_M
-        fdm[PROP.IC_PSI] = ic["psi"]
-        fdm[PROP.IC_PHI] = 0.0
-        fdm[PROP.IC_BETA] = 0.0
-        fdm[PROP.IC_GAMMA] = 0.0
-        fdm[PROP.IC_ALPHA] = alpha
+        # JSBSim 1.3: ic/vw-dir-deg is the direction the air moves TOWARDS
+        # (measured here; trim() checks the resulting wind-north/east)
+        fdm[PROP.IC_WIND_DIR] = math.degrees(math.atan2(we, wn)) % 360.0 if wmag > 0 else 0.0
 
     def _residual(self, airspeed_mps: float, x: np.ndarray) -> np.ndarray:
         alpha, bias, thrust = x
@@ -378,6 +398,11 @@ class JsbsimUav:
                 f"JSBSim wind ({w_n:.3f}, {w_e:.3f}) differs from the requested "
                 f"({self._ic['wind_n']:.3f}, {self._ic['wind_e']:.3f}) m/s (IC convention)"
             )
+        if abs(fdm[PROP.VT] * FT_M - airspeed_mps) > 1e-6 or abs(fdm[PROP.ALPHA] - x[0]) > 1e-9:
+            raise RuntimeError(
+                f"JSBSim IC gives airspeed {fdm[PROP.VT] * FT_M:.6f} m/s, alpha "
+                f"{fdm[PROP.ALPHA]:.6f} rad; requested {airspeed_mps:.6f}, {x[0]:.6f}"
+            )
         fdm[PROP.INT_RESET] = 0.0
         return TrimResult(
             airspeed_mps=float(airspeed_mps),
@@ -391,8 +416,23 @@ class JsbsimUav:
 
     # ------------------------------------------------------------- interface
     def set_command(self, bank_rad: float, load_factor: float, thrust_N: float) -> None:
-        """Inner-loop set-points: bank angle (rad), load factor L/W, thrust (N)."""
-        self._n_bank.set_double_value(float(bank_rad))
+        """Inner-loop set-points, held until the next call.
+
+        Parameters
+        ----------
+        bank_rad : bank angle of the lift vector about the air velocity, rad,
+            in the project's point-mass convention: > 0 turns towards +chi
+            (left wing down, counter-clockwise seen from above), as
+            :mod:`cosim.flight.pointmass` and :mod:`cosim.flight.fbl`. JSBSim's
+            ``ap/bank-cmd-rad`` is the aerospace sign (right wing down > 0),
+            so ``ap/bank-cmd-rad = -bank_rad``. Limited to 60 deg in the
+            autopilot.
+        load_factor : n = (lift + thrust sin(alpha)) / weight_N; 1 = level
+            flight (see ``ref_lat_deg``). For a lift in newtons use
+            ``lift_N / uav.weight_N``.
+        thrust_N : thrust, N (the motor saturates to 0..50 N, lag 0.25 s).
+        """
+        self._n_bank.set_double_value(-float(bank_rad))
         self._n_nz.set_double_value(float(load_factor))
         self._n_thrust.set_double_value(float(thrust_N))
 
@@ -432,10 +472,17 @@ class JsbsimUav:
 
     @property
     def roll_rad(self) -> float:
-        return self._get(PROP.PHI)
+        """Euler roll, rad, > 0 left wing down (= -attitude/phi-rad, see set_command)."""
+        return -self._get(PROP.PHI)
+
+    @property
+    def bank_rad(self) -> float:
+        """Wind-axis bank mu (what the autopilot tracks), point-mass sign (> 0 left)."""
+        return -self._get(PROP.MU)
 
     @property
     def pitch_rad(self) -> float:
+        """Euler pitch, rad, nose up > 0."""
         return self._get(PROP.THETA)
 
     @property
@@ -480,6 +527,7 @@ class JsbsimUav:
             vel_mps=self.vel_mps,
             airspeed_mps=self.airspeed_mps,
             roll_rad=self.roll_rad,
+            bank_rad=self.bank_rad,
             pitch_rad=self.pitch_rad,
             yaw_rad=self.yaw_rad,
             alpha_rad=self.alpha_rad,
@@ -499,5 +547,5 @@ class JsbsimUav:
 _STATE_PROPS = (
     PROP.SIM_TIME, PROP.LAT, PROP.LON, PROP.H, PROP.V_N, PROP.V_E, PROP.V_D, PROP.VT,
     PROP.PHI, PROP.THETA, PROP.PSI, PROP.ALPHA, PROP.BETA, PROP.FWX, PROP.FWZ,
-    PROP.NZ_MEAS, PROP.THRUST, PROP.RHO,
+    PROP.NZ_MEAS, PROP.MU, PROP.THRUST, PROP.RHO,
 )
