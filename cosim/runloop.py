@@ -4,7 +4,12 @@ At every control sample n (integer time: t = n / control_rate_hz)::
 
     state = plant.state()                      # measured
     info  = controller.step(pos, vel, dt)      # u_n for all agents
-    plant.step(info.u_mps2)                    # u_n held for one period
+    plant.step(float32(info.u_mps2))           # u_n held for one period
+
+The command is rounded to float32 before it is held, in every transport:
+that is what a MAVLink set-point (SET_POSITION_TARGET_LOCAL_NED) carries, so
+an in-process run and a lock-stepped UDP run apply the very same command
+(``cosim.transport.messages.quantize_setpoint`` is the same rounding).
 
 The loop knows nothing of what is behind ``plant`` or ``controller`` (in
 process, or processes over UDP): only these calls. It tracks the run's
@@ -21,7 +26,12 @@ import numpy as np
 from .metrics import containment_error, min_separation, velocity_spread
 from .telemetry import TelemetryBuffer
 
-__all__ = ["LoopResult", "run_loop"]
+__all__ = ["LoopResult", "run_loop", "setpoint_precision"]
+
+
+def setpoint_precision(u_mps2: np.ndarray) -> np.ndarray:
+    """The command as a float32 set-point carries it (returned as float64)."""
+    return np.asarray(u_mps2, dtype=np.float32).astype(np.float64)
 
 
 @dataclass
@@ -112,7 +122,7 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
                 break
             if n == n_steps:
                 break
-            plant.step(u)
+            plant.step(setpoint_precision(u))
             st = plant.state()
     except KeyboardInterrupt:
         res.interrupted, res.error = True, f"interrupted at t = {n * dt_s:.3f} s"

@@ -181,3 +181,12 @@ def test_heartbeats_and_timesync():
     req = _wire(encode_timesync_request(123_000_000))
     rep = _wire(encode_timesync_reply(req, 456_000_000))
     assert (req.tc1, req.ts1, rep.tc1, rep.ts1) == (0, 123_000_000, 456_000_000, 123_000_000)
+
+
+def test_run_loop_rounds_commands_like_the_wire():
+    """In-process runs hold the same float32-rounded command a set-point carries."""
+    from cosim.runloop import setpoint_precision
+
+    rng = np.random.default_rng(5)
+    a = rng.normal(scale=300.0, size=(13, 3))
+    np.testing.assert_array_equal(setpoint_precision(a), quantize_setpoint(a))
