@@ -79,15 +79,25 @@ def _cmd_run(args) -> int:
     return code
 
 
+# Further subcommands live in their own modules, each with
+# ``add_parsers(sub) -> {name: handler}``; list them here.
+SUBCOMMAND_MODULES: tuple[str, ...] = ()
+
+
 def main(argv=None) -> int:
     os.environ.setdefault("JSBSIM_DEBUG", "0")
     parser = argparse.ArgumentParser(
         prog="cosim", description="Flocking against a malicious agent: co-simulation.")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_run(sub)
+    handlers = {"run": _cmd_run}
+    import importlib
+
+    for name in SUBCOMMAND_MODULES:
+        handlers.update(importlib.import_module(name).add_parsers(sub))
     args = parser.parse_args(argv)
     try:
-        return {"run": _cmd_run}[args.command](args)
+        return handlers[args.command](args)
     except (ScenarioError, SimulationError) as exc:
         print(f"cosim: {exc}", file=sys.stderr)
         return 2
