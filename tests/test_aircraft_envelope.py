@@ -7,7 +7,8 @@ feedback-linearisation layer uses.
 
 The physics rate is 120 Hz unless ``UAV_TEST_RATE_HZ`` says otherwise (used to
 check that a lower rate still passes: ``UAV_TEST_RATE_HZ=60 pytest ...``).
-Bank signs are the project's point-mass convention (> 0 turns towards +chi).
+Bank signs are JSBSim's (> 0 right wing down, turning towards -chi), as in
+the wrapper; the point-mass/FBL phi is the negative.
 """
 from __future__ import annotations
 
@@ -164,10 +165,10 @@ def test_level_45deg_turn_sustained_30s(bank_deg):
     assert np.max(np.abs(np.degrees(r[after, BANK]) - bank_deg)) < 2.0
     assert np.max(np.abs(r[:, Z] - 100.0)) < 3.0
     assert np.max(np.abs(r[:, VA] - 30.0)) < 2.0
-    # a coordinated level turn: chi' = g tan(bank) / V, towards +chi for bank > 0
+    # a coordinated level turn: chi' = -g tan(bank) / V (bank > 0: right, towards -chi)
     chi = np.unwrap(np.arctan2(r[:, VY], r[:, VX]))
     rate = np.polyfit(r[after, T], chi[after], 1)[0]
-    assert rate == pytest.approx(G_MPS2 * math.tan(bank) / 30.0, rel=0.03)
+    assert rate == pytest.approx(-G_MPS2 * math.tan(bank) / 30.0, rel=0.03)
 
 
 def test_bank_step_response_30deg():

@@ -7,8 +7,8 @@ carries its own inner loops (``aircraft/<model>/Systems/autopilot.xml``,
 executed by JSBSim at the physics rate); this wrapper only writes their three
 commands and reads the state:
 
-* ``set_command(bank_rad, load_factor, thrust_N)`` -> ``ap/bank-cmd-rad``
-  (= -bank_rad, see below), ``ap/nz-cmd``, ``ap/thrust-cmd-N``;
+* ``set_command(bank_rad, load_factor, thrust_N)`` -> ``ap/bank-cmd-rad``,
+  ``ap/nz-cmd``, ``ap/thrust-cmd-N``;
 * ``step(n)`` runs ``n`` physics steps;
 * ``state()`` / the properties return SI values in the local ENU frame.
 
@@ -21,14 +21,15 @@ reference point ``(ref_lat_deg, ref_lon_deg)`` on the WGS84 ellipsoid (height
 counter-clockwise; JSBSim's true heading ``psi`` (from north, clockwise) is
 ``psi = pi/2 - chi``.
 
-Signs of the bank and roll: the point-mass model of the project
-(:mod:`cosim.flight.pointmass`, :mod:`cosim.flight.fbl`) uses bank > 0 for a
-turn towards +chi (left). This wrapper speaks that convention in
-``set_command`` and in ``bank_rad`` / ``roll_rad``; JSBSim and the XML use the
-aerospace one (right wing down > 0), hence the sign flips. ``pitch_rad`` is
-nose up > 0 in both. The bank the autopilot tracks is the wind-axis bank mu
-(lift vector about the air velocity), which is the point-mass model's phi;
-it differs from the Euler roll by ~0.1 deg at 45 deg and alpha 0.055 rad.
+Signs of the bank and roll: aerospace, as JSBSim (right wing down > 0, so a
+positive bank turns towards -chi, clockwise seen from above); pitch nose up
+> 0; only the yaw is converted (to the ENU heading chi). The project's
+point-mass model (:mod:`cosim.flight.pointmass`, :mod:`cosim.flight.fbl`)
+uses the opposite bank sign (> 0 towards +chi): its phi is ``-bank_rad``
+here (the plant adapter flips it). The bank the autopilot tracks is the
+wind-axis bank mu (lift vector about the air velocity, ``bank_rad``), which
+is the point-mass model's phi up to the sign; it differs from the Euler roll
+``roll_rad`` by ~0.1 deg at 45 deg bank and alpha 0.055 rad.
 
 ENU <-> geodetic is a flat-earth (local tangent plane) conversion about the
 reference point, with the WGS84 radii of curvature at the reference latitude
@@ -168,8 +169,8 @@ class UavState:
     pos_m: np.ndarray  # (3,) x east, y north, z up (altitude above the ellipsoid)
     vel_mps: np.ndarray  # (3,) ground velocity, ENU
     airspeed_mps: float
-    roll_rad: float  # Euler roll, > 0 left wing down (project sign, = -JSBSim phi)
-    bank_rad: float  # wind-axis bank mu, > 0 turns towards +chi (as set_command)
+    roll_rad: float  # Euler roll, > 0 right wing down (JSBSim phi)
+    bank_rad: float  # wind-axis bank mu (tracked by the autopilot), > 0 right wing down
     pitch_rad: float  # Euler pitch, nose up > 0
     yaw_rad: float  # ENU heading chi of the body x axis (from east, CCW)
     alpha_rad: float
@@ -420,19 +421,16 @@ class JsbsimUav:
 
         Parameters
         ----------
-        bank_rad : bank angle of the lift vector about the air velocity, rad,
-            in the project's point-mass convention: > 0 turns towards +chi
-            (left wing down, counter-clockwise seen from above), as
-            :mod:`cosim.flight.pointmass` and :mod:`cosim.flight.fbl`. JSBSim's
-            ``ap/bank-cmd-rad`` is the aerospace sign (right wing down > 0),
-            so ``ap/bank-cmd-rad = -bank_rad``. Limited to 60 deg in the
-            autopilot.
+        bank_rad : bank angle of the lift vector about the air velocity
+            (wind-axis bank mu), rad, aerospace sign: > 0 right wing down,
+            turning towards -chi. The point-mass/FBL phi (> 0 towards +chi)
+            is passed as ``-phi``. Limited to 60 deg in the autopilot.
         load_factor : n = (lift + thrust sin(alpha)) / weight_N; 1 = level
             flight (see ``ref_lat_deg``). For a lift in newtons use
             ``lift_N / uav.weight_N``.
         thrust_N : thrust, N (the motor saturates to 0..50 N, lag 0.25 s).
         """
-        self._n_bank.set_double_value(-float(bank_rad))
+        self._n_bank.set_double_value(float(bank_rad))
         self._n_nz.set_double_value(float(load_factor))
         self._n_thrust.set_double_value(float(thrust_N))
 
@@ -472,13 +470,13 @@ class JsbsimUav:
 
     @property
     def roll_rad(self) -> float:
-        """Euler roll, rad, > 0 left wing down (= -attitude/phi-rad, see set_command)."""
-        return -self._get(PROP.PHI)
+        """Euler roll, rad, > 0 right wing down (attitude/phi-rad)."""
+        return self._get(PROP.PHI)
 
     @property
     def bank_rad(self) -> float:
-        """Wind-axis bank mu (what the autopilot tracks), point-mass sign (> 0 left)."""
-        return -self._get(PROP.MU)
+        """Wind-axis bank mu (what the autopilot tracks), rad, > 0 right wing down."""
+        return self._get(PROP.MU)
 
     @property
     def pitch_rad(self) -> float:
