@@ -63,7 +63,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     },
     "estimator": {
         "filter_gain_a": (NUM, REQ, None),
-        "gamma_diag": (list, REQ, None),
+        "gamma_diag": (list, None, None),
+        "gamma_matrix": (list, None, None),
         "k_hat0": (list, REQ, None),
         "k_bound": (list, REQ, None),
         "sign": (str, "proof", ("proof", "printed")),
@@ -91,6 +92,9 @@ SCHEMA: dict[str, dict[str, tuple]] = {
     },
     "flight": {
         "aircraft": (str, "aerosonde_uav", None),
+        # point-mass / FBL parameter TOML, relative to the scenario file; default
+        # aircraft/<aircraft>/params.toml (cosim.plants.flight.params_path)
+        "params": (str, None, None),
         "physics_rate_hz": (int, 120, None),
         "wind_ne_mps": (list, None, None),
         "turbulence": (str, "none", ("none", "light", "moderate", "severe")),
@@ -204,7 +208,14 @@ class Scenario:
         if l2 is None or est is None or l3 is None:
             raise ScenarioError(f"{self.path}: sections [layer2], [estimator] and [layer3] "
                                 "are required")
-        gamma = np.diag(_vector(self.path, "estimator", "gamma_diag", est["gamma_diag"], 3))
+        if (est["gamma_diag"] is None) == (est["gamma_matrix"] is None):
+            raise ScenarioError(f"{self.path}: [estimator]: give exactly one of gamma_diag "
+                                "(3 numbers) or gamma_matrix (3 rows of 3)")
+        if est["gamma_matrix"] is not None:
+            gamma = _vector(self.path, "estimator", "gamma_matrix", est["gamma_matrix"],
+                            rows=(3, 3))
+        else:
+            gamma = np.diag(_vector(self.path, "estimator", "gamma_diag", est["gamma_diag"], 3))
         h_bar = l2["H_bar"]
         if isinstance(h_bar, str):
             if h_bar != "auto":
@@ -264,6 +275,7 @@ def _cross_checks(sc: Scenario) -> None:
     l2 = sc["layer2"]
     if l2 is not None and not 0 < l2["cage_radius_m"] < sc.R_m:
         raise ScenarioError(f"{src}: [layer2].cage_radius_m must be in (0, R)")
+    sc.flocking_config()  # the controllers' own checks (Gamma_k positive definite...)
 
 
 def parse_scenario(text: str, src: str = "<scenario>") -> Scenario:

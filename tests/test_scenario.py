@@ -107,3 +107,15 @@ def test_cli_numerical_blow_up_exits_nonzero_and_keeps_outputs(tmp_path):
     assert s["outcome"] == "diverged" and 0 < s["sim_time_s"] < 5.0
     t = pq.read_table(out / "telemetry.parquet")
     assert t.num_rows > 0 and max(t.column("t_s").to_pylist()) <= s["sim_time_s"]
+
+
+def test_gamma_may_be_a_full_positive_definite_matrix():
+    full = TEXT.replace("gamma_diag = [0.1, 0.1, 1.0e5]",
+                        "gamma_matrix = [[0.1, 0.01, 0.0], [0.01, 0.1, 0.0], [0.0, 0.0, 1.0e5]]")
+    cfg = parse_scenario(full).flocking_config()
+    assert cfg.estimator.gamma[0, 1] == 0.01 and cfg.estimator.gamma[2, 2] == 1.0e5
+    indefinite = full.replace("[0.01, 0.1, 0.0]", "[0.01, -0.1, 0.0]")
+    with pytest.raises(ScenarioError, match=r"\[estimator\].*positive definite"):
+        parse_scenario(indefinite)
+    with pytest.raises(ScenarioError, match=r"exactly one of gamma_diag"):
+        parse_scenario(TEXT.replace("gamma_diag = [0.1, 0.1, 1.0e5]", ""))
