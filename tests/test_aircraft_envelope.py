@@ -219,3 +219,10 @@ def test_turbulence_is_repeatable_with_a_seed():
     assert not np.allclose(a[:, VA], c[:, VA])
     assert np.ptp(a[:, VA]) > 0.1  # the turbulence does something
     assert np.max(np.abs(a[:, Z] - 100.0)) < 10.0
+
+
+@pytest.mark.parametrize("speed", [15.0, 60.0])
+def test_trim_outside_the_envelope_raises(speed):
+    """Below the 1-g stall speed (elevator limit) or above full thrust there is no trim."""
+    with pytest.raises(RuntimeError, match="cannot trim"):
+        uav(speed_mps=speed)

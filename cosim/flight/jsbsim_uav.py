@@ -102,6 +102,8 @@ class PROP:
     THRUST = "fcs/thrust-N"
     MOTOR_STATE = "fcs/motor-lag/initial-integrator-value"  # sets the lag's state
     ELEV_POS = "fcs/elevator-pos-rad"
+    ELEV_CMD = "fcs/elevator-cmd-rad"
+    THRUST_CMD_SAT = "fcs/thrust-cmd-sat-N"
     AIL_POS = "fcs/left-aileron-pos-rad"
     RUD_POS = "fcs/rudder-pos-rad"
     # initial conditions
@@ -277,6 +279,10 @@ class JsbsimUav:
         self.fdm = fdm
         pm = fdm.get_property_manager()
         self._node = {name: pm.get_node(name) for name in _STATE_PROPS}
+        self._state_nodes = [self._node[name] for name in (
+            PROP.SIM_TIME, PROP.LAT, PROP.LON, PROP.H, PROP.V_N, PROP.V_E, PROP.V_D, PROP.VT,
+            PROP.PHI, PROP.THETA, PROP.PSI, PROP.ALPHA, PROP.BETA, PROP.FWX, PROP.FWZ, PROP.MU,
+            PROP.THRUST)]
         self._n_bank = pm.get_node(PROP.BANK_CMD)
         self._n_nz = pm.get_node(PROP.NZ_CMD)
         self._n_thrust = pm.get_node(PROP.THRUST_CMD)
@@ -382,7 +388,13 @@ class JsbsimUav:
                 xp = x.copy()
                 xp[j] += steps[j]
                 jac[:, j] = (self._residual(airspeed_mps, xp) - r) / steps[j]
-            dx = np.linalg.solve(jac, -r)
+            try:
+                dx = np.linalg.solve(jac, -r)
+            except np.linalg.LinAlgError:
+                raise RuntimeError(
+                    f"cannot trim at {airspeed_mps:.2f} m/s: singular Jacobian at alpha "
+                    f"{x[0]:.4f} rad (a control at its limit: below the 1-g stall speed?)"
+                ) from None
             dx[0] = max(-0.05, min(0.05, dx[0]))
             x = x + dx
             r = self._residual(airspeed_mps, x)
@@ -404,6 +416,13 @@ class JsbsimUav:
                 f"JSBSim IC gives airspeed {fdm[PROP.VT] * FT_M:.6f} m/s, alpha "
                 f"{fdm[PROP.ALPHA]:.6f} rad; requested {airspeed_mps:.6f}, {x[0]:.6f}"
             )
+        saturated = []
+        if abs(fdm[PROP.THRUST_CMD_SAT] - x[2]) > 1e-9:
+            saturated.append(f"thrust {x[2]:.2f} N outside the motor's range")
+        if abs(fdm[PROP.ELEV_CMD] - fdm[PROP.ELEV_POS]) > 1e-12:
+            saturated.append(f"elevator {fdm[PROP.ELEV_CMD]:.4f} rad beyond its limit")
+        if saturated:
+            raise RuntimeError(f"cannot trim at {airspeed_mps:.2f} m/s: {'; '.join(saturated)}")
         fdm[PROP.INT_RESET] = 0.0
         return TrimResult(
             airspeed_mps=float(airspeed_mps),
@@ -518,28 +537,35 @@ class JsbsimUav:
         return self._get(PROP.RHO) * SLUGFT3_KGM3
 
     def state(self) -> UavState:
-        """All of the read-outs at once."""
+        """All of the read-outs at once (each property read once; same values
+        as the individual properties)."""
+        g = [n.get_double_value() for n in self._state_nodes]
+        (t, lat, lon, h, v_n, v_e, v_d, vt, phi, theta, psi, alpha, beta, fwx, fwz, mu,
+         thrust) = g
+        lift = fwz * LBF_N
         return UavState(
-            t_s=self.t_s,
-            pos_m=self.pos_m,
-            vel_mps=self.vel_mps,
-            airspeed_mps=self.airspeed_mps,
-            roll_rad=self.roll_rad,
-            bank_rad=self.bank_rad,
-            pitch_rad=self.pitch_rad,
-            yaw_rad=self.yaw_rad,
-            alpha_rad=self.alpha_rad,
-            beta_rad=self._get(PROP.BETA),
-            lift_N=self.lift_N,
-            drag_N=self.drag_N,
-            load_factor=self.load_factor,
-            thrust_N=self.thrust_N,
+            t_s=t,
+            pos_m=np.array([_wrap_pi(lon - self._lon0) * self._r_e_cos,
+                            (lat - self._lat0) * self._r_m, h * FT_M]),
+            vel_mps=np.array([v_e * FT_M, v_n * FT_M, -v_d * FT_M]),
+            airspeed_mps=vt * FT_M,
+            roll_rad=phi,
+            bank_rad=mu,
+            pitch_rad=theta,
+            yaw_rad=_wrap_pi(0.5 * math.pi - psi),
+            alpha_rad=alpha,
+            beta_rad=beta,
+            lift_N=lift,
+            drag_N=fwx * LBF_N,
+            load_factor=(lift + thrust * math.sin(alpha)) / self.weight_N,
+            thrust_N=thrust,
         )
 
     def close(self) -> None:
         """Release the FGFDMExec."""
         self.fdm = None  # type: ignore[assignment]
         self._node = {}
+        self._state_nodes = []
 
 
 _STATE_PROPS = (

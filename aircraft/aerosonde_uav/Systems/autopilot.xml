@@ -12,7 +12,8 @@
     ap/nz-cmd            commanded load factor n = L / W (dimensionless), where
                          L is the non-gravitational force normal to the air
                          velocity in the plane of symmetry (aero lift plus
-                         thrust sin(alpha)): the point-mass model's lift
+                         thrust sin(alpha)): the point-mass model's lift, and
+                         W = m g0 (inertia/weight-lbs, g0 = 9.80665 m/s^2)
     ap/thrust-cmd-N      commanded thrust, N (the motor model of the aircraft
                          file saturates it to 0..50 N and lags it, tau 0.25 s)
     ap/elevator-trim-rad elevator bias, rad, set by the trim (0 by default)
@@ -31,7 +32,8 @@
     ap/beta-eq-rad (side force expressed as a sideslip),
     ap/elevator-ff-rad, ap/cl-req
 
-  Loops (gains tuned on the Beard & McLain Aerosonde model at 20-40 m/s):
+  Loops (gains tuned on the Beard & McLain Aerosonde model at 20-40 m/s,
+  checked at physics rates 50-120 Hz by tests/test_aircraft_envelope.py):
     pitch: elevator = feed-forward(CL required for nz-cmd-eff at the current qbar)
                       + trim bias + integral of (nz-meas - nz-cmd) (gain
                       scheduled ~1/qbar) + kq (q - q_ref)  (pitch-rate
@@ -40,20 +42,23 @@
     yaw:   rudder   = -PI(beta_eq) + kr (r - r_turn) (coordination: zero side
                       force, see the yaw channel; turn-compensated yaw damper)
     thrust: passthrough of ap/thrust-cmd-N.
+  Gains: nz integral 0.6 rad/(g s) at qbar 11.40 psf (30 m/s), scaled 1/qbar;
+  kq 0.2 s; bank kp 1.0, ki 2.0 1/s, roll-rate -0.03 s; beta_eq kp 0.5,
+  ki 1.0 1/s; yaw damper 0.5 s (rad of surface per rad, rad/s).
   Integrators are frozen while their surface is saturated in the direction of
-  the error (anti-windup).
+  the error (anti-windup); the bank integrator also outside |error| < 0.1 rad.
 
   Elevator feed-forward: from the steady linear moment and lift equations
       Cm0 + Cma a + Cmde de = 0,   CL = CL0 + CLa a + CLde de
   de = (Cma (CL - CL0) + Cm0 CLa) / (Cma CLde - Cmde CLa)
-     = 0.135810 - 0.527164 CL   (Cm0 0.0135, Cma -2.74, Cmde -0.99,
+     = 0.135817 - 0.527156 CL   (Cm0 0.0135, Cma -2.74, Cmde -0.99,
                                  CL0 0.23, CLa 5.61, CLde 0.13)
 -->
 <system name="aerosonde_uav autopilot">
 
-  <!-- Declared without a value attribute on purpose: JSBSim resets
-       properties declared with value="..." to that value in every
-       reset_to_initial_conditions(), which would wipe the commands. -->
+  <!-- JSBSim resets every property declared here to its value attribute
+       (0 without one) in reset_to_initial_conditions(): whoever resets the
+       model writes the commands again afterwards (jsbsim_uav.py does). -->
   <property> ap/bank-cmd-rad </property>
   <property> ap/nz-cmd </property>
   <property> ap/thrust-cmd-N </property>
@@ -242,8 +247,8 @@
     <fcs_function name="ap/elevator-ff-rad">
       <function>
         <difference>
-          <value> 0.135810 </value>
-          <product> <value> 0.527164 </value> <property> ap/cl-req </property> </product>
+          <value> 0.135817 </value>
+          <product> <value> 0.527156 </value> <property> ap/cl-req </property> </product>
         </difference>
       </function>
     </fcs_function>
