@@ -9,7 +9,8 @@ system file (surfaces held at the trim deflections) to show what the
 autopilot costs.
 
 Prints the real-time factor sim_time / wall_time of the whole swarm, the
-median of ``--repeats`` repeats, and the cost per UAV step.
+median of ``--repeats`` repeats, and the cost per UAV step; also sim_time /
+CPU time of this process, which other jobs on a shared machine disturb less.
 
     /work/venv/bin/python bench/bench_jsbsim_bare.py            # 120 Hz
     /work/venv/bin/python bench/bench_jsbsim_bare.py --rate 60
@@ -45,8 +46,7 @@ def airframe_only_root(tmp: Path) -> Path:
         raise SystemExit(f"{xml}: {system} not found")
     decl = "".join(
         f"<property> {p} </property>"
-        for p in ("fcs/elevator-cmd-rad", "fcs/aileron-cmd-rad", "fcs/rudder-cmd-rad",
-                  "fcs/thrust-cmd-N")
+        for p in (PROP.ELEV_CMD, PROP.AIL_CMD, PROP.RUD_CMD, PROP.THRUST_CMD_FCS)
     )
     xml.write_text(text.replace(system, f'<system name="no autopilot">{decl}</system>'))
     return tmp
@@ -69,24 +69,34 @@ def make_swarm(n: int, rate_hz: float, root: Path | None) -> list:
         fdm.set_debug_level(0)
         fdm.load_model(MODEL)
         fdm.set_dt(1.0 / rate_hz)
-        for p in ("ic/lat-geod-rad", "ic/long-gc-rad", "ic/h-sl-ft", "ic/vt-fps", "ic/alpha-rad",
-                  "ic/beta-rad", "ic/gamma-rad", "ic/phi-rad", "ic/psi-true-rad"):
+        for p in (PROP.IC_TERRAIN, PROP.IC_LAT, PROP.IC_LON, PROP.IC_H, PROP.IC_PHI,
+                  PROP.IC_THETA, PROP.IC_PSI, PROP.IC_VN, PROP.IC_VE, PROP.IC_VD):
             fdm[p] = ref.fdm[p]
-        fdm["fcs/elevator-cmd-rad"] = ref.fdm[PROP.ELEV_POS]
-        fdm["fcs/thrust-cmd-N"] = ref.trim_result.thrust_N
+        fdm[PROP.ELEV_CMD] = ref.fdm[PROP.ELEV_POS]
+        fdm[PROP.THRUST] = ref.trim_result.thrust_N
+        fdm[PROP.THRUST_CMD_FCS] = ref.trim_result.thrust_N
         fdm[PROP.MOTOR_STATE] = ref.trim_result.thrust_N
         fdm.run_ic()
         uavs.append(fdm)
     return uavs
 
 
-def time_swarm(fdms: list, n_steps: int) -> float:
+def check_airborne(fdms: list) -> None:
+    """The timed runs must be level flight (ground contact would change the cost)."""
+    for i, f in enumerate(fdms):
+        h_m = f[PROP.H] * 0.3048
+        if not 50.0 < h_m < 150.0:
+            raise SystemExit(f"UAV {i} at {h_m:.1f} m after the run: not the trimmed flight")
+
+
+def time_swarm(fdms: list, n_steps: int) -> tuple[float, float]:
+    """(wall s, process CPU s) of ``n_steps`` steps of every model."""
     runs = [f.run for f in fdms]
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     for _ in range(n_steps):
         for run in runs:
             run()
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -101,21 +111,24 @@ def main(argv: list[str] | None = None) -> int:
 
     n_steps = int(round(args.sim_s * args.rate))
     sim_s = n_steps / args.rate
-    walls = []
+    walls, cpus = [], []
     with tempfile.TemporaryDirectory() as tmp:
         root = airframe_only_root(Path(tmp)) if args.airframe_only else None
         for _ in range(args.repeats):
             fdms = make_swarm(args.n, args.rate, root)  # fresh swarm: same work each repeat
-            walls.append(time_swarm(fdms, n_steps))
+            wall, cpu = time_swarm(fdms, n_steps)
+            check_airborne(fdms)
+            walls.append(wall)
+            cpus.append(cpu)
             del fdms
-    wall = statistics.median(walls)
-    rtf = sim_s / wall
-    per_step_us = wall / (n_steps * args.n) * 1e6
+    wall, cpu = statistics.median(walls), statistics.median(cpus)
     what = "airframe only" if args.airframe_only else "airframe + inner loops"
-    print(f"{args.n} x {MODEL} ({what}), {args.rate:g} Hz, {sim_s:g} s simulated")
-    print(f"wall times (s): {', '.join(f'{w:.3f}' for w in walls)}")
-    print(f"real-time factor (median of {args.repeats}): {rtf:.1f}x "
-          f"({per_step_us:.2f} us per UAV step)")
+    print(f"{args.n} x {MODEL} ({what}), {args.rate:g} Hz, {sim_s:g} s simulated, one thread")
+    print(f"wall times (s): {', '.join(f'{w:.3f}' for w in walls)}; "
+          f"CPU times (s): {', '.join(f'{c:.3f}' for c in cpus)}")
+    print(f"real-time factor (median of {args.repeats}): {sim_s / wall:.1f}x wall-clock, "
+          f"{sim_s / cpu:.1f}x per CPU second "
+          f"({wall / (n_steps * args.n) * 1e6:.2f} us wall per UAV step)")
     return 0
 
 

@@ -103,6 +103,9 @@ class PROP:
     MOTOR_STATE = "fcs/motor-lag/initial-integrator-value"  # sets the lag's state
     ELEV_POS = "fcs/elevator-pos-rad"
     ELEV_CMD = "fcs/elevator-cmd-rad"
+    AIL_CMD = "fcs/aileron-cmd-rad"
+    RUD_CMD = "fcs/rudder-cmd-rad"
+    THRUST_CMD_FCS = "fcs/thrust-cmd-N"  # autopilot output, motor input
     THRUST_CMD_SAT = "fcs/thrust-cmd-sat-N"
     AIL_POS = "fcs/left-aileron-pos-rad"
     RUD_POS = "fcs/rudder-pos-rad"
