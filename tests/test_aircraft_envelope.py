@@ -129,8 +129,8 @@ def measure_stall_speed(rate_hz: float = RATE_HZ, decel_mps2: float = 0.5):
     u = uav(speed_mps=30.0, rate_hz=rate_hz)
     n = max(1, round(0.05 * u.rate_hz))
     while u.t_s < 80.0:
-        v = u.airspeed_mps
-        u.set_command(0.0, 1.0, max(0.0, float(PARAMS.drag_N(v, u.lift_N)) - u.mass_kg * decel_mps2))
+        drag = float(PARAMS.drag_N(u.airspeed_mps, u.lift_N))
+        u.set_command(0.0, 1.0, max(0.0, drag - u.mass_kg * decel_mps2))
         u.step(n)
         if u.t_s > 2.0 and u.load_factor < 0.98:
             v = u.airspeed_mps
