@@ -1,0 +1,272 @@
+"""The aircraft plants of a scenario: ``make_plant(kind, sc, init, dt_s)``.
+
+``cosim.run`` calls :func:`make_plant` for ``--plant pointmass`` and
+``--plant jsbsim``:
+
+* ``pointmass``: a :class:`cosim.plants.pointmass.PointMassPlant` (the Menon
+  point-mass model [Me99] with the FBL flight computer at every physics substep).
+* ``jsbsim``: a :class:`JsbsimPlant` of N :class:`cosim.flight.jsbsim_uav.JsbsimUav`
+  (6-DOF JSBSim with the model's own inner loops), with the same FBL layer
+  turning the desired acceleration into (bank, load factor L/(m g), thrust)
+  once per control period.
+
+What is taken from the scenario
+-------------------------------
+* aircraft parameters of the point-mass model / of the FBL layer: the file
+  ``[flight].params`` (relative to the scenario file's directory), else
+  ``aircraft/<[flight].aircraft>/params.toml`` under the repository root;
+* the physics rate ``[flight].physics_rate_hz`` (must be an integer multiple of
+  the control rate);
+* the altitude ``[initial].altitude_m`` (held by the altitude loop in 2-D);
+* initial horizontal positions, ground speeds and headings from ``init``
+  (:class:`cosim.initial.InitialState`), flight-path angle 0 (paper);
+* ``[flight].wind_ne_mps`` and ``[flight].turbulence`` (JSBSim only: the
+  point-mass model has no air mass, so a non-zero wind or any turbulence is
+  refused for it rather than silently ignored).
+
+Frame: local ENU, heading from +x (east) towards +y (north), as in
+:mod:`cosim.plants.base`. The FBL bank angle is positive turning towards +chi
+(left); JSBSim's roll and bank command are positive right wing down, so the
+JSBSim command is the negative of the FBL bank.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from cosim.errors import ScenarioError, SimulationError
+from cosim.flight import pointmass as pm
+from cosim.flight.fbl import FeedbackLinearisation
+from cosim.flight.params import G_MPS2, AircraftParams
+from cosim.plants.base import PlantState
+from cosim.plants.pointmass import PointMassPlant, substeps_per_period
+
+__all__ = ["make_plant", "params_path", "JsbsimPlant", "TURBULENCE_SEVERITY"]
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+#: [flight].turbulence -> (JSBSim MIL-spec severity index, wind at 20 ft AGL, m/s).
+#: JSBSim's milspec severity 1..7 are the probabilities of exceedance 2e-1, 1e-1,
+#: 1e-2, 1e-3, 1e-4, 1e-5, 1e-6; MIL-F-8785C calls 1e-2 "light", 1e-3 "moderate",
+#: 1e-5 "severe", with W20 = 15, 30, 45 kt. (Project mapping; see JSBSim FGWinds.)
+TURBULENCE_SEVERITY = {"none": (0, 0.0), "light": (3, 7.7), "moderate": (4, 15.4),
+                       "severe": (6, 23.2)}
+
+
+def params_path(sc) -> Path:
+    """The aircraft-parameter TOML file the scenario asks for (see the module docstring)."""
+    fl = sc["flight"] or {}
+    rel = fl.get("params")
+    if rel:
+        p = Path(rel)
+        if not p.is_absolute():
+            p = Path(sc.path).resolve().parent / p
+        return p
+    return REPO_ROOT / "aircraft" / fl.get("aircraft", "aerosonde_uav") / "params.toml"
+
+
+def _load_params(sc) -> AircraftParams:
+    p = params_path(sc)
+    if not p.is_file():
+        raise ScenarioError(f"{sc.path}: aircraft parameters {p} not found: set [flight].params "
+                            "to a params TOML (relative to the scenario file)")
+    return AircraftParams.from_toml(p)
+
+
+def _flight(sc) -> dict:
+    fl = sc["flight"]
+    if fl is None:
+        from cosim.scenario import SCHEMA  # noqa: PLC0415
+
+        fl = {k: d for k, (_, d, _) in SCHEMA["flight"].items()}
+    return fl
+
+
+def _wind_ne(sc, fl) -> tuple[float, float]:
+    w = fl.get("wind_ne_mps")
+    if w is None:
+        return 0.0, 0.0
+    try:
+        wn, we = (float(x) for x in w)
+    except (TypeError, ValueError):
+        raise ScenarioError(f"{sc.path}: [flight].wind_ne_mps: expected [north, east] in m/s, "
+                            f"got {w!r}") from None
+    return wn, we
+
+
+def make_plant(kind: str, sc, init, dt_s: float):
+    """Build the ``kind`` ("pointmass" or "jsbsim") plant for scenario ``sc``.
+
+    Raises
+    ------
+    cosim.errors.ScenarioError
+        On a bad or missing parameter file, a physics rate that does not divide
+        into the control period, an initial speed outside the envelope, wind or
+        turbulence asked of the point-mass plant, or a JSBSim plant that cannot
+        be built.
+    """
+    fl = _flight(sc)
+    rate = fl["physics_rate_hz"]
+    alt = sc["initial"]["altitude_m"]
+    if sc.dim != 2:
+        raise ScenarioError(f"{sc.path}: the aircraft plants fly planar scenarios only "
+                            f"([scenario].dim = 2), got dim = {sc.dim}")
+    if kind == "pointmass":
+        wn, we = _wind_ne(sc, fl)
+        if wn or we or fl["turbulence"] != "none":
+            raise ScenarioError(f"{sc.path}: the point-mass plant has no air mass: "
+                                "[flight].wind_ne_mps must be zero and [flight].turbulence "
+                                "'none' (use --plant jsbsim)")
+        return PointMassPlant(_load_params(sc), pos_m=init.pos_m[:, :2],
+                              ground_speed_mps=init.speed_mps, heading_rad=init.heading_rad,
+                              alt_m=alt, dt_s=dt_s, physics_rate_hz=rate, dim=2)
+    if kind == "jsbsim":
+        try:
+            from cosim.flight.jsbsim_uav import JsbsimUav  # noqa: F401, PLC0415
+        except Exception as exc:  # noqa: BLE001 - any failure means: not available
+            raise ScenarioError(f"jsbsim plant not available yet: cannot import "
+                                f"cosim.flight.jsbsim_uav ({type(exc).__name__}: {exc})") from None
+        sev, w20 = TURBULENCE_SEVERITY[fl["turbulence"]]
+        return JsbsimPlant(_load_params(sc), model=fl["aircraft"], pos_m=init.pos_m[:, :2],
+                           ground_speed_mps=init.speed_mps, heading_rad=init.heading_rad,
+                           alt_m=alt, dt_s=dt_s, physics_rate_hz=rate,
+                           wind_ne_mps=_wind_ne(sc, fl), turb_severity=sev,
+                           turb_wind20_mps=w20, seed=sc["scenario"]["seed"])
+    raise ScenarioError(f"unknown aircraft plant {kind!r}")
+
+
+class JsbsimPlant:
+    """N JSBSim UAVs behind the Plant protocol, with the FBL flight computer.
+
+    Each control period: the FBL layer (:class:`cosim.flight.fbl.FeedbackLinearisation`,
+    planar mode with altitude hold) inverts the held desired acceleration at the
+    measured state into bank, lift and thrust; the UAV's inner loops get
+    ``bank_cmd = -bank`` (JSBSim's sign), ``load factor = L / (m g)`` and the
+    thrust, and JSBSim runs ``dt_s * physics_rate_hz`` physics steps.
+
+    The point-mass state the inverse needs is built from the measurement:
+    x, y, h; V = the airspeed (drag and lift limits depend on it); chi and gamma
+    of the ground velocity (the acceleration asked for is over ground). With a
+    wind, the inverse's kinematics are then approximate (it assumes the air
+    velocity along the ground velocity); the altitude and position loops close
+    the remainder. ``mass_kg`` of the parameters is replaced by the JSBSim
+    model's mass, so that the load factor command L/(m g) is the model's.
+
+    Saturation counters count control periods in which a limit of the FBL
+    layer bit (as in the point-mass plant).
+    """
+
+    def __init__(self, params: AircraftParams, *, model: str, pos_m, ground_speed_mps,
+                 heading_rad, alt_m: float, dt_s: float, physics_rate_hz: float,
+                 wind_ne_mps=(0.0, 0.0), turb_severity: int = 0, turb_wind20_mps: float = 0.0,
+                 seed: int | None = None, root_dir=None) -> None:
+        from cosim.flight.jsbsim_uav import JsbsimUav  # noqa: PLC0415
+
+        pos = np.asarray(pos_m, dtype=float)
+        n = pos.shape[0]
+        self.n_agents, self.dim = n, 2
+        self.dt_s = float(dt_s)
+        self.n_substeps = substeps_per_period(dt_s, physics_rate_hz)
+        spd = np.broadcast_to(np.asarray(ground_speed_mps, float), (n,))
+        hdg = np.broadcast_to(np.asarray(heading_rad, float), (n,))
+        wn, we = (float(x) for x in wind_ne_mps)
+        self.uavs = []
+        try:
+            for i in range(n):
+                self.uavs.append(JsbsimUav(
+                    model=model, root_dir=root_dir, rate_hz=float(physics_rate_hz),
+                    pos_enu_m=(pos[i, 0], pos[i, 1]), speed_mps=float(spd[i]),
+                    chi_rad=float(hdg[i]), alt_m=float(alt_m), wind_ned_mps=(wn, we, 0.0),
+                    turb_severity=int(turb_severity), turb_wind20_mps=float(turb_wind20_mps),
+                    seed=None if seed is None else int(seed) * 1000 + i))
+        except Exception as exc:  # noqa: BLE001
+            self.close()
+            raise ScenarioError(f"jsbsim plant not available yet: building UAV {len(self.uavs)} "
+                                f"failed ({type(exc).__name__}: {exc})") from None
+        self.params = replace(params, mass_kg=float(self.uavs[0].mass_kg))
+        self.fbl = FeedbackLinearisation(self.params, n)
+        self.alt_ref_m = np.full(n, float(alt_m))
+        self.tick = 0
+        self._bank = np.zeros(n)
+        self._nz = np.ones(n)
+        self._thrust = np.array([u.trim_result.thrust_N for u in self.uavs])
+        self._meas = None
+        self._measure()
+
+    # ------------------------------------------------------------------ protocol
+    @property
+    def time_s(self) -> float:
+        return self.tick * self.dt_s
+
+    def _measure(self) -> None:
+        st = [u.state() for u in self.uavs]
+        self._meas = st
+
+    def _pm_state(self) -> np.ndarray:
+        st = self._meas
+        pos = np.array([s.pos_m for s in st])
+        vel = np.array([s.vel_mps for s in st])
+        vh = np.hypot(vel[:, 0], vel[:, 1])
+        chi = np.arctan2(vel[:, 1], vel[:, 0])
+        gam = np.arctan2(vel[:, 2], np.maximum(vh, 1e-6))
+        airspeed = np.array([s.airspeed_mps for s in st])
+        return pm.make_state(pos[:, 0], pos[:, 1], pos[:, 2], airspeed, chi, gam)
+
+    def state(self) -> PlantState:
+        st = self._meas
+        pos = np.array([s.pos_m for s in st])
+        vel = np.array([s.vel_mps for s in st])
+        extra = {
+            "airspeed_mps": np.array([s.airspeed_mps for s in st]),
+            "bank_rad": np.array([-s.roll_rad for s in st]),  # FBL sign: > 0 towards +chi
+            "roll_rad": np.array([s.roll_rad for s in st]),
+            "pitch_rad": np.array([s.pitch_rad for s in st]),
+            "yaw_rad": np.array([s.yaw_rad for s in st]),
+            "alt_m": pos[:, 2].copy(),
+            "load_factor": np.array([s.load_factor for s in st]),
+            "thrust_N": np.array([s.thrust_N for s in st]),
+            "bank_cmd_rad": self._bank.copy(),
+            "nz_cmd": self._nz.copy(),
+            "thrust_cmd_N": self._thrust.copy(),
+        }
+        return PlantState(pos_m=pos[:, :2].copy(), vel_mps=vel[:, :2].copy(), extra=extra)
+
+    def step(self, accel_cmd_mps2: np.ndarray) -> None:
+        a = np.asarray(accel_cmd_mps2, dtype=float)
+        if a.shape != (self.n_agents, 2):
+            raise ValueError(f"accel_cmd_mps2 must have shape ({self.n_agents}, 2), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1)).tolist()
+            raise SimulationError(f"non-finite acceleration command for agents {bad} at "
+                                  f"t = {self.time_s:.3f} s")
+        x = self._pm_state()
+        if np.any(x[:, pm.IV] <= 0.0) or np.any(np.abs(x[:, pm.IGAMMA]) >= 0.5 * np.pi - 1e-6):
+            raise SimulationError(f"JSBSim state outside the FBL domain at t = {self.time_s:.3f} s")
+        res = self.fbl.planar(x, a, self.alt_ref_m, count=True)
+        self._bank = res.bank_rad.copy()
+        self._nz = res.lift_N / (self.params.mass_kg * G_MPS2)
+        self._thrust = res.thrust_N.copy()
+        for i, u in enumerate(self.uavs):
+            u.set_command(-self._bank[i], self._nz[i], self._thrust[i])
+            u.step(self.n_substeps)
+        self._measure()
+        bad = [i for i, s in enumerate(self._meas)
+               if not (np.all(np.isfinite(s.pos_m)) and np.all(np.isfinite(s.vel_mps)))]
+        if bad:
+            raise SimulationError(f"JSBSim state non-finite for agents {bad} at "
+                                  f"t ~ {self.time_s:.3f} s")
+        self.tick += 1
+
+    def counters(self) -> dict[str, list[int]]:
+        return self.fbl.counts()
+
+    def close(self) -> None:
+        for u in getattr(self, "uavs", []):
+            try:
+                u.close()
+            except Exception:  # noqa: BLE001 - closing is best effort
+                pass
+        self.uavs = []
+
