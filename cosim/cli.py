@@ -34,6 +34,8 @@ def _add_run(sub) -> None:
     p.add_argument("--allow-assumption-violations", action="store_true",
                    help="run an initial state that violates Assumptions 2-4 (for studies)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.add_argument("--no-record", action="store_true",
+                   help="do not write DIR/recording.rrd (the rerun recording)")
 
 
 def _print_summary(s: dict, out: Path) -> None:
@@ -71,6 +73,7 @@ def _cmd_run(args) -> int:
                       allow_violations=args.allow_assumption_violations)
     out = Path(opts.out_dir or default_out_dir(sc, opts))
     opts.out_dir = out
+    opts.record = not args.no_record
     summary, code = execute(sc, opts)
     if not args.quiet:
         _print_summary(summary, out)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,6 +37,8 @@ class RunOptions:
     transport: str = "inproc"
     allow_violations: bool = False
     progress: object = None
+    record: bool = True      # DIR/recording.rrd (cosim.recording)
+    report: bool = False     # PNG figures in DIR (cosim.report); `cosim run` turns it on
 
 
 def default_out_dir(sc: Scenario, opts: RunOptions) -> Path:
@@ -138,6 +141,10 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
         "wall_time_s": res.wall_time_s,
         "real_time_factor": res.sim_time_s / res.wall_time_s if res.wall_time_s > 0 else None,
         "n_agents": sc.n,
+        "sensing_radius_m": cfg.R_m,
+        "edge_add_radius_m": cfg.R_add_m,
+        "cage": {"radius_m": cfg.cage_radius_m, "members": [int(j) for j in ctrl.cage.members],
+                 "offsets_m": np.asarray(ctrl.cage.offsets_m).tolist()},
         "malicious": [i_f],
         "layer2": l2,
         "layer3": list(ctrl.layers.layer3),
@@ -181,5 +188,16 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
         "initial": {"positions_m": init.pos_m.tolist(), "velocities_mps": init.vel_mps.tolist()},
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if opts.record:
+        from .recording import write_recording  # noqa: PLC0415 - rerun only when recording
+
+        try:
+            write_recording(out / "recording.rrd", res.telemetry.arrays(), summary)
+        except Exception as exc:  # noqa: BLE001 - the run's own outputs are kept
+            print(f"cosim: recording not written: {type(exc).__name__}: {exc}", file=sys.stderr)
+    if opts.report:
+        from .report import write_report  # noqa: PLC0415 - matplotlib only when reporting
+
+        write_report(out)
     code = 0 if res.error is None else (130 if res.interrupted else 1)
     return summary, code
