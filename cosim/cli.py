@@ -29,8 +29,9 @@ def _add_run(sub) -> None:
     p.add_argument("--seed", type=int, metavar="N", help="seed of the initial speeds/headings")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="output directory (default runs/<scenario>-<controller>-<plant>-seed<N>)")
-    p.add_argument("--transport", choices=("inproc",), default="inproc",
-                   help="where plants and controllers run (in this process)")
+    p.add_argument("--transport", choices=("inproc", "udp"), default="inproc",
+                   help="inproc: in this process; udp: a plant and a controller process per "
+                        "UAV over MAVLink 2 (options below, cosim.net)")
     p.add_argument("--allow-assumption-violations", action="store_true",
                    help="run an initial state that violates Assumptions 2-4 (for studies)")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
@@ -70,7 +71,9 @@ def _cmd_run(args) -> int:
     sc = load_scenario(args.scenario)
     opts = RunOptions(plant=args.plant, controller=args.controller, duration_s=args.duration,
                       seed=args.seed, out_dir=args.out, transport=args.transport,
-                      allow_violations=args.allow_assumption_violations)
+                      allow_violations=args.allow_assumption_violations,
+                      net={k[4:]: v for k, v in vars(args).items()
+                           if k.startswith("net_") and v is not None})
     out = Path(opts.out_dir or default_out_dir(sc, opts))
     opts.out_dir = out
     opts.record = not args.no_record
@@ -84,7 +87,7 @@ def _cmd_run(args) -> int:
 
 # Further subcommands live in their own modules, each with
 # ``add_parsers(sub) -> {name: handler}``; list them here.
-SUBCOMMAND_MODULES: tuple[str, ...] = ()
+SUBCOMMAND_MODULES: tuple[str, ...] = ("cosim.cli_net",)
 
 
 def main(argv=None) -> int:

@@ -37,6 +37,7 @@ class RunOptions:
     transport: str = "inproc"
     allow_violations: bool = False
     progress: object = None
+    net: dict | None = None  # --transport udp settings (cosim.net.orchestrator.NetOptions)
     record: bool = True      # DIR/recording.rrd (cosim.recording)
     report: bool = False     # PNG figures in DIR (cosim.report); `cosim run` turns it on
 
@@ -103,9 +104,14 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     init = initial_state(sc, seed, opts.allow_violations)
     cfg = preset(sc.flocking_config(), controller)
     ctrl = SwarmController(cfg, init.pos_m, init.vel_mps)
-    plant = _make_plant(plant_kind, sc, init, dt)
+    if opts.transport == "udp":  # a plant and a controller process per UAV (cosim.net)
+        from .net.orchestrator import start_swarm  # noqa: PLC0415
+
+        plant, loop_ctrl = start_swarm(sc, opts, init, ctrl, plant_kind, controller, seed, dt, out)
+    else:
+        plant, loop_ctrl = _make_plant(plant_kind, sc, init, dt), ctrl
     try:
-        res = run_loop(plant, ctrl, n_steps=n_steps, dt_s=dt, output_every=output_every,
+        res = run_loop(plant, loop_ctrl, n_steps=n_steps, dt_s=dt, output_every=output_every,
                        malicious=cfg.malicious, layer2=ctrl.layers.layer2,
                        cage_radius_m=cfg.cage_radius_m,
                        divergence_speed_mps=sc["outcome"]["divergence_speed_mps"],

@@ -1,0 +1,107 @@
+"""``cosim plant``, ``cosim controller`` and the UDP options of ``cosim run``.
+
+``add_parsers(sub)`` is called by :mod:`cosim.cli` (SUBCOMMAND_MODULES). It
+adds the two subcommands, and the options of ``--transport udp`` to the
+existing ``run`` parser (dest ``net_*``; ``cosim.cli`` passes them on to
+:class:`cosim.run.RunOptions` ``.net``).
+"""
+from __future__ import annotations
+
+__all__ = ["add_parsers"]
+
+
+def _add_run_options(run) -> None:
+    g = run.add_argument_group("--transport udp (cosim.net)")
+    g.add_argument("--clock", dest="net_clock", choices=("lockstep", "realtime"),
+                   help="udp: lockstep (deterministic, default) or realtime (wall clock)")
+    g.add_argument("--base-port", dest="net_base_port", type=int, metavar="PORT",
+                   help="udp: router port; plant i on PORT+1+i, controller i on PORT+1+N+i "
+                        "(default 14600)")
+    g.add_argument("--host", dest="net_host", metavar="ADDR",
+                   help="udp: address every process binds and sends to (default 127.0.0.1)")
+    g.add_argument("--key-file", dest="net_key_file", metavar="FILE",
+                   help="udp: MAVLink signing key (64 hex digits); default $COSIM_MAVLINK_KEY, "
+                        "else a fresh key for this run")
+    g.add_argument("--no-signing", dest="net_signing", action="store_false", default=None,
+                   help="udp: sign nothing and check nothing (trusted set-ups only)")
+    g.add_argument("--hold-ms", dest="net_hold_ms", type=float, metavar="MS",
+                   help="udp realtime: hold a late set-point at most MS, then fall back "
+                        "(default 100)")
+
+
+def net_options(args) -> dict:
+    """The ``net_*`` options of ``cosim run`` as a dict for RunOptions.net (unset ones left out)."""
+    return {k[4:]: v for k, v in vars(args).items() if k.startswith("net_") and v is not None}
+
+
+
+def _add_plant(sub) -> None:
+    p = sub.add_parser("plant", help="one UAV's plant as a MAVLink 2 UDP server",
+                       description="Serve one UAV's plant over MAVLink 2 / UDP "
+                                   "(see cosim.net.plant_proc).")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--id", type=int, required=True, metavar="I", help="UAV index (0-based)")
+    p.add_argument("--plant", choices=("ideal", "pointmass", "jsbsim"),
+                   help="plant fidelity (default: the scenario's [sim].plant)")
+    p.add_argument("--seed", type=int, help="seed of the initial state (default: scenario's)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=0, help="UDP port to serve on (0: any free)")
+    p.add_argument("--router", metavar="HOST:PORT",
+                   help="where states go (default: the first authenticated peer)")
+    p.add_argument("--output", choices=("cosim", "common", "both"), default="cosim",
+                   help="state messages: COSIM_STATE, LOCAL_POSITION_NED+ATTITUDE, or both")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--resend-ms", type=float, default=50.0,
+                   help="lockstep: re-send the state after this long without a set-point")
+    p.add_argument("--fallback-ms", type=float, default=2000.0,
+                   help="lockstep: fall back after this long without a set-point")
+    p.add_argument("--hold-ms", type=float, default=100.0,
+                   help="realtime: hold a late set-point at most this long, then fall back")
+    p.add_argument("--key-file", help="signing key file (default: $COSIM_MAVLINK_KEY)")
+    p.add_argument("--no-signing", action="store_true", help="sign nothing, check nothing")
+    p.add_argument("--report", help="write a JSON report here on exit")
+    p.add_argument("--allow-assumption-violations", action="store_true")
+    p.add_argument("--print-port", action="store_true",
+                   help="print 'PORT <n>' on stdout once bound (for --port 0)")
+
+
+def _add_controller(sub) -> None:
+    p = sub.add_parser("controller", help="one UAV's flocking controller over MAVLink 2 / UDP",
+                       description="One UAV's flocking controller (see cosim.net.controller_proc).")
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--id", type=int, required=True, metavar="I", help="UAV index (0-based)")
+    p.add_argument("--controller", choices=("paper", "paper-literal", "conventional"),
+                   help="control laws (default: the scenario's [sim].controller)")
+    p.add_argument("--seed", type=int, help="seed of the initial state (default: scenario's)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--port", type=int, default=0, help="UDP port (0: any free)")
+    p.add_argument("--plant-addr", required=True, metavar="HOST:PORT", help="this UAV's plant")
+    p.add_argument("--router", required=True, metavar="HOST:PORT",
+                   help="the router that relays the swarm's states")
+    p.add_argument("--resend-ms", type=float, default=50.0,
+                   help="re-send the last set-point after this long without a new batch")
+    p.add_argument("--key-file", help="signing key file (default: $COSIM_MAVLINK_KEY)")
+    p.add_argument("--no-signing", action="store_true", help="sign nothing, check nothing")
+    p.add_argument("--report", help="write a JSON report here on exit")
+    p.add_argument("--allow-assumption-violations", action="store_true")
+
+
+def _cmd_plant(args) -> int:
+    from .net.plant_proc import run_plant  # noqa: PLC0415 - MAVLink only when used
+
+    return run_plant(args)
+
+
+def _cmd_controller(args) -> int:
+    from .net.controller_proc import run_controller  # noqa: PLC0415
+
+    return run_controller(args)
+
+
+def add_parsers(sub) -> dict:
+    run = sub.choices.get("run")
+    if run is not None:
+        _add_run_options(run)
+    _add_plant(sub)
+    _add_controller(sub)
+    return {"plant": _cmd_plant, "controller": _cmd_controller}

@@ -1,0 +1,185 @@
+"""What the orchestrator, the plant process and the controller process share.
+
+Port layout (loopback by default), for N UAVs and a base port B::
+
+    B              the orchestrator's router (clock, relay, recorder)
+    B + 1 + i      the plant of UAV i
+    B + 1 + N + i  the controller of UAV i
+
+MAVLink identities: UAV i is system ``i + 1`` (plant component 1, controller
+component 191, :mod:`cosim.transport.messages`); the router is system 255,
+component 190 (a ground station: it records and relays, it flies nothing).
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from cosim.errors import ScenarioError
+from cosim.transport.dialect import cosim as mavlink
+from cosim.transport.keys import load_signing_key
+from cosim.transport.messages import AgentState
+
+__all__ = ["HOST", "ROUTER_SYSID", "ROUTER_COMPID", "Ports", "parse_addr", "agent_state",
+           "pad3", "write_report", "load_key_arg", "ParentWatch", "sigterm_exits",
+           "DEFAULT_BASE_PORT", "is_tick"]
+
+HOST = "127.0.0.1"
+DEFAULT_BASE_PORT = 14600
+ROUTER_SYSID = 255
+ROUTER_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
+
+
+@dataclass(frozen=True)
+class Ports:
+    """The run's UDP ports (see the module docstring)."""
+
+    base: int
+    n: int
+    host: str = HOST
+
+    @property
+    def router(self) -> tuple[str, int]:
+        return (self.host, self.base)
+
+    def plant(self, i: int) -> tuple[str, int]:
+        return (self.host, self.base + 1 + i)
+
+    def controller(self, i: int) -> tuple[str, int]:
+        return (self.host, self.base + 1 + self.n + i)
+
+    def all(self) -> list[tuple[str, int]]:
+        return [self.router] + [self.plant(i) for i in range(self.n)] + \
+            [self.controller(i) for i in range(self.n)]
+
+    def check(self) -> None:
+        if not (1024 <= self.base and self.base + 2 * self.n <= 65535):
+            raise ScenarioError(f"base port {self.base}: the run needs ports {self.base}.."
+                                f"{self.base + 2 * self.n} within 1024..65535")
+
+
+def parse_addr(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (or ``PORT``, on 127.0.0.1) as an address tuple."""
+    host, _, port = text.rpartition(":")
+    try:
+        return (host or HOST, int(port))
+    except ValueError:
+        raise ScenarioError(f"address {text!r}: expected HOST:PORT") from None
+
+
+def pad3(v) -> np.ndarray:
+    """A (dim,) vector as (3,), zeros appended (planar scenarios fly at z = 0 on the wire)."""
+    a = np.zeros(3)
+    v = np.asarray(v, dtype=float).ravel()
+    a[:v.size] = v
+    return a
+
+
+def agent_state(uav: int, step: int, period_us: int, pos, vel, extra: dict) -> AgentState:
+    """The wire state of one UAV: ENU position (z from ``alt_m`` in 2-D aircraft plants)."""
+    p, v = pad3(pos), pad3(vel)
+    if np.size(pos) == 2 and "alt_m" in extra:
+        p[2] = float(np.ravel(extra["alt_m"])[0])
+    if "roll_rad" in extra:
+        rpy = np.array([float(np.ravel(extra[k])[0]) for k in ("roll_rad", "pitch_rad",
+                                                              "yaw_rad")])
+    else:
+        bank = float(np.ravel(extra["bank_rad"])[0]) if "bank_rad" in extra else 0.0
+        rpy = np.array([bank, 0.0, math.atan2(v[1], v[0])])
+    return AgentState(uav, step, step * period_us, p, v, rpy)
+
+
+def is_tick(rx) -> bool:
+    """A TIMESYNC request from the router: the lock-step clock's "step now" to a plant."""
+    return (rx.msg.get_type() == "TIMESYNC" and rx.msg.tc1 == 0 and rx.sysid == ROUTER_SYSID
+            and rx.compid == ROUTER_COMPID)
+
+
+def write_report(path: str | os.PathLike | None, report: dict) -> None:
+    """Write a child's exit report atomically (the orchestrator reads it after reaping)."""
+    if not path:
+        return
+    p = Path(path)
+    tmp = p.with_suffix(p.suffix + ".tmp")
+    tmp.write_text(json.dumps(report, indent=1) + "\n")
+    tmp.replace(p)
+
+
+def load_key_arg(key_file: str | None, no_signing: bool) -> bytes | None:
+    """The signing key of a child (``--key-file`` or COSIM_MAVLINK_KEY), None with --no-signing."""
+    if no_signing:
+        return None
+    return load_signing_key(key_file)
+
+
+class ParentWatch:
+    """True once the process that started us is gone (we were re-parented): time to exit.
+
+    A child of ``cosim run`` exits by itself if the orchestrator dies without
+    stopping it (SIGKILL), so no process is left behind even then.
+    """
+
+    def __init__(self, enabled: bool = True):
+        self._ppid = os.getppid() if enabled else None
+
+    def orphaned(self) -> bool:
+        return self._ppid is not None and os.getppid() != self._ppid
+
+
+def sigterm_exits() -> None:
+    """SIGTERM (the orchestrator's stop) raises SystemExit, so ``finally`` writes the report."""
+    def _handler(signum, frame):  # noqa: ARG001
+        raise SystemExit(128 + signum)
+
+    signal.signal(signal.SIGTERM, _handler)
+    if hasattr(signal, "SIGHUP"):
+        signal.signal(signal.SIGHUP, _handler)
+
+
+def stderr(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def free_base_port(n: int, lo: int = 20000, hi: int = 60000, tries: int = 50) -> int:
+    """A base port whose 2N + 1 UDP ports on 127.0.0.1 are free right now (for tests)."""
+    import random
+    import socket
+
+    for _ in range(tries):
+        base = random.randrange(lo, hi - 2 * n - 1)
+        socks = []
+        try:
+            for port in range(base, base + 2 * n + 1):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind((HOST, port))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free block of UDP ports found")
+
+
+def processes_mentioning(text: str) -> list[int]:
+    """PIDs of live processes whose command line contains ``text`` (Linux /proc; for tests)."""
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            stat = (d / "stat").read_text()
+        except OSError:
+            continue
+        if text in cmd and ") Z " not in stat:
+            out.append(int(d.name))
+    return out

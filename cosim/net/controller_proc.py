@@ -1,0 +1,156 @@
+"""``cosim controller --id I``: one UAV's flocking controller over MAVLink 2 / UDP.
+
+It holds the project's :class:`controllers.swarm.SwarmController` (unchanged),
+built from the scenario's initial state exactly as ``cosim run`` builds it,
+and uses only its own row: every controller process computes the same
+numbers as the in-process run, which is what makes a lock-stepped UDP run
+reproduce it. Honest note: UAV I's law only *uses* the states of its
+neighbours (and, for Layer 2, of the malicious agent), but the process
+receives the whole swarm's states from the router and evaluates the
+vectorised swarm law, of which it sends row I.
+
+Per step n: the router's batch of the N COSIM_STATE messages of step n in,
+SET_POSITION_TARGET_LOCAL_NED (acceleration only, ``time_boot_ms`` = n
+periods) out to the plant (``--plant-addr``), and the same set-point to the
+router (target system 0) for telemetry. While waiting for the next batch it
+re-sends its last set-point every ``--resend-ms`` (a lost set-point would
+otherwise deadlock the lock step); the plant drops the copies as duplicates.
+Before its first batch it sends HEARTBEATs to the router (readiness).
+
+Batches that skip steps (real time, a late controller) are used as they come:
+the controller's internal states (adaptive gains, filters, k_hat) then
+advance by one period per batch used (counted in ``skipped_steps``).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from controllers.swarm import SwarmController, preset
+from cosim.errors import SimulationError
+from cosim.initial import initial_state
+from cosim.scenario import load_scenario
+from cosim.transport import MavlinkUdpLink
+from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, decode_state,
+                                      encode_heartbeat, encode_setpoint, step_to_time_ms,
+                                      sysid_for_uav)
+
+from .common import (HOST, ParentWatch, load_key_arg, pad3, parse_addr, sigterm_exits,
+                     stderr, write_report)
+
+__all__ = ["run_controller", "ControllerNode"]
+
+
+
+
+class ControllerNode:
+    """UAV I's controller behind a MAVLink link (see the module docstring)."""
+
+    def __init__(self, args):
+        sc = load_scenario(args.scenario)
+        self.i = int(args.id)
+        if not 0 <= self.i < sc.n:
+            raise SimulationError(f"--id {self.i}: the scenario has UAVs 0..{sc.n - 1}")
+        seed = sc["scenario"]["seed"] if args.seed is None else int(args.seed)
+        controller = args.controller or sc["sim"]["controller"]
+        rate = sc["sim"]["control_rate_hz"]
+        self.dt = 1.0 / rate
+        self.period_us = round(1e6 / rate)
+        self.n, self.dim = sc.n, sc.dim
+        init = initial_state(sc, seed, args.allow_assumption_violations)
+        self.ctrl = SwarmController(preset(sc.flocking_config(), controller), init.pos_m,
+                                    init.vel_mps)
+        self.sysid = sysid_for_uav(self.i)
+        key = load_key_arg(args.key_file, args.no_signing)
+        self.router = parse_addr(args.router)
+        self.link = MavlinkUdpLink((args.host, args.port), parse_addr(args.plant_addr),
+                                   self.sysid, COMPID_CONTROLLER, key, rcvbuf_bytes=1 << 21)
+        self.resend_s = args.resend_ms / 1e3
+        self.watch = ParentWatch()
+        self.report_path = args.report
+        self.k = 0
+        self.buf: dict[int, object] = {}
+        self.last = None
+        self.stats = {"steps": 0, "resends": 0, "skipped_steps": 0, "stale_states": 0,
+                      "unsendable": 0, "compute_s": 0.0}
+        self.exit = "running"
+        self.error = None
+
+    def _compute(self) -> None:
+        t = time.perf_counter()
+        pos = np.array([self.buf[j].pos_enu_m[:self.dim] for j in range(self.n)])
+        vel = np.array([self.buf[j].vel_enu_mps[:self.dim] for j in range(self.n)])
+        u = self.ctrl.step(pos, vel, self.dt, want_H=False).u_mps2[self.i]
+        t_ms = step_to_time_ms(self.k, self.period_us)
+        try:
+            sp = encode_setpoint(pad3(u), t_ms, self.sysid, COMPID_PLANT)
+            copy = encode_setpoint(pad3(u), t_ms, 0, 0)
+        except ValueError:  # non-finite or beyond float32: the run is diverging
+            self.stats["unsendable"] += 1
+            sp = copy = None
+        if sp is not None:
+            self.link.send(sp)
+            self.link.send(copy, self.router)
+            self.last = (sp, copy)
+        self.stats["steps"] += 1
+        self.stats["compute_s"] += time.perf_counter() - t
+        self.k += 1
+        self.buf = {}
+
+    def run(self) -> None:
+        hello = encode_heartbeat("controller")
+        self.link.send(hello, self.router)
+        t_sent = time.monotonic()
+        while not self.watch.orphaned():
+            rx = self.link.recv(timeout_s=self.resend_s)
+            now = time.monotonic()
+            if rx is None or rx.msg.get_type() != "COSIM_STATE":
+                if now - t_sent >= self.resend_s:
+                    if self.last is None:
+                        self.link.send(hello, self.router)
+                    else:
+                        self.stats["resends"] += 1
+                        self.link.send(self.last[0])
+                        self.link.send(self.last[1], self.router)
+                    t_sent = now
+                continue
+            m = rx.msg
+            if m.step < self.k:
+                self.stats["stale_states"] += 1
+                continue
+            if m.step > self.k:
+                self.stats["skipped_steps"] += m.step - self.k
+                self.k, self.buf = int(m.step), {}
+            if 0 <= m.uav_id < self.n:
+                self.buf[m.uav_id] = decode_state(m)
+            if len(self.buf) == self.n:
+                self._compute()
+                t_sent = now
+        self.exit = "orphaned"
+
+    def report(self) -> dict:
+        return {"role": "controller", "uav": self.i, "next_step": self.k, **self.stats,
+                "link": self.link.counters.as_dict(), "exit": self.exit, "error": self.error}
+
+
+def run_controller(args) -> int:
+    sigterm_exits()
+    node = None
+    code = 0
+    try:
+        node = ControllerNode(args)
+        node.run()
+    except (SystemExit, KeyboardInterrupt) as exc:
+        if node is not None:
+            node.exit = "stopped" if isinstance(exc, SystemExit) else "interrupted"
+    except Exception as exc:  # noqa: BLE001 - reported in the exit report and on stderr
+        code = 1
+        stderr(f"cosim controller {args.id}: {type(exc).__name__}: {exc}")
+        if node is not None:
+            node.exit, node.error = "error", f"{type(exc).__name__}: {exc}"
+    finally:
+        if node is not None:
+            write_report(node.report_path, node.report())
+            node.link.close()
+    return code

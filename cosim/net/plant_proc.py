@@ -1,0 +1,264 @@
+"""``cosim plant --id I``: one UAV's plant, serving MAVLink 2 on a UDP port.
+
+The plant is any of the project's plants (ideal, pointmass, jsbsim with its
+flight-computer layer) built for UAV I alone: the scenario's initial state,
+row I (an N = 1 instance is one UAV). It sends its state, stamped with the
+step, to the router (``--router``) or, without one, to whoever talks to it
+first with a valid signature (a foreign controller board, a test script).
+
+Output messages (``--output``): ``cosim`` COSIM_STATE (float64, lossless;
+what the project's controllers read), ``common`` LOCAL_POSITION_NED +
+ATTITUDE (float32, common dialect: any MAVLink client can fly it), or
+``both``. ``time_boot_ms`` / ``step`` are simulation time. Every state is
+sent with a HEARTBEAT until the first set-point has been applied.
+
+Input: SET_POSITION_TARGET_LOCAL_NED, acceleration only (type_mask 0x0C3F),
+``time_boot_ms`` = the simulation time of the state it answers. Unsigned or
+wrongly signed frames are dropped and counted by the link.
+
+Clock ``lockstep`` (deterministic): the plant holds state n until the
+set-point stamped n arrives, then steps and sends state n + 1. Waiting, it
+re-sends state n every ``--resend-ms``. It falls back (zero acceleration:
+for the ideal plant, straight-line flight; for the aircraft plants, through
+the flight computer, wings level at constant speed, holding altitude) when
+the router's clock tells it to (a TIMESYNC request stamped n: "your
+controller is lost, step now"), or by itself after ``--fallback-ms`` without
+a set-point.
+
+Clock ``realtime`` (hardware in the loop): paced to the wall clock from the
+start epoch the router sends (TIMESYNC request, ts1 = Unix time in ns of
+step 0; without a router, from the first message of the peer). At the end of
+period n the plant applies the newest set-point received: stamped n is on
+time; older, it is held while its age is at most ``--hold-ms``; older still
+(or none) the plant falls back. Lateness, holds and fallbacks are counted.
+
+On exit (SIGTERM from the orchestrator, Ctrl-C, the orchestrator gone, an
+error) the plant writes ``--report`` (JSON: steps, fallbacks with the first
+one's step and time, holds, late set-points, link counters).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from cosim.errors import SimulationError
+from cosim.initial import InitialState, initial_state
+from cosim.scenario import load_scenario
+from cosim.transport import MavlinkUdpLink
+from cosim.transport.messages import (COMPID_PLANT, WireFormatError, decode_setpoint,
+                                      encode_heartbeat, encode_state, encode_viewer_messages,
+                                      sysid_for_uav, time_ms_to_step)
+
+from .common import (HOST, ParentWatch, agent_state, is_tick, load_key_arg, parse_addr,
+                     sigterm_exits, stderr, write_report)
+
+__all__ = ["run_plant", "PlantServer"]
+
+
+
+
+def _one_uav(init: InitialState, i: int) -> InitialState:
+    s = slice(i, i + 1)
+    return InitialState(init.pos_m[s].copy(), init.vel_mps[s].copy(), init.speed_mps[s].copy(),
+                        init.heading_rad[s].copy(), [])
+
+
+class PlantServer:
+    """The plant of one UAV behind a MAVLink link (see the module docstring)."""
+
+    def __init__(self, args):
+        from cosim.run import _make_plant  # noqa: PLC0415 - the same construction as inproc
+
+        sc = load_scenario(args.scenario)
+        self.i = int(args.id)
+        if not 0 <= self.i < sc.n:
+            raise SimulationError(f"--id {self.i}: the scenario has UAVs 0..{sc.n - 1}")
+        seed = sc["scenario"]["seed"] if args.seed is None else int(args.seed)
+        kind = args.plant or sc["sim"]["plant"]
+        rate = sc["sim"]["control_rate_hz"]
+        self.dt = 1.0 / rate
+        self.period_us = round(1e6 / rate)
+        self.dim = sc.dim
+        init = initial_state(sc, seed, args.allow_assumption_violations)
+        self.plant = _make_plant(kind, sc, _one_uav(init, self.i), self.dt)
+        self.sysid = sysid_for_uav(self.i)
+        key = load_key_arg(args.key_file, args.no_signing)
+        router = parse_addr(args.router) if args.router else None
+        self.link = MavlinkUdpLink((args.host, args.port), router, self.sysid, COMPID_PLANT, key)
+        self.output = args.output
+        self.clock = args.clock
+        self.resend_s = args.resend_ms / 1e3
+        self.fallback_s = args.fallback_ms / 1e3
+        self.hold_steps = int(args.hold_ms / 1e3 / self.dt + 1e-9)
+        self.watch = ParentWatch(enabled=router is not None)
+        self.report_path = args.report
+        self.k = 0
+        self.st = self.plant.state()
+        self.applied_any = False
+        self.stats = {"setpoints_applied": 0, "fallback_steps": 0, "held_steps": 0,
+                      "late_setpoints": 0, "future_setpoints": 0, "bad_setpoints": 0,
+                      "ticks": 0, "resends": 0, "overruns": 0}
+        self.first_fallback = None
+        self.exit = "running"
+        self.error = None
+
+    # --- wire --------------------------------------------------------------------
+    def send_state(self) -> None:
+        a = agent_state(self.i, self.k, self.period_us, self.st.pos_m[0], self.st.vel_mps[0],
+                        self.st.extra)
+        msgs = []
+        if not self.applied_any:
+            msgs.append(encode_heartbeat("plant"))
+        if self.output in ("cosim", "both"):
+            msgs.append(encode_state(a))
+        if self.output in ("common", "both"):
+            msgs.extend(encode_viewer_messages(a))
+        self.link.send_many(msgs)
+
+    def _setpoint(self, rx):
+        """(accel (dim,), step) of a set-point message, or None (counted) if unusable."""
+        try:
+            accel, t_ms = decode_setpoint(rx.msg)
+            return accel[:self.dim], time_ms_to_step(t_ms, self.period_us)
+        except WireFormatError:
+            self.stats["bad_setpoints"] += 1
+            return None
+
+    def _apply(self, accel, fallback_reason: str | None = None) -> None:
+        if fallback_reason is not None:
+            accel = np.zeros(self.dim)
+            self.stats["fallback_steps"] += 1
+            if self.first_fallback is None:
+                self.first_fallback = {"step": self.k, "t_s": self.k * self.dt,
+                                       "reason": fallback_reason}
+        else:
+            self.stats["setpoints_applied"] += 1
+        self.plant.step(np.asarray(accel, dtype=float).reshape(1, self.dim))
+        self.k += 1
+        self.st = self.plant.state()
+        self.applied_any = True
+        self.send_state()
+
+    # --- lock-step ----------------------------------------------------------------
+    def run_lockstep(self) -> None:
+        self.send_state()
+        t_wait0 = t_sent = time.monotonic()
+        while not self.watch.orphaned():
+            rx = self.link.recv(timeout_s=self.resend_s)
+            now = time.monotonic()
+            if rx is None:
+                if now - t_wait0 >= self.fallback_s:
+                    self._apply(None, "no set-point within --fallback-ms")
+                    t_wait0 = t_sent = now
+                elif now - t_sent >= self.resend_s:
+                    self.stats["resends"] += 1
+                    self.send_state()
+                    t_sent = now
+                continue
+            typ = rx.msg.get_type()
+            if typ == "SET_POSITION_TARGET_LOCAL_NED":
+                sp = self._setpoint(rx)
+                if sp is None:
+                    continue
+                accel, step = sp
+                if step == self.k:
+                    self._apply(accel)
+                    t_wait0 = t_sent = now
+                elif step < self.k:
+                    self.stats["late_setpoints"] += 1
+                else:
+                    self.stats["future_setpoints"] += 1
+            elif is_tick(rx):
+                self.stats["ticks"] += 1
+                if rx.msg.ts1 // (self.period_us * 1000) == self.k:
+                    self._apply(None, "controller lost (router's clock)")
+                    t_wait0 = t_sent = now
+            elif typ == "HEARTBEAT" and self.k == 0 and not self.applied_any:
+                self.send_state()  # a new peer: answer at once
+        self.exit = "orphaned"
+
+    # --- real time ----------------------------------------------------------------
+    def _wait_start(self) -> float:
+        """The wall-clock epoch (s) of step 0: the router's TIMESYNC, else the peer's hello."""
+        while not self.watch.orphaned():
+            rx = self.link.recv(timeout_s=0.1)
+            if rx is None:
+                continue
+            if is_tick(rx):
+                return rx.msg.ts1 / 1e9
+            if self.link.remote_addr is not None and not self.watch._ppid:
+                return time.time()  # standalone: a peer has appeared
+        raise SystemExit(0)
+
+    def run_realtime(self) -> None:
+        t0 = self._wait_start()
+        while time.time() < t0:
+            time.sleep(min(0.01, max(0.0, t0 - time.time())))
+        self.send_state()
+        latest = None  # (accel, step)
+        while not self.watch.orphaned():
+            deadline = t0 + (self.k + 1) * self.dt
+            while True:
+                remaining = deadline - time.time()
+                rx = self.link.recv(timeout_s=max(0.0, remaining))
+                if rx is not None and rx.msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+                    sp = self._setpoint(rx)
+                    if sp is not None:
+                        if sp[1] > self.k:
+                            self.stats["future_setpoints"] += 1
+                        else:
+                            if sp[1] < self.k:
+                                self.stats["late_setpoints"] += 1
+                            if latest is None or sp[1] > latest[1]:
+                                latest = sp
+                if rx is None and time.time() >= deadline:
+                    break
+            if time.time() > deadline + self.dt:
+                self.stats["overruns"] += 1
+            if latest is not None and latest[1] == self.k:
+                self._apply(latest[0])
+            elif latest is not None and self.k - latest[1] <= self.hold_steps:
+                self.stats["held_steps"] += 1
+                self._apply(latest[0])
+            else:
+                why = "no set-point yet" if latest is None else \
+                    f"last set-point older than --hold-ms (step {latest[1]})"
+                self._apply(None, why)
+        self.exit = "orphaned"
+
+    def report(self) -> dict:
+        return {"role": "plant", "uav": self.i, "clock": self.clock, "steps": self.k,
+                "sim_time_s": self.k * self.dt, **self.stats,
+                "first_fallback": self.first_fallback, "plant_counters": self.plant.counters(),
+                "link": self.link.counters.as_dict(), "exit": self.exit, "error": self.error,
+                "final": {"pos_m": self.st.pos_m[0].tolist(),
+                          "vel_mps": self.st.vel_mps[0].tolist()}}
+
+
+def run_plant(args) -> int:
+    sigterm_exits()
+    srv = None
+    code = 0
+    try:
+        srv = PlantServer(args)
+        if args.print_port:
+            print(f"PORT {srv.link.local_addr[1]}", flush=True)
+        if srv.clock == "lockstep":
+            srv.run_lockstep()
+        else:
+            srv.run_realtime()
+    except (SystemExit, KeyboardInterrupt) as exc:
+        if srv is not None:
+            srv.exit = "stopped" if isinstance(exc, SystemExit) else "interrupted"
+    except Exception as exc:  # noqa: BLE001 - reported in the exit report and on stderr
+        code = 1
+        stderr(f"cosim plant {args.id}: {type(exc).__name__}: {exc}")
+        if srv is not None:
+            srv.exit, srv.error = "error", f"{type(exc).__name__}: {exc}"
+    finally:
+        if srv is not None:
+            write_report(srv.report_path, srv.report())
+            srv.link.close()
+            srv.plant.close()
+    return code

@@ -1,0 +1,72 @@
+"""``cosim run --transport udp`` in lock step reproduces ``--transport inproc``.
+
+The paper's 13-UAV scenario (ideal plant, 500 Hz) over 2 s: 26 processes
+(13 plants, 13 controllers) and the orchestrator's router, MAVLink 2 signed
+with a per-run key, on 127.0.0.1. Final positions must equal the in-process
+run's to 1e-6 m (they are bit-identical: float64 states on the wire, float32
+set-points in both transports), with the same outcome, and no process may be
+left running afterwards.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from cosim.net.common import free_base_port, processes_mentioning
+from cosim.run import RunOptions, execute
+from cosim.scenario import load_scenario
+
+from .conftest import SCENARIOS
+
+DURATION_S = 2.0
+
+
+@pytest.fixture(scope="module")
+def paired_runs(tmp_path_factory):
+    sc = load_scenario(SCENARIOS / "paper_13uav.toml")
+    # no Rerun recording if this version of RunOptions makes one (not what is compared)
+    kw = {"record": False} if "record" in RunOptions.__dataclass_fields__ else {}
+    ref, code_ref = execute(sc, RunOptions(out_dir=tmp_path_factory.mktemp("inproc"),
+                                           duration_s=DURATION_S, **kw))
+    base = free_base_port(sc.n)
+    out = tmp_path_factory.mktemp("udp")
+    udp, code_udp = execute(sc, RunOptions(out_dir=out, duration_s=DURATION_S, transport="udp",
+                                           net={"base_port": base}, **kw))
+    return ref, code_ref, udp, code_udp, base, out
+
+
+def test_lockstep_udp_reproduces_inproc_final_positions(paired_runs):
+    ref, code_ref, udp, code_udp, _, _ = paired_runs
+    assert code_ref == code_udp == 0
+    assert udp["transport"] == "udp"
+    assert udp["outcome"] == ref["outcome"]
+    p_ref = np.array(ref["final"]["positions_m"])
+    p_udp = np.array(udp["final"]["positions_m"])
+    assert p_udp.shape == p_ref.shape == (13, 2)
+    assert np.max(np.abs(p_udp - p_ref)) <= 1e-6
+    np.testing.assert_allclose(udp["final"]["velocities_mps"], ref["final"]["velocities_mps"],
+                               rtol=0, atol=1e-9)
+    assert udp["min_separation_m"] == pytest.approx(ref["min_separation_m"], abs=1e-9)
+    assert udp["estimate"]["k_hat"] == pytest.approx(ref["estimate"]["k_hat"], abs=1e-9)
+
+
+def test_every_process_ran_every_step_signed_and_was_reaped(paired_runs):
+    _, _, udp, _, base, out = paired_runs
+    net = udp["counters"]["net"]
+    assert net["clock"] == "lockstep" and net["signing"] == "generated for this run"
+    assert net["processes"] == 26
+    assert set(net["exit_codes"].values()) == {0}
+    assert net["controllers_lost"] == [] and net["plants_lost"] == [] and \
+        net["plant_fallbacks"] == []
+    n_steps = int(DURATION_S * 500)
+    for p in net["per_process"]["plants"]:
+        # the loop also asks for u at the last sample, which the plants then apply
+        assert p["setpoints_applied"] == n_steps + 1 and p["fallback_steps"] == 0
+        assert p["link"]["unsigned"] == 0 and p["link"]["bad_signature"] == 0
+    for c in net["per_process"]["controllers"]:
+        assert c["steps"] == n_steps + 1
+    assert processes_mentioning(f"127.0.0.1:{base}") == []
+    # summary.json on disk carries the same report
+    assert json.loads((out / "summary.json").read_text())["counters"]["net"]["processes"] == 26
