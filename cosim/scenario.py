@@ -95,6 +95,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         # point-mass / FBL parameter TOML, relative to the scenario file; default
         # aircraft/<aircraft>/params.toml (cosim.plants.flight.params_path)
         "params": (str, None, None),
+        # flight computer's limit on |commanded acceleration|, m/s^2 (CommandLimiter)
+        "accel_limit_mps2": (NUM, None, None),
         "physics_rate_hz": (int, 120, None),
         "wind_ne_mps": (list, None, None),
         "turbulence": (str, "none", ("none", "light", "moderate", "severe")),

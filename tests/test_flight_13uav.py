@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from cosim.flight.params import AircraftParams
-from cosim.plants.flight import params_path
+from cosim.plants.flight import CommandLimiter, params_path
 from cosim.scenario import load_scenario
 
 from .conftest import SCENARIOS, run_scenario
@@ -21,8 +21,8 @@ def flight_run(tmp_path_factory):
     sc = load_scenario(SCENARIOS / "flight_13uav.toml")
     out = tmp_path_factory.mktemp("flight_13uav")
     s = run_scenario(sc, out, plant="pointmass")
-    air = pq.read_table(out / "telemetry.parquet", columns=["airspeed_mps"]).column(0).to_numpy()
-    return sc, s, air
+    tel = pq.read_table(out / "telemetry.parquet", columns=["airspeed_mps", "alt_m"])
+    return sc, s, {k: tel.column(k).to_numpy() for k in ("airspeed_mps", "alt_m")}
 
 
 def test_flight_13uav_pointmass_is_contained(flight_run):
@@ -42,7 +42,8 @@ def test_flight_13uav_pointmass_is_contained(flight_run):
 
 
 def test_flight_13uav_pointmass_never_below_stall(flight_run):
-    sc, s, air = flight_run
+    sc, s, tel = flight_run
+    air = tel["airspeed_mps"]
     p = AircraftParams.from_toml(params_path(sc))
     assert air.size == 13 * (int(s["duration_s"] * sc["sim"]["output_rate_hz"]) + 1)
     assert np.all(np.isfinite(air))
@@ -59,3 +60,30 @@ def test_flight_13uav_conventional_pointmass_is_not_contained(tmp_path):
     # what happens: Layer-3 UAVs enter UAV 6's sensing disc and the cage never forms
     assert s["malicious_intrusion"]["steps"] > 0
     assert s["final"]["containment_error_m"] > 1.0
+
+
+def test_flight_13uav_pointmass_holds_altitude(flight_run):
+    """The planar metrics do not see altitude: check that no aircraft left it (a dive
+    would still be 'contained' in the plane)."""
+    sc, _, tel = flight_run
+    alt = tel["alt_m"]
+    assert np.all(np.abs(alt - sc["initial"]["altitude_m"]) < 1.0)
+
+
+def test_command_limiter_clips_the_norm_and_counts():
+    class Rec:
+        n_agents, dim = 3, 2
+
+        def step(self, a):
+            self.a = a
+
+        def counters(self):
+            return {"bank": [0, 0, 0]}
+
+        def close(self):
+            pass
+
+    lim = CommandLimiter(Rec(), 10.0)
+    lim.step(np.array([[3.0, 4.0], [60.0, -80.0], [0.0, 0.0]]))
+    np.testing.assert_allclose(lim.plant.a, [[3.0, 4.0], [6.0, -8.0], [0.0, 0.0]])
+    assert lim.counters() == {"bank": [0, 0, 0], "accel_limit": [0, 1, 0]}

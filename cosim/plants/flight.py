@@ -23,6 +23,8 @@ What is taken from the scenario
 * ``[flight].wind_ne_mps`` and ``[flight].turbulence`` (JSBSim only: the
   point-mass model has no air mass, so a non-zero wind or any turbulence is
   refused for it rather than silently ignored).
+* ``[flight].accel_limit_mps2`` (optional, default none): the flight
+  computer's command limiter, see :class:`CommandLimiter`.
 
 Frame: local ENU, heading from +x (east) towards +y (north), as in
 :mod:`cosim.plants.base`. The FBL bank angle is positive turning towards +chi
@@ -43,7 +45,7 @@ from cosim.flight.params import G_MPS2, AircraftParams
 from cosim.plants.base import PlantState
 from cosim.plants.pointmass import PointMassPlant, substeps_per_period
 
-__all__ = ["make_plant", "params_path", "JsbsimPlant", "TURBULENCE_SEVERITY"]
+__all__ = ["make_plant", "params_path", "JsbsimPlant", "CommandLimiter", "TURBULENCE_SEVERITY"]
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -113,6 +115,17 @@ def make_plant(kind: str, sc, init, dt_s: float):
     if sc.dim != 2:
         raise ScenarioError(f"{sc.path}: the aircraft plants fly planar scenarios only "
                             f"([scenario].dim = 2), got dim = {sc.dim}")
+    plant = _make(kind, sc, init, dt_s, fl, rate, alt)
+    lim = fl.get("accel_limit_mps2")
+    if lim is None:
+        return plant
+    if not lim > 0:
+        plant.close()
+        raise ScenarioError(f"{sc.path}: [flight].accel_limit_mps2 must be > 0, got {lim}")
+    return CommandLimiter(plant, lim)
+
+
+def _make(kind, sc, init, dt_s, fl, rate, alt):
     if kind == "pointmass":
         wn, we = _wind_ne(sc, fl)
         if wn or we or fl["turbulence"] != "none":
@@ -135,6 +148,56 @@ def make_plant(kind: str, sc, init, dt_s: float):
                            wind_ne_mps=_wind_ne(sc, fl), turb_severity=sev,
                            turb_wind20_mps=w20, seed=sc["scenario"]["seed"])
     raise ScenarioError(f"unknown aircraft plant {kind!r}")
+
+
+class CommandLimiter:
+    r"""The flight computer's command limiter in front of an aircraft plant.
+
+    Each aircraft's commanded horizontal acceleration is clipped to a norm of
+    ``limit_mps2``, its direction kept, before the plant (and so its FBL layer)
+    sees it:
+
+    .. math:: u' = u \min(1, a_{lim} / |u|)
+
+    Why: the flocking laws can ask for accelerations of 1e5-1e7 m/s^2 (the
+    bounded potential (E1) at the sensing radius, the malicious agent's
+    repulsion). The FBL layer (cosim.flight.fbl) puts the along-track demand A
+    into the vertical-plane lift demand B = (u_h + g) cos(gamma) - A sin(gamma);
+    with |A| ~ 1e7 any small flight-path angle makes B < 0, which the layer flies
+    ballistically (L = 0), and the aircraft does not recover (measured:
+    flight_13uav seed 5 without the limiter, two Layer-3 aircraft dive to
+    -4 km while the planar metrics say "contained"). Clipping the norm keeps
+    |A sin(gamma)| small against g. Limited periods are counted per aircraft
+    under ``accel_limit`` (one per control period in which it bit).
+    """
+
+    def __init__(self, plant, limit_mps2: float) -> None:
+        self.plant = plant
+        self.limit_mps2 = float(limit_mps2)
+        self.n_agents, self.dim = plant.n_agents, plant.dim
+        self._count = np.zeros(self.n_agents, dtype=np.int64)
+
+    def state(self) -> PlantState:
+        return self.plant.state()
+
+    def step(self, accel_cmd_mps2: np.ndarray) -> None:
+        a = np.asarray(accel_cmd_mps2, dtype=float)
+        if a.shape != (self.n_agents, self.dim):
+            raise ValueError(f"accel_cmd_mps2 must have shape ({self.n_agents}, {self.dim}), "
+                             f"got {a.shape}")
+        norm = np.linalg.norm(a, axis=1)
+        over = norm > self.limit_mps2
+        self._count += over
+        scale = np.where(over, self.limit_mps2 / np.where(over, norm, 1.0), 1.0)
+        self.plant.step(a * scale[:, None])
+
+    def counters(self) -> dict[str, list[int]]:
+        out = dict(self.plant.counters())
+        out["accel_limit"] = [int(x) for x in self._count]
+        return out
+
+    def close(self) -> None:
+        self.plant.close()
 
 
 class JsbsimPlant:
@@ -220,7 +283,8 @@ class JsbsimPlant:
         vel = np.array([s.vel_mps for s in st])
         extra = {
             "airspeed_mps": np.array([s.airspeed_mps for s in st]),
-            "bank_rad": np.array([-s.roll_rad for s in st]),  # FBL sign: > 0 towards +chi
+            # FBL sign (> 0 towards +chi): the wind-axis bank mu the autopilot tracks
+            "bank_rad": np.array([-getattr(s, "bank_rad", s.roll_rad) for s in st]),
             "roll_rad": np.array([s.roll_rad for s in st]),
             "pitch_rad": np.array([s.pitch_rad for s in st]),
             "yaw_rad": np.array([s.yaw_rad for s in st]),
