@@ -87,3 +87,28 @@ def test_command_limiter_clips_the_norm_and_counts():
     lim.step(np.array([[3.0, 4.0], [60.0, -80.0], [0.0, 0.0]]))
     np.testing.assert_allclose(lim.plant.a, [[3.0, 4.0], [6.0, -8.0], [0.0, 0.0]])
     assert lim.counters() == {"bank": [0, 0, 0], "accel_limit": [0, 1, 0]}
+
+
+def test_jsbsim_plant_turns_and_accelerates_as_commanded():
+    """JsbsimPlant: a held lateral (left, +chi) or along-track acceleration is flown with the
+    right sign and, after the inner loops' lag (~0.2 s), the right size; altitude is held."""
+    pytest.importorskip("jsbsim")
+    from cosim.plants.flight import JsbsimPlant
+
+    p = AircraftParams.from_toml(SCENARIOS.parent / "aircraft" / "aerosonde_uav" / "params.toml")
+    plant = JsbsimPlant(p, model="aerosonde_uav", pos_m=np.zeros((1, 2)), ground_speed_mps=30.0,
+                        heading_rad=0.6, alt_m=100.0, dt_s=0.02, physics_rate_hz=200)
+    try:
+        for along, lateral in ((0.0, 3.0), (1.0, 0.0)):
+            for k in range(75):
+                v = plant.state().vel_mps[0]
+                t = v / np.linalg.norm(v)
+                e = np.array([-t[1], t[0]])
+                plant.step((along * t + lateral * e)[None])
+                a = (plant.state().vel_mps[0] - v) / 0.02
+            assert a @ t == pytest.approx(along, abs=0.1)
+            assert a @ e == pytest.approx(lateral, abs=0.15)
+        assert abs(plant.state().extra["alt_m"][0] - 100.0) < 0.5
+        assert set(plant.counters()) >= {"bank", "load_factor", "thrust_max"}
+    finally:
+        plant.close()
