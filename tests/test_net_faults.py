@@ -52,10 +52,16 @@ def scenario_50hz(tmp_path_factory) -> Path:
     return path
 
 
+#: no Rerun recording, no PNG figures (when this version of cosim run makes them)
+_QUIET_OUTPUTS = [flag for field, flag in (("record", "--no-record"), ("report", "--no-report"))
+                  if field in RunOptions.__dataclass_fields__]
+
+
 def _start(scn: Path, out: Path, base: int, duration: float, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "cosim", "run", str(scn), "--transport", "udp", "--duration",
-         str(duration), "--out", str(out), "--base-port", str(base), "--quiet", *extra],
+         str(duration), "--out", str(out), "--base-port", str(base), "--quiet",
+         *_QUIET_OUTPUTS, *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
@@ -105,8 +111,8 @@ def test_controller_killed_mid_run_its_plant_falls_back_and_the_run_finishes(sce
     net = s["counters"]["net"]
     (lost,) = net["controllers_lost"]
     assert lost["uav"] == 3 and 0.0 < lost["t_s"] < 8.0 and "exited" in lost["reason"]
-    (fb,) = net["plant_fallbacks"]
-    assert fb["uav"] == 3 and fb["steps"] > 0
+    (fb,) = net["plant_fallbacks"]  # one episode, from the loss to the end
+    assert fb["uav"] == 3 and fb["steps"] > 0 and "controller lost" in fb["reason"]
     assert abs(fb["t_s"] - lost["t_s"]) <= 0.1  # the next step or so
     assert s["counters"]["fallback_steps"][3] == fb["steps"]
     assert sum(s["counters"]["fallback_steps"]) == fb["steps"]

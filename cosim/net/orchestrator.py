@@ -191,7 +191,7 @@ class UdpSwarm:
         self.last_state: dict[int, object] = {}
         self.seen: set[tuple[int, int]] = set()
         self.stats = {"states": 0, "duplicate_states": 0, "reforwards": 0, "ticks": 0,
-                      "setpoint_copies": 0, "bad_setpoints": 0, "states_filled": 0,
+                      "setpoint_copies": 0, "bad_setpoints": 0, "states_filled": 0, "late_states": 0,
                       "batches": 0, "other_messages": 0}
         self.k = 0
         self.t0 = None
@@ -273,9 +273,10 @@ class UdpSwarm:
                 missing = sorted(want - self.seen)
                 raise SimulationError(f"processes not ready after {self.net.startup_s:g} s: "
                                       f"(sysid, compid) {missing}")
+        self.wall0 = time.monotonic()
         (self.net_dir / "ready").write_text(f"{time.time():.6f}\n")  # for supervisors, tests
         if self.net.clock == "realtime":
-            self.t0 = time.time() + 0.2
+            self.t0 = time.time() + 0.5  # the start epoch must reach every plant first
             for i in range(self.n):
                 for _ in range(3):
                     self.link.send(encode_timesync_request(int(self.t0 * 1e9)), self.ports.plant(i))
@@ -298,6 +299,10 @@ class UdpSwarm:
                 self.stats["other_messages"] += 1
                 return
             if s in self.batches:
+                if self.net.clock == "realtime":  # relayed without it (held): too late
+                    self.stats["late_states"] += 1
+                    self._note_last(j, s, rx.msg)
+                    return
                 self.stats["duplicate_states"] += 1
                 if s == max(self.batches):  # a plant waiting: its controller missed the batch
                     self._send_batch_to(j, s)
@@ -307,11 +312,8 @@ class UdpSwarm:
             if j in d:
                 self.stats["duplicate_states"] += 1
                 return
-            st = decode_state(rx.msg)
-            d[j] = st
+            d[j] = self._note_last(j, s, rx.msg)
             self.stats["states"] += 1
-            if j not in self.last_state or self.last_state[j].step < s:
-                self.last_state[j] = st
         elif typ == "SET_POSITION_TARGET_LOCAL_NED" and rx.compid == COMPID_CONTROLLER:
             j = rx.sysid - 1
             try:
@@ -328,6 +330,12 @@ class UdpSwarm:
                 self.latest_sp[j] = (s, accel[:self.dim])
         elif typ != "HEARTBEAT":
             self.stats["other_messages"] += 1
+
+    def _note_last(self, j: int, s: int, msg):
+        st = decode_state(msg)
+        if j not in self.last_state or self.last_state[j].step < s:
+            self.last_state[j] = st
+        return st
 
     def _send_batch_to(self, j: int, s: int) -> None:
         if j in self.lost_ctrl:
@@ -366,7 +374,8 @@ class UdpSwarm:
         if j in self.lost_ctrl:
             return
         self.lost_ctrl[j] = {"uav": j, "step": self.k, "t_s": self.k * self.dt,
-                             "reason": why, "wall_s": time.monotonic() - self.wall0}
+                             "reason": why,
+                             "wall_s_after_ready": round(time.monotonic() - self.wall0, 3)}
         if self.k in self.batches:
             self._tick(j, self.k)
 
@@ -484,7 +493,9 @@ class UdpSwarm:
 
     def net_report(self) -> dict:
         """The UDP run's own summary (in summary.json under ``counters.net``)."""
+        t = time.monotonic()
         self.close()
+        self.stats["stop_s"] = round(time.monotonic() - t, 3)
         reps = self.reports()
         plants = [reps.get(f"plant{i}") or {} for i in range(self.n)]
         ctrls = [reps.get(f"controller{i}") or {} for i in range(self.n)]
@@ -493,8 +504,8 @@ class UdpSwarm:
         for c in links:
             for k, v in c.items():
                 totals[k] = totals.get(k, 0) + v
-        fallbacks = [{"uav": i, **r["first_fallback"], "steps": r["fallback_steps"]}
-                     for i, r in enumerate(plants) if r.get("first_fallback")]
+        fallbacks = [{"uav": i, **ep} for i, r in enumerate(plants)
+                     for ep in r.get("fallback_episodes") or []]
         return {
             "clock": self.net.clock,
             "ports": {"router": self.ports.base, "plants": self.ports.base + 1,

@@ -100,6 +100,7 @@ class PlantServer:
                       "late_setpoints": 0, "future_setpoints": 0, "bad_setpoints": 0,
                       "ticks": 0, "resends": 0, "overruns": 0}
         self.first_fallback = None
+        self.episodes: list[dict] = []  # fallback episodes: first step, time, reason, length
         self.exit = "running"
         self.error = None
 
@@ -125,14 +126,20 @@ class PlantServer:
             self.stats["bad_setpoints"] += 1
             return None
 
-    def _apply(self, accel, fallback_reason: str | None = None) -> None:
+    def _apply(self, accel, fallback_reason: str | None = None, held: bool = False) -> None:
         if fallback_reason is not None:
             accel = np.zeros(self.dim)
             self.stats["fallback_steps"] += 1
+            ep = self.episodes[-1] if self.episodes else None
+            if ep is not None and ep["step"] + ep["steps"] == self.k:
+                ep["steps"] += 1  # the same episode goes on
+            elif len(self.episodes) < 100:
+                self.episodes.append({"step": self.k, "t_s": self.k * self.dt,
+                                      "reason": fallback_reason, "steps": 1})
             if self.first_fallback is None:
                 self.first_fallback = {"step": self.k, "t_s": self.k * self.dt,
                                        "reason": fallback_reason}
-        else:
+        elif not held:
             self.stats["setpoints_applied"] += 1
         self.plant.step(np.asarray(accel, dtype=float).reshape(1, self.dim))
         self.k += 1
@@ -181,9 +188,12 @@ class PlantServer:
     # --- real time ----------------------------------------------------------------
     def _wait_start(self) -> float:
         """The wall-clock epoch (s) of step 0: the router's TIMESYNC, else the peer's hello."""
+        hello = encode_heartbeat("plant")
         while not self.watch.orphaned():
             rx = self.link.recv(timeout_s=0.1)
             if rx is None:
+                if self.link.remote_addr is not None:
+                    self.link.send(hello)  # readiness, until the start epoch arrives
                 continue
             if is_tick(rx):
                 return rx.msg.ts1 / 1e9
@@ -220,7 +230,7 @@ class PlantServer:
                 self._apply(latest[0])
             elif latest is not None and self.k - latest[1] <= self.hold_steps:
                 self.stats["held_steps"] += 1
-                self._apply(latest[0])
+                self._apply(latest[0], held=True)
             else:
                 why = "no set-point yet" if latest is None else \
                     f"last set-point older than --hold-ms (step {latest[1]})"
@@ -230,7 +240,8 @@ class PlantServer:
     def report(self) -> dict:
         return {"role": "plant", "uav": self.i, "clock": self.clock, "steps": self.k,
                 "sim_time_s": self.k * self.dt, **self.stats,
-                "first_fallback": self.first_fallback, "plant_counters": self.plant.counters(),
+                "first_fallback": self.first_fallback, "fallback_episodes": self.episodes,
+                "plant_counters": self.plant.counters(),
                 "link": self.link.counters.as_dict(), "exit": self.exit, "error": self.error,
                 "final": {"pos_m": self.st.pos_m[0].tolist(),
                           "vel_mps": self.st.vel_mps[0].tolist()}}
