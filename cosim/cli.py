@@ -37,6 +37,8 @@ def _add_run(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.add_argument("--no-record", action="store_true",
                    help="do not write DIR/recording.rrd (the rerun recording)")
+    p.add_argument("--no-report", action="store_true",
+                   help="do not write the PNG figures (cosim report) into DIR")
 
 
 def _print_summary(s: dict, out: Path) -> None:
@@ -77,6 +79,7 @@ def _cmd_run(args) -> int:
     out = Path(opts.out_dir or default_out_dir(sc, opts))
     opts.out_dir = out
     opts.record = not args.no_record
+    opts.report = not args.no_report
     summary, code = execute(sc, opts)
     if not args.quiet:
         _print_summary(summary, out)
@@ -87,7 +90,7 @@ def _cmd_run(args) -> int:
 
 # Further subcommands live in their own modules, each with
 # ``add_parsers(sub) -> {name: handler}``; list them here.
-SUBCOMMAND_MODULES: tuple[str, ...] = ("cosim.cli_net",)
+SUBCOMMAND_MODULES: tuple[str, ...] = ("cosim.cli_net", "cosim.cli_report")
 
 
 def main(argv=None) -> int:

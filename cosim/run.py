@@ -204,6 +204,9 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     if opts.report:
         from .report import write_report  # noqa: PLC0415 - matplotlib only when reporting
 
-        write_report(out)
+        try:
+            write_report(out)
+        except Exception as exc:  # noqa: BLE001 - the run's own outputs are kept
+            print(f"cosim: figures not written: {type(exc).__name__}: {exc}", file=sys.stderr)
     code = 0 if res.error is None else (130 if res.interrupted else 1)
     return summary, code

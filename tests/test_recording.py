@@ -79,3 +79,33 @@ def test_no_record(tmp_path):
     run_scenario(sc, tmp_path, duration_s=0.1, record=False)
     assert (tmp_path / "summary.json").is_file()
     assert not (tmp_path / "recording.rrd").exists()
+
+
+def test_replay_says_how_to_install_a_missing_viewer(recorded, monkeypatch, capsys):
+    from cosim import cli_report
+    from cosim.cli import main
+
+    out, _ = recorded
+    monkeypatch.setattr(cli_report, "find_viewer", lambda: None)
+    assert main(["replay", str(out)]) != 0
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pip install rerun-sdk" in err
+
+
+def test_replay_starts_the_viewer_on_the_recording(recorded, monkeypatch):
+    from cosim import cli_report
+    from cosim.cli import main
+
+    out, _ = recorded
+    calls = []
+    monkeypatch.setattr(cli_report, "find_viewer", lambda: "/usr/bin/rerun-viewer")
+    monkeypatch.setattr(cli_report.subprocess, "call", lambda argv: calls.append(argv) or 0)
+    assert main(["replay", str(out)]) == 0
+    assert calls == [["/usr/bin/rerun-viewer", str(out / "recording.rrd")]]
+
+
+def test_replay_of_a_dir_without_recording(tmp_path, capsys):
+    from cosim.cli import main
+
+    assert main(["replay", str(tmp_path)]) != 0
+    assert "no recording.rrd" in capsys.readouterr().err

@@ -1,0 +1,434 @@
+"""PNG figures of a finished run, after the paper's Figs. 4-6, and a comparison page.
+
+``write_report(DIR)`` reads DIR/summary.json, telemetry.parquet and
+swarm.parquet and writes into DIR:
+
+* ``fig4_velocities_controls.png``: velocity components and control efforts of
+  every UAV over time (Fig. 4); control efforts on a symmetric-log axis (the
+  malicious agent's first accelerations are ~1e3 m/s^2, the settled ones ~1e-3).
+* ``fig5_distances.png``: distances between neighbouring UAVs (every pair that
+  is a neighbour pair at some sample, grey) with the malicious agent's
+  neighbours highlighted, the target delta_bar (12 m) and R marked (Fig. 5).
+* ``fig6_flocking_t4.png``: the flocking pattern at t = 4 s (Fig. 6): positions by
+  layer, ids, neighbour edges, velocity arrows and the desired cage.
+* ``fig_estimate_lyapunov.png``: k_hat against k, H against H_bar, swarm metrics
+  (paper controller only; the conventional law has no estimate and no H).
+
+``write_comparison(DIR, DIR2)`` writes ``DIR/comparison_<DIR2 name>.png``: one
+page comparing two runs (the paper controller and the conventional baseline).
+
+Figures are drawn with matplotlib's Agg canvas (no display needed).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .recording import LAYER_COLORS, LAYER_NAMES, _edges, agent_colors, roles_of
+from .rundir import NotARunDir, load_run
+
+__all__ = ["write_report", "write_comparison", "NotARunDir", "FIGURES", "SNAPSHOT_T_S"]
+
+FIGURES = ("fig4_velocities_controls.png", "fig5_distances.png", "fig6_flocking_t4.png",
+           "fig_estimate_lyapunov.png")
+SNAPSHOT_T_S = 4.0   # the paper's Fig. 6
+ZOOM_S = 5.0         # the transient, Fig. 4 right column
+# distinct colours for the malicious agent's neighbours in Fig. 5 (Layer 3 ones dashed)
+NEIGHBOUR_COLORS = ("#1f77b4", "#9467bd", "#8c564b", "#17becf", "#e377c2", "#bcbd22",
+                    "#ff7f0e", "#7f7f7f")
+DPI = 120
+
+
+def _figure(w_in: float, h_in: float):
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(w_in, h_in), dpi=DPI, layout="constrained")
+
+
+def _rgb(c) -> tuple:
+    return tuple(np.asarray(c, dtype=float) / 255.0)
+
+
+def _title(s: dict) -> str:
+    return (f"{s['scenario']}: {s['controller']} controller, {s['plant']} plant, "
+            f"seed {s['seed']}  (outcome: {s['outcome']})")
+
+
+def _layer_legend(ax, loc="best", extra=()):
+    from matplotlib.lines import Line2D
+
+    handles = [Line2D([], [], color=_rgb(LAYER_COLORS[k]), lw=2, label=LAYER_NAMES[k])
+               for k in (1, 2, 3)]
+    ax.legend(handles=[*handles, *extra], loc=loc, fontsize=8, framealpha=0.85)
+
+
+def _agents_legend(fig, ax, roles, colors):
+    """One legend entry per UAV, grouped by layer, beside the axes."""
+    from matplotlib.lines import Line2D
+
+    order = sorted(range(len(roles)), key=lambda i: (roles[i], i))
+    handles = [Line2D([], [], color=_rgb(colors[i]), lw=2,
+                      label=f"UAV {i} ({LAYER_NAMES[int(roles[i])]})") for i in order]
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8,
+              frameon=False, title="UAV (layer)", title_fontsize=8)
+
+
+def _plot_agents(ax, t, y, roles, colors, i_f):
+    for i in np.argsort(-np.asarray(roles), kind="stable"):   # malicious drawn last (on top)
+        ax.plot(t, y[:, i], color=_rgb(colors[i]), lw=1.6 if i == i_f else 1.0)
+
+
+def fig4(s: dict, a: dict, path: Path) -> Path:
+    t, vel, u = a["t_s"], a["vel_mps"], a["u_mps2"]
+    roles, i_f = roles_of(s), int(s["malicious"][0])
+    colors = agent_colors(roles)
+    m = vel.shape[2]
+    zoom = min(ZOOM_S, float(t[-1]))
+    fig = _figure(12, 2.3 * 2 * m + 0.8)
+    grid = fig.subplots(2 * m, 2, squeeze=False)
+    rows = [(vel, k, f"$v_{{{ax}}}$ (m/s)", f"velocity, {ax} component", False)
+            for k, ax in enumerate("xyz"[:m])]
+    rows += [(u, k, f"$u_{{{ax}}}$ (m/s$^2$, symlog)", f"control effort, {ax} component", True)
+             for k, ax in enumerate("xyz"[:m])]
+    for r, (y, k, ylabel, title, symlog) in enumerate(rows):
+        for c, (t0, t1) in enumerate(((t[0], t[-1]), (t[0], zoom))):
+            ax = grid[r, c]
+            _plot_agents(ax, t, y[:, :, k], roles, colors, i_f)
+            if symlog:
+                ax.set_yscale("symlog", linthresh=1.0)
+            else:
+                sel = (t >= t0) & (t <= t1)
+                lo, hi = np.nanmin(y[sel, :, k]), np.nanmax(y[sel, :, k])
+                pad = 0.05 * (hi - lo) if hi > lo else 1.0
+                ax.set_ylim(lo - pad, hi + pad)
+            ax.set_xlim(t0, t1)
+            ax.set_ylabel(ylabel)
+            ax.set_title(title + ("" if c == 0 else f", first {zoom:g} s"), fontsize=10)
+            ax.grid(alpha=0.3)
+            if r == len(rows) - 1 or r == m - 1:
+                ax.set_xlabel("time t (s)")
+    _agents_legend(fig, grid[0, 1], roles, colors)
+    fig.suptitle("Fig. 4: velocities and control efforts of UAVs 0-{} (malicious UAV {} "
+                 "drawn thicker)\n{}".format(len(roles) - 1, i_f, _title(s)), fontsize=11)
+    fig.savefig(path)
+    return path
+
+
+def _neighbour_pairs(s: dict, a: dict):
+    """(S, N, N) adjacency at the samples and the distances (S, N, N)."""
+    pos = a["pos_m"]
+    adj = _edges(pos, float(s["sensing_radius_m"]), s.get("edge_add_radius_m"))
+    d = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
+    return adj, d
+
+
+def _distances_axes(ax, s, a, adj, d, title=True, legend=True):
+    t = a["t_s"]
+    roles, i_f = roles_of(s), int(s["malicious"][0])
+    N = len(roles)
+    delta, R = float(s["cage"]["radius_m"]), float(s["sensing_radius_m"])
+    iu, ju = np.triu_indices(N, 1)
+    ever = adj[:, iu, ju].any(axis=0)
+    others = 0
+    for p in np.flatnonzero(ever):
+        i, j = iu[p], ju[p]
+        if i_f in (i, j):
+            continue
+        # drawn only while they are neighbours (NaN elsewhere), as in a neighbour plot
+        y = np.where(adj[:, i, j], d[:, i, j], np.nan)
+        ax.plot(t, y, color="0.72", lw=0.7, zorder=1)
+        others += 1
+    nbrs = sorted(set(int(j) for j in s["layer2"])
+                  | set(int(j) for j in np.flatnonzero(adj[:, i_f, :].any(axis=0))))
+    from matplotlib.lines import Line2D
+
+    handles = []
+    for n, j in enumerate(nbrs):
+        y = np.where(adj[:, i_f, j], d[:, i_f, j], np.nan)
+        lay = LAYER_NAMES[int(roles[j])]
+        col = NEIGHBOUR_COLORS[n % len(NEIGHBOUR_COLORS)]
+        ls = "-" if roles[j] == 2 else "--"
+        ax.plot(t, y, color=col, lw=1.8, ls=ls, zorder=3)
+        handles.append(Line2D([], [], color=col, lw=1.8, ls=ls, label=f"UAV {i_f}-{j} ({lay})"))
+    ax.axhline(delta, color="k", ls=(0, (4, 3)), lw=1.3, zorder=5)
+    ax.axhline(R, color="k", ls=":", lw=1.0, zorder=2)
+    handles += [Line2D([], [], color="k", ls=(0, (4, 3)), lw=1.3, label=f"target $\\bar\\delta$ = {delta:g} m"),
+                Line2D([], [], color="k", ls=":", lw=1.0, label=f"sensing radius R = {R:.2f} m"),
+                Line2D([], [], color="0.72", lw=0.7, label=f"other neighbour pairs ({others})")]
+    ax.set_ylim(0, R * 1.08)
+    ax.set_xlim(t[0], t[-1])
+    ax.set_xlabel("time t (s)")
+    ax.set_ylabel("distance between neighbours (m)")
+    ax.grid(alpha=0.3)
+    if legend:
+        ax.legend(handles=handles, fontsize=8, loc="lower right", framealpha=0.9,
+                  title=f"distances to the malicious UAV {i_f}", title_fontsize=8)
+    return handles
+
+
+def fig5(s: dict, a: dict, path: Path, adj=None, d=None) -> Path:
+    if adj is None:
+        adj, d = _neighbour_pairs(s, a)
+    fig = _figure(10, 5)
+    ax = fig.subplots()
+    _distances_axes(ax, s, a, adj, d)
+    fig.suptitle("Fig. 5: distances between neighbouring UAVs (plotted while they are "
+                 "neighbours)\n" + _title(s), fontsize=11)
+    fig.savefig(path)
+    return path
+
+
+def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
+    """Flocking pattern at sample k: edges, cage, UAVs by layer, ids."""
+    pos, vel = a["pos_m"][k], a["vel_mps"][k]
+    roles, i_f = roles_of(s), int(s["malicious"][0])
+    N = len(roles)
+    from matplotlib.lines import Line2D
+
+    normal = np.asarray(roles) != 1
+    c = pos[normal, :2].mean(axis=0)
+    span = np.abs(pos[normal, :2] - c).max() + 10.0
+    far = bool(np.abs(pos[i_f, :2] - c).max() > span + float(s["sensing_radius_m"]))
+    iu, ju = np.triu_indices(N, 1)
+    for p in np.flatnonzero(adj[k, iu, ju]):
+        i, j = iu[p], ju[p]
+        mal = i_f in (i, j)
+        ax.plot(pos[[i, j], 0], pos[[i, j], 1], color=_rgb(LAYER_COLORS[1]) if mal else "0.6",
+                lw=1.3 if mal else 0.8, zorder=1)
+    cage = s.get("cage") or {}
+    off = np.asarray(cage.get("offsets_m") or [], dtype=float)
+    if off.size and not far:
+        off = off[:, :2]
+        order = np.argsort(np.arctan2(off[:, 1], off[:, 0]))
+        ring = pos[i_f, :2] + off[np.append(order, order[0])]
+        ax.plot(ring[:, 0], ring[:, 1], ls="--", color="orange", lw=1.5, zorder=2)
+        verts = pos[i_f, :2] + off
+        ax.scatter(verts[:, 0], verts[:, 1], marker="x", color="darkorange", s=40, zorder=2)
+        for j, v in zip(cage.get("members", []), verts):
+            ax.plot([pos[j, 0], v[0]], [pos[j, 1], v[1]], ls=":", color="darkorange", lw=1.0)
+        circ = np.linspace(0, 2 * np.pi, 100)
+        R = float(s["sensing_radius_m"])
+        ax.plot(pos[i_f, 0] + R * np.cos(circ), pos[i_f, 1] + R * np.sin(circ),
+                color=_rgb(LAYER_COLORS[1]), lw=0.6, ls=":", alpha=0.6, zorder=1)
+    colors = {k_: _rgb(col) for k_, col in LAYER_COLORS.items()}
+    for i in (np.flatnonzero(normal) if far else range(N)):
+        r = int(roles[i])
+        ax.scatter(pos[i, 0], pos[i, 1], s=90 if r == 1 else 60, color=colors[r],
+                   edgecolor="k", lw=0.6, zorder=4, marker="^" if r == 1 else "o")
+        ax.annotate(str(i), pos[i, :2], xytext=(5, 5), textcoords="offset points", fontsize=9,
+                    zorder=5)
+    if arrows:
+        ax.quiver(pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1], angles="xy", scale_units="xy",
+                  scale=4.0, width=0.003, color="0.3", zorder=3, alpha=0.7)
+    pts = pos[:, :2] if not far else pos[normal, :2]
+    if arrows:
+        pts = np.vstack([pts, pts + (vel[:, :2] if not far else vel[normal, :2]) / 4.0])
+    lo, hi = pts.min(axis=0) - 4.0, pts.max(axis=0) + 4.0
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    if far:
+        rel = pos[i_f, :2] - c
+        dist = float(np.linalg.norm(rel))
+        ax.annotate("", xy=c + rel / dist * 0.45 * (hi - lo).min(), xytext=c,
+                    arrowprops=dict(arrowstyle="->", color=colors[1], lw=2))
+        ax.set_title(f"malicious UAV {i_f} (out of view) is {dist / 1000:.1f} km away, in "
+                     "the direction of the red arrow", fontsize=8, color=colors[1])
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(alpha=0.3)
+    if legend:
+        h = [Line2D([], [], marker="^", ls="", color=colors[1], mec="k", label=f"malicious UAV {i_f}"),
+             Line2D([], [], marker="o", ls="", color=colors[2], mec="k", label="Layer 2"),
+             Line2D([], [], marker="o", ls="", color=colors[3], mec="k", label="Layer 3"),
+             Line2D([], [], color="0.6", lw=0.8, label="neighbour edge"),
+             Line2D([], [], color=colors[1], lw=1.3, label=f"edge of UAV {i_f}"),
+             Line2D([], [], color="orange", ls="--", lw=1.5,
+                    label=f"desired cage ($\\bar\\delta$ = {float(cage.get('radius_m', 0)):g} m)"
+                    + ("\n(the paper's goal; not used\nby the conventional law)"
+                       if s.get("controller") == "conventional" else "")),
+             Line2D([], [], marker="x", ls=":", color="darkorange",
+                    label="desired vertex of a Layer-2 UAV"),
+             Line2D([], [], color=colors[1], ls=":", lw=0.6, label=f"R around UAV {i_f}")]
+        if arrows:
+            h.append(Line2D([], [], color="0.3", lw=1, label="velocity (0.25 s of travel)"))
+        ax.legend(handles=h, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0),
+                  frameon=False)
+
+
+def fig6(s: dict, a: dict, path: Path, adj=None) -> Path:
+    if adj is None:
+        adj, _ = _neighbour_pairs(s, a)
+    t = a["t_s"]
+    k = int(np.argmin(np.abs(t - SNAPSHOT_T_S)))
+    fig = _figure(8.5, 6.5)
+    ax = fig.subplots()
+    _pattern_axes(ax, s, a, adj, k)
+    note = "" if abs(t[k] - SNAPSHOT_T_S) < 1e-6 else f" (run ends before {SNAPSHOT_T_S:g} s)"
+    fig.suptitle(f"Fig. 6: flocking pattern at t = {t[k]:.2f} s{note}\n" + _title(s),
+                 fontsize=11)
+    fig.savefig(path)
+    return path
+
+
+def fig_estimate(s: dict, a: dict, path: Path) -> Path:
+    t = a["t_s"]
+    fig = _figure(12, 7)
+    grid = fig.subplots(2, 3, sharex=True)
+    k_true = (s.get("estimate") or {}).get("k_true") or [np.nan] * 3
+    for k, (name, sym) in enumerate((("v", "k_v"), ("a", "k_a"), ("r", "k_r"))):
+        ax = grid[0, k]
+        y = a.get(f"swarm.k_hat_{name}")
+        if y is not None and np.any(np.isfinite(y)):
+            ax.plot(t, y, color=_rgb(LAYER_COLORS[2]), lw=1.4,
+                    label=f"estimate $\\hat{{k}}_{name}$")
+            if name == "r":
+                ax.set_yscale("symlog", linthresh=1.0)
+        else:
+            ax.text(0.5, 0.5, "no estimator\n(conventional law)", transform=ax.transAxes,
+                    ha="center", va="center", color="0.4")
+        ax.axhline(k_true[k], color=_rgb(LAYER_COLORS[1]), ls="--", lw=1.2,
+                   label=f"true ${sym}$ = {k_true[k]:g}")
+        ax.set_title(f"${sym}$" + (" (symlog)" if name == "r" else ""), fontsize=10)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    ax = grid[1, 0]
+    H = a.get("swarm.H")
+    if H is not None and np.any(np.isfinite(H)):
+        ax.semilogy(t, H, color="purple", lw=1.4, label="H")
+        hb = (s.get("lyapunov") or {}).get("H_bar")
+        if hb is not None:
+            ax.axhline(hb, color="k", ls="--", lw=1.0, label=f"$\\bar H$ = {hb:.4g}")
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no H (conventional law)", transform=ax.transAxes, ha="center",
+                va="center", color="0.4")
+    ax.set_title("energy function H (log scale)", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax = grid[1, 1]
+    ax.semilogy(t, a["swarm.velocity_spread_mps"], label="velocity spread (m/s)")
+    ax.semilogy(t, a["swarm.containment_error_m"], label="containment error (m)")
+    ax.set_title("convergence", fontsize=10)
+    ax.set_ylabel("m/s, m (log scale)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    ax = grid[1, 2]
+    ax.plot(t, a["swarm.min_separation_m"], color="k", lw=1.2, label="min separation (m)")
+    ax.set_ylabel("m")
+    ax2 = ax.twinx()
+    ax2.step(t, a["swarm.malicious_n_neighbours"], color=_rgb(LAYER_COLORS[1]), lw=1.0,
+             where="post", label=f"neighbours of UAV {s['malicious'][0]}")
+    ax2.set_ylabel(f"neighbours of UAV {s['malicious'][0]}", color=_rgb(LAYER_COLORS[1]))
+    ax2.set_ylim(0, max(6, float(np.nanmax(a["swarm.malicious_n_neighbours"])) + 1))
+    ax.set_title("separation and neighbours of the malicious agent", fontsize=10)
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=8, loc="lower right")
+    ax.grid(alpha=0.3)
+    for ax in grid[1]:
+        ax.set_xlabel("time t (s)")
+        ax.set_xlim(t[0], t[-1])
+    fig.suptitle("Estimate of the malicious agent's gains, energy function H and swarm metrics"
+                 "\n" + _title(s), fontsize=11)
+    fig.savefig(path)
+    return path
+
+
+def write_report(run_dir) -> list[Path]:
+    """Write the figures of a finished run into ``run_dir``; returns their paths.
+
+    Raises :class:`NotARunDir` (one-line message) for a directory that is not a run.
+    """
+    d = Path(run_dir)
+    s, a = load_run(d)
+    if len(a["t_s"]) == 0:
+        raise NotARunDir(f"{d}: the run recorded no telemetry sample")
+    adj, dist = _neighbour_pairs(s, a)
+    return [fig4(s, a, d / FIGURES[0]), fig5(s, a, d / FIGURES[1], adj, dist),
+            fig6(s, a, d / FIGURES[2], adj), fig_estimate(s, a, d / FIGURES[3])]
+
+
+def _label(s: dict) -> str:
+    return f"{s['controller']} controller: {s['outcome']}"
+
+
+def write_comparison(run_dir, other_dir) -> Path:
+    """One page comparing two runs (e.g. the paper controller and the conventional
+    baseline); written as ``run_dir/comparison_<other_dir name>.png``."""
+    d1, d2 = Path(run_dir), Path(other_dir)
+    s1, a1 = load_run(d1)
+    s2, a2 = load_run(d2)
+    runs = [(s1, a1), (s2, a2)]
+    fig = _figure(13, 15)
+    gs = fig.add_gridspec(4, 2, height_ratios=[1, 1, 0.8, 1.4])
+    t_end = max(a1["t_s"][-1], a2["t_s"][-1])
+    for c, (s, a) in enumerate(runs):
+        adj, dist = _neighbour_pairs(s, a)
+        ax = fig.add_subplot(gs[0, c])
+        _distances_axes(ax, s, a, adj, dist)
+        ax.set_title(f"{_label(s)}\ndistances between neighbours (Fig. 5)", fontsize=10)
+        ax.set_xlim(0, t_end)
+        ax = fig.add_subplot(gs[1, c])
+        i_f = int(s["malicious"][0])
+        sp = np.linalg.norm(a["vel_mps"], axis=2)
+        roles = roles_of(s)
+        _plot_agents(ax, a["t_s"], sp, roles, agent_colors(roles), i_f)
+        nsp = sp[:, np.asarray(roles) != 1]
+        lo, hi = float(np.nanmin(nsp)), float(np.nanmax(nsp))
+        ax.set_ylim(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo))
+        if np.nanmax(sp[:, i_f]) > hi + 0.1 * (hi - lo):
+            k_out = int(np.argmax(sp[:, i_f] > hi + 0.1 * (hi - lo)))
+            ax.text(0.02, 0.95, f"UAV {i_f} leaves the plot at t = {a['t_s'][k_out]:.1f} s "
+                    f"(max {np.nanmax(sp[:, i_f]):.3g} m/s)", transform=ax.transAxes,
+                    fontsize=8, color=_rgb(LAYER_COLORS[1]), va="top")
+        ax.set_ylabel("speed |v| (m/s)")
+        ax.set_xlabel("time t (s)")
+        ax.set_xlim(0, t_end)
+        ax.grid(alpha=0.3)
+        _layer_legend(ax, loc="lower right")
+        ax.set_title("speeds of all UAVs (malicious thicker)", fontsize=10)
+        ax = fig.add_subplot(gs[3, c])
+        k = len(a["t_s"]) - 1
+        _pattern_axes(ax, s, a, adj, k, legend=c == 1, arrows=False)
+        ax.set_title(f"pattern at the end, t = {a['t_s'][k]:.1f} s\n" + ax.get_title(),
+                     fontsize=10)
+    # shared metrics panel across both runs
+    ax = fig.add_subplot(gs[2, 0])
+    ax3 = fig.add_subplot(gs[2, 1])
+    for (s, a), ls in zip(runs, ("-", "--")):
+        ax.semilogy(a["t_s"], a["swarm.velocity_spread_mps"], ls=ls, color="k",
+                    label=f"{s['controller']}: velocity spread (m/s)")
+        ce = a["swarm.containment_error_m"]
+        ax.semilogy(a["t_s"], ce, ls=ls, color=_rgb(LAYER_COLORS[2]),
+                    label=f"{s['controller']}: containment error (m)")
+        ax3.step(a["t_s"], a["swarm.malicious_n_neighbours"], where="post", ls=ls,
+                 label=f"{s['controller']}", lw=1.3)
+    ax.set_xlabel("time t (s)")
+    ax.set_xlim(0, t_end)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    ax.set_title("convergence (containment error: Layer 2 to the desired cage)", fontsize=10)
+    i_f = int(s1["malicious"][0])
+    ax3.set_ylabel(f"neighbours of UAV {i_f}")
+    ax3.set_xlabel("time t (s)")
+    ax3.set_xlim(0, t_end)
+    ax3.grid(alpha=0.3)
+    ax3.legend(fontsize=8)
+    ax3.set_title(f"number of UAVs that UAV {i_f} senses (4 = the cage; 0 = escaped)",
+                  fontsize=10)
+    rows = []
+    for s, _ in runs:
+        f = s["final"]
+        mi = s.get("malicious_intrusion") or {}
+        first = mi.get("first_t_s")
+        rows.append(f"{s['controller']:>13}: outcome {s['outcome']}, containment error "
+                    f"{f['containment_error_m']:.3g} m, velocity spread "
+                    f"{f['velocity_spread_mps']:.3g} m/s, min separation "
+                    f"{s['min_separation_m']:.2f} m, edges lost {s['edges_lost']}, "
+                    f"first intrusion " + ("none" if first is None else f"t = {first:.1f} s"))
+    fig.suptitle(f"{s1['scenario']} vs {s2['scenario']} ({s1['plant']} plant, seed "
+                 f"{s1['seed']})\n" + "\n".join(rows), fontsize=10, family="monospace")
+    path = d1 / f"comparison_{d2.name}.png"
+    fig.savefig(path)
+    return path

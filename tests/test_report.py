@@ -1,0 +1,68 @@
+"""cosim report: the figures of a finished run, and a clear error on a non-run dir."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from cosim.cli import main
+from cosim.report import FIGURES
+from cosim.scenario import load_scenario
+
+from .conftest import SCENARIOS, run_scenario
+
+pytest.importorskip("matplotlib")
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory):
+    out = {}
+    for name in ("paper_13uav.toml", "paper_13uav_conventional.toml"):
+        d = tmp_path_factory.mktemp(name.split(".")[0])
+        s = run_scenario(load_scenario(SCENARIOS / name), d, duration_s=1.0, record=False)
+        assert s["exit_code"] == 0
+        out[s["controller"]] = d
+    return out
+
+
+def _is_png(path) -> bool:
+    return path.is_file() and path.stat().st_size > 10_000 and path.read_bytes()[:8] == PNG
+
+
+def test_report_writes_the_figures(two_runs, capsys):
+    d = two_runs["paper"]
+    assert main(["report", str(d), "--compare", str(two_runs["conventional"])]) == 0
+    for name in FIGURES:
+        assert _is_png(d / name), name
+    assert _is_png(d / f"comparison_{two_runs['conventional'].name}.png")
+    for name in FIGURES:  # --compare reports the second run too
+        assert _is_png(two_runs["conventional"] / name), name
+    printed = capsys.readouterr().out.split()
+    assert len(printed) == len(FIGURES) + 1
+
+
+@pytest.mark.parametrize("make", ["empty", "missing", "not_summary"])
+def test_report_fails_clearly_on_a_non_run_dir(tmp_path, capsys, make):
+    d = tmp_path / "x"
+    if make != "missing":
+        d.mkdir()
+    if make == "not_summary":
+        for f in ("summary.json", "telemetry.parquet", "swarm.parquet"):
+            (d / f).write_text(json.dumps({"hello": 1}))
+    code = main(["report", str(d)])
+    err = capsys.readouterr().err
+    assert code != 0
+    assert err.startswith("cosim report: ") and err.count("\n") == 1
+    assert str(d) in err
+    assert "Traceback" not in err
+
+
+def test_run_writes_the_report_unless_no_report(tmp_path):
+    args = ["run", str(SCENARIOS / "paper_13uav.toml"), "--duration", "0.2", "--quiet",
+            "--no-record"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert all(_is_png(tmp_path / "a" / name) for name in FIGURES)
+    assert main([*args, "--no-report", "--out", str(tmp_path / "b")]) == 0
+    assert not list((tmp_path / "b").glob("*.png"))
