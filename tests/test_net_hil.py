@@ -1,0 +1,94 @@
+"""Hardware-in-the-loop style: a foreign controller board flies a running ``cosim plant``.
+
+The "board" is a plain pymavlink script (common dialect, ``mavutil``, no
+project code), run as its own process: it signs with the run's key
+(``setup_signing``), says hello with a HEARTBEAT (the plant learns its
+address from that first authenticated message), reads LOCAL_POSITION_NED
+(``cosim plant --output common``) and answers every state with an
+acceleration-only SET_POSITION_TARGET_LOCAL_NED stamped with the state's
+``time_boot_ms``: a PD law towards a point 60 m north and 40 m east of
+where the UAV started. The plant is lock-stepped on those set-points.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+from cosim.net.common import free_base_port
+from cosim.transport.keys import generate_key_hex
+
+from .test_net_faults import scenario_50hz  # noqa: F401 - fixture
+
+BOARD = textwrap.dedent('''
+    import json, os, sys, time
+    os.environ["MAVLINK20"] = "1"   # mavutil speaks MAVLink 1 unless told (no signing there)
+    from pymavlink import mavutil
+
+    port, key_hex, steps = int(sys.argv[1]), sys.argv[2], int(sys.argv[3])
+    m = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=200,
+                                   source_component=191, dialect="common")
+    m.setup_signing(bytes.fromhex(key_hex), sign_outgoing=True)
+    m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                         mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    first = last = None
+    n_hb = 0
+    t_end = time.time() + 120
+    while time.time() < t_end:
+        msg = m.recv_match(type=["LOCAL_POSITION_NED", "HEARTBEAT"], blocking=True, timeout=1)
+        if msg is None:   # nothing yet: say hello again
+            m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                 mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            continue
+        if msg.get_type() == "HEARTBEAT":
+            n_hb += 1
+            continue
+        if last is not None and msg.time_boot_ms <= last.time_boot_ms:
+            continue      # a re-sent copy of a state already answered
+        if first is None:
+            first = msg
+        last = msg
+        if msg.time_boot_ms >= steps * 20:
+            break
+        tn, te = first.x + 60.0, first.y + 40.0      # NED target, m
+        an = 0.5 * (tn - msg.x) - 1.2 * msg.vx
+        ae = 0.5 * (te - msg.y) - 1.2 * msg.vy
+        m.mav.set_position_target_local_ned_send(
+            msg.time_boot_ms, 1, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, 0x0C3F,
+            0, 0, 0, 0, 0, 0, an, ae, 0, 0, 0)
+    print(json.dumps({"first": [first.x, first.y], "last": [last.x, last.y, last.vx, last.vy],
+                      "t_ms": last.time_boot_ms, "heartbeats": n_hb}))
+''')
+
+
+def test_a_plain_pymavlink_board_flies_a_cosim_plant(scenario_50hz, tmp_path):
+    key = generate_key_hex()
+    key_file = tmp_path / "mavlink.key"
+    key_file.write_text(key + "\n")
+    port = free_base_port(0)
+    report = tmp_path / "plant0.json"
+    plant = subprocess.Popen(
+        [sys.executable, "-m", "cosim", "plant", str(scenario_50hz), "--id", "0", "--port",
+         str(port), "--output", "common", "--key-file", str(key_file), "--report", str(report),
+         "--fallback-ms", "60000"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    board_py = tmp_path / "board.py"
+    board_py.write_text(BOARD)
+    steps = 600  # 12 s at 50 Hz
+    try:
+        board = subprocess.run([sys.executable, str(board_py), str(port), key, str(steps)],
+                               capture_output=True, text=True, timeout=180)
+    finally:
+        plant.terminate()
+        _, err = plant.communicate(timeout=30)
+    assert board.returncode == 0, board.stderr
+    got = json.loads(board.stdout.strip().splitlines()[-1])
+    assert got["t_ms"] == steps * 20 and got["heartbeats"] >= 1
+    (n0, e0), (n, e, vn, ve) = got["first"], got["last"]
+    # from ~30 m/s cruise, the PD law brings it near the point and nearly to rest
+    assert abs(n - (n0 + 60.0)) < 10.0 and abs(e - (e0 + 40.0)) < 10.0, got
+    assert abs(vn) < 3.0 and abs(ve) < 3.0, got
+    rep = json.loads(report.read_text())
+    assert rep["exit"] == "stopped" and rep["error"] is None, err
+    assert rep["setpoints_applied"] == steps and rep["fallback_steps"] == 0
+    assert rep["link"]["accepted"] >= steps and rep["link"]["unsigned"] == 0
