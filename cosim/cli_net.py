@@ -24,6 +24,9 @@ def _add_run_options(run) -> None:
                         "else a fresh key for this run")
     g.add_argument("--no-signing", dest="net_signing", action="store_false", default=None,
                    help="udp: sign nothing and check nothing (trusted set-ups only)")
+    g.add_argument("--telemetry-out", dest="net_telemetry_out", metavar="HOST:PORT",
+                   help="udp: also send every UAV's HEARTBEAT, LOCAL_POSITION_NED and ATTITUDE "
+                        "(system id = UAV + 1) here, for MAVProxy or any MAVLink viewer")
     g.add_argument("--hold-ms", dest="net_hold_ms", type=float, metavar="MS",
                    help="udp realtime: hold a late set-point at most MS, then fall back "
                         "(default 100)")

@@ -37,7 +37,7 @@ from cosim.transport.messages import (COMPID_CONTROLLER, encode_setpoint, encode
 from .conftest import SCENARIOS
 
 N = 13
-READY_S = 180.0
+READY_S = 400.0
 
 
 @pytest.fixture(scope="module")

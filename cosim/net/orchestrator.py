@@ -56,6 +56,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -70,11 +71,13 @@ from cosim.errors import ScenarioError, SimulationError
 from cosim.plants.base import PlantState
 from cosim.transport import MavlinkUdpLink
 from cosim.transport.keys import DEFAULT_KEY_ENV, generate_key_hex, key_from_env, key_from_file
+from cosim.transport.codec import Mavlink2Codec
 from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, WireFormatError,
-                                      decode_setpoint, decode_state, encode_state,
-                                      encode_timesync_request, time_ms_to_step)
+                                      decode_setpoint, decode_state, encode_heartbeat,
+                                      encode_state, encode_timesync_request,
+                                      encode_viewer_messages, sysid_for_uav, time_ms_to_step)
 
-from .common import DEFAULT_BASE_PORT, HOST, ROUTER_COMPID, ROUTER_SYSID, Ports
+from .common import DEFAULT_BASE_PORT, HOST, ROUTER_COMPID, ROUTER_SYSID, Ports, parse_addr
 
 __all__ = ["NetOptions", "UdpSwarm", "RemoteSwarmPlant", "RemoteController", "start_swarm"]
 
@@ -89,11 +92,14 @@ class NetOptions:
     key_file: str | None = None
     signing: bool = True
     resend_ms: float = 50.0
-    ctrl_lost_s: float = 1.0
-    plant_fallback_ms: float = 2000.0
-    plant_lost_s: float = 10.0
+    # A process that exits is noticed at once (poll); these only catch hung or silent ones,
+    # and are generous because a loaded 2-core machine can stall a process for seconds.
+    ctrl_lost_s: float = 5.0
+    plant_fallback_ms: float = 10000.0
+    plant_lost_s: float = 30.0
     hold_ms: float = 100.0
-    startup_s: float = 120.0
+    startup_s: float = 300.0
+    telemetry_out: str | None = None   # HOST:PORT for third-party viewers (common messages)
 
     @classmethod
     def from_dict(cls, d: dict | None) -> NetOptions:
@@ -201,6 +207,12 @@ class UdpSwarm:
         self._prev_sigterm = None
         self.link = MavlinkUdpLink(self.ports.router, None, ROUTER_SYSID, ROUTER_COMPID, self.key,
                                    stamp_rules={}, rcvbuf_bytes=1 << 22)
+        self.viewer = None
+        if net.telemetry_out:
+            self.viewer = _ViewerOut(parse_addr(net.telemetry_out), self.n, self.key,
+                                     max(1, sc["sim"]["control_rate_hz"]
+                                         // sc["sim"]["output_rate_hz"]),
+                                     sc["sim"]["control_rate_hz"])
         try:
             self._spawn_all(opts, plant_kind, controller, seed, key_path)
             self._install_sigterm()
@@ -350,6 +362,8 @@ class UdpSwarm:
     def _forward(self, s: int, states: dict) -> None:
         self.batches[s] = [encode_state(states[j]) for j in range(self.n)]
         self.stats["batches"] += 1
+        if self.viewer is not None:
+            self.viewer.send(s, states)
         for j in range(self.n):
             self._send_batch_to(j, s)
         for old in [x for x in self.batches if x < s - 2]:
@@ -399,11 +413,14 @@ class UdpSwarm:
                 raise SimulationError(f"plant of UAV {dead[0]} lost ({info['reason']}) "
                                       f"waiting for step {k}")
             if self.net.clock == "realtime":
-                if time.time() >= deadline:
+                never = [j for j in range(self.n) if j not in d and j not in self.last_state]
+                if time.time() >= deadline and not never:
                     d = self._fill(k, d)
                     break
-                self.pump(min(0.01, max(0.0, deadline - time.time())))
-                continue
+                if not never or time.monotonic() - last_progress <= self.net.plant_lost_s:
+                    self.pump(min(0.01, max(0.0, deadline - time.time())) if not never
+                              else 0.01)
+                    continue
             if time.monotonic() - last_progress > self.net.plant_lost_s:
                 missing = [j for j in range(self.n) if j not in d]
                 for j in missing:
@@ -421,8 +438,6 @@ class UdpSwarm:
         d = dict(d)
         for j in range(self.n):
             if j not in d:
-                if j not in self.last_state:
-                    raise SimulationError(f"no state from the plant of UAV {j} by step {k}")
                 self.stats["states_filled"] += 1  # relayed as held, stamped k
                 last = self.last_state[j]
                 d[j] = replace(last, step=k, time_usec=k * self.period_us)
@@ -478,6 +493,8 @@ class UdpSwarm:
             if self._prev_sigterm is not None:
                 signal.signal(signal.SIGTERM, self._prev_sigterm)
             self.link.close()
+            if self.viewer is not None:
+                self.viewer.close()
             if self._tmp is not None:
                 self._tmp.cleanup()
 
@@ -517,10 +534,44 @@ class UdpSwarm:
             "plants_lost": sorted(self.lost_plant.values(), key=lambda r: r["uav"]),
             "plant_fallbacks": fallbacks,
             "router": {**self.stats, "link": self.link.counters.as_dict()},
+            "telemetry_out": None if self.viewer is None else
+            {"addr": self.net.telemetry_out, **self.viewer.stats},
             "link_totals": totals,
             "rx_dropped_total": sum(totals.get(k, 0) for k in _RX_DROPS),
             "per_process": {"plants": plants, "controllers": ctrls},
         }
+
+
+class _ViewerOut:
+    """The swarm as N MAVLink systems for third-party viewers (MAVProxy, QGroundControl,
+    a plain ``mavutil`` connection): each UAV's HEARTBEAT (once per simulated second) and
+    LOCAL_POSITION_NED + ATTITUDE (at the scenario's output rate), sent as system
+    ``i + 1``, component 1, signed with the run's key (a viewer without the key can still
+    read them), to one UDP address."""
+
+    def __init__(self, addr, n: int, key, every: int, rate_hz: int):
+        self.addr, self.every, self.rate = addr, every, rate_hz
+        self.codecs = [Mavlink2Codec(sysid_for_uav(i), COMPID_PLANT, key) for i in range(n)]
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.hb = encode_heartbeat("plant")
+        self.stats = {"datagrams": 0, "errors": 0}
+
+    def send(self, s: int, states: dict) -> None:
+        if s % self.every:
+            return
+        for j, codec in enumerate(self.codecs):
+            msgs = encode_viewer_messages(states[j])
+            if s % self.rate == 0:
+                msgs.insert(0, self.hb)
+            try:
+                self.sock.sendto(b"".join(codec.pack(m) for m in msgs), self.addr)
+                self.stats["datagrams"] += 1
+            except OSError:
+                self.stats["errors"] += 1
+
+    def close(self) -> None:
+        self.sock.close()
 
 
 _RX_DROPS = ("not_mavlink_bytes", "mavlink1", "truncated", "unsupported_flags", "unknown_msg",
