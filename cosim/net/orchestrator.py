@@ -198,11 +198,13 @@ class UdpSwarm:
         self.seen: set[tuple[int, int]] = set()
         self.stats = {"states": 0, "duplicate_states": 0, "reforwards": 0, "ticks": 0,
                       "setpoint_copies": 0, "bad_setpoints": 0, "states_filled": 0, "late_states": 0,
+                      "relay_skipped_steps": 0, "recorder_filled": 0,
                       "batches": 0, "other_messages": 0}
         self.k = 0
         self.t0 = None
         self.wall0 = time.monotonic()
         self._cur = None
+        self._relayed = -1
         self._closed = False
         self._prev_sigterm = None
         self.link = MavlinkUdpLink(self.ports.router, None, ROUTER_SYSID, ROUTER_COMPID, self.key,
@@ -301,6 +303,28 @@ class UdpSwarm:
         self._handle(rx)
         for rx in self.link.recv_all():
             self._handle(rx)
+        if self.t0 is not None:
+            self._relay_due()
+
+    def _relay_due(self) -> None:
+        """Real time: relay every complete step at once, and a step whose deadline (half a
+        period after its wall-clock time) has passed with the missing UAVs' last states.
+        Relaying is the router's job, independent of the recorder (the run loop): a slow
+        recorder lags, the swarm's loop does not. Steps more than two periods old when
+        their turn comes are skipped (counted), so a stalled router catches up."""
+        due = int((time.time() - self.t0) / self.dt - 0.5)
+        first = self._relayed + 1
+        if due - first > 2:
+            self.stats["relay_skipped_steps"] += due - 2 - first
+            first = due - 2
+        for s in range(first, max(self.states, default=-1) + 1):
+            d = self.states.get(s, {})
+            if len(d) == self.n:
+                self._forward(s, d)
+            elif s <= due and all(j in d or j in self.last_state for j in range(self.n)):
+                self._forward(s, self._fill(s, d))
+            else:
+                break
 
     def _handle(self, rx) -> None:
         typ = rx.msg.get_type()
@@ -360,6 +384,7 @@ class UdpSwarm:
         self.link.send(encode_timesync_request(s * self.period_us * 1000), self.ports.plant(j))
 
     def _forward(self, s: int, states: dict) -> None:
+        self._relayed = max(self._relayed, s)
         self.batches[s] = [encode_state(states[j]) for j in range(self.n)]
         self.stats["batches"] += 1
         if self.viewer is not None:
@@ -368,8 +393,9 @@ class UdpSwarm:
             self._send_batch_to(j, s)
         for old in [x for x in self.batches if x < s - 2]:
             del self.batches[old]
+        keep = min(s, self.k) - 2  # the recorder (run loop) may lag behind the relay
         for table in (self.states, self.sp):
-            for old in [x for x in table if x < s - 2]:
+            for old in [x for x in table if x < keep]:
                 del table[old]
 
     # --- supervision --------------------------------------------------------------
@@ -415,7 +441,7 @@ class UdpSwarm:
             if self.net.clock == "realtime":
                 never = [j for j in range(self.n) if j not in d and j not in self.last_state]
                 if time.time() >= deadline and not never:
-                    d = self._fill(k, d)
+                    d = self._fill(k, d, "recorder_filled")
                     break
                 if not never or time.monotonic() - last_progress <= self.net.plant_lost_s:
                     self.pump(min(0.01, max(0.0, deadline - time.time())) if not never
@@ -434,11 +460,11 @@ class UdpSwarm:
         vel = np.array([d[j].vel_enu_mps[:self.dim] for j in range(self.n)])
         return PlantState(pos, vel)
 
-    def _fill(self, k: int, d: dict) -> dict:
+    def _fill(self, k: int, d: dict, counter: str = "states_filled") -> dict:
         d = dict(d)
         for j in range(self.n):
             if j not in d:
-                self.stats["states_filled"] += 1  # relayed as held, stamped k
+                self.stats[counter] += 1  # the last state, held, stamped k
                 last = self.last_state[j]
                 d[j] = replace(last, step=k, time_usec=k * self.period_us)
         return d
@@ -449,8 +475,8 @@ class UdpSwarm:
         if not np.all(np.isfinite(u)):
             return info  # the run loop stops here (diverged), as in process
         k = self.k
-        self._forward(k, self._cur)
         if self.net.clock == "lockstep":
+            self._forward(k, self._cur)
             self._gather_setpoints(k)
             got = self.sp.get(k, {})
         else:
