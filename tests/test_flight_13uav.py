@@ -1,9 +1,11 @@
-"""The paper's 13-UAV swarm flown by point-mass aircraft at 50 Hz (scenarios/flight_13uav*.toml).
+"""The paper's 13-UAV swarm flown by aircraft at 50 Hz (scenarios/flight_13uav*.toml).
 
 The gains are flight-feasible choices (k_r = 10 instead of 450000, see the
 scenario file); the [outcome] thresholds are those of the task: containment
-1 m, velocity spread 0.5 m/s, collision 3 m. Each scenario is run once over
-its default duration (60 s) on the point-mass plant.
+1 m, velocity spread 0.5 m/s, collision 3 m. flight_13uav runs once over its
+default duration (60 s) on the point-mass plant and once on JSBSim, the
+conventional baseline once on the point-mass plant. CPU time of the file ~30 s
+(wall 40 s on an idle 2-core machine, 2.6 min measured under a full load).
 """
 import numpy as np
 import pyarrow.parquet as pq
@@ -112,3 +114,20 @@ def test_jsbsim_plant_turns_and_accelerates_as_commanded():
         assert set(plant.counters()) >= {"bank", "load_factor", "thrust_max"}
     finally:
         plant.close()
+
+
+def test_flight_13uav_jsbsim_is_contained(tmp_path):
+    """The same scenario on the 6-DOF JSBSim aircraft (inner loops in aerosonde_uav's
+    autopilot, the FBL layer per control period): contained within the task's thresholds."""
+    pytest.importorskip("jsbsim")
+    sc = load_scenario(SCENARIOS / "flight_13uav.toml")
+    s = run_scenario(sc, tmp_path, plant="jsbsim")
+    assert s["exit_code"] == 0 and s["plant"] == "jsbsim"
+    assert s["outcome"] == "contained"
+    assert s["final"]["containment_error_m"] < 1.0
+    assert s["final"]["velocity_spread_mps"] < 0.5
+    assert s["min_separation_m"] > 3.0
+    tel = pq.read_table(tmp_path / "telemetry.parquet", columns=["airspeed_mps", "alt_m"])
+    p = AircraftParams.from_toml(params_path(sc))
+    assert tel.column("airspeed_mps").to_numpy().min() > p.airspeed_min_mps
+    assert np.all(np.abs(tel.column("alt_m").to_numpy() - 100.0) < 1.0)
