@@ -4,8 +4,8 @@ The gains are flight-feasible choices (k_r = 10 instead of 450000, see the
 scenario file); the [outcome] thresholds are those of the task: containment
 1 m, velocity spread 0.5 m/s, collision 3 m. flight_13uav runs once over its
 default duration (60 s) on the point-mass plant and once on JSBSim, the
-conventional baseline once on the point-mass plant. CPU time of the file ~30 s
-(wall 40 s on an idle 2-core machine, 2.6 min measured under a full load).
+conventional baseline once on the point-mass plant. Measured: 30 s of CPU, 158 s
+wall on a 2-core machine shared with other jobs.
 """
 import numpy as np
 import pyarrow.parquet as pq
