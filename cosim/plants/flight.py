@@ -50,9 +50,11 @@ __all__ = ["make_plant", "params_path", "JsbsimPlant", "CommandLimiter", "TURBUL
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
 #: [flight].turbulence -> (JSBSim MIL-spec severity index, wind at 20 ft AGL, m/s).
-#: JSBSim's milspec severity 1..7 are the probabilities of exceedance 2e-1, 1e-1,
-#: 1e-2, 1e-3, 1e-4, 1e-5, 1e-6; MIL-F-8785C calls 1e-2 "light", 1e-3 "moderate",
-#: 1e-5 "severe", with W20 = 15, 30, 45 kt. (Project mapping; see JSBSim FGWinds.)
+#: JSBSim's milspec severity index selects a probability of exceedance of the
+#: MIL-F-8785C / Yeager tables: 3 = 1e-2 ("light"), 4 = 1e-3 ("moderate"),
+#: 6 = 1e-5 ("severe"); W20 = 15, 30, 45 kt for the low-altitude model.
+#: (Project mapping; see JSBSim FGWinds.h.) The turbulence seed is the
+#: scenario's [scenario].seed (make_plant does not see --seed), per UAV seed*1000+i.
 TURBULENCE_SEVERITY = {"none": (0, 0.0), "light": (3, 7.7), "moderate": (4, 15.4),
                        "severe": (6, 23.2)}
 
