@@ -80,7 +80,15 @@ def _cmd_run(args) -> int:
     opts.out_dir = out
     opts.record = not args.no_record
     opts.report = not args.no_report
-    summary, code = execute(sc, opts)
+    from .progress import make_progress
+
+    duration = sc["scenario"]["duration_s"] if args.duration is None else args.duration
+    opts.progress = make_progress(duration, sc.name, sc["outcome"], quiet=args.quiet)
+    try:
+        summary, code = execute(sc, opts)
+    finally:
+        if opts.progress is not None:
+            opts.progress.close()
     if not args.quiet:
         _print_summary(summary, out)
     if code:

@@ -1,6 +1,7 @@
 """cosim report: the figures of a finished run, and a clear error on a non-run dir."""
 from __future__ import annotations
 
+import io
 import json
 
 import pytest
@@ -66,3 +67,46 @@ def test_run_writes_the_report_unless_no_report(tmp_path):
     assert all(_is_png(tmp_path / "a" / name) for name in FIGURES)
     assert main([*args, "--no-report", "--out", str(tmp_path / "b")]) == 0
     assert not list((tmp_path / "b").glob("*.png"))
+
+
+# --- progress bar (cosim.progress): on a terminal only, silent otherwise
+
+class _Tty(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def test_progress_only_on_a_terminal_and_not_quiet():
+    from cosim.progress import ProgressBar, make_progress
+
+    assert make_progress(75.0, "x", {}, stream=io.StringIO()) is None
+    assert make_progress(75.0, "x", {}, quiet=True, stream=_Tty()) is None
+    assert isinstance(make_progress(75.0, "x", {}, stream=_Tty()), ProgressBar)
+
+
+def test_progress_line_shows_time_rtf_and_outcome():
+    from cosim.progress import make_progress
+
+    out = _Tty()
+    bar = make_progress(75.0, "paper_13uav", {"containment_tol_m": 0.1,
+                                              "velocity_spread_tol_mps": 0.05,
+                                              "collision_distance_m": 1.0}, stream=out)
+    swarm = {"velocity_spread_mps": 0.01, "containment_error_m": 0.02,
+             "min_separation_m": 10.0, "malicious_n_neighbours": 4}
+    bar(1.0, 0.5, swarm)                       # short runs stay silent
+    assert out.getvalue() == ""
+    bar(30.0, 3.0, swarm)
+    line = out.getvalue()
+    assert line.startswith("\r") and "30.0/75 s" in line and "10.00x real time" in line
+    assert "now: contained" in line
+    bar(31.0, 4.0, {**swarm, "malicious_n_neighbours": 0})
+    assert "now: escaped" in out.getvalue()
+    bar.close()
+    assert out.getvalue().endswith("\r") and "\n" not in out.getvalue()
+
+
+def test_run_prints_no_progress_when_not_a_terminal(tmp_path, capsys):
+    args = ["run", str(SCENARIOS / "paper_13uav.toml"), "--duration", "0.2", "--no-record",
+            "--no-report", "--out", str(tmp_path)]
+    assert main(args) == 0
+    assert "\r" not in capsys.readouterr().out
