@@ -79,6 +79,23 @@ def _plot_agents(ax, t, y, roles, colors, i_f):
         ax.plot(t, y[:, i], color=_rgb(colors[i]), lw=1.6 if i == i_f else 1.0)
 
 
+def _ylim_normal(ax, t, y, roles, i_f, t0, t1, unit):
+    """y-limits that fit every UAV, unless the malicious agent runs far off the normal
+    ones' range (the baseline's escape): then fit the normal UAVs and say so."""
+    sel = (t >= t0) & (t <= t1)
+    normal = np.asarray(roles) != 1
+    lo, hi = np.nanmin(y[sel][:, normal]), np.nanmax(y[sel][:, normal])
+    span = max(hi - lo, 1.0)
+    mlo, mhi = np.nanmin(y[sel, i_f]), np.nanmax(y[sel, i_f])
+    if mlo >= lo - span and mhi <= hi + span:
+        lo, hi = min(lo, mlo), max(hi, mhi)
+    else:
+        ax.text(0.01, 0.97, f"UAV {i_f} off the scale (range {mlo:.3g} to {mhi:.3g} {unit})",
+                transform=ax.transAxes, fontsize=8, color=_rgb(LAYER_COLORS[1]), va="top")
+    pad = 0.05 * max(hi - lo, 1e-9)
+    ax.set_ylim(lo - pad, hi + pad)
+
+
 def fig4(s: dict, a: dict, path: Path) -> Path:
     t, vel, u = a["t_s"], a["vel_mps"], a["u_mps2"]
     roles, i_f = roles_of(s), int(s["malicious"][0])
@@ -98,10 +115,7 @@ def fig4(s: dict, a: dict, path: Path) -> Path:
             if symlog:
                 ax.set_yscale("symlog", linthresh=1.0)
             else:
-                sel = (t >= t0) & (t <= t1)
-                lo, hi = np.nanmin(y[sel, :, k]), np.nanmax(y[sel, :, k])
-                pad = 0.05 * (hi - lo) if hi > lo else 1.0
-                ax.set_ylim(lo - pad, hi + pad)
+                _ylim_normal(ax, t, y[:, :, k], roles, i_f, t0, t1, "m/s")
             ax.set_xlim(t0, t1)
             ax.set_ylabel(ylabel)
             ax.set_title(title + ("" if c == 0 else f", first {zoom:g} s"), fontsize=10)
@@ -162,8 +176,9 @@ def _distances_axes(ax, s, a, adj, d, title=True, legend=True):
     ax.set_ylabel("distance between neighbours (m)")
     ax.grid(alpha=0.3)
     if legend:
-        ax.legend(handles=handles, fontsize=8, loc="lower right", framealpha=0.9,
-                  title=f"distances to the malicious UAV {i_f}", title_fontsize=8)
+        ax.legend(handles=handles, fontsize=7, loc="lower center", ncol=3, framealpha=0.9,
+                  title=f"distances to the malicious UAV {i_f} (coloured) and the others",
+                  title_fontsize=7)
     return handles
 
 
@@ -374,14 +389,7 @@ def write_comparison(run_dir, other_dir) -> Path:
         sp = np.linalg.norm(a["vel_mps"], axis=2)
         roles = roles_of(s)
         _plot_agents(ax, a["t_s"], sp, roles, agent_colors(roles), i_f)
-        nsp = sp[:, np.asarray(roles) != 1]
-        lo, hi = float(np.nanmin(nsp)), float(np.nanmax(nsp))
-        ax.set_ylim(lo - 0.1 * (hi - lo), hi + 0.1 * (hi - lo))
-        if np.nanmax(sp[:, i_f]) > hi + 0.1 * (hi - lo):
-            k_out = int(np.argmax(sp[:, i_f] > hi + 0.1 * (hi - lo)))
-            ax.text(0.02, 0.95, f"UAV {i_f} leaves the plot at t = {a['t_s'][k_out]:.1f} s "
-                    f"(max {np.nanmax(sp[:, i_f]):.3g} m/s)", transform=ax.transAxes,
-                    fontsize=8, color=_rgb(LAYER_COLORS[1]), va="top")
+        _ylim_normal(ax, a["t_s"], sp, roles, i_f, a["t_s"][0], a["t_s"][-1], "m/s")
         ax.set_ylabel("speed |v| (m/s)")
         ax.set_xlabel("time t (s)")
         ax.set_xlim(0, t_end)
