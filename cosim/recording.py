@@ -313,22 +313,25 @@ def write_recording(path: Path, data: dict, summary: dict) -> Path:
         if key.startswith("swarm.") and not key.startswith(("swarm.k_hat", "swarm.H")):
             name = key[len("swarm."):]
             series(f"/plots/metrics/{name}", v, (80, 80, 80), name)
+    extras = []
     for key, v in data.items():
         if key in ("step", "t_s", "pos_m", "vel_mps", "u_mps2") or key.startswith("swarm."):
             continue
         v = np.asarray(v)
         if v.ndim == 2 and v.shape[1] == N:
+            extras.append(key)
             for i in range(N):
                 series(f"/plots/plant/{key}/uav{i:02d}", v[:, i], colors[i], f"{key} UAV {i}")
 
-    rec.send_blueprint(_blueprint(rrb, three_d, meta), make_active=True, make_default=True)
+    rec.send_blueprint(_blueprint(rrb, three_d, meta, extras), make_active=True,
+                       make_default=True)
     rec.flush()
     rec.disconnect()
     os.replace(tmp, path)
     return path
 
 
-def _blueprint(rrb, three_d: bool, meta: dict):
+def _blueprint(rrb, three_d: bool, meta: dict, extras=()):
     """Map and follow views on the left, time-series panels on the right."""
     View = rrb.Spatial3DView if three_d else rrb.Spatial2DView
     i_f = meta["malicious"]
@@ -358,7 +361,7 @@ def _blueprint(rrb, three_d: bool, meta: dict):
         ts(name="k_r: estimate vs true", origin="/plots/estimate/k_r"),
         ts(name="Lyapunov H", origin="/plots/lyapunov"),
         ts(name="Swarm metrics", origin="/plots/metrics"),
-        ts(name="Plant", origin="/plots/plant"),
+        *[ts(name=f"Plant: {k}", origin=f"/plots/plant/{k}") for k in extras],
         rrb.TextDocumentView(name="Run", origin="/info"),
     )
     plots = rrb.Vertical(rrb.Horizontal(fig4, ctl), rrb.Horizontal(dist, est))
