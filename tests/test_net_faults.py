@@ -9,8 +9,8 @@ seconds of flight are a few hundred lock steps:
   summary.json says which UAV and when;
 * a plant killed mid-run: outcome "diverged", telemetry and summary written;
 * Ctrl-C (SIGINT), SIGTERM and SIGKILL of the orchestrator: every child goes;
-* non-MAVLink bytes, truncated frames and unsigned set-points sent to every
-  port during a run: counted, nothing crashes, and the lock-stepped result is
+* non-MAVLink bytes, truncated frames, unsigned and wrongly signed set-points
+  sent to every port during a run: counted, nothing crashes, and the lock-stepped result is
   still the in-process one.
 """
 from __future__ import annotations
@@ -170,7 +170,7 @@ def test_orchestrator_killed_children_exit_by_themselves(scenario_50hz, tmp_path
 
 def _attack(base: int, rounds: int = 5) -> dict:
     """Garbage, truncated frames and unsigned set-points/states to all 2N + 1 ports."""
-    sent = {"not_mavlink": 0, "truncated": 0, "unsigned": 0}
+    sent = {"not_mavlink": 0, "truncated": 0, "unsigned": 0, "bad_signature": 0}
     junk = b"this is not MAVLink, just bytes" * 2  # no 0xFD / 0xFE in it
     ports = list(range(base, base + 2 * N + 1))
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -178,15 +178,18 @@ def _attack(base: int, rounds: int = 5) -> dict:
             for port in ports:
                 i = (port - base - 1) % N
                 unsigned = Mavlink2Codec(sysid_for_uav(i), COMPID_CONTROLLER, None)
-                sp = unsigned.pack(encode_setpoint(np.array([50.0, -50.0, 0.0]), 0,
-                                                   sysid_for_uav(i)))
+                forger = Mavlink2Codec(sysid_for_uav(i), COMPID_CONTROLLER, bytes(32))
+                sp_msg = encode_setpoint(np.array([50.0, -50.0, 0.0]), 0, sysid_for_uav(i))
+                sp = unsigned.pack(sp_msg)
+                forged = forger.pack(sp_msg)
                 st = unsigned.pack(encode_state(AgentState(i, 10**6, 0, np.zeros(3), np.zeros(3),
                                                            np.zeros(3))))
-                for data in (junk, sp[:15], sp, st):
+                for data in (junk, sp[:15], sp, st, forged):
                     s.sendto(data, ("127.0.0.1", port))
                 sent["not_mavlink"] += len(junk)
                 sent["truncated"] += 1
                 sent["unsigned"] += 2
+                sent["bad_signature"] += 1
             time.sleep(0.2)
     return sent
 
@@ -209,6 +212,7 @@ def test_garbage_truncated_and_unsigned_to_every_port_counted_result_unchanged(
     assert tot["not_mavlink_bytes"] >= sent["not_mavlink"]
     assert tot["truncated"] >= sent["truncated"]
     assert tot["unsigned"] >= sent["unsigned"]
+    assert tot["bad_signature"] >= sent["bad_signature"]
     assert set(s["counters"]["net"]["exit_codes"].values()) == {0}
     assert s["outcome"] == ref["outcome"]
     assert np.max(np.abs(np.array(s["final"]["positions_m"])

@@ -40,8 +40,15 @@ telemetry and summary up to that step are written.
 Real time: the router sends each plant the start epoch (TIMESYNC request,
 ts1 = Unix ns of step 0); the plants pace themselves; the router relays
 batch n as soon as it is complete, or half a period late with the last known
-state of the missing UAVs (counted), and never waits for set-points: the
-telemetry's u is the newest set-point copy received from each controller.
+state of the missing UAVs (counted), whenever it reads its socket and
+independently of the recorder (the run loop may lag; steps the router is
+more than two periods late for are skipped, counted), and never waits for
+set-points: the telemetry's u is the newest set-point copy received from
+each controller.
+
+``--telemetry-out HOST:PORT``: the router also sends every UAV as MAVLink
+system i + 1 (HEARTBEAT, LOCAL_POSITION_NED, ATTITUDE; common dialect) to a
+viewer such as MAVProxy or a plain ``mavutil`` connection.
 
 Supervision: the children are started with ``sys.executable -m cosim`` in
 their own sessions (so a Ctrl-C reaches the orchestrator only, which then
