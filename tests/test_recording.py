@@ -71,7 +71,17 @@ def test_recording_id_is_stable_and_blueprint_included(recorded):
                                               s["seed"])
     assert entry.recording_id == recording_id("paper_13uav", "paper", "ideal", 1)
     assert entry.recording_id != recording_id("paper_13uav", "conventional", "ideal", 1)
-    assert len(r.blueprints()) == 1
+    (bp,) = r.blueprints()
+    origins = set()
+    for ch in r.store(store=bp).stream():
+        rb = ch.to_record_batch()
+        if "ViewBlueprint:space_origin" in rb.schema.names:
+            col = rb.column(rb.schema.names.index("ViewBlueprint:space_origin"))
+            origins.update(x for row in col.to_pylist() for x in (row or []))
+    # the default layout: the map, the view around the malicious agent, the time series
+    for origin in ("/world", "/world/follow", "/plots/velocity/x", "/plots/control/x",
+                   "/plots/distance_to_malicious", "/plots/estimate/k_r", "/plots/lyapunov"):
+        assert origin in origins, origin
 
 
 def test_no_record(tmp_path):
