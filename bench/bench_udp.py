@@ -71,9 +71,11 @@ def main(argv=None) -> int:
           f"controller compute {1e3 * np.mean(ctrl_s) / n_steps:.3f} ms/step/process "
           f"x {len(ctrl_s)} processes")
     tot = net["link_totals"]
-    drops = {k: tot[k] for k in ("stale", "duplicate", "rx_kernel_drops", "unsigned",
+    drops = {k: tot[k] for k in ("stale", "duplicate", "replayed", "rx_kernel_drops", "unsigned",
                                  "bad_signature", "truncated") if tot.get(k)}
-    print(f"  messages {tot['tx_messages']} ({tot['tx_messages'] / n_steps:.0f}/step), "
+    print(f"  messages {tot['tx_messages']} ({tot['tx_messages'] / n_steps:.0f}/step) + relayed "
+          f"batches {net['router']['relay_datagrams']} datagrams "
+          f"({net['router']['relay_datagrams'] / n_steps:.0f}/step, {sc.n} states per 2), "
           f"dropped {net['rx_dropped_total']} {drops or ''}; re-sent states "
           f"{sum(p.get('resends', 0) for p in net['per_process']['plants'])}, set-points "
           f"{sum(c.get('resends', 0) for c in net['per_process']['controllers'])}")

@@ -10,7 +10,7 @@
         │ router link  127.0.0.1:B   (sysid 255, comp 190)                 │
         └───────▲──────────────────────────┬───────────────────▲───────────┘
      COSIM_STATE n (plant i)     batch of N COSIM_STATE n     set-point copy n
-                │                 (send_many, 2 datagrams)    (target 0)
+                │                 (packed once, 2 datagrams)  (target 0)
                 │                          ▼                   │
         ┌───────┴────────┐  SET_POSITION_TARGET_LOCAL_NED ┌────┴──────────────┐
         │ cosim plant i  │◄───────────────────────────────│ cosim controller i│
@@ -206,6 +206,7 @@ class UdpSwarm:
         self.stats = {"states": 0, "duplicate_states": 0, "reforwards": 0, "ticks": 0,
                       "setpoint_copies": 0, "bad_setpoints": 0, "states_filled": 0, "late_states": 0,
                       "relay_skipped_steps": 0, "recorder_filled": 0,
+                      "relay_datagrams": 0, "relay_errors": 0,
                       "batches": 0, "other_messages": 0}
         self.k = 0
         self.t0 = None
@@ -216,6 +217,9 @@ class UdpSwarm:
         self._prev_sigterm = None
         self.link = MavlinkUdpLink(self.ports.router, None, ROUTER_SYSID, ROUTER_COMPID, self.key,
                                    stamp_rules={}, rcvbuf_bytes=1 << 22)
+        self._relay_codec = Mavlink2Codec(ROUTER_SYSID, ROUTER_COMPID, self.key, link_id=1)
+        self.link_relay_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.link_relay_sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 22)
         self.viewer = None
         if net.telemetry_out:
             self.viewer = _ViewerOut(parse_addr(net.telemetry_out), self.n, self.key,
@@ -380,11 +384,33 @@ class UdpSwarm:
             self.last_state[j] = st
         return st
 
+    def _pack_batch(self, msgs) -> list[bytes]:
+        """The batch's datagrams, packed and signed once for all N controllers (packing
+        dominates the router's cost: 15 us a frame, N * N frames a step otherwise). Signed as
+        the router on signing link 1, a stream of its own, so its signing timestamps never
+        interleave with the router link's (link 0)."""
+        out, chunk, size = [], [], 0
+        for frame in (self._relay_codec.pack(m) for m in msgs):
+            if chunk and size + len(frame) > 1400:
+                out.append(b"".join(chunk))
+                chunk, size = [], 0
+            chunk.append(frame)
+            size += len(frame)
+        if chunk:
+            out.append(b"".join(chunk))
+        return out
+
     def _send_batch_to(self, j: int, s: int) -> None:
         if j in self.lost_ctrl:
             self._tick(j, s)
         else:
-            self.link.send_many(self.batches[s], self.ports.controller(j))
+            addr = self.ports.controller(j)
+            for data in self.batches[s]:
+                try:
+                    self.link_relay_sock.sendto(data, addr)
+                    self.stats["relay_datagrams"] += 1
+                except OSError:
+                    self.stats["relay_errors"] += 1
 
     def _tick(self, j: int, s: int) -> None:
         self.stats["ticks"] += 1
@@ -392,7 +418,7 @@ class UdpSwarm:
 
     def _forward(self, s: int, states: dict) -> None:
         self._relayed = max(self._relayed, s)
-        self.batches[s] = [encode_state(states[j]) for j in range(self.n)]
+        self.batches[s] = self._pack_batch([encode_state(states[j]) for j in range(self.n)])
         self.stats["batches"] += 1
         if self.viewer is not None:
             self.viewer.send(s, states)
@@ -526,6 +552,7 @@ class UdpSwarm:
             if self._prev_sigterm is not None:
                 signal.signal(signal.SIGTERM, self._prev_sigterm)
             self.link.close()
+            self.link_relay_sock.close()
             if self.viewer is not None:
                 self.viewer.close()
             if self._tmp is not None:
