@@ -28,9 +28,10 @@ HOLD_MS = 100.0
 @pytest.fixture(scope="module")
 def realtime_run(scenario_50hz, tmp_path_factory):
     load = os.getloadavg()[0]
-    if load > 2.0 * (os.cpu_count() or 1):
+    if load > float(os.environ.get("COSIM_RT_MAX_LOAD", 2.0 * (os.cpu_count() or 1))):
         pytest.skip(f"load average {load:.1f} on {os.cpu_count()} CPUs: too busy for a "
-                    "real-time run (27 processes must each get their share every 20 ms)")
+                    "real-time run (27 processes must each get their share every 20 ms); "
+                    "COSIM_RT_MAX_LOAD sets the threshold (default 2 x CPUs)")
     out = tmp_path_factory.mktemp("rt")
     base = free_base_port(N)
     proc = _start(scenario_50hz, out, base, 6.0, "--clock", "realtime", "--controller",
