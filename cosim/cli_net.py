@@ -27,6 +27,9 @@ def _add_run_options(run) -> None:
     g.add_argument("--telemetry-out", dest="net_telemetry_out", metavar="HOST:PORT",
                    help="udp: also send every UAV's HEARTBEAT, LOCAL_POSITION_NED and ATTITUDE "
                         "(system id = UAV + 1) here, for MAVProxy or any MAVLink viewer")
+    g.add_argument("--external", dest="net_external", metavar="NAMES",
+                   help="udp: do not start these (e.g. controller3,plant5): print their command "
+                        "lines and wait for them (a controller board, another machine)")
     g.add_argument("--hold-ms", dest="net_hold_ms", type=float, metavar="MS",
                    help="udp realtime: hold a late set-point at most MS, then fall back "
                         "(default 100)")

@@ -92,3 +92,50 @@ def test_a_plain_pymavlink_board_flies_a_cosim_plant(scenario_50hz, tmp_path):
     assert rep["exit"] == "stopped" and rep["error"] is None, err
     assert rep["setpoints_applied"] == steps and rep["fallback_steps"] == 0
     assert rep["link"]["accepted"] >= steps and rep["link"]["unsigned"] == 0
+
+
+def test_an_external_controller_started_by_hand_joins_the_lock_step(scenario_50hz, tmp_path):
+    """``--external controller0``: the orchestrator prints the command line and waits; we
+    start it ourselves (as on another board). The run still reproduces the in-process one."""
+    from cosim.run import RunOptions, execute
+    from cosim.scenario import load_scenario
+
+    from .test_net_faults import _QUIET_OUTPUTS, _none_left
+
+    duration = 4.0
+    kw = {"record": False} if "record" in RunOptions.__dataclass_fields__ else {}
+    ref, _ = execute(load_scenario(scenario_50hz),
+                     RunOptions(out_dir=tmp_path / "inproc", duration_s=duration, **kw))
+    base = free_base_port(13)
+    out = tmp_path / "udp"
+    run = subprocess.Popen(
+        [sys.executable, "-m", "cosim", "run", str(scenario_50hz), "--transport", "udp",
+         "--duration", str(duration), "--out", str(out), "--base-port", str(base), "--quiet",
+         "--external", "controller0", *_QUIET_OUTPUTS],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    board = None
+    try:
+        line = ""
+        while "waiting for external controller0" not in line:
+            line = run.stderr.readline()
+            assert line, run.communicate()
+        cmd = run.stderr.readline().split()
+        assert cmd[1:4] == ["-m", "cosim", "controller"] and "--id" in cmd
+        board = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        _, err = run.communicate(timeout=300)
+        assert run.returncode == 0, err
+    finally:
+        if board is not None:
+            board.terminate()
+            board.wait(timeout=30)
+        if run.poll() is None:
+            run.kill()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["counters"]["net"]["external"] == ["controller0"]
+    assert s["counters"]["net"]["processes"] == 25
+    assert s["outcome"] == ref["outcome"]
+    import numpy as np
+
+    assert np.max(np.abs(np.array(s["final"]["positions_m"])
+                         - np.array(ref["final"]["positions_m"]))) <= 1e-6
+    _none_left(base)

@@ -62,6 +62,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import signal
 import socket
 import subprocess
@@ -107,6 +108,7 @@ class NetOptions:
     hold_ms: float = 100.0
     startup_s: float = 300.0
     telemetry_out: str | None = None   # HOST:PORT for third-party viewers (common messages)
+    external: str | None = None        # e.g. "controller3,plant5": started by someone else
 
     @classmethod
     def from_dict(cls, d: dict | None) -> NetOptions:
@@ -121,13 +123,21 @@ class NetOptions:
 class _Children:
     """Started processes: spawn, poll, stop (SIGTERM, then SIGKILL), always reap."""
 
-    def __init__(self, log_dir: Path):
+    def __init__(self, log_dir: Path, external=()):
         self.log_dir = log_dir
+        self.external = set(external)
+        self.external_cmds: dict[str, str] = {}
         self.procs: dict[str, subprocess.Popen] = {}
         self.exited: dict[str, int] = {}
         self._logs = []
 
     def spawn(self, name: str, argv: list[str], env: dict) -> None:
+        if name in self.external:
+            cmd = " ".join(shlex.quote(a) for a in [sys.executable, "-m", "cosim", *argv])
+            self.external_cmds[name] = cmd
+            print(f"cosim: udp: waiting for external {name}; start it with:\n  {cmd}",
+                  file=sys.stderr, flush=True)
+            return
         log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop()
         self._logs.append(log)
         self.procs[name] = subprocess.Popen(
@@ -194,7 +204,13 @@ class UdpSwarm:
         self.net_dir.mkdir(parents=True, exist_ok=True)
         self._tmp = None
         self.key, self.key_source, key_path = self._key()
-        self.children = _Children(self.net_dir)
+        external = [x.strip() for x in (net.external or "").split(",") if x.strip()]
+        names = {f"{r}{i}" for r in ("plant", "controller") for i in range(self.n)}
+        bad = [x for x in external if x not in names]
+        if bad:
+            raise ScenarioError(f"--external {','.join(bad)}: expected names like plant0 or "
+                                f"controller12 (UAVs 0..{self.n - 1})")
+        self.children = _Children(self.net_dir, external)
         self.lost_ctrl: dict[int, dict] = {}
         self.lost_plant: dict[int, dict] = {}
         self.states: dict[int, dict[int, object]] = {}
@@ -589,6 +605,7 @@ class UdpSwarm:
                       "controllers": self.ports.base + 1 + self.n, "host": self.net.host},
             "signing": self.key_source,
             "processes": len(self.children.procs),
+            "external": sorted(self.children.external_cmds),
             "exit_codes": dict(self.children.exited),
             "controllers_lost": sorted(self.lost_ctrl.values(), key=lambda r: r["uav"]),
             "plants_lost": sorted(self.lost_plant.values(), key=lambda r: r["uav"]),
