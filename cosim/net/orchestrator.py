@@ -704,5 +704,8 @@ def start_swarm(sc, opts, init, local_ctrl, plant_kind: str, controller: str, se
                 dt: float, out: Path):
     """Start the 2N processes and the router; (plant, controller) for :func:`run_loop`."""
     net = NetOptions.from_dict(getattr(opts, "net", None))
-    swarm = UdpSwarm(sc, opts, net, init, local_ctrl, plant_kind, controller, seed, dt, out)
+    try:
+        swarm = UdpSwarm(sc, opts, net, init, local_ctrl, plant_kind, controller, seed, dt, out)
+    except KeyboardInterrupt:  # the children are already stopped (UdpSwarm cleans up)
+        raise SimulationError("interrupted while starting the processes") from None
     return RemoteSwarmPlant(swarm), RemoteController(swarm)
