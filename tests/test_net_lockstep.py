@@ -102,7 +102,9 @@ def test_every_process_ran_every_step_signed_and_was_reaped(paired_runs):
         assert p["setpoints_applied"] in (n_steps, n_steps + 1) and p["fallback_steps"] == 0
         assert p["link"]["unsigned"] == 0 and p["link"]["bad_signature"] == 0
     for c in net["per_process"]["controllers"]:
-        assert c["steps"] == n_steps + 1
+        # likewise the reply to the last sample may still be in flight when the
+        # controller is told to stop (seen once in CI under load: 1000 of 1001)
+        assert c["steps"] in (n_steps, n_steps + 1)
     assert processes_mentioning(f"127.0.0.1:{base}") == []
     # summary.json on disk carries the same report
     assert json.loads((out / "summary.json").read_text())["counters"]["net"]["processes"] == 26
