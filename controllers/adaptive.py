@@ -50,6 +50,8 @@ def guard_force(geo: Geometry, rows: np.ndarray, i_f: int, R_m: float, rho_m: fl
     barrier) the force is that at d = R + 1e-3 m, pointing outwards.
     """
     d = geo.dist_m[rows, i_f]
+    if not np.any(d < rho_m):          # the usual case once the swarm has settled
+        return np.zeros((len(rows), geo.x_ij.shape[2]))
     x = geo.x_ij[rows, i_f]
     dc = np.maximum(d, R_m + 1e-3)
     dW = -weight * (rho_m - dc) * (rho_m + dc - 2.0 * R_m) / (dc - R_m) ** 2

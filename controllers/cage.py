@@ -51,8 +51,9 @@ class Cage:
         cache = self.__dict__.get("_index")
         if cache is None:
             g = self.group
-            cache = (np.ix_(g, g), np.ix_(g[1:], g), np.ix_(g[1:], g[1:]),
-                     self.desired_relative())
+            xs = self.desired_relative()
+            cache = (np.ix_(g, g), np.ix_(g[1:], g), np.ix_(g[1:], g[1:]), xs,
+                     np.sqrt(np.sum(xs[1:] ** 2, axis=-1)))
             object.__setattr__(self, "_index", cache)
         return cache
 
@@ -154,7 +155,7 @@ def layer2_accel(geo: Geometry, cage: Cage, kappa_v: float, kappa_x: float, R_m:
     -------
     (s, m) accelerations of ``cage.members`` in order, m/s^2.
     """
-    _, mg, _, xs_all = cage.index()
+    _, mg, _, xs_all, d_star = cage.index()
     mask = geo.adj[mg]
     if not include_malicious:
         mask = mask.copy()
@@ -163,7 +164,7 @@ def layer2_accel(geo: Geometry, cage: Cage, kappa_v: float, kappa_x: float, R_m:
     v = geo.v_ij[mg]
     xs = xs_all[1:]
     with np.errstate(divide="ignore", invalid="ignore"):  # the j == p diagonal is masked
-        grad = cage_gradient(x, xs, R_m, H_bar, imath)
+        grad = cage_gradient(x, xs, R_m, H_bar, imath, d_star)
     w = mask.astype(float)
     align = np.einsum("jp,jpk->jk", w, v)
     pot = np.einsum("jp,jpk->jk", w, np.where(mask[..., None], grad, 0.0))
@@ -182,7 +183,7 @@ def lyapunov_H(geo: Geometry, cage: Cage, kappa_x: float, R_m: float, H_bar: flo
     ``k_term`` is the last term (from the estimator).
     """
     g = cage.group
-    gg, _, mm, xs = cage.index()
+    gg, _, mm, xs, _ = cage.index()
     x = geo.x_ij[gg]
     pot = cage_potential(x[1:, 0], xs[1:, 0], R_m, H_bar, imath)
     a = geo.adj[mm]

@@ -77,13 +77,14 @@ def optimal_distance(R_m: float) -> float:
     return float(np.sqrt(2.0) * R_m / 2.0)
 
 
-def _cage_terms(x_ij, x_star_ij, R_m, H_bar, imath):
+def _cage_terms(x_ij, x_star_ij, R_m, H_bar, imath, d=None):
     x_ij = np.asarray(x_ij, dtype=float)
     x_star_ij = np.asarray(x_star_ij, dtype=float)
     err = x_ij - x_star_ij
     e2 = np.einsum("...k,...k->...", err, err)
     r = np.sqrt(np.einsum("...k,...k->...", x_ij, x_ij))
-    d = np.sqrt(np.einsum("...k,...k->...", x_star_ij, x_star_ij))
+    if d is None:
+        d = np.sqrt(np.einsum("...k,...k->...", x_star_ij, x_star_ij))
     scale = H_bar + imath
     d1 = R_m - r + (R_m - d) ** 2 / scale
     d2 = r + d**2 / scale
@@ -111,7 +112,7 @@ def cage_potential(x_ij, x_star_ij, R_m: float, H_bar: float, imath: float):
     return e2 / d1 + e2 / d2
 
 
-def cage_gradient(x_ij, x_star_ij, R_m: float, H_bar: float, imath: float):
+def cage_gradient(x_ij, x_star_ij, R_m: float, H_bar: float, imath: float, d=None):
     """:math:`\\nabla_{x_i} \\hat V_{ij}`, shape (..., m), in m.
 
     .. math::
@@ -119,9 +120,10 @@ def cage_gradient(x_ij, x_star_ij, R_m: float, H_bar: float, imath: float):
           + |e|^2 \\hat x_{ij} (1/D_1^2 - 1/D_2^2)
 
     with :math:`e = x_{ij} - x^*_{ij}`, :math:`D_1, D_2` the two denominators
-    and :math:`\\hat x_{ij} = x_{ij}/|x_{ij}|`.
+    and :math:`\\hat x_{ij} = x_{ij}/|x_{ij}|`. ``d`` optionally gives
+    :math:`|x^*_{ij}|` (constant for a cage) to save recomputing it.
     """
-    err, e2, r, d1, d2 = _cage_terms(x_ij, x_star_ij, R_m, H_bar, imath)
+    err, e2, r, d1, d2 = _cage_terms(x_ij, x_star_ij, R_m, H_bar, imath, d)
     unit = np.asarray(x_ij, dtype=float) / np.maximum(r, 1e-12)[..., None]
     return (2.0 * (1.0 / d1 + 1.0 / d2))[..., None] * err + (
         e2 * (1.0 / d1**2 - 1.0 / d2**2)

@@ -165,7 +165,7 @@ class SwarmController:
         # Layer 2: the regressor over the neighbours of i_f that Layer 2 knows
         # (the true one exactly when N(i_f) is Layer 2 only).
         known = geo.adj[i_f] & self._l2
-        if np.array_equal(known, geo.adj[i_f]):
+        if (known == geo.adj[i_f]).all():
             C_hat = C_true
         else:
             C_hat = regressor(geo, i_f, known, cfg.R_m, cfg.E)

@@ -109,13 +109,15 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
                 if progress is not None:
                     progress(n * dt_s, time.perf_counter() - wall0, swarm)
             res.final_pos_m, res.final_vel_mps, res.final_u_mps2 = st.pos_m, st.vel_mps, u
-            res.final_adj = geo.adj.copy()
+            res.final_adj = geo.adj
             res.steps_done = n
-            if not (np.all(np.isfinite(u)) and np.all(np.isfinite(st.vel_mps))):
+            # one reduction each: a NaN or inf anywhere makes the sum non-finite
+            if not np.isfinite(u.sum() + st.vel_mps.sum()):
                 res.diverged, res.error = True, f"non-finite state or command at t = {n * dt_s:.3f} s"
                 break
-            vmax = float(np.max(np.linalg.norm(st.vel_mps, axis=1)))
-            if vmax > divergence_speed_mps:
+            v2max = float(np.max(np.einsum("ij,ij->i", st.vel_mps, st.vel_mps)))
+            if v2max > divergence_speed_mps**2:
+                vmax = v2max**0.5
                 res.diverged = True
                 res.error = (f"speed {vmax:.3g} m/s above divergence_speed_mps at "
                              f"t = {n * dt_s:.3f} s")
