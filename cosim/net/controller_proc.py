@@ -36,7 +36,7 @@ from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, decode_st
                                       encode_heartbeat, encode_setpoint, step_to_time_ms,
                                       sysid_for_uav)
 
-from .common import (HOST, ParentWatch, load_key_arg, pad3, parse_addr, sigterm_exits,
+from .common import (ParentWatch, load_key_arg, pad3, parse_addr, sigterm_exits,
                      stderr, write_report)
 
 __all__ = ["run_controller", "ControllerNode"]

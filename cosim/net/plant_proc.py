@@ -50,7 +50,7 @@ from cosim.transport.messages import (COMPID_PLANT, WireFormatError, decode_setp
                                       encode_heartbeat, encode_state, encode_viewer_messages,
                                       sysid_for_uav, time_ms_to_step)
 
-from .common import (HOST, ParentWatch, agent_state, is_tick, load_key_arg, parse_addr,
+from .common import (ParentWatch, agent_state, is_tick, load_key_arg, parse_addr,
                      sigterm_exits, stderr, write_report)
 
 __all__ = ["run_plant", "PlantServer"]
