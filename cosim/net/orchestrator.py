@@ -220,7 +220,8 @@ class UdpSwarm:
         self.last_state: dict[int, object] = {}
         self.seen: set[tuple[int, int]] = set()
         self.stats = {"states": 0, "duplicate_states": 0, "reforwards": 0, "ticks": 0,
-                      "setpoint_copies": 0, "bad_setpoints": 0, "states_filled": 0, "late_states": 0,
+                      "setpoint_copies": 0, "bad_setpoints": 0, "states_filled": 0,
+                      "late_states": 0,
                       "relay_skipped_steps": 0, "recorder_filled": 0,
                       "relay_datagrams": 0, "relay_errors": 0,
                       "batches": 0, "other_messages": 0}
