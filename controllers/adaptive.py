@@ -50,13 +50,15 @@ def guard_force(geo: Geometry, rows: np.ndarray, i_f: int, R_m: float, rho_m: fl
     barrier) the force is that at d = R + 1e-3 m, pointing outwards.
     """
     d = geo.dist_m[rows, i_f]
-    if not np.any(d < rho_m):          # the usual case once the swarm has settled
-        return np.zeros((len(rows), geo.x_ij.shape[2]))
-    x = geo.x_ij[rows, i_f]
-    dc = np.maximum(d, R_m + 1e-3)
+    near = d < rho_m
+    out = np.zeros((len(rows), geo.x_ij.shape[2]))
+    if not near.any():                 # the usual case once the swarm has settled
+        return out
+    dn = d[near]
+    dc = np.maximum(dn, R_m + 1e-3)
     dW = -weight * (rho_m - dc) * (rho_m + dc - 2.0 * R_m) / (dc - R_m) ** 2
-    dW = np.where(d < rho_m, dW, 0.0)
-    return (dW / np.maximum(d, 1e-9))[:, None] * x
+    out[near] = (dW / np.maximum(dn, 1e-9))[:, None] * geo.x_ij[rows[near], i_f]
+    return out
 
 
 def layer3_accel(geo: Geometry, rows: np.ndarray, mask: np.ndarray, alpha: np.ndarray,

@@ -61,6 +61,26 @@ class Cage:
         """(s+1, m) desired positions of V_g relative to i_f (row 0 is zero)."""
         return np.vstack([np.zeros((1, self.offsets_m.shape[1])), self.offsets_m])
 
+    def pairs(self):
+        """Cached (j, p) pairs of (b3), p in V_g, p != j, for every member j.
+
+        Returns (J, P, S, xs, d, to_malicious): global ids J, P (n_pairs,);
+        S (s, n_pairs) sums pairs into their member; desired x*_jp
+        (n_pairs, m); |x*_jp| (n_pairs,); whether p is the malicious agent.
+        """
+        cache = self.__dict__.get("_pairs")
+        if cache is None:
+            g = self.group
+            xs_all = self.desired_relative()
+            jl, pl = zip(*[(a, b) for a in range(1, len(g)) for b in range(len(g)) if a != b])
+            jl, pl = np.array(jl), np.array(pl)
+            S = (jl[None, :] == np.arange(1, len(g))[:, None]).astype(float)
+            xs = xs_all[jl, pl]
+            cache = (np.array(g)[jl], np.array(g)[pl], S, xs,
+                     np.sqrt(np.sum(xs * xs, axis=-1)), pl == 0)
+            object.__setattr__(self, "_pairs", cache)
+        return cache
+
     def desired_relative(self) -> np.ndarray:
         """(s+1, s+1, m) :math:`x^*_{ij} = x^*_i - x^*_j` over V_g."""
         off = self.group_offsets()
@@ -155,19 +175,14 @@ def layer2_accel(geo: Geometry, cage: Cage, kappa_v: float, kappa_x: float, R_m:
     -------
     (s, m) accelerations of ``cage.members`` in order, m/s^2.
     """
-    _, mg, _, xs_all, d_star = cage.index()
-    mask = geo.adj[mg]
+    J, P, S, xs, d_star, to_malicious = cage.pairs()
+    mask = geo.adj[J, P]
     if not include_malicious:
-        mask = mask.copy()
-        mask[:, 0] = False
-    x = geo.x_ij[mg]
-    v = geo.v_ij[mg]
-    xs = xs_all[1:]
-    with np.errstate(divide="ignore", invalid="ignore"):  # the j == p diagonal is masked
-        grad = cage_gradient(x, xs, R_m, H_bar, imath, d_star)
-    w = mask.astype(float)
-    align = np.einsum("jp,jpk->jk", w, v)
-    pot = np.einsum("jp,jpk->jk", w, np.where(mask[..., None], grad, 0.0))
+        mask = mask & ~to_malicious
+    w = mask.astype(float)[:, None]
+    grad = cage_gradient(geo.x_ij[J, P], xs, R_m, H_bar, imath, d_star)
+    align = S @ (w * geo.v_ij[J, P])
+    pot = S @ (w * grad)
     return -kappa_v * align - kappa_x * pot - feedforward[None, :]
 
 
