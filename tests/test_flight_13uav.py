@@ -131,3 +131,42 @@ def test_flight_13uav_jsbsim_is_contained(tmp_path):
     p = AircraftParams.from_toml(params_path(sc))
     assert tel.column("airspeed_mps").to_numpy().min() > p.airspeed_min_mps
     assert np.all(np.abs(tel.column("alt_m").to_numpy() - 100.0) < 1.0)
+
+
+def test_jsbsim_lateral_step_of_2mps2_tracked_within_10pct_in_2s_altitude_within_2m():
+    """A 2 m/s^2 step in commanded lateral acceleration (straight level flight before):
+    from 2 s after the step the flown lateral acceleration is within 10 %, and the
+    altitude stays within 2 m of 100 m throughout."""
+    pytest.importorskip("jsbsim")
+    from cosim.plants.flight import JsbsimPlant
+
+    p = AircraftParams.from_toml(SCENARIOS.parent / "aircraft" / "aerosonde_uav" / "params.toml")
+    dt = 0.02
+    plant = JsbsimPlant(p, model="aerosonde_uav", pos_m=np.zeros((1, 2)), ground_speed_mps=30.0,
+                        heading_rad=0.3, alt_m=100.0, dt_s=dt, physics_rate_hz=200)
+    try:
+        lateral, alts = [], []
+        for k in range(int(4.0 / dt)):
+            v = plant.state().vel_mps[0]
+            t = v / np.linalg.norm(v)
+            e = np.array([-t[1], t[0]])
+            plant.step((2.0 * e)[None])
+            st = plant.state()
+            lateral.append(((st.vel_mps[0] - v) / dt) @ e)
+            alts.append(st.extra["alt_m"][0])
+        lateral = np.array(lateral)
+        after_2s = lateral[int(2.0 / dt):]
+        assert np.all(np.abs(after_2s - 2.0) < 0.2), (after_2s.min(), after_2s.max())
+        assert lateral[0] < 1.8          # it is a step response: not instantaneous
+        assert np.max(np.abs(np.array(alts) - 100.0)) < 2.0
+    finally:
+        plant.close()
+
+
+def test_flight_13uav_conventional_jsbsim_is_not_contained(tmp_path):
+    pytest.importorskip("jsbsim")
+    s = run_scenario(load_scenario(SCENARIOS / "flight_13uav_conventional.toml"), tmp_path,
+                     plant="jsbsim", record=False)
+    assert s["exit_code"] == 0 and s["plant"] == "jsbsim"
+    assert s["outcome"] != "contained"
+    assert s["malicious_intrusion"]["steps"] > 0   # Layer 3 closes in on UAV 6, as on the ideal plant
