@@ -60,6 +60,7 @@ CAGE_COLOR = (255, 160, 0)
 TRAIL_S = 4.0          # trail length, s
 TRAIL_HZ = 5.0         # trail points per second (plus the current position)
 ARROW_S = 0.25         # velocity arrows drawn as the displacement in this time, m
+WING_HALF_M = 3.0      # drawn half-span of the attitude glyph, m (about 2x the UAV's)
 NAMESPACE = uuid.UUID("6f0a7c1e-3b0e-4c55-9d5c-0c0515a1f10c")
 
 
@@ -230,6 +231,24 @@ def write_recording(path: Path, data: dict, summary: dict) -> Path:
                          columns=Strips.columns(strips=_strips(rr, pos[tidx, i], tlen)))
         rec.send_columns(ent + "/velocity", indexes=index(),
                          columns=Arrows.columns(origins=pos[:, i], vectors=vel[:, i] * ARROW_S))
+
+    # --- attitude (plants that report roll and yaw, e.g. JSBSim): each UAV's wing
+    # as seen in the scene, drawn WING_HALF_M each side, shortened by cos(roll) in
+    # the top-down projection; in 3-D the tips also rise and fall with the roll
+    # (JSBSim's sign: roll > 0 is right wing down; yaw is the ENU heading chi).
+    if S and "roll_rad" in data and "yaw_rad" in data:
+        roll = np.asarray(data["roll_rad"], dtype=float)          # (S, N)
+        yaw = np.asarray(data["yaw_rad"], dtype=float)
+        left = np.zeros((S, N, m))
+        left[..., 0], left[..., 1] = -np.sin(yaw), np.cos(yaw)
+        half = WING_HALF_M * np.cos(roll)[..., None] * left
+        if three_d:
+            half[..., 2] = WING_HALF_M * np.sin(roll)              # left tip up for roll > 0
+        for i in range(N):
+            ent = f"/world/uav/{i:02d}/wings"
+            rec.log(ent, Strips.from_fields(colors=[colors[i]], radii=[0.25]), static=True)
+            tips = np.stack([pos[:, i] + half[:, i], pos[:, i] - half[:, i]], axis=1)
+            rec.send_columns(ent, indexes=index(), columns=Strips.columns(strips=tips))
 
     # --- neighbour edges
     if S:

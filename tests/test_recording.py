@@ -119,3 +119,17 @@ def test_replay_of_a_dir_without_recording(tmp_path, capsys):
 
     assert main(["replay", str(tmp_path)]) != 0
     assert "no recording.rrd" in capsys.readouterr().err
+
+
+def test_jsbsim_recording_shows_attitude(tmp_path):
+    """For JSBSim runs the scene carries each UAV's attitude (its wing, by roll and yaw),
+    and the attitude angles are time series too."""
+    pytest.importorskip("jsbsim")
+    s = run_scenario(load_scenario(SCENARIOS / "flight_13uav.toml"), tmp_path, plant="jsbsim",
+                     duration_s=0.5)
+    assert s["exit_code"] == 0
+    entities, _, (t0, t1) = _contents(tmp_path / "recording.rrd")
+    for i in range(s["n_agents"]):
+        assert f"/world/uav/{i:02d}/wings" in entities
+    assert any("roll_rad" in e for e in entities) and any("yaw_rad" in e for e in entities)
+    assert t1 == pytest.approx(0.5)
