@@ -47,13 +47,11 @@ class Cage:
         return [self.malicious, *self.members]
 
     def index(self):
-        """Cached fancy indices: (g x g), (members x g), (members x members)."""
+        """Cached (g x g) and (members x members) fancy indices and x*_ij over V_g."""
         cache = self.__dict__.get("_index")
         if cache is None:
             g = self.group
-            xs = self.desired_relative()
-            cache = (np.ix_(g, g), np.ix_(g[1:], g), np.ix_(g[1:], g[1:]), xs,
-                     np.sqrt(np.sum(xs[1:] ** 2, axis=-1)))
+            cache = (np.ix_(g, g), np.ix_(g[1:], g[1:]), self.desired_relative())
             object.__setattr__(self, "_index", cache)
         return cache
 
@@ -198,7 +196,7 @@ def lyapunov_H(geo: Geometry, cage: Cage, kappa_x: float, R_m: float, H_bar: flo
     ``k_term`` is the last term (from the estimator).
     """
     g = cage.group
-    gg, _, mm, xs, _ = cage.index()
+    gg, mm, xs = cage.index()
     x = geo.x_ij[gg]
     pot = cage_potential(x[1:, 0], xs[1:, 0], R_m, H_bar, imath)
     a = geo.adj[mm]
