@@ -29,7 +29,7 @@ from cosim.transport.messages import AgentState
 
 __all__ = ["HOST", "ROUTER_SYSID", "ROUTER_COMPID", "Ports", "parse_addr", "agent_state",
            "pad3", "write_report", "load_key_arg", "ParentWatch", "sigterm_exits",
-           "DEFAULT_BASE_PORT", "is_tick"]
+           "DEFAULT_BASE_PORT", "is_tick", "UavSetup", "uav_setup"]
 
 HOST = "127.0.0.1"
 DEFAULT_BASE_PORT = 14600
@@ -63,6 +63,36 @@ class Ports:
         if not (1024 <= self.base and self.base + 2 * self.n <= 65535):
             raise ScenarioError(f"base port {self.base}: the run needs ports {self.base}.."
                                 f"{self.base + 2 * self.n} within 1024..65535")
+
+
+@dataclass
+class UavSetup:
+    """What a plant or controller process of UAV ``i`` derives from its scenario.
+
+    ``init`` is the whole swarm's initial state (the same seeded state as inproc).
+    """
+
+    sc: object
+    i: int
+    dt: float
+    period_us: int
+    init: object
+
+
+def uav_setup(args) -> UavSetup:
+    """Load ``args.scenario``, check ``args.id``, and build the seeded initial state."""
+    from cosim.errors import SimulationError
+    from cosim.initial import initial_state
+    from cosim.scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    i = int(args.id)
+    if not 0 <= i < sc.n:
+        raise SimulationError(f"--id {i}: the scenario has UAVs 0..{sc.n - 1}")
+    seed = sc["scenario"]["seed"] if args.seed is None else int(args.seed)
+    rate = sc["sim"]["control_rate_hz"]
+    init = initial_state(sc, seed, args.allow_assumption_violations)
+    return UavSetup(sc, i, 1.0 / rate, round(1e6 / rate), init)
 
 
 def parse_addr(text: str) -> tuple[str, int]:

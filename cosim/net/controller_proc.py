@@ -28,16 +28,13 @@ import time
 import numpy as np
 
 from controllers.swarm import SwarmController, preset
-from cosim.errors import SimulationError
-from cosim.initial import initial_state
-from cosim.scenario import load_scenario
 from cosim.transport import MavlinkUdpLink
 from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, decode_state,
                                       encode_heartbeat, encode_setpoint, step_to_time_ms,
                                       sysid_for_uav)
 
 from .common import (ParentWatch, load_key_arg, pad3, parse_addr, sigterm_exits,
-                     stderr, write_report)
+                     stderr, uav_setup, write_report)
 
 __all__ = ["run_controller", "ControllerNode"]
 
@@ -48,17 +45,10 @@ class ControllerNode:
     """UAV I's controller behind a MAVLink link (see the module docstring)."""
 
     def __init__(self, args):
-        sc = load_scenario(args.scenario)
-        self.i = int(args.id)
-        if not 0 <= self.i < sc.n:
-            raise SimulationError(f"--id {self.i}: the scenario has UAVs 0..{sc.n - 1}")
-        seed = sc["scenario"]["seed"] if args.seed is None else int(args.seed)
+        u = uav_setup(args)
+        sc, init, self.i, self.dt, self.period_us = u.sc, u.init, u.i, u.dt, u.period_us
         controller = args.controller or sc["sim"]["controller"]
-        rate = sc["sim"]["control_rate_hz"]
-        self.dt = 1.0 / rate
-        self.period_us = round(1e6 / rate)
         self.n, self.dim = sc.n, sc.dim
-        init = initial_state(sc, seed, args.allow_assumption_violations)
         self.ctrl = SwarmController(preset(sc.flocking_config(), controller), init.pos_m,
                                     init.vel_mps)
         self.sysid = sysid_for_uav(self.i)

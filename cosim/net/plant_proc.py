@@ -42,15 +42,13 @@ import time
 
 import numpy as np
 
-from cosim.errors import SimulationError
-from cosim.initial import InitialState, initial_state
-from cosim.scenario import load_scenario
+from cosim.initial import InitialState
 from cosim.transport import MavlinkUdpLink
 from cosim.transport.messages import (COMPID_PLANT, WireFormatError, decode_setpoint,
                                       encode_heartbeat, encode_state, encode_viewer_messages,
                                       sysid_for_uav, time_ms_to_step)
 
-from .common import (ParentWatch, agent_state, is_tick, load_key_arg, parse_addr,
+from .common import (ParentWatch, agent_state, is_tick, load_key_arg, parse_addr, uav_setup,
                      sigterm_exits, stderr, write_report)
 
 __all__ = ["run_plant", "PlantServer"]
@@ -70,17 +68,10 @@ class PlantServer:
     def __init__(self, args):
         from cosim.run import _make_plant  # noqa: PLC0415 - the same construction as inproc
 
-        sc = load_scenario(args.scenario)
-        self.i = int(args.id)
-        if not 0 <= self.i < sc.n:
-            raise SimulationError(f"--id {self.i}: the scenario has UAVs 0..{sc.n - 1}")
-        seed = sc["scenario"]["seed"] if args.seed is None else int(args.seed)
+        u = uav_setup(args)
+        sc, init, self.i, self.dt, self.period_us = u.sc, u.init, u.i, u.dt, u.period_us
         kind = args.plant or sc["sim"]["plant"]
-        rate = sc["sim"]["control_rate_hz"]
-        self.dt = 1.0 / rate
-        self.period_us = round(1e6 / rate)
         self.dim = sc.dim
-        init = initial_state(sc, seed, args.allow_assumption_violations)
         self.plant = _make_plant(kind, sc, _one_uav(init, self.i), self.dt)
         self.sysid = sysid_for_uav(self.i)
         key = load_key_arg(args.key_file, args.no_signing)
