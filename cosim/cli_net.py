@@ -41,16 +41,25 @@ def net_options(args) -> dict:
 
 
 
+def _add_uav_args(p) -> None:
+    """The options a plant and a controller process share."""
+    p.add_argument("scenario", help="scenario TOML file")
+    p.add_argument("--id", type=int, required=True, metavar="I", help="UAV index (0-based)")
+    p.add_argument("--seed", type=int, help="seed of the initial state (default: scenario's)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--key-file", help="signing key file (default: $COSIM_MAVLINK_KEY)")
+    p.add_argument("--no-signing", action="store_true", help="sign nothing, check nothing")
+    p.add_argument("--report", help="write a JSON report here on exit")
+    p.add_argument("--allow-assumption-violations", action="store_true")
+
+
 def _add_plant(sub) -> None:
     p = sub.add_parser("plant", help="one UAV's plant as a MAVLink 2 UDP server",
                        description="Serve one UAV's plant over MAVLink 2 / UDP "
                                    "(see cosim.net.plant_proc).")
-    p.add_argument("scenario", help="scenario TOML file")
-    p.add_argument("--id", type=int, required=True, metavar="I", help="UAV index (0-based)")
+    _add_uav_args(p)
     p.add_argument("--plant", choices=("ideal", "pointmass", "jsbsim"),
                    help="plant fidelity (default: the scenario's [sim].plant)")
-    p.add_argument("--seed", type=int, help="seed of the initial state (default: scenario's)")
-    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=0, help="UDP port to serve on (0: any free)")
     p.add_argument("--router", metavar="HOST:PORT",
                    help="where states go (default: the first authenticated peer)")
@@ -63,10 +72,6 @@ def _add_plant(sub) -> None:
                    help="lockstep: fall back after this long without a set-point")
     p.add_argument("--hold-ms", type=float, default=100.0,
                    help="realtime: hold a late set-point at most this long, then fall back")
-    p.add_argument("--key-file", help="signing key file (default: $COSIM_MAVLINK_KEY)")
-    p.add_argument("--no-signing", action="store_true", help="sign nothing, check nothing")
-    p.add_argument("--report", help="write a JSON report here on exit")
-    p.add_argument("--allow-assumption-violations", action="store_true")
     p.add_argument("--print-port", action="store_true",
                    help="print 'PORT <n>' on stdout once bound (for --port 0)")
 
@@ -74,22 +79,15 @@ def _add_plant(sub) -> None:
 def _add_controller(sub) -> None:
     p = sub.add_parser("controller", help="one UAV's flocking controller over MAVLink 2 / UDP",
                        description="One UAV's flocking controller (see cosim.net.controller_proc).")
-    p.add_argument("scenario", help="scenario TOML file")
-    p.add_argument("--id", type=int, required=True, metavar="I", help="UAV index (0-based)")
+    _add_uav_args(p)
     p.add_argument("--controller", choices=("paper", "paper-literal", "conventional"),
                    help="control laws (default: the scenario's [sim].controller)")
-    p.add_argument("--seed", type=int, help="seed of the initial state (default: scenario's)")
-    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
     p.add_argument("--port", type=int, default=0, help="UDP port (0: any free)")
     p.add_argument("--plant-addr", required=True, metavar="HOST:PORT", help="this UAV's plant")
     p.add_argument("--router", required=True, metavar="HOST:PORT",
                    help="the router that relays the swarm's states")
     p.add_argument("--resend-ms", type=float, default=50.0,
                    help="re-send the last set-point after this long without a new batch")
-    p.add_argument("--key-file", help="signing key file (default: $COSIM_MAVLINK_KEY)")
-    p.add_argument("--no-signing", action="store_true", help="sign nothing, check nothing")
-    p.add_argument("--report", help="write a JSON report here on exit")
-    p.add_argument("--allow-assumption-violations", action="store_true")
 
 
 def _cmd_plant(args) -> int:
