@@ -17,6 +17,7 @@ def test_printed_estimator_sign_makes_H_rise_and_the_proof_sign_does_not(tmp_pat
                          duration_s=3.0)
     printed = run_scenario(edited("paper_13uav.toml", sign='"printed"'), tmp_path / "q",
                            duration_s=3.0)
+    assert proof["exit_code"] == 0
     h_p, h_q = _H(tmp_path / "p"), _H(tmp_path / "q")
     assert np.max(h_p) < h_p[0] * (1 + 1e-3)
     assert np.max(h_q) > 100 * h_q[0]
