@@ -13,12 +13,20 @@ __all__ = ["add_parsers"]
 def _add_run_options(run) -> None:
     g = run.add_argument_group("--transport udp (cosim.net)")
     g.add_argument("--clock", dest="net_clock", choices=("lockstep", "realtime"),
-                   help="udp: lockstep (deterministic, default) or realtime (wall clock)")
+                   help="udp: lockstep (deterministic) or realtime (wall clock); default: "
+                        "[net].clock, else lockstep")
     g.add_argument("--base-port", dest="net_base_port", type=int, metavar="PORT",
                    help="udp: router port; plant i on PORT+1+i, controller i on PORT+1+N+i "
-                        "(default 14600)")
+                        "(default: [net].base_port, else 14600)")
     g.add_argument("--host", dest="net_host", metavar="ADDR",
-                   help="udp: address every process binds and sends to (default 127.0.0.1)")
+                   help="udp: the router's address, and every process's unless given below "
+                        "(default: [net].host, else 127.0.0.1)")
+    g.add_argument("--plant-hosts", dest="net_plant_hosts", metavar="H[,H...]",
+                   help="udp: where plant i binds and is reached: one host or N, comma-"
+                        "separated (default: [net].plant_hosts, else --host)")
+    g.add_argument("--controller-hosts", dest="net_controller_hosts", metavar="H[,H...]",
+                   help="udp: likewise for controller i (default: [net].controller_hosts, "
+                        "else --host)")
     g.add_argument("--key-file", dest="net_key_file", metavar="FILE",
                    help="udp: MAVLink signing key (64 hex digits); default $COSIM_MAVLINK_KEY, "
                         "else a fresh key for this run")
@@ -32,7 +40,7 @@ def _add_run_options(run) -> None:
                         "lines and wait for them (a controller board, another machine)")
     g.add_argument("--hold-ms", dest="net_hold_ms", type=float, metavar="MS",
                    help="udp realtime: hold a late set-point at most MS, then fall back "
-                        "(default 100)")
+                        "(default: [net].hold_ms, else 100)")
 
 
 def net_options(args) -> dict:
@@ -46,7 +54,8 @@ def _add_uav_args(p) -> None:
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--id", type=int, required=True, metavar="I", help="UAV index (0-based)")
     p.add_argument("--seed", type=int, help="seed of the initial state (default: scenario's)")
-    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1)")
+    p.add_argument("--host", help="address to bind (default: the scenario's [net], else "
+                                  "127.0.0.1)")
     p.add_argument("--key-file", help="signing key file (default: $COSIM_MAVLINK_KEY)")
     p.add_argument("--no-signing", action="store_true", help="sign nothing, check nothing")
     p.add_argument("--report", help="write a JSON report here on exit")
@@ -60,18 +69,22 @@ def _add_plant(sub) -> None:
     _add_uav_args(p)
     p.add_argument("--plant", choices=("ideal", "pointmass", "jsbsim"),
                    help="plant fidelity (default: the scenario's [sim].plant)")
-    p.add_argument("--port", type=int, default=0, help="UDP port to serve on (0: any free)")
+    p.add_argument("--port", type=int, help="UDP port to serve on (0: any free; default: "
+                                            "B+1+I from the scenario's [net], else 0)")
     p.add_argument("--router", metavar="HOST:PORT",
-                   help="where states go (default: the first authenticated peer)")
+                   help="where states go (default: the scenario's [net] router, else the "
+                        "first authenticated peer)")
     p.add_argument("--output", choices=("cosim", "common", "both"), default="cosim",
                    help="state messages: COSIM_STATE, LOCAL_POSITION_NED+ATTITUDE, or both")
-    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--clock", choices=("lockstep", "realtime"),
+                   help="default: the scenario's [net].clock, else lockstep")
     p.add_argument("--resend-ms", type=float, default=50.0,
                    help="lockstep: re-send the state after this long without a set-point")
     p.add_argument("--fallback-ms", type=float, default=2000.0,
                    help="lockstep: fall back after this long without a set-point")
-    p.add_argument("--hold-ms", type=float, default=100.0,
-                   help="realtime: hold a late set-point at most this long, then fall back")
+    p.add_argument("--hold-ms", type=float,
+                   help="realtime: hold a late set-point at most this long, then fall back "
+                        "(default: [net].hold_ms, else 100)")
     p.add_argument("--print-port", action="store_true",
                    help="print 'PORT <n>' on stdout once bound (for --port 0)")
 
@@ -82,10 +95,14 @@ def _add_controller(sub) -> None:
     _add_uav_args(p)
     p.add_argument("--controller", choices=("paper", "paper-literal", "conventional"),
                    help="control laws (default: the scenario's [sim].controller)")
-    p.add_argument("--port", type=int, default=0, help="UDP port (0: any free)")
-    p.add_argument("--plant-addr", required=True, metavar="HOST:PORT", help="this UAV's plant")
-    p.add_argument("--router", required=True, metavar="HOST:PORT",
-                   help="the router that relays the swarm's states")
+    p.add_argument("--port", type=int, help="UDP port (0: any free; default: B+1+N+I from "
+                                            "the scenario's [net], else 0)")
+    p.add_argument("--plant-addr", metavar="HOST:PORT",
+                   help="this UAV's plant (default: from the scenario's [net], else "
+                        "127.0.0.1:14601+I)")
+    p.add_argument("--router", metavar="HOST:PORT",
+                   help="the router that relays the swarm's states (default: from the "
+                        "scenario's [net], else 127.0.0.1:14600)")
     p.add_argument("--resend-ms", type=float, default=50.0,
                    help="re-send the last set-point after this long without a new batch")
 

@@ -101,8 +101,21 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "wind_ne_mps": (list, None, None),
         "turbulence": (str, "none", ("none", "light", "moderate", "severe")),
     },
+    # --transport udp (cosim.net): where the processes are; the command line overrides each
+    # key. Ports: router on base_port B, plant i on B+1+i, controller i on B+1+N+i.
+    "net": {
+        # the orchestrator's router: the address it binds and the others send to
+        "host": (str, "127.0.0.1", None),
+        "base_port": (int, 14600, None),
+        # where plant i / controller i binds and is reached: one host for all or a list of N
+        "plant_hosts": ((str, list), None, None),        # default: host
+        "controller_hosts": ((str, list), None, None),   # default: host
+        "clock": (str, "lockstep", ("lockstep", "realtime")),
+        "hold_ms": (NUM, 100.0, None),                   # realtime: hold a late set-point
+        "telemetry_out": (str, None, None),              # "HOST:PORT" for a MAVLink viewer
+    },
 }
-OPTIONAL_SECTIONS = {"layer2", "estimator", "layer3", "outcome", "flight"}
+OPTIONAL_SECTIONS = {"layer2", "estimator", "layer3", "outcome", "flight", "net"}
 
 
 def _type_name(t) -> str:
@@ -278,6 +291,37 @@ def _cross_checks(sc: Scenario) -> None:
     if l2 is not None and not 0 < l2["cage_radius_m"] < sc.R_m:
         raise ScenarioError(f"{src}: [layer2].cage_radius_m must be in (0, R)")
     sc.flocking_config()  # the controllers' own checks (Gamma_k positive definite...)
+    if sc["net"] is not None:
+        _check_net(sc)
+
+
+def _check_net(sc: Scenario) -> None:
+    """[net]: ports within range, host lists of N strings, HOST:PORT, positive hold time."""
+    src, net, n = sc.path, sc["net"], sc.n
+    b = net["base_port"]
+    if not (1024 <= b and b + 2 * n <= 65535):
+        raise ScenarioError(f"{src}: [net].base_port: the run needs ports {b}..{b + 2 * n} "
+                            f"within 1024..65535")
+    if not net["host"]:
+        raise ScenarioError(f"{src}: [net].host: expected a host name or address, got ''")
+    for key in ("plant_hosts", "controller_hosts"):
+        hosts = net[key]
+        if hosts is None:
+            continue
+        if isinstance(hosts, list):
+            if len(hosts) != n or not all(isinstance(h, str) and h for h in hosts):
+                raise ScenarioError(f"{src}: [net].{key}: expected one host string or a list "
+                                    f"of {n} (one per UAV), got {hosts!r}")
+        elif not hosts:
+            raise ScenarioError(f"{src}: [net].{key}: expected a host name or address, got ''")
+    out = net["telemetry_out"]
+    if out is not None:
+        host, _, port = out.rpartition(":")
+        if not host or not port.isdigit() or not 0 < int(port) <= 65535:
+            raise ScenarioError(f"{src}: [net].telemetry_out: expected \"HOST:PORT\", "
+                                f"got {out!r}")
+    if not net["hold_ms"] > 0:
+        raise ScenarioError(f"{src}: [net].hold_ms must be > 0")
 
 
 def parse_scenario(text: str, src: str = "<scenario>") -> Scenario:

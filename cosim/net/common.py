@@ -6,6 +6,12 @@ Port layout (loopback by default), for N UAVs and a base port B::
     B + 1 + i      the plant of UAV i
     B + 1 + N + i  the controller of UAV i
 
+The router is on ``host``; plant i and controller i may each be on a host of
+their own (``plant_hosts`` / ``controller_hosts``: the address the process
+binds and the others send to). They come from the scenario's ``[net]``
+section (:mod:`cosim.scenario`), overridden key by key by the command line;
+everything defaults to 127.0.0.1 and B = 14600.
+
 MAVLink identities: UAV i is system ``i + 1`` (plant component 1, controller
 component 191, :mod:`cosim.transport.messages`); the router is system 255,
 component 190 (a ground station: it records and relays, it flies nothing).
@@ -29,7 +35,8 @@ from cosim.transport.messages import AgentState
 
 __all__ = ["HOST", "ROUTER_SYSID", "ROUTER_COMPID", "Ports", "parse_addr", "agent_state",
            "pad3", "write_report", "load_key_arg", "ParentWatch", "sigterm_exits",
-           "DEFAULT_BASE_PORT", "is_tick", "UavSetup", "uav_setup"]
+           "DEFAULT_BASE_PORT", "is_tick", "UavSetup", "uav_setup", "hosts_tuple",
+           "scenario_ports"]
 
 HOST = "127.0.0.1"
 DEFAULT_BASE_PORT = 14600
@@ -39,21 +46,27 @@ ROUTER_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
 
 @dataclass(frozen=True)
 class Ports:
-    """The run's UDP ports (see the module docstring)."""
+    """The run's UDP addresses (see the module docstring).
+
+    ``plant_hosts`` / ``controller_hosts``: N hosts, or None for ``host`` (the router's).
+    """
 
     base: int
     n: int
     host: str = HOST
+    plant_hosts: tuple[str, ...] | None = None
+    controller_hosts: tuple[str, ...] | None = None
 
     @property
     def router(self) -> tuple[str, int]:
         return (self.host, self.base)
 
     def plant(self, i: int) -> tuple[str, int]:
-        return (self.host, self.base + 1 + i)
+        return (self.plant_hosts[i] if self.plant_hosts else self.host, self.base + 1 + i)
 
     def controller(self, i: int) -> tuple[str, int]:
-        return (self.host, self.base + 1 + self.n + i)
+        return (self.controller_hosts[i] if self.controller_hosts else self.host,
+                self.base + 1 + self.n + i)
 
     def all(self) -> list[tuple[str, int]]:
         return [self.router] + [self.plant(i) for i in range(self.n)] + \
@@ -65,11 +78,37 @@ class Ports:
                                 f"{self.base + 2 * self.n} within 1024..65535")
 
 
+def hosts_tuple(value, n: int, what: str) -> tuple[str, ...] | None:
+    """N hosts from one host, a comma-separated string or a list (None stays None).
+
+    ``what`` names the setting in the error (e.g. ``--plant-hosts``).
+    """
+    if value is None:
+        return None
+    hosts = value.split(",") if isinstance(value, str) else list(value)
+    hosts = [h.strip() if isinstance(h, str) else h for h in hosts]
+    if len(hosts) == 1:
+        hosts = hosts * n
+    if len(hosts) != n or not all(isinstance(h, str) and h for h in hosts):
+        raise ScenarioError(f"{what}: expected one host or {n} (one per UAV), got {value!r}")
+    return tuple(hosts)
+
+
+def scenario_ports(sc) -> Ports:
+    """The addresses the scenario's ``[net]`` section gives (loopback defaults without one)."""
+    net = sc["net"] or {}
+    return Ports(int(net.get("base_port", DEFAULT_BASE_PORT)), sc.n, net.get("host", HOST),
+                 hosts_tuple(net.get("plant_hosts"), sc.n, "[net].plant_hosts"),
+                 hosts_tuple(net.get("controller_hosts"), sc.n, "[net].controller_hosts"))
+
+
 @dataclass
 class UavSetup:
     """What a plant or controller process of UAV ``i`` derives from its scenario.
 
-    ``init`` is the whole swarm's initial state (the same seeded state as inproc).
+    ``init`` is the whole swarm's initial state (the same seeded state as inproc);
+    ``ports`` the scenario's addresses (:func:`scenario_ports`), ``net`` its ``[net]``
+    section (None if it has none).
     """
 
     sc: object
@@ -77,6 +116,8 @@ class UavSetup:
     dt: float
     period_us: int
     init: object
+    ports: Ports
+    net: dict | None
 
 
 def uav_setup(args) -> UavSetup:
@@ -92,7 +133,7 @@ def uav_setup(args) -> UavSetup:
     seed = sc["scenario"]["seed"] if args.seed is None else int(args.seed)
     rate = sc["sim"]["control_rate_hz"]
     init = initial_state(sc, seed, args.allow_assumption_violations)
-    return UavSetup(sc, i, 1.0 / rate, round(1e6 / rate), init)
+    return UavSetup(sc, i, 1.0 / rate, round(1e6 / rate), init, scenario_ports(sc), sc["net"])
 
 
 def parse_addr(text: str) -> tuple[str, int]:

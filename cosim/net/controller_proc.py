@@ -53,9 +53,15 @@ class ControllerNode:
                                     init.vel_mps)
         self.sysid = sysid_for_uav(self.i)
         key = load_key_arg(args.key_file, args.no_signing)
-        self.router = parse_addr(args.router)
-        self.link = MavlinkUdpLink((args.host, args.port), parse_addr(args.plant_addr),
-                                   self.sysid, COMPID_CONTROLLER, key, rcvbuf_bytes=1 << 21)
+        # The command line, else the scenario's [net] (loopback defaults without one; the
+        # port only with one, else any free port).
+        host, port = u.ports.controller(self.i)
+        host = args.host or host
+        port = args.port if args.port is not None else (port if u.net else 0)
+        self.router = parse_addr(args.router) if args.router else u.ports.router
+        plant = parse_addr(args.plant_addr) if args.plant_addr else u.ports.plant(self.i)
+        self.link = MavlinkUdpLink((host, port), plant, self.sysid, COMPID_CONTROLLER, key,
+                                   rcvbuf_bytes=1 << 21)
         self.resend_s = args.resend_ms / 1e3
         self.watch = ParentWatch()
         self.report_path = args.report

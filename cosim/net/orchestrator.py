@@ -85,17 +85,24 @@ from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, WireForma
                                       encode_state, encode_timesync_request,
                                       encode_viewer_messages, sysid_for_uav, time_ms_to_step)
 
-from .common import DEFAULT_BASE_PORT, HOST, ROUTER_COMPID, ROUTER_SYSID, Ports, parse_addr
+from .common import (DEFAULT_BASE_PORT, HOST, ROUTER_COMPID, ROUTER_SYSID, Ports, hosts_tuple,
+                     parse_addr)
 
 __all__ = ["NetOptions", "UdpSwarm", "RemoteSwarmPlant", "RemoteController", "start_swarm"]
 
 
 @dataclass
 class NetOptions:
-    """Settings of a UDP run (``cosim run --transport udp``)."""
+    """Settings of a UDP run (``cosim run --transport udp``).
+
+    ``host`` is the router's address (and every process's unless ``plant_hosts`` /
+    ``controller_hosts`` say otherwise: one host, ``"h1,h2,..."`` or a list of N).
+    """
 
     base_port: int = DEFAULT_BASE_PORT
     host: str = HOST
+    plant_hosts: str | list | None = None
+    controller_hosts: str | list | None = None
     clock: str = "lockstep"
     key_file: str | None = None
     signing: bool = True
@@ -118,6 +125,13 @@ class NetOptions:
         if bad:
             raise ScenarioError(f"unknown UDP option(s): {', '.join(sorted(bad))}")
         return cls(**d)
+
+    @classmethod
+    def merged(cls, scenario_net: dict | None, cli: dict | None) -> NetOptions:
+        """The scenario's ``[net]`` section, each key overridden by the command line's."""
+        d = {k: v for k, v in (scenario_net or {}).items() if v is not None}
+        d.update({k: v for k, v in (cli or {}).items() if v is not None})
+        return cls.from_dict(d)
 
 
 class _Children:
@@ -197,7 +211,9 @@ class UdpSwarm:
             raise ScenarioError(f"--transport udp: the scenario must be a file the processes "
                                 f"can load, got {sc.path!r}")
         self.scenario_file = str(Path(sc.path).resolve())
-        self.ports = Ports(int(net.base_port), self.n, net.host)
+        self.ports = Ports(int(net.base_port), self.n, net.host,
+                           hosts_tuple(net.plant_hosts, self.n, "plant hosts"),
+                           hosts_tuple(net.controller_hosts, self.n, "controller hosts"))
         self.ports.check()
         self.out = out
         self.net_dir = out / "net"
@@ -270,8 +286,7 @@ class UdpSwarm:
     def _spawn_all(self, opts, plant_kind, controller, seed, key_path) -> None:
         env = dict(os.environ)
         env.setdefault("JSBSIM_DEBUG", "0")
-        common = [self.scenario_file, "--seed", str(seed), "--host", self.net.host,
-                  "--resend-ms", str(self.net.resend_ms)]
+        common = [self.scenario_file, "--seed", str(seed), "--resend-ms", str(self.net.resend_ms)]
         if opts.allow_violations:
             common.append("--allow-assumption-violations")
         if key_path is not None:
@@ -279,9 +294,11 @@ class UdpSwarm:
         elif not self.net.signing:
             common.append("--no-signing")
         router = f"{self.net.host}:{self.ports.base}"
+        self._check_local_hosts()
         for i in range(self.n):
             self.children.spawn(f"plant{i}", [
                 "plant", *common, "--id", str(i), "--plant", plant_kind,
+                "--host", self.ports.plant(i)[0],
                 "--port", str(self.ports.plant(i)[1]), "--router", router,
                 "--clock", self.net.clock, "--fallback-ms", str(self.net.plant_fallback_ms),
                 "--hold-ms", str(self.net.hold_ms),
@@ -290,8 +307,28 @@ class UdpSwarm:
             host, port = self.ports.plant(i)
             self.children.spawn(f"controller{i}", [
                 "controller", *common, "--id", str(i), "--controller", controller,
+                "--host", self.ports.controller(i)[0],
                 "--port", str(self.ports.controller(i)[1]), "--plant-addr", f"{host}:{port}",
                 "--router", router, "--report", str(self.net_dir / f"controller{i}.json")], env)
+
+    def _check_local_hosts(self) -> None:
+        """Every process started here must be able to bind its host on this machine."""
+        todo = [(f"plant{i}", self.ports.plant(i)[0]) for i in range(self.n)] + \
+            [(f"controller{i}", self.ports.controller(i)[0]) for i in range(self.n)]
+        ok: dict[str, bool] = {}
+        for name, host in todo:
+            if name in self.children.external:
+                continue
+            if host not in ok:
+                try:
+                    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                        s.bind((host, 0))
+                    ok[host] = True
+                except OSError:
+                    ok[host] = False
+            if not ok[host]:
+                raise ScenarioError(f"{name}: host {host} is not an address of this machine; "
+                                    f"start it there and name it in --external")
 
     def _install_sigterm(self) -> None:
         """SIGTERM to the orchestrator behaves like Ctrl-C (so the children are stopped)."""
@@ -603,7 +640,10 @@ class UdpSwarm:
         return {
             "clock": self.net.clock,
             "ports": {"router": self.ports.base, "plants": self.ports.base + 1,
-                      "controllers": self.ports.base + 1 + self.n, "host": self.net.host},
+                      "controllers": self.ports.base + 1 + self.n, "host": self.net.host,
+                      "plant_hosts": [self.ports.plant(i)[0] for i in range(self.n)],
+                      "controller_hosts": [self.ports.controller(i)[0]
+                                           for i in range(self.n)]},
             "signing": self.key_source,
             "processes": len(self.children.procs),
             "external": sorted(self.children.external_cmds),
@@ -704,7 +744,7 @@ class RemoteController:
 def start_swarm(sc, opts, init, local_ctrl, plant_kind: str, controller: str, seed: int,
                 dt: float, out: Path):
     """Start the 2N processes and the router; (plant, controller) for :func:`run_loop`."""
-    net = NetOptions.from_dict(getattr(opts, "net", None))
+    net = NetOptions.merged(sc["net"], getattr(opts, "net", None))
     try:
         swarm = UdpSwarm(sc, opts, net, init, local_ctrl, plant_kind, controller, seed, dt, out)
     except KeyboardInterrupt:  # the children are already stopped (UdpSwarm cleans up)

@@ -75,13 +75,20 @@ class PlantServer:
         self.plant = _make_plant(kind, sc, _one_uav(init, self.i), self.dt)
         self.sysid = sysid_for_uav(self.i)
         key = load_key_arg(args.key_file, args.no_signing)
-        router = parse_addr(args.router) if args.router else None
-        self.link = MavlinkUdpLink((args.host, args.port), router, self.sysid, COMPID_PLANT, key)
+        # The command line, else the scenario's [net] (port and router only if it has one:
+        # without them the plant serves whoever talks to it first), else loopback defaults.
+        host, port = u.ports.plant(self.i)
+        host = args.host or host
+        port = args.port if args.port is not None else (port if u.net else 0)
+        router = parse_addr(args.router) if args.router else (u.ports.router if u.net else None)
+        self.link = MavlinkUdpLink((host, port), router, self.sysid, COMPID_PLANT, key)
         self.output = args.output
-        self.clock = args.clock
+        self.clock = args.clock or (u.net["clock"] if u.net else "lockstep")
         self.resend_s = args.resend_ms / 1e3
         self.fallback_s = args.fallback_ms / 1e3
-        self.hold_steps = int(args.hold_ms / 1e3 / self.dt + 1e-9)
+        hold_ms = args.hold_ms if args.hold_ms is not None else \
+            (u.net["hold_ms"] if u.net else 100.0)
+        self.hold_steps = int(hold_ms / 1e3 / self.dt + 1e-9)
         self.watch = ParentWatch(enabled=router is not None)
         self.report_path = args.report
         self.k = 0
