@@ -39,7 +39,7 @@ def switch_function(v_ij: np.ndarray, mode: str, width_mps: float) -> np.ndarray
     """sgn (``mode="sign"``) or the boundary-layer sat(z / width) (``mode="sat"``)."""
     if mode == "sign":
         return np.sign(v_ij)
-    return np.clip(v_ij / width_mps, -1.0, 1.0)
+    return np.minimum(np.maximum(v_ij * (1.0 / width_mps), -1.0), 1.0)
 
 
 def guard_force(geo: Geometry, rows: np.ndarray, i_f: int, R_m: float, rho_m: float,
@@ -47,18 +47,14 @@ def guard_force(geo: Geometry, rows: np.ndarray, i_f: int, R_m: float, rho_m: fl
     """:math:`\\nabla_{x_k} W(|x_k - x_{i_f}|)` for the agents ``rows``, (len(rows), m).
 
     Inside the sensing disc (d <= R, reachable only by a step that jumps the
-    barrier) the force is that at d = R + 1e-3 m, pointing outwards.
+    barrier) the force is that at d = R + 1e-3 m, pointing outwards. Evaluated
+    for every row without branching: clipping d to [R + 1e-3, rho] makes the
+    factor :math:`(\\rho - d)` vanish beyond rho, where W is zero.
     """
     d = geo.dist_m[rows, i_f]
-    near = d < rho_m
-    out = np.zeros((len(rows), geo.x_ij.shape[2]))
-    if not near.any():                 # the usual case once the swarm has settled
-        return out
-    dn = d[near]
-    dc = np.maximum(dn, R_m + 1e-3)
-    dW = -weight * (rho_m - dc) * (rho_m + dc - 2.0 * R_m) / (dc - R_m) ** 2
-    out[near] = (dW / np.maximum(dn, 1e-9))[:, None] * geo.x_ij[rows[near], i_f]
-    return out
+    dc = np.minimum(np.maximum(d, R_m + 1e-3), rho_m)
+    dW = (-weight) * (rho_m - dc) * (rho_m + dc - 2.0 * R_m) / ((dc - R_m) * (dc - R_m))
+    return (dW / np.maximum(d, 1e-9))[:, None] * geo.x_ij[rows, i_f]
 
 
 def layer3_accel(geo: Geometry, rows: np.ndarray, mask: np.ndarray, alpha: np.ndarray,
@@ -78,9 +74,9 @@ def layer3_accel(geo: Geometry, rows: np.ndarray, mask: np.ndarray, alpha: np.nd
     """
     m = mask[rows]
     v = geo.v_ij[rows]
-    w = np.where(m, alpha[rows], 0.0)
-    u = -np.einsum("kp,kpd->kd", w, switch_function(v, switch, width_mps))
     phi_r, phi_a = geo.factors(R_m, E)
-    u -= np.einsum("kp,kpd->kd", np.where(m, (phi_r + phi_a)[rows], 0.0), geo.x_ij[rows])
-    dalpha = np.where(m, gamma * np.abs(v).sum(axis=-1), 0.0)
+    # (n3, 1, N) @ (n3, N, m): the per-row weighted sums over the neighbours
+    u = -np.matmul((alpha[rows] * m)[:, None, :], switch_function(v, switch, width_mps))[:, 0]
+    u -= np.matmul(((phi_r[rows] + phi_a[rows]) * m)[:, None, :], geo.x_ij[rows])[:, 0]
+    dalpha = (gamma * m) * np.abs(v).sum(axis=-1)
     return u, dalpha

@@ -177,11 +177,10 @@ def layer2_accel(geo: Geometry, cage: Cage, kappa_v: float, kappa_x: float, R_m:
     mask = geo.adj[J, P]
     if not include_malicious:
         mask = mask & ~to_malicious
-    w = mask.astype(float)[:, None]
     grad = cage_gradient(geo.x_ij[J, P], xs, R_m, H_bar, imath, d_star)
-    align = S @ (w * geo.v_ij[J, P])
-    pot = S @ (w * grad)
-    return -kappa_v * align - kappa_x * pot - feedforward[None, :]
+    # one (s, n_pairs) @ (n_pairs, m) product sums both terms over each member's pairs
+    per_pair = kappa_v * geo.v_ij[J, P] + kappa_x * grad
+    return -((S * mask) @ per_pair) - feedforward[None, :]
 
 
 def lyapunov_H(geo: Geometry, cage: Cage, kappa_x: float, R_m: float, H_bar: float,

@@ -124,7 +124,6 @@ def cage_gradient(x_ij, x_star_ij, R_m: float, H_bar: float, imath: float, d=Non
     :math:`|x^*_{ij}|` (constant for a cage) to save recomputing it.
     """
     err, e2, r, d1, d2 = _cage_terms(x_ij, x_star_ij, R_m, H_bar, imath, d)
-    unit = np.asarray(x_ij, dtype=float) / np.maximum(r, 1e-12)[..., None]
-    return (2.0 * (1.0 / d1 + 1.0 / d2))[..., None] * err + (
-        e2 * (1.0 / d1**2 - 1.0 / d2**2)
-    )[..., None] * unit
+    i1, i2 = 1.0 / d1, 1.0 / d2
+    radial = e2 * (i1 * i1 - i2 * i2) / np.maximum(r, 1e-12)   # times x_ij = |e|^2 x_hat (...)
+    return (2.0 * (i1 + i2))[..., None] * err + radial[..., None] * np.asarray(x_ij, dtype=float)

@@ -111,7 +111,13 @@ class SwarmController:
                                     cfg.cage_radius_m)
         self._l2 = np.zeros(n, dtype=bool)
         self._l2[list(self.layers.layer2)] = True
-        self._l3 = np.array(self.layers.layer3, dtype=int)
+        self._l3 = np.array(self.layers.layer3, dtype=np.intp)
+        self._members = np.array(self.cage.members, dtype=np.intp)
+        self._not_l2 = ~self._l2
+        # columns Layer 3 may use: all but the malicious agent when the guard is on
+        self._l3_cols = np.ones(n, dtype=bool)
+        if cfg.guard_rho_m is not None:
+            self._l3_cols[cfg.malicious] = False
         self.alpha = np.full((n, n), float(cfg.alpha0))
         self.estimator = None
         self.H_bar = cfg.H_bar
@@ -133,10 +139,8 @@ class SwarmController:
         return malicious_accel(C_true, self.k_true), C_true
 
     def _layer3_mask(self, geo: Geometry) -> np.ndarray:
-        mask = geo.adj.copy()
-        if self.cfg.guard_rho_m is not None:
-            mask[:, self.cfg.malicious] = False
-        return mask
+        """(N, N) neighbour sets Layer 3 sums over (without i_f under the guard)."""
+        return geo.adj & self._l3_cols
 
     def step(self, pos_m: np.ndarray, vel_mps: np.ndarray, dt_s: float,
              want_H: bool = True) -> StepInfo:
@@ -164,15 +168,15 @@ class SwarmController:
         u[i_f], C_true = self._malicious(geo)
         # Layer 2: the regressor over the neighbours of i_f that Layer 2 knows
         # (the true one exactly when N(i_f) is Layer 2 only).
-        known = geo.adj[i_f] & self._l2
-        if (known == geo.adj[i_f]).all():
-            C_hat = C_true
-        else:
+        nbr_f = geo.adj[i_f]
+        known = nbr_f & self._l2
+        if (nbr_f & self._not_l2).any():
             C_hat = regressor(geo, i_f, known, cfg.R_m, cfg.E)
+        else:
+            C_hat = C_true
         est = self.estimator
         ff = C_hat @ est.k_hat
-        members = list(self.cage.members)
-        u[members] = layer2_accel(geo, self.cage, cfg.kappa_v, cfg.kappa_x, cfg.R_m,
+        u[self._members] = layer2_accel(geo, self.cage, cfg.kappa_v, cfg.kappa_x, cfg.R_m,
                                   self.H_bar, cfg.imath, ff, cfg.layer2_include_malicious)
         # Layer 3
         dalpha = None
@@ -190,7 +194,7 @@ class SwarmController:
                                 est.lyapunov_term(self.k_true))
         info.k_hat = est.k_hat.copy()
         # advance internal states
-        sum_dv = -geo.v_ij[i_f][known].sum(axis=0)      # sum_j (v_j - v_if)
+        sum_dv = -C_hat[:, 0]       # sum_j (v_j - v_if) over known: C_hat's first column
         est.advance(est.derivatives(C_hat, vel_mps[i_f], sum_dv), dt_s)
         if dalpha is not None:
             self.alpha[self._l3] += dt_s * dalpha

@@ -36,12 +36,14 @@ def containment_error(pos_m: np.ndarray, malicious: int, layer2, radius_m: float
 
 @lru_cache(maxsize=8)
 def _upper(n: int):
+    """Indices of the strict upper triangle of an (n, n) matrix (cached: the run
+    loop asks for them every control period)."""
     return np.triu_indices(n, 1)
 
 
 def min_separation(dist_m: np.ndarray) -> float:
     """Smallest off-diagonal entry of a (N, N) distance matrix, m."""
-    return float(np.min(dist_m[_upper(dist_m.shape[0])]))
+    return float(dist_m[_upper(dist_m.shape[0])].min())
 
 
 def classify(*, diverged: bool, min_sep_m: float, malicious_nbrs_final, layer2,

@@ -64,8 +64,8 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
     """Run ``n_steps`` control samples; see the module docstring."""
     tel = TelemetryBuffer(plant.n_agents, plant.dim, controller.roles)
     l2 = list(layer2)
-    l2_mask = np.zeros(plant.n_agents, dtype=bool)
-    l2_mask[l2] = True
+    not_l2 = np.ones(plant.n_agents, dtype=bool)
+    not_l2[l2] = False
     res = LoopResult(0, 0.0, 0.0, tel, np.inf, 0.0)
     broken = None
     wall0 = time.perf_counter()
@@ -85,7 +85,7 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
                 broken = np.zeros_like(geo.adj)
             broken |= res.initial_adj & ~geo.adj
             nb = geo.adj[malicious]
-            if np.any(nb & ~l2_mask):
+            if (nb & not_l2).any():
                 res.intrusion_steps += 1
                 if res.first_intrusion_t_s is None:
                     res.first_intrusion_t_s = n * dt_s

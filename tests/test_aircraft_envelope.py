@@ -26,7 +26,8 @@ from cosim.flight.params import G_MPS2, AircraftParams  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 MODEL = "aerosonde_uav"
-RATE_HZ = float(os.environ.get("UAV_TEST_RATE_HZ", "120"))
+# the physics rate scenarios/flight_13uav.toml flies at (UAV_TEST_RATE_HZ to try others)
+RATE_HZ = float(os.environ.get("UAV_TEST_RATE_HZ", "100"))
 PARAMS = AircraftParams.from_toml(REPO / "aircraft" / MODEL / "params.toml")
 
 
@@ -226,3 +227,36 @@ def test_trim_outside_the_envelope_raises(speed):
     """Below the 1-g stall speed (elevator limit) or above full thrust there is no trim."""
     with pytest.raises(RuntimeError, match="cannot trim"):
         uav(speed_mps=speed)
+
+
+def test_swarm_io_reads_and_commands_like_each_uav():
+    """SwarmIO (the batched path the in-process plant uses) sets the same
+    commands and reads the same states as the per-UAV interface."""
+    from cosim.flight.jsbsim_uav import SwarmIO  # noqa: PLC0415
+
+    def make():
+        return [uav(pos_enu_m=(40.0 * i, -15.0 * i), chi_rad=0.4 * i, speed_mps=27.0 + 2 * i)
+                for i in range(3)]
+
+    a, b = make(), make()
+    io = SwarmIO(b)
+    bank = np.array([0.3, -0.2, 0.1])
+    nz = np.array([1.2, 0.9, 1.05])
+    thrust = np.array([12.0, 18.0, 9.0])
+    for _ in range(20):
+        for i, u in enumerate(a):
+            u.set_command(bank[i], nz[i], thrust[i])
+            u.step(3)
+        io.command_and_step(bank, nz, thrust, 3)
+    got = io.read()
+    for i, u in enumerate(a):
+        s = u.state()
+        assert got.pos_m[i] == pytest.approx(s.pos_m, abs=1e-9)
+        assert got.vel_mps[i] == pytest.approx(s.vel_mps, abs=1e-12)
+        for name in ("t_s", "airspeed_mps", "roll_rad", "bank_rad", "pitch_rad", "yaw_rad",
+                     "alpha_rad", "beta_rad", "lift_N", "drag_N", "load_factor", "thrust_N"):
+            assert getattr(got, name)[i] == pytest.approx(getattr(s, name), rel=1e-12,
+                                                          abs=1e-12), name
+    # the two swarms were commanded alike: they flew alike (not merely both read alike)
+    assert got.pos_m[0] != pytest.approx(got.pos_m[1])
+    assert abs(got.bank_rad[0] - 0.3) < 0.1

@@ -99,7 +99,7 @@ def test_jsbsim_plant_turns_and_accelerates_as_commanded():
 
     p = AircraftParams.from_toml(SCENARIOS.parent / "aircraft" / "aerosonde_uav" / "params.toml")
     plant = JsbsimPlant(p, model="aerosonde_uav", pos_m=np.zeros((1, 2)), ground_speed_mps=30.0,
-                        heading_rad=0.6, alt_m=100.0, dt_s=0.02, physics_rate_hz=200)
+                        heading_rad=0.6, alt_m=100.0, dt_s=0.02, physics_rate_hz=100)
     try:
         for along, lateral in ((0.0, 3.0), (1.0, 0.0)):
             for k in range(75):
@@ -143,7 +143,7 @@ def test_jsbsim_lateral_step_of_2mps2_tracked_within_10pct_in_2s_altitude_within
     p = AircraftParams.from_toml(SCENARIOS.parent / "aircraft" / "aerosonde_uav" / "params.toml")
     dt = 0.02
     plant = JsbsimPlant(p, model="aerosonde_uav", pos_m=np.zeros((1, 2)), ground_speed_mps=30.0,
-                        heading_rad=0.3, alt_m=100.0, dt_s=dt, physics_rate_hz=200)
+                        heading_rad=0.3, alt_m=100.0, dt_s=dt, physics_rate_hz=100)
     try:
         lateral, alts = [], []
         for k in range(int(4.0 / dt)):

@@ -135,7 +135,7 @@ class AltitudeHold:
         """Desired vertical acceleration u_h, (N,) m/s^2 (up positive)."""
         err_m = np.asarray(alt_ref_m, dtype=float) - alt_m
         u = self.kp_per_s2 * err_m - self.kd_per_s * climb_mps
-        return np.clip(u, -self.accel_max_mps2, self.accel_max_mps2)
+        return np.minimum(np.maximum(u, -self.accel_max_mps2), self.accel_max_mps2)
 
 
 @dataclass
@@ -150,7 +150,9 @@ class FBLResult:
     accel_desired_mps2 : (N, 3) ENU desired acceleration that was inverted (in the
         planar mode its z column is the altitude-hold output u_h).
     accel_achieved_mps2 : (N, 3) ENU acceleration the point-mass model produces with
-        the saturated controls at this state (equals the desired where nothing bit).
+        the saturated controls at this state (equals the desired where nothing bit);
+        None when the caller asked for ``achieved=False`` (a plant that only needs
+        the controls, once per control period, skips that evaluation).
     saturated : kind -> (N,) bool, which limits bit at this call (see
         :data:`SATURATION_KINDS`).
     """
@@ -161,7 +163,7 @@ class FBLResult:
     drag_N: np.ndarray
     lift_max_N: np.ndarray
     accel_desired_mps2: np.ndarray
-    accel_achieved_mps2: np.ndarray
+    accel_achieved_mps2: np.ndarray | None
     saturated: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
@@ -179,7 +181,7 @@ def _check_state(state: np.ndarray) -> np.ndarray:
     state = np.asarray(state, dtype=float)
     if state.ndim != 2 or state.shape[1] != 6:
         raise ValueError(f"state must be an (N, 6) array, got shape {state.shape}")
-    if np.any(state[:, pm.IV] <= 0.0) or np.any(np.abs(state[:, pm.IGAMMA]) >= 0.5 * np.pi):
+    if state[:, pm.IV].min() <= 0.0 or np.abs(state[:, pm.IGAMMA]).max() >= 0.5 * np.pi:
         raise ValueError("the inverse needs V > 0 and |gamma| < pi/2 for every aircraft")
     return state
 
@@ -188,20 +190,24 @@ def _lift_channel(params: AircraftParams, b: np.ndarray, c: np.ndarray,
                   lmax_N: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
     """Saturate the lift vector (B, C) (m/s^2); return bank_rad, lift_N and the bits."""
     m = params.mass_kg
+    lmax = lmax_N / m
+    hyp = np.hypot(b, c)
     bits = {
         "bank": np.abs(np.arctan2(c, b)) > params.bank_max_rad,
-        "load_factor": m * np.hypot(b, c) > lmax_N,
+        "load_factor": hyp > lmax,
     }
-    lmax = lmax_N / m
-    b_s = np.clip(b, 0.0, lmax)
+    # np.minimum / np.maximum rather than np.clip: the same values, a third of
+    # the call overhead (this runs every control period on (N,) arrays)
+    b_s = np.minimum(np.maximum(b, 0.0), lmax)
     c_cap = np.minimum(b_s * math.tan(params.bank_max_rad),
                        np.sqrt(np.maximum(lmax * lmax - b_s * b_s, 0.0)))
-    c_s = np.where(np.abs(c) <= c_cap, c, np.sign(c) * c_cap)
+    c_s = np.minimum(np.maximum(c, -c_cap), c_cap)
     return np.arctan2(c_s, b_s), m * np.hypot(b_s, c_s), bits
 
 
 def invert(params: AircraftParams, state: np.ndarray, accel_des_mps2: np.ndarray, *,
-           airspeed_guard_tau_s: float = AIRSPEED_GUARD_TAU_S) -> FBLResult:
+           airspeed_guard_tau_s: float = AIRSPEED_GUARD_TAU_S, achieved: bool = True,
+           _checked: bool = False) -> FBLResult:
     r"""Stateless saturated inverse: desired ENU accelerations to (phi, L, T).
 
     Parameters
@@ -211,41 +217,55 @@ def invert(params: AircraftParams, state: np.ndarray, accel_des_mps2: np.ndarray
         :math:`|\gamma| < \pi/2`.
     accel_des_mps2 : (N, 3) desired ENU acceleration :math:`(\ddot x, \ddot y, \ddot h)`, m/s^2.
     airspeed_guard_tau_s : time constant of the minimum-airspeed guard, s.
+    achieved : also evaluate the achieved acceleration (the point-mass model
+        at the saturated controls); False leaves ``accel_achieved_mps2`` None.
 
     Returns
     -------
     FBLResult
         Saturated controls, the saturation bits and the achieved acceleration
         (module docstring for the equations and the saturation policy).
+
+    Notes
+    -----
+    The projections on the triad of :func:`cosim.flight.pointmass.path_axes`
+    are written out per column (A, B, C and :math:`\dot V = \mathbf u\cdot\mathbf t
+    = A\cos\gamma + u_h\sin\gamma`), which is the same arithmetic in fewer
+    array operations: this runs once per control period for the whole swarm.
     """
-    state = _check_state(state)
+    if not _checked:
+        state = _check_state(state)
     u = np.asarray(accel_des_mps2, dtype=float)
     if u.shape != (state.shape[0], 3):
         raise ValueError(f"accel_des_mps2 must have shape ({state.shape[0]}, 3), got {u.shape}")
     m = params.mass_kg
     v = state[:, pm.IV]
-    sg = np.sin(state[:, pm.IGAMMA])
-    t, n, e = pm.path_axes(state)
-    f = u + np.array([0.0, 0.0, G_MPS2])           # specific force the aircraft must make
-    b = np.einsum("ij,ij->i", f, n)
-    c = np.einsum("ij,ij->i", u, e)
-    lmax_N = params.lift_max_N(v)
+    chi, gam = state[:, pm.ICHI], state[:, pm.IGAMMA]
+    cc, sc, cg, sg = np.cos(chi), np.sin(chi), np.cos(gam), np.sin(gam)
+    ux, uy, uh = u[:, 0], u[:, 1], u[:, 2]
+    a_h = ux * cc + uy * sc                        # A: along the horizontal track
+    b = (uh + G_MPS2) * cg - a_h * sg              # (u + g z) . n
+    c = uy * cc - ux * sc                          # u . e
+    q_s = (0.5 * params.rho_kgpm3 * params.wing_area_m2) * (v * v)   # dynamic pressure x S
+    lmax_N = np.minimum(params.load_factor_max * params.weight_N, params.cl_max * q_s)
     bank, lift, bits = _lift_channel(params, b, c, lmax_N)
 
-    vdot_des = np.einsum("ij,ij->i", u, t)
-    vdot_min = -(v - params.airspeed_min_mps) / airspeed_guard_tau_s
+    vdot_des = a_h * cg + uh * sg                  # u . t
+    vdot_min = (params.airspeed_min_mps - v) / airspeed_guard_tau_s
     bits["airspeed_min"] = vdot_des < vdot_min
     vdot = np.maximum(vdot_des, vdot_min)
-    drag = params.drag_N(v, lift)
+    cl = lift / q_s
+    drag = q_s * (params.cd0 + params.induced_drag_factor * cl * cl)
     thrust_req = m * (vdot + G_MPS2 * sg) + drag
     bits["thrust_max"] = thrust_req > params.thrust_max_N
     bits["thrust_min"] = thrust_req < 0.0
-    thrust = np.clip(thrust_req, 0.0, params.thrust_max_N)
+    thrust = np.minimum(np.maximum(thrust_req, 0.0), params.thrust_max_N)
 
-    controls = np.stack([bank, lift, thrust], axis=1)
-    achieved = pm.accel_enu_mps2(state, controls, params)
+    acc = None
+    if achieved:
+        acc = pm.accel_enu_mps2(state, np.stack([bank, lift, thrust], axis=1), params)
     return FBLResult(bank_rad=bank, lift_N=lift, thrust_N=thrust, drag_N=drag, lift_max_N=lmax_N,
-                     accel_desired_mps2=u.copy(), accel_achieved_mps2=achieved,
+                     accel_desired_mps2=u.copy(), accel_achieved_mps2=acc,
                      saturated={k: bits[k] for k in SATURATION_KINDS})
 
 
@@ -281,21 +301,24 @@ class FeedbackLinearisation:
             k: np.zeros(self.n_agents, dtype=np.int64) for k in SATURATION_KINDS}
 
     def full(self, state: np.ndarray, accel_enu_mps2: np.ndarray, *,
-             count: bool = True) -> FBLResult:
-        """3-D mode: invert a desired (N, 3) ENU acceleration, m/s^2."""
+             count: bool = True, achieved: bool = True, _checked: bool = False) -> FBLResult:
+        """3-D mode: invert a desired (N, 3) ENU acceleration, m/s^2 (``achieved``:
+        as in :func:`invert`)."""
         res = invert(self.params, state, accel_enu_mps2,
-                     airspeed_guard_tau_s=self.airspeed_guard_tau_s)
+                     airspeed_guard_tau_s=self.airspeed_guard_tau_s, achieved=achieved,
+                     _checked=_checked)
         if count:
             self.record(res.saturated)
         return res
 
     def planar(self, state: np.ndarray, accel_xy_mps2: np.ndarray,
-               alt_ref_m: np.ndarray | float, *, count: bool = True) -> FBLResult:
+               alt_ref_m: np.ndarray | float, *, count: bool = True,
+               achieved: bool = True) -> FBLResult:
         r"""Planar mode: desired (N, 2) horizontal ENU acceleration plus altitude hold.
 
         The vertical demand is :math:`u_h` of :class:`AltitudeHold` from the
         altitude ``state[:, IH]``, the climb rate :math:`V\sin\gamma` and
-        ``alt_ref_m`` ((N,) or scalar, m).
+        ``alt_ref_m`` ((N,) or scalar, m). ``achieved``: as in :func:`invert`.
         """
         state = _check_state(state)
         a_xy = np.asarray(accel_xy_mps2, dtype=float)
@@ -304,12 +327,15 @@ class FeedbackLinearisation:
                              f"got {a_xy.shape}")
         climb = state[:, pm.IV] * np.sin(state[:, pm.IGAMMA])
         u_h = self.altitude_hold.accel_mps2(state[:, pm.IH], climb, alt_ref_m)
-        return self.full(state, np.column_stack([a_xy, u_h]), count=count)
+        u = np.empty((state.shape[0], 3))
+        u[:, :2] = a_xy
+        u[:, 2] = u_h
+        return self.full(state, u, count=count, achieved=achieved, _checked=True)
 
     def record(self, saturated: Mapping[str, np.ndarray]) -> None:
         """Add one event per aircraft for each kind whose (N,) bool array is set."""
         for k in SATURATION_KINDS:
-            self.counters[k] += np.asarray(saturated[k], dtype=bool)
+            self.counters[k] += saturated[k]  # (N,) bool adds as 0 / 1
 
     def counts(self) -> dict[str, list[int]]:
         """The counters as plain lists of N ints, keyed by kind."""

@@ -73,7 +73,7 @@ import numpy as np
 os.environ.setdefault("JSBSIM_DEBUG", "0")  # silence JSBSim's banner
 import jsbsim  # noqa: E402
 
-__all__ = ["JsbsimUav", "UavState", "TrimResult", "PROP", "REPO_ROOT"]
+__all__ = ["JsbsimUav", "UavState", "SwarmStates", "SwarmIO", "TrimResult", "PROP", "REPO_ROOT"]
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -569,6 +569,91 @@ class JsbsimUav:
         self.fdm = None  # type: ignore[assignment]
         self._node = {}
         self._state_nodes = []
+
+
+@dataclass
+class SwarmStates:
+    """Measured state of N UAVs (SI, local ENU), one array per quantity.
+
+    The same quantities, signs and frame as :class:`UavState`; scalars become
+    (N,) arrays and ``pos_m`` / ``vel_mps`` are (N, 3).
+    """
+
+    t_s: np.ndarray
+    pos_m: np.ndarray
+    vel_mps: np.ndarray
+    airspeed_mps: np.ndarray
+    roll_rad: np.ndarray
+    bank_rad: np.ndarray
+    pitch_rad: np.ndarray
+    yaw_rad: np.ndarray
+    alpha_rad: np.ndarray
+    beta_rad: np.ndarray
+    lift_N: np.ndarray
+    drag_N: np.ndarray
+    load_factor: np.ndarray
+    thrust_N: np.ndarray
+
+
+class SwarmIO:
+    """Batched access to N :class:`JsbsimUav`: commands, stepping and read-out.
+
+    Equivalent to calling :meth:`JsbsimUav.set_command`, :meth:`JsbsimUav.step`
+    and :meth:`JsbsimUav.state` on each UAV (the same commands and steps; the
+    read-out equal to rounding, as numpy's and math's sin may differ in the last bit), but
+    with the per-call Python work hoisted out of the control loop: the property
+    nodes' bound getters and setters are collected once, and the unit and
+    frame conversions are done on (N,) arrays. The run loop of an in-process
+    13-UAV swarm calls this every control period, so this is where the
+    Python overhead around JSBSim's own step lives.
+    """
+
+    def __init__(self, uavs: Sequence[JsbsimUav]) -> None:
+        self.uavs = list(uavs)
+        self.n = len(self.uavs)
+        self._get = [node.get_double_value for u in self.uavs for node in u._state_nodes]
+        self._k = len(self.uavs[0]._state_nodes) if self.uavs else 0
+        self._set = [(u._n_bank.set_double_value, u._n_nz.set_double_value,
+                      u._n_thrust.set_double_value, u.fdm.run) for u in self.uavs]
+        self._lat0 = np.array([u._lat0 for u in self.uavs])
+        self._lon0 = np.array([u._lon0 for u in self.uavs])
+        self._r_m = np.array([u._r_m for u in self.uavs])
+        self._r_e_cos = np.array([u._r_e_cos for u in self.uavs])
+        self._weight_N = np.array([u.weight_N for u in self.uavs])
+
+    def command_and_step(self, bank_rad, load_factor, thrust_N, n_physics_steps: int) -> None:
+        """Write each UAV's inner-loop set-points ((N,) each, as in
+        :meth:`JsbsimUav.set_command`), then run ``n_physics_steps`` physics
+        steps of each UAV in turn."""
+        k = int(n_physics_steps)
+        for (sb, sn, st, run), b, nz, t in zip(self._set, np.asarray(bank_rad, float).tolist(),
+                                               np.asarray(load_factor, float).tolist(),
+                                               np.asarray(thrust_N, float).tolist()):
+            sb(b)
+            sn(nz)
+            st(t)
+            for _ in range(k):
+                run()
+
+    def read(self) -> SwarmStates:
+        """Every UAV's state (the quantities of :meth:`JsbsimUav.state`)."""
+        g = np.array([f() for f in self._get]).reshape(self.n, self._k)
+        (t, lat, lon, h, v_n, v_e, v_d, vt, phi, theta, psi, alpha, beta, fwx, fwz, mu,
+         thrust) = g.T
+        lift = fwz * LBF_N
+        pos = np.empty((self.n, 3))
+        pos[:, 0] = ((lon - self._lon0 + math.pi) % (2.0 * math.pi) - math.pi) * self._r_e_cos
+        pos[:, 1] = (lat - self._lat0) * self._r_m
+        pos[:, 2] = h * FT_M
+        vel = np.empty((self.n, 3))
+        vel[:, 0] = v_e * FT_M
+        vel[:, 1] = v_n * FT_M
+        vel[:, 2] = -v_d * FT_M
+        return SwarmStates(
+            t_s=t, pos_m=pos, vel_mps=vel, airspeed_mps=vt * FT_M, roll_rad=phi, bank_rad=mu,
+            pitch_rad=theta, yaw_rad=(0.5 * math.pi - psi + math.pi) % (2.0 * math.pi) - math.pi,
+            alpha_rad=alpha, beta_rad=beta, lift_N=lift, drag_N=fwx * LBF_N,
+            load_factor=(lift + thrust * np.sin(alpha)) / self._weight_N, thrust_N=thrust)
 
 
 _STATE_PROPS = (

@@ -33,6 +33,7 @@ JSBSim command is the negative of the FBL bank.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -187,11 +188,12 @@ class CommandLimiter:
         if a.shape != (self.n_agents, self.dim):
             raise ValueError(f"accel_cmd_mps2 must have shape ({self.n_agents}, {self.dim}), "
                              f"got {a.shape}")
-        norm = np.linalg.norm(a, axis=1)
+        norm = np.sqrt(np.einsum("ij,ij->i", a, a))
         over = norm > self.limit_mps2
-        self._count += over
-        scale = np.where(over, self.limit_mps2 / np.where(over, norm, 1.0), 1.0)
-        self.plant.step(a * scale[:, None])
+        if over.any():
+            self._count += over
+            a = a * np.minimum(self.limit_mps2 / np.maximum(norm, 1e-300), 1.0)[:, None]
+        self.plant.step(a)
 
     def counters(self) -> dict[str, list[int]]:
         out = dict(self.plant.counters())
@@ -227,7 +229,7 @@ class JsbsimPlant:
                  heading_rad, alt_m: float, dt_s: float, physics_rate_hz: float,
                  wind_ne_mps=(0.0, 0.0), turb_severity: int = 0, turb_wind20_mps: float = 0.0,
                  seed: int | None = None, root_dir=None) -> None:
-        from cosim.flight.jsbsim_uav import JsbsimUav  # noqa: PLC0415
+        from cosim.flight.jsbsim_uav import JsbsimUav, SwarmIO  # noqa: PLC0415
 
         pos = np.asarray(pos_m, dtype=float)
         n = pos.shape[0]
@@ -257,6 +259,7 @@ class JsbsimPlant:
         self._bank = np.zeros(n)
         self._nz = np.ones(n)
         self._thrust = np.array([u.trim_result.thrust_N for u in self.uavs])
+        self._io = SwarmIO(self.uavs)
         self._meas = None
         self._measure()
 
@@ -266,61 +269,61 @@ class JsbsimPlant:
         return self.tick * self.dt_s
 
     def _measure(self) -> None:
-        st = [u.state() for u in self.uavs]
-        self._meas = st
+        self._meas = self._io.read()
 
     def _pm_state(self) -> np.ndarray:
+        """(N, 6) point-mass state of the measurement (see the class docstring)."""
         st = self._meas
-        pos = np.array([s.pos_m for s in st])
-        vel = np.array([s.vel_mps for s in st])
-        vh = np.hypot(vel[:, 0], vel[:, 1])
-        chi = np.arctan2(vel[:, 1], vel[:, 0])
-        gam = np.arctan2(vel[:, 2], np.maximum(vh, 1e-6))
-        airspeed = np.array([s.airspeed_mps for s in st])
-        return pm.make_state(pos[:, 0], pos[:, 1], pos[:, 2], airspeed, chi, gam)
+        vel = st.vel_mps
+        x = np.empty((self.n_agents, 6))
+        x[:, pm.IX:pm.IH + 1] = st.pos_m
+        x[:, pm.IV] = st.airspeed_mps
+        x[:, pm.ICHI] = np.arctan2(vel[:, 1], vel[:, 0])
+        x[:, pm.IGAMMA] = np.arctan2(vel[:, 2], np.maximum(np.hypot(vel[:, 0], vel[:, 1]), 1e-6))
+        return x
 
     def state(self) -> PlantState:
         st = self._meas
-        pos = np.array([s.pos_m for s in st])
-        vel = np.array([s.vel_mps for s in st])
         extra = {
-            "airspeed_mps": np.array([s.airspeed_mps for s in st]),
+            "airspeed_mps": st.airspeed_mps,
             # FBL sign (> 0 towards +chi): the wind-axis bank mu the autopilot tracks
-            "bank_rad": np.array([-getattr(s, "bank_rad", s.roll_rad) for s in st]),
-            "roll_rad": np.array([s.roll_rad for s in st]),
-            "pitch_rad": np.array([s.pitch_rad for s in st]),
-            "yaw_rad": np.array([s.yaw_rad for s in st]),
-            "alt_m": pos[:, 2].copy(),
-            "load_factor": np.array([s.load_factor for s in st]),
-            "thrust_N": np.array([s.thrust_N for s in st]),
-            "bank_cmd_rad": self._bank.copy(),
-            "nz_cmd": self._nz.copy(),
-            "thrust_cmd_N": self._thrust.copy(),
+            "bank_rad": -st.bank_rad,
+            "roll_rad": st.roll_rad,
+            "pitch_rad": st.pitch_rad,
+            "yaw_rad": st.yaw_rad,
+            "alt_m": st.pos_m[:, 2].copy(),
+            "load_factor": st.load_factor,
+            "thrust_N": st.thrust_N,
+            "bank_cmd_rad": self._bank,
+            "nz_cmd": self._nz,
+            "thrust_cmd_N": self._thrust,
         }
-        return PlantState(pos_m=pos[:, :2].copy(), vel_mps=vel[:, :2].copy(), extra=extra)
+        return PlantState(pos_m=st.pos_m[:, :2].copy(), vel_mps=st.vel_mps[:, :2].copy(),
+                          extra=extra)
 
     def step(self, accel_cmd_mps2: np.ndarray) -> None:
         a = np.asarray(accel_cmd_mps2, dtype=float)
         if a.shape != (self.n_agents, 2):
             raise ValueError(f"accel_cmd_mps2 must have shape ({self.n_agents}, 2), got {a.shape}")
-        if not np.all(np.isfinite(a)):
+        if not math.isfinite(a.sum()):
             bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1)).tolist()
             raise SimulationError(f"non-finite acceleration command for agents {bad} at "
                                   f"t = {self.time_s:.3f} s")
         x = self._pm_state()
-        if np.any(x[:, pm.IV] <= 0.0) or np.any(np.abs(x[:, pm.IGAMMA]) >= 0.5 * np.pi - 1e-6):
+        if (x[:, pm.IV].min() <= 0.0
+                or np.abs(x[:, pm.IGAMMA]).max() >= 0.5 * np.pi - 1e-6):
             raise SimulationError(f"JSBSim state outside the FBL domain at t = {self.time_s:.3f} s")
-        res = self.fbl.planar(x, a, self.alt_ref_m, count=True)
-        self._bank = res.bank_rad.copy()
+        res = self.fbl.planar(x, a, self.alt_ref_m, count=True, achieved=False)
+        # fresh arrays each period: state() hands them out without copying
+        self._bank = res.bank_rad
         self._nz = res.lift_N / (self.params.mass_kg * G_MPS2)
-        self._thrust = res.thrust_N.copy()
-        for i, u in enumerate(self.uavs):
-            u.set_command(-self._bank[i], self._nz[i], self._thrust[i])
-            u.step(self.n_substeps)
+        self._thrust = res.thrust_N
+        self._io.command_and_step(-self._bank, self._nz, self._thrust, self.n_substeps)
         self._measure()
-        bad = [i for i, s in enumerate(self._meas)
-               if not (np.all(np.isfinite(s.pos_m)) and np.all(np.isfinite(s.vel_mps)))]
-        if bad:
+        st = self._meas
+        if not math.isfinite(st.pos_m.sum() + st.vel_mps.sum()):
+            bad = np.flatnonzero(~(np.all(np.isfinite(st.pos_m), axis=1)
+                                   & np.all(np.isfinite(st.vel_mps), axis=1))).tolist()
             raise SimulationError(f"JSBSim state non-finite for agents {bad} at "
                                   f"t ~ {self.time_s:.3f} s")
         self.tick += 1
