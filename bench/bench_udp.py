@@ -70,6 +70,20 @@ def main(argv=None) -> int:
     print(f"  udp/inproc wall time per step: {udp['wall_time_s'] / ref['wall_time_s']:.1f}x; "
           f"controller compute {1e3 * np.mean(ctrl_s) / n_steps:.3f} ms/step/process "
           f"x {len(ctrl_s)} processes")
+    plants, ctrls = net["per_process"]["plants"], net["per_process"]["controllers"]
+
+    def ms(reports, key):  # mean CPU ms per step and process
+        vals = [r.get(key) for r in reports if r.get(key) is not None]
+        return 1e3 * float(np.mean(vals)) / n_steps if vals else float("nan")
+
+    cpu = {"plant": ms(plants, "loop_cpu_s"), "controller": ms(ctrls, "loop_cpu_s")}
+    orch = 1e3 * net["router"].get("loop_cpu_s", float("nan")) / n_steps
+    cpu_all = sc.n * (cpu["plant"] + cpu["controller"]) + orch
+    print(f"  CPU ms/step: plant {cpu['plant']:.3f} (physics {ms(plants, 'plant_cpu_s'):.3f}) "
+          f"x {len(plants)}, controller {cpu['controller']:.3f} (law "
+          f"{ms(ctrls, 'law_cpu_s'):.3f}) x {len(ctrls)}, orchestrator (router + run loop) "
+          f"{orch:.3f}; all {cpu_all:.1f} ms CPU/step = {cpu_all / (os.cpu_count() or 1):.1f} ms "
+          f"on {os.cpu_count()} CPUs")
     tot = net["link_totals"]
     drops = {k: tot[k] for k in ("stale", "duplicate", "replayed", "rx_kernel_drops", "unsigned",
                                  "bad_signature", "truncated") if tot.get(k)}

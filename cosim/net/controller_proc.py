@@ -29,9 +29,8 @@ import numpy as np
 
 from controllers.swarm import SwarmController, preset
 from cosim.transport import MavlinkUdpLink
-from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, decode_state,
-                                      encode_heartbeat, encode_setpoint, step_to_time_ms,
-                                      sysid_for_uav)
+from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, encode_heartbeat,
+                                      encode_setpoint, step_to_time_ms, sysid_for_uav)
 
 from .common import (ParentWatch, load_key_arg, pad3, parse_addr, sigterm_exits,
                      stderr, uav_setup, write_report)
@@ -66,18 +65,23 @@ class ControllerNode:
         self.watch = ParentWatch()
         self.report_path = args.report
         self.k = 0
-        self.buf: dict[int, object] = {}
+        self.cpu0 = time.process_time()
+        self.buf: dict[int, object] = {}  # uav -> its COSIM_STATE message of step k
         self.last = None
         self.stats = {"steps": 0, "resends": 0, "skipped_steps": 0, "stale_states": 0,
-                      "unsendable": 0, "compute_s": 0.0}
+                      "unsendable": 0, "compute_s": 0.0, "law_cpu_s": 0.0}
         self.exit = "running"
         self.error = None
 
     def _compute(self) -> None:
         t = time.perf_counter()
-        pos = np.array([self.buf[j].pos_enu_m[:self.dim] for j in range(self.n)])
-        vel = np.array([self.buf[j].vel_enu_mps[:self.dim] for j in range(self.n)])
+        # COSIM_STATE is NED: ENU = (y, x, -z), the same floats decode_state gives
+        msgs = [self.buf[j] for j in range(self.n)]
+        pos = np.array([(m.y, m.x, -m.z) for m in msgs])[:, :self.dim]
+        vel = np.array([(m.vy, m.vx, -m.vz) for m in msgs])[:, :self.dim]
+        c = time.process_time()
         u = self.ctrl.step(pos, vel, self.dt, want_H=False).u_mps2[self.i]
+        self.stats["law_cpu_s"] += time.process_time() - c
         t_ms = step_to_time_ms(self.k, self.period_us)
         try:
             sp = encode_setpoint(pad3(u), t_ms, self.sysid, COMPID_PLANT)
@@ -95,6 +99,7 @@ class ControllerNode:
         self.buf = {}
 
     def run(self) -> None:
+        self.cpu0 = time.process_time()
         hello = encode_heartbeat("controller")
         self.link.send(hello, self.router)
         t_sent = time.monotonic()
@@ -119,7 +124,7 @@ class ControllerNode:
                 self.stats["skipped_steps"] += m.step - self.k
                 self.k, self.buf = int(m.step), {}
             if 0 <= m.uav_id < self.n:
-                self.buf[m.uav_id] = decode_state(m)
+                self.buf[m.uav_id] = m
             if len(self.buf) == self.n:
                 self._compute()
                 t_sent = now
@@ -127,6 +132,7 @@ class ControllerNode:
 
     def report(self) -> dict:
         return {"role": "controller", "uav": self.i, "next_step": self.k, **self.stats,
+                "loop_cpu_s": round(time.process_time() - self.cpu0, 4),
                 "link": self.link.counters.as_dict(), "exit": self.exit, "error": self.error}
 
 

@@ -231,6 +231,8 @@ class UdpSwarm:
         self.lost_plant: dict[int, dict] = {}
         self.states: dict[int, dict[int, object]] = {}
         self.batches: dict[int, list] = {}
+        self.raw: dict[int, dict[int, bytes]] = {}  # step -> uav -> the plant's frame
+        self._polled = 0.0  # when _supervise last polled the children
         self.sp: dict[int, dict[int, np.ndarray]] = {}
         self.latest_sp: dict[int, tuple[int, np.ndarray]] = {}
         self.last_state: dict[int, object] = {}
@@ -244,6 +246,7 @@ class UdpSwarm:
         self.k = 0
         self.t0 = None
         self.wall0 = time.monotonic()
+        self.cpu0 = time.process_time()
         self._cur = None
         self._relayed = -1
         self._closed = False
@@ -253,6 +256,8 @@ class UdpSwarm:
         self._relay_codec = Mavlink2Codec(ROUTER_SYSID, ROUTER_COMPID, self.key, link_id=1)
         self.link_relay_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.link_relay_sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 22)
+        loopback = all(self.ports.controller(i)[0].startswith("127.") for i in range(self.n))
+        self._relay_max = 65000 if loopback else 1400
         self.viewer = None
         if net.telemetry_out:
             self.viewer = _ViewerOut(parse_addr(net.telemetry_out), self.n, self.key,
@@ -353,6 +358,7 @@ class UdpSwarm:
                 raise SimulationError(f"processes not ready after {self.net.startup_s:g} s: "
                                       f"(sysid, compid) {missing}")
         self.wall0 = time.monotonic()
+        self.cpu0 = time.process_time()
         (self.net_dir / "ready").write_text(f"{time.time():.6f}\n")  # for supervisors, tests
         if self.net.clock == "realtime":
             self.t0 = time.time() + 0.5  # the start epoch must reach every plant first
@@ -414,6 +420,7 @@ class UdpSwarm:
                 self.stats["duplicate_states"] += 1
                 return
             d[j] = self._note_last(j, s, rx.msg)
+            self.raw.setdefault(s, {})[j] = rx.frame  # relayed as it is (_pack_batch)
             self.stats["states"] += 1
         elif typ == "SET_POSITION_TARGET_LOCAL_NED" and rx.compid == COMPID_CONTROLLER:
             j = rx.sysid - 1
@@ -438,14 +445,19 @@ class UdpSwarm:
             self.last_state[j] = st
         return st
 
-    def _pack_batch(self, msgs) -> list[bytes]:
-        """The batch's datagrams, packed and signed once for all N controllers (packing
-        dominates the router's cost: 15 us a frame, N * N frames a step otherwise). Signed as
-        the router on signing link 1, a stream of its own, so its signing timestamps never
-        interleave with the router link's (link 0)."""
+    def _pack_batch(self, s: int, states: dict) -> list[bytes]:
+        """The batch's datagrams, built once for all N controllers. Each state goes as its
+        plant sent and signed it (``raw``: nothing to re-pack or re-sign); a state the router
+        filled in (real time: a missing UAV's last state, re-stamped) is packed and signed
+        as the router on signing link 1, a stream of its own, so its signing timestamps
+        never interleave with the router link's (link 0). On loopback the batch is one
+        datagram, else datagrams of at most 1400 bytes."""
+        raw = self.raw.pop(s, {})
+        frames = [raw[j] if j in raw else self._relay_codec.pack(encode_state(states[j]))
+                  for j in range(self.n)]
         out, chunk, size = [], [], 0
-        for frame in (self._relay_codec.pack(m) for m in msgs):
-            if chunk and size + len(frame) > 1400:
+        for frame in frames:
+            if chunk and size + len(frame) > self._relay_max:
                 out.append(b"".join(chunk))
                 chunk, size = [], 0
             chunk.append(frame)
@@ -472,7 +484,7 @@ class UdpSwarm:
 
     def _forward(self, s: int, states: dict) -> None:
         self._relayed = max(self._relayed, s)
-        self.batches[s] = self._pack_batch([encode_state(states[j]) for j in range(self.n)])
+        self.batches[s] = self._pack_batch(s, states)
         self.stats["batches"] += 1
         if self.viewer is not None:
             self.viewer.send(s, states)
@@ -481,12 +493,18 @@ class UdpSwarm:
         for old in [x for x in self.batches if x < s - 2]:
             del self.batches[old]
         keep = min(s, self.k) - 2  # the recorder (run loop) may lag behind the relay
-        for table in (self.states, self.sp):
+        for table in (self.states, self.sp, self.raw):
             for old in [x for x in table if x < keep]:
                 del table[old]
 
     # --- supervision --------------------------------------------------------------
     def _supervise(self) -> None:
+        """Notice children that exited (polled at most every 50 ms: polling 26 processes
+        costs ~40 us, and the loops that call this turn several times a step)."""
+        now = time.monotonic()
+        if now - self._polled < 0.05:
+            return
+        self._polled = now
         for name, code in self.children.newly_exited():
             role, j = ("plant", int(name[5:])) if name.startswith("plant") else \
                 ("controller", int(name[10:]))
@@ -624,6 +642,8 @@ class UdpSwarm:
 
     def net_report(self) -> dict:
         """The UDP run's own summary (in summary.json under ``counters.net``)."""
+        # this process's CPU since the children were ready: router + run loop (recorder)
+        self.stats["loop_cpu_s"] = round(time.process_time() - self.cpu0, 4)
         t = time.monotonic()
         self.close()
         self.stats["stop_s"] = round(time.monotonic() - t, 3)

@@ -96,7 +96,8 @@ class PlantServer:
         self.applied_any = False
         self.stats = {"setpoints_applied": 0, "fallback_steps": 0, "held_steps": 0,
                       "late_setpoints": 0, "future_setpoints": 0, "bad_setpoints": 0,
-                      "ticks": 0, "resends": 0, "overruns": 0}
+                      "ticks": 0, "resends": 0, "overruns": 0, "plant_cpu_s": 0.0}
+        self.cpu0 = time.process_time()  # reset when the loop starts (loop_cpu_s)
         self.first_fallback = None
         self.episodes: list[dict] = []  # fallback episodes: first step, time, reason, length
         self.exit = "running"
@@ -139,14 +140,17 @@ class PlantServer:
                                        "reason": fallback_reason}
         elif not held:
             self.stats["setpoints_applied"] += 1
+        t = time.process_time()
         self.plant.step(np.asarray(accel, dtype=float).reshape(1, self.dim))
         self.k += 1
         self.st = self.plant.state()
+        self.stats["plant_cpu_s"] += time.process_time() - t
         self.applied_any = True
         self.send_state()
 
     # --- lock-step ----------------------------------------------------------------
     def run_lockstep(self) -> None:
+        self.cpu0 = time.process_time()
         self.send_state()
         t_wait0 = t_sent = time.monotonic()
         while not self.watch.orphaned():
@@ -238,6 +242,7 @@ class PlantServer:
     def report(self) -> dict:
         return {"role": "plant", "uav": self.i, "clock": self.clock, "steps": self.k,
                 "sim_time_s": self.k * self.dt, **self.stats,
+                "loop_cpu_s": round(time.process_time() - self.cpu0, 4),
                 "first_fallback": self.first_fallback, "fallback_episodes": self.episodes,
                 "plant_counters": self.plant.counters(),
                 "link": self.link.counters.as_dict(), "exit": self.exit, "error": self.error,

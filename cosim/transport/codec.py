@@ -18,9 +18,20 @@ records the packet's signing timestamp for the stream *before* comparing
 the signature, so one forged packet with a large timestamp makes every
 later genuine packet of that stream "old" and rejected. Here the signature
 is verified first and only a verified timestamp is recorded. pymavlink is
-still used to pack and sign (``MAVLink_message.pack`` with
-``MAVLink.signing``) and to unpack payloads (``MAVLink.decode``, on a
-decoder instance without a key).
+still the reference for packing and signing (``MAVLink_message.pack`` with
+``MAVLink.signing``) and for unpacking payloads (``MAVLink.decode``), and is
+used for every message type with arrays or strings; the others (all the
+co-simulation's messages) take a fast path here that produces the same bytes
+and the same message objects (:func:`_plan`; ``tests/test_transport_codec.py``
+compares both on every such message type of the dialect). Per frame
+pymavlink's path costs ~15 us to pack and ~25 us to decode (it re-checks
+the CRC, builds the header twice, loops over fields in Python); the fast path
+is one precompiled ``struct`` call each way plus the message object.
+
+The CRC (CRC-16/MCRF4XX) is ``fastcrc`` when installed (a dependency), else
+a stdlib form: the reflected CRC equals the bit reversal of
+``binascii.crc_hqx`` (the non-reflected CRC-CCITT, same polynomial) over the
+bit-reversed bytes, init 0xFFFF (:func:`crc16_mcrf4xx`).
 
 Order of checks per frame, each with its counter: MAVLink 1 magic
 (``mavlink1``), complete header and frame (``truncated``), incompatibility
@@ -32,8 +43,11 @@ outside any frame are counted in ``not_mavlink_bytes``.
 """
 from __future__ import annotations
 
+import binascii
 import hashlib
 import hmac
+import operator
+import struct
 import time
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -42,7 +56,7 @@ from cosim.errors import ScenarioError
 from cosim.transport.dialect import cosim as mavlink
 from cosim.transport.keys import check_key
 
-__all__ = ["LinkCounters", "Decoded", "Mavlink2Codec", "signing_time_now"]
+__all__ = ["LinkCounters", "Decoded", "Mavlink2Codec", "signing_time_now", "crc16_mcrf4xx"]
 
 _MAGIC_V2 = 0xFD
 _MAGIC_V1 = 0xFE
@@ -54,6 +68,72 @@ _IFLAG_SIGNED = 0x01
 _SIGNING_EPOCH_UNIX_S = 1420070400
 #: A new signing stream may start at most one minute behind our clock (as in the C library).
 _NEW_STREAM_WINDOW_10US = 60 * 100_000
+
+_REV8 = bytes(int(f"{b:08b}"[::-1], 2) for b in range(256))
+
+
+def _crc16_stdlib(data: bytes, crc: int = 0xFFFF) -> int:
+    """CRC-16/MCRF4XX (MAVLink's X.25) with the stdlib only: reflected poly 0x8408 is
+    crc_hqx's 0x1021 with every byte and the result bit-reversed (init 0xFFFF is its own
+    reversal; another init is reversed on the way in)."""
+    init = (_REV8[crc & 0xFF] << 8) | _REV8[crc >> 8]
+    c = binascii.crc_hqx(bytes(data).translate(_REV8), init)
+    return (_REV8[c & 0xFF] << 8) | _REV8[c >> 8]
+
+
+try:
+    from fastcrc.crc16 import mcrf4xx as _crc16_fast
+except ImportError:  # pragma: no cover - fastcrc is a dependency
+    _crc16_fast = None
+
+#: CRC-16/MCRF4XX of ``data`` continuing from ``crc`` (0xFFFF to start).
+crc16_mcrf4xx = _crc16_fast if _crc16_fast is not None else _crc16_stdlib
+
+_HDR_V2 = struct.Struct("<BBBBBBBHB")
+_U16 = struct.Struct("<H")
+_LINK_TS = struct.Struct("<BQ")
+
+
+class _Plan:
+    """How to pack and unpack one message type without pymavlink's generic code.
+
+    ``get(msg)`` gives the field values in wire order, ``unpacker`` packs and unpacks
+    them, ``order`` puts unpacked values back in declaration order (the class's
+    ``__init__`` arguments).
+    """
+
+    __slots__ = ("cls", "msgid", "unpacker", "size", "get", "order", "crc_extra", "names",
+                 "template")
+
+    def __init__(self, cls) -> None:
+        self.cls, self.msgid = cls, cls.id
+        self.unpacker, self.size = cls.unpacker, cls.unpacker.size
+        wire = list(cls.ordered_fieldnames)
+        get = operator.attrgetter(*wire)
+        self.get = get if len(wire) > 1 else (lambda m, _g=get: (_g(m),))
+        order = list(cls.orders)
+        self.order = operator.itemgetter(*order) if len(order) > 1 else \
+            (lambda t, _i=order[0]: (t[_i],))
+        self.crc_extra = bytes((cls.crc_extra,))
+        # What ``cls.__init__`` sets besides the fields (MAVLink_message.__init__ and the
+        # generated subclass), so that a decoded message can be built without calling it.
+        proto = cls(*([0] * len(cls.fieldnames)))
+        self.names = tuple(cls.fieldnames)
+        self.template = {k: v for k, v in vars(proto).items()
+                         if k not in self.names and k not in ("_header", "_msgbuf")}
+
+
+def _fast_plan(cls) -> _Plan | None:
+    """A plan for ``cls`` if it has neither arrays nor strings (their pymavlink packing
+    converts values), else None (pymavlink is used)."""
+    fmt = bytes(cls.native_format)
+    if (sum(cls.lengths) != len(cls.lengths) or b"s" in fmt or b"c" in fmt
+            or str(mavlink.WIRE_PROTOCOL_VERSION) != "2.0"):
+        return None
+    return _Plan(cls)
+
+
+_PLANS: dict[int, _Plan | None] = {mid: _fast_plan(cls) for mid, cls in mavlink.mavlink_map.items()}
 
 
 def signing_time_now() -> int:
@@ -130,13 +210,15 @@ class Decoded:
 
     ``authenticated`` is True when the frame's signature was verified with our
     key; False for an unsigned frame let through by ``accept_unsigned`` or any
-    frame on a link without a key.
+    frame on a link without a key. ``frame`` is the frame's bytes as received
+    (signature included), e.g. for a relay that forwards it unchanged.
     """
 
     msg: Any  # a pymavlink MAVLink_message of the cosim dialect
     sysid: int
     compid: int
     authenticated: bool
+    frame: bytes = b""
 
 
 class Mavlink2Codec:
@@ -196,11 +278,33 @@ class Mavlink2Codec:
             now = signing_time_now()
             if now > self._tx.signing.timestamp:
                 self._tx.signing.timestamp = now
+        plan = _PLANS.get(msg.id)
         try:
-            buf = msg.pack(self._tx)
+            if plan is not None and type(msg) is plan.cls:
+                buf = self._pack_fast(msg, plan)
+            else:
+                buf = msg.pack(self._tx)
         except Exception as exc:  # struct.error, OverflowError, TypeError from field packing
             raise ValueError(f"cannot pack {msg.get_type()}: {exc}") from exc
         self._tx.seq = (self._tx.seq + 1) & 0xFF
+        return buf
+
+    def _pack_fast(self, msg, plan: _Plan) -> bytes:
+        """``msg.pack(self._tx)`` in one struct call (same bytes; MAVLink 2, CRC_EXTRA,
+        trailing zero bytes of the payload trimmed down to one, signed if we have a key)."""
+        payload = plan.unpacker.pack(*plan.get(msg))
+        payload = payload.rstrip(b"\0") or payload[:1]
+        tx = self._tx
+        signed = self._key is not None
+        body = _HDR_V2.pack(_MAGIC_V2, len(payload), _IFLAG_SIGNED if signed else 0, 0, tx.seq,
+                            tx.srcSystem, tx.srcComponent, plan.msgid & 0xFFFF,
+                            plan.msgid >> 16) + payload
+        buf = body + _U16.pack(crc16_mcrf4xx(body[1:] + plan.crc_extra, 0xFFFF))
+        if signed:
+            sg = tx.signing
+            buf += _LINK_TS.pack(sg.link_id, sg.timestamp)[:7]
+            buf += hashlib.sha256(self._key + buf).digest()[:6]
+            sg.timestamp += 1
         return buf
 
     # --- receive -------------------------------------------------------------
@@ -251,9 +355,8 @@ class Mavlink2Codec:
             c.unknown_msg += 1
             return
         crc_end = _HEADER_V2 + frame[1]
-        crc = mavlink.x25crc(frame[1:crc_end])
-        crc.accumulate(bytes((msgtype.crc_extra,)))
-        if crc.crc != frame[crc_end] | (frame[crc_end + 1] << 8):
+        crc = frame[crc_end] | (frame[crc_end + 1] << 8)
+        if crc16_mcrf4xx(frame[1:crc_end] + bytes((msgtype.crc_extra,)), 0xFFFF) != crc:
             c.bad_crc += 1
             return
         signed = bool(iflags & _IFLAG_SIGNED)
@@ -266,15 +369,17 @@ class Mavlink2Codec:
             elif not self.accept_unsigned:
                 c.unsigned += 1
                 return
+        plan = _PLANS.get(msgid)
         try:
-            msg = self._rx.decode(bytearray(frame))
+            msg = self._rx.decode(bytearray(frame)) if plan is None else \
+                _decode_fast(frame, plan, iflags, crc_end, crc)
         except Exception:
             c.decode_error += 1
             return
         if not self._for_us(msg):
             c.wrong_target += 1
             return
-        out.append(Decoded(msg, frame[5], frame[6], authenticated))
+        out.append(Decoded(msg, frame[5], frame[6], authenticated, frame))
 
     def _signature_ok(self, frame: bytes) -> bool:
         """Verify the signature, then the stream's timestamp; count a failure."""
@@ -300,6 +405,24 @@ class Mavlink2Codec:
         ts = getattr(msg, "target_system", 0)
         tc = getattr(msg, "target_component", 0)
         return ts in (0, self.sysid) and tc in (0, self.compid)
+
+
+def _decode_fast(frame: bytes, plan: _Plan, iflags: int, crc_end: int, crc: int):
+    """``MAVLink.decode(frame)`` (a decoder without a key) for a checked frame of a type
+    without arrays or strings: the same message object, header and buffers."""
+    payload = frame[_HEADER_V2:crc_end]
+    if len(payload) < plan.size:
+        payload += bytes(plan.size - len(payload))  # MAVLink 2 trims trailing zeros
+    m = plan.cls.__new__(plan.cls)
+    d = m.__dict__
+    d.update(plan.template)
+    d.update(zip(plan.names, plan.order(plan.unpacker.unpack_from(payload))))
+    d["_msgbuf"] = buf = bytearray(frame)
+    d["_payload"] = buf[6:crc_end]  # [6:] as pymavlink 2.4.50 has it
+    d["_crc"] = crc
+    d["_header"] = mavlink.MAVLink_header(plan.msgid, iflags, frame[3], frame[1], frame[4],
+                                          frame[5], frame[6])
+    return m
 
 
 def _next_magic(data: bytes, start: int) -> int:

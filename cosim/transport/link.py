@@ -59,6 +59,7 @@ class Received:
     authenticated : signature verified with the link's key.
     stamp : the simulation stamp the stamp rule read (None if the type has no rule).
     addr : the UDP address it came from.
+    frame : the MAVLink frame as received (bytes, signature included).
     """
 
     msg: Any
@@ -67,6 +68,7 @@ class Received:
     authenticated: bool
     stamp: int | None
     addr: Address
+    frame: bytes = b""
 
 
 class MavlinkUdpLink:
@@ -317,7 +319,8 @@ class MavlinkUdpLink:
             c.accepted_unsigned += 1
         if self._learn_remote and (d.authenticated or not self._codec.signing):
             self._remote = addr
-        self._queue.append(Received(d.msg, d.sysid, d.compid, d.authenticated, stamp, addr))
+        self._queue.append(Received(d.msg, d.sysid, d.compid, d.authenticated, stamp, addr,
+                                    d.frame))
 
     @staticmethod
     def _stream(d: Decoded, subkey: Hashable) -> Hashable:
