@@ -1,6 +1,6 @@
 """flight_13uav on JSBSim in-process, beside the same 13 JSBSim models stepped bare.
 
-Usage: python bench/bench_flight.py [--repeats 3] [--duration 60]
+Usage: python bench/bench_flight.py [--repeats 3] [--duration 60] [--scenario FILE]
 
 Alternates, ``--repeats`` times: (a) ``flight_13uav`` with ``--plant jsbsim``
 in-process (controllers at 50 Hz, the FBL layer, JSBSim at the scenario's
@@ -30,8 +30,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--scenario", type=Path, default=REPO / "scenarios" / "flight_13uav.toml",
+                    help="scenario file (default scenarios/flight_13uav.toml)")
     a = ap.parse_args()
-    sc = load_scenario(REPO / "scenarios" / "flight_13uav.toml")
+    sc = load_scenario(a.scenario)
     rate = sc["flight"]["physics_rate_hz"]
     full, bare = [], []
     for _ in range(a.repeats):

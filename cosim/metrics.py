@@ -6,6 +6,10 @@ Outcome rules (first that applies), thresholds from the scenario's [outcome]:
   ``divergence_speed_mps``, or a run that ended on an error;
 * ``collision``: the minimum separation over the run fell below
   ``collision_distance_m``;
+* ``altitude_lost``: an aircraft plant (point mass, JSBSim) and
+  ``altitude_tol_m`` is set: some UAV was, at some output sample, more than
+  that far above or below its initial altitude (the other rules are planar:
+  without this one a diving aircraft could be "contained");
 * ``escaped``: at the end the malicious agent has no neighbour, or a Layer-2
   agent is no longer its neighbour;
 * ``contained``: at the end the containment error is below
@@ -19,7 +23,18 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["velocity_spread", "containment_error", "min_separation", "classify"]
+__all__ = ["velocity_spread", "containment_error", "min_separation", "altitude_deviation",
+           "classify"]
+
+
+def altitude_deviation(alt_m: np.ndarray) -> float:
+    """Largest |altitude - initial altitude| over samples and UAVs, m.
+
+    ``alt_m``: (S, N) altitudes, m, sample 0 the initial one. NaN if any is NaN.
+    """
+    alt = np.asarray(alt_m, dtype=float)
+    dev = np.abs(alt - alt[0])
+    return float("nan") if np.isnan(dev).any() else float(dev.max())
 
 
 def velocity_spread(vel_mps: np.ndarray) -> float:
@@ -47,12 +62,20 @@ def min_separation(dist_m: np.ndarray) -> float:
 
 
 def classify(*, diverged: bool, min_sep_m: float, malicious_nbrs_final, layer2,
-             containment_m: float, spread_mps: float, thresholds: dict) -> str:
-    """The run's outcome by the rules in the module docstring."""
+             containment_m: float, spread_mps: float, thresholds: dict,
+             altitude_dev_m: float | None = None) -> str:
+    """The run's outcome by the rules in the module docstring.
+
+    ``altitude_dev_m``: the run's largest |altitude - initial altitude| over all
+    UAVs, m, or None for a plant without altitude.
+    """
     if diverged:
         return "diverged"
     if min_sep_m < thresholds["collision_distance_m"]:
         return "collision"
+    alt_tol = thresholds.get("altitude_tol_m")
+    if alt_tol is not None and altitude_dev_m is not None and not altitude_dev_m <= alt_tol:
+        return "altitude_lost"
     nbrs = set(int(j) for j in malicious_nbrs_final)
     if not nbrs or not set(layer2) <= nbrs:
         return "escaped"

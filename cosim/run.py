@@ -17,7 +17,7 @@ from controllers.swarm import SwarmController, preset
 
 from .errors import ScenarioError
 from .initial import initial_state
-from .metrics import classify, containment_error, velocity_spread
+from .metrics import altitude_deviation, classify, containment_error, velocity_spread
 from .plants.ideal import IdealPlant
 from .runloop import run_loop
 from .scenario import Scenario
@@ -130,9 +130,12 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     from controllers.graph import components
 
     comps = components(np.delete(np.delete(res.final_adj, i_f, 0), i_f, 1))
+    alt_samples = res.telemetry.extra.get("alt_m")
+    alt_dev = altitude_deviation(np.array(alt_samples)) if alt_samples else None
     outcome = classify(diverged=res.diverged or res.error is not None and not res.interrupted,
                        min_sep_m=res.min_sep_m, malicious_nbrs_final=nb_final, layer2=l2,
-                       containment_m=cont, spread_mps=spread, thresholds=sc["outcome"])
+                       containment_m=cont, spread_mps=spread, thresholds=sc["outcome"],
+                       altitude_dev_m=alt_dev)
     init_edges = np.triu(res.initial_adj, 1)
     summary = {
         "scenario": sc.name,
@@ -168,6 +171,8 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
         },
         "min_separation_m": res.min_sep_m,
         "min_separation_t_s": res.min_sep_t_s,
+        # largest |altitude - initial altitude| over the output samples, m (aircraft plants)
+        "altitude_deviation_max_m": None if alt_dev is None else _num(alt_dev),
         "edges_initial": int(init_edges.sum()),
         "edges_lost": int((init_edges & ~np.triu(res.final_adj, 1)).sum()),
         "edges_broken_ever": res.edges_broken_ever,

@@ -89,6 +89,9 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "velocity_spread_tol_mps": (NUM, 0.05, None),
         "collision_distance_m": (NUM, 1.0, None),
         "divergence_speed_mps": (NUM, 1.0e4, None),
+        # aircraft plants: largest |altitude - initial altitude| allowed over the run, m;
+        # None: not checked (the ideal plant has no altitude)
+        "altitude_tol_m": (NUM, None, None),
     },
     "flight": {
         "aircraft": (str, "aerosonde_uav", None),
@@ -290,6 +293,9 @@ def _cross_checks(sc: Scenario) -> None:
     l2 = sc["layer2"]
     if l2 is not None and not 0 < l2["cage_radius_m"] < sc.R_m:
         raise ScenarioError(f"{src}: [layer2].cage_radius_m must be in (0, R)")
+    alt_tol = sc["outcome"]["altitude_tol_m"]
+    if alt_tol is not None and not alt_tol > 0:
+        raise ScenarioError(f"{src}: [outcome].altitude_tol_m must be > 0, got {alt_tol}")
     sc.flocking_config()  # the controllers' own checks (Gamma_k positive definite...)
     if sc["net"] is not None:
         _check_net(sc)

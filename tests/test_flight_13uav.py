@@ -170,3 +170,36 @@ def test_flight_13uav_conventional_jsbsim_is_not_contained(tmp_path):
     assert s["exit_code"] == 0 and s["plant"] == "jsbsim"
     assert s["outcome"] != "contained"
     assert s["malicious_intrusion"]["steps"] > 0   # Layer 3 closes in on UAV 6, as on the ideal plant
+
+
+def test_altitude_rule_turns_a_planar_success_into_altitude_lost(tmp_path):
+    """The outcome rules are planar; [outcome].altitude_tol_m adds the altitude. With a
+    tolerance below what the JSBSim aircraft actually deviate (cm) the run that the
+    planar rules judge is 'altitude_lost'; summary.json carries the figure."""
+    pytest.importorskip("jsbsim")
+    sc = load_scenario(SCENARIOS / "flight_13uav.toml")
+    sc.sections["outcome"] = dict(sc["outcome"], altitude_tol_m=1e-4)
+    s = run_scenario(sc, tmp_path, plant="jsbsim", duration_s=4.0, record=False, report=False)
+    dev = s["altitude_deviation_max_m"]
+    assert dev is not None and 1e-4 < dev < 1.0
+    assert s["outcome"] == "altitude_lost"
+    # ...and the ideal plant (no altitude) has no figure and is not judged on it
+    s2 = run_scenario(load_scenario(SCENARIOS / "paper_13uav.toml"), tmp_path / "ideal",
+                      duration_s=0.5)
+    assert s2["altitude_deviation_max_m"] is None
+
+
+def test_altitude_deviation_and_classify():
+    from cosim.metrics import altitude_deviation, classify  # noqa: PLC0415
+
+    alt = np.array([[100.0, 120.0], [100.5, 108.0], [97.0, 121.0]])
+    assert altitude_deviation(alt) == pytest.approx(12.0)
+    base = dict(diverged=False, min_sep_m=10.0, malicious_nbrs_final=[1, 2], layer2=[1, 2],
+                containment_m=0.0, spread_mps=0.0)
+    th = {"collision_distance_m": 3.0, "containment_tol_m": 1.0,
+          "velocity_spread_tol_mps": 0.5, "altitude_tol_m": 10.0}
+    assert classify(**base, thresholds=th, altitude_dev_m=12.0) == "altitude_lost"
+    assert classify(**base, thresholds=th, altitude_dev_m=9.0) == "contained"
+    assert classify(**base, thresholds=th, altitude_dev_m=float("nan")) == "altitude_lost"
+    assert classify(**base, thresholds=dict(th, altitude_tol_m=None),
+                    altitude_dev_m=12.0) == "contained"

@@ -119,3 +119,12 @@ def test_gamma_may_be_a_full_positive_definite_matrix():
         parse_scenario(indefinite)
     with pytest.raises(ScenarioError, match=r"exactly one of gamma_diag"):
         parse_scenario(TEXT.replace("gamma_diag = [0.1, 0.1, 1.0e5]", ""))
+
+
+def test_altitude_tolerance_must_be_positive():
+    flight = (SCENARIOS / "flight_13uav.toml").read_text()
+    assert "altitude_tol_m = 10.0" in flight
+    with pytest.raises(ScenarioError, match=r"\[outcome\]\.altitude_tol_m must be > 0"):
+        parse_scenario(flight.replace("altitude_tol_m = 10.0", "altitude_tol_m = -1.0"))
+    with pytest.raises(ScenarioError, match=r"\[outcome\]\.altitude_tol_m: expected a number"):
+        parse_scenario(flight.replace("altitude_tol_m = 10.0", 'altitude_tol_m = "ten"'))
