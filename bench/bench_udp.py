@@ -89,7 +89,7 @@ def main(argv=None) -> int:
                                  "bad_signature", "truncated") if tot.get(k)}
     print(f"  messages {tot['tx_messages']} ({tot['tx_messages'] / n_steps:.0f}/step) + relayed "
           f"batches {net['router']['relay_datagrams']} datagrams "
-          f"({net['router']['relay_datagrams'] / n_steps:.0f}/step, {sc.n} states per 2), "
+          f"({net['router']['relay_datagrams'] / n_steps:.0f}/step), "
           f"dropped {net['rx_dropped_total']} {drops or ''}; re-sent states "
           f"{sum(p.get('resends', 0) for p in net['per_process']['plants'])}, set-points "
           f"{sum(c.get('resends', 0) for c in net['per_process']['controllers'])}")

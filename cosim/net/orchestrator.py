@@ -10,7 +10,7 @@
         │ router link  127.0.0.1:B   (sysid 255, comp 190)                 │
         └───────▲──────────────────────────┬───────────────────▲───────────┘
      COSIM_STATE n (plant i)     batch of N COSIM_STATE n     set-point copy n
-                │                 (packed once, 2 datagrams)  (target 0)
+                │                 (as the plants signed them) (target 0)
                 │                          ▼                   │
         ┌───────┴────────┐  SET_POSITION_TARGET_LOCAL_NED ┌────┴──────────────┐
         │ cosim plant i  │◄───────────────────────────────│ cosim controller i│
