@@ -75,8 +75,10 @@ def layer3_accel(geo: Geometry, rows: np.ndarray, mask: np.ndarray, alpha: np.nd
     m = mask[rows]
     v = geo.v_ij[rows]
     phi_r, phi_a = geo.factors(R_m, E)
-    # (n3, 1, N) @ (n3, N, m): the per-row weighted sums over the neighbours
-    u = -np.matmul((alpha[rows] * m)[:, None, :], switch_function(v, switch, width_mps))[:, 0]
-    u -= np.matmul(((phi_r[rows] + phi_a[rows]) * m)[:, None, :], geo.x_ij[rows])[:, 0]
+    # weighted sums over each row's neighbours, summed in order along the neighbour
+    # axis: a row's result does not depend on which other rows are evaluated with it
+    w_sw = (alpha[rows] * m)[:, :, None] * switch_function(v, switch, width_mps)
+    w_x = ((phi_r[rows] + phi_a[rows]) * m)[:, :, None] * geo.x_ij[rows]
+    u = -(w_sw + w_x).sum(axis=1)
     dalpha = (gamma * m) * np.abs(v).sum(axis=-1)
     return u, dalpha

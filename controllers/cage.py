@@ -151,7 +151,7 @@ def cage_bound_H_bar(pos_m, vel_mps, cage: Cage, adj, R_m, kappa_x, gamma_inv_ma
 
 def layer2_accel(geo: Geometry, cage: Cage, kappa_v: float, kappa_x: float, R_m: float,
                  H_bar: float, imath: float, feedforward: np.ndarray,
-                 include_malicious: bool = True) -> np.ndarray:
+                 include_malicious: bool = True, members=None) -> np.ndarray:
     """The geometric configuration controller (b3) for every Layer-2 agent.
 
     .. math::
@@ -168,19 +168,28 @@ def layer2_accel(geo: Geometry, cage: Cage, kappa_v: float, kappa_x: float, R_m:
     Parameters
     ----------
     feedforward : (m,) the compensation :math:`C_{i_f}\\hat k`, m/s^2.
+    members : optional positions k (0..s-1) in ``cage.members`` to evaluate;
+        default all. The result for a member does not depend on which others
+        are evaluated with it, to the last bit (element-wise arithmetic, and a
+        sequential sum over each member's own s pairs): a controller process
+        that evaluates only its own UAV gets what the whole-swarm evaluation gets.
 
     Returns
     -------
-    (s, m) accelerations of ``cage.members`` in order, m/s^2.
+    (len(members), m) accelerations of those members in order (default: all
+    of ``cage.members``), m/s^2.
     """
-    J, P, S, xs, d_star, to_malicious = cage.pairs()
+    J, P, _, xs, d_star, to_malicious = cage.pairs()
+    s = len(cage.members)
+    if members is not None:   # member k owns pairs k*s .. k*s + s - 1 (Cage.pairs order)
+        sel = (np.asarray(members, dtype=np.intp)[:, None] * s + np.arange(s)).ravel()
+        J, P, xs, d_star, to_malicious = J[sel], P[sel], xs[sel], d_star[sel], to_malicious[sel]
     mask = geo.adj[J, P]
     if not include_malicious:
         mask = mask & ~to_malicious
     grad = cage_gradient(geo.x_ij[J, P], xs, R_m, H_bar, imath, d_star)
-    # one (s, n_pairs) @ (n_pairs, m) product sums both terms over each member's pairs
-    per_pair = kappa_v * geo.v_ij[J, P] + kappa_x * grad
-    return -((S * mask) @ per_pair) - feedforward[None, :]
+    per_pair = (kappa_v * geo.v_ij[J, P] + kappa_x * grad) * mask[:, None]
+    return -per_pair.reshape(-1, s, per_pair.shape[1]).sum(axis=1) - feedforward[None, :]
 
 
 def lyapunov_H(geo: Geometry, cage: Cage, kappa_x: float, R_m: float, H_bar: float,
@@ -192,15 +201,12 @@ def lyapunov_H(geo: Geometry, cage: Cage, kappa_x: float, R_m: float, H_bar: flo
           + \\frac{\\kappa_x}{2}\\sum_j \\sum_{i\\in\\mathcal N(i_f)\\cap\\mathcal N(j)} \\hat V_{ji}
           + \\tfrac12 \\sum_j |v_j - v_{i_f}|^2 + \\tfrac12 \\tilde k^T \\Gamma_k^{-1} \\tilde k
 
-    ``k_term`` is the last term (from the estimator).
+    ``k_term`` is the last term (from the estimator). Evaluated over the pairs
+    (j, p) of :meth:`Cage.pairs` in one call: weight 1 for p = i_f, 1/2 for a
+    member p that is j's neighbour, 0 otherwise.
     """
-    g = cage.group
-    gg, mm, xs = cage.index()
-    x = geo.x_ij[gg]
-    pot = cage_potential(x[1:, 0], xs[1:, 0], R_m, H_bar, imath)
-    a = geo.adj[mm]
-    with np.errstate(divide="ignore", invalid="ignore"):  # the diagonal is masked
-        pair = np.where(a, cage_potential(x[1:, 1:], xs[1:, 1:], R_m, H_bar, imath), 0.0)
-    dv = geo.v_ij[g[1:], g[0]]
-    return float(kappa_x * pot.sum() + 0.5 * kappa_x * pair.sum()
-                 + 0.5 * np.sum(dv * dv) + k_term)
+    J, P, _, xs, d_star, to_malicious = cage.pairs()
+    w = kappa_x * (to_malicious + 0.5 * (geo.adj[J, P] & ~to_malicious))
+    pot = cage_potential(geo.x_ij[J, P], xs, R_m, H_bar, imath)
+    dv = geo.v_ij[J[to_malicious], cage.malicious]
+    return float(w @ pot + 0.5 * np.sum(dv * dv) + k_term)

@@ -143,7 +143,7 @@ class SwarmController:
         return geo.adj & self._l3_cols
 
     def step(self, pos_m: np.ndarray, vel_mps: np.ndarray, dt_s: float,
-             want_H: bool = True) -> StepInfo:
+             want_H: bool = True, rows=None) -> StepInfo:
         """Accelerations (N, m) for the sample at this state; advances internal states.
 
         Parameters
@@ -152,6 +152,15 @@ class SwarmController:
         dt_s : the sample period the command will be held for, s.
         want_H : evaluate the energy function (H) at this sample (costs time;
             the run loop asks for it at the telemetry rate).
+        rows : optional agent ids to evaluate (default: every agent). The
+            other rows of ``u_mps2`` are zero, and only the internal states
+            those agents own are advanced: the Layer-3 gains alpha of their
+            rows, and the parameter estimator when one of them is in Layer 2
+            (every Layer-2 agent runs the same estimator). For the agents it
+            evaluates the result equals the whole-swarm evaluation to the last
+            bit (tests/test_controller_rows.py), which is what lets one controller
+            process per UAV (cosim.net) reproduce the in-process run. H and
+            k_hat are reported only when the estimator was advanced.
         """
         cfg = self.cfg
         geo = geometry(pos_m, vel_mps, cfg.R_m, self._adj, cfg.R_add_m)
@@ -159,43 +168,66 @@ class SwarmController:
         i_f = cfg.malicious
         u = np.zeros((self.n, self.m))
         info = StepInfo(geo=geo, u_mps2=u, malicious_nbrs=geo.adj[i_f])
-        if cfg.law == "conventional":
-            normal = np.ones(self.n, dtype=bool)
-            normal[i_f] = False
-            u[normal] = conventional_accel(geo, geo.adj, cfg.R_m, cfg.E)[normal]
-            u[i_f] = self._malicious(geo)[0]
-            return info
-        u[i_f], C_true = self._malicious(geo)
-        # Layer 2: the regressor over the neighbours of i_f that Layer 2 knows
-        # (the true one exactly when N(i_f) is Layer 2 only).
-        nbr_f = geo.adj[i_f]
-        known = nbr_f & self._l2
-        if (nbr_f & self._not_l2).any():
-            C_hat = regressor(geo, i_f, known, cfg.R_m, cfg.E)
+        if rows is None:
+            sel = None
         else:
-            C_hat = C_true
+            sel = np.zeros(self.n, dtype=bool)
+            sel[np.asarray(rows, dtype=np.intp)] = True
+        if cfg.law == "conventional":
+            normal = np.ones(self.n, dtype=bool) if sel is None else sel.copy()
+            normal[i_f] = False
+            if normal.any():
+                u[normal] = conventional_accel(geo, geo.adj, cfg.R_m, cfg.E)[normal]
+            if sel is None or sel[i_f]:
+                u[i_f] = self._malicious(geo)[0]
+            return info
+        if sel is None:
+            l2_pos = None                       # every member of the cage
+            l2_ids = self._members
+            l3_ids = self._l3
+        else:
+            l2_pos = np.flatnonzero(sel[self._members])
+            l2_ids = self._members[l2_pos]
+            l3_ids = self._l3[sel[self._l3]]
+        run_estimator = sel is None or len(l2_ids) > 0
+        if sel is None or sel[i_f] or run_estimator:
+            u_f, C_true = self._malicious(geo)
+            if sel is None or sel[i_f]:
+                u[i_f] = u_f
         est = self.estimator
-        ff = C_hat @ est.k_hat
-        u[self._members] = layer2_accel(geo, self.cage, cfg.kappa_v, cfg.kappa_x, cfg.R_m,
-                                  self.H_bar, cfg.imath, ff, cfg.layer2_include_malicious)
+        if run_estimator:
+            # Layer 2: the regressor over the neighbours of i_f that Layer 2 knows
+            # (the true one exactly when N(i_f) is Layer 2 only).
+            nbr_f = geo.adj[i_f]
+            known = nbr_f & self._l2
+            if (nbr_f & self._not_l2).any():
+                C_hat = regressor(geo, i_f, known, cfg.R_m, cfg.E)
+            else:
+                C_hat = C_true
+            ff = C_hat @ est.k_hat
+            if len(l2_ids):
+                u[l2_ids] = layer2_accel(geo, self.cage, cfg.kappa_v, cfg.kappa_x, cfg.R_m,
+                                         self.H_bar, cfg.imath, ff,
+                                         cfg.layer2_include_malicious, members=l2_pos)
         # Layer 3
         dalpha = None
-        if len(self._l3):
+        if len(l3_ids):
             mask = self._layer3_mask(geo)
-            u3, dalpha = layer3_accel(geo, self._l3, mask, self.alpha, cfg.gamma_kp, cfg.R_m,
+            u3, dalpha = layer3_accel(geo, l3_ids, mask, self.alpha, cfg.gamma_kp, cfg.R_m,
                                       cfg.E, cfg.switch, cfg.switch_width_mps)
             if cfg.guard_rho_m is not None:
-                u3 -= guard_force(geo, self._l3, i_f, cfg.R_m, cfg.guard_rho_m,
+                u3 -= guard_force(geo, l3_ids, i_f, cfg.R_m, cfg.guard_rho_m,
                                   cfg.guard_weight)
-            u[self._l3] = u3
-        # H at this sample (before the internal states move)
-        if want_H:
-            info.H = lyapunov_H(geo, self.cage, cfg.kappa_x, cfg.R_m, self.H_bar, cfg.imath,
-                                est.lyapunov_term(self.k_true))
-        info.k_hat = est.k_hat.copy()
-        # advance internal states
-        sum_dv = -C_hat[:, 0]       # sum_j (v_j - v_if) over known: C_hat's first column
-        est.advance(est.derivatives(C_hat, vel_mps[i_f], sum_dv), dt_s)
+            u[l3_ids] = u3
+        if run_estimator:
+            # H at this sample (before the internal states move)
+            if want_H:
+                info.H = lyapunov_H(geo, self.cage, cfg.kappa_x, cfg.R_m, self.H_bar,
+                                    cfg.imath, est.lyapunov_term(self.k_true))
+            info.k_hat = est.k_hat.copy()
+            # advance internal states
+            sum_dv = -C_hat[:, 0]   # sum_j (v_j - v_if) over known: C_hat's first column
+            est.advance(est.derivatives(C_hat, vel_mps[i_f], sum_dv), dt_s)
         if dalpha is not None:
-            self.alpha[self._l3] += dt_s * dalpha
+            self.alpha[l3_ids] += dt_s * dalpha
         return info

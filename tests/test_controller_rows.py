@@ -1,0 +1,74 @@
+"""Evaluating only some agents' rows gives, for those agents, exactly what the whole-swarm
+evaluation gives (SwarmController.step(rows=...)): one controller process per UAV relies on it
+to reproduce the in-process run."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.swarm import SwarmController, preset
+from cosim.initial import initial_state
+from cosim.plants.ideal import IdealPlant
+from cosim.scenario import load_scenario
+
+from .conftest import SCENARIOS
+
+
+def _fleet(scenario: str, controller: str, n_steps: int):
+    """Drive an ideal plant with the whole-swarm controller, and step one controller per
+    agent (rows=[i]) on the same states. Returns the full u's and the per-row u's."""
+    sc = load_scenario(SCENARIOS / scenario)
+    init = initial_state(sc, 1)
+    cfg = preset(sc.flocking_config(), controller)
+    full = SwarmController(cfg, init.pos_m, init.vel_mps)
+    per_agent = [SwarmController(cfg, init.pos_m, init.vel_mps) for _ in range(sc.n)]
+    dt = 1.0 / sc["sim"]["control_rate_hz"]
+    plant = IdealPlant(init.pos_m, init.vel_mps, dt)
+    u_full, u_rows = [], []
+    for n in range(n_steps):
+        st = plant.state()
+        info = full.step(st.pos_m, st.vel_mps, dt, want_H=(n % 10 == 0))
+        rows = np.empty_like(info.u_mps2)
+        for i, c in enumerate(per_agent):
+            ri = c.step(st.pos_m, st.vel_mps, dt, want_H=False, rows=[i])
+            assert not np.any(np.delete(ri.u_mps2, i, axis=0)), "rows not asked for are zero"
+            rows[i] = ri.u_mps2[i]
+        u_full.append(info.u_mps2.copy())
+        u_rows.append(rows)
+        plant.step(info.u_mps2)
+    return sc, full, per_agent, np.array(u_full), np.array(u_rows)
+
+
+@pytest.mark.parametrize("controller", ["paper", "conventional"])
+def test_single_rows_equal_the_whole_swarm_to_the_bit(controller):
+    sc, full, per_agent, u_full, u_rows = _fleet("paper_13uav.toml", controller, 400)
+    assert np.array_equal(u_rows, u_full)
+    # it is a real trajectory: the controls move and every layer acts
+    assert np.abs(u_full).max() > 1.0
+    if controller == "paper":
+        layers = full.layers
+        for j in layers.layer3:       # each Layer-3 process advanced its own gains only
+            assert np.array_equal(per_agent[j].alpha[j], full.alpha[j])
+        for j in layers.layer2:       # every Layer-2 process ran the estimator
+            assert np.array_equal(per_agent[j].estimator.k_hat, full.estimator.k_hat)
+
+
+def test_flight_scenario_rows_equal_the_whole_swarm():
+    """flight_13uav's settings (guard, boundary layer 2 m/s, 50 Hz) on the ideal plant."""
+    _, _, _, u_full, u_rows = _fleet("flight_13uav.toml", "paper", 300)
+    assert np.array_equal(u_rows, u_full)
+
+
+def test_rows_subset_and_reporting():
+    sc = load_scenario(SCENARIOS / "paper_13uav.toml")
+    init = initial_state(sc, 1)
+    cfg = preset(sc.flocking_config(), "paper")
+    c = SwarmController(cfg, init.pos_m, init.vel_mps)
+    j3 = c.layers.layer3[0]
+    info = c.step(init.pos_m, init.vel_mps, 0.002, want_H=True, rows=[j3])
+    # a Layer-3 agent alone does not run the estimator: no H, no k_hat
+    assert info.k_hat is None and np.isnan(info.H)
+    j2 = c.layers.layer2[0]
+    info = c.step(init.pos_m, init.vel_mps, 0.002, want_H=True, rows=[j2, j3])
+    assert info.k_hat is not None and np.isfinite(info.H)
+    assert np.count_nonzero(np.abs(info.u_mps2).sum(axis=1)) == 2
