@@ -65,13 +65,14 @@ def energy_bound_Q(pos_m, vel_mps, R_m: float) -> float:
     return float(0.5 * np.sum(vel_mps**2) + n * (n - 1) / 2 * (vbar.max() if r.size else 0.0))
 
 
-def _make_plant(kind: str, sc: Scenario, init, dt_s: float):
+def _make_plant(kind: str, sc: Scenario, init, dt_s: float, seed: int | None = None,
+                uav_ids=None):
     if kind == "ideal":
         return IdealPlant(init.pos_m, init.vel_mps, dt_s)
     if kind in ("pointmass", "jsbsim"):
         from .plants import flight  # noqa: PLC0415 - heavy import only when flying
 
-        return flight.make_plant(kind, sc, init, dt_s)
+        return flight.make_plant(kind, sc, init, dt_s, seed=seed, uav_ids=uav_ids)
     raise ScenarioError(f"unknown plant {kind!r}; choose one of {', '.join(PLANTS)}")
 
 
@@ -109,7 +110,7 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
 
         plant, loop_ctrl = start_swarm(sc, opts, init, ctrl, plant_kind, controller, seed, dt, out)
     else:
-        plant, loop_ctrl = _make_plant(plant_kind, sc, init, dt), ctrl
+        plant, loop_ctrl = _make_plant(plant_kind, sc, init, dt, seed), ctrl
     try:
         res = run_loop(plant, loop_ctrl, n_steps=n_steps, dt_s=dt, output_every=output_every,
                        malicious=cfg.malicious, layer2=ctrl.layers.layer2,

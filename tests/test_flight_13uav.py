@@ -203,3 +203,33 @@ def test_altitude_deviation_and_classify():
     assert classify(**base, thresholds=th, altitude_dev_m=float("nan")) == "altitude_lost"
     assert classify(**base, thresholds=dict(th, altitude_tol_m=None),
                     altitude_dev_m=12.0) == "contained"
+
+
+def test_turbulence_follows_the_run_seed_and_the_uav_id():
+    """--seed sets the JSBSim gusts (same seed, same gusts; another seed, others), and a
+    plant of one UAV k (what a plant process builds) gets UAV k's gusts of the swarm."""
+    pytest.importorskip("jsbsim")
+    from cosim.initial import InitialState, initial_state  # noqa: PLC0415
+    from cosim.plants.flight import make_plant  # noqa: PLC0415
+
+    sc = load_scenario(SCENARIOS / "flight_13uav.toml")
+    sc.sections["flight"] = dict(sc["flight"], turbulence="light")
+    sc.sections["sim"] = dict(sc["sim"])
+    init = initial_state(sc, 1)
+    k = 4
+    one = InitialState(init.pos_m[k:k + 1], init.vel_mps[k:k + 1], init.speed_mps[k:k + 1],
+                       init.heading_rad[k:k + 1], [])
+
+    def fly(init_, seed, uav_ids=None):
+        p = make_plant("jsbsim", sc, init_, 0.02, seed=seed, uav_ids=uav_ids)
+        try:
+            for _ in range(50):
+                p.step(np.zeros((p.n_agents, 2)))
+            return p.state().extra["airspeed_mps"].copy()
+        finally:
+            p.close()
+
+    a, b, c = fly(init, 2), fly(init, 2), fly(init, 3)
+    assert np.array_equal(a, b)
+    assert np.abs(a - c).max() > 1e-3
+    assert np.array_equal(fly(one, 2, uav_ids=[k]), a[k:k + 1])

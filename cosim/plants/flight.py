@@ -54,8 +54,7 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 #: JSBSim's milspec severity index selects a probability of exceedance of the
 #: MIL-F-8785C / Yeager tables: 3 = 1e-2 ("light"), 4 = 1e-3 ("moderate"),
 #: 6 = 1e-5 ("severe"); W20 = 15, 30, 45 kt for the low-altitude model.
-#: (Project mapping; see JSBSim FGWinds.h.) The turbulence seed is the
-#: scenario's [scenario].seed (make_plant does not see --seed), per UAV seed*1000+i.
+#: The turbulence seed of UAV k is the run's seed * 1000 + k (see make_plant).
 TURBULENCE_SEVERITY = {"none": (0, 0.0), "light": (3, 7.7), "moderate": (4, 15.4),
                        "severe": (6, 23.2)}
 
@@ -101,8 +100,13 @@ def _wind_ne(sc, fl) -> tuple[float, float]:
     return wn, we
 
 
-def make_plant(kind: str, sc, init, dt_s: float):
+def make_plant(kind: str, sc, init, dt_s: float, *, seed: int | None = None, uav_ids=None):
     """Build the ``kind`` ("pointmass" or "jsbsim") plant for scenario ``sc``.
+
+    ``seed``: the run's seed (``cosim run --seed``; default the scenario's); the
+    JSBSim turbulence of UAV ``k`` is seeded with ``seed * 1000 + k``, ``k`` from
+    ``uav_ids`` (default 0..N-1; a plant process of one UAV passes its id), so
+    that the same seed gives the same gusts in-process and over UDP.
 
     Raises
     ------
@@ -118,7 +122,9 @@ def make_plant(kind: str, sc, init, dt_s: float):
     if sc.dim != 2:
         raise ScenarioError(f"{sc.path}: the aircraft plants fly planar scenarios only "
                             f"([scenario].dim = 2), got dim = {sc.dim}")
-    plant = _make(kind, sc, init, dt_s, fl, rate, alt)
+    if seed is None:
+        seed = sc["scenario"]["seed"]
+    plant = _make(kind, sc, init, dt_s, fl, rate, alt, int(seed), uav_ids)
     lim = fl.get("accel_limit_mps2")
     if lim is None:
         return plant
@@ -128,7 +134,7 @@ def make_plant(kind: str, sc, init, dt_s: float):
     return CommandLimiter(plant, lim)
 
 
-def _make(kind, sc, init, dt_s, fl, rate, alt):
+def _make(kind, sc, init, dt_s, fl, rate, alt, seed, uav_ids):
     if kind == "pointmass":
         wn, we = _wind_ne(sc, fl)
         if wn or we or fl["turbulence"] != "none":
@@ -149,7 +155,7 @@ def _make(kind, sc, init, dt_s, fl, rate, alt):
                            ground_speed_mps=init.speed_mps, heading_rad=init.heading_rad,
                            alt_m=alt, dt_s=dt_s, physics_rate_hz=rate,
                            wind_ne_mps=_wind_ne(sc, fl), turb_severity=sev,
-                           turb_wind20_mps=w20, seed=sc["scenario"]["seed"])
+                           turb_wind20_mps=w20, seed=seed, uav_ids=uav_ids)
     raise ScenarioError(f"unknown aircraft plant {kind!r}")
 
 
@@ -228,7 +234,7 @@ class JsbsimPlant:
     def __init__(self, params: AircraftParams, *, model: str, pos_m, ground_speed_mps,
                  heading_rad, alt_m: float, dt_s: float, physics_rate_hz: float,
                  wind_ne_mps=(0.0, 0.0), turb_severity: int = 0, turb_wind20_mps: float = 0.0,
-                 seed: int | None = None, root_dir=None) -> None:
+                 seed: int | None = None, uav_ids=None, root_dir=None) -> None:
         from cosim.flight.jsbsim_uav import JsbsimUav, SwarmIO  # noqa: PLC0415
 
         pos = np.asarray(pos_m, dtype=float)
@@ -239,6 +245,9 @@ class JsbsimPlant:
         spd = np.broadcast_to(np.asarray(ground_speed_mps, float), (n,))
         hdg = np.broadcast_to(np.asarray(heading_rad, float), (n,))
         wn, we = (float(x) for x in wind_ne_mps)
+        ids = list(range(n)) if uav_ids is None else [int(k) for k in uav_ids]
+        if len(ids) != n:
+            raise ValueError(f"uav_ids must name {n} UAVs, got {len(ids)}")
         self.uavs = []
         try:
             for i in range(n):
@@ -247,7 +256,7 @@ class JsbsimPlant:
                     pos_enu_m=(pos[i, 0], pos[i, 1]), speed_mps=float(spd[i]),
                     chi_rad=float(hdg[i]), alt_m=float(alt_m), wind_ned_mps=(wn, we, 0.0),
                     turb_severity=int(turb_severity), turb_wind20_mps=float(turb_wind20_mps),
-                    seed=None if seed is None else int(seed) * 1000 + i))
+                    seed=None if seed is None else int(seed) * 1000 + ids[i]))
         except Exception as exc:  # noqa: BLE001
             self.close()
             raise ScenarioError(f"jsbsim plant not available yet: building UAV {len(self.uavs)} "
