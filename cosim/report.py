@@ -350,15 +350,28 @@ def fig_estimate(s: dict, a: dict, path: Path) -> Path:
     return path
 
 
+#: summary.json keys the figures need beyond what load_run checks (older runs lack some)
+_FIGURE_KEYS = ("sensing_radius_m", "cage", "final")
+
+
+def _load_for_figures(d: Path) -> tuple[dict, dict]:
+    s, a = load_run(d)
+    missing = [k for k in _FIGURE_KEYS if k not in s]
+    if missing:
+        raise NotARunDir(f"{d}/summary.json has no {', '.join(repr(k) for k in missing)} "
+                         "(written by an older cosim?): run the scenario again for its figures")
+    if len(a["t_s"]) == 0:
+        raise NotARunDir(f"{d}: the run recorded no telemetry sample")
+    return s, a
+
+
 def write_report(run_dir) -> list[Path]:
     """Write the figures of a finished run into ``run_dir``; returns their paths.
 
     Raises :class:`NotARunDir` (one-line message) for a directory that is not a run.
     """
     d = Path(run_dir)
-    s, a = load_run(d)
-    if len(a["t_s"]) == 0:
-        raise NotARunDir(f"{d}: the run recorded no telemetry sample")
+    s, a = _load_for_figures(d)
     adj, dist = _neighbour_pairs(s, a)
     return [fig4(s, a, d / FIGURES[0]), fig5(s, a, d / FIGURES[1], adj, dist),
             fig6(s, a, d / FIGURES[2], adj), fig_estimate(s, a, d / FIGURES[3])]
@@ -372,8 +385,8 @@ def write_comparison(run_dir, other_dir) -> Path:
     """One page comparing two runs (e.g. the paper controller and the conventional
     baseline); written as ``run_dir/comparison_<other_dir name>.png``."""
     d1, d2 = Path(run_dir), Path(other_dir)
-    s1, a1 = load_run(d1)
-    s2, a2 = load_run(d2)
+    s1, a1 = _load_for_figures(d1)
+    s2, a2 = _load_for_figures(d2)
     runs = [(s1, a1), (s2, a2)]
     fig = _figure(13, 15)
     gs = fig.add_gridspec(4, 2, height_ratios=[1, 1, 0.8, 1.4])

@@ -60,6 +60,21 @@ def test_report_fails_clearly_on_a_non_run_dir(tmp_path, capsys, make):
     assert "Traceback" not in err
 
 
+def test_report_on_an_older_run_summary_says_so_in_one_line(two_runs, tmp_path, capsys):
+    """A run directory whose summary.json predates a key the figures need (older cosim)."""
+    import shutil  # noqa: PLC0415
+
+    d = tmp_path / "old"
+    shutil.copytree(two_runs["paper"], d)
+    s = json.loads((d / "summary.json").read_text())
+    del s["sensing_radius_m"]
+    (d / "summary.json").write_text(json.dumps(s))
+    code = main(["report", str(d)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.count("\n") == 1 and "'sensing_radius_m'" in err and "older cosim" in err
+
+
 def test_run_writes_the_report_unless_no_report(tmp_path):
     args = ["run", str(SCENARIOS / "paper_13uav.toml"), "--duration", "0.2", "--quiet",
             "--no-record"]
