@@ -2,12 +2,13 @@
 
 It holds the project's :class:`controllers.swarm.SwarmController` (unchanged),
 built from the scenario's initial state exactly as ``cosim run`` builds it,
-and uses only its own row: every controller process computes the same
-numbers as the in-process run, which is what makes a lock-stepped UDP run
-reproduce it. Honest note: UAV I's law only *uses* the states of its
-neighbours (and, for Layer 2, of the malicious agent), but the process
-receives the whole swarm's states from the router and evaluates the
-vectorised swarm law, of which it sends row I.
+and evaluates only its own row (``step(..., rows=(I,))``: the same bits as
+row I of the whole-swarm evaluation, and only the internal states UAV I owns
+advance: its Layer-3 gain, or the estimator every Layer-2 agent runs), which
+is what makes a lock-stepped UDP run reproduce the in-process one. The
+process receives the whole swarm's states from the router (the sensing
+geometry, neighbour sets included, is computed from them); UAV I's law
+only *uses* its neighbours' (and, for Layer 2, the malicious agent's).
 
 Per step n: the router's batch of the N COSIM_STATE messages of step n in,
 SET_POSITION_TARGET_LOCAL_NED (acceleration only, ``time_boot_ms`` = n
@@ -50,6 +51,7 @@ class ControllerNode:
         self.n, self.dim = sc.n, sc.dim
         self.ctrl = SwarmController(preset(sc.flocking_config(), controller), init.pos_m,
                                     init.vel_mps)
+        self.rows = (self.i,)  # this UAV's row only (controllers.swarm.SwarmController.step)
         self.sysid = sysid_for_uav(self.i)
         key = load_key_arg(args.key_file, args.no_signing)
         # The command line, else the scenario's [net] (loopback defaults without one; the
@@ -80,7 +82,7 @@ class ControllerNode:
         pos = np.array([(m.y, m.x, -m.z) for m in msgs])[:, :self.dim]
         vel = np.array([(m.vy, m.vx, -m.vz) for m in msgs])[:, :self.dim]
         c = time.process_time()
-        u = self.ctrl.step(pos, vel, self.dt, want_H=False).u_mps2[self.i]
+        u = self.ctrl.step(pos, vel, self.dt, want_H=False, rows=self.rows).u_mps2[self.i]
         self.stats["law_cpu_s"] += time.process_time() - c
         t_ms = step_to_time_ms(self.k, self.period_us)
         try:

@@ -79,7 +79,7 @@ from cosim.errors import ScenarioError, SimulationError
 from cosim.plants.base import PlantState
 from cosim.transport import MavlinkUdpLink
 from cosim.transport.keys import DEFAULT_KEY_ENV, generate_key_hex, key_from_env, key_from_file
-from cosim.transport.codec import Mavlink2Codec
+from cosim.transport.codec import Mavlink2Codec, signing_time_now
 from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, WireFormatError,
                                       decode_setpoint, decode_state, encode_heartbeat,
                                       encode_state, encode_timesync_request,
@@ -418,6 +418,7 @@ class UdpSwarm:
             d = self.states.setdefault(s, {})
             if j in d:
                 self.stats["duplicate_states"] += 1
+                self.raw.setdefault(s, {})[j] = rx.frame  # a re-send: relay the newest frame
                 return
             d[j] = self._note_last(j, s, rx.msg)
             self.raw.setdefault(s, {})[j] = rx.frame  # relayed as it is (_pack_batch)
@@ -451,10 +452,13 @@ class UdpSwarm:
         filled in (real time: a missing UAV's last state, re-stamped) is packed and signed
         as the router on signing link 1, a stream of its own, so its signing timestamps
         never interleave with the router link's (link 0). On loopback the batch is one
-        datagram, else datagrams of at most 1400 bytes."""
+        datagram, else datagrams of at most 1400 bytes. A plant's frame signed more than
+        30 s ago (a long start-up) is re-signed too: a receiver refuses a new signing stream
+        that starts over a minute behind its clock."""
         raw = self.raw.pop(s, {})
-        frames = [raw[j] if j in raw else self._relay_codec.pack(encode_state(states[j]))
-                  for j in range(self.n)]
+        oldest = signing_time_now() - _RELAY_MAX_AGE_10US
+        frames = [raw[j] if j in raw and _fresh(raw[j], oldest)
+                  else self._relay_codec.pack(encode_state(states[j])) for j in range(self.n)]
         out, chunk, size = [], [], 0
         for frame in frames:
             if chunk and size + len(frame) > self._relay_max:
@@ -710,6 +714,17 @@ class _ViewerOut:
 
     def close(self) -> None:
         self.sock.close()
+
+
+#: A plant's frame older than this (signing time, 10 us units) is re-signed by the relay.
+_RELAY_MAX_AGE_10US = 30 * 100_000
+
+
+def _fresh(frame: bytes, oldest: int) -> bool:
+    """True for an unsigned frame or one whose signing timestamp is at least ``oldest``."""
+    if not frame[2] & 0x01:
+        return True
+    return int.from_bytes(frame[-12:-6], "little") >= oldest
 
 
 _RX_DROPS = ("not_mavlink_bytes", "mavlink1", "truncated", "unsupported_flags", "unknown_msg",
