@@ -248,15 +248,16 @@ def test_swarm_io_reads_and_commands_like_each_uav():
             u.set_command(bank[i], nz[i], thrust[i])
             u.step(3)
         io.command_and_step(bank, nz, thrust, 3)
-    got = io.read()
+    mo, att = io.motion(), io.attitude()
     for i, u in enumerate(a):
         s = u.state()
-        assert got.pos_m[i] == pytest.approx(s.pos_m, abs=1e-9)
-        assert got.vel_mps[i] == pytest.approx(s.vel_mps, abs=1e-12)
-        for name in ("t_s", "airspeed_mps", "roll_rad", "bank_rad", "pitch_rad", "yaw_rad",
+        assert mo.pos_m[i] == pytest.approx(s.pos_m, abs=1e-9)
+        assert mo.vel_mps[i] == pytest.approx(s.vel_mps, abs=1e-12)
+        assert mo.airspeed_mps[i] == pytest.approx(s.airspeed_mps, rel=1e-12)
+        for name in ("t_s", "roll_rad", "bank_rad", "pitch_rad", "yaw_rad",
                      "alpha_rad", "beta_rad", "lift_N", "drag_N", "load_factor", "thrust_N"):
-            assert getattr(got, name)[i] == pytest.approx(getattr(s, name), rel=1e-12,
+            assert getattr(att, name)[i] == pytest.approx(getattr(s, name), rel=1e-12,
                                                           abs=1e-12), name
     # the two swarms were commanded alike: they flew alike (not merely both read alike)
-    assert got.pos_m[0] != pytest.approx(got.pos_m[1])
-    assert abs(got.bank_rad[0] - 0.3) < 0.1
+    assert mo.pos_m[0] != pytest.approx(mo.pos_m[1])
+    assert abs(att.bank_rad[0] - 0.3) < 0.1

@@ -233,3 +233,25 @@ def test_turbulence_follows_the_run_seed_and_the_uav_id():
     assert np.array_equal(a, b)
     assert np.abs(a - c).max() > 1e-3
     assert np.array_equal(fly(one, 2, uav_ids=[k]), a[k:k + 1])
+
+
+@pytest.mark.parametrize("kind", ["pointmass", "jsbsim"])
+def test_state_without_extras_is_the_same_motion(kind):
+    """state(extra=False), what the run loop asks between telemetry samples, gives the same
+    positions and velocities as state() and no extras."""
+    if kind == "jsbsim":
+        pytest.importorskip("jsbsim")
+    from cosim.initial import initial_state  # noqa: PLC0415
+    from cosim.plants.flight import make_plant  # noqa: PLC0415
+
+    sc = load_scenario(SCENARIOS / "flight_13uav.toml")
+    p = make_plant(kind, sc, initial_state(sc, 1), 0.02)
+    try:
+        for _ in range(10):
+            p.step(np.tile([1.0, -2.0], (sc.n, 1)))
+        full, bare = p.state(), p.state(extra=False)
+        assert np.array_equal(full.pos_m, bare.pos_m)
+        assert np.array_equal(full.vel_mps, bare.vel_mps)
+        assert bare.extra == {} and "alt_m" in full.extra and "airspeed_mps" in full.extra
+    finally:
+        p.close()

@@ -313,14 +313,17 @@ class FeedbackLinearisation:
 
     def planar(self, state: np.ndarray, accel_xy_mps2: np.ndarray,
                alt_ref_m: np.ndarray | float, *, count: bool = True,
-               achieved: bool = True) -> FBLResult:
+               achieved: bool = True, checked: bool = False) -> FBLResult:
         r"""Planar mode: desired (N, 2) horizontal ENU acceleration plus altitude hold.
 
         The vertical demand is :math:`u_h` of :class:`AltitudeHold` from the
         altitude ``state[:, IH]``, the climb rate :math:`V\sin\gamma` and
         ``alt_ref_m`` ((N,) or scalar, m). ``achieved``: as in :func:`invert`.
+        ``checked``: the caller has already checked ``state`` (an (N, 6) float
+        array with V > 0 and |gamma| < pi/2); skips the check.
         """
-        state = _check_state(state)
+        if not checked:
+            state = _check_state(state)
         a_xy = np.asarray(accel_xy_mps2, dtype=float)
         if a_xy.shape != (state.shape[0], 2):
             raise ValueError(f"accel_xy_mps2 must have shape ({state.shape[0]}, 2), "

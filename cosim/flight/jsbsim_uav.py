@@ -73,7 +73,8 @@ import numpy as np
 os.environ.setdefault("JSBSIM_DEBUG", "0")  # silence JSBSim's banner
 import jsbsim  # noqa: E402
 
-__all__ = ["JsbsimUav", "UavState", "SwarmStates", "SwarmIO", "TrimResult", "PROP", "REPO_ROOT"]
+__all__ = ["JsbsimUav", "UavState", "SwarmMotion", "SwarmAttitude", "SwarmIO", "TrimResult",
+           "PROP", "REPO_ROOT"]
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -572,17 +573,25 @@ class JsbsimUav:
 
 
 @dataclass
-class SwarmStates:
-    """Measured state of N UAVs (SI, local ENU), one array per quantity.
+class SwarmMotion:
+    """Position, ground velocity and airspeed of N UAVs (SI, local ENU).
 
-    The same quantities, signs and frame as :class:`UavState`; scalars become
-    (N,) arrays and ``pos_m`` / ``vel_mps`` are (N, 3).
+    ``pos_m`` and ``vel_mps`` are (N, 3) (x east, y north, z up), ``airspeed_mps`` (N,):
+    what the flight computer needs every control period.
     """
 
-    t_s: np.ndarray
     pos_m: np.ndarray
     vel_mps: np.ndarray
     airspeed_mps: np.ndarray
+
+
+@dataclass
+class SwarmAttitude:
+    """Attitude and forces of N UAVs, each (N,); the quantities, signs and units
+    of :class:`UavState` (roll_rad, bank_rad, pitch_rad, yaw_rad, alpha_rad,
+    beta_rad, lift_N, drag_N, load_factor, thrust_N) plus the simulation time t_s."""
+
+    t_s: np.ndarray
     roll_rad: np.ndarray
     bank_rad: np.ndarray
     pitch_rad: np.ndarray
@@ -595,24 +604,31 @@ class SwarmStates:
     thrust_N: np.ndarray
 
 
+#: JSBSim properties of SwarmIO.motion() and SwarmIO.attitude(), in their order
+_MOTION_PROPS = (PROP.LAT, PROP.LON, PROP.H, PROP.V_N, PROP.V_E, PROP.V_D, PROP.VT)
+_ATTITUDE_PROPS = (PROP.SIM_TIME, PROP.PHI, PROP.THETA, PROP.PSI, PROP.ALPHA, PROP.BETA,
+                   PROP.FWX, PROP.FWZ, PROP.MU, PROP.THRUST)
+
+
 class SwarmIO:
     """Batched access to N :class:`JsbsimUav`: commands, stepping and read-out.
 
     Equivalent to calling :meth:`JsbsimUav.set_command`, :meth:`JsbsimUav.step`
     and :meth:`JsbsimUav.state` on each UAV (the same commands and steps; the
-    read-out equal to rounding, as numpy's and math's sin may differ in the last bit), but
-    with the per-call Python work hoisted out of the control loop: the property
-    nodes' bound getters and setters are collected once, and the unit and
-    frame conversions are done on (N,) arrays. The run loop of an in-process
-    13-UAV swarm calls this every control period, so this is where the
-    Python overhead around JSBSim's own step lives.
+    read-out equal to rounding, as numpy's and math's sin may differ in the last
+    bit), with the per-call Python work hoisted out of the control loop: the
+    property nodes' bound getters and setters are collected once, and the unit
+    and frame conversions are done on (N,) arrays. The read-out is split in two,
+    :meth:`motion` (what the flight computer needs every period) and
+    :meth:`attitude` (for telemetry, at its rate): reading a JSBSim property
+    from Python costs about as much as a tenth of a physics step.
     """
 
     def __init__(self, uavs: Sequence[JsbsimUav]) -> None:
         self.uavs = list(uavs)
         self.n = len(self.uavs)
-        self._get = [node.get_double_value for u in self.uavs for node in u._state_nodes]
-        self._k = len(self.uavs[0]._state_nodes) if self.uavs else 0
+        self._get_motion = [u._node[p].get_double_value for u in self.uavs for p in _MOTION_PROPS]
+        self._get_att = [u._node[p].get_double_value for u in self.uavs for p in _ATTITUDE_PROPS]
         self._set = [(u._n_bank.set_double_value, u._n_nz.set_double_value,
                       u._n_thrust.set_double_value, u.fdm.run) for u in self.uavs]
         self._lat0 = np.array([u._lat0 for u in self.uavs])
@@ -635,12 +651,10 @@ class SwarmIO:
             for _ in range(k):
                 run()
 
-    def read(self) -> SwarmStates:
-        """Every UAV's state (the quantities of :meth:`JsbsimUav.state`)."""
-        g = np.array([f() for f in self._get]).reshape(self.n, self._k)
-        (t, lat, lon, h, v_n, v_e, v_d, vt, phi, theta, psi, alpha, beta, fwx, fwz, mu,
-         thrust) = g.T
-        lift = fwz * LBF_N
+    def motion(self) -> SwarmMotion:
+        """Every UAV's position, ground velocity and airspeed."""
+        g = np.array([f() for f in self._get_motion]).reshape(self.n, len(_MOTION_PROPS))
+        lat, lon, h, v_n, v_e, v_d, vt = g.T
         pos = np.empty((self.n, 3))
         pos[:, 0] = ((lon - self._lon0 + math.pi) % (2.0 * math.pi) - math.pi) * self._r_e_cos
         pos[:, 1] = (lat - self._lat0) * self._r_m
@@ -649,9 +663,16 @@ class SwarmIO:
         vel[:, 0] = v_e * FT_M
         vel[:, 1] = v_n * FT_M
         vel[:, 2] = -v_d * FT_M
-        return SwarmStates(
-            t_s=t, pos_m=pos, vel_mps=vel, airspeed_mps=vt * FT_M, roll_rad=phi, bank_rad=mu,
-            pitch_rad=theta, yaw_rad=(0.5 * math.pi - psi + math.pi) % (2.0 * math.pi) - math.pi,
+        return SwarmMotion(pos_m=pos, vel_mps=vel, airspeed_mps=vt * FT_M)
+
+    def attitude(self) -> SwarmAttitude:
+        """Every UAV's attitude, aerodynamic angles and forces."""
+        g = np.array([f() for f in self._get_att]).reshape(self.n, len(_ATTITUDE_PROPS))
+        t, phi, theta, psi, alpha, beta, fwx, fwz, mu, thrust = g.T
+        lift = fwz * LBF_N
+        return SwarmAttitude(
+            t_s=t, roll_rad=phi, bank_rad=mu, pitch_rad=theta,
+            yaw_rad=(0.5 * math.pi - psi + math.pi) % (2.0 * math.pi) - math.pi,
             alpha_rad=alpha, beta_rad=beta, lift_N=lift, drag_N=fwx * LBF_N,
             load_factor=(lift + thrust * np.sin(alpha)) / self._weight_N, thrust_N=thrust)
 

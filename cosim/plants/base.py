@@ -46,8 +46,13 @@ class Plant(Protocol):
     n_agents: int
     dim: int
 
-    def state(self) -> PlantState:
-        """The current measured state (copies; the caller may keep them)."""
+    def state(self, extra: bool = True) -> PlantState:
+        """The current measured state (copies; the caller may keep them).
+
+        ``extra=False``: positions and velocities only, ``extra`` empty (the run
+        loop asks for the extras only at the telemetry rate; a plant may skip
+        the work of measuring them).
+        """
 
     def step(self, accel_cmd_mps2: np.ndarray) -> None:
         """Advance by one control period holding ``accel_cmd_mps2`` ((N, m), m/s^2, ENU)."""

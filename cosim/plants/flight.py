@@ -186,8 +186,8 @@ class CommandLimiter:
         self.n_agents, self.dim = plant.n_agents, plant.dim
         self._count = np.zeros(self.n_agents, dtype=np.int64)
 
-    def state(self) -> PlantState:
-        return self.plant.state()
+    def state(self, extra: bool = True) -> PlantState:
+        return self.plant.state(extra)
 
     def step(self, accel_cmd_mps2: np.ndarray) -> None:
         a = np.asarray(accel_cmd_mps2, dtype=float)
@@ -278,7 +278,7 @@ class JsbsimPlant:
         return self.tick * self.dt_s
 
     def _measure(self) -> None:
-        self._meas = self._io.read()
+        self._meas = self._io.motion()
 
     def _pm_state(self) -> np.ndarray:
         """(N, 6) point-mass state of the measurement (see the class docstring)."""
@@ -291,24 +291,30 @@ class JsbsimPlant:
         x[:, pm.IGAMMA] = np.arctan2(vel[:, 2], np.maximum(np.hypot(vel[:, 0], vel[:, 1]), 1e-6))
         return x
 
-    def state(self) -> PlantState:
+    def state(self, extra: bool = True) -> PlantState:
+        """Positions and ground velocities ((N, 2), ENU); with ``extra`` also the
+        per-UAV extras (airspeed, bank, attitude, altitude, load factor, thrust and
+        the FBL's commands), which cost a second read of the JSBSim properties."""
         st = self._meas
-        extra = {
-            "airspeed_mps": st.airspeed_mps,
-            # FBL sign (> 0 towards +chi): the wind-axis bank mu the autopilot tracks
-            "bank_rad": -st.bank_rad,
-            "roll_rad": st.roll_rad,
-            "pitch_rad": st.pitch_rad,
-            "yaw_rad": st.yaw_rad,
-            "alt_m": st.pos_m[:, 2].copy(),
-            "load_factor": st.load_factor,
-            "thrust_N": st.thrust_N,
-            "bank_cmd_rad": self._bank,
-            "nz_cmd": self._nz,
-            "thrust_cmd_N": self._thrust,
-        }
+        ex = {}
+        if extra:
+            att = self._io.attitude()
+            ex = {
+                "airspeed_mps": st.airspeed_mps,
+                # FBL sign (> 0 towards +chi): the wind-axis bank mu the autopilot tracks
+                "bank_rad": -att.bank_rad,
+                "roll_rad": att.roll_rad,
+                "pitch_rad": att.pitch_rad,
+                "yaw_rad": att.yaw_rad,
+                "alt_m": st.pos_m[:, 2].copy(),
+                "load_factor": att.load_factor,
+                "thrust_N": att.thrust_N,
+                "bank_cmd_rad": self._bank,
+                "nz_cmd": self._nz,
+                "thrust_cmd_N": self._thrust,
+            }
         return PlantState(pos_m=st.pos_m[:, :2].copy(), vel_mps=st.vel_mps[:, :2].copy(),
-                          extra=extra)
+                          extra=ex)
 
     def step(self, accel_cmd_mps2: np.ndarray) -> None:
         a = np.asarray(accel_cmd_mps2, dtype=float)
@@ -322,7 +328,7 @@ class JsbsimPlant:
         if (x[:, pm.IV].min() <= 0.0
                 or np.abs(x[:, pm.IGAMMA]).max() >= 0.5 * np.pi - 1e-6):
             raise SimulationError(f"JSBSim state outside the FBL domain at t = {self.time_s:.3f} s")
-        res = self.fbl.planar(x, a, self.alt_ref_m, count=True, achieved=False)
+        res = self.fbl.planar(x, a, self.alt_ref_m, count=True, achieved=False, checked=True)
         # fresh arrays each period: state() hands them out without copying
         self._bank = res.bank_rad
         self._nz = res.lift_N / (self.params.mass_kg * G_MPS2)

@@ -152,8 +152,9 @@ class PointMassPlant:
         """Simulation time, s (``tick`` control periods of ``dt_s``)."""
         return self.tick * self.dt_s
 
-    def state(self) -> PlantState:
-        """ENU position/velocity ((N, dim)) and per-agent extras (copies).
+    def state(self, extra: bool = True) -> PlantState:
+        """ENU position/velocity ((N, dim)) and per-agent extras (copies; none
+        when ``extra`` is False).
 
         ``extra``: ``airspeed_mps``, ``bank_rad`` (> 0 turning towards +chi, i.e. the
         negative of the aerospace roll angle), ``lift_N``, ``thrust_N`` (the controls
@@ -165,8 +166,10 @@ class PointMassPlant:
         x = self._x
         vel = pm.velocity_enu_mps(x)
         pos = np.column_stack([x[:, pm.IX], x[:, pm.IY], x[:, pm.IH]])
+        if not extra:
+            return PlantState(pos_m=pos[:, :self.dim].copy(), vel_mps=vel[:, :self.dim].copy())
         last = self._last
-        extra = {
+        ex = {
             "airspeed_mps": x[:, pm.IV].copy(),
             "bank_rad": last.bank_rad.copy(),
             "lift_N": last.lift_N.copy(),
@@ -177,7 +180,7 @@ class PointMassPlant:
             "accel_achieved_mps2": self._accel_mean.copy(),
         }
         return PlantState(pos_m=pos[:, :self.dim].copy(), vel_mps=vel[:, :self.dim].copy(),
-                          extra=extra)
+                          extra=ex)
 
     def step(self, accel_cmd_mps2: np.ndarray) -> None:
         """Advance one control period holding ``accel_cmd_mps2`` ((N, dim), m/s^2, ENU)."""
