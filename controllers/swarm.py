@@ -57,6 +57,7 @@ class FlockingConfig:
     alpha0: float = 0.0
     switch: str = "sat"
     switch_width_mps: float = 0.05
+    alpha_max_mps2: float | None = None  # projection of the gains alpha; None: unbounded (literal)
     guard_rho_m: float | None = None    # None: no guard (literal)
     guard_weight: float = 1.0
 
@@ -66,14 +67,16 @@ def preset(cfg: FlockingConfig, controller: str) -> FlockingConfig:
 
     * ``paper``: the scenario's settings (proof-consistent by default).
     * ``paper-literal``: the equations exactly as printed: (estimate) with its
-      printed sign, (b3) summing over V_l only, sgn in (u3), no guard.
+      printed sign, (b3) summing over V_l only, sgn in (u3) with unbounded gains,
+      no guard.
     * ``conventional``: every normal agent on (a2).
     """
     if controller == "paper":
         return replace(cfg, law="paper")
     if controller == "paper-literal":
         return replace(cfg, law="paper", layer2_include_malicious=False, switch="sign",
-                       guard_rho_m=None, R_add_m=None, estimator=replace(cfg.estimator, sign="printed"))
+                       guard_rho_m=None, R_add_m=None, alpha_max_mps2=None,
+                       estimator=replace(cfg.estimator, sign="printed"))
     if controller == "conventional":
         return replace(cfg, law="conventional")
     raise ValueError(f"unknown controller {controller!r}; choose one of {', '.join(CONTROLLERS)}")
@@ -229,5 +232,8 @@ class SwarmController:
             sum_dv = -C_hat[:, 0]   # sum_j (v_j - v_if) over known: C_hat's first column
             est.advance(est.derivatives(C_hat, vel_mps[i_f], sum_dv), dt_s)
         if dalpha is not None:
-            self.alpha[l3_ids] += dt_s * dalpha
+            a = self.alpha[l3_ids] + dt_s * dalpha
+            if cfg.alpha_max_mps2 is not None:   # projection onto alpha <= alpha_max
+                a = np.minimum(a, cfg.alpha_max_mps2)
+            self.alpha[l3_ids] = a
         return info

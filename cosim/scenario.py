@@ -74,6 +74,8 @@ SCHEMA: dict[str, dict[str, tuple]] = {
         "alpha0": (NUM, 0.0, None),
         "switch": (str, "sat", ("sat", "sign")),
         "switch_width_mps": (NUM, 0.05, None),
+        # projection of the adaptive gains of (u3): alpha_kp <= alpha_max_mps2; unset: unbounded
+        "alpha_max_mps2": (NUM, None, None),
         "guard": (str, "none", ("none", "barrier")),
         "guard_width_m": (NUM, 4.0, None),
         "guard_weight": (NUM, 1.0, None),
@@ -261,7 +263,8 @@ class Scenario:
             estimator=est_cfg,
             k_bound=tuple(_vector(self.path, "estimator", "k_bound", est["k_bound"], 3)),
             gamma_kp=l3["gamma_kp"], alpha0=l3["alpha0"], switch=l3["switch"],
-            switch_width_mps=l3["switch_width_mps"], guard_rho_m=guard,
+            switch_width_mps=l3["switch_width_mps"], alpha_max_mps2=l3["alpha_max_mps2"],
+            guard_rho_m=guard,
             guard_weight=l3["guard_weight"])
 
 
@@ -293,6 +296,11 @@ def _cross_checks(sc: Scenario) -> None:
     l2 = sc["layer2"]
     if l2 is not None and not 0 < l2["cage_radius_m"] < sc.R_m:
         raise ScenarioError(f"{src}: [layer2].cage_radius_m must be in (0, R)")
+    l3 = sc["layer3"]
+    if l3 is not None and l3["alpha_max_mps2"] is not None and \
+            not l3["alpha_max_mps2"] >= l3["alpha0"]:
+        raise ScenarioError(f"{src}: [layer3].alpha_max_mps2 must be >= alpha0 "
+                            f"({l3['alpha0']}), got {l3['alpha_max_mps2']}")
     alt_tol = sc["outcome"]["altitude_tol_m"]
     if alt_tol is not None and not alt_tol > 0:
         raise ScenarioError(f"{src}: [outcome].altitude_tol_m must be > 0, got {alt_tol}")
