@@ -19,7 +19,8 @@
               ... one pair per UAV i = 0..N-1 (2N processes) ...
 
 Per step n (lock step): every plant sends its state n to the router; when
-the router has all N it relays the batch to every controller; each
+the router has all N it relays the batch to every controller at once (before
+the run loop evaluates the orchestrator's own law for the metrics); each
 controller computes u_n and sends its set-point to its own plant (and a copy
 to the router, which is what the telemetry records as u); each plant steps
 on set-point n and sends state n + 1. The run loop (:mod:`cosim.runloop`)
@@ -565,6 +566,10 @@ class UdpSwarm:
                                       f"within {self.net.plant_lost_s:g} s")
             self.pump(0.02)
         self._cur = d
+        if self.net.clock == "lockstep" and k > self._relayed:
+            # relay at once, so the controllers compute while the run loop evaluates its own
+            # law (for the metrics) instead of after it
+            self._forward(k, d)
         pos = np.array([d[j].pos_enu_m[:self.dim] for j in range(self.n)])
         vel = np.array([d[j].vel_enu_mps[:self.dim] for j in range(self.n)])
         return PlantState(pos, vel)
@@ -585,7 +590,8 @@ class UdpSwarm:
             return info  # the run loop stops here (diverged), as in process
         k = self.k
         if self.net.clock == "lockstep":
-            self._forward(k, self._cur)
+            if k > self._relayed:
+                self._forward(k, self._cur)
             self._gather_setpoints(k)
             got = self.sp.get(k, {})
         else:
