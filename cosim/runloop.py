@@ -13,8 +13,10 @@ an in-process run and a lock-stepped UDP run apply the very same command
 
 The loop knows nothing of what is behind ``plant`` or ``controller`` (in
 process, or processes over UDP): only these calls. It tracks the run's
-metrics at every sample, records telemetry every ``output_every`` samples and
-stops early on a non-finite or runaway state (outcome "diverged").
+metrics at every sample, records telemetry every ``output_every`` samples
+(and asks the plant for its extras, ``plant.state(extra=True)``, only for
+those samples) and stops early on a non-finite or runaway state (outcome
+"diverged").
 """
 from __future__ import annotations
 
@@ -125,7 +127,7 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
             if n == n_steps:
                 break
             plant.step(setpoint_precision(u))
-            st = plant.state()
+            st = plant.state(extra=(n + 1) % output_every == 0)
     except KeyboardInterrupt:
         res.interrupted, res.error = True, f"interrupted at t = {n * dt_s:.3f} s"
     except Exception as exc:  # noqa: BLE001 - reported, and everything recorded is kept

@@ -745,7 +745,7 @@ class RemoteSwarmPlant:
         self.swarm = swarm
         self.n_agents, self.dim = swarm.n, swarm.dim
 
-    def state(self) -> PlantState:
+    def state(self, extra: bool = True) -> PlantState:  # noqa: ARG002 - no extras over UDP
         return self.swarm.gather_states()
 
     def step(self, accel_cmd_mps2) -> None:  # noqa: ARG002 - the plants step on their set-points
