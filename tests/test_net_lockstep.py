@@ -116,3 +116,37 @@ def test_a_plain_mavlink_client_sees_every_uav_of_the_swarm(paired_runs):
     got = json.loads(seen.strip().splitlines()[-1])
     assert got == {"heartbeats": list(range(1, 14)), "positions": list(range(1, 14))}, err
     assert udp["counters"]["net"]["telemetry_out"]["errors"] == 0
+
+
+def test_lockstep_udp_reproduces_inproc_on_jsbsim_in_turbulence(tmp_path):
+    """The aircraft plant too: flight_13uav on JSBSim with light turbulence, 1 s. Each plant
+    process flies one UAV, seeded as that UAV of the in-process swarm (gusts included)."""
+    pytest.importorskip("jsbsim")
+    text = (SCENARIOS / "flight_13uav.toml").read_text()
+    assert 'turbulence = "none"' in text
+    gusty = tmp_path / "flight_13uav_gusty.toml"
+    gusty.write_text(text.replace('turbulence = "none"', 'turbulence = "light"'))
+    sc = load_scenario(gusty)
+    kw = dict(plant="jsbsim", duration_s=1.0, seed=3, record=False, report=False)
+    ref, code_ref = execute(sc, RunOptions(out_dir=tmp_path / "inproc", **kw))
+    udp, code_udp = execute(sc, RunOptions(out_dir=tmp_path / "udp", transport="udp",
+                                           net={"base_port": free_base_port(sc.n)}, **kw))
+    assert code_ref == code_udp == 0, (ref.get("error"), udp.get("error"))
+    p_ref = np.array(ref["final"]["positions_m"])
+    p_udp = np.array(udp["final"]["positions_m"])
+    assert np.max(np.abs(p_udp - p_ref)) <= 1e-6
+    # and the gusts did something: without them the same run ends elsewhere
+    still, _ = execute(load_scenario(SCENARIOS / "flight_13uav.toml"),
+                       RunOptions(out_dir=tmp_path / "calm", **kw))
+    assert np.max(np.abs(np.array(still["final"]["positions_m"]) - p_ref)) > 1e-3
+
+
+def test_udp_refuses_a_scenario_changed_after_loading(tmp_path):
+    """The processes load the scenario's file: an in-memory change would not reach them."""
+    from cosim.errors import ScenarioError  # noqa: PLC0415
+
+    sc = load_scenario(SCENARIOS / "paper_13uav.toml")
+    sc.sections["layer2"] = dict(sc["layer2"], kappa_v=1.0)
+    with pytest.raises(ScenarioError, match="differs from its file"):
+        execute(sc, RunOptions(out_dir=tmp_path, duration_s=0.1, transport="udp",
+                               net={"base_port": free_base_port(sc.n)}, record=False))

@@ -106,7 +106,8 @@ def scenario_ports(sc) -> Ports:
 class UavSetup:
     """What a plant or controller process of UAV ``i`` derives from its scenario.
 
-    ``init`` is the whole swarm's initial state (the same seeded state as inproc);
+    ``init`` is the whole swarm's initial state (the same seeded state as inproc),
+    ``seed`` the run's seed (it also seeds the plant's turbulence);
     ``ports`` the scenario's addresses (:func:`scenario_ports`), ``net`` its ``[net]``
     section (None if it has none).
     """
@@ -115,6 +116,7 @@ class UavSetup:
     i: int
     dt: float
     period_us: int
+    seed: int
     init: object
     ports: Ports
     net: dict | None
@@ -133,7 +135,8 @@ def uav_setup(args) -> UavSetup:
     seed = sc["scenario"]["seed"] if args.seed is None else int(args.seed)
     rate = sc["sim"]["control_rate_hz"]
     init = initial_state(sc, seed, args.allow_assumption_violations)
-    return UavSetup(sc, i, 1.0 / rate, round(1e6 / rate), init, scenario_ports(sc), sc["net"])
+    return UavSetup(sc, i, 1.0 / rate, round(1e6 / rate), seed, init, scenario_ports(sc),
+                    sc["net"])
 
 
 def parse_addr(text: str) -> tuple[str, int]:

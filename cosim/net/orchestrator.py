@@ -212,6 +212,12 @@ class UdpSwarm:
             raise ScenarioError(f"--transport udp: the scenario must be a file the processes "
                                 f"can load, got {sc.path!r}")
         self.scenario_file = str(Path(sc.path).resolve())
+        from cosim.scenario import load_scenario  # noqa: PLC0415
+
+        if load_scenario(self.scenario_file).sections != sc.sections:
+            raise ScenarioError(f"--transport udp: the scenario differs from its file "
+                                f"{sc.path} (changed after loading?); the processes load the "
+                                f"file, so write the changed scenario to a file first")
         self.ports = Ports(int(net.base_port), self.n, net.host,
                            hosts_tuple(net.plant_hosts, self.n, "plant hosts"),
                            hosts_tuple(net.controller_hosts, self.n, "controller hosts"))

@@ -72,7 +72,9 @@ class PlantServer:
         sc, init, self.i, self.dt, self.period_us = u.sc, u.init, u.i, u.dt, u.period_us
         kind = args.plant or sc["sim"]["plant"]
         self.dim = sc.dim
-        self.plant = _make_plant(kind, sc, _one_uav(init, self.i), self.dt)
+        # seeded as UAV i of the in-process swarm (the same turbulence, cosim.plants.flight)
+        self.plant = _make_plant(kind, sc, _one_uav(init, self.i), self.dt, u.seed,
+                                 uav_ids=[self.i])
         self.sysid = sysid_for_uav(self.i)
         key = load_key_arg(args.key_file, args.no_signing)
         # The command line, else the scenario's [net] (port and router only if it has one:
