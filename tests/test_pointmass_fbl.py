@@ -85,10 +85,11 @@ def newton_accel(state, controls, p: AircraftParams) -> np.ndarray:
     return f / p.mass_kg - np.array([0.0, 0.0, G_MPS2])
 
 
-def random_states(rng, n, p, v_lo=None, gamma_max=0.15):
+def random_states(rng, n, p, v_lo=None, gamma_max=0.15, v_hi=None):
     v_lo = p.airspeed_min_mps + 5.0 if v_lo is None else v_lo
+    v_hi = p.airspeed_max_mps if v_hi is None else v_hi
     return pm.make_state(rng.uniform(-500, 500, n), rng.uniform(-500, 500, n),
-                         rng.uniform(50, 300, n), rng.uniform(v_lo, p.airspeed_max_mps, n),
+                         rng.uniform(50, 300, n), rng.uniform(v_lo, v_hi, n),
                          rng.uniform(-np.pi, np.pi, n), rng.uniform(-gamma_max, gamma_max, n))
 
 
@@ -227,7 +228,8 @@ def test_fbl_exact_inside_envelope_1000_random(params):
                              rng.uniform(0.02, 0.98, n) * p.thrust_max_N])
         a = newton_accel(x, u, p)
         vdot = np.einsum("ij,ij->i", a, pm.path_axes(x)[0])
-        ok = vdot > -(v - p.airspeed_min_mps) / 1.0 + 0.1      # the guard's bound, tau = 1 s
+        ok = ((vdot > -(v - p.airspeed_min_mps) / 1.0 + 0.1)     # the guards' bounds, tau = 1 s
+              & (vdot < (p.airspeed_max_mps - v) / 1.0 - 0.1))
         states.append(x[ok]), cmds.append(a[ok]), ctrls.append(u[ok])
     x = np.concatenate(states)[:1000]
     a = np.concatenate(cmds)[:1000]
@@ -248,7 +250,8 @@ def test_fbl_planar_mode_level_flight_inverse(params):
     exactly and the vertical acceleration is zero."""
     rng = np.random.default_rng(7)
     n = 200
-    x = random_states(rng, n, params, gamma_max=0.0)
+    # below V_max - 1.5 m/s: a 1 m/s^2 (x, y) demand stays clear of the overspeed guard
+    x = random_states(rng, n, params, gamma_max=0.0, v_hi=params.airspeed_max_mps - 1.5)
     a_xy = rng.uniform(-1.0, 1.0, (n, 2))
     fbl = FeedbackLinearisation(params, n)
     res = fbl.planar(x, a_xy, alt_ref_m=x[:, pm.IH])
@@ -338,6 +341,19 @@ def test_saturation_airspeed_min_guard(params):
     assert ach[0] @ pm.path_axes(x)[0][0] == pytest.approx(1.0, rel=1e-9)
 
 
+def test_saturation_airspeed_max_guard(params):
+    """Overspeed protection: near V_max a forward demand is cut to (V_max - V) / tau, and
+    beyond it a zero command is answered with a deceleration back down."""
+    p = params
+    x = level_state(v=39.5)
+    t, _, _ = pm.path_axes(x)
+    res, ach = _check_saturated(p, x, 2.0 * t, {"airspeed_max"})
+    assert ach[0] @ t[0] == pytest.approx((p.airspeed_max_mps - 39.5) / 1.0, rel=1e-9)
+    x = level_state(v=41.0)
+    res, ach = _check_saturated(p, x, np.zeros((1, 3)), {"airspeed_max"})
+    assert ach[0] @ pm.path_axes(x)[0][0] == pytest.approx(-1.0, rel=1e-9)
+
+
 def test_atan2_branch_push_over_is_saturated(params):
     """B < 0 (push-over, u_h < -g in level flight) would need |phi| > 90 deg with L >= 0:
     counted as a bank saturation, flown ballistic (L = 0, phi = 0)."""
@@ -395,6 +411,7 @@ def test_saturation_random_commands_consistent(params):
     vdot = np.einsum("ij,ij->i", achieved, pm.path_axes(x)[0])
     guard_ok = ~(res.saturated["thrust_min"] | res.saturated["thrust_max"])
     assert np.all(vdot[guard_ok] >= -(v[guard_ok] - p.airspeed_min_mps) - 1e-9)
+    assert np.all(vdot[guard_ok] <= (p.airspeed_max_mps - v[guard_ok]) + 1e-9)
 
 
 # --------------------------------------------------------------------------- plant

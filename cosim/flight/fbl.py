@@ -54,21 +54,25 @@ bank: it is counted as a ``bank`` saturation and flown with :math:`L = 0`,
 :math:`\phi = 0` (ballistic, :math:`B' = C' = 0`).
 
 Along the track the desired :math:`\dot V = \mathbf u\cdot\mathbf t` is first
-limited by the minimum-airspeed guard
+limited by the airspeed guards
 
-.. math:: \dot V \ge -(V - V_{min}) / \tau_{guard}
+.. math:: -(V - V_{min}) / \tau_{guard} \le \dot V \le (V_{max} - V) / \tau_{guard}
 
-(so V approaches :math:`V_{min}` no faster than exponentially with time
-constant :math:`\tau_{guard}` and is pushed back up below it; far from
-:math:`V_{min}` the bound is far below anything the drag can give), then the
-thrust (computed with the drag of the *saturated* lift) is clipped to
-:math:`[0, T_{max}]`.
+(so V approaches :math:`V_{min}` or :math:`V_{max}` no faster than
+exponentially with time constant :math:`\tau_{guard}` and is pushed back
+inside beyond them; far from the limits the bounds are far beyond anything
+the drag or the thrust can give), then the thrust (computed with the drag of
+the *saturated* lift) is clipped to :math:`[0, T_{max}]`. The maximum-airspeed
+guard is the flight computer's overspeed protection: the flocking laws may
+drive the swarm's common velocity up (README, "Notes on the paper"), and with
+50 N of thrust the model would otherwise fly far beyond the envelope's
+:math:`V_{max}` (flight_13uav on JSBSim, seed 7, without it: 59 m/s).
 
 A limit "bites" for an aircraft when the desired command violates it: ``bank``
 (:math:`|\operatorname{atan2}(C, B)| > \phi_{max}`, including every
 :math:`B < 0`), ``load_factor`` (:math:`m\sqrt{B^2 + C^2} > L_{max}(V)`, the
 load-factor and the :math:`C_{L,max}` lift limits together), ``airspeed_min``
-(guard active), ``thrust_max`` / ``thrust_min`` (required thrust outside
+/ ``airspeed_max`` (a guard active), ``thrust_max`` / ``thrust_min`` (required thrust outside
 :math:`[0, T_{max}]`). The achieved acceleration is always computed by the
 point-mass model from the saturated controls
 (:func:`cosim.flight.pointmass.accel_enu_mps2`), never assumed.
@@ -87,7 +91,8 @@ from cosim.flight.params import G_MPS2, AircraftParams
 __all__ = ["SATURATION_KINDS", "AltitudeHold", "FBLResult", "invert", "FeedbackLinearisation"]
 
 #: The kinds of saturation events the layer detects and counts.
-SATURATION_KINDS = ("bank", "load_factor", "thrust_max", "thrust_min", "airspeed_min")
+SATURATION_KINDS = ("bank", "load_factor", "thrust_max", "thrust_min", "airspeed_min",
+                    "airspeed_max")
 
 #: Default time constant of the minimum-airspeed guard, s (project choice).
 AIRSPEED_GUARD_TAU_S = 1.0
@@ -216,7 +221,7 @@ def invert(params: AircraftParams, state: np.ndarray, accel_des_mps2: np.ndarray
     state : (N, 6) point-mass state (see :mod:`cosim.flight.pointmass`), V > 0,
         :math:`|\gamma| < \pi/2`.
     accel_des_mps2 : (N, 3) desired ENU acceleration :math:`(\ddot x, \ddot y, \ddot h)`, m/s^2.
-    airspeed_guard_tau_s : time constant of the minimum-airspeed guard, s.
+    airspeed_guard_tau_s : time constant of the airspeed guards, s.
     achieved : also evaluate the achieved acceleration (the point-mass model
         at the saturated controls); False leaves ``accel_achieved_mps2`` None.
 
@@ -252,8 +257,10 @@ def invert(params: AircraftParams, state: np.ndarray, accel_des_mps2: np.ndarray
 
     vdot_des = a_h * cg + uh * sg                  # u . t
     vdot_min = (params.airspeed_min_mps - v) / airspeed_guard_tau_s
+    vdot_max = (params.airspeed_max_mps - v) / airspeed_guard_tau_s
     bits["airspeed_min"] = vdot_des < vdot_min
-    vdot = np.maximum(vdot_des, vdot_min)
+    bits["airspeed_max"] = vdot_des > vdot_max
+    vdot = np.minimum(np.maximum(vdot_des, vdot_min), vdot_max)
     cl = lift / q_s
     drag = q_s * (params.cd0 + params.induced_drag_factor * cl * cl)
     thrust_req = m * (vdot + G_MPS2 * sg) + drag
@@ -277,7 +284,7 @@ class FeedbackLinearisation:
     params : the aircraft (all N share it).
     n_agents : N.
     altitude_hold : the planar mode's altitude loop (:class:`AltitudeHold`).
-    airspeed_guard_tau_s : minimum-airspeed guard time constant, s.
+    airspeed_guard_tau_s : airspeed guards' time constant, s.
 
     Notes
     -----
