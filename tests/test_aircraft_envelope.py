@@ -261,3 +261,20 @@ def test_swarm_io_reads_and_commands_like_each_uav():
     # the two swarms were commanded alike: they flew alike (not merely both read alike)
     assert mo.pos_m[0] != pytest.approx(mo.pos_m[1])
     assert abs(att.bank_rad[0] - 0.3) < 0.1
+
+
+def test_aircraft_root_from_the_environment_or_a_clear_error(tmp_path, monkeypatch):
+    """A non-editable install has no repository next to the package: COSIM_AIRCRAFT_ROOT
+    points at the directory holding aircraft/, and a wrong one is named in the error."""
+    import shutil  # noqa: PLC0415
+
+    from cosim.flight.params import aircraft_root  # noqa: PLC0415
+
+    shutil.copytree(REPO / "aircraft", tmp_path / "aircraft")
+    monkeypatch.setenv("COSIM_AIRCRAFT_ROOT", str(tmp_path))
+    assert aircraft_root() == tmp_path
+    u = JsbsimUav(MODEL, rate_hz=RATE_HZ, alt_m=100.0)      # loads from the copy
+    assert u.root_dir == tmp_path and u.trim_result.airspeed_mps == pytest.approx(30.0, abs=0.1)
+    monkeypatch.setenv("COSIM_AIRCRAFT_ROOT", str(tmp_path / "nowhere"))
+    with pytest.raises(FileNotFoundError, match="nowhere.*COSIM_AIRCRAFT_ROOT"):
+        aircraft_root()

@@ -76,7 +76,8 @@ import jsbsim  # noqa: E402
 __all__ = ["JsbsimUav", "UavState", "SwarmMotion", "SwarmAttitude", "SwarmIO", "TrimResult",
            "PROP", "REPO_ROOT"]
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
+from cosim.flight.params import REPO_ROOT, aircraft_root  # noqa: E402
+
 
 # Unit conversions (exact definitions).
 FT_M = 0.3048
@@ -253,7 +254,7 @@ class JsbsimUav:
         ref_lon_deg: float = 0.0,
     ) -> None:
         self.model = model
-        self.root_dir = Path(root_dir) if root_dir is not None else REPO_ROOT
+        self.root_dir = Path(root_dir) if root_dir is not None else aircraft_root()
         self.rate_hz = float(rate_hz)
         self.dt_s = 1.0 / self.rate_hz
 

@@ -29,6 +29,7 @@ Aircraft*, 2nd-edition supplement, as quoted in ``shared/notes/facts.md``;
 from __future__ import annotations
 
 import math
+import os
 import tomllib
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -38,7 +39,10 @@ import numpy as np
 
 from cosim.errors import ScenarioError
 
-__all__ = ["G_MPS2", "AircraftParams", "load_params"]
+__all__ = ["G_MPS2", "AircraftParams", "load_params", "aircraft_root", "REPO_ROOT"]
+
+#: The repository this package runs from (holds aircraft/ in a checkout).
+REPO_ROOT = Path(__file__).resolve().parents[2]
 
 #: Standard gravity, m/s^2 (used by the point-mass model and the FBL layer).
 G_MPS2 = 9.80665
@@ -233,3 +237,21 @@ class AircraftParams:
 def load_params(path: str | Path) -> AircraftParams:
     """Load aircraft parameters from a TOML file (see :meth:`AircraftParams.from_toml`)."""
     return AircraftParams.from_toml(path)
+
+
+def aircraft_root() -> Path:
+    """The JSBSim root holding ``aircraft/``: ``$COSIM_AIRCRAFT_ROOT`` if set, else the
+    repository this package runs from (an editable install, as in README), else the
+    current directory (a checkout next to a non-editable install).
+
+    Raises FileNotFoundError naming the places looked at when none holds ``aircraft/``.
+    """
+    env = os.environ.get("COSIM_AIRCRAFT_ROOT")
+    tried = [Path(env)] if env else [REPO_ROOT, Path.cwd()]
+    for root in tried:
+        if (root / "aircraft").is_dir():
+            return root
+    raise FileNotFoundError(
+        "no aircraft/ directory in " + " or ".join(str(r) for r in tried)
+        + ": install the project editable (pip install -e .) or set COSIM_AIRCRAFT_ROOT "
+          "to the directory that holds aircraft/")

@@ -42,13 +42,11 @@ import numpy as np
 from cosim.errors import ScenarioError, SimulationError
 from cosim.flight import pointmass as pm
 from cosim.flight.fbl import FeedbackLinearisation
-from cosim.flight.params import G_MPS2, AircraftParams
+from cosim.flight.params import G_MPS2, AircraftParams, aircraft_root
 from cosim.plants.base import PlantState
 from cosim.plants.pointmass import PointMassPlant, substeps_per_period
 
 __all__ = ["make_plant", "params_path", "JsbsimPlant", "CommandLimiter", "TURBULENCE_SEVERITY"]
-
-REPO_ROOT = Path(__file__).resolve().parents[2]
 
 #: [flight].turbulence -> (JSBSim MIL-spec severity index, wind at 20 ft AGL, m/s).
 #: JSBSim's milspec severity index selects a probability of exceedance of the
@@ -68,7 +66,11 @@ def params_path(sc) -> Path:
         if not p.is_absolute():
             p = Path(sc.path).resolve().parent / p
         return p
-    return REPO_ROOT / "aircraft" / fl.get("aircraft", "aerosonde_uav") / "params.toml"
+    try:
+        root = aircraft_root()
+    except FileNotFoundError as exc:
+        raise ScenarioError(f"{sc.path}: {exc}") from None
+    return root / "aircraft" / fl.get("aircraft", "aerosonde_uav") / "params.toml"
 
 
 def _load_params(sc) -> AircraftParams:
