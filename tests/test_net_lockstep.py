@@ -135,6 +135,18 @@ def test_lockstep_udp_reproduces_inproc_on_jsbsim_in_turbulence(tmp_path):
     p_ref = np.array(ref["final"]["positions_m"])
     p_udp = np.array(udp["final"]["positions_m"])
     assert np.max(np.abs(p_udp - p_ref)) <= 1e-6
+    # the wire carries altitude and attitude: the altitude rule and the recording see them
+    assert udp["altitude_deviation_max_m"] == pytest.approx(ref["altitude_deviation_max_m"],
+                                                            abs=1e-9)
+    assert udp["altitude_deviation_max_m"] > 0.0
+    import pyarrow.parquet as pq  # noqa: PLC0415
+
+    cols = ["alt_m", "roll_rad", "pitch_rad", "yaw_rad"]
+    t_ref = pq.read_table(tmp_path / "inproc" / "telemetry.parquet", columns=cols)
+    t_udp = pq.read_table(tmp_path / "udp" / "telemetry.parquet", columns=cols)
+    for c in cols:
+        np.testing.assert_allclose(t_udp.column(c).to_numpy(), t_ref.column(c).to_numpy(),
+                                   rtol=0, atol=1e-9, err_msg=c)
     # and the gusts did something: without them the same run ends elsewhere
     still, _ = execute(load_scenario(SCENARIOS / "flight_13uav.toml"),
                        RunOptions(out_dir=tmp_path / "calm", **kw))

@@ -203,6 +203,7 @@ class UdpSwarm:
                  controller: str, seed: int, dt: float, out: Path):
         self.sc, self.net, self.local = sc, net, local_ctrl
         self.n, self.dim = sc.n, sc.dim
+        self.plant_kind = plant_kind
         self.dt = dt
         self.period_us = round(dt * 1e6)
         if abs(self.period_us - dt * 1e6) > 1e-6 or self.period_us % 1000:
@@ -536,7 +537,14 @@ class UdpSwarm:
             self._tick(j, self.k)
 
     # --- the run loop's calls -------------------------------------------------------
-    def gather_states(self) -> PlantState:
+    def gather_states(self, extra: bool = True) -> PlantState:
+        """The N states of step k (waits for them; see the module docstring).
+
+        ``extra``: the per-UAV extras the wire carries, for the telemetry: an aircraft
+        plant's altitude ``alt_m`` (the state's z) and, from JSBSim, the attitude
+        ``roll_rad``, ``pitch_rad``, ``yaw_rad`` (COSIM_STATE's, converted back to the
+        project's frame: the same values as the in-process plant's extras).
+        """
         k = self.k
         if self.net.clock == "realtime":
             deadline = self.t0 + (k + 0.5) * self.dt
@@ -578,7 +586,13 @@ class UdpSwarm:
             self._forward(k, d)
         pos = np.array([d[j].pos_enu_m[:self.dim] for j in range(self.n)])
         vel = np.array([d[j].vel_enu_mps[:self.dim] for j in range(self.n)])
-        return PlantState(pos, vel)
+        ex = {}
+        if extra and self.dim == 2 and self.plant_kind in ("pointmass", "jsbsim"):
+            ex["alt_m"] = np.array([d[j].pos_enu_m[2] for j in range(self.n)])
+            if self.plant_kind == "jsbsim":
+                rpy = np.array([d[j].rpy_enu_rad for j in range(self.n)])
+                ex.update(roll_rad=rpy[:, 0], pitch_rad=rpy[:, 1], yaw_rad=rpy[:, 2])
+        return PlantState(pos, vel, ex)
 
     def _fill(self, k: int, d: dict, counter: str = "states_filled") -> dict:
         d = dict(d)
@@ -751,8 +765,8 @@ class RemoteSwarmPlant:
         self.swarm = swarm
         self.n_agents, self.dim = swarm.n, swarm.dim
 
-    def state(self, extra: bool = True) -> PlantState:  # noqa: ARG002 - no extras over UDP
-        return self.swarm.gather_states()
+    def state(self, extra: bool = True) -> PlantState:
+        return self.swarm.gather_states(extra)
 
     def step(self, accel_cmd_mps2) -> None:  # noqa: ARG002 - the plants step on their set-points
         self.swarm.advance()
