@@ -34,7 +34,7 @@ from cosim.transport.keys import load_signing_key
 from cosim.transport.messages import AgentState
 
 __all__ = ["HOST", "ROUTER_SYSID", "ROUTER_COMPID", "Ports", "parse_addr", "agent_state",
-           "pad3", "write_report", "load_key_arg", "ParentWatch", "sigterm_exits",
+           "pad3", "write_report", "load_key_arg", "ParentWatch", "sigterm_exits", "run_node",
            "DEFAULT_BASE_PORT", "is_tick", "UavSetup", "uav_setup", "hosts_tuple",
            "scenario_ports"]
 
@@ -219,6 +219,36 @@ def sigterm_exits() -> None:
 
 def stderr(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
+
+
+def run_node(label: str, make, run, close) -> int:
+    """The life of a plant or controller process: exit code 0, or 1 on an error.
+
+    ``make()`` builds the node, ``run(node)`` runs it, ``close(node)`` releases it.
+    SIGTERM/SIGHUP (the orchestrator's stop) and Ctrl-C end it as "stopped" /
+    "interrupted"; any other exception as "error", printed on stderr as
+    ``LABEL: Type: message``. Whatever happened, a node that was built writes its
+    JSON report (``node.report_path``, ``node.report()``) and is closed.
+    """
+    sigterm_exits()
+    node = None
+    code = 0
+    try:
+        node = make()
+        run(node)
+    except (SystemExit, KeyboardInterrupt) as exc:
+        if node is not None:
+            node.exit = "stopped" if isinstance(exc, SystemExit) else "interrupted"
+    except Exception as exc:  # noqa: BLE001 - reported in the exit report and on stderr
+        code = 1
+        stderr(f"{label}: {type(exc).__name__}: {exc}")
+        if node is not None:
+            node.exit, node.error = "error", f"{type(exc).__name__}: {exc}"
+    finally:
+        if node is not None:
+            write_report(node.report_path, node.report())
+            close(node)
+    return code
 
 
 def free_base_port(n: int, lo: int = 20000, hi: int = 60000, tries: int = 50) -> int:

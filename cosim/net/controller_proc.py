@@ -33,8 +33,7 @@ from cosim.transport import MavlinkUdpLink
 from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, encode_heartbeat,
                                       encode_setpoint, step_to_time_ms, sysid_for_uav)
 
-from .common import (ParentWatch, load_key_arg, pad3, parse_addr, sigterm_exits,
-                     stderr, uav_setup, write_report)
+from .common import ParentWatch, load_key_arg, pad3, parse_addr, run_node, uav_setup
 
 __all__ = ["run_controller", "ControllerNode"]
 
@@ -139,22 +138,5 @@ class ControllerNode:
 
 
 def run_controller(args) -> int:
-    sigterm_exits()
-    node = None
-    code = 0
-    try:
-        node = ControllerNode(args)
-        node.run()
-    except (SystemExit, KeyboardInterrupt) as exc:
-        if node is not None:
-            node.exit = "stopped" if isinstance(exc, SystemExit) else "interrupted"
-    except Exception as exc:  # noqa: BLE001 - reported in the exit report and on stderr
-        code = 1
-        stderr(f"cosim controller {args.id}: {type(exc).__name__}: {exc}")
-        if node is not None:
-            node.exit, node.error = "error", f"{type(exc).__name__}: {exc}"
-    finally:
-        if node is not None:
-            write_report(node.report_path, node.report())
-            node.link.close()
-    return code
+    return run_node(f"cosim controller {args.id}", lambda: ControllerNode(args),
+                    lambda node: node.run(), lambda node: node.link.close())

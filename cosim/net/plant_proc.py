@@ -48,8 +48,8 @@ from cosim.transport.messages import (COMPID_PLANT, WireFormatError, decode_setp
                                       encode_heartbeat, encode_state, encode_viewer_messages,
                                       sysid_for_uav, time_ms_to_step)
 
-from .common import (ParentWatch, agent_state, is_tick, load_key_arg, parse_addr, uav_setup,
-                     sigterm_exits, stderr, write_report)
+from .common import (ParentWatch, agent_state, is_tick, load_key_arg, parse_addr, run_node,
+                     uav_setup)
 
 __all__ = ["run_plant", "PlantServer"]
 
@@ -253,28 +253,16 @@ class PlantServer:
 
 
 def run_plant(args) -> int:
-    sigterm_exits()
-    srv = None
-    code = 0
-    try:
-        srv = PlantServer(args)
+    def run(srv: PlantServer) -> None:
         if args.print_port:
             print(f"PORT {srv.link.local_addr[1]}", flush=True)
         if srv.clock == "lockstep":
             srv.run_lockstep()
         else:
             srv.run_realtime()
-    except (SystemExit, KeyboardInterrupt) as exc:
-        if srv is not None:
-            srv.exit = "stopped" if isinstance(exc, SystemExit) else "interrupted"
-    except Exception as exc:  # noqa: BLE001 - reported in the exit report and on stderr
-        code = 1
-        stderr(f"cosim plant {args.id}: {type(exc).__name__}: {exc}")
-        if srv is not None:
-            srv.exit, srv.error = "error", f"{type(exc).__name__}: {exc}"
-    finally:
-        if srv is not None:
-            write_report(srv.report_path, srv.report())
-            srv.link.close()
-            srv.plant.close()
-    return code
+
+    def close(srv: PlantServer) -> None:
+        srv.link.close()
+        srv.plant.close()
+
+    return run_node(f"cosim plant {args.id}", lambda: PlantServer(args), run, close)
