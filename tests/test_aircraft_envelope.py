@@ -250,14 +250,19 @@ def test_swarm_io_reads_and_commands_like_each_uav():
         io.command_and_step(bank, nz, thrust, 3)
     mo, att = io.motion(), io.attitude()
     for i, u in enumerate(a):
-        s = u.state()
-        assert mo.pos_m[i] == pytest.approx(s.pos_m, abs=1e-9)
-        assert mo.vel_mps[i] == pytest.approx(s.vel_mps, abs=1e-12)
-        assert mo.airspeed_mps[i] == pytest.approx(s.airspeed_mps, rel=1e-12)
+        # against the individual properties (each its own read and conversion)
+        assert mo.pos_m[i] == pytest.approx(u.pos_m, abs=1e-9)
+        assert mo.vel_mps[i] == pytest.approx(u.vel_mps, abs=1e-12)
+        assert mo.airspeed_mps[i] == pytest.approx(u.airspeed_mps, rel=1e-12)
+        assert att.beta_rad[i] == pytest.approx(u.fdm[PROP.BETA], rel=1e-12, abs=1e-12)
         for name in ("t_s", "roll_rad", "bank_rad", "pitch_rad", "yaw_rad",
-                     "alpha_rad", "beta_rad", "lift_N", "drag_N", "load_factor", "thrust_N"):
-            assert getattr(att, name)[i] == pytest.approx(getattr(s, name), rel=1e-12,
+                     "alpha_rad", "lift_N", "drag_N", "load_factor", "thrust_N"):
+            assert getattr(att, name)[i] == pytest.approx(getattr(u, name), rel=1e-12,
                                                           abs=1e-12), name
+        s = u.state()      # the one-UAV read-out goes through SwarmIO as well
+        assert s.pos_m == pytest.approx(u.pos_m, abs=1e-9)
+        assert s.load_factor == pytest.approx(u.load_factor, rel=1e-12)
+        assert s.beta_rad == pytest.approx(att.beta_rad[i], rel=1e-12, abs=1e-12)
     # the two swarms were commanded alike: they flew alike (not merely both read alike)
     assert mo.pos_m[0] != pytest.approx(mo.pos_m[1])
     assert abs(att.bank_rad[0] - 0.3) < 0.1

@@ -284,10 +284,7 @@ class JsbsimUav:
         self.fdm = fdm
         pm = fdm.get_property_manager()
         self._node = {name: pm.get_node(name) for name in _STATE_PROPS}
-        self._state_nodes = [self._node[name] for name in (
-            PROP.SIM_TIME, PROP.LAT, PROP.LON, PROP.H, PROP.V_N, PROP.V_E, PROP.V_D, PROP.VT,
-            PROP.PHI, PROP.THETA, PROP.PSI, PROP.ALPHA, PROP.BETA, PROP.FWX, PROP.FWZ, PROP.MU,
-            PROP.THRUST)]
+        self._io = None  # SwarmIO([self]), made by the first state()
         self._n_bank = pm.get_node(PROP.BANK_CMD)
         self._n_nz = pm.get_node(PROP.NZ_CMD)
         self._n_thrust = pm.get_node(PROP.THRUST_CMD)
@@ -542,35 +539,25 @@ class JsbsimUav:
         return self._get(PROP.RHO) * SLUGFT3_KGM3
 
     def state(self) -> UavState:
-        """All of the read-outs at once (each property read once; same values
-        as the individual properties)."""
-        g = [n.get_double_value() for n in self._state_nodes]
-        (t, lat, lon, h, v_n, v_e, v_d, vt, phi, theta, psi, alpha, beta, fwx, fwz, mu,
-         thrust) = g
-        lift = fwz * LBF_N
+        """All of the read-outs at once (each property read once; the same values as
+        the individual properties), through the batched read-out of :class:`SwarmIO`."""
+        if self._io is None:
+            self._io = SwarmIO([self])
+        mo, att = self._io.motion(), self._io.attitude()
         return UavState(
-            t_s=t,
-            pos_m=np.array([_wrap_pi(lon - self._lon0) * self._r_e_cos,
-                            (lat - self._lat0) * self._r_m, h * FT_M]),
-            vel_mps=np.array([v_e * FT_M, v_n * FT_M, -v_d * FT_M]),
-            airspeed_mps=vt * FT_M,
-            roll_rad=phi,
-            bank_rad=mu,
-            pitch_rad=theta,
-            yaw_rad=_wrap_pi(0.5 * math.pi - psi),
-            alpha_rad=alpha,
-            beta_rad=beta,
-            lift_N=lift,
-            drag_N=fwx * LBF_N,
-            load_factor=(lift + thrust * math.sin(alpha)) / self.weight_N,
-            thrust_N=thrust,
-        )
+            t_s=float(att.t_s[0]), pos_m=mo.pos_m[0], vel_mps=mo.vel_mps[0],
+            airspeed_mps=float(mo.airspeed_mps[0]), roll_rad=float(att.roll_rad[0]),
+            bank_rad=float(att.bank_rad[0]), pitch_rad=float(att.pitch_rad[0]),
+            yaw_rad=float(att.yaw_rad[0]), alpha_rad=float(att.alpha_rad[0]),
+            beta_rad=float(att.beta_rad[0]), lift_N=float(att.lift_N[0]),
+            drag_N=float(att.drag_N[0]), load_factor=float(att.load_factor[0]),
+            thrust_N=float(att.thrust_N[0]))
 
     def close(self) -> None:
         """Release the FGFDMExec."""
         self.fdm = None  # type: ignore[assignment]
         self._node = {}
-        self._state_nodes = []
+        self._io = None
 
 
 @dataclass
