@@ -30,11 +30,11 @@ __all__ = ["velocity_spread", "containment_error", "min_separation", "altitude_d
 def altitude_deviation(alt_m: np.ndarray) -> float:
     """Largest |altitude - initial altitude| over samples and UAVs, m.
 
-    ``alt_m``: (S, N) altitudes, m, sample 0 the initial one. NaN if any is NaN.
+    ``alt_m``: (S, N) altitudes, m, sample 0 the initial one. NaN if any is NaN
+    (``max`` propagates it).
     """
     alt = np.asarray(alt_m, dtype=float)
-    dev = np.abs(alt - alt[0])
-    return float("nan") if np.isnan(dev).any() else float(dev.max())
+    return float(np.abs(alt - alt[0]).max())
 
 
 def velocity_spread(vel_mps: np.ndarray) -> float:

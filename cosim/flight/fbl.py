@@ -212,7 +212,7 @@ def _lift_channel(params: AircraftParams, b: np.ndarray, c: np.ndarray,
 
 def invert(params: AircraftParams, state: np.ndarray, accel_des_mps2: np.ndarray, *,
            airspeed_guard_tau_s: float = AIRSPEED_GUARD_TAU_S, achieved: bool = True,
-           _checked: bool = False) -> FBLResult:
+           checked: bool = False) -> FBLResult:
     r"""Stateless saturated inverse: desired ENU accelerations to (phi, L, T).
 
     Parameters
@@ -224,6 +224,8 @@ def invert(params: AircraftParams, state: np.ndarray, accel_des_mps2: np.ndarray
     airspeed_guard_tau_s : time constant of the airspeed guards, s.
     achieved : also evaluate the achieved acceleration (the point-mass model
         at the saturated controls); False leaves ``accel_achieved_mps2`` None.
+    checked : the caller has already checked ``state`` (an (N, 6) float array
+        with V > 0 and |gamma| < pi/2); skips the check.
 
     Returns
     -------
@@ -238,7 +240,7 @@ def invert(params: AircraftParams, state: np.ndarray, accel_des_mps2: np.ndarray
     = A\cos\gamma + u_h\sin\gamma`), which is the same arithmetic in fewer
     array operations: this runs once per control period for the whole swarm.
     """
-    if not _checked:
+    if not checked:
         state = _check_state(state)
     u = np.asarray(accel_des_mps2, dtype=float)
     if u.shape != (state.shape[0], 3):
@@ -308,12 +310,12 @@ class FeedbackLinearisation:
             k: np.zeros(self.n_agents, dtype=np.int64) for k in SATURATION_KINDS}
 
     def full(self, state: np.ndarray, accel_enu_mps2: np.ndarray, *,
-             count: bool = True, achieved: bool = True, _checked: bool = False) -> FBLResult:
-        """3-D mode: invert a desired (N, 3) ENU acceleration, m/s^2 (``achieved``:
-        as in :func:`invert`)."""
+             count: bool = True, achieved: bool = True, checked: bool = False) -> FBLResult:
+        """3-D mode: invert a desired (N, 3) ENU acceleration, m/s^2 (``achieved``,
+        ``checked``: as in :func:`invert`)."""
         res = invert(self.params, state, accel_enu_mps2,
                      airspeed_guard_tau_s=self.airspeed_guard_tau_s, achieved=achieved,
-                     _checked=_checked)
+                     checked=checked)
         if count:
             self.record(res.saturated)
         return res
@@ -325,9 +327,8 @@ class FeedbackLinearisation:
 
         The vertical demand is :math:`u_h` of :class:`AltitudeHold` from the
         altitude ``state[:, IH]``, the climb rate :math:`V\sin\gamma` and
-        ``alt_ref_m`` ((N,) or scalar, m). ``achieved``: as in :func:`invert`.
-        ``checked``: the caller has already checked ``state`` (an (N, 6) float
-        array with V > 0 and |gamma| < pi/2); skips the check.
+        ``alt_ref_m`` ((N,) or scalar, m). ``achieved``, ``checked``: as in
+        :func:`invert`.
         """
         if not checked:
             state = _check_state(state)
@@ -340,7 +341,7 @@ class FeedbackLinearisation:
         u = np.empty((state.shape[0], 3))
         u[:, :2] = a_xy
         u[:, 2] = u_h
-        return self.full(state, u, count=count, achieved=achieved, _checked=True)
+        return self.full(state, u, count=count, achieved=achieved, checked=True)
 
     def record(self, saturated: Mapping[str, np.ndarray]) -> None:
         """Add one event per aircraft for each kind whose (N,) bool array is set."""
