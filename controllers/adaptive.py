@@ -28,57 +28,50 @@ which is unbounded at d = R and C^1 at d = rho.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .graph import Geometry
+from .kernels import adaptive_rows
 
-__all__ = ["switch_function", "layer3_accel", "guard_force"]
+__all__ = ["SWITCHES", "layer3_accel"]
 
-
-def switch_function(v_ij: np.ndarray, mode: str, width_mps: float) -> np.ndarray:
-    """sgn (``mode="sign"``) or the boundary-layer sat(z / width) (``mode="sat"``)."""
-    if mode == "sign":
-        return np.sign(v_ij)
-    return np.minimum(np.maximum(v_ij * (1.0 / width_mps), -1.0), 1.0)
+#: the switch options of (u3)
+SWITCHES = ("sign", "sat")
 
 
-def guard_force(geo: Geometry, rows: np.ndarray, i_f: int, R_m: float, rho_m: float,
-                weight: float) -> np.ndarray:
-    """:math:`\\nabla_{x_k} W(|x_k - x_{i_f}|)` for the agents ``rows``, (len(rows), m).
-
-    Inside the sensing disc (d <= R, reachable only by a step that jumps the
-    barrier) the force is that at d = R + 1e-3 m, pointing outwards. Evaluated
-    for every row without branching: clipping d to [R + 1e-3, rho] makes the
-    factor :math:`(\\rho - d)` vanish beyond rho, where W is zero.
-    """
-    d = geo.dist_m[rows, i_f]
-    dc = np.minimum(np.maximum(d, R_m + 1e-3), rho_m)
-    dW = (-weight) * (rho_m - dc) * (rho_m + dc - 2.0 * R_m) / ((dc - R_m) * (dc - R_m))
-    return (dW / np.maximum(d, 1e-9))[:, None] * geo.x_ij[rows, i_f]
-
-
-def layer3_accel(geo: Geometry, rows: np.ndarray, mask: np.ndarray, alpha: np.ndarray,
-                 gamma: float, R_m: float, E: float, switch: str, width_mps: float):
-    """(u3) for the Layer-3 agents ``rows``.
+def layer3_accel(geo: Geometry, rows: np.ndarray, cols: np.ndarray, alpha: np.ndarray,
+                 gamma: float, R_m: float, E: float, switch: str, width_mps: float,
+                 dt_s: float, alpha_max_mps2: float | None = None, guard=None) -> np.ndarray:
+    r"""(u3) for the Layer-3 agents ``rows``; advances their gains alpha in place.
 
     Parameters
     ----------
     rows : (n3,) int ids of Layer-3 agents.
-    mask : (N, N) bool neighbour sets each agent uses.
-    alpha : (N, N) adaptive gains alpha_kp (rows ``rows`` are used).
+    cols : (N,) bool, the agents Layer 3 may count as neighbours (all but the
+        malicious agent when the guard is on); agent k sums over
+        ``geo.adj[k] & cols``.
+    alpha : (N, N) adaptive gains alpha_kp. Rows ``rows`` are advanced by one
+        forward-Euler step of :math:`\dot\alpha_{kp} = \gamma |v_k - v_p|_1`
+        over ``dt_s`` (neighbours only), then projected onto
+        :math:`\alpha_{kp} \le` ``alpha_max_mps2`` when it is set.
+    switch : "sign" or "sat" (module docstring), ``width_mps`` the boundary layer.
+    guard : None, or (i_f, rho_m, weight) for the barrier W (module docstring);
+        inside the sensing disc (d <= R, reachable only by a step that jumps the
+        barrier) its force is that at d = R + 1e-3 m, pointing outwards.
 
     Returns
     -------
-    u : (n3, m) accelerations, m/s^2.
-    dalpha : (n3, N) :math:`\\dot\\alpha_{kp}` (zero where p is not a neighbour).
+    (n3, m) accelerations, m/s^2, computed by :func:`controllers.kernels.adaptive_rows`
+    with the gains before this step's update.
     """
-    m = mask[rows]
-    v = geo.v_ij[rows]
+    if switch not in SWITCHES:
+        raise ValueError(f"unknown switch {switch!r}; choose one of {', '.join(SWITCHES)}")
     phi_r, phi_a = geo.factors(R_m, E)
-    # weighted sums over each row's neighbours, summed in order along the neighbour
-    # axis: a row's result does not depend on which other rows are evaluated with it
-    w_sw = (alpha[rows] * m)[:, :, None] * switch_function(v, switch, width_mps)
-    w_x = ((phi_r[rows] + phi_a[rows]) * m)[:, :, None] * geo.x_ij[rows]
-    u = -(w_sw + w_x).sum(axis=1)
-    dalpha = (gamma * m) * np.abs(v).sum(axis=-1)
-    return u, dalpha
+    i_f, rho_m, weight = (0, math.inf, 0.0) if guard is None else guard
+    return adaptive_rows(geo.x_ij, geo.v_ij, geo.dist_m, geo.adj, cols, phi_r, phi_a, alpha,
+                         np.asarray(rows, dtype=np.intp), float(gamma), switch == "sign",
+                         1.0 / width_mps, float(dt_s),
+                         math.inf if alpha_max_mps2 is None else float(alpha_max_mps2),
+                         guard is not None, int(i_f), float(R_m), float(rho_m), float(weight))

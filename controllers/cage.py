@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .graph import Geometry
+from .kernels import cage_rows
 from .potentials import cage_gradient, cage_potential
 
 __all__ = [
@@ -170,8 +171,8 @@ def layer2_accel(geo: Geometry, cage: Cage, kappa_v: float, kappa_x: float, R_m:
     feedforward : (m,) the compensation :math:`C_{i_f}\\hat k`, m/s^2.
     members : optional positions k (0..s-1) in ``cage.members`` to evaluate;
         default all. The result for a member does not depend on which others
-        are evaluated with it, to the last bit (element-wise arithmetic, and a
-        sequential sum over each member's own s pairs): a controller process
+        are evaluated with it, to the last bit (the kernel sums each member's own
+        s pairs in order, :mod:`controllers.kernels`): a controller process
         that evaluates only its own UAV gets what the whole-swarm evaluation gets.
 
     Returns
@@ -181,15 +182,10 @@ def layer2_accel(geo: Geometry, cage: Cage, kappa_v: float, kappa_x: float, R_m:
     """
     J, P, _, xs, d_star, to_malicious = cage.pairs()
     s = len(cage.members)
-    if members is not None:   # member k owns pairs k*s .. k*s + s - 1 (Cage.pairs order)
-        sel = (np.asarray(members, dtype=np.intp)[:, None] * s + np.arange(s)).ravel()
-        J, P, xs, d_star, to_malicious = J[sel], P[sel], xs[sel], d_star[sel], to_malicious[sel]
-    mask = geo.adj[J, P]
-    if not include_malicious:
-        mask = mask & ~to_malicious
-    grad = cage_gradient(geo.x_ij[J, P], xs, R_m, H_bar, imath, d_star)
-    per_pair = (kappa_v * geo.v_ij[J, P] + kappa_x * grad) * mask[:, None]
-    return -per_pair.reshape(-1, s, per_pair.shape[1]).sum(axis=1) - feedforward[None, :]
+    rows = np.arange(s) if members is None else np.asarray(members, dtype=np.intp)
+    return cage_rows(geo.x_ij, geo.v_ij, geo.adj, J, P, xs, d_star, to_malicious, rows, s,
+                     float(kappa_v), float(kappa_x), float(R_m), float(H_bar + imath),
+                     bool(include_malicious), np.asarray(feedforward, dtype=float))
 
 
 def lyapunov_H(geo: Geometry, cage: Cage, kappa_x: float, R_m: float, H_bar: float,

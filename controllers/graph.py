@@ -17,6 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .kernels import pair_geometry
+
 __all__ = ["Geometry", "geometry", "connected", "components"]
 
 
@@ -47,20 +49,31 @@ class Geometry:
 
 
 def geometry(pos_m: np.ndarray, vel_mps: np.ndarray, R_m: float,
-             prev_adj: np.ndarray | None = None, R_add_m: float | None = None) -> Geometry:
+             prev_adj: np.ndarray | None = None, R_add_m: float | None = None,
+             E: float | None = None) -> Geometry:
     """Pairwise geometry of positions and velocities, both (N, m).
 
     ``prev_adj`` (N, N) bool and ``R_add_m`` enable the edge hysteresis
     described in the module docstring; without ``prev_adj`` every pair
-    closer than R is an edge.
+    closer than R is an edge. With ``E`` the (E1) gradient factors for
+    (R_m, E) are computed in the same pass (see :meth:`Geometry.factors`).
+    Computed by :func:`controllers.kernels.pair_geometry`.
     """
-    x_ij = pos_m[:, None, :] - pos_m[None, :, :]
-    v_ij = vel_mps[:, None, :] - vel_mps[None, :, :]
-    dist = np.sqrt(np.einsum("ijk,ijk->ij", x_ij, x_ij))
-    adj = (dist < R_m) & (dist > 0.0)
-    if prev_adj is not None and R_add_m is not None and R_add_m < R_m:
-        adj &= prev_adj | (dist < R_add_m)
-    return Geometry(x_ij, v_ij, dist, adj)
+    pos = np.ascontiguousarray(pos_m, dtype=float)
+    vel = np.ascontiguousarray(vel_mps, dtype=float)
+    if pos.ndim != 2 or vel.shape != pos.shape:
+        raise ValueError(f"pos_m and vel_mps must both be (N, m) arrays, got shapes "
+                         f"{np.shape(pos_m)} and {np.shape(vel_mps)}")
+    hysteresis = prev_adj is not None and R_add_m is not None and R_add_m < R_m
+    prev = prev_adj if hysteresis else _NO_EDGES
+    x_ij, v_ij, dist, adj, phi_r, phi_a = pair_geometry(
+        pos, vel, float(R_m), 1.0 if E is None else float(E), prev,
+        float(R_m if R_add_m is None else R_add_m), hysteresis)
+    factors = None if E is None else ((R_m, E), (phi_r, phi_a))
+    return Geometry(x_ij, v_ij, dist, adj, factors)
+
+
+_NO_EDGES = np.zeros((1, 1), dtype=bool)
 
 
 def components(adj: np.ndarray) -> list[list[int]]:

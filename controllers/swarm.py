@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from .adaptive import guard_force, layer3_accel
+from .adaptive import layer3_accel
 from .cage import Cage, cage_bound_H_bar, layer2_accel, lyapunov_H, make_cage
 from .conventional import conventional_accel
 from .estimator import EstimatorConfig, ParameterEstimator
@@ -119,8 +119,10 @@ class SwarmController:
         self._not_l2 = ~self._l2
         # columns Layer 3 may use: all but the malicious agent when the guard is on
         self._l3_cols = np.ones(n, dtype=bool)
+        self._guard = None
         if cfg.guard_rho_m is not None:
             self._l3_cols[cfg.malicious] = False
+            self._guard = (cfg.malicious, cfg.guard_rho_m, cfg.guard_weight)
         self.alpha = np.full((n, n), float(cfg.alpha0))
         self.estimator = None
         self.H_bar = cfg.H_bar
@@ -140,10 +142,6 @@ class SwarmController:
         i_f = self.cfg.malicious
         C_true = regressor(geo, i_f, geo.adj[i_f], self.cfg.R_m, self.cfg.E)
         return malicious_accel(C_true, self.k_true), C_true
-
-    def _layer3_mask(self, geo: Geometry) -> np.ndarray:
-        """(N, N) neighbour sets Layer 3 sums over (without i_f under the guard)."""
-        return geo.adj & self._l3_cols
 
     def step(self, pos_m: np.ndarray, vel_mps: np.ndarray, dt_s: float,
              want_H: bool = True, rows=None) -> StepInfo:
@@ -166,7 +164,7 @@ class SwarmController:
             k_hat are reported only when the estimator was advanced.
         """
         cfg = self.cfg
-        geo = geometry(pos_m, vel_mps, cfg.R_m, self._adj, cfg.R_add_m)
+        geo = geometry(pos_m, vel_mps, cfg.R_m, self._adj, cfg.R_add_m, cfg.E)
         self._adj = geo.adj
         i_f = cfg.malicious
         u = np.zeros((self.n, self.m))
@@ -212,16 +210,11 @@ class SwarmController:
                 u[l2_ids] = layer2_accel(geo, self.cage, cfg.kappa_v, cfg.kappa_x, cfg.R_m,
                                          self.H_bar, cfg.imath, ff,
                                          cfg.layer2_include_malicious, members=l2_pos)
-        # Layer 3
-        dalpha = None
+        # Layer 3 (advances the gains alpha of its rows)
         if len(l3_ids):
-            mask = self._layer3_mask(geo)
-            u3, dalpha = layer3_accel(geo, l3_ids, mask, self.alpha, cfg.gamma_kp, cfg.R_m,
-                                      cfg.E, cfg.switch, cfg.switch_width_mps)
-            if cfg.guard_rho_m is not None:
-                u3 -= guard_force(geo, l3_ids, i_f, cfg.R_m, cfg.guard_rho_m,
-                                  cfg.guard_weight)
-            u[l3_ids] = u3
+            u[l3_ids] = layer3_accel(geo, l3_ids, self._l3_cols, self.alpha, cfg.gamma_kp,
+                                     cfg.R_m, cfg.E, cfg.switch, cfg.switch_width_mps, dt_s,
+                                     cfg.alpha_max_mps2, self._guard)
         if run_estimator:
             # H at this sample (before the internal states move)
             if want_H:
@@ -231,9 +224,4 @@ class SwarmController:
             # advance internal states
             sum_dv = -C_hat[:, 0]   # sum_j (v_j - v_if) over known: C_hat's first column
             est.advance(est.derivatives(C_hat, vel_mps[i_f], sum_dv), dt_s)
-        if dalpha is not None:
-            a = self.alpha[l3_ids] + dt_s * dalpha
-            if cfg.alpha_max_mps2 is not None:   # projection onto alpha <= alpha_max
-                a = np.minimum(a, cfg.alpha_max_mps2)
-            self.alpha[l3_ids] = a
         return info

@@ -1,0 +1,125 @@
+"""The compiled pair sums (controllers.kernels) against their numpy formulation
+(tests/reference_laws.py), at random swarm states, for every option of the laws."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.adaptive import layer3_accel
+from controllers.cage import layer2_accel, make_cage
+from controllers.graph import geometry
+
+from . import reference_laws as ref
+
+R, E = 30.0, 10.0
+
+
+def _states(seed: int, n: int = 13, m: int = 2, count: int = 20):
+    """Swarms of n agents in a disc a little wider than R (every distance from 0 to ~2R,
+    edges, non-edges and the hysteresis band), velocities of a few m/s."""
+    rng = np.random.default_rng(seed)
+    for _ in range(count):
+        pos = rng.uniform(-25.0, 25.0, (n, m))
+        vel = rng.normal(0.0, 2.0, (n, m)) + 30.0 * np.eye(m)[0]
+        yield pos, vel
+
+
+def _close(a, b, rtol=1e-12):
+    scale = max(1.0, float(np.max(np.abs(b))))
+    return np.allclose(a, b, rtol=rtol, atol=rtol * scale)
+
+
+@pytest.mark.parametrize("m", [2, 3])
+@pytest.mark.parametrize("hysteresis", [False, True])
+def test_geometry_equals_the_numpy_formulation(m, hysteresis):
+    rng = np.random.default_rng(7)
+    edges_differ = 0
+    for pos, vel in _states(1, m=m):
+        prev = rng.random((13, 13)) < 0.5 if hysteresis else None
+        prev = None if prev is None else prev | prev.T
+        geo = geometry(pos, vel, R, prev, 22.0 if hysteresis else None, E)
+        want = ref.geometry(pos, vel, R, prev, 22.0 if hysteresis else None, E)
+        assert np.array_equal(geo.x_ij, want[0]) and np.array_equal(geo.v_ij, want[1])
+        assert _close(geo.dist_m, want[2], 1e-15)
+        assert np.array_equal(geo.adj, want[3])
+        assert _close(geo.factors(R, E)[0], want[4]) and _close(geo.factors(R, E)[1], want[5])
+        edges_differ += int(np.sum(want[3] != ((want[2] < R) & (want[2] > 0))))
+    # the states exercise the hysteresis (some pairs inside R are not edges)
+    assert (edges_differ > 0) == hysteresis
+
+
+@pytest.mark.parametrize("include_malicious", [True, False])
+def test_cage_controller_equals_the_numpy_formulation(include_malicious):
+    seen_masked = 0
+    for pos, vel in _states(2):
+        geo = geometry(pos, vel, R, E=E)
+        members = [int(j) for j in np.flatnonzero(geo.adj[0])]
+        if len(members) < 2:
+            continue
+        cage = make_cage(pos, 0, members, 12.0)
+        ff = np.array([0.3, -1.1])
+        got = layer2_accel(geo, cage, 6.0, 2.0, R, 50.0, 1.0, ff, include_malicious)
+        want = ref.layer2_accel(geo.x_ij, geo.v_ij, geo.adj, cage, 6.0, 2.0, R, 50.0, 1.0, ff,
+                                include_malicious)
+        assert got.shape == (len(members), 2) and _close(got, want)
+        # one member at a time gives that member's row, to the bit
+        for k in range(len(members)):
+            one = layer2_accel(geo, cage, 6.0, 2.0, R, 50.0, 1.0, ff, include_malicious,
+                               members=[k])
+            assert np.array_equal(one[0], got[k])
+        J, P = cage.pairs()[:2]
+        seen_masked += int(np.sum(~geo.adj[J, P]))
+    assert seen_masked > 0, "the states include cage pairs that are not edges"
+
+
+@pytest.mark.parametrize("switch", ["sat", "sign"])
+@pytest.mark.parametrize("guard", [None, (0, 45.0, 1.5)])
+@pytest.mark.parametrize("alpha_max", [None, 0.8])
+def test_adaptive_controller_equals_the_numpy_formulation(switch, guard, alpha_max):
+    rng = np.random.default_rng(3)
+    clipped = 0
+    for pos, vel in _states(4):
+        geo = geometry(pos, vel, R, E=E)
+        rows = np.array([3, 5, 6, 9, 12])
+        cols = np.ones(13, dtype=bool)
+        if guard is not None:
+            cols[guard[0]] = False
+        alpha0 = rng.uniform(0.0, 1.0, (13, 13))
+        alpha = alpha0.copy()
+        got = layer3_accel(geo, rows, cols, alpha, 0.7, R, E, switch, 0.05, 0.02, alpha_max,
+                           guard)
+        phi_r, phi_a = geo.factors(R, E)
+        want_u, want_alpha = ref.layer3_accel(
+            geo.x_ij, geo.v_ij, geo.dist_m, geo.adj, phi_r, phi_a, rows, cols, alpha0, 0.7,
+            switch, 0.05, 0.02, alpha_max, None if guard is None else (*guard, R))
+        assert _close(got, want_u)
+        assert _close(alpha[rows], want_alpha)
+        others = np.setdiff1d(np.arange(13), rows)
+        assert np.array_equal(alpha[others], alpha0[others]), "only the rows' gains move"
+        if alpha_max is not None:
+            clipped += int(np.sum(alpha[rows] == alpha_max))
+    assert (clipped > 0) == (alpha_max is not None)
+
+
+def test_guard_pushes_out_of_the_sensing_disc():
+    """An agent just outside R of the malicious agent is pushed away from it, one beyond
+    rho feels nothing, and one inside R (a step that jumped the barrier) is pushed out."""
+    pos = np.array([[0.0, 0.0], [30.5, 0.0], [0.0, 50.0], [20.0, 0.0]])
+    vel = np.zeros((4, 2))
+    geo = geometry(pos, vel, R, E=E)
+    cols = np.array([False, True, True, True])
+    u = layer3_accel(geo, np.array([1, 2, 3]), cols, np.zeros((4, 4)), 1.0, R, E, "sat", 0.05,
+                     0.02, None, (0, 45.0, 1.0))
+    no_guard = layer3_accel(geo, np.array([1, 2, 3]), cols, np.zeros((4, 4)), 1.0, R, E, "sat",
+                            0.05, 0.02, None, None)
+    push = u - no_guard
+    assert push[0, 0] > 10.0 and push[0, 1] == 0.0        # away from agent 0, along +x
+    assert np.array_equal(push[1], [0.0, 0.0])             # d = 50 > rho: W = 0
+    assert push[2, 0] > 0.0                                # inside R: pushed outwards
+
+
+def test_unknown_switch_is_refused():
+    geo = geometry(np.zeros((2, 2)) + [[0, 0], [10, 0]], np.zeros((2, 2)), R, E=E)
+    with pytest.raises(ValueError, match="unknown switch"):
+        layer3_accel(geo, np.array([0]), np.ones(2, bool), np.zeros((2, 2)), 1.0, R, E, "tanh",
+                     0.05, 0.02)
