@@ -79,10 +79,12 @@ point-mass model from the saturated controls
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Mapping
 
+import numba
 import numpy as np
 
 from cosim.flight import pointmass as pm
@@ -160,6 +162,8 @@ class FBLResult:
         the controls, once per control period, skips that evaluation).
     saturated : kind -> (N,) bool, which limits bit at this call (see
         :data:`SATURATION_KINDS`).
+    bits : (6, N) bool, the same bits stacked in the order of
+        :data:`SATURATION_KINDS` (``saturated``'s arrays are its rows).
     """
 
     bank_rad: np.ndarray
@@ -170,6 +174,7 @@ class FBLResult:
     accel_desired_mps2: np.ndarray
     accel_achieved_mps2: np.ndarray | None
     saturated: dict[str, np.ndarray] = field(default_factory=dict)
+    bits: np.ndarray | None = None
 
     @property
     def controls(self) -> np.ndarray:
@@ -191,23 +196,79 @@ def _check_state(state: np.ndarray) -> np.ndarray:
     return state
 
 
-def _lift_channel(params: AircraftParams, b: np.ndarray, c: np.ndarray,
-                  lmax_N: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-    """Saturate the lift vector (B, C) (m/s^2); return bank_rad, lift_N and the bits."""
-    m = params.mass_kg
-    lmax = lmax_N / m
-    hyp = np.hypot(b, c)
-    bits = {
-        "bank": np.abs(np.arctan2(c, b)) > params.bank_max_rad,
-        "load_factor": hyp > lmax,
-    }
-    # np.minimum / np.maximum rather than np.clip: the same values, a third of
-    # the call overhead (this runs every control period on (N,) arrays)
-    b_s = np.minimum(np.maximum(b, 0.0), lmax)
-    c_cap = np.minimum(b_s * math.tan(params.bank_max_rad),
-                       np.sqrt(np.maximum(lmax * lmax - b_s * b_s, 0.0)))
-    c_s = np.minimum(np.maximum(c, -c_cap), c_cap)
-    return np.arctan2(c_s, b_s), m * np.hypot(b_s, c_s), bits
+_IH, _IV, _ICHI, _IGAMMA = pm.IH, pm.IV, pm.ICHI, pm.IGAMMA
+
+
+@functools.lru_cache(maxsize=32)
+def _constants(params: AircraftParams, tau_s: float, hold: AltitudeHold | None) -> np.ndarray:
+    """The constants :func:`_inverse` reads, in one array (see its unpacking)."""
+    p = params
+    kp, kd, amax = (0.0, 0.0, 0.0) if hold is None else (hold.kp_per_s2, hold.kd_per_s,
+                                                         hold.accel_max_mps2)
+    return np.array([p.mass_kg, G_MPS2, 0.5 * p.rho_kgpm3 * p.wing_area_m2,
+                     p.load_factor_max * p.weight_N, p.cl_max, p.bank_max_rad,
+                     math.tan(p.bank_max_rad), p.airspeed_min_mps, p.airspeed_max_mps,
+                     float(tau_s), p.cd0, p.induced_drag_factor, p.thrust_max_N, kp, kd, amax])
+
+
+@numba.njit(cache=True, nogil=True)
+def _inverse(state, u, alt_ref_m, planar, k):
+    """The saturated inverse of the module docstring, one aircraft at a time.
+
+    ``k``: the constants of :func:`_constants`. With ``planar`` the vertical
+    demand u[:, 2] is first written with :meth:`AltitudeHold.accel_mps2` (its
+    gains in ``k``) from the altitude, the climb rate V sin(gamma) and
+    ``alt_ref_m`` (N,).
+
+    Returns (5, N) float rows (bank_rad, lift_N, thrust_N, drag_N, lift_max_N)
+    and the bits (6, N) bool in the order of :data:`SATURATION_KINDS`. Compiled
+    (numba, no fastmath): as ~50 numpy operations on (N,) arrays this cost
+    ~100 us per control period in call overhead; the loop costs a few.
+    """
+    (m, g, half_rho_s, lift_cap_N, cl_max, bank_max, tan_bank_max, v_min, v_max, tau, cd0,
+     k_ind, thrust_max, kp, kd, amax) = (k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8],
+                                         k[9], k[10], k[11], k[12], k[13], k[14], k[15])
+    n = state.shape[0]
+    out = np.empty((5, n))
+    bank, lift, thrust, drag, lmax_N = out[0], out[1], out[2], out[3], out[4]
+    bits = np.zeros((6, n), dtype=np.bool_)
+    for i in range(n):
+        v = state[i, _IV]
+        cc, sc = math.cos(state[i, _ICHI]), math.sin(state[i, _ICHI])
+        cg, sg = math.cos(state[i, _IGAMMA]), math.sin(state[i, _IGAMMA])
+        if planar:
+            climb = v * sg
+            u[i, 2] = min(max(kp * (alt_ref_m[i] - state[i, _IH]) - kd * climb, -amax), amax)
+        ux, uy, uh = u[i, 0], u[i, 1], u[i, 2]
+        a_h = ux * cc + uy * sc                   # A: along the horizontal track
+        b = (uh + g) * cg - a_h * sg              # (u + g z) . n
+        c = uy * cc - ux * sc                     # u . e
+        q_s = half_rho_s * (v * v)                # dynamic pressure x S
+        lm_N = min(lift_cap_N, cl_max * q_s)
+        lm = lm_N / m
+        # the lift channel: keep the vertical-plane part B first
+        bits[0, i] = abs(math.atan2(c, b)) > bank_max
+        bits[1, i] = math.hypot(b, c) > lm
+        b_s = min(max(b, 0.0), lm)
+        c_cap = min(b_s * tan_bank_max, math.sqrt(max(lm * lm - b_s * b_s, 0.0)))
+        c_s = min(max(c, -c_cap), c_cap)
+        bank[i] = math.atan2(c_s, b_s)
+        lift[i] = m * math.hypot(b_s, c_s)
+        # along the track: the airspeed guards, then the thrust
+        vdot_des = a_h * cg + uh * sg             # u . t
+        vdot_min = (v_min - v) / tau
+        vdot_max = (v_max - v) / tau
+        bits[4, i] = vdot_des < vdot_min
+        bits[5, i] = vdot_des > vdot_max
+        vdot = min(max(vdot_des, vdot_min), vdot_max)
+        cl = lift[i] / q_s
+        drag[i] = q_s * (cd0 + k_ind * cl * cl)
+        t_req = m * (vdot + g * sg) + drag[i]
+        bits[2, i] = t_req > thrust_max
+        bits[3, i] = t_req < 0.0
+        thrust[i] = min(max(t_req, 0.0), thrust_max)
+        lmax_N[i] = lm_N
+    return out, bits
 
 
 def invert(params: AircraftParams, state: np.ndarray, accel_des_mps2: np.ndarray, *,
@@ -236,46 +297,42 @@ def invert(params: AircraftParams, state: np.ndarray, accel_des_mps2: np.ndarray
     Notes
     -----
     The projections on the triad of :func:`cosim.flight.pointmass.path_axes`
-    are written out per column (A, B, C and :math:`\dot V = \mathbf u\cdot\mathbf t
-    = A\cos\gamma + u_h\sin\gamma`), which is the same arithmetic in fewer
-    array operations: this runs once per control period for the whole swarm.
+    are written out (A, B, C and :math:`\dot V = \mathbf u\cdot\mathbf t
+    = A\cos\gamma + u_h\sin\gamma`) and evaluated one aircraft at a time by a
+    compiled loop (``_inverse``): this runs once per control period for the swarm.
     """
     if not checked:
         state = _check_state(state)
-    u = np.asarray(accel_des_mps2, dtype=float)
+    u = np.array(accel_des_mps2, dtype=float)
     if u.shape != (state.shape[0], 3):
         raise ValueError(f"accel_des_mps2 must have shape ({state.shape[0]}, 3), got {u.shape}")
-    m = params.mass_kg
-    v = state[:, pm.IV]
-    chi, gam = state[:, pm.ICHI], state[:, pm.IGAMMA]
-    cc, sc, cg, sg = np.cos(chi), np.sin(chi), np.cos(gam), np.sin(gam)
-    ux, uy, uh = u[:, 0], u[:, 1], u[:, 2]
-    a_h = ux * cc + uy * sc                        # A: along the horizontal track
-    b = (uh + G_MPS2) * cg - a_h * sg              # (u + g z) . n
-    c = uy * cc - ux * sc                          # u . e
-    q_s = (0.5 * params.rho_kgpm3 * params.wing_area_m2) * (v * v)   # dynamic pressure x S
-    lmax_N = np.minimum(params.load_factor_max * params.weight_N, params.cl_max * q_s)
-    bank, lift, bits = _lift_channel(params, b, c, lmax_N)
+    return _solve(params, state, u, airspeed_guard_tau_s, achieved)
 
-    vdot_des = a_h * cg + uh * sg                  # u . t
-    vdot_min = (params.airspeed_min_mps - v) / airspeed_guard_tau_s
-    vdot_max = (params.airspeed_max_mps - v) / airspeed_guard_tau_s
-    bits["airspeed_min"] = vdot_des < vdot_min
-    bits["airspeed_max"] = vdot_des > vdot_max
-    vdot = np.minimum(np.maximum(vdot_des, vdot_min), vdot_max)
-    cl = lift / q_s
-    drag = q_s * (params.cd0 + params.induced_drag_factor * cl * cl)
-    thrust_req = m * (vdot + G_MPS2 * sg) + drag
-    bits["thrust_max"] = thrust_req > params.thrust_max_N
-    bits["thrust_min"] = thrust_req < 0.0
-    thrust = np.minimum(np.maximum(thrust_req, 0.0), params.thrust_max_N)
 
+def _solve(params: AircraftParams, state: np.ndarray, u: np.ndarray, tau_s: float,
+           achieved: bool, hold: AltitudeHold | None = None, alt_ref_m=None) -> FBLResult:
+    """:func:`invert` of a checked state and a fresh (N, 3) ``u``; with ``hold``, u[:, 2]
+    is overwritten with the altitude hold's demand first (planar mode)."""
+    planar = hold is not None
+    n = state.shape[0]
+    ref = _NO_REF
+    if planar:
+        ref = alt_ref_m
+        if not (isinstance(ref, np.ndarray) and ref.shape == (n,) and ref.dtype == np.float64):
+            ref = np.broadcast_to(np.asarray(ref, dtype=float), (n,))
+        ref = np.ascontiguousarray(ref)
+    out, bits = _inverse(np.ascontiguousarray(state), u, ref, planar,
+                         _constants(params, float(tau_s), hold))
+    bank, lift, thrust, drag, lmax_N = out
     acc = None
     if achieved:
         acc = pm.accel_enu_mps2(state, np.stack([bank, lift, thrust], axis=1), params)
     return FBLResult(bank_rad=bank, lift_N=lift, thrust_N=thrust, drag_N=drag, lift_max_N=lmax_N,
-                     accel_desired_mps2=u.copy(), accel_achieved_mps2=acc,
-                     saturated={k: bits[k] for k in SATURATION_KINDS})
+                     accel_desired_mps2=u, accel_achieved_mps2=acc,
+                     saturated=dict(zip(SATURATION_KINDS, bits)), bits=bits)
+
+
+_NO_REF = np.zeros(0)
 
 
 class FeedbackLinearisation:
@@ -306,8 +363,9 @@ class FeedbackLinearisation:
         self.n_agents = int(n_agents)
         self.altitude_hold = altitude_hold if altitude_hold is not None else AltitudeHold()
         self.airspeed_guard_tau_s = float(airspeed_guard_tau_s)
-        self.counters: dict[str, np.ndarray] = {
-            k: np.zeros(self.n_agents, dtype=np.int64) for k in SATURATION_KINDS}
+        self._counts = np.zeros((len(SATURATION_KINDS), self.n_agents), dtype=np.int64)
+        # kind -> (N,) view of a row of _counts
+        self.counters: dict[str, np.ndarray] = dict(zip(SATURATION_KINDS, self._counts))
 
     def full(self, state: np.ndarray, accel_enu_mps2: np.ndarray, *,
              count: bool = True, achieved: bool = True, checked: bool = False) -> FBLResult:
@@ -317,7 +375,7 @@ class FeedbackLinearisation:
                      airspeed_guard_tau_s=self.airspeed_guard_tau_s, achieved=achieved,
                      checked=checked)
         if count:
-            self.record(res.saturated)
+            self._counts += res.bits   # record(res.saturated), in one operation
         return res
 
     def planar(self, state: np.ndarray, accel_xy_mps2: np.ndarray,
@@ -336,12 +394,13 @@ class FeedbackLinearisation:
         if a_xy.shape != (state.shape[0], 2):
             raise ValueError(f"accel_xy_mps2 must have shape ({state.shape[0]}, 2), "
                              f"got {a_xy.shape}")
-        climb = state[:, pm.IV] * np.sin(state[:, pm.IGAMMA])
-        u_h = self.altitude_hold.accel_mps2(state[:, pm.IH], climb, alt_ref_m)
         u = np.empty((state.shape[0], 3))
         u[:, :2] = a_xy
-        u[:, 2] = u_h
-        return self.full(state, u, count=count, achieved=achieved, checked=True)
+        res = _solve(self.params, state, u, self.airspeed_guard_tau_s, achieved,
+                     self.altitude_hold, alt_ref_m)
+        if count:
+            self._counts += res.bits
+        return res
 
     def record(self, saturated: Mapping[str, np.ndarray]) -> None:
         """Add one event per aircraft for each kind whose (N,) bool array is set."""
@@ -350,9 +409,8 @@ class FeedbackLinearisation:
 
     def counts(self) -> dict[str, list[int]]:
         """The counters as plain lists of N ints, keyed by kind."""
-        return {k: [int(x) for x in v] for k, v in self.counters.items()}
+        return dict(zip(SATURATION_KINDS, self._counts.tolist()))
 
     def reset_counters(self) -> None:
         """Set every counter to zero."""
-        for v in self.counters.values():
-            v[:] = 0
+        self._counts[:] = 0
