@@ -13,8 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .graph import Geometry
-from .kernels import cage_rows
-from .potentials import cage_gradient, cage_potential
+from .kernels import cage_energy, cage_rows
 
 __all__ = [
     "Cage",
@@ -198,11 +197,10 @@ def lyapunov_H(geo: Geometry, cage: Cage, kappa_x: float, R_m: float, H_bar: flo
           + \\tfrac12 \\sum_j |v_j - v_{i_f}|^2 + \\tfrac12 \\tilde k^T \\Gamma_k^{-1} \\tilde k
 
     ``k_term`` is the last term (from the estimator). Evaluated over the pairs
-    (j, p) of :meth:`Cage.pairs` in one call: weight 1 for p = i_f, 1/2 for a
-    member p that is j's neighbour, 0 otherwise.
+    (j, p) of :meth:`Cage.pairs` (:func:`controllers.kernels.cage_energy`):
+    weight 1 for p = i_f, 1/2 for a member p that is j's neighbour, 0 otherwise.
     """
     J, P, _, xs, d_star, to_malicious = cage.pairs()
-    w = kappa_x * (to_malicious + 0.5 * (geo.adj[J, P] & ~to_malicious))
-    pot = cage_potential(geo.x_ij[J, P], xs, R_m, H_bar, imath)
-    dv = geo.v_ij[J[to_malicious], cage.malicious]
-    return float(w @ pot + 0.5 * np.sum(dv * dv) + k_term)
+    return cage_energy(geo.x_ij, geo.v_ij, geo.adj, J, P, xs, d_star, to_malicious,
+                       int(cage.malicious), float(kappa_x), float(R_m),
+                       float(H_bar + imath)) + float(k_term)

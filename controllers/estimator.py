@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .kernels import estimator_step
+
 __all__ = ["EstimatorConfig", "ParameterEstimator"]
 
 
@@ -64,7 +66,7 @@ class EstimatorConfig:
 
 
 class ParameterEstimator:
-    """State (v^F, C^F, k_hat) of the estimator, advanced by forward Euler.
+    """State (v^F, C^F, k_hat) of the estimator, advanced by forward Euler (:meth:`step`).
 
     Parameters
     ----------
@@ -80,8 +82,20 @@ class ParameterEstimator:
         self.k_hat = config.k_hat0.copy()
         self._gamma_inv = np.linalg.inv(config.gamma)
 
-    def derivatives(self, C: np.ndarray, v_if: np.ndarray, sum_vj_minus_vif: np.ndarray):
-        """Right-hand sides of (filter1), (filter2) and (estimate).
+    def step(self, C: np.ndarray, v_if: np.ndarray, sum_vj_minus_vif: np.ndarray,
+             dt_s: float) -> None:
+        """One forward-Euler step of length dt_s of (filter1), (filter2) and (estimate).
+
+        .. math::
+            \\dot v^F = -a v^F + a v_{i_f},\\qquad
+            \\dot C^F = -a C^F + C,\\qquad
+            \\dot{\\hat k} = \\pm\\Gamma_k C^T \\textstyle\\sum_j (v_j - v_{i_f})
+                - \\Gamma_k (C^F)^T (C^F \\hat k + v_{i_f} - v^F)
+
+        with + for ``sign="proof"`` and - for ``"printed"`` (module docstring),
+        every right-hand side evaluated at the state before the step
+        (:func:`controllers.kernels.estimator_step`; the arrays ``v_F``, ``C_F``
+        and ``k_hat`` are updated in place).
 
         Parameters
         ----------
@@ -89,21 +103,11 @@ class ParameterEstimator:
         v_if : (m,) malicious agent's velocity, m/s.
         sum_vj_minus_vif : (m,) :math:`\\sum_{j} (v_j - v_{i_f})` over Layer 2, m/s.
         """
-        a, gamma = self.config.a, self.config.gamma
-        dv_F = -a * self.v_F + a * v_if
-        dC_F = -a * self.C_F + C
-        cross = gamma @ (C.T @ sum_vj_minus_vif)
-        if self.config.sign == "printed":
-            cross = -cross
-        fit = gamma @ (self.C_F.T @ (self.C_F @ self.k_hat + v_if - self.v_F))
-        return dv_F, dC_F, cross - fit
-
-    def advance(self, derivs, dt_s: float) -> None:
-        """One forward-Euler step of length dt_s with derivatives from :meth:`derivatives`."""
-        dv_F, dC_F, dk = derivs
-        self.v_F = self.v_F + dt_s * dv_F
-        self.C_F = self.C_F + dt_s * dC_F
-        self.k_hat = self.k_hat + dt_s * dk
+        cfg = self.config
+        estimator_step(self.v_F, self.C_F, self.k_hat, np.ascontiguousarray(C, dtype=float),
+                       np.ascontiguousarray(v_if, dtype=float),
+                       np.ascontiguousarray(sum_vj_minus_vif, dtype=float), float(cfg.a),
+                       cfg.gamma, cfg.sign == "printed", float(dt_s))
 
     def lyapunov_term(self, k_true: np.ndarray) -> float:
         """:math:`\\frac12 \\tilde k^T \\Gamma_k^{-1} \\tilde k`, the last term of (H)."""

@@ -21,7 +21,8 @@ Two properties every kernel keeps:
 
 The equations and their symbols are documented where they are used:
 :func:`controllers.graph.geometry`, :func:`controllers.cage.layer2_accel`,
-:func:`controllers.adaptive.layer3_accel`, :func:`controllers.adaptive.guard_force`.
+:func:`controllers.cage.lyapunov_H`, :func:`controllers.adaptive.layer3_accel`,
+:func:`controllers.malicious.regressor`, :class:`controllers.estimator.ParameterEstimator`.
 """
 from __future__ import annotations
 
@@ -30,7 +31,8 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["pair_geometry", "cage_rows", "adaptive_rows"]
+__all__ = ["pair_geometry", "cage_rows", "cage_energy", "adaptive_rows", "regressor",
+           "estimator_step"]
 
 _jit = numba.njit(cache=True, nogil=True)
 
@@ -133,7 +135,7 @@ def adaptive_rows(x_ij, v_ij, dist, adj, cols, phi_r, phi_a, alpha, rows, gamma,
     in place by forward Euler over ``dt_s`` (alpha_kp += dt gamma |v_k - v_p|_1
     for its neighbours), then projected onto alpha <= ``alpha_max`` (pass inf
     for none). With ``guard`` the barrier force of
-    :func:`controllers.adaptive.guard_force` is subtracted.
+    the module docstring of :mod:`controllers.adaptive` is subtracted.
     """
     n = x_ij.shape[0]
     m = x_ij.shape[2]
@@ -163,3 +165,91 @@ def adaptive_rows(x_ij, v_ij, dist, adj, cols, phi_r, phi_a, alpha, rows, gamma,
             for c in range(m):
                 out[a, c] -= f * x_ij[k, i_f, c]
     return out
+
+
+@_jit
+def cage_energy(x_ij, v_ij, adj, J, P, xs, d_star, to_malicious, i_f, kappa_x, R_m, scale):
+    """(H) of :func:`controllers.cage.lyapunov_H` without its last (estimator) term.
+
+    Pair (j, p) of the cage weighs kappa_x when p is the malicious agent and
+    kappa_x / 2 when p is a member that is j's neighbour; plus
+    |v_j - v_{i_f}|^2 / 2 per member j. ``scale`` is H_bar + imath.
+    """
+    m = x_ij.shape[2]
+    pot = 0.0
+    kin = 0.0
+    for idx in range(J.shape[0]):
+        j = J[idx]
+        p = P[idx]
+        if to_malicious[idx]:
+            w = kappa_x
+            for c in range(m):
+                kin += v_ij[j, i_f, c] * v_ij[j, i_f, c]
+        elif adj[j, p]:
+            w = 0.5 * kappa_x
+        else:
+            continue
+        e2 = 0.0
+        r2 = 0.0
+        for c in range(m):
+            err = x_ij[j, p, c] - xs[idx, c]
+            e2 += err * err
+            r2 += x_ij[j, p, c] * x_ij[j, p, c]
+        r = math.sqrt(r2)
+        d = d_star[idx]
+        pot += w * (e2 / (R_m - r + (R_m - d) * (R_m - d) / scale) + e2 / (r + d * d / scale))
+    return pot + 0.5 * kin
+
+
+@_jit
+def regressor(x_ij, v_ij, phi_r, phi_a, i_f, nbr):
+    """C_{i_f} (m, 3) of :func:`controllers.malicious.regressor` over the agents ``nbr`` (N,) bool."""
+    n = x_ij.shape[0]
+    m = x_ij.shape[2]
+    C = np.zeros((m, 3))
+    for j in range(n):
+        if nbr[j]:
+            for c in range(m):
+                C[c, 0] += v_ij[i_f, j, c]
+                C[c, 1] += phi_a[i_f, j] * x_ij[i_f, j, c]
+                C[c, 2] += phi_r[i_f, j] * x_ij[i_f, j, c]
+    return C
+
+
+@_jit
+def estimator_step(v_F, C_F, k_hat, C, v_if, sum_dv, a, gamma, printed, dt_s):
+    """One forward-Euler step of (filter1), (filter2) and (estimate), in place.
+
+    v_F (m,), C_F (m, 3), k_hat (3,) the estimator's state; C (m, 3) the
+    regressor, v_if (m,) the malicious agent's velocity, sum_dv (m,)
+    sum_j (v_j - v_{i_f}); gamma (3, 3). The update law's cross term is
+    +Gamma C^T sum_dv (the proof's sign) or its negative (``printed``).
+    """
+    m = v_F.shape[0]
+    resid = np.empty(m)                        # C^F k_hat + v_if - v^F
+    for c in range(m):
+        acc = 0.0
+        for q in range(3):
+            acc += C_F[c, q] * k_hat[q]
+        resid[c] = acc + v_if[c] - v_F[c]
+    g_cross = np.zeros(3)                      # C^T sum_dv
+    g_fit = np.zeros(3)                        # (C^F)^T resid
+    for q in range(3):
+        for c in range(m):
+            g_cross[q] += C[c, q] * sum_dv[c]
+            g_fit[q] += C_F[c, q] * resid[c]
+    sgn = -1.0 if printed else 1.0
+    dk = np.zeros(3)
+    for r in range(3):
+        cross = 0.0
+        fit = 0.0
+        for q in range(3):
+            cross += gamma[r, q] * g_cross[q]
+            fit += gamma[r, q] * g_fit[q]
+        dk[r] = sgn * cross - fit
+    for c in range(m):
+        v_F[c] += dt_s * (-a * v_F[c] + a * v_if[c])
+        for q in range(3):
+            C_F[c, q] += dt_s * (-a * C_F[c, q] + C[c, q])
+    for r in range(3):
+        k_hat[r] += dt_s * dk[r]

@@ -5,6 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernels
 from .graph import Geometry
 
 __all__ = ["MaliciousGains", "regressor", "malicious_accel"]
@@ -42,14 +43,9 @@ def regressor(geo: Geometry, i_f: int, nbr: np.ndarray, R_m: float, E: float) ->
         the agents they know (Layer 2), which is the same set exactly when the
         proof's assumption holds.
     """
-    w = nbr.astype(float)
     phi_r, phi_a = geo.factors(R_m, E)
-    x = geo.x_ij[i_f]
-    C = np.empty((x.shape[1], 3))
-    C[:, 0] = w @ geo.v_ij[i_f]
-    C[:, 1] = (w * phi_a[i_f]) @ x
-    C[:, 2] = (w * phi_r[i_f]) @ x
-    return C
+    return kernels.regressor(geo.x_ij, geo.v_ij, phi_r, phi_a, int(i_f),
+                             np.ascontiguousarray(nbr, dtype=bool))
 
 
 def malicious_accel(C: np.ndarray, k: np.ndarray) -> np.ndarray:

@@ -223,5 +223,5 @@ class SwarmController:
             info.k_hat = est.k_hat.copy()
             # advance internal states
             sum_dv = -C_hat[:, 0]   # sum_j (v_j - v_if) over known: C_hat's first column
-            est.advance(est.derivatives(C_hat, vel_mps[i_f], sum_dv), dt_s)
+            est.step(C_hat, vel_mps[i_f], sum_dv, dt_s)
         return info

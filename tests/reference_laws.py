@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.potentials import bounded_gradient_factors, cage_gradient
+from controllers.potentials import bounded_gradient_factors, cage_gradient, cage_potential
 
 
 def geometry(pos_m, vel_mps, R_m, prev_adj=None, R_add_m=None, E=1.0):
@@ -61,3 +61,34 @@ def layer3_accel(x_ij, v_ij, dist, adj, phi_r, phi_a, rows, cols, alpha, gamma, 
     if alpha_max is not None:
         a = np.minimum(a, alpha_max)
     return u, a
+
+
+def lyapunov_H(x_ij, v_ij, adj, cage, kappa_x, R_m, H_bar, imath, k_term):
+    """(H) of controllers.cage.lyapunov_H."""
+    J, P, _, xs, d_star, to_malicious = cage.pairs()
+    w = kappa_x * (to_malicious + 0.5 * (adj[J, P] & ~to_malicious))
+    pot = cage_potential(x_ij[J, P], xs, R_m, H_bar, imath)
+    dv = v_ij[J[to_malicious], cage.malicious]
+    return float(w @ pot + 0.5 * np.sum(dv * dv) + k_term)
+
+
+def regressor(x_ij, v_ij, phi_r, phi_a, i_f, nbr):
+    """C_{i_f} (m, 3) of controllers.malicious.regressor."""
+    w = nbr.astype(float)
+    x = x_ij[i_f]
+    C = np.empty((x.shape[1], 3))
+    C[:, 0] = w @ v_ij[i_f]
+    C[:, 1] = (w * phi_a[i_f]) @ x
+    C[:, 2] = (w * phi_r[i_f]) @ x
+    return C
+
+
+def estimator_step(v_F, C_F, k_hat, C, v_if, sum_dv, a, gamma, sign, dt_s):
+    """One Euler step of (filter1), (filter2), (estimate): the new (v_F, C_F, k_hat)."""
+    dv_F = -a * v_F + a * v_if
+    dC_F = -a * C_F + C
+    cross = gamma @ (C.T @ sum_dv)
+    if sign == "printed":
+        cross = -cross
+    fit = gamma @ (C_F.T @ (C_F @ k_hat + v_if - v_F))
+    return v_F + dt_s * dv_F, C_F + dt_s * dC_F, k_hat + dt_s * (cross - fit)

@@ -123,3 +123,37 @@ def test_unknown_switch_is_refused():
     with pytest.raises(ValueError, match="unknown switch"):
         layer3_accel(geo, np.array([0]), np.ones(2, bool), np.zeros((2, 2)), 1.0, R, E, "tanh",
                      0.05, 0.02)
+
+
+@pytest.mark.parametrize("sign", ["proof", "printed"])
+def test_regressor_estimator_and_H_equal_the_numpy_formulation(sign):
+    from controllers.cage import lyapunov_H
+    from controllers.estimator import EstimatorConfig, ParameterEstimator
+    from controllers.malicious import regressor
+
+    rng = np.random.default_rng(5)
+    gamma = np.diag([2.0, 0.5, 3e4]) + 0.1 * (np.ones((3, 3)) - np.eye(3))
+    cfg = EstimatorConfig(a=1.5, gamma=gamma, k_hat0=np.array([0.5, 2.0, -3.0]), sign=sign)
+    est = ParameterEstimator(cfg, np.array([30.0, 1.0]))
+    v_F, C_F, k_hat = est.v_F.copy(), est.C_F.copy(), est.k_hat.copy()
+    checked_H = 0
+    for pos, vel in _states(6):
+        geo = geometry(pos, vel, R, E=E)
+        phi_r, phi_a = geo.factors(R, E)
+        nbr = geo.adj[0] & (rng.random(13) < 0.8)
+        C = regressor(geo, 0, nbr, R, E)
+        assert _close(C, ref.regressor(geo.x_ij, geo.v_ij, phi_r, phi_a, 0, nbr))
+        sum_dv = -C[:, 0]
+        est.step(C, vel[0], sum_dv, 0.02)
+        v_F, C_F, k_hat = ref.estimator_step(v_F, C_F, k_hat, C, vel[0], sum_dv, 1.5, gamma,
+                                             sign, 0.02)
+        assert _close(est.v_F, v_F) and _close(est.C_F, C_F) and _close(est.k_hat, k_hat)
+        members = [int(j) for j in np.flatnonzero(geo.adj[0])]
+        if len(members) >= 2:
+            cage = make_cage(pos, 0, members, 12.0)
+            got = lyapunov_H(geo, cage, 2.0, R, 50.0, 1.0, 0.25)
+            want = ref.lyapunov_H(geo.x_ij, geo.v_ij, geo.adj, cage, 2.0, R, 50.0, 1.0, 0.25)
+            assert got == pytest.approx(want, rel=1e-12)
+            checked_H += 1
+    assert checked_H > 5
+    assert np.abs(k_hat - cfg.k_hat0).max() > 1e-3, "the estimate moved"
