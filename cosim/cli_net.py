@@ -7,6 +7,10 @@ existing ``run`` parser (dest ``net_*``; ``cosim.cli`` passes them on to
 """
 from __future__ import annotations
 
+import os
+import sys
+from typing import NoReturn
+
 __all__ = ["add_parsers"]
 
 
@@ -107,16 +111,31 @@ def _add_controller(sub) -> None:
                    help="re-send the last set-point after this long without a new batch")
 
 
-def _cmd_plant(args) -> int:
+def _exit_process(code: int) -> NoReturn:
+    """End a plant or controller process at once, skipping the interpreter's teardown.
+
+    The node has already written its report and closed its link and models
+    (:func:`cosim.net.common.run_node`); what is left is the interpreter's
+    clean-up of its modules, ~0.15 s per process, ~0.45 s once numba's
+    compiled code is loaded. With 2N processes stopping together on 2 cores
+    that alone outlasted the orchestrator's 5 s grace period, which then
+    killed them (exit -9, measured).
+    """
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+def _cmd_plant(args) -> NoReturn:
     from .net.plant_proc import run_plant  # noqa: PLC0415 - MAVLink only when used
 
-    return run_plant(args)
+    _exit_process(run_plant(args))
 
 
-def _cmd_controller(args) -> int:
+def _cmd_controller(args) -> NoReturn:
     from .net.controller_proc import run_controller  # noqa: PLC0415
 
-    return run_controller(args)
+    _exit_process(run_controller(args))
 
 
 def add_parsers(sub) -> dict:

@@ -33,7 +33,8 @@ from cosim.transport import MavlinkUdpLink
 from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, encode_heartbeat,
                                       encode_setpoint, step_to_time_ms, sysid_for_uav)
 
-from .common import ParentWatch, load_key_arg, pad3, parse_addr, run_node, uav_setup
+from .common import (ParentWatch, load_key_arg, pad3, parse_addr, run_node, uav_setup,
+                     warm_up_compiled_code)
 
 __all__ = ["run_controller", "ControllerNode"]
 
@@ -51,6 +52,7 @@ class ControllerNode:
         self.ctrl = SwarmController(preset(sc.flocking_config(), controller), init.pos_m,
                                     init.vel_mps)
         self.rows = (self.i,)  # this UAV's row only (controllers.swarm.SwarmController.step)
+        warm_up_compiled_code(self.ctrl, init, self.dt, self.rows)
         self.sysid = sysid_for_uav(self.i)
         key = load_key_arg(args.key_file, args.no_signing)
         # The command line, else the scenario's [net] (loopback defaults without one; the

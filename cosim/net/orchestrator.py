@@ -87,7 +87,7 @@ from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, WireForma
                                       encode_viewer_messages, sysid_for_uav, time_ms_to_step)
 
 from .common import (DEFAULT_BASE_PORT, HOST, ROUTER_COMPID, ROUTER_SYSID, Ports, hosts_tuple,
-                     parse_addr)
+                     parse_addr, warm_up_compiled_code)
 
 __all__ = ["NetOptions", "UdpSwarm", "RemoteSwarmPlant", "RemoteController", "start_swarm"]
 
@@ -272,6 +272,7 @@ class UdpSwarm:
                                      max(1, sc["sim"]["control_rate_hz"]
                                          // sc["sim"]["output_rate_hz"]),
                                      sc["sim"]["control_rate_hz"])
+        warm_up_compiled_code(local_ctrl, init, dt, aircraft=plant_kind != "ideal")
         try:
             self._spawn_all(opts, plant_kind, controller, seed, key_path)
             self._install_sigterm()

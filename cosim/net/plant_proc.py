@@ -23,7 +23,12 @@ for the ideal plant, straight-line flight; for the aircraft plants, through
 the flight computer, wings level at constant speed, holding altitude) when
 the router's clock tells it to (a TIMESYNC request stamped n: "your
 controller is lost, step now"), or by itself after ``--fallback-ms`` without
-a set-point.
+a set-point once the run has started (its first set-point applied). Before
+that it waits for step 0's set-point however long start-up takes (2N
+processes loading their code on 2 cores, a controller started by hand): a
+controller that never comes is the orchestrator's start-up timeout's to
+report, and a plant that fell back at step 0 would no longer reproduce the
+in-process run.
 
 Clock ``realtime`` (hardware in the loop): paced to the wall clock from the
 start epoch the router sends (TIMESYNC request, ts1 = Unix time in ns of
@@ -49,7 +54,7 @@ from cosim.transport.messages import (COMPID_PLANT, WireFormatError, decode_setp
                                       sysid_for_uav, time_ms_to_step)
 
 from .common import (ParentWatch, agent_state, is_tick, load_key_arg, parse_addr, run_node,
-                     uav_setup)
+                     uav_setup, warm_up_compiled_code)
 
 __all__ = ["run_plant", "PlantServer"]
 
@@ -75,6 +80,7 @@ class PlantServer:
         # seeded as UAV i of the in-process swarm (the same turbulence, cosim.plants.flight)
         self.plant = _make_plant(kind, sc, _one_uav(init, self.i), self.dt, u.seed,
                                  uav_ids=[self.i])
+        warm_up_compiled_code(aircraft=kind != "ideal")
         self.sysid = sysid_for_uav(self.i)
         key = load_key_arg(args.key_file, args.no_signing)
         # The command line, else the scenario's [net] (port and router only if it has one:
@@ -159,7 +165,7 @@ class PlantServer:
             rx = self.link.recv(timeout_s=self.resend_s)
             now = time.monotonic()
             if rx is None:
-                if now - t_wait0 >= self.fallback_s:
+                if self.applied_any and now - t_wait0 >= self.fallback_s:
                     self._apply(None, "no set-point within --fallback-ms")
                     t_wait0 = t_sent = now
                 elif now - t_sent >= self.resend_s:
