@@ -139,3 +139,38 @@ def test_an_external_controller_started_by_hand_joins_the_lock_step(scenario_50h
     assert np.max(np.abs(np.array(s["final"]["positions_m"])
                          - np.array(ref["final"]["positions_m"]))) <= 1e-6
     _none_left(base)
+
+
+def test_a_lock_stepped_plant_waits_for_step_0_and_falls_back_only_once_started(
+        scenario_50hz, tmp_path):
+    """With nobody talking to it, a lock-stepped plant waits at step 0 however long that takes
+    (start-up of a swarm, a board plugged in late): falling back there would make the run
+    differ from the in-process one. Once its set-points stop, it falls back after
+    ``--fallback-ms``."""
+    import time
+
+    key = generate_key_hex()
+    key_file = tmp_path / "mavlink.key"
+    key_file.write_text(key + "\n")
+    port = free_base_port(0)
+    report = tmp_path / "plant0.json"
+    plant = subprocess.Popen(
+        [sys.executable, "-m", "cosim", "plant", str(scenario_50hz), "--id", "0", "--port",
+         str(port), "--output", "common", "--key-file", str(key_file), "--report", str(report),
+         "--fallback-ms", "300"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    board_py = tmp_path / "board.py"
+    board_py.write_text(BOARD)
+    try:
+        time.sleep(4.0)      # > 10 x --fallback-ms with the plant up and no board
+        board = subprocess.run([sys.executable, str(board_py), str(port), key, "3"],
+                               capture_output=True, text=True, timeout=120)
+        time.sleep(1.5)      # the board has stopped answering
+    finally:
+        plant.terminate()
+        _, err = plant.communicate(timeout=30)
+    assert board.returncode == 0, board.stderr
+    rep = json.loads(report.read_text())
+    assert rep["exit"] == "stopped", err
+    assert rep["setpoints_applied"] == 3 and rep["late_setpoints"] == 0
+    assert rep["first_fallback"]["step"] == 3, rep["first_fallback"]
+    assert rep["fallback_steps"] >= 2
