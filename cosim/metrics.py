@@ -19,12 +19,14 @@ Outcome rules (first that applies), thresholds from the scenario's [outcome]:
 """
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 
+import numba
 import numpy as np
 
 __all__ = ["velocity_spread", "containment_error", "min_separation", "altitude_deviation",
-           "classify"]
+           "sample_checks", "classify"]
 
 
 def altitude_deviation(alt_m: np.ndarray) -> float:
@@ -59,6 +61,47 @@ def _upper(n: int):
 def min_separation(dist_m: np.ndarray) -> float:
     """Smallest off-diagonal entry of a (N, N) distance matrix, m."""
     return float(dist_m[_upper(dist_m.shape[0])].min())
+
+
+@numba.njit(cache=True, nogil=True)
+def sample_checks(dist_m, adj, initial_adj, broken, malicious, not_layer2, u_mps2, vel_mps):
+    """The run loop's bookkeeping of one control sample, in one compiled pass.
+
+    Parameters
+    ----------
+    dist_m, adj : (N, N) distances (m) and edges of this sample.
+    initial_adj, broken : (N, N) bool, the edges at t = 0 and the running set of
+        those broken so far (``broken |= initial_adj & ~adj``, in place).
+    malicious : id of the malicious agent; not_layer2 : (N,) bool.
+    u_mps2, vel_mps : (N, m) the command and the velocities.
+
+    Returns
+    -------
+    (min_sep_m, intruded, finite, speed_max_mps): :func:`min_separation` of
+    ``dist_m``; whether the malicious agent senses an agent outside Layer 2;
+    whether every command and velocity is finite; the largest speed, m/s.
+    """
+    n = dist_m.shape[0]
+    sep = math.inf
+    for i in range(n):
+        for j in range(n):
+            if j > i and dist_m[i, j] < sep:
+                sep = dist_m[i, j]
+            if initial_adj[i, j] and not adj[i, j]:
+                broken[i, j] = True
+    intruded = False
+    for j in range(n):
+        if adj[malicious, j] and not_layer2[j]:
+            intruded = True
+    total = 0.0
+    v2max = 0.0
+    for i in range(n):
+        v2 = 0.0
+        for c in range(vel_mps.shape[1]):
+            total += u_mps2[i, c] + vel_mps[i, c]
+            v2 += vel_mps[i, c] * vel_mps[i, c]
+        v2max = max(v2max, v2)
+    return sep, intruded, math.isfinite(total), math.sqrt(v2max)
 
 
 def classify(*, diverged: bool, min_sep_m: float, malicious_nbrs_final, layer2,

@@ -13,10 +13,10 @@ an in-process run and a lock-stepped UDP run apply the very same command
 
 The loop knows nothing of what is behind ``plant`` or ``controller`` (in
 process, or processes over UDP): only these calls. It tracks the run's
-metrics at every sample, records telemetry every ``output_every`` samples
-(and asks the plant for its extras, ``plant.state(extra=True)``, only for
-those samples) and stops early on a non-finite or runaway state (outcome
-"diverged").
+metrics at every sample (:func:`cosim.metrics.sample_checks`, one compiled
+pass), records telemetry every ``output_every`` samples (and asks the plant
+for its extras, ``plant.state(extra=True)``, only for those samples) and
+stops early on a non-finite or runaway state (outcome "diverged").
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .metrics import containment_error, min_separation, velocity_spread
+from .metrics import containment_error, sample_checks, velocity_spread
 from .telemetry import TelemetryBuffer
 
 __all__ = ["LoopResult", "run_loop", "setpoint_precision"]
@@ -79,15 +79,16 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
             info = controller.step(st.pos_m, st.vel_mps, dt_s, want_H=record)
             u = info.u_mps2
             geo = info.geo
-            sep = min_separation(geo.dist_m)
-            if sep < res.min_sep_m:
-                res.min_sep_m, res.min_sep_t_s = sep, n * dt_s
             if res.initial_adj is None:
                 res.initial_adj = geo.adj.copy()
                 broken = np.zeros_like(geo.adj)
-            broken |= res.initial_adj & ~geo.adj
+            sep, intruded, finite, speed_max = sample_checks(
+                geo.dist_m, geo.adj, res.initial_adj, broken, malicious, not_l2,
+                np.ascontiguousarray(u), np.ascontiguousarray(st.vel_mps))
+            if sep < res.min_sep_m:
+                res.min_sep_m, res.min_sep_t_s = sep, n * dt_s
             nb = geo.adj[malicious]
-            if (nb & not_l2).any():
+            if intruded:
                 res.intrusion_steps += 1
                 if res.first_intrusion_t_s is None:
                     res.first_intrusion_t_s = n * dt_s
@@ -113,15 +114,13 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
             res.final_pos_m, res.final_vel_mps, res.final_u_mps2 = st.pos_m, st.vel_mps, u
             res.final_adj = geo.adj
             res.steps_done = n
-            # one reduction each: a NaN or inf anywhere makes the sum non-finite
-            if not np.isfinite(u.sum() + st.vel_mps.sum()):
+            # a NaN or inf anywhere in u or the velocities makes their sum non-finite
+            if not finite:
                 res.diverged, res.error = True, f"non-finite state or command at t = {n * dt_s:.3f} s"
                 break
-            v2max = float(np.max(np.einsum("ij,ij->i", st.vel_mps, st.vel_mps)))
-            if v2max > divergence_speed_mps**2:
-                vmax = v2max**0.5
+            if speed_max > divergence_speed_mps:
                 res.diverged = True
-                res.error = (f"speed {vmax:.3g} m/s above divergence_speed_mps at "
+                res.error = (f"speed {speed_max:.3g} m/s above divergence_speed_mps at "
                              f"t = {n * dt_s:.3f} s")
                 break
             if n == n_steps:

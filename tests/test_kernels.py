@@ -157,3 +157,31 @@ def test_regressor_estimator_and_H_equal_the_numpy_formulation(sign):
             checked_H += 1
     assert checked_H > 5
     assert np.abs(k_hat - cfg.k_hat0).max() > 1e-3, "the estimate moved"
+
+
+def test_sample_checks_equal_the_numpy_bookkeeping():
+    """The run loop's compiled per-sample pass (cosim.metrics.sample_checks) against the
+    numpy expressions it replaces, and its non-finite detection."""
+    from cosim.metrics import min_separation, sample_checks
+
+    rng = np.random.default_rng(8)
+    initial = None
+    broken = want_broken = None
+    for pos, vel in _states(9):
+        geo = geometry(pos, vel, R, E=E)
+        if initial is None:
+            initial = geo.adj.copy()
+            broken, want_broken = np.zeros_like(initial), np.zeros_like(initial)
+        u = rng.normal(0.0, 5.0, (13, 2))
+        not_l2 = rng.random(13) < 0.5
+        sep, intruded, finite, vmax = sample_checks(geo.dist_m, geo.adj, initial, broken, 4,
+                                                    not_l2, u, vel)
+        want_broken |= initial & ~geo.adj
+        assert sep == min_separation(geo.dist_m)
+        assert intruded == bool((geo.adj[4] & not_l2).any())
+        assert finite and vmax == pytest.approx(np.linalg.norm(vel, axis=1).max(), rel=1e-15)
+        assert np.array_equal(broken, want_broken)
+    assert want_broken.any(), "some initial edges broke over the states"
+    for bad in (np.nan, np.inf, -np.inf):
+        u[3, 1] = bad
+        assert not sample_checks(geo.dist_m, geo.adj, initial, broken, 4, not_l2, u, vel)[2]

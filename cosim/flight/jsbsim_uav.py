@@ -68,6 +68,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
+import numba
 import numpy as np
 
 os.environ.setdefault("JSBSIM_DEBUG", "0")  # silence JSBSim's banner
@@ -592,6 +593,31 @@ class SwarmAttitude:
     thrust_N: np.ndarray
 
 
+@numba.njit(cache=True, nogil=True)
+def _motion_enu(g, lat0, lon0, r_m, r_e_cos):
+    """Raw JSBSim values to the local ENU frame (the conversion of :meth:`JsbsimUav.state`).
+
+    ``g``: (7 N,) the :data:`_MOTION_PROPS` of UAV 0, then UAV 1, ... (rad, ft,
+    ft/s); lat0, lon0, r_m, r_e_cos: (N,) each UAV's frame origin and radii.
+    Returns pos_m (N, 3), vel_mps (N, 3) ENU and the airspeed (N,), m/s.
+    Compiled: as ~15 numpy operations on (N,) arrays it was ~30 us a period.
+    """
+    n = lat0.shape[0]
+    pos = np.empty((n, 3))
+    vel = np.empty((n, 3))
+    vt = np.empty(n)
+    for i in range(n):
+        k = 7 * i   # lat, lon, h, v_n, v_e, v_d, vt
+        pos[i, 0] = ((g[k + 1] - lon0[i] + math.pi) % (2.0 * math.pi) - math.pi) * r_e_cos[i]
+        pos[i, 1] = (g[k] - lat0[i]) * r_m[i]
+        pos[i, 2] = g[k + 2] * FT_M
+        vel[i, 0] = g[k + 4] * FT_M
+        vel[i, 1] = g[k + 3] * FT_M
+        vel[i, 2] = -g[k + 5] * FT_M
+        vt[i] = g[k + 6] * FT_M
+    return pos, vel, vt
+
+
 #: JSBSim properties of SwarmIO.motion() and SwarmIO.attitude(), in their order
 _MOTION_PROPS = (PROP.LAT, PROP.LON, PROP.H, PROP.V_N, PROP.V_E, PROP.V_D, PROP.VT)
 _ATTITUDE_PROPS = (PROP.SIM_TIME, PROP.PHI, PROP.THETA, PROP.PSI, PROP.ALPHA, PROP.BETA,
@@ -641,17 +667,9 @@ class SwarmIO:
 
     def motion(self) -> SwarmMotion:
         """Every UAV's position, ground velocity and airspeed."""
-        g = np.array([f() for f in self._get_motion]).reshape(self.n, len(_MOTION_PROPS))
-        lat, lon, h, v_n, v_e, v_d, vt = g.T
-        pos = np.empty((self.n, 3))
-        pos[:, 0] = ((lon - self._lon0 + math.pi) % (2.0 * math.pi) - math.pi) * self._r_e_cos
-        pos[:, 1] = (lat - self._lat0) * self._r_m
-        pos[:, 2] = h * FT_M
-        vel = np.empty((self.n, 3))
-        vel[:, 0] = v_e * FT_M
-        vel[:, 1] = v_n * FT_M
-        vel[:, 2] = -v_d * FT_M
-        return SwarmMotion(pos_m=pos, vel_mps=vel, airspeed_mps=vt * FT_M)
+        g = np.array([f() for f in self._get_motion])
+        pos, vel, vt = _motion_enu(g, self._lat0, self._lon0, self._r_m, self._r_e_cos)
+        return SwarmMotion(pos_m=pos, vel_mps=vel, airspeed_mps=vt)
 
     def attitude(self) -> SwarmAttitude:
         """Every UAV's attitude, aerodynamic angles and forces."""

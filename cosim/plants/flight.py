@@ -37,6 +37,7 @@ import math
 from dataclasses import replace
 from pathlib import Path
 
+import numba
 import numpy as np
 
 from cosim.errors import ScenarioError, SimulationError
@@ -212,6 +213,27 @@ class CommandLimiter:
         self.plant.close()
 
 
+@numba.njit(cache=True, nogil=True)
+def _point_mass_state(pos_m, vel_mps, airspeed_mps):
+    """The JsbsimPlant's (N, 6) point-mass state from the ENU measurement (N, 3) each
+    and the airspeed (N,); and whether V > 0 and |gamma| < pi/2 - 1e-6 for all.
+    Compiled: as ~12 numpy operations it was ~10 us a period."""
+    n = pos_m.shape[0]
+    x = np.empty((n, 6))
+    ok = True
+    for i in range(n):
+        vx, vy, vz = vel_mps[i, 0], vel_mps[i, 1], vel_mps[i, 2]
+        x[i, pm.IX] = pos_m[i, 0]
+        x[i, pm.IY] = pos_m[i, 1]
+        x[i, pm.IH] = pos_m[i, 2]
+        x[i, pm.IV] = airspeed_mps[i]
+        x[i, pm.ICHI] = math.atan2(vy, vx)
+        x[i, pm.IGAMMA] = math.atan2(vz, max(math.hypot(vx, vy), 1e-6))
+        if not (airspeed_mps[i] > 0.0 and abs(x[i, pm.IGAMMA]) < 0.5 * math.pi - 1e-6):
+            ok = False
+    return x, ok
+
+
 class JsbsimPlant:
     """N JSBSim UAVs behind the Plant protocol, with the FBL flight computer.
 
@@ -282,16 +304,11 @@ class JsbsimPlant:
     def _measure(self) -> None:
         self._meas = self._io.motion()
 
-    def _pm_state(self) -> np.ndarray:
-        """(N, 6) point-mass state of the measurement (see the class docstring)."""
+    def _pm_state(self) -> tuple[np.ndarray, bool]:
+        """(N, 6) point-mass state of the measurement (see the class docstring), and
+        whether every UAV is inside the FBL's domain (V > 0, |gamma| < pi/2 - 1e-6)."""
         st = self._meas
-        vel = st.vel_mps
-        x = np.empty((self.n_agents, 6))
-        x[:, pm.IX:pm.IH + 1] = st.pos_m
-        x[:, pm.IV] = st.airspeed_mps
-        x[:, pm.ICHI] = np.arctan2(vel[:, 1], vel[:, 0])
-        x[:, pm.IGAMMA] = np.arctan2(vel[:, 2], np.maximum(np.hypot(vel[:, 0], vel[:, 1]), 1e-6))
-        return x
+        return _point_mass_state(st.pos_m, st.vel_mps, st.airspeed_mps)
 
     def state(self, extra: bool = True) -> PlantState:
         """Positions and ground velocities ((N, 2), ENU); with ``extra`` also the
@@ -326,9 +343,8 @@ class JsbsimPlant:
             bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1)).tolist()
             raise SimulationError(f"non-finite acceleration command for agents {bad} at "
                                   f"t = {self.time_s:.3f} s")
-        x = self._pm_state()
-        if (x[:, pm.IV].min() <= 0.0
-                or np.abs(x[:, pm.IGAMMA]).max() >= 0.5 * np.pi - 1e-6):
+        x, in_domain = self._pm_state()
+        if not in_domain:
             raise SimulationError(f"JSBSim state outside the FBL domain at t = {self.time_s:.3f} s")
         res = self.fbl.planar(x, a, self.alt_ref_m, count=True, achieved=False, checked=True)
         # fresh arrays each period: state() hands them out without copying
