@@ -86,6 +86,22 @@ def pair_geometry(pos_m, vel_mps, R_m, E, prev_adj, R_add_m, hysteresis):
 
 
 @_jit
+def _cage_pair(x_ij, xs, d_star, j, p, idx, R_m, scale):
+    """hat-V's terms for cage pair ``idx`` = (j, p): |e|^2 with e = x_jp - x*_jp, r = |x_jp|,
+    and the denominators D1 = R - r + (R - d)^2 / scale, D2 = r + d^2 / scale
+    (d = |x*_jp|, scale = H_bar + imath; :func:`controllers.potentials.cage_potential`)."""
+    e2 = 0.0
+    r2 = 0.0
+    for c in range(x_ij.shape[2]):
+        err = x_ij[j, p, c] - xs[idx, c]
+        e2 += err * err
+        r2 += x_ij[j, p, c] * x_ij[j, p, c]
+    r = math.sqrt(r2)
+    d = d_star[idx]
+    return e2, r, R_m - r + (R_m - d) * (R_m - d) / scale, r + d * d / scale
+
+
+@_jit
 def cage_rows(x_ij, v_ij, adj, J, P, xs, d_star, to_malicious, members, s, kappa_v,
               kappa_x, R_m, scale, include_malicious, feedforward):
     """(b3) for the cage members at positions ``members`` (0..s-1), (len(members), m).
@@ -105,16 +121,9 @@ def cage_rows(x_ij, v_ij, adj, J, P, xs, d_star, to_malicious, members, s, kappa
             p = P[idx]
             if not adj[j, p] or (not include_malicious and to_malicious[idx]):
                 continue
-            e2 = 0.0
-            r2 = 0.0
-            for c in range(m):
-                err = x_ij[j, p, c] - xs[idx, c]
-                e2 += err * err
-                r2 += x_ij[j, p, c] * x_ij[j, p, c]
-            r = math.sqrt(r2)
-            d = d_star[idx]
-            i1 = 1.0 / (R_m - r + (R_m - d) * (R_m - d) / scale)
-            i2 = 1.0 / (r + d * d / scale)
+            e2, r, d1, d2 = _cage_pair(x_ij, xs, d_star, j, p, idx, R_m, scale)
+            i1 = 1.0 / d1
+            i2 = 1.0 / d2
             radial = e2 * (i1 * i1 - i2 * i2) / max(r, 1e-12)
             g = 2.0 * (i1 + i2)
             for c in range(m):
@@ -189,15 +198,8 @@ def cage_energy(x_ij, v_ij, adj, J, P, xs, d_star, to_malicious, i_f, kappa_x, R
             w = 0.5 * kappa_x
         else:
             continue
-        e2 = 0.0
-        r2 = 0.0
-        for c in range(m):
-            err = x_ij[j, p, c] - xs[idx, c]
-            e2 += err * err
-            r2 += x_ij[j, p, c] * x_ij[j, p, c]
-        r = math.sqrt(r2)
-        d = d_star[idx]
-        pot += w * (e2 / (R_m - r + (R_m - d) * (R_m - d) / scale) + e2 / (r + d * d / scale))
+        e2, _, d1, d2 = _cage_pair(x_ij, xs, d_star, j, p, idx, R_m, scale)
+        pot += w * (e2 / d1 + e2 / d2)
     return pot + 0.5 * kin
 
 

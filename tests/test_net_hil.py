@@ -62,18 +62,25 @@ BOARD = textwrap.dedent('''
 ''')
 
 
-def test_a_plain_pymavlink_board_flies_a_cosim_plant(scenario_50hz, tmp_path):
+def _plant_and_board(scenario, tmp_path, fallback_ms: int):
+    """A lock-stepped ``cosim plant`` (UAV 0, common-dialect output, signed with a fresh key)
+    and the board script; returns (plant process, port, key hex, report path, board path)."""
     key = generate_key_hex()
     key_file = tmp_path / "mavlink.key"
     key_file.write_text(key + "\n")
     port = free_base_port(0)
     report = tmp_path / "plant0.json"
     plant = subprocess.Popen(
-        [sys.executable, "-m", "cosim", "plant", str(scenario_50hz), "--id", "0", "--port",
+        [sys.executable, "-m", "cosim", "plant", str(scenario), "--id", "0", "--port",
          str(port), "--output", "common", "--key-file", str(key_file), "--report", str(report),
-         "--fallback-ms", "60000"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+         "--fallback-ms", str(fallback_ms)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     board_py = tmp_path / "board.py"
     board_py.write_text(BOARD)
+    return plant, port, key, report, board_py
+
+
+def test_a_plain_pymavlink_board_flies_a_cosim_plant(scenario_50hz, tmp_path):
+    plant, port, key, report, board_py = _plant_and_board(scenario_50hz, tmp_path, 60000)
     steps = 600  # 12 s at 50 Hz
     try:
         board = subprocess.run([sys.executable, str(board_py), str(port), key, str(steps)],
@@ -149,17 +156,7 @@ def test_a_lock_stepped_plant_waits_for_step_0_and_falls_back_only_once_started(
     ``--fallback-ms``."""
     import time
 
-    key = generate_key_hex()
-    key_file = tmp_path / "mavlink.key"
-    key_file.write_text(key + "\n")
-    port = free_base_port(0)
-    report = tmp_path / "plant0.json"
-    plant = subprocess.Popen(
-        [sys.executable, "-m", "cosim", "plant", str(scenario_50hz), "--id", "0", "--port",
-         str(port), "--output", "common", "--key-file", str(key_file), "--report", str(report),
-         "--fallback-ms", "300"], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    board_py = tmp_path / "board.py"
-    board_py.write_text(BOARD)
+    plant, port, key, report, board_py = _plant_and_board(scenario_50hz, tmp_path, 300)
     try:
         time.sleep(4.0)      # > 10 x --fallback-ms with the plant up and no board
         board = subprocess.run([sys.executable, str(board_py), str(port), key, "3"],
