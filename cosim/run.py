@@ -15,6 +15,7 @@ import numpy as np
 
 from controllers.swarm import SwarmController, preset
 
+from .compiled import warm_up
 from .errors import ScenarioError
 from .initial import initial_state
 from .metrics import altitude_deviation, classify, containment_error, velocity_spread
@@ -111,6 +112,8 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
         plant, loop_ctrl = start_swarm(sc, opts, init, ctrl, plant_kind, controller, seed, dt, out)
     else:
         plant, loop_ctrl = _make_plant(plant_kind, sc, init, dt, seed), ctrl
+        # compile or load the kernels now, not in the timed loop (cosim.compiled)
+        warm_up(ctrl, init, dt, aircraft=plant_kind != "ideal", run_loop=True)
     try:
         res = run_loop(plant, loop_ctrl, n_steps=n_steps, dt_s=dt, output_every=output_every,
                        malicious=cfg.malicious, layer2=ctrl.layers.layer2,

@@ -336,12 +336,8 @@ _NO_REF = np.zeros(0)
 
 
 def warm_up() -> None:
-    """Load the compiled inverse (compiling it on a cold numba cache) before it is needed.
-
-    The UDP orchestrator calls it once before it starts the plant processes,
-    so that N processes starting together on a fresh install load the cached
-    code instead of each compiling it.
-    """
+    """Load the compiled inverse (compiling it on a cold numba cache) before it is needed
+    (:mod:`cosim.compiled`)."""
     state = np.array([[0.0, 0.0, 100.0, 30.0, 0.0, 0.0]])
     _inverse(state, np.zeros((1, 3)), np.full(1, 100.0), True, np.ones(16))
 

@@ -18,7 +18,6 @@ component 190 (a ground station: it records and relays, it flies nothing).
 """
 from __future__ import annotations
 
-import copy
 import json
 import math
 import os
@@ -289,22 +288,3 @@ def processes_mentioning(text: str) -> list[int]:
             out.append(int(d.name))
     return out
 
-
-def warm_up_compiled_code(ctrl=None, init=None, dt_s: float = 0.02, rows=None,
-                          aircraft: bool = False) -> None:
-    """Load the numba kernels a process will run before its clock starts.
-
-    A copy of ``ctrl`` (a SwarmController, optional) takes one step at the
-    initial state ``init`` (rows ``rows``), which loads every kernel of the
-    law; ``aircraft`` loads the FBL inverse. Each process pays this once
-    (~1 s of CPU, numba's start-up) while it gets ready instead of in its
-    first lock-stepped steps; the orchestrator does it before it starts the
-    2N processes, so that on a cold cache (a fresh install) they load the
-    code it compiled instead of each compiling it.
-    """
-    if ctrl is not None:
-        copy.deepcopy(ctrl).step(init.pos_m, init.vel_mps, dt_s, want_H=True, rows=rows)
-    if aircraft:
-        from cosim.flight.fbl import warm_up  # noqa: PLC0415
-
-        warm_up()

@@ -29,12 +29,12 @@ import time
 import numpy as np
 
 from controllers.swarm import SwarmController, preset
+from cosim.compiled import warm_up
 from cosim.transport import MavlinkUdpLink
 from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, encode_heartbeat,
                                       encode_setpoint, step_to_time_ms, sysid_for_uav)
 
-from .common import (ParentWatch, load_key_arg, pad3, parse_addr, run_node, uav_setup,
-                     warm_up_compiled_code)
+from .common import ParentWatch, load_key_arg, pad3, parse_addr, run_node, uav_setup
 
 __all__ = ["run_controller", "ControllerNode"]
 
@@ -52,7 +52,7 @@ class ControllerNode:
         self.ctrl = SwarmController(preset(sc.flocking_config(), controller), init.pos_m,
                                     init.vel_mps)
         self.rows = (self.i,)  # this UAV's row only (controllers.swarm.SwarmController.step)
-        warm_up_compiled_code(self.ctrl, init, self.dt, self.rows)
+        warm_up(self.ctrl, init, self.dt, self.rows)   # before the clock (cosim.compiled)
         self.sysid = sysid_for_uav(self.i)
         key = load_key_arg(args.key_file, args.no_signing)
         # The command line, else the scenario's [net] (loopback defaults without one; the

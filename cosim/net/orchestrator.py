@@ -76,6 +76,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.swarm import StepInfo
+from cosim.compiled import warm_up
 from cosim.errors import ScenarioError, SimulationError
 from cosim.plants.base import PlantState
 from cosim.transport import MavlinkUdpLink
@@ -87,7 +88,7 @@ from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, WireForma
                                       encode_viewer_messages, sysid_for_uav, time_ms_to_step)
 
 from .common import (DEFAULT_BASE_PORT, HOST, ROUTER_COMPID, ROUTER_SYSID, Ports, hosts_tuple,
-                     parse_addr, warm_up_compiled_code)
+                     parse_addr)
 
 __all__ = ["NetOptions", "UdpSwarm", "RemoteSwarmPlant", "RemoteController", "start_swarm"]
 
@@ -272,7 +273,8 @@ class UdpSwarm:
                                      max(1, sc["sim"]["control_rate_hz"]
                                          // sc["sim"]["output_rate_hz"]),
                                      sc["sim"]["control_rate_hz"])
-        warm_up_compiled_code(local_ctrl, init, dt, aircraft=plant_kind != "ideal")
+        # compile or load the code here once, before the 2N children load it (cosim.compiled)
+        warm_up(local_ctrl, init, dt, aircraft=plant_kind != "ideal", run_loop=True)
         try:
             self._spawn_all(opts, plant_kind, controller, seed, key_path)
             self._install_sigterm()

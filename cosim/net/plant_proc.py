@@ -47,6 +47,7 @@ import time
 
 import numpy as np
 
+from cosim.compiled import warm_up
 from cosim.initial import InitialState
 from cosim.transport import MavlinkUdpLink
 from cosim.transport.messages import (COMPID_PLANT, WireFormatError, decode_setpoint,
@@ -54,7 +55,7 @@ from cosim.transport.messages import (COMPID_PLANT, WireFormatError, decode_setp
                                       sysid_for_uav, time_ms_to_step)
 
 from .common import (ParentWatch, agent_state, is_tick, load_key_arg, parse_addr, run_node,
-                     uav_setup, warm_up_compiled_code)
+                     uav_setup)
 
 __all__ = ["run_plant", "PlantServer"]
 
@@ -80,7 +81,7 @@ class PlantServer:
         # seeded as UAV i of the in-process swarm (the same turbulence, cosim.plants.flight)
         self.plant = _make_plant(kind, sc, _one_uav(init, self.i), self.dt, u.seed,
                                  uav_ids=[self.i])
-        warm_up_compiled_code(aircraft=kind != "ideal")
+        warm_up(aircraft=kind != "ideal")   # before the clock (cosim.compiled)
         self.sysid = sysid_for_uav(self.i)
         key = load_key_arg(args.key_file, args.no_signing)
         # The command line, else the scenario's [net] (port and router only if it has one:

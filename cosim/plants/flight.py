@@ -234,6 +234,15 @@ def _point_mass_state(pos_m, vel_mps, airspeed_mps):
     return x, ok
 
 
+def warm_up() -> None:
+    """Load the aircraft plants' compiled code (:mod:`cosim.compiled`): the FBL inverse and
+    the JSBSim plant's point-mass state."""
+    from cosim.flight.fbl import warm_up as fbl_warm_up  # noqa: PLC0415
+
+    fbl_warm_up()
+    _point_mass_state(np.zeros((1, 3)), np.array([[30.0, 0.0, 0.0]]), np.array([30.0]))
+
+
 class JsbsimPlant:
     """N JSBSim UAVs behind the Plant protocol, with the FBL flight computer.
 

@@ -1,0 +1,46 @@
+"""Loading numba's compiled code before a clock starts.
+
+The compiled kernels (:mod:`controllers.kernels`, the FBL inverse, the JSBSim
+plant's read-out and point-mass state, the run loop's per-sample checks) are
+compiled on first use and cached on disk. In a fresh process loading them
+costs ~0.9 s of CPU; on a cold cache (a fresh install, an edited kernel)
+compiling them takes a few seconds. :func:`warm_up` pays that before a run's
+clock starts, so that the run's real-time factor measures the run: the
+in-process run calls it before the run loop, each UDP child while it gets
+ready, and the UDP orchestrator before it starts the children (which then
+load the code it compiled instead of 2N of them compiling it at once).
+"""
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+__all__ = ["warm_up"]
+
+
+def warm_up(ctrl=None, init=None, dt_s: float = 0.02, rows=None, *, aircraft: bool = False,
+            run_loop: bool = False) -> None:
+    """Load (or compile) the kernels a process is about to use.
+
+    Parameters
+    ----------
+    ctrl, init : a :class:`controllers.swarm.SwarmController` and the initial
+        state it was built from; a copy of ``ctrl`` takes one step there
+        (rows ``rows``), which loads every kernel of its law. The original is
+        not touched.
+    aircraft : load the aircraft plants' kernels (FBL, point-mass state).
+    run_loop : load the run loop's per-sample checks.
+    """
+    if ctrl is not None:
+        copy.deepcopy(ctrl).step(init.pos_m, init.vel_mps, dt_s, want_H=True, rows=rows)
+    if aircraft:
+        from cosim.plants.flight import warm_up as aircraft_warm_up  # noqa: PLC0415
+
+        aircraft_warm_up()
+    if run_loop:
+        from cosim.metrics import sample_checks  # noqa: PLC0415
+
+        z = np.zeros((2, 2))
+        e = np.zeros((2, 2), dtype=bool)
+        sample_checks(z, e, e, e.copy(), 0, np.ones(2, dtype=bool), z, z)
