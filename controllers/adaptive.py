@@ -68,10 +68,20 @@ def layer3_accel(geo: Geometry, rows: np.ndarray, cols: np.ndarray, alpha: np.nd
     """
     if switch not in SWITCHES:
         raise ValueError(f"unknown switch {switch!r}; choose one of {', '.join(SWITCHES)}")
+    n = geo.adj.shape[0]
+    rows = np.asarray(rows, dtype=np.intp)
+    # the kernel does not check its indices, nor alpha's writes
+    if alpha.shape != (n, n) or alpha.dtype != np.float64 or not alpha.flags.c_contiguous:
+        raise ValueError(f"alpha must be a C-contiguous float64 ({n}, {n}) array")
+    if np.shape(cols) != (n,):
+        raise ValueError(f"cols must be ({n},), got {np.shape(cols)}")
+    if rows.size and not (0 <= rows.min() and rows.max() < n):
+        raise ValueError(f"rows must be agent ids 0..{n - 1}, got {rows}")
     phi_r, phi_a = geo.factors(R_m, E)
     i_f, rho_m, weight = (0, math.inf, 0.0) if guard is None else guard
-    return adaptive_rows(geo.x_ij, geo.v_ij, geo.dist_m, geo.adj, cols, phi_r, phi_a, alpha,
-                         np.asarray(rows, dtype=np.intp), float(gamma), switch == "sign",
+    return adaptive_rows(geo.x_ij, geo.v_ij, geo.dist_m, geo.adj,
+                         np.ascontiguousarray(cols, dtype=bool), phi_r, phi_a, alpha,
+                         rows, float(gamma), switch == "sign",
                          1.0 / width_mps, float(dt_s),
                          math.inf if alpha_max_mps2 is None else float(alpha_max_mps2),
                          guard is not None, int(i_f), float(R_m), float(rho_m), float(weight))

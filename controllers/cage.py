@@ -182,6 +182,8 @@ def layer2_accel(geo: Geometry, cage: Cage, kappa_v: float, kappa_x: float, R_m:
     J, P, _, xs, d_star, to_malicious = cage.pairs()
     s = len(cage.members)
     rows = np.arange(s) if members is None else np.asarray(members, dtype=np.intp)
+    if rows.size and not (0 <= rows.min() and rows.max() < s):   # unchecked in the kernel
+        raise ValueError(f"members must be positions 0..{s - 1} in cage.members, got {rows}")
     return cage_rows(geo.x_ij, geo.v_ij, geo.adj, J, P, xs, d_star, to_malicious, rows, s,
                      float(kappa_v), float(kappa_x), float(R_m), float(H_bar + imath),
                      bool(include_malicious), np.asarray(feedforward, dtype=float))

@@ -65,7 +65,12 @@ def geometry(pos_m: np.ndarray, vel_mps: np.ndarray, R_m: float,
         raise ValueError(f"pos_m and vel_mps must both be (N, m) arrays, got shapes "
                          f"{np.shape(pos_m)} and {np.shape(vel_mps)}")
     hysteresis = prev_adj is not None and R_add_m is not None and R_add_m < R_m
-    prev = prev_adj if hysteresis else _NO_EDGES
+    prev = _NO_EDGES
+    if hysteresis:
+        n = pos.shape[0]
+        prev = np.ascontiguousarray(prev_adj, dtype=bool)
+        if prev.shape != (n, n):   # the kernel does not check its indices
+            raise ValueError(f"prev_adj must be ({n}, {n}), got {prev.shape}")
     x_ij, v_ij, dist, adj, phi_r, phi_a = pair_geometry(
         pos, vel, float(R_m), 1.0 if E is None else float(E), prev,
         float(R_m if R_add_m is None else R_add_m), hysteresis)

@@ -185,3 +185,23 @@ def test_sample_checks_equal_the_numpy_bookkeeping():
     for bad in (np.nan, np.inf, -np.inf):
         u[3, 1] = bad
         assert not sample_checks(geo.dist_m, geo.adj, initial, broken, 4, not_l2, u, vel)[2]
+
+
+def test_bad_indices_and_shapes_are_refused_not_read_out_of_bounds():
+    """The kernels do not check their indices: the wrappers do, with a clear error."""
+    pos, vel = next(_states(10))
+    with pytest.raises(ValueError, match="prev_adj must be"):
+        geometry(pos, vel, R, np.zeros((12, 12), dtype=bool), 22.0, E)
+    geo = geometry(pos, vel, R, E=E)
+    alpha = np.zeros((13, 13))
+    cols = np.ones(13, dtype=bool)
+    with pytest.raises(ValueError, match="rows must be agent ids"):
+        layer3_accel(geo, np.array([3, 13]), cols, alpha, 1.0, R, E, "sat", 0.05, 0.02)
+    with pytest.raises(ValueError, match="alpha must be"):
+        layer3_accel(geo, np.array([3]), cols, np.zeros((12, 13)), 1.0, R, E, "sat", 0.05, 0.02)
+    with pytest.raises(ValueError, match="cols must be"):
+        layer3_accel(geo, np.array([3]), cols[:12], alpha, 1.0, R, E, "sat", 0.05, 0.02)
+    members = [int(j) for j in np.flatnonzero(geo.adj[0])]
+    cage = make_cage(pos, 0, members, 12.0)
+    with pytest.raises(ValueError, match="members must be positions"):
+        layer2_accel(geo, cage, 6.0, 2.0, R, 50.0, 1.0, np.zeros(2), members=[len(members)])
