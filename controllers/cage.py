@@ -46,15 +46,6 @@ class Cage:
         """V_g = {i_f} + N(i_f): the malicious agent first, then the members."""
         return [self.malicious, *self.members]
 
-    def index(self):
-        """Cached (g x g) and (members x members) fancy indices and x*_ij over V_g."""
-        cache = self.__dict__.get("_index")
-        if cache is None:
-            g = self.group
-            cache = (np.ix_(g, g), np.ix_(g[1:], g[1:]), self.desired_relative())
-            object.__setattr__(self, "_index", cache)
-        return cache
-
     def group_offsets(self) -> np.ndarray:
         """(s+1, m) desired positions of V_g relative to i_f (row 0 is zero)."""
         return np.vstack([np.zeros((1, self.offsets_m.shape[1])), self.offsets_m])
@@ -62,9 +53,9 @@ class Cage:
     def pairs(self):
         """Cached (j, p) pairs of (b3), p in V_g, p != j, for every member j.
 
-        Returns (J, P, S, xs, d, to_malicious): global ids J, P (n_pairs,);
-        S (s, n_pairs) sums pairs into their member; desired x*_jp
-        (n_pairs, m); |x*_jp| (n_pairs,); whether p is the malicious agent.
+        Returns (J, P, xs, d, to_malicious): global ids J, P (n_pairs,), member
+        k's pairs at k*s .. k*s + s - 1; desired x*_jp (n_pairs, m); |x*_jp|
+        (n_pairs,); whether p is the malicious agent.
         """
         cache = self.__dict__.get("_pairs")
         if cache is None:
@@ -72,9 +63,8 @@ class Cage:
             xs_all = self.desired_relative()
             jl, pl = zip(*[(a, b) for a in range(1, len(g)) for b in range(len(g)) if a != b])
             jl, pl = np.array(jl), np.array(pl)
-            S = (jl[None, :] == np.arange(1, len(g))[:, None]).astype(float)
             xs = xs_all[jl, pl]
-            cache = (np.array(g)[jl], np.array(g)[pl], S, xs,
+            cache = (np.array(g)[jl], np.array(g)[pl], xs,
                      np.sqrt(np.sum(xs * xs, axis=-1)), pl == 0)
             object.__setattr__(self, "_pairs", cache)
         return cache
@@ -179,7 +169,7 @@ def layer2_accel(geo: Geometry, cage: Cage, kappa_v: float, kappa_x: float, R_m:
     (len(members), m) accelerations of those members in order (default: all
     of ``cage.members``), m/s^2.
     """
-    J, P, _, xs, d_star, to_malicious = cage.pairs()
+    J, P, xs, d_star, to_malicious = cage.pairs()
     s = len(cage.members)
     rows = np.arange(s) if members is None else np.asarray(members, dtype=np.intp)
     if rows.size and not (0 <= rows.min() and rows.max() < s):   # unchecked in the kernel
@@ -202,7 +192,7 @@ def lyapunov_H(geo: Geometry, cage: Cage, kappa_x: float, R_m: float, H_bar: flo
     (j, p) of :meth:`Cage.pairs` (:func:`controllers.kernels.cage_energy`):
     weight 1 for p = i_f, 1/2 for a member p that is j's neighbour, 0 otherwise.
     """
-    J, P, _, xs, d_star, to_malicious = cage.pairs()
+    J, P, xs, d_star, to_malicious = cage.pairs()
     return cage_energy(geo.x_ij, geo.v_ij, geo.adj, J, P, xs, d_star, to_malicious,
                        int(cage.malicious), float(kappa_x), float(R_m),
                        float(H_bar + imath)) + float(k_term)

@@ -143,8 +143,8 @@ def adaptive_rows(x_ij, v_ij, dist, adj, cols, phi_r, phi_a, alpha, rows, gamma,
     (``sign``) or sat(z * inv_width). The gains ``alpha`` (N, N) are advanced
     in place by forward Euler over ``dt_s`` (alpha_kp += dt gamma |v_k - v_p|_1
     for its neighbours), then projected onto alpha <= ``alpha_max`` (pass inf
-    for none). With ``guard`` the barrier force of
-    the module docstring of :mod:`controllers.adaptive` is subtracted.
+    for none). With ``guard`` the force of the barrier W (module docstring of
+    :mod:`controllers.adaptive`) is subtracted.
     """
     n = x_ij.shape[0]
     m = x_ij.shape[2]

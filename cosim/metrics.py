@@ -20,13 +20,12 @@ Outcome rules (first that applies), thresholds from the scenario's [outcome]:
 from __future__ import annotations
 
 import math
-from functools import lru_cache
 
 import numba
 import numpy as np
 
-__all__ = ["velocity_spread", "containment_error", "min_separation", "altitude_deviation",
-           "sample_checks", "classify"]
+__all__ = ["velocity_spread", "containment_error", "altitude_deviation", "sample_checks",
+           "classify"]
 
 
 def altitude_deviation(alt_m: np.ndarray) -> float:
@@ -51,18 +50,6 @@ def containment_error(pos_m: np.ndarray, malicious: int, layer2, radius_m: float
     return float(np.max(np.abs(d - radius_m)))
 
 
-@lru_cache(maxsize=8)
-def _upper(n: int):
-    """Indices of the strict upper triangle of an (n, n) matrix (cached: the run
-    loop asks for them every control period)."""
-    return np.triu_indices(n, 1)
-
-
-def min_separation(dist_m: np.ndarray) -> float:
-    """Smallest off-diagonal entry of a (N, N) distance matrix, m."""
-    return float(dist_m[_upper(dist_m.shape[0])].min())
-
-
 @numba.njit(cache=True, nogil=True)
 def sample_checks(dist_m, adj, initial_adj, broken, malicious, not_layer2, u_mps2, vel_mps):
     """The run loop's bookkeeping of one control sample, in one compiled pass.
@@ -77,8 +64,8 @@ def sample_checks(dist_m, adj, initial_adj, broken, malicious, not_layer2, u_mps
 
     Returns
     -------
-    (min_sep_m, intruded, finite, speed_max_mps): :func:`min_separation` of
-    ``dist_m``; whether the malicious agent senses an agent outside Layer 2;
+    (min_sep_m, intruded, finite, speed_max_mps): the smallest off-diagonal
+    distance, m; whether the malicious agent senses an agent outside Layer 2;
     whether every command and velocity is finite; the largest speed, m/s.
     """
     n = dist_m.shape[0]

@@ -87,7 +87,6 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
                 np.ascontiguousarray(u), np.ascontiguousarray(st.vel_mps))
             if sep < res.min_sep_m:
                 res.min_sep_m, res.min_sep_t_s = sep, n * dt_s
-            nb = geo.adj[malicious]
             if intruded:
                 res.intrusion_steps += 1
                 if res.first_intrusion_t_s is None:
@@ -105,7 +104,7 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
                     "malicious_accel_mps2": float(np.linalg.norm(u[malicious])),
                     "max_control_mps2": float(np.max(np.linalg.norm(u, axis=1))),
                     "min_separation_m": sep,
-                    "malicious_n_neighbours": int(nb.sum()),
+                    "malicious_n_neighbours": int(geo.adj[malicious].sum()),
                 }
                 tel.add(n, n * dt_s, st.pos_m, st.vel_mps, u, st.extra, swarm)
                 res.H.append(info.H)

@@ -23,7 +23,7 @@ def geometry(pos_m, vel_mps, R_m, prev_adj=None, R_add_m=None, E=1.0):
 def layer2_accel(x_ij, v_ij, adj, cage, kappa_v, kappa_x, R_m, H_bar, imath, feedforward,
                  include_malicious=True):
     """(b3) for every member of ``cage``, (s, m)."""
-    J, P, _, xs, d_star, to_malicious = cage.pairs()
+    J, P, xs, d_star, to_malicious = cage.pairs()
     s = len(cage.members)
     mask = adj[J, P]
     if not include_malicious:
@@ -65,7 +65,7 @@ def layer3_accel(x_ij, v_ij, dist, adj, phi_r, phi_a, rows, cols, alpha, gamma, 
 
 def lyapunov_H(x_ij, v_ij, adj, cage, kappa_x, R_m, H_bar, imath, k_term):
     """(H) of controllers.cage.lyapunov_H."""
-    J, P, _, xs, d_star, to_malicious = cage.pairs()
+    J, P, xs, d_star, to_malicious = cage.pairs()
     w = kappa_x * (to_malicious + 0.5 * (adj[J, P] & ~to_malicious))
     pot = cage_potential(x_ij[J, P], xs, R_m, H_bar, imath)
     dv = v_ij[J[to_malicious], cage.malicious]

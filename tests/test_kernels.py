@@ -162,7 +162,7 @@ def test_regressor_estimator_and_H_equal_the_numpy_formulation(sign):
 def test_sample_checks_equal_the_numpy_bookkeeping():
     """The run loop's compiled per-sample pass (cosim.metrics.sample_checks) against the
     numpy expressions it replaces, and its non-finite detection."""
-    from cosim.metrics import min_separation, sample_checks
+    from cosim.metrics import sample_checks
 
     rng = np.random.default_rng(8)
     initial = None
@@ -177,7 +177,7 @@ def test_sample_checks_equal_the_numpy_bookkeeping():
         sep, intruded, finite, vmax = sample_checks(geo.dist_m, geo.adj, initial, broken, 4,
                                                     not_l2, u, vel)
         want_broken |= initial & ~geo.adj
-        assert sep == min_separation(geo.dist_m)
+        assert sep == geo.dist_m[np.triu_indices(13, 1)].min()
         assert intruded == bool((geo.adj[4] & not_l2).any())
         assert finite and vmax == pytest.approx(np.linalg.norm(vel, axis=1).max(), rel=1e-15)
         assert np.array_equal(broken, want_broken)

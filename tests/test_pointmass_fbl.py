@@ -261,6 +261,21 @@ def test_fbl_planar_mode_level_flight_inverse(params):
     assert np.max(np.abs(achieved[:, 2])) < 1e-9
 
 
+def test_fbl_planar_vertical_demand_is_the_altitude_hold(params):
+    """The planar mode's vertical demand (computed inside the compiled inverse) is
+    AltitudeHold.accel_mps2 of the altitude error and the climb rate, clamp included."""
+    rng = np.random.default_rng(11)
+    n = 200
+    x = random_states(rng, n, params)
+    alt_ref = x[:, pm.IH] + rng.uniform(-8.0, 8.0, n)     # errors beyond the 3 m/s^2 clamp
+    fbl = FeedbackLinearisation(params, n)
+    res = fbl.planar(x, rng.uniform(-1.0, 1.0, (n, 2)), alt_ref_m=alt_ref)
+    want = fbl.altitude_hold.accel_mps2(x[:, pm.IH], x[:, pm.IV] * np.sin(x[:, pm.IGAMMA]),
+                                        alt_ref)
+    assert np.max(np.abs(res.accel_desired_mps2[:, 2] - want)) < 1e-12
+    assert np.any(np.abs(want) == fbl.altitude_hold.accel_max_mps2)
+
+
 def test_altitude_hold_gains_documented():
     hold = AltitudeHold()
     assert (hold.kp_per_s2, hold.kd_per_s) == (1.0, 2.0)
