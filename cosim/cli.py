@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -103,6 +104,11 @@ SUBCOMMAND_MODULES: tuple[str, ...] = ("cosim.cli_net", "cosim.cli_report")
 
 def main(argv=None) -> int:
     os.environ.setdefault("JSBSIM_DEBUG", "0")
+    # Ctrl-C must reach the run even when this process was started in the background by a
+    # non-interactive shell, which starts it with SIGINT ignored (POSIX: ``cmd &``; CI
+    # runners, nohup, some batch systems): Python leaves an ignored SIGINT ignored.
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     parser = argparse.ArgumentParser(
         prog="cosim", description="Flocking against a malicious agent: co-simulation.")
     sub = parser.add_subparsers(dest="command", required=True)

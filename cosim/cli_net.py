@@ -42,6 +42,10 @@ def _add_run_options(run) -> None:
     g.add_argument("--external", dest="net_external", metavar="NAMES",
                    help="udp: do not start these (e.g. controller3,plant5): print their command "
                         "lines and wait for them (a controller board, another machine)")
+    g.add_argument("--kill", dest="net_kill", metavar="NAME@S[,...]",
+                   help="udp: fault injection: SIGKILL these processes when the run reaches "
+                        "S simulated seconds (e.g. controller3@2.0): the same fault at the same "
+                        "step on any machine")
     g.add_argument("--hold-ms", dest="net_hold_ms", type=float, metavar="MS",
                    help="udp realtime: hold a late set-point at most MS, then fall back "
                         "(default: [net].hold_ms, else 100)")

@@ -1,22 +1,27 @@
 """Faults a ``cosim run --transport udp`` must survive, and no process left behind.
 
 Each test runs ``cosim run`` as a child process on 127.0.0.1 with its own
-block of ports, the paper's scenario at 50 Hz with k_r = 10 (a stiffness the
-50 Hz step can integrate; the paper's 450000 needs 500 Hz), so that a few
-seconds of flight are a few hundred lock steps:
+block of ports. The scenario is flight_13uav's gains on the ideal plant at
+50 Hz (a stiffness the 50 Hz step integrates), which stays contained for at
+least :data:`LONG_S` (checked in process by
+:func:`test_the_fixture_is_stable_for_as_long_as_a_fault_run_can_last`), so
+no run here can end early by diverging. Nothing depends on the machine's speed:
 
-* a controller killed mid-run: its plant falls back, the run finishes, and
-  summary.json says which UAV and when;
-* a plant killed mid-run: outcome "diverged", telemetry and summary written;
-* Ctrl-C (SIGINT), SIGTERM and SIGKILL of the orchestrator: every child goes;
+* a controller or a plant killed at a known *simulated* time (``--kill
+  NAME@S``: the orchestrator kills it when the lock step reaches S): the
+  controller's plant falls back and the run finishes; a lost plant ends the
+  run "diverged", with telemetry and summary written;
+* Ctrl-C (SIGINT), SIGTERM and SIGKILL of the orchestrator, sent while the
+  lock step is under way (``DIR/net/running``) in a run of :data:`LONG_S`
+  that cannot have ended by then: every child goes;
 * non-MAVLink bytes, truncated frames, unsigned and wrongly signed set-points
-  sent to every port during a run: counted, nothing crashes, and the lock-stepped result is
-  still the in-process one.
+  sent to every port of such a run, which is then interrupted: counted,
+  nothing crashes, and every telemetry sample up to the interruption is the
+  in-process run's, exactly.
 """
 from __future__ import annotations
 
 import json
-import os
 import signal
 import socket
 import subprocess
@@ -38,18 +43,29 @@ from .conftest import SCENARIOS
 
 N = 13
 READY_S = 400.0
+#: duration of the runs that a signal ends: far more lock steps (15000) than any machine
+#: makes between ``net/running`` and the signal, and within the fixture's checked stability
+LONG_S = 300.0
 
 
 @pytest.fixture(scope="module")
 def scenario_50hz(tmp_path_factory) -> Path:
-    text = (SCENARIOS / "paper_13uav.toml").read_text()
-    for key, value in (("control_rate_hz", "50"), ("output_rate_hz", "10"), ("k_r", "10.0")):
-        lines = [ln for ln in text.splitlines() if ln.startswith(f"{key} = ")]
-        assert len(lines) == 1
-        text = text.replace(lines[0], f"{key} = {value}")
-    path = tmp_path_factory.mktemp("scn") / "paper_50hz.toml"
+    """flight_13uav (50 Hz control, k_r = 10) on the ideal plant, as a file the processes load."""
+    text = (SCENARIOS / "flight_13uav.toml").read_text()
+    lines = [ln for ln in text.splitlines() if ln.startswith('plant = "pointmass"')]
+    assert len(lines) == 1
+    text = text.replace(lines[0], 'plant = "ideal"')
+    path = tmp_path_factory.mktemp("scn") / "flight_13uav_ideal.toml"
     path.write_text(text)
     return path
+
+
+def test_the_fixture_is_stable_for_as_long_as_a_fault_run_can_last(scenario_50hz, tmp_path):
+    """The runs below that a signal ends must not end first: no divergence within LONG_S."""
+    s, code = execute(load_scenario(scenario_50hz),
+                      RunOptions(out_dir=tmp_path, duration_s=LONG_S, record=False))
+    assert code == 0 and s["outcome"] == "contained", (s["outcome"], s["error"])
+    assert s["sim_time_s"] == pytest.approx(LONG_S)
 
 
 #: no Rerun recording, no PNG figures (when this version of cosim run makes them)
@@ -65,11 +81,13 @@ def _start(scn: Path, out: Path, base: int, duration: float, *extra: str) -> sub
         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
-def _wait_ready(proc: subprocess.Popen, out: Path) -> None:
+def _wait_ready(proc: subprocess.Popen, out: Path, marker: str = "ready") -> None:
+    """Until DIR/net/<marker> exists: ``ready`` (every process is up) or ``running`` (the lock
+    step is past step 0). Polls; the deadline only bounds a hung start-up."""
     deadline = time.monotonic() + READY_S
-    while not (out / "net" / "ready").exists():
+    while not (out / "net" / marker).exists():
         assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() < deadline, "processes not ready"
+        assert time.monotonic() < deadline, f"no {marker} marker"
         time.sleep(0.1)
 
 
@@ -101,16 +119,13 @@ def _none_left(base: int, within_s: float = 10.0) -> None:
 def test_controller_killed_mid_run_its_plant_falls_back_and_the_run_finishes(scenario_50hz,
                                                                             tmp_path):
     base = free_base_port(N)
-    proc = _start(scenario_50hz, tmp_path, base, 8.0)
-    _wait_ready(proc, tmp_path)
-    time.sleep(2.0)
-    os.kill(_child_pid(base, "controller", 3), signal.SIGKILL)
-    code, err = _finish(proc)
+    proc = _start(scenario_50hz, tmp_path, base, 8.0, "--kill", "controller3@2.0")
+    code, err = _finish(proc, timeout=READY_S + 300.0)
     assert code == 0, err
     s = json.loads((tmp_path / "summary.json").read_text())
     net = s["counters"]["net"]
     (lost,) = net["controllers_lost"]
-    assert lost["uav"] == 3 and 0.0 < lost["t_s"] < 8.0 and "exited" in lost["reason"]
+    assert lost["uav"] == 3 and lost["t_s"] == pytest.approx(2.0) and "exited" in lost["reason"]
     (fb,) = net["plant_fallbacks"]  # one episode, from the loss to the end
     assert fb["uav"] == 3 and fb["steps"] > 0 and "controller lost" in fb["reason"]
     assert abs(fb["t_s"] - lost["t_s"]) <= 0.1  # the next step or so
@@ -123,18 +138,15 @@ def test_controller_killed_mid_run_its_plant_falls_back_and_the_run_finishes(sce
 
 def test_plant_killed_mid_run_ends_diverged_with_outputs_written(scenario_50hz, tmp_path):
     base = free_base_port(N)
-    proc = _start(scenario_50hz, tmp_path, base, 60.0)
-    _wait_ready(proc, tmp_path)
-    time.sleep(2.0)
-    os.kill(_child_pid(base, "plant", 5), signal.SIGKILL)
-    code, err = _finish(proc)
+    proc = _start(scenario_50hz, tmp_path, base, 60.0, "--kill", "plant5@2.0")
+    code, err = _finish(proc, timeout=READY_S + 300.0)
     assert code == 1
     assert "plant of UAV 5" in err
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["outcome"] == "diverged" and "plant of UAV 5" in s["error"]
-    assert 0.0 < s["sim_time_s"] < 60.0
+    assert 2.0 - 1e-9 <= s["sim_time_s"] <= 2.0 + 0.1  # the kill's step or the next few
     (lost,) = s["counters"]["net"]["plants_lost"]
-    assert lost["uav"] == 5
+    assert lost["uav"] == 5 and 2.0 - 1e-9 <= lost["t_s"] <= 2.0 + 0.1
     import pyarrow.parquet as pq
 
     tel = pq.read_table(tmp_path / "telemetry.parquet")
@@ -145,22 +157,21 @@ def test_plant_killed_mid_run_ends_diverged_with_outputs_written(scenario_50hz, 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_ctrl_c_or_sigterm_stops_and_reaps_every_process(scenario_50hz, tmp_path, sig):
     base = free_base_port(N)
-    proc = _start(scenario_50hz, tmp_path, base, 600.0)
-    _wait_ready(proc, tmp_path)
-    time.sleep(1.0)
+    proc = _start(scenario_50hz, tmp_path, base, LONG_S)
+    _wait_ready(proc, tmp_path, "running")
     assert len(processes_mentioning(f"127.0.0.1:{base}")) == 2 * N
     proc.send_signal(sig)
     code, err = _finish(proc, timeout=60.0)
     assert code == 130, err
     s = json.loads((tmp_path / "summary.json").read_text())
-    assert "interrupted" in s["error"]
+    assert "interrupted" in s["error"] and s["sim_time_s"] < LONG_S
     assert len(s["counters"]["net"]["exit_codes"]) == 2 * N
     _none_left(base, within_s=1.0)
 
 
 def test_orchestrator_killed_children_exit_by_themselves(scenario_50hz, tmp_path):
     base = free_base_port(N)
-    proc = _start(scenario_50hz, tmp_path, base, 600.0)
+    proc = _start(scenario_50hz, tmp_path, base, LONG_S)
     _wait_ready(proc, tmp_path)
     assert len(processes_mentioning(f"127.0.0.1:{base}")) == 2 * N
     proc.kill()
@@ -196,17 +207,16 @@ def _attack(base: int, rounds: int = 5) -> dict:
 
 def test_garbage_truncated_and_unsigned_to_every_port_counted_result_unchanged(
         scenario_50hz, tmp_path):
-    duration = 6.0
-    sc = load_scenario(scenario_50hz)
-    kw = {"record": False} if "record" in RunOptions.__dataclass_fields__ else {}
-    ref, _ = execute(sc, RunOptions(out_dir=tmp_path / "inproc", duration_s=duration, **kw))
+    import pyarrow.parquet as pq
+
     base = free_base_port(N)
     out = tmp_path / "udp"
-    proc = _start(scenario_50hz, out, base, duration)
-    _wait_ready(proc, out)
+    proc = _start(scenario_50hz, out, base, LONG_S)
+    _wait_ready(proc, out, "running")
     sent = _attack(base)
+    proc.send_signal(signal.SIGINT)  # a run of LONG_S cannot have ended: see the module doc
     code, err = _finish(proc)
-    assert code == 0, err
+    assert code == 130, err
     s = json.loads((out / "summary.json").read_text())
     tot = s["counters"]["net"]["link_totals"]
     assert tot["not_mavlink_bytes"] >= sent["not_mavlink"]
@@ -214,7 +224,19 @@ def test_garbage_truncated_and_unsigned_to_every_port_counted_result_unchanged(
     assert tot["unsigned"] >= sent["unsigned"]
     assert tot["bad_signature"] >= sent["bad_signature"]
     assert set(s["counters"]["net"]["exit_codes"].values()) == {0}
-    assert s["outcome"] == ref["outcome"]
-    assert np.max(np.abs(np.array(s["final"]["positions_m"])
-                         - np.array(ref["final"]["positions_m"]))) <= 1e-6
+    # every sample the UDP run recorded is the in-process run's, to the bit
+    cols = ["t_s", "agent", "x_m", "y_m", "vx_mps", "vy_mps", "ux_mps2", "uy_mps2"]
+    udp = np.column_stack([pq.read_table(out / "telemetry.parquet").column(c).to_numpy()
+                           for c in cols])
+    t_last = float(udp[:, 0].max())  # as far as the run got: any length compares
+    ref_s, _ = execute(load_scenario(scenario_50hz),
+                       RunOptions(out_dir=tmp_path / "inproc", duration_s=t_last, record=False))
+    assert ref_s["error"] is None
+    ref = np.column_stack([pq.read_table(tmp_path / "inproc" / "telemetry.parquet").column(c)
+                           .to_numpy() for c in cols])
+    ref = ref[ref[:, 0] <= t_last + 1e-9]
+    assert udp.shape == ref.shape
+    # the telemetry's u: the law's float64 in process, the float32 set-points over UDP
+    ref[:, 6:] = ref[:, 6:].astype(np.float32)
+    assert (udp == ref).all(), np.max(np.abs(udp - ref), axis=0)
     _none_left(base)

@@ -3,8 +3,8 @@
 The paper's 13-UAV scenario (ideal plant, 500 Hz) over 2 s: 26 processes
 (13 plants, 13 controllers) and the orchestrator's router, MAVLink 2 signed
 with a per-run key, on 127.0.0.1. Final positions must equal the in-process
-run's to 1e-6 m (they are bit-identical: float64 states on the wire, float32
-set-points in both transports), with the same outcome, and no process may be
+run's exactly (float64 states on the wire, float32 set-points in both
+transports: the same arithmetic), with the same outcome, and no process may be
 left running afterwards. A plain pymavlink client (no key) watches --telemetry-out and
 must see all 13 UAVs as MAVLink systems (HEARTBEAT and LOCAL_POSITION_NED).
 """
@@ -14,7 +14,6 @@ import json
 import subprocess
 import sys
 import textwrap
-import time
 
 import numpy as np
 import pytest
@@ -40,7 +39,7 @@ def paired_runs(tmp_path_factory):
     vport = free_base_port(0)
     viewer = subprocess.Popen([sys.executable, "-c", VIEWER, str(vport), str(sc.n)],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(1.0)  # let it bind
+    assert viewer.stdout.readline().strip() == "BOUND", viewer.communicate()  # it listens now
     try:
         udp, code_udp = execute(sc, RunOptions(
             out_dir=out, duration_s=DURATION_S, transport="udp",
@@ -58,6 +57,7 @@ VIEWER = textwrap.dedent('''
     from pymavlink import mavutil
     port, n = int(sys.argv[1]), int(sys.argv[2])
     m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", dialect="common")
+    print("BOUND", flush=True)
     hb, pos = set(), {}
     t_end = time.time() + 120
     while time.time() < t_end and (len(hb) < n or len(pos) < n):
@@ -80,11 +80,11 @@ def test_lockstep_udp_reproduces_inproc_final_positions(paired_runs):
     p_ref = np.array(ref["final"]["positions_m"])
     p_udp = np.array(udp["final"]["positions_m"])
     assert p_udp.shape == p_ref.shape == (13, 2)
-    assert np.max(np.abs(p_udp - p_ref)) <= 1e-6
-    np.testing.assert_allclose(udp["final"]["velocities_mps"], ref["final"]["velocities_mps"],
-                               rtol=0, atol=1e-9)
-    assert udp["min_separation_m"] == pytest.approx(ref["min_separation_m"], abs=1e-9)
-    assert udp["estimate"]["k_hat"] == pytest.approx(ref["estimate"]["k_hat"], abs=1e-9)
+    # the same arithmetic on the same float64 states and float32 set-points: equal to the bit
+    assert (p_udp == p_ref).all(), np.max(np.abs(p_udp - p_ref))
+    assert udp["final"]["velocities_mps"] == ref["final"]["velocities_mps"]
+    assert udp["min_separation_m"] == ref["min_separation_m"]
+    assert udp["estimate"]["k_hat"] == ref["estimate"]["k_hat"]
 
 
 def test_every_process_ran_every_step_signed_and_was_reaped(paired_runs):

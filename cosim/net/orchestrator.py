@@ -62,6 +62,7 @@ that the children read and that is deleted at the end.
 from __future__ import annotations
 
 import json
+import math
 import os
 import shlex
 import signal
@@ -118,6 +119,7 @@ class NetOptions:
     startup_s: float = 300.0
     telemetry_out: str | None = None   # HOST:PORT for third-party viewers (common messages)
     external: str | None = None        # e.g. "controller3,plant5": started by someone else
+    kill: str | None = None            # fault injection, e.g. "controller3@2.0": SIGKILL at t
 
     @classmethod
     def from_dict(cls, d: dict | None) -> NetOptions:
@@ -134,6 +136,26 @@ class NetOptions:
         d = {k: v for k, v in (scenario_net or {}).items() if v is not None}
         d.update({k: v for k, v in (cli or {}).items() if v is not None})
         return cls.from_dict(d)
+
+
+def _parse_kills(spec: str | None, names: set[str], dt: float) -> dict[int, list[str]]:
+    """``"controller3@2.0,plant5@1.5"`` -> {step: [names]}: the children to SIGKILL when the
+    run reaches that simulation time (the first step at or after it), so a fault happens at
+    the same simulated instant however fast the machine is."""
+    out: dict[int, list[str]] = {}
+    for item in (x.strip() for x in (spec or "").split(",")):
+        if not item:
+            continue
+        name, _, t = item.partition("@")
+        try:
+            t_s = float(t)
+        except ValueError:
+            t_s = float("nan")
+        if name not in names or not t_s >= 0.0 or t_s == float("inf"):
+            raise ScenarioError(f"--kill {item}: expected NAME@SECONDS with NAME a process this "
+                                f"run starts (plant0, controller12, ...) and SECONDS >= 0")
+        out.setdefault(math.ceil(t_s / dt - 1e-9), []).append(name)
+    return out
 
 
 class _Children:
@@ -172,6 +194,13 @@ class _Children:
 
     def pids(self) -> list[int]:
         return [p.pid for p in self.procs.values()]
+
+    def kill(self, name: str) -> None:
+        """SIGKILL child ``name`` and wait for it (fault injection, ``--kill``)."""
+        p = self.procs[name]
+        if p.poll() is None:
+            p.kill()
+        p.wait()
 
     def stop(self, grace_s: float = 5.0) -> None:
         for p in self.procs.values():
@@ -236,6 +265,7 @@ class UdpSwarm:
             raise ScenarioError(f"--external {','.join(bad)}: expected names like plant0 or "
                                 f"controller12 (UAVs 0..{self.n - 1})")
         self.children = _Children(self.net_dir, external)
+        self.kills = _parse_kills(net.kill, names - set(external), dt)
         self.lost_ctrl: dict[int, dict] = {}
         self.lost_plant: dict[int, dict] = {}
         self.states: dict[int, dict[int, object]] = {}
@@ -549,6 +579,10 @@ class UdpSwarm:
         project's frame: the same values as the in-process plant's extras).
         """
         k = self.k
+        if k == 1:  # step 0 is done: the run loop is under way (for supervisors, tests)
+            (self.net_dir / "running").write_text(f"{time.time():.6f}\n")
+        for name in self.kills.pop(k, ()):
+            self.children.kill(name)  # before batch k is relayed: a fault at a known step
         if self.net.clock == "realtime":
             deadline = self.t0 + (k + 0.5) * self.dt
         last_progress = time.monotonic()
