@@ -185,7 +185,7 @@ def _attack(base: int, rounds: int = 5) -> dict:
     junk = b"this is not MAVLink, just bytes" * 2  # no 0xFD / 0xFE in it
     ports = list(range(base, base + 2 * N + 1))
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        for r in range(rounds):
+        for _ in range(rounds):
             for port in ports:
                 i = (port - base - 1) % N
                 unsigned = Mavlink2Codec(sysid_for_uav(i), COMPID_CONTROLLER, None)
