@@ -8,4 +8,8 @@ Everything here is pure computation on arrays: no sockets, files or clocks,
 so the same objects run in-process and inside per-UAV controller processes.
 Arrays are vectorised over N agents in m = 2 or 3 dimensions: positions and
 velocities are (N, m) in the local ENU frame (m, m/s).
+
+The laws by name: :mod:`controllers.registry` (what a law is: :mod:`controllers.law`).
+Each law's compiled pair sums live in its module beside their numpy reference
+(:mod:`controllers._jit`).
 """

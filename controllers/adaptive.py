@@ -32,10 +32,10 @@ import math
 
 import numpy as np
 
+from ._jit import jit
 from .graph import Geometry
-from .kernels import adaptive_rows
 
-__all__ = ["SWITCHES", "layer3_accel"]
+__all__ = ["SWITCHES", "adaptive_rows", "layer3_accel", "layer3_accel_reference"]
 
 #: the switch options of (u3)
 SWITCHES = ("sign", "sat")
@@ -63,7 +63,7 @@ def layer3_accel(geo: Geometry, rows: np.ndarray, cols: np.ndarray, alpha: np.nd
 
     Returns
     -------
-    (n3, m) accelerations, m/s^2, computed by :func:`controllers.kernels.adaptive_rows`
+    (n3, m) accelerations, m/s^2, computed by the kernel :func:`adaptive_rows`
     with the gains before this step's update.
     """
     if switch not in SWITCHES:
@@ -85,3 +85,80 @@ def layer3_accel(geo: Geometry, rows: np.ndarray, cols: np.ndarray, alpha: np.nd
                          1.0 / width_mps, float(dt_s),
                          math.inf if alpha_max_mps2 is None else float(alpha_max_mps2),
                          guard is not None, int(i_f), float(R_m), float(rho_m), float(weight))
+
+
+@jit
+def adaptive_rows(x_ij, v_ij, dist, adj, cols, phi_r, phi_a, alpha, rows, gamma, sign,
+                  inv_width, dt_s, alpha_max, guard, i_f, R_m, rho_m, weight):
+    """Kernel of :func:`layer3_accel`: (u3) for the agents ``rows``; advances their gains.
+
+    A row k sums over p with ``adj[k, p] and cols[p]``. The switch is sgn
+    (``sign``) or sat(z * inv_width). The gains ``alpha`` (N, N) are advanced
+    in place by forward Euler over ``dt_s`` (alpha_kp += dt gamma |v_k - v_p|_1
+    for its neighbours), then projected onto alpha <= ``alpha_max`` (pass inf
+    for none). With ``guard`` the force of the barrier W (module docstring) is
+    subtracted. Returns (len(rows), m).
+    """
+    n = x_ij.shape[0]
+    m = x_ij.shape[2]
+    out = np.zeros((rows.shape[0], m))
+    for a in range(rows.shape[0]):
+        k = rows[a]
+        for p in range(n):
+            al = alpha[k, p]
+            if adj[k, p] and cols[p]:
+                ph = phi_r[k, p] + phi_a[k, p]
+                l1 = 0.0
+                for c in range(m):
+                    z = v_ij[k, p, c]
+                    if sign:
+                        sw = np.sign(z)
+                    else:
+                        sw = min(max(z * inv_width, -1.0), 1.0)
+                    out[a, c] -= al * sw + ph * x_ij[k, p, c]
+                    l1 += abs(z)
+                al = al + dt_s * (gamma * l1)
+            alpha[k, p] = min(al, alpha_max)
+        if guard:
+            d = dist[k, i_f]
+            dc = min(max(d, R_m + 1e-3), rho_m)
+            dW = (-weight) * (rho_m - dc) * (rho_m + dc - 2.0 * R_m) / ((dc - R_m) * (dc - R_m))
+            f = dW / max(d, 1e-9)
+            for c in range(m):
+                out[a, c] -= f * x_ij[k, i_f, c]
+    return out
+
+
+def _switch_reference(v_ij, switch, width_mps):
+    if switch == "sign":
+        return np.sign(v_ij)
+    return np.minimum(np.maximum(v_ij * (1.0 / width_mps), -1.0), 1.0)
+
+
+def _guard_force_reference(geo, rows, i_f, R_m, rho_m, weight):
+    d = geo.dist_m[rows, i_f]
+    dc = np.minimum(np.maximum(d, R_m + 1e-3), rho_m)
+    dW = (-weight) * (rho_m - dc) * (rho_m + dc - 2.0 * R_m) / ((dc - R_m) * (dc - R_m))
+    return (dW / np.maximum(d, 1e-9))[:, None] * geo.x_ij[rows, i_f]
+
+
+def layer3_accel_reference(geo: Geometry, rows, cols, alpha, gamma, R_m, E, switch, width_mps,
+                           dt_s, alpha_max_mps2=None, guard=None):
+    """The numpy formulation of :func:`layer3_accel` (same arguments), without side effects.
+
+    Returns (u (n3, m), the advanced gains of those rows (n3, N)); ``alpha`` is not changed.
+    """
+    rows = np.asarray(rows, dtype=np.intp)
+    phi_r, phi_a = geo.factors(R_m, E)
+    m = (geo.adj & cols)[rows]
+    v = geo.v_ij[rows]
+    w_sw = (alpha[rows] * m)[:, :, None] * _switch_reference(v, switch, width_mps)
+    w_x = ((phi_r[rows] + phi_a[rows]) * m)[:, :, None] * geo.x_ij[rows]
+    u = -(w_sw + w_x).sum(axis=1)
+    if guard is not None:
+        i_f, rho_m, weight = guard
+        u -= _guard_force_reference(geo, rows, i_f, R_m, rho_m, weight)
+    a = alpha[rows] + dt_s * ((gamma * m) * np.abs(v).sum(axis=-1))
+    if alpha_max_mps2 is not None:
+        a = np.minimum(a, alpha_max_mps2)
+    return u, a

@@ -8,19 +8,25 @@ bearings in the least-squares sense.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from ._jit import jit
 from .graph import Geometry
-from .kernels import cage_energy, cage_rows
+from .potentials import cage_gradient, cage_potential
 
 __all__ = [
     "Cage",
-    "make_cage",
     "cage_bound_H_bar",
+    "cage_energy",
+    "cage_rows",
     "layer2_accel",
+    "layer2_accel_reference",
     "lyapunov_H",
+    "lyapunov_H_reference",
+    "make_cage",
 ]
 
 
@@ -161,7 +167,7 @@ def layer2_accel(geo: Geometry, cage: Cage, kappa_v: float, kappa_x: float, R_m:
     members : optional positions k (0..s-1) in ``cage.members`` to evaluate;
         default all. The result for a member does not depend on which others
         are evaluated with it, to the last bit (the kernel sums each member's own
-        s pairs in order, :mod:`controllers.kernels`): a controller process
+        s pairs in order, :func:`cage_rows`): a controller process
         that evaluates only its own UAV gets what the whole-swarm evaluation gets.
 
     Returns
@@ -189,10 +195,111 @@ def lyapunov_H(geo: Geometry, cage: Cage, kappa_x: float, R_m: float, H_bar: flo
           + \\tfrac12 \\sum_j |v_j - v_{i_f}|^2 + \\tfrac12 \\tilde k^T \\Gamma_k^{-1} \\tilde k
 
     ``k_term`` is the last term (from the estimator). Evaluated over the pairs
-    (j, p) of :meth:`Cage.pairs` (:func:`controllers.kernels.cage_energy`):
+    (j, p) of :meth:`Cage.pairs` (the kernel :func:`cage_energy`):
     weight 1 for p = i_f, 1/2 for a member p that is j's neighbour, 0 otherwise.
     """
     J, P, xs, d_star, to_malicious = cage.pairs()
     return cage_energy(geo.x_ij, geo.v_ij, geo.adj, J, P, xs, d_star, to_malicious,
                        int(cage.malicious), float(kappa_x), float(R_m),
                        float(H_bar + imath)) + float(k_term)
+
+
+# ---------------------------------------------------------------- kernels and their reference
+@jit
+def _cage_pair(x_ij, xs, d_star, j, p, idx, R_m, scale):
+    """hat-V's terms for cage pair ``idx`` = (j, p): |e|^2 with e = x_jp - x*_jp, r = |x_jp|,
+    and the denominators D1 = R - r + (R - d)^2 / scale, D2 = r + d^2 / scale
+    (d = |x*_jp|, scale = H_bar + imath; :func:`controllers.potentials.cage_potential`)."""
+    e2 = 0.0
+    r2 = 0.0
+    for c in range(x_ij.shape[2]):
+        err = x_ij[j, p, c] - xs[idx, c]
+        e2 += err * err
+        r2 += x_ij[j, p, c] * x_ij[j, p, c]
+    r = math.sqrt(r2)
+    d = d_star[idx]
+    return e2, r, R_m - r + (R_m - d) * (R_m - d) / scale, r + d * d / scale
+
+
+@jit
+def cage_rows(x_ij, v_ij, adj, J, P, xs, d_star, to_malicious, members, s, kappa_v,
+              kappa_x, R_m, scale, include_malicious, feedforward):
+    """Kernel of :func:`layer2_accel`: (b3) for the members at positions ``members`` (0..s-1).
+
+    Member k owns the pairs k*s .. k*s + s - 1 of :meth:`Cage.pairs` (global
+    ids J, P; desired x*_jp ``xs`` (n_pairs, m) and |x*_jp| ``d_star``); a pair
+    counts when it is an edge (and, unless ``include_malicious``, when p is not
+    the malicious agent). ``scale`` is H_bar + imath. Returns (len(members), m).
+    """
+    m = x_ij.shape[2]
+    out = np.zeros((members.shape[0], m))
+    for a in range(members.shape[0]):
+        k = members[a]
+        for q in range(s):
+            idx = k * s + q
+            j = J[idx]
+            p = P[idx]
+            if not adj[j, p] or (not include_malicious and to_malicious[idx]):
+                continue
+            e2, r, d1, d2 = _cage_pair(x_ij, xs, d_star, j, p, idx, R_m, scale)
+            i1 = 1.0 / d1
+            i2 = 1.0 / d2
+            radial = e2 * (i1 * i1 - i2 * i2) / max(r, 1e-12)
+            g = 2.0 * (i1 + i2)
+            for c in range(m):
+                grad = g * (x_ij[j, p, c] - xs[idx, c]) + radial * x_ij[j, p, c]
+                out[a, c] -= kappa_v * v_ij[j, p, c] + kappa_x * grad
+        for c in range(m):
+            out[a, c] -= feedforward[c]
+    return out
+
+
+@jit
+def cage_energy(x_ij, v_ij, adj, J, P, xs, d_star, to_malicious, i_f, kappa_x, R_m, scale):
+    """Kernel of :func:`lyapunov_H`: (H) without its last (estimator) term.
+
+    Pair (j, p) of the cage weighs kappa_x when p is the malicious agent and
+    kappa_x / 2 when p is a member that is j's neighbour; plus
+    |v_j - v_{i_f}|^2 / 2 per member j. ``scale`` is H_bar + imath.
+    """
+    m = x_ij.shape[2]
+    pot = 0.0
+    kin = 0.0
+    for idx in range(J.shape[0]):
+        j = J[idx]
+        p = P[idx]
+        if to_malicious[idx]:
+            w = kappa_x
+            for c in range(m):
+                kin += v_ij[j, i_f, c] * v_ij[j, i_f, c]
+        elif adj[j, p]:
+            w = 0.5 * kappa_x
+        else:
+            continue
+        e2, _, d1, d2 = _cage_pair(x_ij, xs, d_star, j, p, idx, R_m, scale)
+        pot += w * (e2 / d1 + e2 / d2)
+    return pot + 0.5 * kin
+
+
+def layer2_accel_reference(geo: Geometry, cage: Cage, kappa_v: float, kappa_x: float,
+                           R_m: float, H_bar: float, imath: float, feedforward: np.ndarray,
+                           include_malicious: bool = True) -> np.ndarray:
+    """The numpy formulation of :func:`layer2_accel` (every member), (s, m)."""
+    J, P, xs, d_star, to_malicious = cage.pairs()
+    s = len(cage.members)
+    mask = geo.adj[J, P]
+    if not include_malicious:
+        mask = mask & ~to_malicious
+    grad = cage_gradient(geo.x_ij[J, P], xs, R_m, H_bar, imath, d_star)
+    per_pair = (kappa_v * geo.v_ij[J, P] + kappa_x * grad) * mask[:, None]
+    return -per_pair.reshape(-1, s, per_pair.shape[1]).sum(axis=1) - feedforward[None, :]
+
+
+def lyapunov_H_reference(geo: Geometry, cage: Cage, kappa_x: float, R_m: float, H_bar: float,
+                         imath: float, k_term: float) -> float:
+    """The numpy formulation of :func:`lyapunov_H`."""
+    J, P, xs, _, to_malicious = cage.pairs()
+    w = kappa_x * (to_malicious + 0.5 * (geo.adj[J, P] & ~to_malicious))
+    pot = cage_potential(geo.x_ij[J, P], xs, R_m, H_bar, imath)
+    dv = geo.v_ij[J[to_malicious], cage.malicious]
+    return float(w @ pot + 0.5 * np.sum(dv * dv) + k_term)

@@ -4,8 +4,9 @@ from __future__ import annotations
 import numpy as np
 
 from .graph import Geometry
+from .law import LawSample, LawSetup
 
-__all__ = ["neighbour_sum", "potential_force", "conventional_accel"]
+__all__ = ["conventional_accel", "conventional_law", "neighbour_sum", "potential_force"]
 
 
 def neighbour_sum(mask: np.ndarray, field: np.ndarray) -> np.ndarray:
@@ -30,3 +31,14 @@ def conventional_accel(geo: Geometry, mask: np.ndarray, R_m: float, E: float) ->
     sensing adjacency ``geo.adj``).
     """
     return -neighbour_sum(mask, geo.v_ij) - potential_force(geo, mask, R_m, E)
+
+
+def conventional_law(setup: LawSetup):
+    """The law of :mod:`controllers.law` that runs (a2) on every normal agent."""
+    R_m, E = setup.cfg.R_m, setup.cfg.E
+
+    def law(s: LawSample, u: np.ndarray) -> None:
+        if s.normal.any():
+            u[s.normal] = conventional_accel(s.geo, s.geo.adj, R_m, E)[s.normal]
+
+    return law

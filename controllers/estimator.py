@@ -28,9 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kernels import estimator_step
+from ._jit import jit
 
-__all__ = ["EstimatorConfig", "ParameterEstimator"]
+__all__ = ["EstimatorConfig", "ParameterEstimator", "estimator_step", "estimator_step_reference"]
 
 
 @dataclass(frozen=True)
@@ -94,7 +94,7 @@ class ParameterEstimator:
 
         with + for ``sign="proof"`` and - for ``"printed"`` (module docstring),
         every right-hand side evaluated at the state before the step
-        (:func:`controllers.kernels.estimator_step`; the arrays ``v_F``, ``C_F``
+        (the kernel :func:`estimator_step`; the arrays ``v_F``, ``C_F``
         and ``k_hat`` are updated in place).
 
         Parameters
@@ -113,3 +113,55 @@ class ParameterEstimator:
         """:math:`\\frac12 \\tilde k^T \\Gamma_k^{-1} \\tilde k`, the last term of (H)."""
         kt = np.asarray(k_true, dtype=float) - self.k_hat
         return 0.5 * float(kt @ self._gamma_inv @ kt)
+
+
+@jit
+def estimator_step(v_F, C_F, k_hat, C, v_if, sum_dv, a, gamma, printed, dt_s):
+    """Kernel of :meth:`ParameterEstimator.step`: one Euler step of (filter1), (filter2),
+    (estimate), in place.
+
+    v_F (m,), C_F (m, 3), k_hat (3,) the estimator's state; C (m, 3) the
+    regressor, v_if (m,) the malicious agent's velocity, sum_dv (m,)
+    sum_j (v_j - v_{i_f}); gamma (3, 3). The update law's cross term is
+    +Gamma C^T sum_dv (the proof's sign) or its negative (``printed``).
+    """
+    m = v_F.shape[0]
+    resid = np.empty(m)                        # C^F k_hat + v_if - v^F
+    for c in range(m):
+        acc = 0.0
+        for q in range(3):
+            acc += C_F[c, q] * k_hat[q]
+        resid[c] = acc + v_if[c] - v_F[c]
+    g_cross = np.zeros(3)                      # C^T sum_dv
+    g_fit = np.zeros(3)                        # (C^F)^T resid
+    for q in range(3):
+        for c in range(m):
+            g_cross[q] += C[c, q] * sum_dv[c]
+            g_fit[q] += C_F[c, q] * resid[c]
+    sgn = -1.0 if printed else 1.0
+    dk = np.zeros(3)
+    for r in range(3):
+        cross = 0.0
+        fit = 0.0
+        for q in range(3):
+            cross += gamma[r, q] * g_cross[q]
+            fit += gamma[r, q] * g_fit[q]
+        dk[r] = sgn * cross - fit
+    for c in range(m):
+        v_F[c] += dt_s * (-a * v_F[c] + a * v_if[c])
+        for q in range(3):
+            C_F[c, q] += dt_s * (-a * C_F[c, q] + C[c, q])
+    for r in range(3):
+        k_hat[r] += dt_s * dk[r]
+
+
+def estimator_step_reference(v_F, C_F, k_hat, C, v_if, sum_dv, a, gamma, sign, dt_s):
+    """The numpy formulation of :func:`estimator_step` (``sign`` "proof" or "printed"):
+    returns the new (v_F, C_F, k_hat) and changes nothing."""
+    dv_F = -a * v_F + a * v_if
+    dC_F = -a * C_F + C
+    cross = gamma @ (C.T @ sum_dv)
+    if sign == "printed":
+        cross = -cross
+    fit = gamma @ (C_F.T @ (C_F @ k_hat + v_if - v_F))
+    return v_F + dt_s * dv_F, C_F + dt_s * dC_F, k_hat + dt_s * (cross - fit)

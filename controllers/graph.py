@@ -13,13 +13,22 @@ new neighbour is pulled in with an acceleration of order E/R (see README,
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from .kernels import pair_geometry
+from ._jit import jit
+from .potentials import bounded_gradient_factors
 
-__all__ = ["Geometry", "geometry", "connected", "components"]
+__all__ = [
+    "Geometry",
+    "components",
+    "connected",
+    "geometry",
+    "geometry_reference",
+    "pair_geometry",
+]
 
 
 @dataclass
@@ -43,7 +52,6 @@ class Geometry:
     def factors(self, R_m: float, E: float):
         """(phi_r, phi_a), each (N, N), of (E1) at ``dist_m`` (computed once)."""
         if self._factors is None or self._factors[0] != (R_m, E):
-            from .potentials import bounded_gradient_factors
             self._factors = ((R_m, E), bounded_gradient_factors(self.dist_m, R_m, E))
         return self._factors[1]
 
@@ -57,7 +65,7 @@ def geometry(pos_m: np.ndarray, vel_mps: np.ndarray, R_m: float,
     described in the module docstring; without ``prev_adj`` every pair
     closer than R is an edge. With ``E`` the (E1) gradient factors for
     (R_m, E) are computed in the same pass (see :meth:`Geometry.factors`).
-    Computed by :func:`controllers.kernels.pair_geometry`.
+    Computed by the kernel :func:`pair_geometry`.
     """
     pos = np.ascontiguousarray(pos_m, dtype=float)
     vel = np.ascontiguousarray(vel_mps, dtype=float)
@@ -79,6 +87,69 @@ def geometry(pos_m: np.ndarray, vel_mps: np.ndarray, R_m: float,
 
 
 _NO_EDGES = np.zeros((1, 1), dtype=bool)
+
+
+@jit
+def pair_geometry(pos_m, vel_mps, R_m, E, prev_adj, R_add_m, hysteresis):
+    """Kernel of :func:`geometry`: pairwise geometry and the (E1) gradient factors.
+
+    Parameters
+    ----------
+    pos_m, vel_mps : (N, m) float64.
+    R_m, E : sensing radius (m) and the constant of (E1).
+    prev_adj : (N, N) bool, the previous evaluation's edges (read only when
+        ``hysteresis``). R_add_m : edge-creation radius, m.
+
+    Returns
+    -------
+    x_ij (N, N, m), v_ij (N, N, m), dist_m (N, N), adj (N, N) bool,
+    phi_r (N, N), phi_a (N, N): as in :class:`Geometry` and
+    :func:`controllers.potentials.bounded_gradient_factors`.
+    """
+    n, m = pos_m.shape
+    x = np.empty((n, n, m))
+    v = np.empty((n, n, m))
+    dist = np.empty((n, n))
+    adj = np.empty((n, n), dtype=np.bool_)
+    phi_r = np.empty((n, n))
+    phi_a = np.empty((n, n))
+    c = R_m * R_m / E
+    num = 2.0 * (R_m * R_m + c)
+    for i in range(n):
+        for j in range(n):
+            s = 0.0
+            for k in range(m):
+                d = pos_m[i, k] - pos_m[j, k]
+                x[i, j, k] = d
+                v[i, j, k] = vel_mps[i, k] - vel_mps[j, k]
+                s += d * d
+            r = math.sqrt(s)
+            dist[i, j] = r
+            e = r < R_m and r > 0.0
+            if hysteresis:
+                e = e and (prev_adj[i, j] or r < R_add_m)
+            adj[i, j] = e
+            r2 = r * r
+            a = r2 + c
+            b = R_m * R_m - r2 + c
+            phi_r[i, j] = -num / (a * a)
+            phi_a[i, j] = num / (b * b)
+    return x, v, dist, adj, phi_r, phi_a
+
+
+def geometry_reference(pos_m, vel_mps, R_m, prev_adj=None, R_add_m=None, E=1.0):
+    """The numpy formulation of :func:`pair_geometry` (same arguments as :func:`geometry`).
+
+    Returns (x_ij, v_ij, dist, adj, phi_r, phi_a) as :func:`pair_geometry` does.
+    """
+    x_ij = pos_m[:, None, :] - pos_m[None, :, :]
+    v_ij = vel_mps[:, None, :] - vel_mps[None, :, :]
+    dist = np.sqrt(np.einsum("ijk,ijk->ij", x_ij, x_ij))
+    adj = (dist < R_m) & (dist > 0.0)
+    if prev_adj is not None and R_add_m is not None and R_add_m < R_m:
+        adj &= prev_adj | (dist < R_add_m)
+    phi_r, phi_a = bounded_gradient_factors(dist, R_m, E)
+    return x_ij, v_ij, dist, adj, phi_r, phi_a
 
 
 def components(adj: np.ndarray) -> list[list[int]]:

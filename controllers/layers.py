@@ -11,7 +11,7 @@ import numpy as np
 
 from .graph import components
 
-__all__ = ["Layers", "assign_layers", "check_assumptions", "AssumptionViolation"]
+__all__ = ["AssumptionViolation", "Layers", "assign_layers", "check_assumptions"]
 
 
 class AssumptionViolation(ValueError):

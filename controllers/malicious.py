@@ -5,10 +5,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernels
+from ._jit import jit
 from .graph import Geometry
 
-__all__ = ["MaliciousGains", "regressor", "malicious_accel"]
+__all__ = [
+    "MaliciousGains",
+    "malicious_accel",
+    "regressor",
+    "regressor_reference",
+    "regressor_sums",
+]
 
 
 @dataclass(frozen=True)
@@ -44,8 +50,36 @@ def regressor(geo: Geometry, i_f: int, nbr: np.ndarray, R_m: float, E: float) ->
         proof's assumption holds.
     """
     phi_r, phi_a = geo.factors(R_m, E)
-    return kernels.regressor(geo.x_ij, geo.v_ij, phi_r, phi_a, int(i_f),
-                             np.ascontiguousarray(nbr, dtype=bool))
+    return regressor_sums(geo.x_ij, geo.v_ij, phi_r, phi_a, int(i_f),
+                          np.ascontiguousarray(nbr, dtype=bool))
+
+
+@jit
+def regressor_sums(x_ij, v_ij, phi_r, phi_a, i_f, nbr):
+    """Kernel of :func:`regressor`: C_{i_f} (m, 3) over the agents ``nbr`` (N,) bool."""
+    n = x_ij.shape[0]
+    m = x_ij.shape[2]
+    C = np.zeros((m, 3))
+    for j in range(n):
+        if nbr[j]:
+            for c in range(m):
+                C[c, 0] += v_ij[i_f, j, c]
+                C[c, 1] += phi_a[i_f, j] * x_ij[i_f, j, c]
+                C[c, 2] += phi_r[i_f, j] * x_ij[i_f, j, c]
+    return C
+
+
+def regressor_reference(geo: Geometry, i_f: int, nbr: np.ndarray, R_m: float,
+                        E: float) -> np.ndarray:
+    """The numpy formulation of :func:`regressor` (same arguments), (m, 3)."""
+    phi_r, phi_a = geo.factors(R_m, E)
+    w = np.asarray(nbr).astype(float)
+    x = geo.x_ij[i_f]
+    C = np.empty((x.shape[1], 3))
+    C[:, 0] = w @ geo.v_ij[i_f]
+    C[:, 1] = (w * phi_a[i_f]) @ x
+    C[:, 2] = (w * phi_r[i_f]) @ x
+    return C
 
 
 def malicious_accel(C: np.ndarray, k: np.ndarray) -> np.ndarray:

@@ -12,12 +12,12 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = [
+    "bounded_gradient_factors",
     "bounded_potential",
     "bounded_potential_split",
-    "bounded_gradient_factors",
-    "optimal_distance",
-    "cage_potential",
     "cage_gradient",
+    "cage_potential",
+    "optimal_distance",
 ]
 
 

@@ -1,6 +1,6 @@
 """Loading numba's compiled code before a clock starts.
 
-The compiled kernels (:mod:`controllers.kernels`, the FBL inverse, the JSBSim
+The compiled kernels (the laws' pair sums, :mod:`controllers._jit`; the FBL inverse, the JSBSim
 plant's read-out and point-mass state, the run loop's per-sample checks) are
 compiled on first use and cached on disk. In a fresh process loading them
 costs ~0.9 s of CPU; on a cold cache (a fresh install, an edited kernel)

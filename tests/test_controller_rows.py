@@ -41,14 +41,14 @@ def _fleet(scenario: str, controller: str, n_steps: int):
 
 @pytest.mark.parametrize("controller", ["paper", "conventional"])
 def test_single_rows_equal_the_whole_swarm_to_the_bit(controller):
-    sc, full, per_agent, u_full, u_rows = _fleet("paper_13uav.toml", controller, 400)
+    _, full, per_agent, u_full, u_rows = _fleet("paper_13uav.toml", controller, 400)
     assert np.array_equal(u_rows, u_full)
     # it is a real trajectory: the controls move and every layer acts
     assert np.abs(u_full).max() > 1.0
     if controller == "paper":
         layers = full.layers
         for j in layers.layer3:       # each Layer-3 process advanced its own gains only
-            assert np.array_equal(per_agent[j].alpha[j], full.alpha[j])
+            assert np.array_equal(per_agent[j].law.alpha[j], full.law.alpha[j])
         for j in layers.layer2:       # every Layer-2 process ran the estimator
             assert np.array_equal(per_agent[j].estimator.k_hat, full.estimator.k_hat)
 

@@ -1,15 +1,14 @@
-"""The compiled pair sums (controllers.kernels) against their numpy formulation
-(tests/reference_laws.py), at random swarm states, for every option of the laws."""
+"""The compiled pair sums of each law against the numpy formulation kept beside it
+(``*_reference`` in the same module, controllers/_jit.py), at random swarm states, for
+every option of the laws."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from controllers.adaptive import layer3_accel
-from controllers.cage import layer2_accel, make_cage
-from controllers.graph import geometry
-
-from . import reference_laws as ref
+from controllers.adaptive import layer3_accel, layer3_accel_reference
+from controllers.cage import layer2_accel, layer2_accel_reference, make_cage
+from controllers.graph import geometry, geometry_reference
 
 R, E = 30.0, 10.0
 
@@ -38,7 +37,7 @@ def test_geometry_equals_the_numpy_formulation(m, hysteresis):
         prev = rng.random((13, 13)) < 0.5 if hysteresis else None
         prev = None if prev is None else prev | prev.T
         geo = geometry(pos, vel, R, prev, 22.0 if hysteresis else None, E)
-        want = ref.geometry(pos, vel, R, prev, 22.0 if hysteresis else None, E)
+        want = geometry_reference(pos, vel, R, prev, 22.0 if hysteresis else None, E)
         assert np.array_equal(geo.x_ij, want[0]) and np.array_equal(geo.v_ij, want[1])
         assert _close(geo.dist_m, want[2], 1e-15)
         assert np.array_equal(geo.adj, want[3])
@@ -59,8 +58,7 @@ def test_cage_controller_equals_the_numpy_formulation(include_malicious):
         cage = make_cage(pos, 0, members, 12.0)
         ff = np.array([0.3, -1.1])
         got = layer2_accel(geo, cage, 6.0, 2.0, R, 50.0, 1.0, ff, include_malicious)
-        want = ref.layer2_accel(geo.x_ij, geo.v_ij, geo.adj, cage, 6.0, 2.0, R, 50.0, 1.0, ff,
-                                include_malicious)
+        want = layer2_accel_reference(geo, cage, 6.0, 2.0, R, 50.0, 1.0, ff, include_malicious)
         assert got.shape == (len(members), 2) and _close(got, want)
         # one member at a time gives that member's row, to the bit
         for k in range(len(members)):
@@ -88,10 +86,8 @@ def test_adaptive_controller_equals_the_numpy_formulation(switch, guard, alpha_m
         alpha = alpha0.copy()
         got = layer3_accel(geo, rows, cols, alpha, 0.7, R, E, switch, 0.05, 0.02, alpha_max,
                            guard)
-        phi_r, phi_a = geo.factors(R, E)
-        want_u, want_alpha = ref.layer3_accel(
-            geo.x_ij, geo.v_ij, geo.dist_m, geo.adj, phi_r, phi_a, rows, cols, alpha0, 0.7,
-            switch, 0.05, 0.02, alpha_max, None if guard is None else (*guard, R))
+        want_u, want_alpha = layer3_accel_reference(geo, rows, cols, alpha0, 0.7, R, E, switch,
+                                                    0.05, 0.02, alpha_max, guard)
         assert _close(got, want_u)
         assert _close(alpha[rows], want_alpha)
         others = np.setdiff1d(np.arange(13), rows)
@@ -127,9 +123,9 @@ def test_unknown_switch_is_refused():
 
 @pytest.mark.parametrize("sign", ["proof", "printed"])
 def test_regressor_estimator_and_H_equal_the_numpy_formulation(sign):
-    from controllers.cage import lyapunov_H
-    from controllers.estimator import EstimatorConfig, ParameterEstimator
-    from controllers.malicious import regressor
+    from controllers.cage import lyapunov_H, lyapunov_H_reference
+    from controllers.estimator import EstimatorConfig, ParameterEstimator, estimator_step_reference
+    from controllers.malicious import regressor, regressor_reference
 
     rng = np.random.default_rng(5)
     gamma = np.diag([2.0, 0.5, 3e4]) + 0.1 * (np.ones((3, 3)) - np.eye(3))
@@ -139,20 +135,19 @@ def test_regressor_estimator_and_H_equal_the_numpy_formulation(sign):
     checked_H = 0
     for pos, vel in _states(6):
         geo = geometry(pos, vel, R, E=E)
-        phi_r, phi_a = geo.factors(R, E)
         nbr = geo.adj[0] & (rng.random(13) < 0.8)
         C = regressor(geo, 0, nbr, R, E)
-        assert _close(C, ref.regressor(geo.x_ij, geo.v_ij, phi_r, phi_a, 0, nbr))
+        assert _close(C, regressor_reference(geo, 0, nbr, R, E))
         sum_dv = -C[:, 0]
         est.step(C, vel[0], sum_dv, 0.02)
-        v_F, C_F, k_hat = ref.estimator_step(v_F, C_F, k_hat, C, vel[0], sum_dv, 1.5, gamma,
-                                             sign, 0.02)
+        v_F, C_F, k_hat = estimator_step_reference(v_F, C_F, k_hat, C, vel[0], sum_dv, 1.5,
+                                                   gamma, sign, 0.02)
         assert _close(est.v_F, v_F) and _close(est.C_F, C_F) and _close(est.k_hat, k_hat)
         members = [int(j) for j in np.flatnonzero(geo.adj[0])]
         if len(members) >= 2:
             cage = make_cage(pos, 0, members, 12.0)
             got = lyapunov_H(geo, cage, 2.0, R, 50.0, 1.0, 0.25)
-            want = ref.lyapunov_H(geo.x_ij, geo.v_ij, geo.adj, cage, 2.0, R, 50.0, 1.0, 0.25)
+            want = lyapunov_H_reference(geo, cage, 2.0, R, 50.0, 1.0, 0.25)
             assert got == pytest.approx(want, rel=1e-12)
             checked_H += 1
     assert checked_H > 5

@@ -26,7 +26,7 @@ def _alphas(alpha_max, controller="paper", n_steps=300):
         st = plant.state()
         plant.step(c.step(st.pos_m, st.vel_mps, dt, want_H=False).u_mps2)
     l3 = list(c.layers.layer3)
-    return c.alpha[l3][:, :], c
+    return c.law.alpha[l3][:, :], c
 
 
 def test_unbounded_gains_grow_and_the_projection_caps_them():
@@ -40,7 +40,7 @@ def test_unbounded_gains_grow_and_the_projection_caps_them():
 
 def test_paper_literal_drops_the_projection():
     _, c = _alphas(1e-3, controller="paper-literal", n_steps=50)
-    assert c.cfg.alpha_max_mps2 is None and c.alpha.max() > 1e-3
+    assert c.cfg.alpha_max_mps2 is None and c.law.alpha.max() > 1e-3
 
 
 def test_alpha_max_below_alpha0_is_refused():

@@ -5,9 +5,14 @@ import pytest
 from controllers.cage import make_cage
 from controllers.graph import geometry
 from controllers.malicious import MaliciousGains, malicious_accel, regressor
-from controllers.potentials import (bounded_gradient_factors, bounded_potential,
-                                    bounded_potential_split, cage_gradient, cage_potential,
-                                    optimal_distance)
+from controllers.potentials import (
+    bounded_gradient_factors,
+    bounded_potential,
+    bounded_potential_split,
+    cage_gradient,
+    cage_potential,
+    optimal_distance,
+)
 
 R = 18 * np.sqrt(2)
 E = 1.0e4

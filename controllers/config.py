@@ -1,0 +1,45 @@
+"""The constants of the swarm's control laws, one frozen dataclass."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from .estimator import EstimatorConfig
+from .malicious import MaliciousGains
+
+__all__ = ["FlockingConfig"]
+
+
+@dataclass(frozen=True)
+class FlockingConfig:
+    """Every constant of the swarm's control laws (SI units).
+
+    ``law`` names the law of the normal agents, a key of
+    :data:`controllers.registry.LAWS`; :func:`controllers.registry.preset` sets it
+    together with that law's settings. The three ``*_literal``-style switches
+    select the paper's printed equations where they differ from its proof (see
+    README, "Notes on the paper").
+    """
+
+    R_m: float
+    E: float
+    malicious: int
+    gains: MaliciousGains
+    law: str = "paper"
+    R_add_m: float | None = None        # edge-creation radius; None: R (literal)
+    # Layer 2, (b3)
+    kappa_v: float = 6.0
+    kappa_x: float = 2.0
+    cage_radius_m: float = 12.0
+    H_bar: float | None = None          # None: computed from (barH) at t = 0
+    imath: float = 1.0
+    layer2_include_malicious: bool = True   # False: (b3) as printed (V_l)
+    estimator: EstimatorConfig = field(default=None)  # type: ignore[assignment]
+    k_bound: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    # Layer 3, (u3)
+    gamma_kp: float = 1.0
+    alpha0: float = 0.0
+    switch: str = "sat"
+    switch_width_mps: float = 0.05
+    alpha_max_mps2: float | None = None  # projection of the gains alpha; None: unbounded (literal)
+    guard_rho_m: float | None = None    # None: no guard (literal)
+    guard_weight: float = 1.0

@@ -1,0 +1,78 @@
+"""What a control law of the normal agents is: built once from the initial state, then
+called at every sample.
+
+A law is any callable ``law(sample, u_mps2)`` returned by its builder
+``build(setup)`` (:class:`LawSetup` -> :class:`Law`); it lives in its own module and
+is named in :data:`controllers.registry.LAWS`. :class:`controllers.swarm.SwarmController`
+does the rest for every law: the sensing graph, the malicious agent's (a3), and,
+when the law's spec asks for it, Layer 2's estimator of the malicious gains and H.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from .cage import Cage
+from .config import FlockingConfig
+from .graph import Geometry
+from .layers import Layers
+
+__all__ = ["Law", "LawBuilder", "LawSample", "LawSetup"]
+
+
+@dataclass(frozen=True)
+class LawSetup:
+    """What a law is built from, at t = 0.
+
+    Attributes
+    ----------
+    cfg : the configuration (after the law's own ``configure``).
+    pos0_m, vel0_mps : (N, m) initial positions (m) and velocities (m/s), ENU.
+    layers : Layer 1 (the malicious agent), Layer 2 (its neighbours at t = 0), Layer 3.
+    cage : the desired configuration of Layers 1-2 (:func:`controllers.cage.make_cage`).
+    H_bar : the bound of (barH) when the law runs the estimator, else ``cfg.H_bar``.
+    """
+
+    cfg: FlockingConfig
+    pos0_m: np.ndarray
+    vel0_mps: np.ndarray
+    layers: Layers
+    cage: Cage
+    H_bar: float | None
+
+
+@dataclass
+class LawSample:
+    """One sample as a law sees it (no copies: read, do not write, the arrays).
+
+    Attributes
+    ----------
+    geo : the pairwise geometry of the measured state (``geo.adj`` the sensing graph).
+    vel_mps : (N, m) measured velocities, m/s, ENU.
+    dt_s : the sample period the command is held for, s (for the law's own states).
+    rows : (N,) bool, the agents to evaluate; None: every agent.
+    normal : (N,) bool, the normal agents to evaluate (``rows`` without the malicious agent).
+    feedforward : (m,) :math:`C_{i_f}\\hat k` of the estimator, m/s^2, when the law's spec
+        has ``estimator`` and a Layer-2 agent is evaluated; else None.
+    """
+
+    geo: Geometry
+    vel_mps: np.ndarray
+    dt_s: float
+    rows: np.ndarray | None
+    normal: np.ndarray
+    feedforward: np.ndarray | None = None
+
+
+class Law(Protocol):
+    def __call__(self, sample: LawSample, u_mps2: np.ndarray) -> None:
+        """Write the accelerations (m/s^2) of the agents ``sample.normal`` into their rows
+        of ``u_mps2`` (N, m), and advance the law's own states of those agents only
+        (their rows must not depend on which other rows are evaluated: one controller
+        process per UAV evaluates its own row)."""
+
+
+class LawBuilder(Protocol):
+    def __call__(self, setup: LawSetup) -> Law: ...

@@ -1,0 +1,60 @@
+"""The paper's law of the normal agents: Layer 2 on the cage controller (b3), Layer 3 on the
+distributed adaptive controller (u3).
+
+Layer 2's feed-forward :math:`C_{i_f}\\hat k` comes from the estimator of the malicious
+gains, which :class:`controllers.swarm.SwarmController` runs for this law (its spec has
+``estimator=True``, :mod:`controllers.registry`). The law owns the Layer-3 gains alpha.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .adaptive import layer3_accel
+from .cage import layer2_accel
+from .law import LawSample, LawSetup
+
+__all__ = ["PaperLaw"]
+
+
+class PaperLaw:
+    """(b3) for Layer 2 and (u3) for Layer 3, built from the initial state.
+
+    Attributes
+    ----------
+    alpha : (N, N) the adaptive gains alpha_kp of (u3), advanced by Layer 3's rows.
+    """
+
+    def __init__(self, setup: LawSetup):
+        cfg = self.cfg = setup.cfg
+        n = setup.pos0_m.shape[0]
+        self.cage = setup.cage
+        self.H_bar = setup.H_bar
+        self._l3 = np.array(setup.layers.layer3, dtype=np.intp)
+        self._members = np.array(setup.cage.members, dtype=np.intp)
+        # columns Layer 3 may use: all but the malicious agent when the guard is on
+        self._l3_cols = np.ones(n, dtype=bool)
+        self._guard = None
+        if cfg.guard_rho_m is not None:
+            self._l3_cols[cfg.malicious] = False
+            self._guard = (cfg.malicious, cfg.guard_rho_m, cfg.guard_weight)
+        self.alpha = np.full((n, n), float(cfg.alpha0))
+
+    def __call__(self, s: LawSample, u: np.ndarray) -> None:
+        cfg, geo = self.cfg, s.geo
+        if s.rows is None:
+            l2_pos = None                       # every member of the cage
+            l2_ids = self._members
+            l3_ids = self._l3
+        else:
+            l2_pos = np.flatnonzero(s.rows[self._members])
+            l2_ids = self._members[l2_pos]
+            l3_ids = self._l3[s.rows[self._l3]]
+        if len(l2_ids):
+            u[l2_ids] = layer2_accel(geo, self.cage, cfg.kappa_v, cfg.kappa_x, cfg.R_m,
+                                     self.H_bar, cfg.imath, s.feedforward,
+                                     cfg.layer2_include_malicious, members=l2_pos)
+        # Layer 3 (advances the gains alpha of its rows)
+        if len(l3_ids):
+            u[l3_ids] = layer3_accel(geo, l3_ids, self._l3_cols, self.alpha, cfg.gamma_kp,
+                                     cfg.R_m, cfg.E, cfg.switch, cfg.switch_width_mps,
+                                     s.dt_s, cfg.alpha_max_mps2, self._guard)

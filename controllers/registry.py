@@ -1,0 +1,102 @@
+"""The table of control laws by name: what ``--controller``, ``[sim].controller`` and the
+per-UAV controller process choose from.
+
+A law is one :class:`LawSpec` here plus its module (:mod:`controllers.law` says what
+its builder returns). :class:`controllers.swarm.SwarmController` takes everything
+law-specific from the spec: the per-agent acceleration of the normal agents, and
+whether Layer 2's estimator of the malicious gains (with the bound H_bar and the
+energy function H) runs. Every law shares the sensing graph, the layers, the cage
+(the desired configuration the run's metrics measure against) and the malicious
+agent's (a3). Outside this package a law is added with :func:`register_law`
+(README, "Extending").
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+from .config import FlockingConfig
+from .conventional import conventional_law
+from .law import LawBuilder
+from .paper import PaperLaw
+
+__all__ = ["LAWS", "LawSpec", "get_law", "law_names", "preset", "register_law"]
+
+
+def _unchanged(cfg: FlockingConfig) -> FlockingConfig:
+    return cfg
+
+
+@dataclass(frozen=True)
+class LawSpec:
+    """One control law.
+
+    Attributes
+    ----------
+    name : its name on the command line and in ``[sim].controller``.
+    summary : one line for help texts.
+    build : ``build(setup) -> law``, the normal agents' law (:mod:`controllers.law`),
+        built once from the initial state.
+    configure : the scenario's configuration -> this law's (e.g. the printed
+        equations' switches); default unchanged.
+    estimator : Layer 2 runs the estimator of the malicious gains (filter1)-(estimate):
+        the controller computes H_bar (barH) when the scenario leaves it to "auto",
+        hands the law the feed-forward :math:`C_{i_f}\\hat k`, and reports H and k_hat.
+    """
+
+    name: str
+    summary: str
+    build: LawBuilder
+    configure: Callable[[FlockingConfig], FlockingConfig] = _unchanged
+    estimator: bool = False
+
+
+#: every law by name, in the order they were registered
+LAWS: dict[str, LawSpec] = {}
+
+
+def register_law(spec: LawSpec, *, replace_existing: bool = False) -> LawSpec:
+    """Add ``spec`` to :data:`LAWS` (refused if the name is taken, unless ``replace_existing``)."""
+    if not spec.name or not isinstance(spec.name, str):
+        raise ValueError(f"a law needs a non-empty name, got {spec.name!r}")
+    if spec.name in LAWS and not replace_existing:
+        raise ValueError(f"a law named {spec.name!r} is already registered")
+    LAWS[spec.name] = spec
+    return spec
+
+
+def law_names() -> tuple[str, ...]:
+    """The registered names, in registration order."""
+    return tuple(LAWS)
+
+
+def get_law(name: str) -> LawSpec:
+    """The spec of ``name``; ValueError naming the registered laws when there is none."""
+    try:
+        return LAWS[name]
+    except KeyError:
+        raise ValueError(f"unknown controller {name!r}; choose one of "
+                         f"{', '.join(LAWS)}") from None
+
+
+def preset(cfg: FlockingConfig, name: str) -> FlockingConfig:
+    """The configuration for the law ``name``: its ``configure``, and ``law = name``."""
+    return replace(get_law(name).configure(cfg), law=name)
+
+
+def _literal(cfg: FlockingConfig) -> FlockingConfig:
+    return replace(cfg, layer2_include_malicious=False, switch="sign", guard_rho_m=None,
+                   R_add_m=None, alpha_max_mps2=None,
+                   estimator=replace(cfg.estimator, sign="printed"))
+
+
+for _spec in (
+    LawSpec("paper", "the paper's laws, (b3) with the estimator and (u3); the scenario's "
+            "settings (proof-consistent by default)", PaperLaw, estimator=True),
+    LawSpec("paper-literal", "the paper's laws exactly as printed: (estimate) with its "
+            "printed sign, (b3) over V_l, sgn in (u3) with unbounded gains, no guard",
+            PaperLaw, _literal, estimator=True),
+    LawSpec("conventional", "every normal agent on the conventional law (a2)",
+            conventional_law),
+):
+    register_law(_spec)

@@ -1,0 +1,65 @@
+"""Extending: a new control law is one registry entry plus its module.
+
+The worked example of README, "Extending": a toy law "damped" (every normal agent
+steers its velocity towards its neighbours' mean, u_i = -c (v_i - mean_{j in N(i)} v_j),
+no potential, no cage) registered in a few lines and run on paper_13uav in process.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controllers.registry import LAWS, LawSpec, get_law, law_names, register_law
+from cosim.initial import initial_state
+from cosim.scenario import load_scenario
+
+from .conftest import SCENARIOS, run_scenario
+
+C_PER_S = 2.0   # damping gain c, 1/s
+
+
+def damped_law(setup):
+    """Built once from the initial state (controllers.law.LawSetup); returns the law."""
+    def law(s, u):   # s: controllers.law.LawSample; writes the rows s.normal of u (N, m)
+        adj = s.geo.adj
+        mean = (adj @ s.vel_mps) / np.maximum(adj.sum(axis=1), 1)[:, None]
+        u[s.normal] = (-C_PER_S * (s.vel_mps - mean))[s.normal]
+    return law
+
+
+@pytest.fixture
+def damped():
+    spec = register_law(LawSpec("damped", "velocity consensus only", damped_law))
+    yield spec
+    del LAWS["damped"]
+
+
+def _spread(vel_mps):
+    return np.linalg.norm(vel_mps - vel_mps.mean(axis=0), axis=1).max()
+
+
+def test_a_registered_law_runs_through_the_run(damped, tmp_path):
+    assert "damped" in law_names() and get_law("damped") is damped
+    sc = load_scenario(SCENARIOS / "paper_13uav.toml")
+    s = run_scenario(sc, tmp_path / "damped", controller="damped", duration_s=2.0, record=False)
+    assert s["controller"] == "damped" and s["sim_time_s"] == pytest.approx(2.0)
+    assert s["estimate"]["k_hat"] is None and s["lyapunov"]["H_bar"] is None  # no estimator
+    i_f = s["malicious"][0]
+    v0 = np.delete(initial_state(sc, s["seed"]).vel_mps, i_f, axis=0)
+    v = np.delete(np.array(s["final"]["velocities_mps"]), i_f, axis=0)
+    # c = 2 /s for 2 s: the normal agents' velocities close in on one another
+    # (measured: max |v_i - mean| from 5.1 to 0.7 m/s) ...
+    assert _spread(v0) > 2.0 and _spread(v) < 0.25 * _spread(v0)
+    # ... and, without a potential, nobody came closer than the collision distance
+    assert s["min_separation_m"] > sc["outcome"]["collision_distance_m"]
+
+
+def test_an_unknown_law_names_the_registered_ones():
+    with pytest.raises(ValueError, match="unknown controller 'damp'; choose one of paper, "
+                                         "paper-literal, conventional"):
+        get_law("damp")
+
+
+def test_a_taken_name_is_refused(damped):
+    with pytest.raises(ValueError, match="already registered"):
+        register_law(LawSpec("damped", "again", damped_law))
