@@ -63,3 +63,20 @@ def test_an_unknown_law_names_the_registered_ones():
 def test_a_taken_name_is_refused(damped):
     with pytest.raises(ValueError, match="already registered"):
         register_law(LawSpec("damped", "again", damped_law))
+
+
+def test_its_rows_evaluated_one_at_a_time_equal_the_whole_swarm(damped):
+    """The contract of controllers.law.Law that one controller process per UAV relies on."""
+    from controllers.registry import preset
+    from controllers.swarm import SwarmController
+
+    sc = load_scenario(SCENARIOS / "paper_13uav.toml")
+    init = initial_state(sc, 1)
+    cfg = preset(sc.flocking_config(), "damped")
+    whole = SwarmController(cfg, init.pos_m, init.vel_mps).step(init.pos_m, init.vel_mps, 0.002)
+    assert np.abs(whole.u_mps2).max() > 1.0
+    for i in range(sc.n):
+        one = SwarmController(cfg, init.pos_m, init.vel_mps).step(init.pos_m, init.vel_mps,
+                                                                  0.002, rows=[i])
+        assert np.array_equal(one.u_mps2[i], whole.u_mps2[i])
+        assert not np.delete(one.u_mps2, i, axis=0).any()
