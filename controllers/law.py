@@ -43,7 +43,7 @@ class LawSetup:
     H_bar: float | None
 
 
-@dataclass
+@dataclass(slots=True)
 class LawSample:
     """One sample as a law sees it (no copies: read, do not write, the arrays).
 
