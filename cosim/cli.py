@@ -1,18 +1,21 @@
 """The ``cosim`` command line.
 
-``cosim run SCENARIO [--plant P] [--controller C] [--duration S] [--seed N] [--out DIR]``
-runs a scenario headless and writes summary.json, telemetry.parquet and
-swarm.parquet into DIR. A failed run exits non-zero with a one-line reason on
-stderr, after writing what it had.
+``cosim run SCENARIO [--plant P] [--controller C] [--duration S] [--seed N] [--out DIR]
+[--set section.key=VALUE ...] [--overwrite]`` runs a scenario headless and writes
+summary.json, telemetry.parquet and swarm.parquet into DIR. Exit codes: 0 a run
+that ended (whatever its outcome), 1 a run that failed while running (the data is
+kept), 2 a bad scenario, option or output directory (one line naming the key,
+nothing created), 130 a run stopped by Ctrl-C (SIGINT) or SIGTERM (the data is kept).
 """
 from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 from pathlib import Path
 
-from .errors import ScenarioError, SimulationError
+from .errors import EXIT_INTERRUPTED, RunAborted, ScenarioError, SimulationError
 
 __all__ = ["main"]
 
@@ -39,13 +42,29 @@ def _add_run(sub) -> None:
                    help="do not write DIR/recording.rrd (the rerun recording)")
     p.add_argument("--no-report", action="store_true",
                    help="do not write the PNG figures (cosim report) into DIR")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="SECTION.KEY=VALUE",
+                   help="change one scenario key for this run, VALUE in TOML syntax (e.g. "
+                        "malicious.k_r=100, flight.wind_ne_mps=[3,-2]); repeatable; "
+                        "validated like the file; recorded in summary.json")
+    p.add_argument("--overwrite", action="store_true",
+                   help="use DIR even if it holds another run (its outputs are removed); "
+                        "without it only a finished run of the same command is replaced")
+    p.epilog = ("Ctrl-C or SIGTERM: the run stops at its next control sample; telemetry and "
+                "summary.json (outcome 'interrupted', the current verdict in "
+                "'outcome_estimate') are written, the recording and figures skipped; exit "
+                "130 for both signals. A signal while the recording or figures are written "
+                "abandons them and exits at once (130).")
 
 
 def _print_summary(s: dict, out: Path) -> None:
     f = s["final"]
+    outcome = s["outcome"]
+    if s.get("outcome_estimate"):
+        outcome += f" (at the stop: {s['outcome_estimate']})"
     lines = [
         f"{s['scenario']}: {s['controller']} controller, {s['plant']} plant, seed {s['seed']}",
-        f"  outcome              {s['outcome']}",
+        f"  outcome              {outcome}",
         f"  containment error    {f['containment_error_m']:.4g} m   (Layer 2 to UAV "
         f"{s['malicious'][0]} vs {s['layer2']})",
         f"  velocity spread      {f['velocity_spread_mps']:.4g} m/s",
@@ -57,42 +76,60 @@ def _print_summary(s: dict, out: Path) -> None:
         kt = ", ".join(f"{x:.4g}" for x in s["estimate"]["k_true"])
         lines.append(f"  k_hat                ({kh})  true ({kt})")
         ly = s["lyapunov"]
-        if ly["H0"] is not None:
+        if ly["H0"] is not None and ly["H_final"] is not None:
             lines.append(f"  H                    {ly['H0']:.6g} -> {ly['H_final']:.6g} "
                          f"(max rise {ly['max_increase']:.3g})")
     lines.append(f"  {s['sim_time_s']:.1f} s simulated in {s['wall_time_s']:.1f} s "
-                 f"({s['real_time_factor']:.2f}x real time)")
+                 f"({(s['real_time_factor'] or 0.0):.2f}x real time)")
     lines.append(f"  outputs in {out}/")
     print("\n".join(lines))
 
 
-def _cmd_run(args) -> int:
-    from .run import RunOptions, default_out_dir, execute
-    from .scenario import load_scenario
+def _scenario_of(args):
+    from .scenario import apply_overrides, load_scenario
 
     sc = load_scenario(args.scenario)
+    return apply_overrides(sc, args.overrides) if args.overrides else sc
+
+
+def _cmd_run(args) -> int:
+    from .progress import make_progress
+    from .run import RunOptions, StopRequest, default_out_dir, execute, handle_signals
+
+    sc = _scenario_of(args)
     opts = RunOptions(plant=args.plant, controller=args.controller, duration_s=args.duration,
                       seed=args.seed, out_dir=args.out, transport=args.transport,
                       allow_violations=args.allow_assumption_violations,
                       net={k[4:]: v for k, v in vars(args).items()
-                           if k.startswith("net_") and v is not None})
+                           if k.startswith("net_") and v is not None},
+                      overwrite=args.overwrite)
     out = Path(opts.out_dir or default_out_dir(sc, opts))
     opts.out_dir = out
     opts.record = not args.no_record
     opts.report = not args.no_report
-    from .progress import make_progress
-
     duration = sc["scenario"]["duration_s"] if args.duration is None else args.duration
     opts.progress = make_progress(duration, sc.name, sc["outcome"], quiet=args.quiet)
+    # in process: a signal stops the loop at its next sample (cosim.run.handle_signals);
+    # over UDP the orchestrator turns SIGTERM into KeyboardInterrupt itself
+    guard = None
+    if args.transport == "inproc":
+        opts.stop = StopRequest()
+        guard = handle_signals(opts.stop)
     try:
-        summary, code = execute(sc, opts)
+        if guard is not None:
+            with guard:
+                summary, code = execute(sc, opts)
+        else:
+            summary, code = execute(sc, opts)
     finally:
         if opts.progress is not None:
             opts.progress.close()
     if not args.quiet:
         _print_summary(summary, out)
     if code:
-        print(f"cosim: run failed: {summary['error']}", file=sys.stderr)
+        why = summary["error"] or (f"{summary.get('interrupted_by') or 'a signal'} after the "
+                                   "run ended: the recording and figures were skipped")
+        print(f"cosim: run failed: {why}", file=sys.stderr)
     return code
 
 
@@ -103,6 +140,11 @@ SUBCOMMAND_MODULES: tuple[str, ...] = ("cosim.cli_net", "cosim.cli_report")
 
 def main(argv=None) -> int:
     os.environ.setdefault("JSBSIM_DEBUG", "0")
+    # a process started in the background inherits SIGINT ignored: Ctrl-C must still work
+    try:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    except ValueError:  # not the main thread (main() called from a worker)
+        pass
     parser = argparse.ArgumentParser(
         prog="cosim", description="Flocking against a malicious agent: co-simulation.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -118,6 +160,13 @@ def main(argv=None) -> int:
     except (ScenarioError, SimulationError) as exc:
         print(f"cosim: {exc}", file=sys.stderr)
         return 2
+    except RunAborted as exc:
+        print(f"cosim: {exc}: the recording and figures were abandoned; summary.json and the "
+              "telemetry are kept", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except KeyboardInterrupt:
+        print("cosim: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -34,9 +34,14 @@ def add_parsers(sub) -> dict:
 
 
 def cmd_report(args) -> int:
-    from .report import NotARunDir, write_comparison, write_report
+    """Both runs are checked before anything is written; each run's figures are written
+    all or none (cosim.report.write_report)."""
+    from .report import NotARunDir, check_run, write_comparison, write_report
 
     try:
+        check_run(args.run_dir)
+        if args.compare is not None:
+            check_run(args.compare)
         paths = write_report(args.run_dir)
         if args.compare is not None:
             write_report(args.compare)
@@ -44,6 +49,10 @@ def cmd_report(args) -> int:
     except NotARunDir as exc:
         print(f"cosim report: {exc}", file=sys.stderr)
         return 2
+    except (ValueError, OverflowError, RuntimeError) as exc:  # a figure that cannot be drawn
+        print(f"cosim report: figures not written: {type(exc).__name__}: "
+              f"{str(exc).splitlines()[0] if str(exc) else ''}", file=sys.stderr)
+        return 1
     if not args.quiet:
         for p in paths:
             print(p)

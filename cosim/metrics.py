@@ -12,10 +12,15 @@ Outcome rules (first that applies), thresholds from the scenario's [outcome]:
   without this one a diving aircraft could be "contained");
 * ``escaped``: at the end the malicious agent has no neighbour, or a Layer-2
   agent is no longer its neighbour;
+* ``fragmented``: at the end the normal agents' sensing graph (the malicious
+  agent left out) has more than one connected component;
 * ``contained``: at the end the containment error is below
   ``containment_tol_m`` and the velocity spread below ``velocity_spread_tol_mps``;
-* ``not_converged``: anything else (the swarm may still be settling, or it
-  divided: see ``components_final``).
+* ``not_converged``: anything else (the swarm may still be settling).
+
+An interrupted run (Ctrl-C, SIGTERM) has no outcome of its own: cosim.run
+reports ``interrupted`` and keeps these rules' verdict at the stop as
+``outcome_estimate``.
 """
 from __future__ import annotations
 
@@ -24,8 +29,14 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["velocity_spread", "containment_error", "altitude_deviation", "sample_checks",
-           "classify"]
+__all__ = [
+    "altitude_deviation",
+    "classify",
+    "containment_error",
+    "normal_components",
+    "sample_checks",
+    "velocity_spread",
+]
 
 
 def altitude_deviation(alt_m: np.ndarray) -> float:
@@ -48,6 +59,19 @@ def containment_error(pos_m: np.ndarray, malicious: int, layer2, radius_m: float
     """max over Layer 2 of | |x_j - x_m| - delta_bar |, m."""
     d = np.linalg.norm(pos_m[list(layer2)] - pos_m[malicious], axis=1)
     return float(np.max(np.abs(d - radius_m)))
+
+
+def normal_components(adj: np.ndarray, malicious: int) -> list[list[int]]:
+    """Connected components of the normal agents' graph, as UAV ids (sorted).
+
+    ``adj``: (N, N) bool sensing graph; the malicious agent's row and column are
+    left out, the other agents keep their own ids.
+    """
+    from controllers.graph import components
+
+    ids = np.array([i for i in range(adj.shape[0]) if i != malicious])
+    sub = np.asarray(adj, dtype=bool)[np.ix_(ids, ids)]
+    return [[int(ids[k]) for k in comp] for comp in components(sub)]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -93,11 +117,14 @@ def sample_checks(dist_m, adj, initial_adj, broken, malicious, not_layer2, u_mps
 
 def classify(*, diverged: bool, min_sep_m: float, malicious_nbrs_final, layer2,
              containment_m: float, spread_mps: float, thresholds: dict,
-             altitude_dev_m: float | None = None) -> str:
+             altitude_dev_m: float | None = None,
+             components: list[list[int]] | None = None) -> str:
     """The run's outcome by the rules in the module docstring.
 
     ``altitude_dev_m``: the run's largest |altitude - initial altitude| over all
-    UAVs, m, or None for a plant without altitude.
+    UAVs, m, or None for a plant without altitude. ``components``: the normal
+    agents' connected components at the end (:func:`normal_components`), or None
+    not to check fragmentation.
     """
     if diverged:
         return "diverged"
@@ -109,6 +136,8 @@ def classify(*, diverged: bool, min_sep_m: float, malicious_nbrs_final, layer2,
     nbrs = set(int(j) for j in malicious_nbrs_final)
     if not nbrs or not set(layer2) <= nbrs:
         return "escaped"
+    if components is not None and len(components) > 1:
+        return "fragmented"
     if (containment_m < thresholds["containment_tol_m"]
             and spread_mps < thresholds["velocity_spread_tol_mps"]):
         return "contained"

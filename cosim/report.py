@@ -28,7 +28,8 @@ import numpy as np
 from .recording import LAYER_COLORS, LAYER_NAMES, _edges, agent_colors, roles_of
 from .rundir import NotARunDir, load_run
 
-__all__ = ["write_report", "write_comparison", "NotARunDir", "FIGURES", "SNAPSHOT_T_S"]
+__all__ = ["FIGURES", "SNAPSHOT_T_S", "NotARunDir", "check_run", "uav_markers", "write_comparison",
+           "write_report"]
 
 FIGURES = ("fig4_velocities_controls.png", "fig5_distances.png", "fig6_flocking_t4.png",
            "fig_estimate_lyapunov.png")
@@ -52,7 +53,29 @@ def _rgb(c) -> tuple:
 
 def _title(s: dict) -> str:
     return (f"{s['scenario']}: {s['controller']} controller, {s['plant']} plant, "
-            f"seed {s['seed']}  (outcome: {s['outcome']})")
+            f"seed {s['seed']}  (outcome: {s['outcome']})  run {s.get('run_id') or '?'}")
+
+
+def _finite_lim(lo, hi, pad_frac=0.0):
+    """(lo, hi) padded, or None when either is not finite (a run that blew up)."""
+    lo, hi = float(lo), float(hi)
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return None
+    pad = pad_frac * max(hi - lo, 1e-9)
+    if hi - lo + 2 * pad <= 0:
+        pad = max(abs(lo), 1.0) * 0.05
+    return lo - pad, hi + pad
+
+
+def _set_lim(setter, lim) -> None:
+    if lim is not None:
+        setter(*lim)
+
+
+def _nanrange(y) -> tuple[float, float]:
+    y = np.asarray(y, dtype=float)
+    y = y[np.isfinite(y)]
+    return (float(y.min()), float(y.max())) if y.size else (np.nan, np.nan)
 
 
 def _layer_legend(ax, loc="best", extra=()):
@@ -84,16 +107,17 @@ def _ylim_normal(ax, t, y, roles, i_f, t0, t1, unit):
     ones' range (the baseline's escape): then fit the normal UAVs and say so."""
     sel = (t >= t0) & (t <= t1)
     normal = np.asarray(roles) != 1
-    lo, hi = np.nanmin(y[sel][:, normal]), np.nanmax(y[sel][:, normal])
+    lo, hi = _nanrange(y[sel][:, normal])
+    if not np.isfinite(lo):
+        return
     span = max(hi - lo, 1.0)
-    mlo, mhi = np.nanmin(y[sel, i_f]), np.nanmax(y[sel, i_f])
-    if mlo >= lo - span and mhi <= hi + span:
-        lo, hi = min(lo, mlo), max(hi, mhi)
+    mlo, mhi = _nanrange(y[sel, i_f])
+    if not np.isfinite(mlo) or (mlo >= lo - span and mhi <= hi + span):
+        lo, hi = min(lo, mlo) if np.isfinite(mlo) else lo, max(hi, mhi) if np.isfinite(mhi) else hi
     else:
         ax.text(0.01, 0.97, f"UAV {i_f} off the scale (range {mlo:.3g} to {mhi:.3g} {unit})",
                 transform=ax.transAxes, fontsize=8, color=_rgb(LAYER_COLORS[1]), va="top")
-    pad = 0.05 * max(hi - lo, 1e-9)
-    ax.set_ylim(lo - pad, hi + pad)
+    _set_lim(ax.set_ylim, _finite_lim(lo, hi, 0.05))
 
 
 def fig4(s: dict, a: dict, path: Path) -> Path:
@@ -202,9 +226,11 @@ def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
     from matplotlib.lines import Line2D
 
     normal = np.asarray(roles) != 1
-    c = pos[normal, :2].mean(axis=0)
-    span = np.abs(pos[normal, :2] - c).max() + 10.0
-    far = bool(np.abs(pos[i_f, :2] - c).max() > span + float(s["sensing_radius_m"]))
+    c = np.nanmean(pos[normal, :2], axis=0) if np.isfinite(pos[normal, :2]).any() else \
+        np.zeros(2)
+    span = np.nanmax(np.abs(pos[normal, :2] - c)) + 10.0 if np.isfinite(c).all() else np.nan
+    far = bool(not np.isfinite(pos[i_f, :2]).all()
+               or np.abs(pos[i_f, :2] - c).max() > span + float(s["sensing_radius_m"]))
     iu, ju = np.triu_indices(N, 1)
     for p in np.flatnonzero(adj[k, iu, ju]):
         i, j = iu[p], ju[p]
@@ -227,10 +253,11 @@ def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
         ax.plot(pos[i_f, 0] + R * np.cos(circ), pos[i_f, 1] + R * np.sin(circ),
                 color=_rgb(LAYER_COLORS[1]), lw=0.6, ls=":", alpha=0.6, zorder=1)
     colors = {k_: _rgb(col) for k_, col in LAYER_COLORS.items()}
-    for i in (np.flatnonzero(normal) if far else range(N)):
-        r = int(roles[i])
-        ax.scatter(pos[i, 0], pos[i, 1], s=90 if r == 1 else 60, color=colors[r],
-                   edgecolor="k", lw=0.6, zorder=4, marker="^" if r == 1 else "o")
+    for i, r, marker, size in uav_markers(roles, far):
+        if not np.isfinite(pos[i, :2]).all():
+            continue
+        ax.scatter(pos[i, 0], pos[i, 1], s=size, color=colors[r],
+                   edgecolor="k", lw=0.6, zorder=4, marker=marker)
         ax.annotate(str(i), pos[i, :2], xytext=(5, 5), textcoords="offset points", fontsize=9,
                     zorder=5)
     if arrows:
@@ -239,10 +266,13 @@ def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
     pts = pos[:, :2] if not far else pos[normal, :2]
     if arrows:
         pts = np.vstack([pts, pts + (vel[:, :2] if not far else vel[normal, :2]) / 4.0])
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if not pts.size:   # nothing finite to show (a run that went non-finite)
+        pts = np.zeros((1, 2))
     lo, hi = pts.min(axis=0) - 4.0, pts.max(axis=0) + 4.0
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
-    if far:
+    if far and np.isfinite(pos[i_f, :2]).all() and np.isfinite(c).all():
         rel = pos[i_f, :2] - c
         dist = float(np.linalg.norm(rel))
         ax.annotate("", xy=c + rel / dist * 0.45 * (hi - lo).min(), xytext=c,
@@ -270,6 +300,18 @@ def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
             h.append(Line2D([], [], color="0.3", lw=1, label="velocity (0.25 s of travel)"))
         ax.legend(handles=h, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0),
                   frameon=False)
+
+
+def uav_markers(roles, far: bool = False) -> list[tuple[int, int, str, int]]:
+    """(UAV id, layer, marker, size in pt^2) of every UAV drawn in a pattern (Fig. 6):
+    the malicious UAV (layer 1) a larger triangle, the others circles; ``far``: the
+    malicious UAV is out of view and not drawn."""
+    out = []
+    for i, r in enumerate(int(x) for x in roles):
+        if far and r == 1:
+            continue
+        out.append((i, r, "^" if r == 1 else "o", 90 if r == 1 else 60))
+    return out
 
 
 def fig6(s: dict, a: dict, path: Path, adj=None) -> Path:
@@ -335,7 +377,8 @@ def fig_estimate(s: dict, a: dict, path: Path) -> Path:
     ax2.step(t, a["swarm.malicious_n_neighbours"], color=_rgb(LAYER_COLORS[1]), lw=1.0,
              where="post", label=f"neighbours of UAV {s['malicious'][0]}")
     ax2.set_ylabel(f"neighbours of UAV {s['malicious'][0]}", color=_rgb(LAYER_COLORS[1]))
-    ax2.set_ylim(0, max(6, float(np.nanmax(a["swarm.malicious_n_neighbours"])) + 1))
+    nn = _nanrange(a["swarm.malicious_n_neighbours"])[1]
+    ax2.set_ylim(0, max(6.0, nn + 1 if np.isfinite(nn) else 0.0))
     ax.set_title("separation and neighbours of the malicious agent", fontsize=10)
     h1, l1 = ax.get_legend_handles_labels()
     h2, l2 = ax2.get_legend_handles_labels()
@@ -365,16 +408,50 @@ def _load_for_figures(d: Path) -> tuple[dict, dict]:
     return s, a
 
 
+def check_run(run_dir) -> None:
+    """Raise :class:`NotARunDir` (one line) unless ``run_dir`` is a run with figures to draw."""
+    _load_for_figures(Path(run_dir))
+
+
+def _finite_copy(a: dict) -> dict:
+    """The arrays with +-inf as NaN (matplotlib cannot place an infinite point)."""
+    out = {}
+    for k, v in a.items():
+        if isinstance(v, np.ndarray) and v.dtype.kind == "f":
+            v = np.where(np.isinf(v), np.nan, v)
+        out[k] = v
+    return out
+
+
+def _commit(paths: list[Path], partials: list[Path]) -> list[Path]:
+    """All the figures at once: the partial files renamed (or, on failure, removed)."""
+    for tmp, final in zip(partials, paths):
+        tmp.replace(final)
+    return paths
+
+
 def write_report(run_dir) -> list[Path]:
     """Write the figures of a finished run into ``run_dir``; returns their paths.
 
-    Raises :class:`NotARunDir` (one-line message) for a directory that is not a run.
+    All four or none: each is drawn into a partial file, and the four are renamed
+    once every one is drawn. Raises :class:`NotARunDir` (one-line message) for a
+    directory that is not a run.
     """
     d = Path(run_dir)
     s, a = _load_for_figures(d)
+    a = _finite_copy(a)
     adj, dist = _neighbour_pairs(s, a)
-    return [fig4(s, a, d / FIGURES[0]), fig5(s, a, d / FIGURES[1], adj, dist),
-            fig6(s, a, d / FIGURES[2], adj), fig_estimate(s, a, d / FIGURES[3])]
+    paths = [d / f for f in FIGURES]
+    partials = [d / (f[:-4] + ".partial.png") for f in FIGURES]
+    try:
+        fig4(s, a, partials[0])
+        fig5(s, a, partials[1], adj, dist)
+        fig6(s, a, partials[2], adj)
+        fig_estimate(s, a, partials[3])
+        return _commit(paths, partials)
+    finally:
+        for p in partials:
+            p.unlink(missing_ok=True)
 
 
 def _label(s: dict) -> str:
@@ -387,6 +464,7 @@ def write_comparison(run_dir, other_dir) -> Path:
     d1, d2 = Path(run_dir), Path(other_dir)
     s1, a1 = _load_for_figures(d1)
     s2, a2 = _load_for_figures(d2)
+    a1, a2 = _finite_copy(a1), _finite_copy(a2)
     runs = [(s1, a1), (s2, a2)]
     fig = _figure(13, 15)
     gs = fig.add_gridspec(4, 2, height_ratios=[1, 1, 0.8, 1.4])
@@ -449,7 +527,13 @@ def write_comparison(run_dir, other_dir) -> Path:
                     f"{s['min_separation_m']:.2f} m, edges lost {s['edges_lost']}, "
                     f"first intrusion " + ("none" if first is None else f"t = {first:.1f} s"))
     fig.suptitle(f"{s1['scenario']} vs {s2['scenario']} ({s1['plant']} plant, seed "
-                 f"{s1['seed']})\n" + "\n".join(rows), fontsize=10, family="monospace")
+                 f"{s1['seed']}; runs {s1.get('run_id') or '?'} and {s2.get('run_id') or '?'})"
+                 "\n" + "\n".join(rows), fontsize=10, family="monospace")
     path = d1 / f"comparison_{d2.name}.png"
-    fig.savefig(path)
+    partial = d1 / f"comparison_{d2.name}.partial.png"
+    try:
+        fig.savefig(partial)
+        partial.replace(path)
+    finally:
+        partial.unlink(missing_ok=True)
     return path

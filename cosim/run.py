@@ -1,14 +1,28 @@
 """One run of a scenario: build plant and controllers, run the loop, write outputs.
 
-Outputs in the run directory: ``summary.json`` (always, also after a failure),
-``telemetry.parquet`` and ``swarm.parquet`` (see :mod:`cosim.telemetry`).
+Outputs in the run directory: ``summary.json`` (always, also after a failure or
+an interruption; :class:`cosim.summary.RunSummary`), ``telemetry.parquet`` and
+``swarm.parquet`` (see :mod:`cosim.telemetry`), then ``recording.rrd`` and the
+figures unless turned off.
+
+Every check of the scenario, the options and the output directory happens
+before anything is created (:func:`execute`). Signals (:func:`handle_signals`,
+installed by ``cosim run``): the first SIGINT or SIGTERM stops the loop at its
+next sample; the telemetry and summary.json (outcome ``interrupted``) are
+written, the recording and figures skipped, exit 130. A signal while the
+recording or the figures are written abandons them (:class:`RunAborted`),
+keeping what was written.
 """
 from __future__ import annotations
 
-import json
+import contextlib
+import hashlib
 import math
+import secrets
+import signal
 import sys
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -16,14 +30,32 @@ import numpy as np
 from controllers.swarm import SwarmController, preset
 
 from .compiled import warm_up
-from .errors import ScenarioError
+from .errors import EXIT_INTERRUPTED, RunAborted, ScenarioError
 from .initial import initial_state
-from .metrics import altitude_deviation, classify, containment_error, velocity_spread
+from .metrics import (
+    altitude_deviation,
+    classify,
+    containment_error,
+    normal_components,
+    velocity_spread,
+)
 from .plants.ideal import IdealPlant
-from .runloop import run_loop
-from .scenario import Scenario
+from .rundir import prepare_run_dir, run_identity
+from .runloop import StopRequest, run_loop
+from .scenario import Scenario, check_run_values
+from .summary import Estimate, FinalState, Lyapunov, RunSummary, write_json_atomic
 
-__all__ = ["RunOptions", "execute", "default_out_dir", "energy_bound_Q"]
+__all__ = [
+    "EXIT_INTERRUPTED",
+    "RunAborted",
+    "RunOptions",
+    "StopRequest",
+    "default_out_dir",
+    "energy_bound_Q",
+    "execute",
+    "handle_signals",
+    "new_run_id",
+]
 
 PLANTS = ("ideal", "pointmass", "jsbsim")
 
@@ -41,13 +73,50 @@ class RunOptions:
     net: dict | None = None  # --transport udp settings (cosim.net.orchestrator.NetOptions)
     record: bool = True      # DIR/recording.rrd (cosim.recording)
     report: bool = False     # PNG figures in DIR (cosim.report); `cosim run` turns it on
+    overwrite: bool = False  # use a directory that holds another run (its outputs removed)
+    stop: StopRequest | None = field(default=None, repr=False)  # set by handle_signals
+    run_id: str | None = None  # default: new_run_id()
+
+
+def new_run_id(sc: Scenario) -> str:
+    """A run's id: scenario name, UTC time of the start, 6 random hex digits."""
+    return f"{sc.name}-{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}-{secrets.token_hex(3)}"
 
 
 def default_out_dir(sc: Scenario, opts: RunOptions) -> Path:
+    """``runs/<scenario>-<controller>-<plant>-seed<N>``, plus what else makes the run differ:
+    ``-<duration>s`` (not the scenario's), ``-<transport>`` (not inproc), ``-set<hash>``
+    (``--set`` overrides)."""
     plant = opts.plant or sc["sim"]["plant"]
     ctrl = opts.controller or sc["sim"]["controller"]
     seed = sc["scenario"]["seed"] if opts.seed is None else opts.seed
-    return Path("runs") / f"{sc.name}-{ctrl}-{plant}-seed{seed}"
+    name = f"{sc.name}-{ctrl}-{plant}-seed{seed}"
+    if opts.duration_s is not None and opts.duration_s != sc["scenario"]["duration_s"]:
+        name += f"-{opts.duration_s:g}s"
+    if opts.transport != "inproc":
+        name += f"-{opts.transport}"
+    if sc.overrides:
+        name += "-set" + hashlib.sha1("\n".join(sc.overrides).encode()).hexdigest()[:6]
+    return Path("runs") / name
+
+
+@contextlib.contextmanager
+def handle_signals(stop: StopRequest):
+    """SIGINT and SIGTERM ask ``stop`` to stop the run (main thread only; restored after).
+
+    In ``stop.phase == "extras"`` (recording, figures) a signal raises RunAborted.
+    """
+    def _handler(signum, frame):
+        stop.request(signum)
+        if stop.phase == "extras":
+            raise RunAborted(signum)
+
+    prev = {s: signal.signal(s, _handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for s, h in prev.items():
+            signal.signal(s, h)
 
 
 def energy_bound_Q(pos_m, vel_mps, R_m: float) -> float:
@@ -71,7 +140,7 @@ def _make_plant(kind: str, sc: Scenario, init, dt_s: float, seed: int | None = N
     if kind == "ideal":
         return IdealPlant(init.pos_m, init.vel_mps, dt_s)
     if kind in ("pointmass", "jsbsim"):
-        from .plants import flight  # noqa: PLC0415 - heavy import only when flying
+        from .plants import flight
 
         return flight.make_plant(kind, sc, init, dt_s, seed=seed, uav_ids=uav_ids)
     raise ScenarioError(f"unknown plant {kind!r}; choose one of {', '.join(PLANTS)}")
@@ -88,134 +157,172 @@ def _num(x):
     return None if x is None or not math.isfinite(x) else float(x)
 
 
-def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
-    """Run ``sc`` with ``opts``; returns (summary, exit code). Writes into opts.out_dir."""
+@dataclass
+class _Plan:
+    """A run's resolved settings (every check done, nothing created yet)."""
+
+    plant_kind: str
+    controller: str
+    seed: int
+    duration_s: float
+    out: Path
+    rate_hz: int
+    n_steps: int
+    output_every: int
+
+
+def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
     plant_kind = opts.plant or sc["sim"]["plant"]
     controller = opts.controller or sc["sim"]["controller"]
+    if plant_kind not in PLANTS:
+        raise ScenarioError(f"unknown plant {plant_kind!r}; choose one of {', '.join(PLANTS)}")
+    check_run_values(sc, duration_s=opts.duration_s, seed=opts.seed)
     seed = sc["scenario"]["seed"] if opts.seed is None else int(opts.seed)
-    duration = sc["scenario"]["duration_s"] if opts.duration_s is None else opts.duration_s
-    if duration <= 0:
-        raise ScenarioError("--duration must be > 0")
-    out = Path(opts.out_dir or default_out_dir(sc, opts))
-    out.mkdir(parents=True, exist_ok=True)
+    duration = sc["scenario"]["duration_s"] if opts.duration_s is None else float(opts.duration_s)
     rate = sc["sim"]["control_rate_hz"]
-    dt = 1.0 / rate
-    n_steps = int(round(duration * rate))
-    output_every = rate // sc["sim"]["output_rate_hz"]
+    if opts.transport == "udp" and sc.overrides:
+        raise ScenarioError("--set with --transport udp: the plant and controller processes "
+                            "load the scenario file; write the changed scenario to a file")
+    return _Plan(plant_kind, controller, seed, duration,
+                 Path(opts.out_dir or default_out_dir(sc, opts)), rate,
+                 int(round(duration * rate)), rate // sc["sim"]["output_rate_hz"])
 
-    init = initial_state(sc, seed, opts.allow_violations)
-    cfg = preset(sc.flocking_config(), controller)
+
+def _identity(sc: Scenario, opts: RunOptions, p: _Plan) -> dict:
+    return run_identity({"scenario": sc.name, "controller": p.controller,
+                         "plant": p.plant_kind, "transport": opts.transport, "seed": p.seed,
+                         "duration_s": p.duration_s, "overrides": list(sc.overrides)})
+
+
+def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
+    """Run ``sc`` with ``opts``; returns (summary as a dict, exit code). Writes into the
+    run directory (opts.out_dir, else :func:`default_out_dir`).
+
+    Raises ScenarioError (nothing created) for a bad option, initial state or
+    output directory; :class:`RunAborted` for a signal during the recording or
+    the figures (the summary and telemetry are written by then).
+    """
+    p = _plan(sc, opts)
+    dt = 1.0 / p.rate_hz
+    init = initial_state(sc, p.seed, opts.allow_violations)
+    cfg = preset(sc.flocking_config(), p.controller)
     ctrl = SwarmController(cfg, init.pos_m, init.vel_mps)
+    ident = _identity(sc, opts, p)
     if opts.transport == "udp":  # a plant and a controller process per UAV (cosim.net)
-        from .net.orchestrator import start_swarm  # noqa: PLC0415
+        from .net.orchestrator import start_swarm
 
-        plant, loop_ctrl = start_swarm(sc, opts, init, ctrl, plant_kind, controller, seed, dt, out)
+        out = prepare_run_dir(p.out, ident, opts.overwrite)
+        plant, loop_ctrl = start_swarm(sc, opts, init, ctrl, p.plant_kind, p.controller,
+                                       p.seed, dt, out)
     else:
-        plant, loop_ctrl = _make_plant(plant_kind, sc, init, dt, seed), ctrl
-        # compile or load the kernels now, not in the timed loop (cosim.compiled)
-        warm_up(ctrl, init, dt, aircraft=plant_kind != "ideal", run_loop=True)
+        plant, loop_ctrl = _make_plant(p.plant_kind, sc, init, dt, p.seed), ctrl
+        try:
+            out = prepare_run_dir(p.out, ident, opts.overwrite)
+            # compile or load the kernels now, not in the timed loop (cosim.compiled)
+            warm_up(ctrl, init, dt, aircraft=p.plant_kind != "ideal", run_loop=True)
+        except BaseException:
+            plant.close()
+            raise
+    stop = opts.stop
     try:
-        res = run_loop(plant, loop_ctrl, n_steps=n_steps, dt_s=dt, output_every=output_every,
+        res = run_loop(plant, loop_ctrl, n_steps=p.n_steps, dt_s=dt, output_every=p.output_every,
                        malicious=cfg.malicious, layer2=ctrl.layers.layer2,
                        cage_radius_m=cfg.cage_radius_m,
                        divergence_speed_mps=sc["outcome"]["divergence_speed_mps"],
-                       progress=opts.progress)
+                       progress=opts.progress, stop=stop)
         counters = plant.counters()
     finally:
         plant.close()
     res.telemetry.write(out)
+    summary = _summary(sc, opts, p, res, ctrl, cfg, init, counters)
+    write_json_atomic(out / "summary.json", summary.to_dict())
+    signalled = stop is not None and stop.requested
+    if not signalled:
+        _write_extras(out, res, summary, opts, stop)
+    code = 0 if res.error is None else (EXIT_INTERRUPTED if res.interrupted else 1)
+    if signalled:
+        code = EXIT_INTERRUPTED
+    return summary.to_dict(), code
 
+
+def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop) -> None:
+    """The recording and the figures; a signal meanwhile abandons them (RunAborted)."""
+    if stop is not None:
+        stop.phase = "extras"
+    if opts.record:
+        from .recording import write_recording
+
+        partial = out / "recording.partial.rrd"
+        try:
+            write_recording(partial, res.telemetry.arrays(), summary.to_dict())
+            partial.replace(out / "recording.rrd")
+        except Exception as exc:  # noqa: BLE001 - the run's own outputs are kept
+            print(f"cosim: recording not written: {type(exc).__name__}: {exc}", file=sys.stderr)
+        finally:
+            partial.unlink(missing_ok=True)
+    if opts.report:
+        from .report import write_report
+
+        try:
+            write_report(out)
+        except Exception as exc:  # noqa: BLE001 - the run's own outputs are kept
+            print(f"cosim: figures not written: {type(exc).__name__}: {exc}", file=sys.stderr)
+
+
+def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters) -> RunSummary:
     l2 = list(ctrl.layers.layer2)
     i_f = cfg.malicious
     fin_pos, fin_vel = res.final_pos_m, res.final_vel_mps
     spread = velocity_spread(fin_vel)
     cont = containment_error(fin_pos, i_f, l2, cfg.cage_radius_m)
     nb_final = np.flatnonzero(res.final_adj[i_f])
-    from controllers.graph import components
-
-    comps = components(np.delete(np.delete(res.final_adj, i_f, 0), i_f, 1))
+    comps = normal_components(res.final_adj, i_f)
     alt_samples = res.telemetry.extra.get("alt_m")
     alt_dev = altitude_deviation(np.array(alt_samples)) if alt_samples else None
-    outcome = classify(diverged=res.diverged or res.error is not None and not res.interrupted,
+    verdict = classify(diverged=res.diverged or res.error is not None and not res.interrupted,
                        min_sep_m=res.min_sep_m, malicious_nbrs_final=nb_final, layer2=l2,
                        containment_m=cont, spread_mps=spread, thresholds=sc["outcome"],
-                       altitude_dev_m=alt_dev)
+                       altitude_dev_m=alt_dev, components=comps)
+    stop = opts.stop
     init_edges = np.triu(res.initial_adj, 1)
-    summary = {
-        "scenario": sc.name,
-        "scenario_file": sc.path,
-        "plant": plant_kind,
-        "controller": controller,
-        "transport": opts.transport,
-        "seed": seed,
-        "duration_s": duration,
-        "control_rate_hz": rate,
-        "sim_time_s": res.sim_time_s,
-        "wall_time_s": res.wall_time_s,
-        "real_time_factor": res.sim_time_s / res.wall_time_s if res.wall_time_s > 0 else None,
-        "n_agents": sc.n,
-        "sensing_radius_m": cfg.R_m,
-        "edge_add_radius_m": cfg.R_add_m,
-        "cage": {"radius_m": cfg.cage_radius_m, "members": [int(j) for j in ctrl.cage.members],
-                 "offsets_m": np.asarray(ctrl.cage.offsets_m).tolist()},
-        "malicious": [i_f],
-        "layer2": l2,
-        "layer3": list(ctrl.layers.layer3),
-        "outcome": outcome,
-        "error": res.error,
-        "final": {
-            "velocity_spread_mps": spread,
-            "containment_error_m": cont,
-            "malicious_accel_mps2": float(np.linalg.norm(res.final_u_mps2[i_f])),
-            "max_control_mps2": float(np.max(np.linalg.norm(res.final_u_mps2, axis=1))),
-            "malicious_neighbours": [int(j) for j in nb_final],
-            "components": comps,
-            "positions_m": fin_pos.tolist(),
-            "velocities_mps": fin_vel.tolist(),
-        },
-        "min_separation_m": res.min_sep_m,
-        "min_separation_t_s": res.min_sep_t_s,
+    return RunSummary(
+        scenario=sc.name, scenario_file=sc.path, plant=p.plant_kind, controller=p.controller,
+        transport=opts.transport, seed=p.seed, duration_s=p.duration_s,
+        control_rate_hz=p.rate_hz, sim_time_s=res.sim_time_s, wall_time_s=res.wall_time_s,
+        real_time_factor=res.sim_time_s / res.wall_time_s if res.wall_time_s > 0 else None,
+        n_agents=sc.n, sensing_radius_m=cfg.R_m, edge_add_radius_m=cfg.R_add_m,
+        cage={"radius_m": cfg.cage_radius_m, "members": [int(j) for j in ctrl.cage.members],
+              "offsets_m": np.asarray(ctrl.cage.offsets_m).tolist()},
+        malicious=[i_f], layer2=l2, layer3=list(ctrl.layers.layer3),
+        outcome="interrupted" if res.interrupted else verdict,
+        error=res.error,
+        final=FinalState(
+            velocity_spread_mps=spread, containment_error_m=cont,
+            malicious_accel_mps2=float(np.linalg.norm(res.final_u_mps2[i_f])),
+            max_control_mps2=float(np.max(np.linalg.norm(res.final_u_mps2, axis=1))),
+            malicious_neighbours=[int(j) for j in nb_final], components=comps,
+            positions_m=fin_pos.tolist(), velocities_mps=fin_vel.tolist()),
+        min_separation_m=res.min_sep_m, min_separation_t_s=res.min_sep_t_s,
         # largest |altitude - initial altitude| over the output samples, m (aircraft plants)
-        "altitude_deviation_max_m": None if alt_dev is None else _num(alt_dev),
-        "edges_initial": int(init_edges.sum()),
-        "edges_lost": int((init_edges & ~np.triu(res.final_adj, 1)).sum()),
-        "edges_broken_ever": res.edges_broken_ever,
-        "malicious_intrusion": {
-            "steps": res.intrusion_steps,
-            "first_t_s": res.first_intrusion_t_s,
-        },
-        "lyapunov": {
-            "H0": _num(res.H[0]) if res.H else None,
-            "H_final": _num(res.H[-1]) if res.H else None,
-            "max_increase": _num(_max_increase(res.H)),
-            "H_bar": _num(ctrl.H_bar) if ctrl.H_bar is not None else None,
-        },
-        "estimate": {
-            "k_hat": None if ctrl.estimator is None else ctrl.estimator.k_hat.tolist(),
-            "k_true": ctrl.k_true.tolist(),
-        },
-        "energy_bound": {
-            "E": cfg.E,
-            "Q_bar": energy_bound_Q(init.pos_m, init.vel_mps, cfg.R_m),
-        },
-        "assumption_violations": init.violations,
-        "counters": counters,
-        "initial": {"positions_m": init.pos_m.tolist(), "velocities_mps": init.vel_mps.tolist()},
-    }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    if opts.record:
-        from .recording import write_recording  # noqa: PLC0415 - rerun only when recording
-
-        try:
-            write_recording(out / "recording.rrd", res.telemetry.arrays(), summary)
-        except Exception as exc:  # noqa: BLE001 - the run's own outputs are kept
-            print(f"cosim: recording not written: {type(exc).__name__}: {exc}", file=sys.stderr)
-    if opts.report:
-        from .report import write_report  # noqa: PLC0415 - matplotlib only when reporting
-
-        try:
-            write_report(out)
-        except Exception as exc:  # noqa: BLE001 - the run's own outputs are kept
-            print(f"cosim: figures not written: {type(exc).__name__}: {exc}", file=sys.stderr)
-    code = 0 if res.error is None else (130 if res.interrupted else 1)
-    return summary, code
+        altitude_deviation_max_m=None if alt_dev is None else _num(alt_dev),
+        edges_initial=int(init_edges.sum()),
+        edges_lost=int((init_edges & ~np.triu(res.final_adj, 1)).sum()),
+        edges_broken_ever=res.edges_broken_ever,
+        malicious_intrusion={"steps": res.intrusion_steps,
+                             "first_t_s": res.first_intrusion_t_s},
+        lyapunov=Lyapunov(
+            H0=_num(res.H[0]) if res.H else None,
+            H_final=_num(res.H[-1]) if res.H else None,
+            max_increase=_num(_max_increase(res.H)),
+            H_bar=_num(ctrl.H_bar) if ctrl.H_bar is not None else None),
+        estimate=Estimate(
+            k_hat=None if ctrl.estimator is None else ctrl.estimator.k_hat.tolist(),
+            k_true=ctrl.k_true.tolist()),
+        energy_bound={"E": cfg.E, "Q_bar": energy_bound_Q(init.pos_m, init.vel_mps, cfg.R_m)},
+        assumption_violations=init.violations, counters=counters,
+        initial={"positions_m": init.pos_m.tolist(), "velocities_mps": init.vel_mps.tolist()},
+        run_id=opts.run_id or new_run_id(sc), overrides=list(sc.overrides),
+        outcome_estimate=verdict if res.interrupted else None,
+        # None for a KeyboardInterrupt raised without a StopRequest (which signal is unknown)
+        interrupted_by=(signal.Signals(stop.signum).name if res.interrupted and stop is not None
+                        and stop.signum is not None else None))

@@ -1,12 +1,88 @@
-"""Reading a finished run directory back: summary.json and the telemetry as arrays."""
+"""Run directories: preparing one for a run, and reading a finished one back.
+
+Each run owns its directory. :func:`prepare_run_dir` refuses a non-empty
+directory unless it holds a finished run of the same command (then its outputs
+are replaced) or ``overwrite`` is given; either way it removes what belonged to
+the old run (:data:`RUN_OUTPUTS`, the figures, ``net/``) and nothing else.
+:func:`load_run` reads summary.json (checked by :class:`cosim.summary.RunSummary`)
+and the telemetry as arrays.
+"""
 from __future__ import annotations
 
 import json
+import os
+import shutil
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["NotARunDir", "load_run"]
+from .errors import ScenarioError
+from .summary import RunSummary, SummaryVersionError
+
+__all__ = ["RUN_OUTPUTS", "NotARunDir", "load_run", "prepare_run_dir", "run_identity"]
+
+#: the files a run writes into its directory (besides the figures, *.png, and net/)
+RUN_OUTPUTS = ("summary.json", "telemetry.parquet", "swarm.parquet", "recording.rrd")
+#: what makes two runs the same command (compared with a finished run's summary)
+IDENTITY_KEYS = ("scenario", "controller", "plant", "transport", "seed", "duration_s",
+                 "overrides")
+
+
+def run_identity(summary: dict) -> dict:
+    """The keys of a run summary that say which command made it."""
+    return {k: summary.get(k, [] if k == "overrides" else None) for k in IDENTITY_KEYS}
+
+
+def _describe(ident: dict) -> str:
+    sets = ident.get("overrides") or []
+    return (f"{ident['scenario']}, {ident['controller']} controller, {ident['plant']} plant, "
+            f"{ident['transport']}, seed {ident['seed']}, {ident['duration_s']:g} s"
+            + (f", --set {' '.join(sets)}" if sets else ""))
+
+
+def _ours(p: Path) -> bool:
+    """A file or directory that a run (or cosim report) writes."""
+    return (p.name in RUN_OUTPUTS or p.suffix == ".png" or p.name == "net"
+            or p.name.endswith((".tmp", ".partial.rrd")))
+
+
+def prepare_run_dir(out, identity: dict, overwrite: bool = False) -> Path:
+    """Make ``out`` ready for the run ``identity`` (:func:`run_identity` of its summary).
+
+    Refuses (ScenarioError, one line, nothing changed) a path that is a file, a
+    directory that cannot be created or written, and a non-empty directory
+    that is not a finished run of the same command, unless ``overwrite``. Then
+    removes the old run's outputs. Returns the directory.
+    """
+    d = Path(out)
+    if d.exists() and not d.is_dir():
+        raise ScenarioError(f"--out {d}: is a file, not a directory")
+    if d.is_dir() and any(d.iterdir()) and not overwrite:
+        old = None
+        try:
+            old = RunSummary.from_dict(json.loads((d / "summary.json").read_text())).to_dict()
+        except (OSError, ValueError, SummaryVersionError):
+            pass
+        if old is None:
+            raise ScenarioError(f"--out {d}: not empty and not a run of this command (no "
+                                "readable summary.json); pass --overwrite to use it anyway, "
+                                "or choose another --out")
+        if run_identity(old) != identity:
+            raise ScenarioError(f"--out {d}: holds another run ({_describe(run_identity(old))}"
+                                "); pass --overwrite to replace it, or choose another --out")
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ScenarioError(f"--out {d}: cannot create the directory ({exc.strerror})") from None
+    if not os.access(d, os.W_OK | os.X_OK):
+        raise ScenarioError(f"--out {d}: the directory is not writable")
+    for p in d.iterdir():
+        if _ours(p):
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
+    return d
 
 AXES = ("x", "y", "z")
 
@@ -38,8 +114,12 @@ def load_run(run_dir) -> tuple[dict, dict]:
     except Exception as exc:  # noqa: BLE001 - any unreadable file is reported the same way
         raise NotARunDir(f"{d}: unreadable run output ({type(exc).__name__}: {exc})") from None
     for key in ("scenario", "n_agents", "malicious", "layer2"):
-        if key not in summary:
+        if not isinstance(summary, dict) or key not in summary:
             raise NotARunDir(f"{d}/summary.json has no {key!r}: not a cosim run summary")
+    try:
+        summary = RunSummary.from_dict(summary, f"{d}/summary.json").to_dict()
+    except SummaryVersionError as exc:
+        raise NotARunDir(str(exc)) from None
     n = int(summary["n_agents"])
     cols = {c: tel.column(c).to_numpy() for c in tel.column_names}
     rows = len(cols["t_s"]) if "t_s" in cols else 0

@@ -14,9 +14,18 @@ an in-process run and a lock-stepped UDP run apply the very same command
 The loop knows nothing of what is behind ``plant`` or ``controller`` (in
 process, or processes over UDP): only these calls. It tracks the run's
 metrics at every sample (:func:`cosim.metrics.sample_checks`, one compiled
-pass), records telemetry every ``output_every`` samples (and asks the plant
+pass), records telemetry every ``output_every`` samples and at the last one (and asks the plant
 for its extras, ``plant.state(extra=True)``, only for those samples) and
 stops early on a non-finite or runaway state (outcome "diverged").
+
+Stopping on request (Ctrl-C, SIGTERM): a signal handler sets ``stop.requested``
+(:class:`StopRequest`); the loop then makes the next sample its last one: it is
+measured with its extras, controlled with H, recorded in the telemetry and
+returned as ``final_*``, and ``error`` names its time. So the summary's
+``final.*``, ``H_final``, the last telemetry row and the message are one
+sample at one time. A ``KeyboardInterrupt`` raised inside a step (a caller
+without a StopRequest) rolls ``final_*`` back to the last recorded sample, for
+the same agreement.
 """
 from __future__ import annotations
 
@@ -28,12 +37,35 @@ import numpy as np
 from .metrics import containment_error, sample_checks, velocity_spread
 from .telemetry import TelemetryBuffer
 
-__all__ = ["LoopResult", "run_loop", "setpoint_precision"]
+__all__ = ["LoopResult", "StopRequest", "run_loop", "setpoint_precision"]
 
 
 def setpoint_precision(u_mps2: np.ndarray) -> np.ndarray:
     """The command as a float32 set-point carries it (returned as float64)."""
     return np.asarray(u_mps2, dtype=np.float32).astype(np.float64)
+
+
+class StopRequest:
+    """Asks a running loop to stop at its next sample (set from a signal handler).
+
+    ``signum``: the first signal received (None: none); ``count``: how many;
+    ``phase``: what the run is doing ("run": the loop and the writing of its data;
+    "extras": the recording and the figures, which a signal abandons).
+    """
+
+    def __init__(self):
+        self.signum: int | None = None
+        self.count = 0
+        self.phase = "run"
+
+    @property
+    def requested(self) -> bool:
+        return self.count > 0
+
+    def request(self, signum: int) -> None:
+        if self.signum is None:
+            self.signum = signum
+        self.count += 1
 
 
 @dataclass
@@ -62,7 +94,7 @@ class LoopResult:
 
 def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
              malicious: int, layer2, cage_radius_m: float, divergence_speed_mps: float,
-             progress=None) -> LoopResult:
+             progress=None, stop: StopRequest | None = None) -> LoopResult:
     """Run ``n_steps`` control samples; see the module docstring."""
     tel = TelemetryBuffer(plant.n_agents, plant.dim, controller.roles)
     l2 = list(layer2)
@@ -71,11 +103,13 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
     res = LoopResult(0, 0.0, 0.0, tel, np.inf, 0.0)
     broken = None
     wall0 = time.perf_counter()
+    halt = stop is not None and stop.requested
     st = plant.state()
     n = 0
+    last_rec = None   # (n, pos, vel, u, adj) of the last recorded sample
     try:
         for n in range(n_steps + 1):
-            record = n % output_every == 0
+            record = n % output_every == 0 or halt or n == n_steps   # the last one too
             info = controller.step(st.pos_m, st.vel_mps, dt_s, want_H=record)
             u = info.u_mps2
             geo = info.geo
@@ -108,11 +142,12 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
                 }
                 tel.add(n, n * dt_s, st.pos_m, st.vel_mps, u, st.extra, swarm)
                 res.H.append(info.H)
-                if progress is not None:
-                    progress(n * dt_s, time.perf_counter() - wall0, swarm)
+                last_rec = (n, st.pos_m, st.vel_mps, u, geo.adj)
             res.final_pos_m, res.final_vel_mps, res.final_u_mps2 = st.pos_m, st.vel_mps, u
             res.final_adj = geo.adj
             res.steps_done = n
+            if record and progress is not None:
+                progress(n * dt_s, time.perf_counter() - wall0, swarm)
             # a NaN or inf anywhere in u or the velocities makes their sum non-finite
             if not finite:
                 res.diverged, res.error = True, f"non-finite state or command at t = {n * dt_s:.3f} s"
@@ -122,12 +157,20 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
                 res.error = (f"speed {speed_max:.3g} m/s above divergence_speed_mps at "
                              f"t = {n * dt_s:.3f} s")
                 break
+            if halt:
+                res.interrupted, res.error = True, f"interrupted at t = {n * dt_s:.3f} s"
+                break
             if n == n_steps:
                 break
             plant.step(setpoint_precision(u))
-            st = plant.state(extra=(n + 1) % output_every == 0)
+            halt = stop is not None and stop.requested
+            st = plant.state(extra=halt or (n + 1) % output_every == 0 or n + 1 == n_steps)
     except KeyboardInterrupt:
-        res.interrupted, res.error = True, f"interrupted at t = {n * dt_s:.3f} s"
+        if last_rec is not None:   # the last sample recorded whole is the final one
+            (res.steps_done, res.final_pos_m, res.final_vel_mps, res.final_u_mps2,
+             res.final_adj) = last_rec
+        res.interrupted = True
+        res.error = f"interrupted at t = {res.steps_done * dt_s:.3f} s"
     except Exception as exc:  # noqa: BLE001 - reported, and everything recorded is kept
         res.diverged = True
         res.error = f"{type(exc).__name__} at t = {n * dt_s:.3f} s: {exc}"

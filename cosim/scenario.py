@@ -6,8 +6,11 @@ typo or a wrong type never runs silently. ``load_scenario(path)`` returns a
 """
 from __future__ import annotations
 
+import copy
+import math
 import tomllib
-from dataclasses import dataclass
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -19,108 +22,187 @@ from controllers.swarm import FlockingConfig
 
 from .errors import ScenarioError
 
-__all__ = ["Scenario", "load_scenario", "parse_scenario", "SCHEMA"]
+__all__ = [
+    "SCHEMA",
+    "Key",
+    "Scenario",
+    "apply_overrides",
+    "check_duration",
+    "check_run_values",
+    "check_value",
+    "defaults",
+    "load_scenario",
+    "parse_override",
+    "parse_scenario",
+]
 
 NUM = (int, float)
 REQ = object()  # marks a required key
 
-# section -> key -> (python types, default or REQ, allowed values or None)
-SCHEMA: dict[str, dict[str, tuple]] = {
+
+@dataclass(frozen=True)
+class Key:
+    """One scenario key: its type, default, allowed values and range.
+
+    ``types``: the Python type(s) of the TOML value (``NUM`` = int or float, never bool).
+    ``default``: the value when the key is absent (``REQ``: required; None: unset).
+    ``allowed``: the only values accepted (strings of a choice), or None.
+    ``lo``/``hi``: bounds of a number, or of every number inside a list; ``lo_open`` /
+    ``hi_open`` make them strict (``lo < x``). ``finite``: NaN and +-inf are refused
+    (for a number and for every number inside a list).
+    ``shape``: for a list of numbers, its shape: a tuple of ints, or of ``"n"`` (the
+    scenario's n_agents) and ``"dim"``; None for a list checked elsewhere.
+    ``item``: the type of a list's items (``NUM``, int or str).
+
+    Iterating a Key gives ``(types, default, allowed)``, the triple older readers unpack.
+    """
+
+    types: Any
+    default: Any = REQ
+    allowed: tuple | None = None
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    finite: bool = True
+    shape: tuple | None = None
+    item: Any = None
+
+    def __iter__(self):
+        return iter((self.types, self.default, self.allowed))
+
+    def range_text(self) -> str:
+        """The range as a reader writes it, e.g. ``> 0`` or ``in [0, 65535]``."""
+        lo_op = ">" if self.lo_open else ">="
+        hi_op = "<" if self.hi_open else "<="
+        if self.lo is not None and self.hi is not None:
+            return (f"in {'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}"
+                    f"{')' if self.hi_open else ']'}")
+        if self.lo is not None:
+            return f"{lo_op} {self.lo:g}"
+        if self.hi is not None:
+            return f"{hi_op} {self.hi:g}"
+        return ""
+
+
+def _pos(default=REQ, **kw) -> Key:
+    """A finite number > 0."""
+    return Key(NUM, default, lo=0.0, lo_open=True, **kw)
+
+
+def _vec(shape, default=REQ, **kw) -> Key:
+    """A list of finite numbers of the given shape."""
+    return Key(list, default, shape=shape, item=NUM, **kw)
+
+
+# section -> key -> Key. Ranges that depend on other keys are checked in _cross_checks
+# (malicious < n_agents, edge_add_radius_m <= R, cage_radius_m < R, alpha_max >= alpha0,
+# output_rate_hz divides control_rate_hz, duration at least one control period, [net]).
+SCHEMA: dict[str, dict[str, Key]] = {
     "scenario": {
-        "name": (str, REQ, None),
-        "description": (str, "", None),
-        "dim": (int, 2, (2, 3)),
-        "duration_s": (NUM, REQ, None),
-        "seed": (int, 0, None),
+        "name": Key(str, REQ),
+        "description": Key(str, ""),
+        "dim": Key(int, 2, (2, 3)),
+        # one control period .. ~28 h of simulated time (the telemetry is kept in memory)
+        "duration_s": _pos(hi=1.0e5),
+        "seed": Key(int, 0, lo=0),
     },
     "swarm": {
-        "n_agents": (int, REQ, None),
-        "malicious": (int, REQ, None),
-        "layer2": (list, None, None),
-        "sensing_radius_m": (NUM, REQ, None),
-        "edge_add_radius_m": (NUM, None, None),
-        "potential_E": (NUM, REQ, None),
+        "n_agents": Key(int, REQ, lo=2, hi=10000),
+        "malicious": Key(int, REQ, lo=0),
+        "layer2": Key(list, None, item=int, lo=0),
+        "sensing_radius_m": _pos(),
+        "edge_add_radius_m": _pos(None),
+        "potential_E": _pos(),
     },
     "initial": {
-        "positions_m": (list, REQ, None),
-        "malicious_position": (str, "given", ("given", "balance")),
-        "speed_range_mps": (list, REQ, None),
-        "heading_range_rad": (list, REQ, None),
-        "altitude_m": (NUM, 100.0, None),
+        "positions_m": _vec(("n", "dim")),
+        "malicious_position": Key(str, "given", ("given", "balance")),
+        "speed_range_mps": _vec((2,), lo=0.0),
+        "heading_range_rad": _vec((2,)),
+        "altitude_m": Key(NUM, 100.0, lo=0.0, hi=20000.0),
     },
+    # Assumption 1 bounds |k| only: any finite gain
     "malicious": {
-        "k_v": (NUM, REQ, None),
-        "k_a": (NUM, REQ, None),
-        "k_r": (NUM, REQ, None),
+        "k_v": Key(NUM, REQ),
+        "k_a": Key(NUM, REQ),
+        "k_r": Key(NUM, REQ),
     },
     "layer2": {
-        "kappa_v": (NUM, REQ, None),
-        "kappa_x": (NUM, REQ, None),
-        "cage_radius_m": (NUM, REQ, None),
-        "H_bar": ((str, int, float), "auto", None),
-        "imath": (NUM, 1.0, None),
-        "sum_over": (str, "V_g", ("V_g", "V_l")),
+        "kappa_v": _pos(),
+        "kappa_x": _pos(),
+        "cage_radius_m": _pos(),
+        "H_bar": Key((str, int, float), "auto", lo=0.0, lo_open=True),   # "auto" or > 0
+        "imath": _pos(1.0),
+        "sum_over": Key(str, "V_g", ("V_g", "V_l")),
     },
     "estimator": {
-        "filter_gain_a": (NUM, REQ, None),
-        "gamma_diag": (list, None, None),
-        "gamma_matrix": (list, None, None),
-        "k_hat0": (list, REQ, None),
-        "k_bound": (list, REQ, None),
-        "sign": (str, "proof", ("proof", "printed")),
+        "filter_gain_a": _pos(),
+        "gamma_diag": _vec((3,), None, lo=0.0, lo_open=True),
+        "gamma_matrix": _vec((3, 3), None),
+        "k_hat0": _vec((3,)),
+        "k_bound": _vec((3,), lo=0.0, lo_open=True),
+        "sign": Key(str, "proof", ("proof", "printed")),
     },
     "layer3": {
-        "gamma_kp": (NUM, REQ, None),
-        "alpha0": (NUM, 0.0, None),
-        "switch": (str, "sat", ("sat", "sign")),
-        "switch_width_mps": (NUM, 0.05, None),
+        "gamma_kp": Key(NUM, REQ, lo=0.0),
+        "alpha0": Key(NUM, 0.0, lo=0.0),
+        "switch": Key(str, "sat", ("sat", "sign")),
+        "switch_width_mps": _pos(0.05),
         # projection of the adaptive gains of (u3): alpha_kp <= alpha_max_mps2; unset: unbounded
-        "alpha_max_mps2": (NUM, None, None),
-        "guard": (str, "none", ("none", "barrier")),
-        "guard_width_m": (NUM, 4.0, None),
-        "guard_weight": (NUM, 1.0, None),
+        "alpha_max_mps2": Key(NUM, None),                 # >= alpha0 (_cross_checks)
+        "guard": Key(str, "none", ("none", "barrier")),
+        "guard_width_m": _pos(4.0),
+        "guard_weight": Key(NUM, 1.0, lo=0.0),
     },
     "sim": {
-        "control_rate_hz": (int, REQ, None),
-        "output_rate_hz": (int, 50, None),
-        "controller": (str, "paper", ("paper", "paper-literal", "conventional")),
-        "plant": (str, "ideal", ("ideal", "pointmass", "jsbsim")),
+        "control_rate_hz": Key(int, REQ, lo=1, hi=100000),
+        "output_rate_hz": Key(int, 50, lo=1, hi=100000),
+        "controller": Key(str, "paper", ("paper", "paper-literal", "conventional")),
+        "plant": Key(str, "ideal", ("ideal", "pointmass", "jsbsim")),
     },
     "outcome": {
-        "containment_tol_m": (NUM, 0.1, None),
-        "velocity_spread_tol_mps": (NUM, 0.05, None),
-        "collision_distance_m": (NUM, 1.0, None),
-        "divergence_speed_mps": (NUM, 1.0e4, None),
+        "containment_tol_m": _pos(0.1),
+        "velocity_spread_tol_mps": _pos(0.05),
+        "collision_distance_m": Key(NUM, 1.0, lo=0.0),
+        "divergence_speed_mps": _pos(1.0e4),
         # aircraft plants: largest |altitude - initial altitude| allowed over the run, m;
         # None: not checked (the ideal plant has no altitude)
-        "altitude_tol_m": (NUM, None, None),
+        "altitude_tol_m": _pos(None),
     },
     "flight": {
-        "aircraft": (str, "aerosonde_uav", None),
+        "aircraft": Key(str, "aerosonde_uav"),
         # point-mass / FBL parameter TOML, relative to the scenario file; default
         # aircraft/<aircraft>/params.toml (cosim.plants.flight.params_path)
-        "params": (str, None, None),
+        "params": Key(str, None),
         # flight computer's limit on |commanded acceleration|, m/s^2 (CommandLimiter)
-        "accel_limit_mps2": (NUM, None, None),
-        "physics_rate_hz": (int, 120, None),
-        "wind_ne_mps": (list, None, None),
-        "turbulence": (str, "none", ("none", "light", "moderate", "severe")),
+        "accel_limit_mps2": _pos(None),
+        "physics_rate_hz": Key(int, 120, lo=1, hi=100000),
+        "wind_ne_mps": _vec((2,), None),
+        "turbulence": Key(str, "none", ("none", "light", "moderate", "severe")),
     },
     # --transport udp (cosim.net): where the processes are; the command line overrides each
     # key. Ports: router on base_port B, plant i on B+1+i, controller i on B+1+N+i.
+    # Ranges that depend on n_agents (the port block, the host lists) are _check_net's.
     "net": {
         # the orchestrator's router: the address it binds and the others send to
-        "host": (str, "127.0.0.1", None),
-        "base_port": (int, 14600, None),
+        "host": Key(str, "127.0.0.1"),
+        "base_port": Key(int, 14600),                    # B .. B + 2N within 1024..65535
         # where plant i / controller i binds and is reached: one host for all or a list of N
-        "plant_hosts": ((str, list), None, None),        # default: host
-        "controller_hosts": ((str, list), None, None),   # default: host
-        "clock": (str, "lockstep", ("lockstep", "realtime")),
-        "hold_ms": (NUM, 100.0, None),                   # realtime: hold a late set-point
-        "telemetry_out": (str, None, None),              # "HOST:PORT" for a MAVLink viewer
+        "plant_hosts": Key((str, list), None),           # default: host
+        "controller_hosts": Key((str, list), None),      # default: host
+        "clock": Key(str, "lockstep", ("lockstep", "realtime")),
+        "hold_ms": _pos(100.0),                          # realtime: hold a late set-point
+        "telemetry_out": Key(str, None),                 # "HOST:PORT" for a MAVLink viewer
     },
 }
 OPTIONAL_SECTIONS = {"layer2", "estimator", "layer3", "outcome", "flight", "net"}
+
+
+def defaults(section: str) -> dict[str, Any]:
+    """Every key of ``section`` with its default (REQ keys as None)."""
+    return {k: (None if spec.default is REQ else spec.default)
+            for k, spec in SCHEMA[section].items()}
 
 
 def _type_name(t) -> str:
@@ -131,16 +213,72 @@ def _type_name(t) -> str:
     return {str: "a string", int: "an integer", list: "a list", float: "a number"}[t]
 
 
-def _check_value(where: str, value: Any, types, allowed) -> Any:
-    ok = isinstance(value, types) and not (isinstance(value, bool) and bool not in
-                                           (types if isinstance(types, tuple) else (types,)))
-    if not ok:
+def _is(value, types) -> bool:
+    """isinstance, except that a bool is never a number."""
+    if isinstance(value, bool):
+        return bool in (types if isinstance(types, tuple) else (types,))
+    return isinstance(value, types)
+
+
+def _check_number(where: str, x, spec: Key) -> None:
+    """Finiteness and range of one number (``where`` names it)."""
+    if spec.finite and not math.isfinite(x):
+        raise ScenarioError(f"{where} must be finite, got {x!r}")
+    lo_bad = spec.lo is not None and (x <= spec.lo if spec.lo_open else x < spec.lo)
+    hi_bad = spec.hi is not None and (x >= spec.hi if spec.hi_open else x > spec.hi)
+    if lo_bad or hi_bad:
+        raise ScenarioError(f"{where} must be {spec.range_text()}, got {x!r}")
+
+
+def _check_list(where: str, value: list, spec: Key) -> list:
+    """Items of a list: their type, finiteness and range; the shape when fixed."""
+    if spec.item is None:
+        return value
+    flat: list[tuple[str, Any]] = []
+    rows = value if spec.shape is not None and len(spec.shape) == 2 else None
+    if rows is not None:
+        for r, row in enumerate(rows):
+            if not isinstance(row, list):
+                raise ScenarioError(f"{where}[{r}]: expected a list of numbers, got "
+                                    f"{type(row).__name__} {row!r}")
+            flat += [(f"{where}[{r}][{c}]", x) for c, x in enumerate(row)]
+    else:
+        flat = [(f"{where}[{i}]", x) for i, x in enumerate(value)]
+    for w, x in flat:
+        if not _is(x, spec.item):
+            raise ScenarioError(f"{w}: expected {_type_name(spec.item)}, got "
+                                f"{type(x).__name__} {x!r}")
+        if spec.item is NUM or spec.item is int:
+            _check_number(w, x, spec)
+    if spec.item is NUM:
+        if rows is not None:
+            return [[float(x) for x in row] for row in rows]
+        return [float(x) for x in value]
+    return value
+
+
+def check_value(where: str, value: Any, spec: Key) -> Any:
+    """``value`` checked against ``spec`` (type, allowed values, range, finiteness).
+
+    Returns the value (numbers as float where the key is a number). Raises
+    ScenarioError with ``where`` (e.g. ``"paper.toml: [swarm].potential_E"``) first.
+    """
+    types, allowed = spec.types, spec.allowed
+    if not _is(value, types):
         raise ScenarioError(f"{where}: expected {_type_name(types)}, got "
                             f"{type(value).__name__} {value!r}")
     if allowed is not None and value not in allowed:
         raise ScenarioError(f"{where}: must be one of {', '.join(map(repr, allowed))}, "
                             f"got {value!r}")
-    return float(value) if types is NUM else value
+    if isinstance(value, str):
+        return value
+    if isinstance(value, list):
+        return _check_list(where, value, spec)
+    if isinstance(value, (int, float)):
+        _check_number(where, value, spec)
+        return float(value) if types is NUM or float in (
+            types if isinstance(types, tuple) else (types,)) else value
+    return value
 
 
 def _validate(raw: dict, src: str) -> dict[str, dict[str, Any]]:
@@ -163,16 +301,31 @@ def _validate(raw: dict, src: str) -> dict[str, dict[str, Any]]:
                 raise ScenarioError(f"{src}: unknown key [{section}].{key} "
                                     f"(known: {', '.join(spec)})")
         vals = {}
-        for key, (types, default, allowed) in spec.items():
+        for key, k in spec.items():
             where = f"{src}: [{section}].{key}"
             if key in table:
-                vals[key] = _check_value(where, table[key], types, allowed)
-            elif default is REQ:
+                vals[key] = check_value(where, table[key], k)
+            elif k.default is REQ:
                 raise ScenarioError(f"{where}: missing required key")
             else:
-                vals[key] = default
+                vals[key] = k.default
         out[section] = vals
     return out
+
+
+def _check_shapes(sc: Scenario) -> None:
+    """Lists of numbers with a fixed shape ("n" = n_agents, "dim")."""
+    for section, spec in SCHEMA.items():
+        table = sc.sections.get(section)
+        if table is None:
+            continue
+        for key, k in spec.items():
+            if k.shape is None or table.get(key) is None:
+                continue
+            shape = tuple(sc.n if s == "n" else sc.dim if s == "dim" else s for s in k.shape)
+            _vector(sc.path, section, key, table[key],
+                    length=shape[0] if len(shape) == 1 else None,
+                    rows=shape if len(shape) == 2 else None)
 
 
 def _vector(src, section, key, value, length=None, rows=None) -> np.ndarray:
@@ -196,6 +349,10 @@ class Scenario:
 
     path: str
     sections: dict[str, dict[str, Any]]
+    #: the TOML tables as read (before defaults), what :func:`apply_overrides` edits
+    raw: dict = field(default_factory=dict, repr=False)
+    #: the ``--set`` overrides applied, as ``section.key=VALUE`` (VALUE in TOML syntax)
+    overrides: list[str] = field(default_factory=list)
 
     def __getitem__(self, section: str) -> dict[str, Any]:
         return self.sections[section]
@@ -275,6 +432,17 @@ def _cross_checks(sc: Scenario) -> None:
     if not 0 <= sw["malicious"] < sc.n:
         raise ScenarioError(f"{src}: [swarm].malicious: id {sw['malicious']} is not in "
                             f"0..{sc.n - 1}")
+    l2_ids = sw["layer2"]
+    if l2_ids is not None:
+        bad = [j for j in l2_ids if not 0 <= j < sc.n or j == sw["malicious"]]
+        if bad or len(set(l2_ids)) != len(l2_ids) or not l2_ids:
+            raise ScenarioError(f"{src}: [swarm].layer2: expected distinct UAV ids in "
+                                f"0..{sc.n - 1} other than the malicious "
+                                f"{sw['malicious']}, got {l2_ids!r}")
+    _check_shapes(sc)
+    h_bar = sc["layer2"]["H_bar"] if sc["layer2"] is not None else "auto"
+    if isinstance(h_bar, str) and h_bar != "auto":
+        raise ScenarioError(f"{src}: [layer2].H_bar: a number or 'auto', got {h_bar!r}")
     if sw["sensing_radius_m"] <= 0 or sw["potential_E"] <= 0:
         raise ScenarioError(f"{src}: [swarm].sensing_radius_m and potential_E must be > 0")
     if sw["edge_add_radius_m"] is not None and not 0 < sw["edge_add_radius_m"] <= sc.R_m:
@@ -291,8 +459,7 @@ def _cross_checks(sc: Scenario) -> None:
     if sim["control_rate_hz"] % sim["output_rate_hz"]:
         raise ScenarioError(f"{src}: [sim].output_rate_hz ({sim['output_rate_hz']}) must "
                             f"divide control_rate_hz ({sim['control_rate_hz']})")
-    if sc["scenario"]["duration_s"] <= 0:
-        raise ScenarioError(f"{src}: [scenario].duration_s must be > 0")
+    check_duration(sc, sc["scenario"]["duration_s"], f"{src}: [scenario].duration_s")
     l2 = sc["layer2"]
     if l2 is not None and not 0 < l2["cage_radius_m"] < sc.R_m:
         raise ScenarioError(f"{src}: [layer2].cage_radius_m must be in (0, R)")
@@ -338,24 +505,141 @@ def _check_net(sc: Scenario) -> None:
         raise ScenarioError(f"{src}: [net].hold_ms must be > 0")
 
 
+def check_duration(sc: Scenario, duration_s, where: str) -> float:
+    """A run's duration: the schema's range and at least one control period."""
+    d = check_value(where, duration_s, SCHEMA["scenario"]["duration_s"])
+    dt = 1.0 / sc["sim"]["control_rate_hz"]
+    if round(d / dt) < 1:
+        raise ScenarioError(f"{where} must be at least one control period ({dt:g} s at "
+                            f"[sim].control_rate_hz = {sc['sim']['control_rate_hz']}), got {d!r}")
+    return d
+
+
+def check_run_values(sc: Scenario, *, duration_s=None, seed=None) -> None:
+    """The command line's values of one run (``--duration``, ``--seed``), by the schema.
+
+    Raises ScenarioError ``--duration: [scenario].duration_s must be ...`` and the like.
+    """
+    if duration_s is not None:
+        check_duration(sc, duration_s, "--duration: [scenario].duration_s")
+    if seed is not None:
+        check_value("--seed: [scenario].seed", seed, SCHEMA["scenario"]["seed"])
+
+
+def _build(raw: dict, src: str, overrides: list[str]) -> Scenario:
+    sc = Scenario(src, _validate(raw, src), raw, list(overrides))
+    if sc["outcome"] is None:
+        sc.sections["outcome"] = defaults("outcome")
+    _cross_checks(sc)
+    return sc
+
+
 def parse_scenario(text: str, src: str = "<scenario>") -> Scenario:
     """Parse and validate TOML text (``src`` names it in error messages)."""
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{src}: not valid TOML: {exc}") from None
-    sc = Scenario(src, _validate(raw, src))
-    if sc["outcome"] is None:
-        sc.sections["outcome"] = {k: d for k, (_, d, _) in SCHEMA["outcome"].items()}
-    _cross_checks(sc)
-    return sc
+    return _build(raw, src, [])
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file."""
+    """Read and validate a scenario file (UTF-8 TOML)."""
     p = Path(path)
     try:
-        text = p.read_text()
+        text = p.read_bytes().decode("utf-8")
     except OSError as exc:
         raise ScenarioError(f"cannot read scenario {p}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{p}: not a UTF-8 text file (byte {exc.start}: "
+                            f"{exc.object[exc.start:exc.start + 1]!r}); a scenario is TOML "
+                            "in UTF-8") from None
     return parse_scenario(text, str(p))
+
+
+def parse_override(item: str) -> tuple[str, str, Any]:
+    """``"section.key=VALUE"`` -> (section, key, value); VALUE in TOML value syntax.
+
+    A VALUE that is not TOML (``--set scenario.name=demo``) is taken as a string.
+    """
+    name, eq, text = item.partition("=")
+    section, dot, key = name.strip().partition(".")
+    if not eq or not dot or not section or not key or "." in key:
+        raise ScenarioError(f"--set {item}: expected section.key=VALUE, e.g. "
+                            "malicious.k_r=100 or flight.wind_ne_mps=[3,-2]")
+    try:
+        value = tomllib.loads(f"v = {text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()
+    return section, key, value
+
+
+def _toml_value(v: Any) -> str:
+    """A Python value read from TOML, written back in TOML value syntax."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if v == math.inf else
+                                     "-inf" if v == -math.inf else repr(v))
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(v)
+
+
+def apply_overrides(sc_or_text: Scenario | str, overrides: Iterable[str] | Mapping[str, Any],
+                    src: str | None = None) -> Scenario:
+    """A scenario with some keys changed, validated like a file.
+
+    Parameters
+    ----------
+    sc_or_text : a :class:`Scenario` (unchanged: a new one is returned) or TOML text.
+    overrides : ``["malicious.k_r=100", "flight.wind_ne_mps=[3,-2]"]`` (VALUE in TOML
+        value syntax, as ``cosim run --set``), or a mapping ``{"malicious.k_r": 100.0}``
+        of Python values. Later entries win.
+    src : names the scenario in error messages (default: the scenario's path).
+
+    Returns
+    -------
+    Scenario whose ``overrides`` lists every override as ``section.key=VALUE``.
+
+    Raises
+    ------
+    ScenarioError: one line naming ``[section].key`` (an unknown key, a wrong type, a
+    value out of range, a cross-check that the change breaks) and the override.
+    """
+    if isinstance(sc_or_text, Scenario):
+        raw, src = copy.deepcopy(sc_or_text.raw), src or sc_or_text.path
+        done = list(sc_or_text.overrides)
+    else:
+        src = src or "<scenario>"
+        try:
+            raw = tomllib.loads(sc_or_text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ScenarioError(f"{src}: not valid TOML: {exc}") from None
+        done = []
+    if isinstance(overrides, Mapping):
+        items = []
+        for name, value in overrides.items():
+            section, _, key = str(name).partition(".")
+            items.append((f"{name}={_toml_value(value)}", section, key, value))
+    else:
+        items = [(o, *parse_override(o)) for o in overrides]
+    for text, section, key, value in items:
+        if section not in SCHEMA:
+            raise ScenarioError(f"--set {text}: unknown section [{section}] "
+                                f"(known: {', '.join(SCHEMA)})")
+        if key not in SCHEMA[section]:
+            raise ScenarioError(f"--set {text}: unknown key [{section}].{key} "
+                                f"(known: {', '.join(SCHEMA[section])})")
+        table = raw.setdefault(section, {})
+        if not isinstance(table, dict):
+            raise ScenarioError(f"{src}: [{section}] must be a table")
+        table[key] = value
+        done.append(f"{section}.{key}={_toml_value(value)}")
+    names = ", ".join(d.partition("=")[0] for d in done[len(done) - len(items):])
+    try:
+        return _build(raw, src, done)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{exc} (with --set {names})") from None

@@ -1,0 +1,136 @@
+"""Ctrl-C and SIGTERM keep the data: one final sample, at one time, everywhere.
+
+The signal is sent at a known simulation time (from the progress callback, which
+the loop calls at each telemetry sample), or to a run that cannot end first,
+so nothing here depends on how fast the machine is.
+"""
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from cosim.errors import RunAborted
+from cosim.run import RunOptions, StopRequest, execute, handle_signals
+from cosim.rundir import load_run
+from cosim.scenario import load_scenario
+from cosim.summary import OUTCOMES
+
+from .conftest import ROOT, SCENARIOS
+
+PAPER = SCENARIOS / "paper_13uav.toml"
+
+
+def _kill_at(t_stop_s: float, signum: int, times: int = 1):
+    """A progress callback that sends ``signum`` to this process at t >= t_stop_s."""
+    sent = []
+
+    def progress(t_s, wall_s, swarm):
+        if t_s >= t_stop_s and not sent:
+            sent.append(t_s)
+            for _ in range(times):
+                os.kill(os.getpid(), signum)
+    return progress, sent
+
+
+def _check_one_final_sample(out, s):
+    """final.*, H_final, the last telemetry row, sim_time_s and the message agree."""
+    _, a = load_run(out)
+    t_last = float(a["t_s"][-1])
+    assert t_last == pytest.approx(s["sim_time_s"], abs=1e-12)
+    assert re.search(r"t = ([0-9.]+) s", s["error"]).group(1) == f"{t_last:.3f}"
+    np.testing.assert_array_equal(a["pos_m"][-1], np.asarray(s["final"]["positions_m"]))
+    np.testing.assert_array_equal(a["vel_mps"][-1], np.asarray(s["final"]["velocities_mps"]))
+    assert s["lyapunov"]["H_final"] == pytest.approx(float(a["swarm.H"][-1]), rel=1e-15)
+    return t_last
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_signal_in_process_stops_at_the_next_sample_and_keeps_the_data(tmp_path, signum):
+    sc = load_scenario(PAPER)
+    progress, sent = _kill_at(0.2, signum)
+    stop = StopRequest()
+    opts = RunOptions(out_dir=tmp_path, duration_s=5.0, progress=progress, stop=stop,
+                      record=True, report=True)
+    with handle_signals(stop):
+        s, code = execute(sc, opts)
+    assert code == 130
+    assert s["outcome"] == "interrupted" and s["outcome_estimate"] in OUTCOMES
+    assert s["outcome_estimate"] != "interrupted"
+    assert s["interrupted_by"] == signal.Signals(signum).name
+    t_last = _check_one_final_sample(tmp_path, s)
+    # the signal came at the 0.2 s sample: the loop stopped at the very next one (2 ms on)
+    assert sent == [pytest.approx(0.2)] and t_last == pytest.approx(0.202)
+    assert json.loads((tmp_path / "summary.json").read_text())["outcome"] == "interrupted"
+    # an interrupted run skips the recording and the figures
+    assert not (tmp_path / "recording.rrd").exists() and not list(tmp_path.glob("*.png"))
+    # the handlers are restored afterwards
+    assert signal.getsignal(signal.SIGTERM) is not None
+
+
+def test_a_second_signal_changes_nothing_written_and_no_traceback(tmp_path):
+    sc = load_scenario(PAPER)
+    progress, _ = _kill_at(0.1, signal.SIGTERM, times=2)
+    stop = StopRequest()
+    with handle_signals(stop):
+        s, code = execute(sc, RunOptions(out_dir=tmp_path, duration_s=5.0, progress=progress,
+                                         stop=stop, record=True, report=True))
+    assert code == 130 and stop.count == 2 and s["outcome"] == "interrupted"
+    _check_one_final_sample(tmp_path, s)
+
+
+def test_a_signal_while_the_figures_are_drawn_abandons_them(tmp_path, monkeypatch):
+    """The run ended; a signal during the figures leaves the data and no figure at all."""
+    from cosim import report
+
+    real_fig6 = report.fig6
+
+    def fig6_then_signal(*a, **kw):
+        real_fig6(*a, **kw)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    monkeypatch.setattr(report, "fig6", fig6_then_signal)
+    sc = load_scenario(PAPER)
+    stop = StopRequest()
+    with handle_signals(stop), pytest.raises(RunAborted):
+        execute(sc, RunOptions(out_dir=tmp_path, duration_s=0.2, stop=stop, record=False,
+                               report=True))
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["outcome"] != "interrupted" and s["sim_time_s"] == pytest.approx(0.2)
+    assert pq.read_table(tmp_path / "telemetry.parquet").num_rows > 0
+    assert not list(tmp_path.glob("*.png"))   # all figures or none
+
+
+def test_sigterm_to_a_cosim_run_process_keeps_the_telemetry(tmp_path):
+    """A real process: SIGTERM once its run directory exists (the run cannot end first:
+    10000 s of simulated time)."""
+    out = tmp_path / "o"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    p = subprocess.Popen([sys.executable, "-m", "cosim", "run", str(PAPER), "--duration",
+                          "10000", "--no-record", "--no-report", "--quiet", "--out", str(out)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                         cwd=ROOT)
+    try:
+        deadline = time.monotonic() + 300
+        while not out.exists():
+            assert p.poll() is None, p.communicate()
+            assert time.monotonic() < deadline, "the run directory never appeared"
+            time.sleep(0.05)
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=300)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 130, err
+    assert err.count("\n") == 1 and "interrupted at t = " in err and "Traceback" not in err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["outcome"] == "interrupted" and s["interrupted_by"] == "SIGTERM"
+    _check_one_final_sample(out, s)
