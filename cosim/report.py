@@ -147,8 +147,8 @@ def fig4(s: dict, a: dict, path: Path) -> Path:
             if r == len(rows) - 1 or r == m - 1:
                 ax.set_xlabel("time t (s)")
     _agents_legend(fig, grid[0, 1], roles, colors)
-    fig.suptitle("Fig. 4: velocities and control efforts of UAVs 0-{} (malicious UAV {} "
-                 "drawn thicker)\n{}".format(len(roles) - 1, i_f, _title(s)), fontsize=11)
+    fig.suptitle(f"Fig. 4: velocities and control efforts of UAVs 0-{len(roles) - 1} (malicious UAV {i_f} "
+                 f"drawn thicker)\n{_title(s)}", fontsize=11)
     fig.savefig(path)
     return path
 
@@ -218,6 +218,30 @@ def fig5(s: dict, a: dict, path: Path, adj=None, d=None) -> Path:
     return path
 
 
+def _centre_and_far(pos, normal, i_f: int, R_m: float) -> tuple[np.ndarray, bool]:
+    """Centre of the normal UAVs (finite ones) and whether the malicious one is out of view
+    (far away, or not finite)."""
+    p = pos[normal, :2]
+    ok = np.isfinite(p).all(axis=1)
+    if not ok.any():
+        return np.zeros(2), True
+    c = p[ok].mean(axis=0)
+    span = np.abs(p[ok] - c).max() + 10.0
+    m = pos[i_f, :2]
+    return c, bool(not np.isfinite(m).all() or np.abs(m - c).max() > span + R_m)
+
+
+def _draw_uavs(ax, pos, roles, far: bool, colors: dict) -> None:
+    """Each UAV's marker (:func:`uav_markers`) and id, where its position is finite."""
+    for i, r, marker, size in uav_markers(roles, far):
+        if not np.isfinite(pos[i, :2]).all():
+            continue
+        ax.scatter(pos[i, 0], pos[i, 1], s=size, color=colors[r],
+                   edgecolor="k", lw=0.6, zorder=4, marker=marker)
+        ax.annotate(str(i), pos[i, :2], xytext=(5, 5), textcoords="offset points", fontsize=9,
+                    zorder=5)
+
+
 def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
     """Flocking pattern at sample k: edges, cage, UAVs by layer, ids."""
     pos, vel = a["pos_m"][k], a["vel_mps"][k]
@@ -226,11 +250,7 @@ def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
     from matplotlib.lines import Line2D
 
     normal = np.asarray(roles) != 1
-    c = np.nanmean(pos[normal, :2], axis=0) if np.isfinite(pos[normal, :2]).any() else \
-        np.zeros(2)
-    span = np.nanmax(np.abs(pos[normal, :2] - c)) + 10.0 if np.isfinite(c).all() else np.nan
-    far = bool(not np.isfinite(pos[i_f, :2]).all()
-               or np.abs(pos[i_f, :2] - c).max() > span + float(s["sensing_radius_m"]))
+    c, far = _centre_and_far(pos, normal, i_f, float(s["sensing_radius_m"]))
     iu, ju = np.triu_indices(N, 1)
     for p in np.flatnonzero(adj[k, iu, ju]):
         i, j = iu[p], ju[p]
@@ -253,13 +273,7 @@ def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
         ax.plot(pos[i_f, 0] + R * np.cos(circ), pos[i_f, 1] + R * np.sin(circ),
                 color=_rgb(LAYER_COLORS[1]), lw=0.6, ls=":", alpha=0.6, zorder=1)
     colors = {k_: _rgb(col) for k_, col in LAYER_COLORS.items()}
-    for i, r, marker, size in uav_markers(roles, far):
-        if not np.isfinite(pos[i, :2]).all():
-            continue
-        ax.scatter(pos[i, 0], pos[i, 1], s=size, color=colors[r],
-                   edgecolor="k", lw=0.6, zorder=4, marker=marker)
-        ax.annotate(str(i), pos[i, :2], xytext=(5, 5), textcoords="offset points", fontsize=9,
-                    zorder=5)
+    _draw_uavs(ax, pos, roles, far, colors)
     if arrows:
         ax.quiver(pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1], angles="xy", scale_units="xy",
                   scale=4.0, width=0.003, color="0.3", zorder=3, alpha=0.7)
@@ -272,7 +286,7 @@ def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
     lo, hi = pts.min(axis=0) - 4.0, pts.max(axis=0) + 4.0
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
-    if far and np.isfinite(pos[i_f, :2]).all() and np.isfinite(c).all():
+    if far and np.isfinite(pos[i_f, :2]).all():
         rel = pos[i_f, :2] - c
         dist = float(np.linalg.norm(rel))
         ax.annotate("", xy=c + rel / dist * 0.45 * (hi - lo).min(), xytext=c,

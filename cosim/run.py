@@ -208,6 +208,7 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     cfg = preset(sc.flocking_config(), p.controller)
     ctrl = SwarmController(cfg, init.pos_m, init.vel_mps)
     ident = _identity(sc, opts, p)
+    run_id = opts.run_id or new_run_id(sc)
     if opts.transport == "udp":  # a plant and a controller process per UAV (cosim.net)
         from .net.orchestrator import start_swarm
 
@@ -233,8 +234,8 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
         counters = plant.counters()
     finally:
         plant.close()
-    res.telemetry.write(out)
-    summary = _summary(sc, opts, p, res, ctrl, cfg, init, counters)
+    res.telemetry.write(out, run_id)
+    summary = _summary(sc, opts, p, res, ctrl, cfg, init, counters, run_id)
     write_json_atomic(out / "summary.json", summary.to_dict())
     signalled = stop is not None and stop.requested
     if not signalled:
@@ -269,7 +270,7 @@ def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop) -
             print(f"cosim: figures not written: {type(exc).__name__}: {exc}", file=sys.stderr)
 
 
-def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters) -> RunSummary:
+def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str) -> RunSummary:
     l2 = list(ctrl.layers.layer2)
     i_f = cfg.malicious
     fin_pos, fin_vel = res.final_pos_m, res.final_vel_mps
@@ -321,7 +322,7 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters) -> RunSummary:
         energy_bound={"E": cfg.E, "Q_bar": energy_bound_Q(init.pos_m, init.vel_mps, cfg.R_m)},
         assumption_violations=init.violations, counters=counters,
         initial={"positions_m": init.pos_m.tolist(), "velocities_mps": init.vel_mps.tolist()},
-        run_id=opts.run_id or new_run_id(sc), overrides=list(sc.overrides),
+        run_id=run_id, overrides=list(sc.overrides),
         outcome_estimate=verdict if res.interrupted else None,
         # None for a KeyboardInterrupt raised without a StopRequest (which signal is unknown)
         interrupted_by=(signal.Signals(stop.signum).name if res.interrupted and stop is not None

@@ -91,6 +91,17 @@ class NotARunDir(Exception):
     """The directory is not the output of ``cosim run`` (one-line message)."""
 
 
+def _checked_summary(summary, d: Path) -> dict:
+    """A cosim run summary of the version read here (RunSummary), as a dict."""
+    for key in ("scenario", "n_agents", "malicious", "layer2"):
+        if not isinstance(summary, dict) or key not in summary:
+            raise NotARunDir(f"{d}/summary.json has no {key!r}: not a cosim run summary")
+    try:
+        return RunSummary.from_dict(summary, f"{d}/summary.json").to_dict()
+    except SummaryVersionError as exc:
+        raise NotARunDir(str(exc)) from None
+
+
 def load_run(run_dir) -> tuple[dict, dict]:
     """(summary, arrays) of a run directory; arrays as TelemetryBuffer.arrays() gives them.
 
@@ -113,13 +124,12 @@ def load_run(run_dir) -> tuple[dict, dict]:
         sw = pq.read_table(d / "swarm.parquet")
     except Exception as exc:  # noqa: BLE001 - any unreadable file is reported the same way
         raise NotARunDir(f"{d}: unreadable run output ({type(exc).__name__}: {exc})") from None
-    for key in ("scenario", "n_agents", "malicious", "layer2"):
-        if not isinstance(summary, dict) or key not in summary:
-            raise NotARunDir(f"{d}/summary.json has no {key!r}: not a cosim run summary")
-    try:
-        summary = RunSummary.from_dict(summary, f"{d}/summary.json").to_dict()
-    except SummaryVersionError as exc:
-        raise NotARunDir(str(exc)) from None
+    summary = _checked_summary(summary, d)
+    for name, table in (("telemetry.parquet", tel), ("swarm.parquet", sw)):
+        rid = (table.schema.metadata or {}).get(b"run_id")
+        if rid is not None and rid.decode() != summary.get("run_id"):
+            raise NotARunDir(f"{d}: {name} is from run {rid.decode()}, summary.json from run "
+                             f"{summary.get('run_id')}: the directory mixes two runs")
     n = int(summary["n_agents"])
     cols = {c: tel.column(c).to_numpy() for c in tel.column_names}
     rows = len(cols["t_s"]) if "t_s" in cols else 0

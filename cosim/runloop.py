@@ -91,6 +91,42 @@ class LoopResult:
     interrupted: bool = False
     error: str | None = None
 
+    def note(self, t_s: float, sep_m: float, intruded: bool) -> None:
+        """Keep the smallest separation and count the malicious agent's intrusions."""
+        if sep_m < self.min_sep_m:
+            self.min_sep_m, self.min_sep_t_s = sep_m, t_s
+        if intruded:
+            self.intrusion_steps += 1
+            if self.first_intrusion_t_s is None:
+                self.first_intrusion_t_s = t_s
+
+
+def _divergence(finite: bool, speed_max_mps: float, limit_mps: float, t_s: float) -> str | None:
+    """Why the run diverged at this sample (one line), or None."""
+    # a NaN or inf anywhere in u or the velocities makes their sum non-finite
+    if not finite:
+        return f"non-finite state or command at t = {t_s:.3f} s"
+    if speed_max_mps > limit_mps:
+        return f"speed {speed_max_mps:.3g} m/s above divergence_speed_mps at t = {t_s:.3f} s"
+    return None
+
+
+def _swarm_row(info, st, malicious: int, l2: list, cage_radius_m: float, sep: float) -> dict:
+    """The swarm metrics of one recorded sample (one row of swarm.parquet)."""
+    u, k_hat = info.u_mps2, info.k_hat
+    return {
+        "H": info.H,
+        "k_hat_v": np.nan if k_hat is None else k_hat[0],
+        "k_hat_a": np.nan if k_hat is None else k_hat[1],
+        "k_hat_r": np.nan if k_hat is None else k_hat[2],
+        "velocity_spread_mps": velocity_spread(st.vel_mps),
+        "containment_error_m": containment_error(st.pos_m, malicious, l2, cage_radius_m),
+        "malicious_accel_mps2": float(np.linalg.norm(u[malicious])),
+        "max_control_mps2": float(np.max(np.linalg.norm(u, axis=1))),
+        "min_separation_m": sep,
+        "malicious_n_neighbours": int(info.geo.adj[malicious].sum()),
+    }
+
 
 def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
              malicious: int, layer2, cage_radius_m: float, divergence_speed_mps: float,
@@ -119,27 +155,9 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
             sep, intruded, finite, speed_max = sample_checks(
                 geo.dist_m, geo.adj, res.initial_adj, broken, malicious, not_l2,
                 np.ascontiguousarray(u), np.ascontiguousarray(st.vel_mps))
-            if sep < res.min_sep_m:
-                res.min_sep_m, res.min_sep_t_s = sep, n * dt_s
-            if intruded:
-                res.intrusion_steps += 1
-                if res.first_intrusion_t_s is None:
-                    res.first_intrusion_t_s = n * dt_s
+            res.note(n * dt_s, sep, intruded)
             if record:
-                spread = velocity_spread(st.vel_mps)
-                swarm = {
-                    "H": info.H,
-                    "k_hat_v": np.nan if info.k_hat is None else info.k_hat[0],
-                    "k_hat_a": np.nan if info.k_hat is None else info.k_hat[1],
-                    "k_hat_r": np.nan if info.k_hat is None else info.k_hat[2],
-                    "velocity_spread_mps": spread,
-                    "containment_error_m": containment_error(st.pos_m, malicious, l2,
-                                                             cage_radius_m),
-                    "malicious_accel_mps2": float(np.linalg.norm(u[malicious])),
-                    "max_control_mps2": float(np.max(np.linalg.norm(u, axis=1))),
-                    "min_separation_m": sep,
-                    "malicious_n_neighbours": int(geo.adj[malicious].sum()),
-                }
+                swarm = _swarm_row(info, st, malicious, l2, cage_radius_m, sep)
                 tel.add(n, n * dt_s, st.pos_m, st.vel_mps, u, st.extra, swarm)
                 res.H.append(info.H)
                 last_rec = (n, st.pos_m, st.vel_mps, u, geo.adj)
@@ -148,14 +166,9 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
             res.steps_done = n
             if record and progress is not None:
                 progress(n * dt_s, time.perf_counter() - wall0, swarm)
-            # a NaN or inf anywhere in u or the velocities makes their sum non-finite
-            if not finite:
-                res.diverged, res.error = True, f"non-finite state or command at t = {n * dt_s:.3f} s"
-                break
-            if speed_max > divergence_speed_mps:
+            res.error = _divergence(finite, speed_max, divergence_speed_mps, n * dt_s)
+            if res.error is not None:
                 res.diverged = True
-                res.error = (f"speed {speed_max:.3g} m/s above divergence_speed_mps at "
-                             f"t = {n * dt_s:.3f} s")
                 break
             if halt:
                 res.interrupted, res.error = True, f"interrupted at t = {n * dt_s:.3f} s"

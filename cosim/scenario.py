@@ -165,7 +165,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "containment_tol_m": _pos(0.1),
         "velocity_spread_tol_mps": _pos(0.05),
         "collision_distance_m": Key(NUM, 1.0, lo=0.0),
-        "divergence_speed_mps": _pos(1.0e4),
+        # finite and below 1e6 m/s: a higher one would leave only the non-finite check
+        "divergence_speed_mps": _pos(1.0e4, hi=1.0e6),
         # aircraft plants: largest |altitude - initial altitude| allowed over the run, m;
         # None: not checked (the ideal plant has no altitude)
         "altitude_tol_m": _pos(None),
@@ -425,13 +426,19 @@ class Scenario:
             guard_weight=l3["guard_weight"])
 
 
-def _cross_checks(sc: Scenario) -> None:
+def _check_swarm(sc: Scenario) -> None:
+    """[scenario].name, [swarm]: ids within the swarm, radii, the Layer-2 list."""
     src, sw = sc.path, sc["swarm"]
     if sc.n < 2:
         raise ScenarioError(f"{src}: [swarm].n_agents: need at least 2 agents")
     if not 0 <= sw["malicious"] < sc.n:
         raise ScenarioError(f"{src}: [swarm].malicious: id {sw['malicious']} is not in "
                             f"0..{sc.n - 1}")
+    name = sc["scenario"]["name"]
+    if not name or name in (".", "..") or any(c in name for c in "/\\\0") or \
+            name != name.strip() or not name.isprintable():
+        raise ScenarioError(f"{src}: [scenario].name: expected a plain name (it names the run "
+                            f"directory: no '/', no spaces around it), got {name!r}")
     l2_ids = sw["layer2"]
     if l2_ids is not None:
         bad = [j for j in l2_ids if not 0 <= j < sc.n or j == sw["malicious"]]
@@ -439,38 +446,44 @@ def _cross_checks(sc: Scenario) -> None:
             raise ScenarioError(f"{src}: [swarm].layer2: expected distinct UAV ids in "
                                 f"0..{sc.n - 1} other than the malicious "
                                 f"{sw['malicious']}, got {l2_ids!r}")
-    _check_shapes(sc)
-    h_bar = sc["layer2"]["H_bar"] if sc["layer2"] is not None else "auto"
-    if isinstance(h_bar, str) and h_bar != "auto":
-        raise ScenarioError(f"{src}: [layer2].H_bar: a number or 'auto', got {h_bar!r}")
-    if sw["sensing_radius_m"] <= 0 or sw["potential_E"] <= 0:
-        raise ScenarioError(f"{src}: [swarm].sensing_radius_m and potential_E must be > 0")
     if sw["edge_add_radius_m"] is not None and not 0 < sw["edge_add_radius_m"] <= sc.R_m:
         raise ScenarioError(f"{src}: [swarm].edge_add_radius_m must be in (0, R]")
-    sc.positions_m()
-    ini = sc["initial"]
+
+
+def _check_ranges(sc: Scenario) -> None:
+    """Lower below upper bounds, rates that divide, a duration of at least one period."""
+    src = sc.path
     for key in ("speed_range_mps", "heading_range_rad"):
-        lo, hi = _vector(src, "initial", key, ini[key], 2)
+        lo, hi = _vector(src, "initial", key, sc["initial"][key], 2)
         if hi < lo:
             raise ScenarioError(f"{src}: [initial].{key}: upper bound below lower bound")
     sim = sc["sim"]
-    if sim["control_rate_hz"] <= 0 or sim["output_rate_hz"] <= 0:
-        raise ScenarioError(f"{src}: [sim] rates must be positive")
     if sim["control_rate_hz"] % sim["output_rate_hz"]:
         raise ScenarioError(f"{src}: [sim].output_rate_hz ({sim['output_rate_hz']}) must "
                             f"divide control_rate_hz ({sim['control_rate_hz']})")
     check_duration(sc, sc["scenario"]["duration_s"], f"{src}: [scenario].duration_s")
-    l2 = sc["layer2"]
+
+
+def _check_laws(sc: Scenario) -> None:
+    """[layer2] and [layer3] keys that depend on each other or on R."""
+    src, l2, l3 = sc.path, sc["layer2"], sc["layer3"]
+    h_bar = l2["H_bar"] if l2 is not None else "auto"
+    if isinstance(h_bar, str) and h_bar != "auto":
+        raise ScenarioError(f"{src}: [layer2].H_bar: a number or 'auto', got {h_bar!r}")
     if l2 is not None and not 0 < l2["cage_radius_m"] < sc.R_m:
         raise ScenarioError(f"{src}: [layer2].cage_radius_m must be in (0, R)")
-    l3 = sc["layer3"]
     if l3 is not None and l3["alpha_max_mps2"] is not None and \
             not l3["alpha_max_mps2"] >= l3["alpha0"]:
         raise ScenarioError(f"{src}: [layer3].alpha_max_mps2 must be >= alpha0 "
                             f"({l3['alpha0']}), got {l3['alpha_max_mps2']}")
-    alt_tol = sc["outcome"]["altitude_tol_m"]
-    if alt_tol is not None and not alt_tol > 0:
-        raise ScenarioError(f"{src}: [outcome].altitude_tol_m must be > 0, got {alt_tol}")
+
+
+def _cross_checks(sc: Scenario) -> None:
+    """The checks that involve more than one key (the schema checked each key alone)."""
+    _check_swarm(sc)
+    _check_shapes(sc)
+    _check_ranges(sc)
+    _check_laws(sc)
     sc.flocking_config()  # the controllers' own checks (Gamma_k positive definite...)
     if sc["net"] is not None:
         _check_net(sc)

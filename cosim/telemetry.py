@@ -64,8 +64,12 @@ class TelemetryBuffer:
             out["swarm." + k] = np.array(v)
         return out
 
-    def write(self, run_dir: Path) -> list[Path]:
-        """Write telemetry.parquet and swarm.parquet; returns the paths written."""
+    def write(self, run_dir: Path, run_id: str | None = None) -> list[Path]:
+        """Write telemetry.parquet and swarm.parquet; returns the paths written.
+
+        ``run_id`` is stored in both files' schema metadata (key ``run_id``), so a
+        reader can tell that they belong to the run of summary.json.
+        """
         import pyarrow as pa
         import pyarrow.parquet as pq
 
@@ -88,8 +92,9 @@ class TelemetryBuffer:
             if v.ndim == 2:
                 cols[k] = v.reshape(-1)
         paths = [run_dir / "telemetry.parquet", run_dir / "swarm.parquet"]
-        pq.write_table(pa.table(cols), paths[0])
+        meta = None if run_id is None else {"run_id": run_id}
+        pq.write_table(pa.table(cols, metadata=meta), paths[0])
         swarm = {"step": a["step"], "t_s": a["t_s"]}
         swarm.update({k: np.array(v) for k, v in self.swarm.items()})
-        pq.write_table(pa.table(swarm), paths[1])
+        pq.write_table(pa.table(swarm, metadata=meta), paths[1])
         return paths

@@ -125,3 +125,103 @@ def test_run_prints_no_progress_when_not_a_terminal(tmp_path, capsys):
             "--no-report", "--out", str(tmp_path)]
     assert main(args) == 0
     assert "\r" not in capsys.readouterr().out
+
+
+# --- robustness: non-finite runs, all figures or none, --compare checked first, versions
+
+def _copy_run(src, dst):
+    import shutil  # noqa: PLC0415
+
+    shutil.copytree(src, dst)
+    for png in dst.glob("*.png"):   # figures an earlier test wrote
+        png.unlink()
+    return dst
+
+
+def _poison(d, values=(float("nan"), float("inf"))):
+    """Make the run's later samples non-finite, as a run that blew up writes them."""
+    import numpy as np  # noqa: PLC0415
+    import pyarrow as pa  # noqa: PLC0415
+    import pyarrow.parquet as pq  # noqa: PLC0415
+
+    for name in ("telemetry.parquet", "swarm.parquet"):
+        t = pq.read_table(d / name)
+        cols = {}
+        for c in t.column_names:
+            v = t.column(c).to_numpy().copy()
+            if v.dtype.kind == "f" and c != "t_s":
+                v[len(v) // 2:] = values[0]
+                v[-3:] = values[1]
+            cols[c] = v
+        pq.write_table(pa.table(cols), d / name)
+    s = json.loads((d / "summary.json").read_text())
+    s["final"]["velocity_spread_mps"] = values[0]
+    s["final"]["positions_m"] = [[values[0]] * 2] * s["n_agents"]
+    (d / "summary.json").write_text(json.dumps(s))
+
+
+def test_report_draws_a_run_that_went_non_finite(two_runs, tmp_path, capsys):
+    d = _copy_run(two_runs["paper"], tmp_path / "nan")
+    _poison(d)
+    assert main(["report", str(d)]) == 0, capsys.readouterr().err
+    assert all(_is_png(d / f) for f in FIGURES)
+
+
+def test_report_writes_all_figures_or_none(two_runs, tmp_path, capsys, monkeypatch):
+    import cosim.report as report  # noqa: PLC0415
+
+    d = _copy_run(two_runs["paper"], tmp_path / "r")
+
+    def broken(*a, **kw):
+        raise ValueError("Axis limits cannot be NaN or Inf")
+
+    monkeypatch.setattr(report, "fig_estimate", broken)
+    assert main(["report", str(d)]) == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "figures not written" in err
+    assert not list(d.glob("*.png"))
+
+
+def test_compare_checks_the_second_run_before_writing(two_runs, tmp_path, capsys):
+    d = _copy_run(two_runs["paper"], tmp_path / "r")
+    code = main(["report", str(d), "--compare", str(tmp_path / "missing")])
+    assert code == 2 and "missing" in capsys.readouterr().err
+    assert not list(d.glob("*.png"))
+
+
+@pytest.mark.parametrize("version, says", [(None, "no schema_version"),
+                                           (99, "schema_version 99")])
+def test_report_names_an_unknown_summary_version(two_runs, tmp_path, capsys, version, says):
+    d = _copy_run(two_runs["paper"], tmp_path / "v")
+    s = json.loads((d / "summary.json").read_text())
+    if version is None:
+        del s["schema_version"]
+    else:
+        s["schema_version"] = version
+    (d / "summary.json").write_text(json.dumps(s))
+    assert main(["report", str(d)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and says in err and "reads version 1" in err
+
+
+def test_figure_titles_carry_the_run_id(two_runs, tmp_path, monkeypatch):
+    from matplotlib.figure import Figure  # noqa: PLC0415
+
+    titles = []
+    real = Figure.savefig
+
+    def savefig(self, *a, **kw):
+        titles.append(self._suptitle.get_text())
+        return real(self, *a, **kw)
+
+    monkeypatch.setattr(Figure, "savefig", savefig)
+    d = _copy_run(two_runs["paper"], tmp_path / "t")
+    run_id = json.loads((d / "summary.json").read_text())["run_id"]
+    assert run_id.startswith("paper_13uav-")
+    assert main(["report", str(d), "--compare", str(two_runs["conventional"])]) == 0
+    other = json.loads((two_runs["conventional"] / "summary.json").read_text())["run_id"]
+    n = len(FIGURES)
+    assert len(titles) == 2 * n + 1
+    assert all(run_id in t and other not in t for t in titles[:n])
+    assert all(other in t and run_id not in t for t in titles[n:2 * n])
+    assert run_id in titles[-1] and other in titles[-1]

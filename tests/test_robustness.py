@@ -173,3 +173,21 @@ def test_a_directory_of_other_files_is_refused(tmp_path, capsys):
     _refused(capsys, ["run", PAPER, "--quiet", "--out", str(out), "--duration", "0.1"],
              "not empty and not a run")
     assert sorted(p.name for p in out.iterdir()) == ["data.csv"]
+
+
+def test_telemetry_carries_the_run_id_and_a_mixed_directory_is_refused(tmp_path, capsys):
+    import shutil
+
+    import pyarrow.parquet as pq
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    for d, dur in ((a, "0.1"), (b, "0.2")):
+        assert main(["run", PAPER, "--duration", dur, "--no-record", "--no-report", "--quiet",
+                     "--out", str(d)]) == 0
+    rid = json.loads((a / "summary.json").read_text())["run_id"]
+    for name in ("telemetry.parquet", "swarm.parquet"):
+        assert pq.read_schema(a / name).metadata[b"run_id"].decode() == rid
+    shutil.copy(b / "telemetry.parquet", a / "telemetry.parquet")   # another run's data
+    assert main(["report", str(a)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "mixes two runs" in err
