@@ -62,7 +62,7 @@ def test_report_fails_clearly_on_a_non_run_dir(tmp_path, capsys, make):
 
 def test_report_on_an_older_run_summary_says_so_in_one_line(two_runs, tmp_path, capsys):
     """A run directory whose summary.json predates a key the figures need (older cosim)."""
-    import shutil  # noqa: PLC0415
+    import shutil
 
     d = tmp_path / "old"
     shutil.copytree(two_runs["paper"], d)
@@ -130,7 +130,7 @@ def test_run_prints_no_progress_when_not_a_terminal(tmp_path, capsys):
 # --- robustness: non-finite runs, all figures or none, --compare checked first, versions
 
 def _copy_run(src, dst):
-    import shutil  # noqa: PLC0415
+    import shutil
 
     shutil.copytree(src, dst)
     for png in dst.glob("*.png"):   # figures an earlier test wrote
@@ -140,9 +140,8 @@ def _copy_run(src, dst):
 
 def _poison(d, values=(float("nan"), float("inf"))):
     """Make the run's later samples non-finite, as a run that blew up writes them."""
-    import numpy as np  # noqa: PLC0415
-    import pyarrow as pa  # noqa: PLC0415
-    import pyarrow.parquet as pq  # noqa: PLC0415
+    import pyarrow as pa
+    import pyarrow.parquet as pq
 
     for name in ("telemetry.parquet", "swarm.parquet"):
         t = pq.read_table(d / name)
@@ -168,7 +167,7 @@ def test_report_draws_a_run_that_went_non_finite(two_runs, tmp_path, capsys):
 
 
 def test_report_writes_all_figures_or_none(two_runs, tmp_path, capsys, monkeypatch):
-    import cosim.report as report  # noqa: PLC0415
+    from cosim import report
 
     d = _copy_run(two_runs["paper"], tmp_path / "r")
 
@@ -205,7 +204,7 @@ def test_report_names_an_unknown_summary_version(two_runs, tmp_path, capsys, ver
 
 
 def test_figure_titles_carry_the_run_id(two_runs, tmp_path, monkeypatch):
-    from matplotlib.figure import Figure  # noqa: PLC0415
+    from matplotlib.figure import Figure
 
     titles = []
     real = Figure.savefig

@@ -63,6 +63,9 @@ def test_sample_checks_by_hand():
     assert broken[2, 3] and broken.sum() == 2
     u[3, 1] = np.inf
     assert not sample_checks(d, adj, initial, broken, 0, not_l2, u, vel)[2]
+    only_l2 = adj.copy()
+    only_l2[0, 2] = only_l2[2, 0] = False     # 0 now senses Layer 2 (UAV 1) only
+    assert not sample_checks(d, only_l2, initial, broken, 0, not_l2, u, vel)[1]
 
 
 def test_altitude_deviation_from_the_first_sample():
@@ -87,6 +90,10 @@ def test_outcome_rules_in_order():
     assert classify(**base) == "contained"
     assert classify(**{**base, "spread_mps": 0.06}) == "not_converged"
     assert classify(**{**base, "containment_m": 0.2}) == "not_converged"
+    # the tolerances are strict: at the tolerance itself the cage has not closed
+    assert classify(**{**base, "containment_m": 0.1}) == "not_converged"
+    assert classify(**{**base, "spread_mps": 0.05}) == "not_converged"
+    assert classify(**{**base, "min_sep_m": 1.0}) == "contained"   # collision: below 1 m
     assert classify(**{**base, "components": [[0, 1], [2, 4]]}) == "fragmented"
     assert classify(**{**base, "malicious_nbrs_final": [1]}) == "escaped"
     assert classify(**{**base, "malicious_nbrs_final": [1], "components": [[0], [1]]}) \
