@@ -15,17 +15,17 @@ import numpy as np
 
 from controllers.swarm import SwarmController, preset
 
-from .compiled import warm_up
 from .errors import ScenarioError
 from .initial import initial_state
 from .metrics import altitude_deviation, classify, containment_error, velocity_spread
-from .plants.ideal import IdealPlant
+from .plants.registry import plant_names
+from .plants.registry import make_plant as _registry_make_plant
 from .runloop import run_loop
 from .scenario import Scenario
 
 __all__ = ["RunOptions", "execute", "default_out_dir", "energy_bound_Q"]
 
-PLANTS = ("ideal", "pointmass", "jsbsim")
+PLANTS = plant_names()  # the registry's names at import (cosim.plants.registry)
 
 
 @dataclass
@@ -68,13 +68,7 @@ def energy_bound_Q(pos_m, vel_mps, R_m: float) -> float:
 
 def _make_plant(kind: str, sc: Scenario, init, dt_s: float, seed: int | None = None,
                 uav_ids=None):
-    if kind == "ideal":
-        return IdealPlant(init.pos_m, init.vel_mps, dt_s)
-    if kind in ("pointmass", "jsbsim"):
-        from .plants import flight  # noqa: PLC0415 - heavy import only when flying
-
-        return flight.make_plant(kind, sc, init, dt_s, seed=seed, uav_ids=uav_ids)
-    raise ScenarioError(f"unknown plant {kind!r}; choose one of {', '.join(PLANTS)}")
+    return _registry_make_plant(kind, sc, init, dt_s, seed, uav_ids)
 
 
 def _max_increase(H) -> float:
@@ -106,14 +100,10 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     init = initial_state(sc, seed, opts.allow_violations)
     cfg = preset(sc.flocking_config(), controller)
     ctrl = SwarmController(cfg, init.pos_m, init.vel_mps)
-    if opts.transport == "udp":  # a plant and a controller process per UAV (cosim.net)
-        from .net.orchestrator import start_swarm  # noqa: PLC0415
+    from .transports import start_transport  # noqa: PLC0415
 
-        plant, loop_ctrl = start_swarm(sc, opts, init, ctrl, plant_kind, controller, seed, dt, out)
-    else:
-        plant, loop_ctrl = _make_plant(plant_kind, sc, init, dt, seed), ctrl
-        # compile or load the kernels now, not in the timed loop (cosim.compiled)
-        warm_up(ctrl, init, dt, aircraft=plant_kind != "ideal", run_loop=True)
+    plant, loop_ctrl = start_transport(opts.transport, sc, opts, init, ctrl, plant_kind,
+                                       controller, seed, dt, out)
     try:
         res = run_loop(plant, loop_ctrl, n_steps=n_steps, dt_s=dt, output_every=output_every,
                        malicious=cfg.malicious, layer2=ctrl.layers.layer2,

@@ -80,6 +80,7 @@ from controllers.swarm import StepInfo
 from cosim.compiled import warm_up
 from cosim.errors import ScenarioError, SimulationError
 from cosim.plants.base import PlantState
+from cosim.plants.registry import WIRE_EXTRAS, get_plant
 from cosim.transport import MavlinkUdpLink
 from cosim.transport.keys import DEFAULT_KEY_ENV, generate_key_hex, key_from_env, key_from_file
 from cosim.transport.codec import Mavlink2Codec, signing_time_now
@@ -234,6 +235,9 @@ class UdpSwarm:
         self.sc, self.net, self.local = sc, net, local_ctrl
         self.n, self.dim = sc.n, sc.dim
         self.plant_kind = plant_kind
+        spec = get_plant(plant_kind)
+        # what the wire carries back for the telemetry (alt_m only in planar scenarios)
+        self.wire_extras = [x for x in spec.wire_extras if x != "alt_m" or self.dim == 2]
         self.dt = dt
         self.period_us = round(dt * 1e6)
         if abs(self.period_us - dt * 1e6) > 1e-6 or self.period_us % 1000:
@@ -304,7 +308,7 @@ class UdpSwarm:
                                          // sc["sim"]["output_rate_hz"]),
                                      sc["sim"]["control_rate_hz"])
         # compile or load the code here once, before the 2N children load it (cosim.compiled)
-        warm_up(local_ctrl, init, dt, aircraft=plant_kind != "ideal", run_loop=True)
+        warm_up(local_ctrl, init, dt, aircraft=spec.aircraft, run_loop=True)
         try:
             self._spawn_all(opts, plant_kind, controller, seed, key_path)
             self._install_sigterm()
@@ -624,11 +628,9 @@ class UdpSwarm:
         pos = np.array([d[j].pos_enu_m[:self.dim] for j in range(self.n)])
         vel = np.array([d[j].vel_enu_mps[:self.dim] for j in range(self.n)])
         ex = {}
-        if extra and self.dim == 2 and self.plant_kind in ("pointmass", "jsbsim"):
-            ex["alt_m"] = np.array([d[j].pos_enu_m[2] for j in range(self.n)])
-            if self.plant_kind == "jsbsim":
-                rpy = np.array([d[j].rpy_enu_rad for j in range(self.n)])
-                ex.update(roll_rad=rpy[:, 0], pitch_rad=rpy[:, 1], yaw_rad=rpy[:, 2])
+        if extra:
+            for name in self.wire_extras:
+                ex[name] = np.array([WIRE_EXTRAS[name](d[j]) for j in range(self.n)])
         return PlantState(pos, vel, ex)
 
     def _fill(self, k: int, d: dict, counter: str = "states_filled") -> dict:

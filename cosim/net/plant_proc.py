@@ -49,6 +49,7 @@ import numpy as np
 
 from cosim.compiled import warm_up
 from cosim.initial import InitialState
+from cosim.plants.registry import get_plant
 from cosim.transport import MavlinkUdpLink
 from cosim.transport.messages import (COMPID_PLANT, WireFormatError, decode_setpoint,
                                       encode_heartbeat, encode_state, encode_viewer_messages,
@@ -72,16 +73,14 @@ class PlantServer:
     """The plant of one UAV behind a MAVLink link (see the module docstring)."""
 
     def __init__(self, args):
-        from cosim.run import _make_plant  # noqa: PLC0415 - the same construction as inproc
-
         u = uav_setup(args)
         sc, init, self.i, self.dt, self.period_us = u.sc, u.init, u.i, u.dt, u.period_us
         kind = args.plant or sc["sim"]["plant"]
         self.dim = sc.dim
         # seeded as UAV i of the in-process swarm (the same turbulence, cosim.plants.flight)
-        self.plant = _make_plant(kind, sc, _one_uav(init, self.i), self.dt, u.seed,
-                                 uav_ids=[self.i])
-        warm_up(aircraft=kind != "ideal")   # before the clock (cosim.compiled)
+        spec = get_plant(kind)  # the same construction as inproc (cosim.plants.registry)
+        self.plant = spec.make(sc, _one_uav(init, self.i), self.dt, u.seed, [self.i])
+        warm_up(aircraft=spec.aircraft)   # before the clock (cosim.compiled)
         self.sysid = sysid_for_uav(self.i)
         key = load_key_arg(args.key_file, args.no_signing)
         # The command line, else the scenario's [net] (port and router only if it has one:
