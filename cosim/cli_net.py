@@ -11,20 +11,23 @@ import os
 import sys
 from typing import NoReturn
 
+from .net.options import CLOCK_NAMES, net_default
+from .plants.registry import plant_names
+
 __all__ = ["add_parsers"]
 
 
 def _add_run_options(run) -> None:
     g = run.add_argument_group("--transport udp (cosim.net)")
-    g.add_argument("--clock", dest="net_clock", choices=("lockstep", "realtime"),
+    g.add_argument("--clock", dest="net_clock", choices=CLOCK_NAMES,
                    help="udp: lockstep (deterministic) or realtime (wall clock); default: "
-                        "[net].clock, else lockstep")
+                        f"[net].clock, else {net_default('clock')}")
     g.add_argument("--base-port", dest="net_base_port", type=int, metavar="PORT",
                    help="udp: router port; plant i on PORT+1+i, controller i on PORT+1+N+i "
-                        "(default: [net].base_port, else 14600)")
+                        f"(default: [net].base_port, else {net_default('base_port')})")
     g.add_argument("--host", dest="net_host", metavar="ADDR",
                    help="udp: the router's address, and every process's unless given below "
-                        "(default: [net].host, else 127.0.0.1)")
+                        f"(default: [net].host, else {net_default('host')})")
     g.add_argument("--plant-hosts", dest="net_plant_hosts", metavar="H[,H...]",
                    help="udp: where plant i binds and is reached: one host or N, comma-"
                         "separated (default: [net].plant_hosts, else --host)")
@@ -48,13 +51,7 @@ def _add_run_options(run) -> None:
                         "step on any machine")
     g.add_argument("--hold-ms", dest="net_hold_ms", type=float, metavar="MS",
                    help="udp realtime: hold a late set-point at most MS, then fall back "
-                        "(default: [net].hold_ms, else 100)")
-
-
-def net_options(args) -> dict:
-    """The ``net_*`` options of ``cosim run`` as a dict for RunOptions.net (unset ones left out)."""
-    return {k[4:]: v for k, v in vars(args).items() if k.startswith("net_") and v is not None}
-
+                        f"(default: [net].hold_ms, else {net_default('hold_ms'):g})")
 
 
 def _add_uav_args(p) -> None:
@@ -75,7 +72,7 @@ def _add_plant(sub) -> None:
                        description="Serve one UAV's plant over MAVLink 2 / UDP "
                                    "(see cosim.net.plant_proc).")
     _add_uav_args(p)
-    p.add_argument("--plant", choices=("ideal", "pointmass", "jsbsim"),
+    p.add_argument("--plant", choices=plant_names(),
                    help="plant fidelity (default: the scenario's [sim].plant)")
     p.add_argument("--port", type=int, help="UDP port to serve on (0: any free; default: "
                                             "B+1+I from the scenario's [net], else 0)")
@@ -84,15 +81,17 @@ def _add_plant(sub) -> None:
                         "first authenticated peer)")
     p.add_argument("--output", choices=("cosim", "common", "both"), default="cosim",
                    help="state messages: COSIM_STATE, LOCAL_POSITION_NED+ATTITUDE, or both")
-    p.add_argument("--clock", choices=("lockstep", "realtime"),
-                   help="default: the scenario's [net].clock, else lockstep")
-    p.add_argument("--resend-ms", type=float, default=50.0,
-                   help="lockstep: re-send the state after this long without a set-point")
-    p.add_argument("--fallback-ms", type=float, default=2000.0,
-                   help="lockstep: fall back after this long without a set-point")
+    p.add_argument("--clock", choices=CLOCK_NAMES,
+                   help=f"default: the scenario's [net].clock, else {net_default('clock')}")
+    p.add_argument("--resend-ms", type=float, default=net_default("resend_ms"),
+                   help="lockstep: re-send the state after this long without a set-point "
+                        "(default: %(default)g)")
+    p.add_argument("--fallback-ms", type=float, default=net_default("plant_fallback_ms"),
+                   help="lockstep: fall back after this long without a set-point once "
+                        "started (default: %(default)g, as in cosim run)")
     p.add_argument("--hold-ms", type=float,
                    help="realtime: hold a late set-point at most this long, then fall back "
-                        "(default: [net].hold_ms, else 100)")
+                        f"(default: [net].hold_ms, else {net_default('hold_ms'):g})")
     p.add_argument("--print-port", action="store_true",
                    help="print 'PORT <n>' on stdout once bound (for --port 0)")
 
@@ -111,8 +110,9 @@ def _add_controller(sub) -> None:
     p.add_argument("--router", metavar="HOST:PORT",
                    help="the router that relays the swarm's states (default: from the "
                         "scenario's [net], else 127.0.0.1:14600)")
-    p.add_argument("--resend-ms", type=float, default=50.0,
-                   help="re-send the last set-point after this long without a new batch")
+    p.add_argument("--resend-ms", type=float, default=net_default("resend_ms"),
+                   help="re-send the last set-point after this long without a new batch "
+                        "(default: %(default)g)")
 
 
 def _exit_process(code: int) -> NoReturn:

@@ -76,14 +76,14 @@ def _run_parser():
 
 
 def test_command_line_overrides_the_scenario_key_by_key():
-    from cosim.cli_net import net_options
-
     sc = with_net('host = "127.0.0.2"\nbase_port = 15000\nclock = "realtime"\nhold_ms = 40\n'
                   'controller_hosts = "127.0.0.3"\ntelemetry_out = "127.0.0.1:14550"')
     args = _run_parser().parse_args(["run", "x.toml", "--transport", "udp", "--base-port",
                                      "20000", "--clock", "lockstep",
                                      "--plant-hosts", "127.0.0.4,127.0.0.5"])
-    net = NetOptions.merged(sc["net"], net_options(args))
+    cli_net = {k[4:]: v for k, v in vars(args).items()  # as cosim.cli passes them on
+               if k.startswith("net_") and v is not None}
+    net = NetOptions.merged(sc["net"], cli_net)
     assert net.base_port == 20000 and net.clock == "lockstep"          # the command line
     assert net.host == "127.0.0.2" and net.hold_ms == 40.0             # the scenario
     assert net.controller_hosts == "127.0.0.3" and net.telemetry_out == "127.0.0.1:14550"
@@ -177,3 +177,19 @@ def test_lockstep_udp_run_with_ports_from_the_scenario(tmp_path):
     assert np.array_equal(udp["final"]["positions_m"], ref["final"]["positions_m"])
     assert udp["outcome"] == ref["outcome"]
     assert processes_mentioning(f"127.0.0.1:{base}") == []
+
+
+def test_one_default_per_setting_for_cosim_run_cosim_plant_and_the_schema():
+    """[net] defaults live in NetOptions: a plant started by hand (``cosim plant``) falls
+    back after as long as one started by ``cosim run``, and the scenario schema's [net]
+    defaults are NetOptions'."""
+    from cosim.net.options import SCENARIO_KEYS, net_default
+    from cosim.scenario import SCHEMA
+
+    ap = _run_parser()
+    plant = ap.parse_args(["plant", "x.toml", "--id", "0"])
+    ctrl = ap.parse_args(["controller", "x.toml", "--id", "0"])
+    assert plant.fallback_ms == NetOptions().plant_fallback_ms == net_default("plant_fallback_ms")
+    assert plant.resend_ms == ctrl.resend_ms == NetOptions().resend_ms
+    for key in SCENARIO_KEYS:
+        assert SCHEMA["net"][key][1] == net_default(key), key

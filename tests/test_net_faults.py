@@ -167,6 +167,42 @@ def test_ctrl_c_or_sigterm_stops_and_reaps_every_process(scenario_50hz, tmp_path
     assert "interrupted" in s["error"] and s["sim_time_s"] < LONG_S
     assert len(s["counters"]["net"]["exit_codes"]) == 2 * N
     _none_left(base, within_s=1.0)
+    # the telemetry up to the signal is kept: read it back
+    import pyarrow.parquet as pq  # noqa: PLC0415
+
+    tel = pq.read_table(tmp_path / "telemetry.parquet", columns=["t_s", "agent", "x_m"])
+    t = tel.column("t_s").to_numpy()
+    assert tel.num_rows >= N and t.max() <= s["sim_time_s"] + 1e-9
+    assert sorted(set(tel.column("agent").to_pylist())) == list(range(N))
+    assert np.all(np.isfinite(tel.column("x_m").to_numpy()))
+
+
+@pytest.mark.parametrize("sig,when", [(signal.SIGINT, "waiting"), (signal.SIGTERM, "waiting"),
+                                      (signal.SIGTERM, "net_dir")])
+def test_a_signal_during_start_up_writes_an_interrupted_summary_and_exits_130(
+        scenario_50hz, tmp_path, sig, when):
+    """Ctrl-C or SIGTERM while the processes start: the run ends at step 0 as interrupted,
+    summary.json and the telemetry are written, exit 130, no process left. The run cannot
+    get past start-up (controller0 is external and never started), so the signal always
+    arrives during it: ``waiting`` once the orchestrator waits for controller0, ``net_dir``
+    as soon as the UDP set-up has begun (kernels loading, processes starting...)."""
+    base = free_base_port(N)
+    proc = _start(scenario_50hz, tmp_path, base, LONG_S, "--external", "controller0")
+    if when == "waiting":
+        line = b""
+        while b"waiting for external controller0" not in line:
+            line = proc.stderr.readline()
+            assert line, proc.communicate()
+    else:
+        _wait_ready(proc, tmp_path, "")  # DIR/net exists
+    proc.send_signal(sig)
+    code, err = _finish(proc, timeout=120.0)
+    assert code == 130, err
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert "interrupted" in s["error"] and s["sim_time_s"] == 0.0, s["error"]
+    assert s["counters"]["net"]["interrupted"] == "start-up"
+    assert (tmp_path / "telemetry.parquet").is_file()
+    _none_left(base, within_s=1.0)
 
 
 def test_orchestrator_killed_children_exit_by_themselves(scenario_50hz, tmp_path):

@@ -15,6 +15,7 @@ import json
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 from cosim.net.common import free_base_port
 from cosim.transport.keys import generate_key_hex
@@ -131,6 +132,10 @@ def test_an_external_controller_started_by_hand_joins_the_lock_step(scenario_50h
         board = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         _, err = run.communicate(timeout=300)
         assert run.returncode == 0, err
+        # the end of the run reaches the external process too (a signed COMMAND_LONG)
+        assert board.wait(timeout=60) == 0
+        rep = json.loads(Path(cmd[cmd.index("--report") + 1]).read_text())
+        assert rep["exit"] == "ended", rep
     finally:
         if board is not None:
             board.terminate()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cosim.net.common import ROUTER_COMPID, ROUTER_SYSID
-from cosim.net.orchestrator import UdpSwarm
+from cosim.net.router import Router
 from cosim.transport.codec import _PLANS, Mavlink2Codec, signing_time_now
 from cosim.transport.messages import AgentState, COMPID_CONTROLLER, encode_state
 
@@ -13,9 +13,9 @@ KEY = bytes(range(32))
 N = 13
 
 
-def _router(relay_max: int) -> UdpSwarm:
-    """A UdpSwarm with only what _pack_batch uses (no processes, no sockets)."""
-    r = UdpSwarm.__new__(UdpSwarm)
+def _router(relay_max: int) -> Router:
+    """A Router with only what pack_batch uses (no processes, no sockets)."""
+    r = Router.__new__(Router)
     r.n, r.raw, r._relay_max = N, {}, relay_max
     r._relay_codec = Mavlink2Codec(ROUTER_SYSID, ROUTER_COMPID, KEY, link_id=1)
     return r
@@ -32,7 +32,7 @@ def test_batch_is_the_plants_frames_unchanged_in_one_datagram_on_loopback():
     r = _router(65000)
     r.raw[5] = {j: plants[j].pack(encode_state(states[j])) for j in range(N)}
     frames = dict(r.raw[5])
-    out = r._pack_batch(5, states)
+    out = r.pack_batch(5, states)
     assert out == [b"".join(frames[j] for j in range(N))] and 5 not in r.raw
     # a controller accepts all 13, authenticated, as sent by each plant
     got = Mavlink2Codec(4, COMPID_CONTROLLER, KEY).decode_datagram(out[0])
@@ -41,7 +41,7 @@ def test_batch_is_the_plants_frames_unchanged_in_one_datagram_on_loopback():
     # off loopback: datagrams of at most 1400 bytes
     r = _router(1400)
     r.raw[5] = frames
-    out = r._pack_batch(5, states)
+    out = r.pack_batch(5, states)
     assert len(out) == 2 and max(map(len, out)) <= 1400
     assert b"".join(out) == b"".join(frames[j] for j in range(N))
 
@@ -56,7 +56,7 @@ def test_a_missing_or_stale_frame_is_packed_and_signed_by_the_router():
     stale = c._pack_fast(msg, _PLANS[msg.id])
     r = _router(65000)
     r.raw[0] = {0: stale}
-    out = r._pack_batch(0, states)
+    out = r.pack_batch(0, states)
     got = Mavlink2Codec(4, COMPID_CONTROLLER, KEY).decode_datagram(out[0])
     assert [(d.sysid, d.msg.uav_id, d.authenticated) for d in got] == \
         [(ROUTER_SYSID, j, True) for j in range(N)]

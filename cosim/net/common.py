@@ -31,15 +31,17 @@ import numpy as np
 from cosim.errors import ScenarioError
 from cosim.transport.dialect import cosim as mavlink
 from cosim.transport.keys import load_signing_key
-from cosim.transport.messages import AgentState
+from cosim.transport.messages import AgentState, is_end_of_run
+
+from .options import net_default
 
 __all__ = ["HOST", "ROUTER_SYSID", "ROUTER_COMPID", "Ports", "parse_addr", "agent_state",
            "pad3", "write_report", "load_key_arg", "ParentWatch", "sigterm_exits", "run_node",
-           "DEFAULT_BASE_PORT", "is_tick", "UavSetup", "uav_setup", "hosts_tuple",
+           "DEFAULT_BASE_PORT", "is_tick", "is_end", "UavSetup", "uav_setup", "hosts_tuple",
            "scenario_ports"]
 
-HOST = "127.0.0.1"
-DEFAULT_BASE_PORT = 14600
+HOST = net_default("host")
+DEFAULT_BASE_PORT = net_default("base_port")
 ROUTER_SYSID = 255
 ROUTER_COMPID = mavlink.MAV_COMP_ID_MISSIONPLANNER  # 190
 
@@ -157,13 +159,18 @@ def pad3(v) -> np.ndarray:
 
 
 def agent_state(uav: int, step: int, period_us: int, pos, vel, extra: dict) -> AgentState:
-    """The wire state of one UAV: ENU position (z from ``alt_m`` in 2-D aircraft plants)."""
+    """The wire state of one UAV: ENU position (z from ``alt_m`` in 2-D aircraft plants),
+    FLU attitude (``roll_rad``, minus the aviation ``pitch_rad``, ``yaw_rad``; else the
+    bank and the course)."""
     p, v = pad3(pos), pad3(vel)
     if np.size(pos) == 2 and "alt_m" in extra:
         p[2] = float(np.ravel(extra["alt_m"])[0])
     if "roll_rad" in extra:
-        rpy = np.array([float(np.ravel(extra[k])[0]) for k in ("roll_rad", "pitch_rad",
-                                                              "yaw_rad")])
+        # the plants' pitch_rad is aviation pitch (nose up > 0); the wire's FLU pitch is
+        # nose down > 0 (cosim.transport.messages)
+        rpy = np.array([float(np.ravel(extra["roll_rad"])[0]),
+                        -float(np.ravel(extra["pitch_rad"])[0]),
+                        float(np.ravel(extra["yaw_rad"])[0])])
     else:
         bank = float(np.ravel(extra["bank_rad"])[0]) if "bank_rad" in extra else 0.0
         rpy = np.array([bank, 0.0, math.atan2(v[1], v[0])])
@@ -174,6 +181,12 @@ def is_tick(rx) -> bool:
     """A TIMESYNC request from the router: the lock-step clock's "step now" to a plant."""
     return (rx.msg.get_type() == "TIMESYNC" and rx.msg.tc1 == 0 and rx.sysid == ROUTER_SYSID
             and rx.compid == ROUTER_COMPID)
+
+
+def is_end(rx) -> bool:
+    """The router's end-of-run message (:func:`cosim.transport.messages.encode_end_of_run`)."""
+    return (rx.sysid == ROUTER_SYSID and rx.compid == ROUTER_COMPID
+            and is_end_of_run(rx.msg))
 
 
 def write_report(path: str | os.PathLike | None, report: dict) -> None:

@@ -18,6 +18,9 @@ re-sends its last set-point every ``--resend-ms`` (a lost set-point would
 otherwise deadlock the lock step); the plant drops the copies as duplicates.
 Before its first batch it sends HEARTBEATs to the router (readiness).
 
+The router's signed end-of-run message (COMMAND_LONG, see :mod:`cosim.net.plant_proc`)
+ends the process (exit ``ended``), also one started by hand (``--external``).
+
 Batches that skip steps (real time, a late controller) are used as they come:
 the controller's internal states (adaptive gains, filters, k_hat) then
 advance by one period per batch used (counted in ``skipped_steps``).
@@ -34,7 +37,7 @@ from cosim.transport import MavlinkUdpLink
 from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, encode_heartbeat,
                                       encode_setpoint, step_to_time_ms, sysid_for_uav)
 
-from .common import ParentWatch, load_key_arg, pad3, parse_addr, run_node, uav_setup
+from .common import ParentWatch, is_end, load_key_arg, pad3, parse_addr, run_node, uav_setup
 
 __all__ = ["run_controller", "ControllerNode"]
 
@@ -109,6 +112,9 @@ class ControllerNode:
         while not self.watch.orphaned():
             rx = self.link.recv(timeout_s=self.resend_s)
             now = time.monotonic()
+            if rx is not None and is_end(rx):
+                self.exit = "ended"
+                return
             if rx is None or rx.msg.get_type() != "COSIM_STATE":
                 if now - t_sent >= self.resend_s:
                     if self.last is None:

@@ -37,6 +37,10 @@ period n the plant applies the newest set-point received: stamped n is on
 time; older, it is held while its age is at most ``--hold-ms``; older still
 (or none) the plant falls back. Lateness, holds and fallbacks are counted.
 
+End of the run: a signed COMMAND_LONG from the router (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN,
+param1 = param2 = 2; :func:`cosim.transport.messages.encode_end_of_run`) ends the
+plant (exit ``ended``): how a plant started by hand (``--external``) learns it.
+
 On exit (SIGTERM from the orchestrator, Ctrl-C, the orchestrator gone, an
 error) the plant writes ``--report`` (JSON: steps, fallbacks with the first
 one's step and time, holds, late set-points, link counters).
@@ -55,8 +59,10 @@ from cosim.transport.messages import (COMPID_PLANT, WireFormatError, decode_setp
                                       encode_heartbeat, encode_state, encode_viewer_messages,
                                       sysid_for_uav, time_ms_to_step)
 
-from .common import (ParentWatch, agent_state, is_tick, load_key_arg, parse_addr, run_node,
-                     uav_setup)
+from .clock import get_clock
+from .common import (ParentWatch, agent_state, is_end, is_tick, load_key_arg, parse_addr,
+                     run_node, uav_setup)
+from .options import net_default
 
 __all__ = ["run_plant", "PlantServer"]
 
@@ -91,11 +97,11 @@ class PlantServer:
         router = parse_addr(args.router) if args.router else (u.ports.router if u.net else None)
         self.link = MavlinkUdpLink((host, port), router, self.sysid, COMPID_PLANT, key)
         self.output = args.output
-        self.clock = args.clock or (u.net["clock"] if u.net else "lockstep")
+        self.clock = args.clock or (u.net["clock"] if u.net else net_default("clock"))
         self.resend_s = args.resend_ms / 1e3
         self.fallback_s = args.fallback_ms / 1e3
         hold_ms = args.hold_ms if args.hold_ms is not None else \
-            (u.net["hold_ms"] if u.net else 100.0)
+            (u.net["hold_ms"] if u.net else net_default("hold_ms"))
         self.hold_steps = int(hold_ms / 1e3 / self.dt + 1e-9)
         self.watch = ParentWatch(enabled=router is not None)
         self.report_path = args.report
@@ -173,27 +179,33 @@ class PlantServer:
                     self.send_state()
                     t_sent = now
                 continue
-            typ = rx.msg.get_type()
-            if typ == "SET_POSITION_TARGET_LOCAL_NED":
-                sp = self._setpoint(rx)
-                if sp is None:
-                    continue
-                accel, step = sp
-                if step == self.k:
-                    self._apply(accel)
-                    t_wait0 = t_sent = now
-                elif step < self.k:
-                    self.stats["late_setpoints"] += 1
-                else:
-                    self.stats["future_setpoints"] += 1
-            elif is_tick(rx):
-                self.stats["ticks"] += 1
-                if rx.msg.ts1 // (self.period_us * 1000) == self.k:
-                    self._apply(None, "controller lost (router's clock)")
-                    t_wait0 = t_sent = now
-            elif typ == "HEARTBEAT" and self.k == 0 and not self.applied_any:
-                self.send_state()  # a new peer: answer at once
+            if is_end(rx):
+                self.exit = "ended"
+                return
+            if self._lockstep_message(rx):
+                t_wait0 = t_sent = now
         self.exit = "orphaned"
+
+    def _lockstep_message(self, rx) -> bool:
+        """Handle one message in lock step; True if the plant stepped."""
+        typ = rx.msg.get_type()
+        if typ == "SET_POSITION_TARGET_LOCAL_NED":
+            sp = self._setpoint(rx)
+            if sp is None:
+                return False
+            accel, step = sp
+            if step == self.k:
+                self._apply(accel)
+                return True
+            self.stats["late_setpoints" if step < self.k else "future_setpoints"] += 1
+        elif is_tick(rx):
+            self.stats["ticks"] += 1
+            if rx.msg.ts1 // (self.period_us * 1000) == self.k:
+                self._apply(None, "controller lost (router's clock)")
+                return True
+        elif typ == "HEARTBEAT" and self.k == 0 and not self.applied_any:
+            self.send_state()  # a new peer: answer at once
+        return False
 
     # --- real time ----------------------------------------------------------------
     def _wait_start(self) -> float:
@@ -219,21 +231,9 @@ class PlantServer:
         latest = None  # (accel, step)
         while not self.watch.orphaned():
             deadline = t0 + (self.k + 1) * self.dt
-            while True:
-                remaining = deadline - time.time()
-                rx = self.link.recv(timeout_s=max(0.0, remaining))
-                if rx is not None and rx.msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
-                    sp = self._setpoint(rx)
-                    if sp is not None:
-                        if sp[1] > self.k:
-                            self.stats["future_setpoints"] += 1
-                        else:
-                            if sp[1] < self.k:
-                                self.stats["late_setpoints"] += 1
-                            if latest is None or sp[1] > latest[1]:
-                                latest = sp
-                if rx is None and time.time() >= deadline:
-                    break
+            latest = self._collect(deadline, latest)
+            if self.exit == "ended":
+                return
             if time.time() > deadline + self.dt:
                 self.stats["overruns"] += 1
             if latest is not None and latest[1] == self.k:
@@ -246,6 +246,31 @@ class PlantServer:
                     f"last set-point older than --hold-ms (step {latest[1]})"
                 self._apply(None, why)
         self.exit = "orphaned"
+
+    def _collect(self, deadline: float, latest):
+        """Real time: the newest usable set-point (accel, step) received until ``deadline``
+        (Unix s); an end-of-run message sets ``exit`` and returns at once."""
+        while True:
+            rx = self.link.recv(timeout_s=max(0.0, deadline - time.time()))
+            if rx is None:
+                if time.time() >= deadline:
+                    return latest
+                continue
+            if is_end(rx):
+                self.exit = "ended"
+                return latest
+            if rx.msg.get_type() != "SET_POSITION_TARGET_LOCAL_NED":
+                continue
+            sp = self._setpoint(rx)
+            if sp is None:
+                continue
+            if sp[1] > self.k:
+                self.stats["future_setpoints"] += 1
+                continue
+            if sp[1] < self.k:
+                self.stats["late_setpoints"] += 1
+            if latest is None or sp[1] > latest[1]:
+                latest = sp
 
     def report(self) -> dict:
         return {"role": "plant", "uav": self.i, "clock": self.clock, "steps": self.k,
@@ -262,10 +287,7 @@ def run_plant(args) -> int:
     def run(srv: PlantServer) -> None:
         if args.print_port:
             print(f"PORT {srv.link.local_addr[1]}", flush=True)
-        if srv.clock == "lockstep":
-            srv.run_lockstep()
-        else:
-            srv.run_realtime()
+        get_clock(srv.clock).run_plant(srv)
 
     def close(srv: PlantServer) -> None:
         srv.link.close()

@@ -36,7 +36,7 @@ __all__ = ["PlantSpec", "register_plant", "plant_names", "get_plant", "make_plan
 WIRE_EXTRAS: dict[str, Callable] = {
     "alt_m": lambda s: s.pos_enu_m[2],
     "roll_rad": lambda s: s.rpy_enu_rad[0],
-    "pitch_rad": lambda s: s.rpy_enu_rad[1],
+    "pitch_rad": lambda s: -s.rpy_enu_rad[1],  # aviation pitch (nose up) from the FLU one
     "yaw_rad": lambda s: s.rpy_enu_rad[2],
 }
 

@@ -73,6 +73,8 @@ __all__ = [
     "rpy_ned_to_enu",
     "AgentState",
     "encode_state",
+    "encode_end_of_run",
+    "is_end_of_run",
     "decode_state",
     "quantize_setpoint",
     "encode_setpoint",
@@ -343,6 +345,23 @@ def encode_heartbeat(role: str) -> mavlink.MAVLink_heartbeat_message:
             mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
             mavlink.MAV_STATE_ACTIVE, 3)
     raise ValueError(f"heartbeat role must be 'plant' or 'controller', got {role!r}")
+
+
+#: COMMAND_LONG end of run: MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, param1 = param2 = 2 (shut
+#: down the autopilot and the onboard computer), sent by the router when a run ends.
+END_OF_RUN_COMMAND = mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+
+
+def encode_end_of_run() -> mavlink.MAVLink_command_long_message:
+    """The router's "the run is over: exit" to a plant or controller (any system)."""
+    return mavlink.MAVLink_command_long_message(0, 0, END_OF_RUN_COMMAND, 0,
+                                                2, 2, 0, 0, 0, 0, 0)
+
+
+def is_end_of_run(msg) -> bool:
+    """True for :func:`encode_end_of_run`'s message (the sender is the caller's to check)."""
+    return (msg.get_type() == "COMMAND_LONG" and msg.command == END_OF_RUN_COMMAND
+            and msg.param1 == 2 and msg.param2 == 2)
 
 
 def encode_timesync_request(ts1_ns: int) -> mavlink.MAVLink_timesync_message:

@@ -1,0 +1,95 @@
+"""The settings of a UDP run, each with its one default (``[net]``, ``cosim run``, the children).
+
+:class:`NetOptions` is the single source of the ``[net]`` defaults: the scenario
+schema's ``[net]`` entries (:data:`SCENARIO_KEYS`, :func:`net_default`), the
+command line of ``cosim run --transport udp``, ``cosim plant`` and ``cosim
+controller`` (:mod:`cosim.cli_net`), and the plant and controller processes
+all read their defaults here.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+from cosim.errors import ScenarioError
+
+__all__ = ["NetOptions", "SCENARIO_KEYS", "net_default", "parse_kills", "CLOCK_NAMES"]
+
+#: The clock policies (:mod:`cosim.net.clock`).
+CLOCK_NAMES = ("lockstep", "realtime")
+
+
+@dataclass
+class NetOptions:
+    """Settings of a UDP run (``cosim run --transport udp``).
+
+    ``host`` is the router's address (and every process's unless ``plant_hosts`` /
+    ``controller_hosts`` say otherwise: one host, ``"h1,h2,..."`` or a list of N).
+    """
+
+    base_port: int = 14600
+    host: str = "127.0.0.1"
+    plant_hosts: str | list | None = None
+    controller_hosts: str | list | None = None
+    clock: str = "lockstep"
+    key_file: str | None = None
+    signing: bool = True
+    resend_ms: float = 50.0
+    # A process that exits is noticed at once (poll); these only catch hung or silent ones,
+    # and are generous because a loaded 2-core machine can stall a process for seconds.
+    ctrl_lost_s: float = 5.0
+    plant_fallback_ms: float = 10000.0
+    plant_lost_s: float = 30.0
+    hold_ms: float = 100.0
+    startup_s: float = 300.0
+    telemetry_out: str | None = None   # HOST:PORT for third-party viewers (common messages)
+    external: str | None = None        # e.g. "controller3,plant5": started by someone else
+    kill: str | None = None            # fault injection, e.g. "controller3@2.0": SIGKILL at t
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> NetOptions:
+        d = {k: v for k, v in (d or {}).items() if v is not None}
+        known = cls.__dataclass_fields__
+        bad = set(d) - set(known)
+        if bad:
+            raise ScenarioError(f"unknown UDP option(s): {', '.join(sorted(bad))}")
+        return cls(**d)
+
+    @classmethod
+    def merged(cls, scenario_net: dict | None, cli: dict | None) -> NetOptions:
+        """The scenario's ``[net]`` section, each key overridden by the command line's."""
+        d = {k: v for k, v in (scenario_net or {}).items() if v is not None}
+        d.update({k: v for k, v in (cli or {}).items() if v is not None})
+        return cls.from_dict(d)
+
+
+#: The keys a scenario's ``[net]`` section may set (the others are command-line only).
+SCENARIO_KEYS = ("host", "base_port", "plant_hosts", "controller_hosts", "clock", "hold_ms",
+                 "telemetry_out")
+
+_DEFAULTS = {f.name: f.default for f in fields(NetOptions)}
+
+
+def net_default(key: str):
+    """The default of ``[net].key`` / ``--key`` (:class:`NetOptions`)."""
+    return _DEFAULTS[key]
+
+
+def parse_kills(spec: str | None, names: set[str], dt: float) -> dict[int, list[str]]:
+    """``"controller3@2.0,plant5@1.5"`` -> {step: [names]}: the children to SIGKILL when the
+    run reaches that simulation time (the first step at or after it), so a fault happens at
+    the same simulated instant however fast the machine is."""
+    out: dict[int, list[str]] = {}
+    for item in (x.strip() for x in (spec or "").split(",")):
+        if not item:
+            continue
+        name, _, t = item.partition("@")
+        try:
+            t_s = float(t)
+        except ValueError:
+            t_s = float("nan")
+        if name not in names or not t_s >= 0.0 or t_s == float("inf"):
+            raise ScenarioError(f"--kill {item}: expected NAME@SECONDS with NAME a process this "
+                                f"run starts (plant0, controller12, ...) and SECONDS >= 0")
+        out.setdefault(math.ceil(t_s / dt - 1e-9), []).append(name)
+    return out
