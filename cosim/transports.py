@@ -27,7 +27,8 @@ from pathlib import Path
 
 from cosim.errors import ScenarioError
 
-__all__ = ["TransportSetup", "register_transport", "transport_names", "start_transport"]
+__all__ = ["TransportSetup", "register_transport", "unregister_transport", "transport_names",
+           "start_transport"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,11 @@ def register_transport(name: str, start: Callable, *, replace: bool = False) -> 
     if name in _TRANSPORTS and not replace:
         raise ValueError(f"transport {name!r} is already registered")
     _TRANSPORTS[name] = start
+
+
+def unregister_transport(name: str) -> None:
+    """Remove transport ``name`` (tests that register a toy transport clean up with this)."""
+    _TRANSPORTS.pop(name, None)
 
 
 def transport_names() -> tuple[str, ...]:

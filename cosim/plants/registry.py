@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 from cosim.errors import ScenarioError
 
-__all__ = ["PlantSpec", "register_plant", "plant_names", "get_plant", "make_plant",
+__all__ = ["PlantSpec", "register_plant", "unregister_plant", "plant_names", "get_plant", "make_plant",
            "WIRE_EXTRAS"]
 
 #: The extras a plant may declare in ``wire_extras``: name -> where the wire state
@@ -67,6 +67,11 @@ def register_plant(spec: PlantSpec, *, replace: bool = False) -> PlantSpec:
         raise ValueError(f"plant {spec.name!r} is already registered")
     _PLANTS[spec.name] = spec
     return spec
+
+
+def unregister_plant(name: str) -> None:
+    """Remove entry ``name`` (tests that register a toy plant clean up with this)."""
+    _PLANTS.pop(name, None)
 
 
 def plant_names() -> tuple[str, ...]:
