@@ -1,6 +1,7 @@
 """The processes of a UDP run: spawn, poll, stop (SIGTERM, then SIGKILL), always reap."""
 from __future__ import annotations
 
+import contextlib
 import shlex
 import signal
 import subprocess
@@ -9,6 +10,26 @@ import time
 from pathlib import Path
 
 __all__ = ["Children"]
+
+
+@contextlib.contextmanager
+def _signals_deferred():
+    """SIGINT/SIGTERM that arrive inside the block raise KeyboardInterrupt when it ends
+    (a Ctrl-C inside ``Popen`` would leave a started child that nobody stops)."""
+    got = []
+    try:
+        prev = {s: signal.signal(s, lambda signum, frame: got.append(signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:  # not the main thread: signals are not ours to handle
+        yield
+        return
+    try:
+        yield
+    finally:
+        for s, h in prev.items():
+            signal.signal(s, signal.SIG_DFL if h is None else h)
+    if got:
+        raise KeyboardInterrupt
 
 
 class Children:
@@ -33,9 +54,10 @@ class Children:
             return
         log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop()
         self._logs.append(log)
-        self.procs[name] = subprocess.Popen(
-            [sys.executable, "-m", "cosim", *argv], stdin=subprocess.DEVNULL, stdout=log,
-            stderr=subprocess.STDOUT, env=env, start_new_session=True)
+        with _signals_deferred():  # a child started is a child registered (stopped later)
+            self.procs[name] = subprocess.Popen(
+                [sys.executable, "-m", "cosim", *argv], stdin=subprocess.DEVNULL, stdout=log,
+                stderr=subprocess.STDOUT, env=env, start_new_session=True)
 
     def newly_exited(self) -> list[tuple[str, int]]:
         out = []
