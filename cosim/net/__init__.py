@@ -4,5 +4,9 @@
 has the diagram) starts ``cosim plant --id I`` (:mod:`cosim.net.plant_proc`)
 and ``cosim controller --id I`` (:mod:`cosim.net.controller_proc`) for every
 UAV, relays the swarm's states, keeps the clock (lock step or real time),
-records, supervises and stops them. The link layer is :mod:`cosim.transport`.
+records, supervises and stops them. The parts: :mod:`.options` (settings, one
+default each), :mod:`.runkey`, :mod:`.children` and :mod:`.supervisor`
+(processes), :mod:`.router`, :mod:`.clock` (lockstep / realtime policies),
+:mod:`.viewer` (``--telemetry-out``), :mod:`.recorder` (the run loop's side).
+The link layer is :mod:`cosim.transport`.
 """
