@@ -131,13 +131,13 @@ def _exit_process(code: int) -> NoReturn:
 
 
 def _cmd_plant(args) -> NoReturn:
-    from .net.plant_proc import run_plant  # noqa: PLC0415 - MAVLink only when used
+    from .net.plant_proc import run_plant
 
     _exit_process(run_plant(args))
 
 
 def _cmd_controller(args) -> NoReturn:
-    from .net.controller_proc import run_controller  # noqa: PLC0415
+    from .net.controller_proc import run_controller
 
     _exit_process(run_controller(args))
 

@@ -35,11 +35,11 @@ def warm_up(ctrl=None, init=None, dt_s: float = 0.02, rows=None, *, aircraft: bo
     if ctrl is not None:
         copy.deepcopy(ctrl).step(init.pos_m, init.vel_mps, dt_s, want_H=True, rows=rows)
     if aircraft:
-        from cosim.plants.flight import warm_up as aircraft_warm_up  # noqa: PLC0415
+        from cosim.plants.flight import warm_up as aircraft_warm_up
 
         aircraft_warm_up()
     if run_loop:
-        from cosim.metrics import sample_checks  # noqa: PLC0415
+        from cosim.metrics import sample_checks
 
         z = np.zeros((2, 2))
         e = np.zeros((2, 2), dtype=bool)

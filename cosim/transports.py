@@ -27,8 +27,13 @@ from pathlib import Path
 
 from cosim.errors import ScenarioError
 
-__all__ = ["TransportSetup", "register_transport", "unregister_transport", "transport_names",
-           "start_transport"]
+__all__ = [
+    "TransportSetup",
+    "register_transport",
+    "start_transport",
+    "transport_names",
+    "unregister_transport",
+]
 
 
 @dataclass(frozen=True)
@@ -85,8 +90,8 @@ def start_transport(name: str, sc, opts, init, controller, plant_kind: str,
 
 
 def _start_inproc(s: TransportSetup):
-    from cosim.compiled import warm_up  # noqa: PLC0415
-    from cosim.plants.registry import get_plant  # noqa: PLC0415
+    from cosim.compiled import warm_up
+    from cosim.plants.registry import get_plant
 
     spec = get_plant(s.plant_kind)
     plant = spec.make(s.sc, s.init, s.dt_s, s.seed, None)
@@ -96,7 +101,7 @@ def _start_inproc(s: TransportSetup):
 
 
 def _start_udp(s: TransportSetup):
-    from cosim.net.orchestrator import start_swarm  # noqa: PLC0415 - MAVLink only when used
+    from cosim.net.orchestrator import start_swarm
 
     return start_swarm(s.sc, s.opts, s.init, s.controller, s.plant_kind, s.controller_name,
                        s.seed, s.dt_s, s.out)

@@ -24,7 +24,7 @@ from cosim.transport.messages import encode_timesync_request
 
 from .options import CLOCK_NAMES
 
-__all__ = ["Lockstep", "Realtime", "get_clock", "CLOCK_NAMES"]
+__all__ = ["CLOCK_NAMES", "Lockstep", "Realtime", "get_clock"]
 
 
 class Lockstep:
@@ -97,7 +97,7 @@ class Realtime:
         deadline = r.t0 + (k + 0.5) * swarm.dt
         return swarm.wait_states(k, deadline)
 
-    def setpoints(self, swarm, k: int) -> dict:  # noqa: ARG002 - never waits
+    def setpoints(self, swarm, k: int) -> dict:
         swarm.router.pump(0.0)
         swarm.supervise()
         return {j: v for j, (s, v) in swarm.router.latest_sp.items()}

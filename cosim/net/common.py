@@ -35,10 +35,27 @@ from cosim.transport.messages import AgentState, is_end_of_run
 
 from .options import net_default
 
-__all__ = ["HOST", "ROUTER_SYSID", "ROUTER_COMPID", "Ports", "parse_addr", "agent_state",
-           "pad3", "write_report", "load_key_arg", "ParentWatch", "sigterm_exits", "run_node",
-           "DEFAULT_BASE_PORT", "is_tick", "is_end", "UavSetup", "uav_setup", "hosts_tuple",
-           "scenario_ports"]
+__all__ = [
+    "DEFAULT_BASE_PORT",
+    "HOST",
+    "ROUTER_COMPID",
+    "ROUTER_SYSID",
+    "ParentWatch",
+    "Ports",
+    "UavSetup",
+    "agent_state",
+    "hosts_tuple",
+    "is_end",
+    "is_tick",
+    "load_key_arg",
+    "pad3",
+    "parse_addr",
+    "run_node",
+    "scenario_ports",
+    "sigterm_exits",
+    "uav_setup",
+    "write_report",
+]
 
 HOST = net_default("host")
 DEFAULT_BASE_PORT = net_default("base_port")
@@ -222,7 +239,7 @@ class ParentWatch:
 
 def sigterm_exits() -> None:
     """SIGTERM (the orchestrator's stop) raises SystemExit, so ``finally`` writes the report."""
-    def _handler(signum, frame):  # noqa: ARG001
+    def _handler(signum, frame):
         raise SystemExit(128 + signum)
 
     signal.signal(signal.SIGTERM, _handler)

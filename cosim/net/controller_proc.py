@@ -34,12 +34,18 @@ import numpy as np
 from controllers.swarm import SwarmController, preset
 from cosim.compiled import warm_up
 from cosim.transport import MavlinkUdpLink
-from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, encode_heartbeat,
-                                      encode_setpoint, step_to_time_ms, sysid_for_uav)
+from cosim.transport.messages import (
+    COMPID_CONTROLLER,
+    COMPID_PLANT,
+    encode_heartbeat,
+    encode_setpoint,
+    step_to_time_ms,
+    sysid_for_uav,
+)
 
 from .common import ParentWatch, is_end, load_key_arg, pad3, parse_addr, run_node, uav_setup
 
-__all__ = ["run_controller", "ControllerNode"]
+__all__ = ["ControllerNode", "run_controller"]
 
 
 

@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 
 from cosim.errors import ScenarioError
 
-__all__ = ["NetOptions", "SCENARIO_KEYS", "net_default", "parse_kills", "CLOCK_NAMES"]
+__all__ = ["CLOCK_NAMES", "SCENARIO_KEYS", "NetOptions", "net_default", "parse_kills"]
 
 #: The clock policies (:mod:`cosim.net.clock`).
 CLOCK_NAMES = ("lockstep", "realtime")

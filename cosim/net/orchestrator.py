@@ -96,7 +96,7 @@ from .runkey import RunKey
 from .supervisor import Supervisor
 from .viewer import ViewerOut
 
-__all__ = ["NetOptions", "UdpSwarm", "RemoteSwarmPlant", "RemoteController", "start_swarm"]
+__all__ = ["NetOptions", "RemoteController", "RemoteSwarmPlant", "UdpSwarm", "start_swarm"]
 
 
 def _check_setup(sc, dt: float) -> str:
@@ -109,7 +109,7 @@ def _check_setup(sc, dt: float) -> str:
     if not Path(sc.path).is_file():
         raise ScenarioError(f"--transport udp: the scenario must be a file the processes "
                             f"can load, got {sc.path!r}")
-    from cosim.scenario import load_scenario  # noqa: PLC0415
+    from cosim.scenario import load_scenario
 
     path = str(Path(sc.path).resolve())
     if load_scenario(path).sections != sc.sections:
@@ -348,7 +348,7 @@ class _SigtermAsInterrupt:
     start of the UDP set-up until :meth:`restore` (main thread only; else a no-op)."""
 
     def __init__(self):
-        def _handler(signum, frame):  # noqa: ARG001
+        def _handler(signum, frame):
             raise KeyboardInterrupt
 
         try:

@@ -55,16 +55,31 @@ from cosim.compiled import warm_up
 from cosim.initial import InitialState
 from cosim.plants.registry import get_plant
 from cosim.transport import MavlinkUdpLink
-from cosim.transport.messages import (COMPID_PLANT, WireFormatError, decode_setpoint,
-                                      encode_heartbeat, encode_state, encode_viewer_messages,
-                                      sysid_for_uav, time_ms_to_step)
+from cosim.transport.messages import (
+    COMPID_PLANT,
+    WireFormatError,
+    decode_setpoint,
+    encode_heartbeat,
+    encode_state,
+    encode_viewer_messages,
+    sysid_for_uav,
+    time_ms_to_step,
+)
 
 from .clock import get_clock
-from .common import (ParentWatch, agent_state, is_end, is_tick, load_key_arg, parse_addr,
-                     run_node, uav_setup)
+from .common import (
+    ParentWatch,
+    agent_state,
+    is_end,
+    is_tick,
+    load_key_arg,
+    parse_addr,
+    run_node,
+    uav_setup,
+)
 from .options import net_default
 
-__all__ = ["run_plant", "PlantServer"]
+__all__ = ["PlantServer", "run_plant"]
 
 
 

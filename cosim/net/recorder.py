@@ -7,7 +7,7 @@ import numpy as np
 from controllers.swarm import StepInfo
 from cosim.plants.base import PlantState
 
-__all__ = ["RemoteSwarmPlant", "RemoteController", "InterruptedStart", "RX_DROPS"]
+__all__ = ["RX_DROPS", "InterruptedStart", "RemoteController", "RemoteSwarmPlant"]
 
 RX_DROPS = ("not_mavlink_bytes", "mavlink1", "truncated", "unsupported_flags", "unknown_msg",
             "bad_crc", "bad_signature", "replayed", "unsigned", "decode_error",
@@ -39,7 +39,7 @@ class RemoteSwarmPlant:
     def state(self, extra: bool = True) -> PlantState:
         return self.swarm.gather_states(extra)
 
-    def step(self, accel_cmd_mps2) -> None:  # noqa: ARG002 - the plants step on their set-points
+    def step(self, accel_cmd_mps2) -> None:
         self.swarm.advance()
 
     def counters(self) -> dict:
@@ -73,10 +73,10 @@ class InterruptedStart:
         self.n_agents, self.dim = self.pos.shape
         self.report, self._on_close = report, on_close
 
-    def state(self, extra: bool = True) -> PlantState:  # noqa: ARG002 - no extras
+    def state(self, extra: bool = True) -> PlantState:
         return PlantState(self.pos.copy(), self.vel.copy())
 
-    def step(self, accel_cmd_mps2) -> None:  # noqa: ARG002
+    def step(self, accel_cmd_mps2) -> None:
         raise KeyboardInterrupt
 
     def counters(self) -> dict:

@@ -10,9 +10,17 @@ import numpy as np
 
 from cosim.transport import MavlinkUdpLink
 from cosim.transport.codec import Mavlink2Codec, signing_time_now
-from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, WireFormatError,
-                                      decode_setpoint, decode_state, encode_end_of_run,
-                                      encode_state, encode_timesync_request, time_ms_to_step)
+from cosim.transport.messages import (
+    COMPID_CONTROLLER,
+    COMPID_PLANT,
+    WireFormatError,
+    decode_setpoint,
+    decode_state,
+    encode_end_of_run,
+    encode_state,
+    encode_timesync_request,
+    time_ms_to_step,
+)
 
 from .common import ROUTER_COMPID, ROUTER_SYSID
 

@@ -4,8 +4,12 @@ from __future__ import annotations
 import socket
 
 from cosim.transport.codec import Mavlink2Codec
-from cosim.transport.messages import (COMPID_PLANT, encode_heartbeat, encode_viewer_messages,
-                                      sysid_for_uav)
+from cosim.transport.messages import (
+    COMPID_PLANT,
+    encode_heartbeat,
+    encode_viewer_messages,
+    sysid_for_uav,
+)
 
 __all__ = ["ViewerOut"]
 

@@ -18,7 +18,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-__all__ = ["PlantState", "Plant"]
+__all__ = ["Plant", "PlantState"]
 
 
 @dataclass

@@ -33,6 +33,7 @@ JSBSim command is the negative of the FBL bank.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -47,7 +48,7 @@ from cosim.flight.params import G_MPS2, AircraftParams, aircraft_root
 from cosim.plants.base import PlantState
 from cosim.plants.pointmass import PointMassPlant, substeps_per_period
 
-__all__ = ["make_plant", "params_path", "JsbsimPlant", "CommandLimiter", "TURBULENCE_SEVERITY"]
+__all__ = ["TURBULENCE_SEVERITY", "CommandLimiter", "JsbsimPlant", "make_plant", "params_path"]
 
 #: [flight].turbulence -> (JSBSim MIL-spec severity index, wind at 20 ft AGL, m/s).
 #: JSBSim's milspec severity index selects a probability of exceedance of the
@@ -85,7 +86,7 @@ def _load_params(sc) -> AircraftParams:
 def _flight(sc) -> dict:
     fl = sc["flight"]
     if fl is None:
-        from cosim.scenario import SCHEMA  # noqa: PLC0415
+        from cosim.scenario import SCHEMA
 
         fl = {k: d for k, (_, d, _) in SCHEMA["flight"].items()}
     return fl
@@ -149,7 +150,7 @@ def _make(kind, sc, init, dt_s, fl, rate, alt, seed, uav_ids):
                               alt_m=alt, dt_s=dt_s, physics_rate_hz=rate, dim=2)
     if kind == "jsbsim":
         try:
-            from cosim.flight.jsbsim_uav import JsbsimUav  # noqa: F401, PLC0415
+            from cosim.flight.jsbsim_uav import JsbsimUav  # noqa: F401
         except Exception as exc:  # noqa: BLE001 - any failure means: not available
             raise ScenarioError(f"jsbsim plant not available yet: cannot import "
                                 f"cosim.flight.jsbsim_uav ({type(exc).__name__}: {exc})") from None
@@ -237,7 +238,7 @@ def _point_mass_state(pos_m, vel_mps, airspeed_mps):
 def warm_up() -> None:
     """Load the aircraft plants' compiled code (:mod:`cosim.compiled`): the FBL inverse and
     the JSBSim plant's point-mass state."""
-    from cosim.flight.fbl import warm_up as fbl_warm_up  # noqa: PLC0415
+    from cosim.flight.fbl import warm_up as fbl_warm_up
 
     fbl_warm_up()
     _point_mass_state(np.zeros((1, 3)), np.array([[30.0, 0.0, 0.0]]), np.array([30.0]))
@@ -268,7 +269,7 @@ class JsbsimPlant:
                  heading_rad, alt_m: float, dt_s: float, physics_rate_hz: float,
                  wind_ne_mps=(0.0, 0.0), turb_severity: int = 0, turb_wind20_mps: float = 0.0,
                  seed: int | None = None, uav_ids=None, root_dir=None) -> None:
-        from cosim.flight.jsbsim_uav import JsbsimUav, SwarmIO  # noqa: PLC0415
+        from cosim.flight.jsbsim_uav import JsbsimUav, SwarmIO
 
         pos = np.asarray(pos_m, dtype=float)
         n = pos.shape[0]
@@ -375,9 +376,7 @@ class JsbsimPlant:
 
     def close(self) -> None:
         for u in getattr(self, "uavs", []):
-            try:
+            with contextlib.suppress(Exception):  # closing is best effort
                 u.close()
-            except Exception:  # noqa: BLE001 - closing is best effort
-                pass
         self.uavs = []
 

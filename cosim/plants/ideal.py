@@ -38,7 +38,7 @@ class IdealPlant:
         self.n_agents, self.dim = self.pos.shape
         self.dt_s = float(dt_s)
 
-    def state(self, extra: bool = True) -> PlantState:  # noqa: ARG002 - it has no extras
+    def state(self, extra: bool = True) -> PlantState:
         return PlantState(self.pos.copy(), self.vel.copy())
 
     def step(self, accel_cmd_mps2: np.ndarray) -> None:

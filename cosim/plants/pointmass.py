@@ -41,8 +41,13 @@ import numpy as np
 
 from cosim.errors import ScenarioError, SimulationError
 from cosim.flight import pointmass as pm
-from cosim.flight.fbl import (AIRSPEED_GUARD_TAU_S, SATURATION_KINDS, AltitudeHold, FBLResult,
-                              FeedbackLinearisation)
+from cosim.flight.fbl import (
+    AIRSPEED_GUARD_TAU_S,
+    SATURATION_KINDS,
+    AltitudeHold,
+    FBLResult,
+    FeedbackLinearisation,
+)
 from cosim.flight.params import AircraftParams
 from cosim.plants.base import PlantState
 

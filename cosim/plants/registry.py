@@ -28,15 +28,22 @@ from dataclasses import dataclass
 
 from cosim.errors import ScenarioError
 
-__all__ = ["PlantSpec", "register_plant", "unregister_plant", "plant_names", "get_plant", "make_plant",
-           "WIRE_EXTRAS"]
+__all__ = [
+    "WIRE_EXTRAS",
+    "PlantSpec",
+    "get_plant",
+    "make_plant",
+    "plant_names",
+    "register_plant",
+    "unregister_plant",
+]
 
 #: The extras a plant may declare in ``wire_extras``: name -> where the wire state
 #: (:class:`cosim.transport.messages.AgentState`) carries it.
 WIRE_EXTRAS: dict[str, Callable] = {
     "alt_m": lambda s: s.pos_enu_m[2],
     "roll_rad": lambda s: s.rpy_enu_rad[0],
-    "pitch_rad": lambda s: -s.rpy_enu_rad[1],  # aviation pitch (nose up) from the FLU one
+    "pitch_rad": lambda s: -s.rpy_enu_rad[1],  # aviation pitch (nose up) from FLU
     "yaw_rad": lambda s: s.rpy_enu_rad[2],
 }
 
@@ -93,15 +100,15 @@ def make_plant(name: str, sc, init, dt_s: float, seed: int | None = None, uav_id
     return get_plant(name).make(sc, init, dt_s, seed, uav_ids)
 
 
-def _make_ideal(sc, init, dt_s, seed, uav_ids):  # noqa: ARG001 - a uniform signature
-    from .ideal import IdealPlant  # noqa: PLC0415
+def _make_ideal(sc, init, dt_s, seed, uav_ids):
+    from .ideal import IdealPlant
 
     return IdealPlant(init.pos_m, init.vel_mps, dt_s)
 
 
 def _flight_maker(kind: str) -> Callable:
     def make(sc, init, dt_s, seed, uav_ids):
-        from . import flight  # noqa: PLC0415 - heavy import only when flying
+        from . import flight
 
         return flight.make_plant(kind, sc, init, dt_s, seed=seed, uav_ids=uav_ids)
 

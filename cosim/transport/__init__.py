@@ -10,5 +10,12 @@ from cosim.transport.keys import load_signing_key
 from cosim.transport.link import MavlinkUdpLink, Received
 from cosim.transport.stamps import StampFilter, Verdict
 
-__all__ = ["MavlinkUdpLink", "Received", "LinkCounters", "Mavlink2Codec", "StampFilter",
-           "Verdict", "load_signing_key"]
+__all__ = [
+           "LinkCounters",
+           "Mavlink2Codec",
+           "MavlinkUdpLink",
+           "Received",
+           "StampFilter",
+           "Verdict",
+           "load_signing_key",
+]

@@ -56,7 +56,7 @@ from cosim.errors import ScenarioError
 from cosim.transport.dialect import cosim as mavlink
 from cosim.transport.keys import check_key
 
-__all__ = ["LinkCounters", "Decoded", "Mavlink2Codec", "signing_time_now", "crc16_mcrf4xx"]
+__all__ = ["Decoded", "LinkCounters", "Mavlink2Codec", "crc16_mcrf4xx", "signing_time_now"]
 
 _MAGIC_V2 = 0xFD
 _MAGIC_V1 = 0xFE
@@ -102,8 +102,17 @@ class _Plan:
     ``__init__`` arguments).
     """
 
-    __slots__ = ("cls", "msgid", "unpacker", "size", "get", "order", "crc_extra", "names",
-                 "template")
+    __slots__ = (
+        "cls",
+        "crc_extra",
+        "get",
+        "msgid",
+        "names",
+        "order",
+        "size",
+        "template",
+        "unpacker",
+    )
 
     def __init__(self, cls) -> None:
         self.cls, self.msgid = cls, cls.id
@@ -276,8 +285,7 @@ class Mavlink2Codec:
         if self._key is not None:
             # Follow the wall clock (the spec's rule) instead of pymavlink's +1 per frame only.
             now = signing_time_now()
-            if now > self._tx.signing.timestamp:
-                self._tx.signing.timestamp = now
+            self._tx.signing.timestamp = max(self._tx.signing.timestamp, now)
         plan = _PLANS.get(msg.id)
         try:
             if plan is not None and type(msg) is plan.cls:
@@ -314,7 +322,7 @@ class Mavlink2Codec:
         out: list[Decoded] = []
         try:
             self._split(bytes(data), out)
-        except Exception:  # a bug here must not take the process down on hostile input
+        except Exception:  # noqa: BLE001 - hostile input must not take the process down
             self.counters.decode_error += 1
         return out
 
@@ -373,7 +381,7 @@ class Mavlink2Codec:
         try:
             msg = self._rx.decode(bytearray(frame)) if plan is None else \
                 _decode_fast(frame, plan, iflags, crc_end, crc)
-        except Exception:
+        except Exception:  # noqa: BLE001 - any decoding failure is a counted drop
             c.decode_error += 1
             return
         if not self._for_us(msg):

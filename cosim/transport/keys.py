@@ -22,15 +22,15 @@ from pathlib import Path
 from cosim.errors import ScenarioError
 
 __all__ = [
-    "KEY_LEN_BYTES",
     "DEFAULT_KEY_ENV",
+    "KEY_LEN_BYTES",
     "check_key",
-    "key_from_hex",
-    "key_from_file",
-    "key_from_env",
-    "load_signing_key",
-    "key_from_passphrase",
     "generate_key_hex",
+    "key_from_env",
+    "key_from_file",
+    "key_from_hex",
+    "key_from_passphrase",
+    "load_signing_key",
 ]
 
 KEY_LEN_BYTES = 32

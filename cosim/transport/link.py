@@ -38,7 +38,7 @@ from cosim.transport.dialect import cosim as mavlink
 from cosim.transport.messages import DEFAULT_STAMP_RULES, StampRule
 from cosim.transport.stamps import StampFilter, Verdict
 
-__all__ = ["MavlinkUdpLink", "Received", "Address"]
+__all__ = ["Address", "MavlinkUdpLink", "Received"]
 
 Address = tuple[str, int]
 _MAX_DATAGRAM = 65535
@@ -182,7 +182,7 @@ class MavlinkUdpLink:
     def close(self) -> None:
         self._sock.close()
 
-    def __enter__(self) -> MavlinkUdpLink:
+    def __enter__(self) -> MavlinkUdpLink:  # noqa: PYI034 - a final class
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -304,7 +304,7 @@ class MavlinkUdpLink:
         if rule is not None:
             try:
                 subkey, stamp = rule(d.msg)
-            except Exception:
+            except Exception:  # noqa: BLE001 - a rule failing on a message is a counted drop
                 c.decode_error += 1
                 return
             verdict = self.stamps.judge(self._stream(d, subkey), stamp)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import enum
 from collections.abc import Hashable
 
-__all__ = ["Verdict", "StampFilter"]
+__all__ = ["StampFilter", "Verdict"]
 
 
 class Verdict(enum.IntEnum):
