@@ -29,7 +29,6 @@ import numpy as np
 
 from controllers.swarm import SwarmController, preset
 
-from .compiled import warm_up
 from .errors import EXIT_INTERRUPTED, RunAborted, ScenarioError
 from .initial import initial_state
 from .metrics import (
@@ -39,7 +38,8 @@ from .metrics import (
     normal_components,
     velocity_spread,
 )
-from .plants.ideal import IdealPlant
+from .plants.registry import make_plant as _registry_make_plant
+from .plants.registry import plant_names
 from .rundir import prepare_run_dir, run_identity
 from .runloop import StopRequest, run_loop
 from .scenario import Scenario, check_run_values
@@ -57,7 +57,7 @@ __all__ = [
     "new_run_id",
 ]
 
-PLANTS = ("ideal", "pointmass", "jsbsim")
+PLANTS = plant_names()  # the registry's names at import (cosim.plants.registry)
 
 
 @dataclass
@@ -137,13 +137,7 @@ def energy_bound_Q(pos_m, vel_mps, R_m: float) -> float:
 
 def _make_plant(kind: str, sc: Scenario, init, dt_s: float, seed: int | None = None,
                 uav_ids=None):
-    if kind == "ideal":
-        return IdealPlant(init.pos_m, init.vel_mps, dt_s)
-    if kind in ("pointmass", "jsbsim"):
-        from .plants import flight
-
-        return flight.make_plant(kind, sc, init, dt_s, seed=seed, uav_ids=uav_ids)
-    raise ScenarioError(f"unknown plant {kind!r}; choose one of {', '.join(PLANTS)}")
+    return _registry_make_plant(kind, sc, init, dt_s, seed, uav_ids)
 
 
 def _max_increase(H) -> float:
@@ -209,21 +203,11 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     ctrl = SwarmController(cfg, init.pos_m, init.vel_mps)
     ident = _identity(sc, opts, p)
     run_id = opts.run_id or new_run_id(sc)
-    if opts.transport == "udp":  # a plant and a controller process per UAV (cosim.net)
-        from .net.orchestrator import start_swarm
+    out = prepare_run_dir(p.out, ident, opts.overwrite)
+    from .transports import start_transport
 
-        out = prepare_run_dir(p.out, ident, opts.overwrite)
-        plant, loop_ctrl = start_swarm(sc, opts, init, ctrl, p.plant_kind, p.controller,
-                                       p.seed, dt, out)
-    else:
-        plant, loop_ctrl = _make_plant(p.plant_kind, sc, init, dt, p.seed), ctrl
-        try:
-            out = prepare_run_dir(p.out, ident, opts.overwrite)
-            # compile or load the kernels now, not in the timed loop (cosim.compiled)
-            warm_up(ctrl, init, dt, aircraft=p.plant_kind != "ideal", run_loop=True)
-        except BaseException:
-            plant.close()
-            raise
+    plant, loop_ctrl = start_transport(opts.transport, sc, opts, init, ctrl, p.plant_kind,
+                                       p.controller, p.seed, dt, out)
     stop = opts.stop
     try:
         res = run_loop(plant, loop_ctrl, n_steps=p.n_steps, dt_s=dt, output_every=p.output_every,

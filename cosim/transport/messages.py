@@ -59,32 +59,34 @@ from cosim.errors import ScenarioError
 from cosim.transport.dialect import cosim as mavlink
 
 __all__ = [
-    "mavlink",
-    "WireFormatError",
-    "COMPID_PLANT",
-    "COMPID_CONTROLLER",
-    "MAX_UAV_ID",
-    "sysid_for_uav",
-    "uav_for_sysid",
     "ACCEL_ONLY_TYPE_MASK",
+    "COMPID_CONTROLLER",
+    "COMPID_PLANT",
+    "DEFAULT_STAMP_RULES",
+    "MAX_UAV_ID",
+    "AgentState",
+    "StampRule",
+    "WireFormatError",
+    "decode_setpoint",
+    "decode_state",
+    "encode_end_of_run",
+    "encode_heartbeat",
+    "encode_setpoint",
+    "encode_state",
+    "encode_timesync_reply",
+    "encode_timesync_request",
+    "encode_viewer_messages",
     "enu_to_ned",
+    "is_end_of_run",
+    "mavlink",
     "ned_to_enu",
+    "quantize_setpoint",
     "rpy_enu_to_ned",
     "rpy_ned_to_enu",
-    "AgentState",
-    "encode_state",
-    "decode_state",
-    "quantize_setpoint",
-    "encode_setpoint",
-    "decode_setpoint",
     "step_to_time_ms",
+    "sysid_for_uav",
     "time_ms_to_step",
-    "encode_viewer_messages",
-    "encode_heartbeat",
-    "encode_timesync_request",
-    "encode_timesync_reply",
-    "StampRule",
-    "DEFAULT_STAMP_RULES",
+    "uav_for_sysid",
 ]
 
 
@@ -343,6 +345,23 @@ def encode_heartbeat(role: str) -> mavlink.MAVLink_heartbeat_message:
             mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
             mavlink.MAV_STATE_ACTIVE, 3)
     raise ValueError(f"heartbeat role must be 'plant' or 'controller', got {role!r}")
+
+
+#: COMMAND_LONG end of run: MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, param1 = param2 = 2 (shut
+#: down the autopilot and the onboard computer), sent by the router when a run ends.
+END_OF_RUN_COMMAND = mavlink.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+
+
+def encode_end_of_run() -> mavlink.MAVLink_command_long_message:
+    """The router's "the run is over: exit" to a plant or controller (any system)."""
+    return mavlink.MAVLink_command_long_message(0, 0, END_OF_RUN_COMMAND, 0,
+                                                2, 2, 0, 0, 0, 0, 0)
+
+
+def is_end_of_run(msg) -> bool:
+    """True for :func:`encode_end_of_run`'s message (the sender is the caller's to check)."""
+    return (msg.get_type() == "COMMAND_LONG" and msg.command == END_OF_RUN_COMMAND
+            and msg.param1 == 2 and msg.param2 == 2)
 
 
 def encode_timesync_request(ts1_ns: int) -> mavlink.MAVLink_timesync_message:
