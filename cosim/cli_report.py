@@ -28,8 +28,19 @@ def add_parsers(sub) -> dict:
                         "DIR/comparison_<DIR2 name>.png")
     p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p = sub.add_parser("replay", help="open a run's recording.rrd in the rerun viewer",
-                       description="Open DIR/recording.rrd in the rerun viewer.")
+                       description="Open DIR/recording.rrd in the rerun viewer; with --web, "
+                                   "serve rerun's web viewer with it to a browser (a host "
+                                   "without a display) until Ctrl-C.")
     p.add_argument("run_dir", type=Path, metavar="DIR", help="a run directory with recording.rrd")
+    p.add_argument("--web", action="store_true",
+                   help="serve the web viewer over HTTP, print its URL; Ctrl-C stops it")
+    p.add_argument("--port", type=int, default=9090,
+                   help="--web: HTTP port of the web viewer page (default 9090)")
+    p.add_argument("--data-port", type=int, default=9876,
+                   help="--web: port the page reads the recording from (default 9876)")
+    p.add_argument("--bind", default="0.0.0.0",
+                   help="--web: address to listen on (default all interfaces; 127.0.0.1 keeps "
+                        "it to this machine, e.g. behind an ssh tunnel)")
     return {"report": cmd_report, "replay": cmd_replay}
 
 
@@ -65,10 +76,18 @@ def cmd_replay(args) -> int:
                "no recording.rrd (was it run with --no-record?)")
         print(f"cosim replay: {args.run_dir}: {why}", file=sys.stderr)
         return 2
+    if getattr(args, "web", False):
+        for key in ("port", "data_port"):
+            if not 1 <= getattr(args, key) <= 65535:
+                print(f"cosim replay: --{key.replace('_', '-')}: {getattr(args, key)} is not a "
+                      "port (1-65535)", file=sys.stderr)
+                return 2
     viewer = find_viewer()
     if viewer is None:
         print(f"cosim replay: {INSTALL_HINT}", file=sys.stderr)
         return 3
+    if getattr(args, "web", False):
+        return _serve_web(viewer, rrd, args)
     try:
         code = subprocess.call([viewer, str(rrd)])
     except OSError as exc:
@@ -76,6 +95,69 @@ def cmd_replay(args) -> int:
         return 3
     if code and sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
                                                           or os.environ.get("WAYLAND_DISPLAY")):
-        print(f"cosim replay: no display here (DISPLAY is not set); copy {rrd} to a machine "
-              f"with one, or serve it to a browser: {viewer} --web-viewer {rrd}", file=sys.stderr)
+        print(f"cosim replay: no display here (DISPLAY is not set); serve it to a browser "
+              f"instead: cosim replay {args.run_dir} --web", file=sys.stderr)
+    return code
+
+
+class _Stop(Exception):
+    """SIGTERM while serving (handled like Ctrl-C)."""
+
+
+def web_url(host: str, port: int, data_port: int) -> str:
+    """The address of rerun's web viewer page that loads the served recording."""
+    from urllib.parse import quote
+
+    return (f"http://{host}:{port}/?url="
+            + quote(f"rerun+http://{host}:{data_port}/proxy", safe=""))
+
+
+def _serve_web(viewer: str, rrd: Path, args) -> int:
+    """``rerun --serve-web`` on the recording until it exits, Ctrl-C or SIGTERM.
+
+    The viewer runs in its own session (a terminal's Ctrl-C reaches this process
+    only), and is stopped here: SIGINT, then SIGTERM, then SIGKILL, each given a
+    few seconds. Exit 130 after Ctrl-C, 143 after SIGTERM, else the viewer's code.
+    """
+    import signal
+    import socket
+
+    argv = [viewer, "--serve-web", "--bind", args.bind, "--web-viewer-port", str(args.port),
+            "--port", str(args.data_port), str(rrd)]
+    local = args.bind in ("127.0.0.1", "localhost", "::1")
+    host = "127.0.0.1" if local else socket.gethostname()
+    try:
+        proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, start_new_session=True)
+    except OSError as exc:
+        print(f"cosim replay: could not start {viewer}: {exc}; {INSTALL_HINT}", file=sys.stderr)
+        return 3
+    url = web_url(host, args.port, args.data_port)
+    print(f"cosim replay: serving {rrd} in rerun's web viewer at\n  {url}\n  (ports "
+          f"{args.port} and {args.data_port} on {args.bind}; Ctrl-C stops it)", flush=True)
+
+    def on_term(signum, frame):
+        raise _Stop
+
+    old_int, old_term = signal.getsignal(signal.SIGINT), signal.signal(signal.SIGTERM, on_term)
+    try:
+        code = proc.wait()
+    except (KeyboardInterrupt, _Stop) as exc:
+        code = 143 if isinstance(exc, _Stop) else 130
+        for sig in (signal.SIGINT, signal.SIGTERM):       # a second signal: still stop cleanly
+            signal.signal(sig, signal.SIG_IGN)
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            try:
+                proc.send_signal(sig)
+                proc.wait(timeout=5)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+        print("cosim replay: stopped", file=sys.stderr)
+        return code
+    finally:
+        signal.signal(signal.SIGINT, old_int)
+        signal.signal(signal.SIGTERM, old_term)
+    if code:
+        print(f"cosim replay: the web viewer exited with code {code} (is port {args.port} or "
+              f"{args.data_port} in use? try --port/--data-port)", file=sys.stderr)
     return code

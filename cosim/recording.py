@@ -8,24 +8,39 @@ Timelines: ``sim_time`` (a duration, the simulated time of each telemetry
 sample) and ``step`` (the control sample index). There is no wall-clock
 timeline: nothing is logged with ``log()`` on a time (only static data), and
 the recording properties (which carry the wall-clock start time) are not
-sent. The recording id is derived from scenario, controller, plant and seed
-(:func:`recording_id`), so two runs of the same scenario and seed open as
-the same recording and can be compared in one viewer.
+sent; only the recording's name ("<scenario> / <controller> / <plant> /
+seed <N>") is. The recording id is derived from scenario, controller, plant
+and seed (:func:`recording_id`), so two runs of the same scenario and seed
+open as the same recording and can be compared in one viewer.
+
+Frames. Logged values are the telemetry's own, local ENU in metres (x east,
+y north), so what the viewer shows on hover is telemetry.parquet. Rerun's 2-D
+views draw +y downwards; in 2-D, ``/world`` carries a static mirror
+(``Transform3D(scale=(1, -1, 1))``) so that the map is north up, east right,
+as in the report's figures, and ``/world/follow`` carries the malicious
+agent's position and the same mirror, so the view around it is north up too.
 
 Entities (``NN`` is the UAV id, two digits)::
 
-    /world/uav/NN          Points2D (Points3D in 3-D): position, label "UAV NN",
+    /world                 2-D: the north-up mirror; 3-D: ViewCoordinates RIGHT_HAND_Z_UP
+    /world/grid            LineStrips: metre grid over the whole flight (static), with
+    /world/grid/labels     Points: its values, "x 500 m" / "y 500 m"
+    /world/uav/NN          Points2D (Points3D in 3-D): position, label "NN",
                            colour by layer (static label/colour/radius)
+    /world/uav/NN/path     LineStrips: its whole path (static, faint; the map's overview)
     /world/uav/NN/trail    LineStrips: the last TRAIL_S seconds of its path
     /world/uav/NN/velocity Arrows: its velocity (scaled by ARROW_S seconds)
-    /world/edges           LineStrips: the neighbour edges (0 < |x_ij| < R, with the
-                           run's edge hysteresis evaluated at the samples); edges
-                           of the malicious agent drawn red
+    /world/uav/NN/wings    LineStrips: its wing by roll and yaw (plants that report them)
+    /world/edges           LineStrips: the neighbour edges not touching the malicious
+                           agent (0 < |x_ij| < R, with the run's edge hysteresis
+                           evaluated at the samples), grey
+    /world/edges/malicious LineStrips: the malicious agent's edges, red, drawn on top
     /world/cage            LineStrips: the desired cage, the regular polygon of radius
                            delta_bar around the malicious agent (x_if + x*_{j i_f})
-    /world/cage/vertices   Points: its vertices, labelled with the member they belong to
+    /world/cage/vertices   Points: its vertices (drawn over the UAVs)
     /world/follow          Transform3D: translation = the malicious agent's position
-                           (the "around the malicious agent" view uses it as origin)
+                           (the view around the malicious agent uses it as origin)
+    /world/follow/grid     LineStrips + labels: a FOLLOW_GRID_M grid around it
     /plots/velocity/{x,y[,z]}/uavNN        Fig. 4 velocities, m/s
     /plots/control/{x,y[,z]}/uavNN         Fig. 4 control efforts, m/s^2
     /plots/distance_to_malicious/uavNN     Fig. 5, m (Layer 2 and any UAV that was
@@ -34,39 +49,63 @@ Entities (``NN`` is the UAV id, two digits)::
     /plots/estimate/{k_v,k_a,k_r}/{k_hat,k_true}
     /plots/lyapunov/{H,H_bar}
     /plots/metrics/<name>                  the swarm metrics of swarm.parquet
+    /plots/metrics_log10/<name>            log10 of those that span > LOG_DECADES decades
     /plots/plant/<name>/uavNN              per-agent plant extras (JSBSim/point-mass:
                                            attitude, airspeed, ...)
     /info                                  TextDocument: what the run was and its outcome
 
-A default blueprint lays out a map view, a view that follows the malicious
-agent, and the time-series panels.
+The default blueprint: on the left the map (north up, the whole flight, a
+metre grid) above the view around the malicious agent (fixed bounds of
++-FOLLOW_HALF_M, no trails); on the right the run's description above a
+few tabs of time series (one quantity per plot, its unit in the title, the
+whole run on the time axis plus a margin on the right where the legend sits).
 """
 from __future__ import annotations
 
 import os
 import uuid
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_recording", "recording_id", "roles_of", "agent_colors", "LAYER_COLORS", "LAYER_NAMES",
-           "TRAIL_S"]
+__all__ = ["LAYER_COLORS", "LAYER_NAMES", "TRAIL_S", "agent_colors", "recording_id",
+           "recording_name", "roles_of", "write_recording"]
 
 # Layer colours (RGB 0-255), shared with the report's figures.
 LAYER_COLORS = {1: (214, 39, 40), 2: (31, 119, 180), 3: (44, 160, 44)}
 LAYER_NAMES = {1: "malicious", 2: "Layer 2", 3: "Layer 3"}
 EDGE_COLOR = (150, 150, 150)
+GRID_COLOR = (200, 200, 200)
 CAGE_COLOR = (255, 160, 0)
+# distinct colours for single-quantity plots (matplotlib's tab10)
+PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
+           (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
 TRAIL_S = 4.0          # trail length, s
 TRAIL_HZ = 5.0         # trail points per second (plus the current position)
+PATH_HZ = 2.0          # points per second of the static whole-flight paths
 ARROW_S = 0.25         # velocity arrows drawn as the displacement in this time, m
 WING_HALF_M = 3.0      # drawn half-span of the attitude glyph, m (about 2x the UAV's)
+FOLLOW_HALF_M = 35.0   # the view around the malicious agent shows +-this, m
+FOLLOW_GRID_M = 10.0   # grid spacing of that view, m
+LEGEND_MARGIN = 0.3    # time axis runs to (1 + this) x the run: the legend sits there
+TRANSIENT_Q = 0.01     # a plot's axis fits the samples' envelope between these quantiles
+LOG_DECADES = 2.0      # a positive metric spanning more decades is plotted as log10
+# draw order in 2-D views (higher on top)
+DRAW = {"grid": 0.0, "path": 5.0, "trail": 10.0, "edges": 15.0, "cage": 20.0,
+        "malicious_edges": 25.0, "wings": 28.0, "velocity": 29.0, "uav": 30.0,
+        "vertices": 35.0}
 NAMESPACE = uuid.UUID("6f0a7c1e-3b0e-4c55-9d5c-0c0515a1f10c")
 
 
 def recording_id(scenario: str, controller: str, plant: str, seed: int) -> str:
     """Stable id: the same for every run of this scenario, controller, plant and seed."""
     return str(uuid.uuid5(NAMESPACE, f"cosim/{scenario}/{controller}/{plant}/seed{seed}"))
+
+
+def recording_name(scenario: str, controller: str, plant: str, seed: int) -> str:
+    """The name the viewer lists the recording under."""
+    return f"{scenario} / {controller} / {plant} / seed {seed}"
 
 
 def agent_colors(roles) -> np.ndarray:
@@ -95,8 +134,8 @@ def _edges(pos: np.ndarray, R_m: float, R_add_m: float | None) -> np.ndarray:
 
 def _trail_index(n_samples: int, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Flat sample indices of every sample's trail, and the number per sample."""
-    stride = max(1, int(round(1.0 / (TRAIL_HZ * dt_s)))) if dt_s > 0 else 1
-    back = max(1, int(round(TRAIL_S / dt_s))) if dt_s > 0 else 1
+    stride = max(1, round(1.0 / (TRAIL_HZ * dt_s))) if dt_s > 0 else 1
+    back = max(1, round(TRAIL_S / dt_s)) if dt_s > 0 else 1
     idx, lens = [], np.empty(n_samples, dtype=np.int64)
     for k in range(n_samples):
         pts = [*range(max(0, k - back), k, stride), k]
@@ -105,7 +144,7 @@ def _trail_index(n_samples: int, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(idx, dtype=np.int64), lens
 
 
-def _strips(rr, points: np.ndarray, lens) -> "object":
+def _strips(rr, points: np.ndarray, lens) -> object:
     """LineStrip2D/3D arrow array of strips laid end to end in ``points`` (P, m).
 
     Built directly (offsets + flat float32 values): rerun's own converter walks
@@ -123,19 +162,98 @@ def _strips(rr, points: np.ndarray, lens) -> "object":
     return pa.ListArray.from_arrays(offsets, inner, type=dtype)
 
 
+def _nice_step(span: float, lines: int = 6) -> float:
+    """A 1-2-5 x 10^k spacing giving about ``lines`` grid lines over ``span``."""
+    raw = max(span, 1e-9) / lines
+    base = 10.0 ** np.floor(np.log10(raw))
+    return float(base * min((s for s in (1, 2, 5, 10) if s * base >= raw), default=10))
+
+
+def _robust_range(y: np.ndarray) -> tuple[float, float] | None:
+    """A y-axis range that a short burst (the t = 0 control transient) does not set.
+
+    ``y`` (S,) or (S, N). The envelope (min and max over the series at each
+    sample) is taken between its TRANSIENT_Q and 1 - TRANSIENT_Q quantiles over
+    the samples; None (let the viewer fit everything) unless the full range is
+    more than three times that.
+    """
+    y = np.asarray(y, dtype=float).reshape(len(y), -1)
+    ok = np.isfinite(y).any(axis=1)
+    if ok.sum() < 10:
+        return None
+    lo_k = np.nanmin(np.where(np.isfinite(y[ok]), y[ok], np.inf), axis=1)
+    hi_k = np.nanmax(np.where(np.isfinite(y[ok]), y[ok], -np.inf), axis=1)
+    lo, hi = float(np.quantile(lo_k, TRANSIENT_Q)), float(np.quantile(hi_k, 1 - TRANSIENT_Q))
+    span = hi - lo
+    if not span > 0 or float(hi_k.max() - lo_k.min()) <= 3 * span:
+        return None
+    return lo - 0.1 * span, hi + 0.1 * span
+
+
+@dataclass
+class _Plot:
+    """One time-series view of the default blueprint."""
+
+    name: str
+    origin: str
+    legend: bool = False                     # show the legend (in the right-hand margin)
+    y_range: tuple[float, float] | None = None
+
+
+@dataclass
+class _Layout:
+    """What the logging functions found worth a view, grouped by tab (in order)."""
+
+    tabs: dict[str, list[_Plot]] = field(default_factory=dict)
+
+    def add(self, tab: str, plot: _Plot) -> None:
+        self.tabs.setdefault(tab, []).append(plot)
+
+
+class _Writer:
+    """A recording stream, the run's time index, and the 2-D/3-D archetypes."""
+
+    def __init__(self, rr, rec, t: np.ndarray, steps: np.ndarray, m: int) -> None:
+        self.rr, self.rec, self.t, self.steps, self.S = rr, rec, t, steps, len(t)
+        self.three_d = m == 3
+        self.Points = rr.Points3D if self.three_d else rr.Points2D
+        self.Strips = rr.LineStrips3D if self.three_d else rr.LineStrips2D
+        self.Arrows = rr.Arrows3D if self.three_d else rr.Arrows2D
+
+    def index(self):
+        return [self.rr.TimeColumn("sim_time", duration=self.t),
+                self.rr.TimeColumn("step", sequence=self.steps)]
+
+    def static(self, ent: str, arch) -> None:
+        self.rec.log(ent, arch, static=True)
+
+    def columns(self, ent: str, cols) -> None:
+        if self.S:
+            self.rec.send_columns(ent, indexes=self.index(), columns=cols)
+
+    def order(self, what: str) -> dict:
+        """The draw_order keyword for a 2-D archetype (3-D archetypes have none)."""
+        return {} if self.three_d else {"draw_order": DRAW[what]}
+
+    def series(self, ent: str, values, color, name: str, width: float = 1.5) -> None:
+        rr = self.rr
+        self.static(ent, rr.SeriesLines(colors=[color], names=[name], widths=[width]))
+        self.columns(ent, rr.Scalars.columns(scalars=np.asarray(values, float)))
+
+
 def _info_text(meta: dict) -> str:
-    rows = [f"# {meta.get('scenario')}",
-            "",
-            f"* controller **{meta.get('controller')}**, plant **{meta.get('plant')}**, "
-            f"seed {meta.get('seed')}, transport {meta.get('transport', 'inproc')}",
-            f"* outcome **{meta.get('outcome', '?')}**",
-            f"* malicious UAV {meta['malicious']}, Layer 2 {list(meta['layer2'])}, "
-            f"sensing radius R = {meta['R_m']:.4g} m, cage radius {meta['cage_radius_m']:.4g} m",
-            f"* {meta.get('duration_s')} s simulated",
-            "",
-            "Colours: red = malicious, blue = Layer 2, green = Layer 3; orange = desired cage.",
+    run_id = meta.get("run_id")
+    rows = [f"## {recording_name(meta['scenario'], meta['controller'], meta['plant'], meta['seed'])}",
+            f"outcome **{meta.get('outcome', '?')}** after {meta.get('duration_s')} s simulated "
+            f"(transport {meta.get('transport', 'inproc')}"
+            + (f", run {run_id}" if run_id else "") + "). "
+            f"Malicious UAV {meta['malicious']} (red), Layer 2 {list(meta['layer2'])} (blue), "
+            f"Layer 3 green; sensing radius R = {meta['R_m']:.4g} m; desired cage "
+            f"(orange) of radius {meta['cage_radius_m']:.4g} m. "
+            "Map: north up, x east, y north, metres. UAV colours as in the report's figures; "
+            "Fig. 4's legend lists them.",
             ]
-    return "\n".join(rows)
+    return "\n\n".join(rows)
 
 
 def roles_of(summary: dict) -> np.ndarray:
@@ -153,6 +271,7 @@ def _meta(summary: dict) -> dict:
         "plant": summary["plant"], "seed": summary["seed"],
         "transport": summary.get("transport", "inproc"), "outcome": summary.get("outcome"),
         "duration_s": summary.get("duration_s"), "roles": roles_of(summary),
+        "run_id": summary.get("run_id"),
         "malicious": int(summary["malicious"][0]), "layer2": list(summary["layer2"]),
         "R_m": float(summary["sensing_radius_m"]),
         "R_add_m": summary.get("edge_add_radius_m"),
@@ -182,167 +301,28 @@ def write_recording(path: Path, data: dict, summary: dict) -> Path:
     path = Path(path)
     t = np.asarray(data["t_s"], dtype=float)
     steps = np.asarray(data["step"], dtype=np.int64)
-    pos, vel, u = data["pos_m"], data["vel_mps"], data["u_mps2"]
-    S, N, m = pos.shape
-    roles = np.asarray(meta["roles"])
-    colors = agent_colors(roles)
-    i_f = int(meta["malicious"])
-    three_d = m == 3
-    Points = rr.Points3D if three_d else rr.Points2D
-    Strips = rr.LineStrips3D if three_d else rr.LineStrips2D
-    Arrows = rr.Arrows3D if three_d else rr.Arrows2D
-
-    rid = recording_id(meta["scenario"], meta["controller"], meta["plant"], meta["seed"])
-    rec = rr.RecordingStream("cosim", recording_id=rid, send_properties=False)
+    m = data["pos_m"].shape[2]
+    key = (meta["scenario"], meta["controller"], meta["plant"], meta["seed"])
+    rec = rr.RecordingStream("cosim", recording_id=recording_id(*key), send_properties=False)
     tmp = path.with_name(path.name + ".part")
     rec.save(tmp)
+    rec.send_recording_name(recording_name(*key))
+    w = _Writer(rr, rec, t, steps, m)
+    layout = _Layout()
 
-    def index(rows=None):
-        sel = slice(None) if rows is None else rows
-        return [rr.TimeColumn("sim_time", duration=t[sel]),
-                rr.TimeColumn("step", sequence=steps[sel])]
+    w.static("/info", rr.TextDocument(_info_text(meta), media_type=rr.MediaType.MARKDOWN))
+    _log_scene(w, data, meta)
+    adj = _log_edges(w, data["pos_m"], meta) if w.S else None
+    _log_cage(w, data["pos_m"], meta)
+    _log_fig4(w, data, meta, layout)
+    if adj is not None:
+        _log_fig5(w, data["pos_m"], adj, meta, layout)
+    _log_estimate(w, data, meta, layout)
+    _log_metrics(w, data, layout)
+    _log_plant(w, data, meta, layout)
 
-    def series(ent: str, values, color, name: str, width: float = 1.5) -> None:
-        rec.log(ent, rr.SeriesLines(colors=[color], names=[name], widths=[width]), static=True)
-        if S:
-            rec.send_columns(ent, indexes=index(),
-                             columns=rr.Scalars.columns(scalars=np.asarray(values, float)))
-
-    rec.log("/info", rr.TextDocument(_info_text(meta), media_type=rr.MediaType.MARKDOWN),
-            static=True)
-    if three_d:
-        rec.log("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-
-    # --- scene: UAVs, trails, velocity arrows
-    dt = float(np.median(np.diff(t))) if S > 1 else 0.0
-    tidx, tlen = _trail_index(S, dt)
-    for i in range(N):
-        ent = f"/world/uav/{i:02d}"
-        rec.log(ent, Points.from_fields(colors=[colors[i]], radii=[0.8], labels=[f"UAV {i}"],
-                                        show_labels=[True]), static=True)
-        rec.log(ent + "/trail", Strips.from_fields(colors=[colors[i]], radii=[0.15]),
-                static=True)
-        rec.log(ent + "/velocity", Arrows.from_fields(colors=[colors[i]], radii=[0.12]),
-                static=True)
-        if not S:
-            continue
-        rec.send_columns(ent, indexes=index(), columns=Points.columns(positions=pos[:, i]))
-        rec.send_columns(ent + "/trail", indexes=index(),
-                         columns=Strips.columns(strips=_strips(rr, pos[tidx, i], tlen)))
-        rec.send_columns(ent + "/velocity", indexes=index(),
-                         columns=Arrows.columns(origins=pos[:, i], vectors=vel[:, i] * ARROW_S))
-
-    # --- attitude (plants that report roll and yaw, e.g. JSBSim): each UAV's wing
-    # as seen in the scene, drawn WING_HALF_M each side, shortened by cos(roll) in
-    # the top-down projection; in 3-D the tips also rise and fall with the roll
-    # (JSBSim's sign: roll > 0 is right wing down; yaw is the ENU heading chi).
-    if S and "roll_rad" in data and "yaw_rad" in data:
-        roll = np.asarray(data["roll_rad"], dtype=float)          # (S, N)
-        yaw = np.asarray(data["yaw_rad"], dtype=float)
-        left = np.zeros((S, N, m))
-        left[..., 0], left[..., 1] = -np.sin(yaw), np.cos(yaw)
-        half = WING_HALF_M * np.cos(roll)[..., None] * left
-        if three_d:
-            half[..., 2] = WING_HALF_M * np.sin(roll)              # left tip up for roll > 0
-        for i in range(N):
-            ent = f"/world/uav/{i:02d}/wings"
-            rec.log(ent, Strips.from_fields(colors=[colors[i]], radii=[0.25]), static=True)
-            tips = np.stack([pos[:, i] + half[:, i], pos[:, i] - half[:, i]], axis=1)
-            rec.send_columns(ent, indexes=index(), columns=Strips.columns(strips=tips))
-
-    # --- neighbour edges
-    if S:
-        adj = _edges(pos, float(meta["R_m"]), meta.get("R_add_m"))
-        iu, ju = np.triu_indices(N, 1)
-        e = adj[:, iu, ju]                                     # (S, P)
-        kk, pp = np.nonzero(e)
-        seg = np.stack([pos[kk, iu[pp]], pos[kk, ju[pp]]], axis=1)   # (E, 2, m)
-        mal = (iu[pp] == i_f) | (ju[pp] == i_f)
-        ecol = np.where(mal[:, None], np.array(LAYER_COLORS[1]), np.array(EDGE_COLOR))
-        lens = e.sum(axis=1)
-        rec.log("/world/edges", Strips.from_fields(radii=[0.1]), static=True)
-        rec.send_columns("/world/edges", indexes=index(),
-                         columns=Strips.columns(strips=_strips(rr, seg.reshape(-1, m),
-                                                               np.full(len(seg), 2)),
-                                                colors=ecol.astype(np.uint8)).partition(lens))
-
-    # --- the desired cage around the malicious agent
-    off = np.asarray(meta.get("cage_offsets_m") or np.zeros((0, m)), dtype=float)
-    members = list(meta.get("cage_members") or [])
-    if S and len(off):
-        if off.shape[1] < m:
-            off = np.hstack([off, np.zeros((len(off), m - off.shape[1]))])
-        off = off[:, :m]
-        ang = np.arctan2(off[:, 1], off[:, 0])
-        order = np.argsort(ang)
-        ring = off[np.append(order, order[0])]                 # closed polygon
-        cage = pos[:, i_f][:, None, :] + ring[None]            # (S, s+1, m)
-        rec.log("/world/cage", Strips.from_fields(colors=[CAGE_COLOR], radii=[0.12]),
-                static=True)
-        rec.send_columns("/world/cage", indexes=index(), columns=Strips.columns(strips=cage))
-        verts = pos[:, i_f][:, None, :] + off[None]            # (S, s, m)
-        rec.log("/world/cage/vertices",
-                Points.from_fields(colors=[CAGE_COLOR] * len(off), radii=[0.45] * len(off),
-                                   labels=[f"x*({j})" for j in members] or None,
-                                   show_labels=[False] * len(off)),
-                static=True)
-        rec.send_columns("/world/cage/vertices", indexes=index(),
-                         columns=Points.columns(positions=verts.reshape(-1, m))
-                         .partition([len(off)] * S))
-    if S:
-        tr = np.zeros((S, 3))
-        tr[:, :m] = pos[:, i_f]
-        rec.send_columns("/world/follow", indexes=index(),
-                         columns=rr.Transform3D.columns(translation=tr))
-
-    # --- Fig. 4: velocities and control efforts
-    axes = "xyz"[:m]
-    for k, ax in enumerate(axes):
-        for i in range(N):
-            series(f"/plots/velocity/{ax}/uav{i:02d}", vel[:, i, k], colors[i], f"v{ax} UAV {i}")
-            series(f"/plots/control/{ax}/uav{i:02d}", u[:, i, k], colors[i], f"u{ax} UAV {i}")
-
-    # --- Fig. 5: distances between the malicious agent and its neighbours
-    if S:
-        d = np.linalg.norm(pos - pos[:, i_f][:, None, :], axis=-1)          # (S, N)
-        ever = np.flatnonzero((adj[:, i_f, :]).any(axis=0))
-        shown = sorted(set(int(j) for j in meta["layer2"]) | set(int(j) for j in ever))
-        for j in shown:
-            series(f"/plots/distance_to_malicious/uav{j:02d}", d[:, j], colors[j],
-                   f"|x{i_f} - x{j}|")
-        delta = float(meta["cage_radius_m"])
-        series("/plots/distance_to_malicious/target", np.full(S, delta), (0, 0, 0),
-               f"target {delta:g} m", width=1.0)
-
-    # --- estimate, H, metrics
-    k_true = meta.get("k_true")
-    for k, name in enumerate(("k_v", "k_a", "k_r")):
-        key = f"swarm.k_hat_{name[-1]}"
-        if key in data and np.any(np.isfinite(data[key])):
-            series(f"/plots/estimate/{name}/k_hat", data[key], (31, 119, 180), f"{name} estimate")
-            if k_true is not None:
-                series(f"/plots/estimate/{name}/k_true", np.full(S, float(k_true[k])),
-                       (214, 39, 40), f"{name} true", width=1.0)
-    if "swarm.H" in data and np.any(np.isfinite(data["swarm.H"])):
-        series("/plots/lyapunov/H", data["swarm.H"], (148, 103, 189), "H")
-        if meta.get("H_bar") is not None:
-            series("/plots/lyapunov/H_bar", np.full(S, float(meta["H_bar"])), (0, 0, 0),
-                   "H_bar", width=1.0)
-    for key, v in data.items():
-        if key.startswith("swarm.") and not key.startswith(("swarm.k_hat", "swarm.H")):
-            name = key[len("swarm."):]
-            series(f"/plots/metrics/{name}", v, (80, 80, 80), name)
-    extras = []
-    for key, v in data.items():
-        if key in ("step", "t_s", "pos_m", "vel_mps", "u_mps2") or key.startswith("swarm."):
-            continue
-        v = np.asarray(v)
-        if v.ndim == 2 and v.shape[1] == N:
-            extras.append(key)
-            for i in range(N):
-                series(f"/plots/plant/{key}/uav{i:02d}", v[:, i], colors[i], f"{key} UAV {i}")
-
-    rec.send_blueprint(_blueprint(rrb, three_d, meta, extras), make_active=True,
+    t_end = float(t[-1]) if w.S else 1.0
+    rec.send_blueprint(_blueprint(rrb, w.three_d, meta, layout, t_end), make_active=True,
                        make_default=True)
     rec.flush()
     rec.disconnect()
@@ -350,41 +330,337 @@ def write_recording(path: Path, data: dict, summary: dict) -> Path:
     return path
 
 
-def _blueprint(rrb, three_d: bool, meta: dict, extras=()):
-    """Map and follow views on the left, time-series panels on the right."""
-    View = rrb.Spatial3DView if three_d else rrb.Spatial2DView
+# --- the scene ------------------------------------------------------------------------
+
+
+def _log_scene(w: _Writer, data: dict, meta: dict) -> None:
+    """Frames, grids, and every UAV's position, path, trail, velocity and wing."""
+    rr = w.rr
+    pos, vel = data["pos_m"], data["vel_mps"]
+    S, N, m = pos.shape
+    colors = agent_colors(meta["roles"])
+    if w.three_d:
+        w.static("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP)
+    else:
+        w.static("/world", rr.Transform3D(scale=[1.0, -1.0, 1.0]))
+        _log_grids(w, pos, int(meta["malicious"]))
+    dt = float(np.median(np.diff(w.t))) if S > 1 else 0.0
+    tidx, tlen = _trail_index(S, dt)
+    pstride = max(1, round(1.0 / (PATH_HZ * dt))) if dt > 0 else 1
+    for i in range(N):
+        ent = f"/world/uav/{i:02d}"
+        w.static(ent, w.Points.from_fields(colors=[colors[i]], radii=[0.8], labels=[f"{i}"],
+                                           show_labels=[True], **w.order("uav")))
+        w.static(ent + "/trail", w.Strips.from_fields(colors=[colors[i]], radii=[0.15],
+                                                      **w.order("trail")))
+        w.static(ent + "/velocity", w.Arrows.from_fields(colors=[colors[i]], radii=[0.12],
+                                                         **w.order("velocity")))
+        if not S:
+            continue
+        path = np.vstack([pos[::pstride, i], pos[-1:, i]])
+        faint = (np.asarray(colors[i], float) * 0.35 + 255 * 0.65).astype(np.uint8)
+        w.static(ent + "/path", w.Strips(strips=[path], colors=[faint], radii=[0.5],
+                                          **w.order("path")))
+        w.columns(ent, w.Points.columns(positions=pos[:, i]))
+        w.columns(ent + "/trail", w.Strips.columns(strips=_strips(rr, pos[tidx, i], tlen)))
+        w.columns(ent + "/velocity", w.Arrows.columns(origins=pos[:, i],
+                                                      vectors=vel[:, i] * ARROW_S))
+    _log_wings(w, data, colors)
+    if S:
+        tr = np.zeros((S, 3))
+        tr[:, :m] = pos[:, int(meta["malicious"])]
+        if w.three_d:
+            cols = rr.Transform3D.columns(translation=tr)
+        else:
+            cols = rr.Transform3D.columns(translation=tr, scale=np.tile([1.0, -1.0, 1.0], (S, 1)))
+        w.columns("/world/follow", cols)
+
+
+def _grid(rr, w: _Writer, ent: str, xs, ys, xlab, ylab) -> None:
+    """Static grid lines at ``xs`` (vertical) and ``ys`` (horizontal), labelled at their ends."""
+    x0, x1, y0, y1 = xs[0], xs[-1], ys[0], ys[-1]
+    strips = [[(x, y0), (x, y1)] for x in xs] + [[(x0, y), (x1, y)] for y in ys]
+    w.static(ent, rr.LineStrips2D(strips, colors=[GRID_COLOR], radii=rr.Radius.ui_points(0.6),
+                                  draw_order=DRAW["grid"]))
+    pts = [(x, y0) for x in xs] + [(x0, y) for y in ys]
+    labels = [xlab(x) for x in xs] + [ylab(y) for y in ys]
+    w.static(ent + "/labels", rr.Points2D(pts, labels=labels, show_labels=True,
+                                          colors=[(120, 120, 120)],
+                                          radii=rr.Radius.ui_points(1.5),
+                                          draw_order=DRAW["grid"]))
+
+
+def _log_grids(w: _Writer, pos: np.ndarray, i_f: int) -> None:
+    """The map's grid over the whole flight and the follow view's grid (2-D only)."""
+    rr = w.rr
+    if len(pos):
+        fin = pos[np.isfinite(pos).all(axis=2)]
+        lo, hi = (fin.min(axis=0), fin.max(axis=0)) if len(fin) else (np.zeros(2), np.ones(2))
+        step = _nice_step(float(max(hi - lo)))
+        xs = np.arange(np.floor(lo[0] / step), np.ceil(hi[0] / step) + 1) * step
+        ys = np.arange(np.floor(lo[1] / step), np.ceil(hi[1] / step) + 1) * step
+        _grid(rr, w, "/world/grid", xs, ys, lambda x: f"x {x:g} m", lambda y: f"y {y:g} m")
+    # in the follow frame y is mirrored (y_f = -(north offset)): label the north offset
+    k = np.arange(-np.floor(FOLLOW_HALF_M / FOLLOW_GRID_M),
+                  np.floor(FOLLOW_HALF_M / FOLLOW_GRID_M) + 1) * FOLLOW_GRID_M
+    _grid(rr, w, "/world/follow/grid", k, k[::-1], lambda x: f"{x:+g} m E",
+          lambda y: f"{-y:+g} m N")
+
+
+def _log_wings(w: _Writer, data: dict, colors) -> None:
+    """Each UAV's wing as seen in the scene, for plants that report roll and yaw.
+
+    Drawn WING_HALF_M each side, shortened by cos(roll) in the top-down
+    projection; in 3-D the tips also rise and fall with the roll (JSBSim's
+    sign: roll > 0 is right wing down; yaw is the ENU heading chi).
+    """
+    if not w.S or "roll_rad" not in data or "yaw_rad" not in data:
+        return
+    pos = data["pos_m"]
+    S, N, m = pos.shape
+    roll = np.asarray(data["roll_rad"], dtype=float)          # (S, N)
+    yaw = np.asarray(data["yaw_rad"], dtype=float)
+    left = np.zeros((S, N, m))
+    left[..., 0], left[..., 1] = -np.sin(yaw), np.cos(yaw)
+    half = WING_HALF_M * np.cos(roll)[..., None] * left
+    if w.three_d:
+        half[..., 2] = WING_HALF_M * np.sin(roll)              # left tip up for roll > 0
+    for i in range(N):
+        ent = f"/world/uav/{i:02d}/wings"
+        w.static(ent, w.Strips.from_fields(colors=[colors[i]], radii=[0.25], **w.order("wings")))
+        tips = np.stack([pos[:, i] + half[:, i], pos[:, i] - half[:, i]], axis=1)
+        w.columns(ent, w.Strips.columns(strips=tips))
+
+
+def _log_edges(w: _Writer, pos: np.ndarray, meta: dict) -> np.ndarray:
+    """Neighbour edges at every sample (the malicious agent's apart, on top); the adjacency."""
+    rr = w.rr
+    _, N, m = pos.shape
+    i_f = int(meta["malicious"])
+    adj = _edges(pos, float(meta["R_m"]), meta.get("R_add_m"))
+    iu, ju = np.triu_indices(N, 1)
+    mal = (iu == i_f) | (ju == i_f)
+    for ent, sel, color, what in (("/world/edges", ~mal, EDGE_COLOR, "edges"),
+                                  ("/world/edges/malicious", mal, LAYER_COLORS[1],
+                                   "malicious_edges")):
+        e = adj[:, iu[sel], ju[sel]]                               # (S, P)
+        kk, pp = np.nonzero(e)
+        seg = np.stack([pos[kk, iu[sel][pp]], pos[kk, ju[sel][pp]]], axis=1)   # (E, 2, m)
+        w.static(ent, w.Strips.from_fields(colors=[color], radii=[0.1 if what == "edges" else 0.18],
+                                           **w.order(what)))
+        w.columns(ent, w.Strips.columns(strips=_strips(rr, seg.reshape(-1, m),
+                                                       np.full(len(seg), 2)))
+                  .partition(e.sum(axis=1)))
+    return adj
+
+
+def _log_cage(w: _Writer, pos: np.ndarray, meta: dict) -> None:
+    """The desired cage: the polygon of the offsets around the malicious agent."""
+    S, _, m = pos.shape
+    i_f = int(meta["malicious"])
+    off = np.asarray(meta.get("cage_offsets_m") or np.zeros((0, m)), dtype=float)
+    if not S or not len(off):
+        return
+    if off.shape[1] < m:
+        off = np.hstack([off, np.zeros((len(off), m - off.shape[1]))])
+    off = off[:, :m]
+    order = np.argsort(np.arctan2(off[:, 1], off[:, 0]))
+    ring = off[np.append(order, order[0])]                     # closed polygon
+    w.static("/world/cage", w.Strips.from_fields(colors=[CAGE_COLOR], radii=[0.12],
+                                                 **w.order("cage")))
+    w.columns("/world/cage", w.Strips.columns(strips=pos[:, i_f][:, None, :] + ring[None]))
+    w.static("/world/cage/vertices",
+             w.Points.from_fields(colors=[CAGE_COLOR] * len(off), radii=[0.4] * len(off),
+                                  **w.order("vertices")))
+    verts = pos[:, i_f][:, None, :] + off[None]                # (S, s, m)
+    w.columns("/world/cage/vertices",
+              w.Points.columns(positions=verts.reshape(-1, m)).partition([len(off)] * S))
+
+
+# --- time series ----------------------------------------------------------------------
+
+
+def _log_fig4(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
+    """Fig. 4: every UAV's velocity and control components, one plot per component."""
+    vel, u = data["vel_mps"], data["u_mps2"]
+    N, m = vel.shape[1], vel.shape[2]
+    colors = agent_colors(meta["roles"])
+    for tab, key, arr, unit in (("Velocity", "velocity", vel, "m/s"),
+                                ("Control", "control", u, "m/s^2")):
+        for k, ax in enumerate("xyz"[:m]):
+            for i in range(N):
+                w.series(f"/plots/{key}/{ax}/uav{i:02d}", arr[:, i, k], colors[i], f"UAV {i}")
+            rng = _robust_range(arr[:, :, k]) if w.S else None
+            name = f"Fig. 4: {key} {ax} ({unit})"
+            if rng is not None:
+                name += (f"; peaks off the scale ({np.nanmin(arr[:, :, k]):.4g} to "
+                         f"{np.nanmax(arr[:, :, k]):.4g})")
+            layout.add(tab, _Plot(name, f"/plots/{key}/{ax}", legend=k == m - 1, y_range=rng))
+
+
+def _log_fig5(w: _Writer, pos: np.ndarray, adj: np.ndarray, meta: dict,
+              layout: _Layout) -> None:
+    """Fig. 5: distances between the malicious agent and its (ever-)neighbours."""
+    i_f = int(meta["malicious"])
+    colors = agent_colors(meta["roles"])
+    d = np.linalg.norm(pos - pos[:, i_f][:, None, :], axis=-1)          # (S, N)
+    ever = np.flatnonzero(adj[:, i_f, :].any(axis=0))
+    shown = sorted({int(j) for j in meta["layer2"]} | {int(j) for j in ever})
+    for j in shown:
+        w.series(f"/plots/distance_to_malicious/uav{j:02d}", d[:, j], colors[j], f"UAV {j}")
+    delta = float(meta["cage_radius_m"])
+    w.series("/plots/distance_to_malicious/target", np.full(w.S, delta), (0, 0, 0),
+             f"target {delta:g} m", width=1.0)
+    layout.add("Distance", _Plot(f"Fig. 5: distance from UAV {i_f} (m)",
+                                 "/plots/distance_to_malicious", legend=True))
+
+
+def _same_scale(values: np.ndarray, ref: float) -> bool:
+    """Whether a reference line can share a plot with ``values`` and leave them readable:
+    the two together span at most ten times the values' own largest magnitude."""
+    v = values[np.isfinite(values)]
+    if not len(v):
+        return True
+    mag = max(float(np.max(np.abs(v))), 1e-12)
+    return max(float(v.max()), ref) - min(float(v.min()), ref) <= 10 * mag
+
+
+def _log_estimate(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
+    """k_hat against k (each gain its own plot) and H (against H_bar if on its scale)."""
+    k_true = meta.get("k_true")
+    for k, name in enumerate(("k_v", "k_a", "k_r")):
+        key = f"swarm.k_hat_{name[-1]}"
+        if key not in data or not np.any(np.isfinite(data[key])):
+            continue
+        v = np.asarray(data[key], float)
+        w.series(f"/plots/estimate/{name}/k_hat", v, PALETTE[0], f"{name} estimate")
+        title = f"{name}: estimate of the malicious gain"
+        legend = False
+        if k_true is not None:
+            true = float(k_true[k])
+            if _same_scale(v, true):
+                w.series(f"/plots/estimate/{name}/k_true", np.full(w.S, true), PALETTE[3],
+                         f"{name} true", width=1.0)
+                legend = True
+            else:
+                title += f" (true {true:.4g}, off this scale)"
+        layout.add("Estimate, H", _Plot(title, f"/plots/estimate/{name}", legend=legend))
+    if "swarm.H" in data and np.any(np.isfinite(data["swarm.H"])):
+        H = np.asarray(data["swarm.H"], float)
+        w.series("/plots/lyapunov/H", H, PALETTE[4], "H")
+        title, legend = "energy function H of (H)", False
+        H_bar = meta.get("H_bar")
+        if H_bar is not None:
+            if _same_scale(H, float(H_bar)):
+                w.series("/plots/lyapunov/H_bar", np.full(w.S, float(H_bar)), (0, 0, 0),
+                         "H_bar", width=1.0)
+                legend = True
+            else:
+                title += f" (bound H_bar = {float(H_bar):.4g}, off this scale)"
+        layout.add("Estimate, H", _Plot(title, "/plots/lyapunov", legend=legend))
+
+
+def _unit(name: str) -> str:
+    for suffix, unit in (("_mps2", "m/s^2"), ("_mps", "m/s"), ("_rad", "rad"), ("_m", "m"),
+                         ("_N", "N"), ("_s", "s")):
+        if name.endswith(suffix):
+            return unit
+    return ""
+
+
+def _label(name: str) -> str:
+    """'containment_error_m' -> 'containment error (m)'."""
+    unit = _unit(name)
+    base = name[: -len(name.rsplit("_", 1)[1]) - 1] if unit else name
+    return base.replace("_", " ") + (f" ({unit})" if unit else "")
+
+
+def _log_metrics(w: _Writer, data: dict, layout: _Layout) -> None:
+    """The swarm metrics, one plot each in its own colour; log10 where they span decades."""
+    names = [k[len("swarm."):] for k in data
+             if k.startswith("swarm.") and not k.startswith(("swarm.k_hat", "swarm.H"))]
+    for n, name in enumerate(names):
+        v = np.asarray(data["swarm." + name], float)
+        color = PALETTE[n % len(PALETTE)]
+        w.series(f"/plots/metrics/{name}", v, color, _label(name))
+        fin = v[np.isfinite(v)]
+        if len(fin) and fin.min() > 0 and np.log10(fin.max() / fin.min()) > LOG_DECADES:
+            w.series(f"/plots/metrics_log10/{name}", np.log10(v), color, "log10 " + _label(name))
+            layout.add("Metrics", _Plot(f"log10 of {_label(name)}",
+                                        f"/plots/metrics_log10/{name}"))
+        else:
+            layout.add("Metrics", _Plot(_label(name), f"/plots/metrics/{name}"))
+
+
+def _log_plant(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
+    """Per-agent plant extras (S, N): a plot each, the state's and the commands' tabs."""
+    N = data["pos_m"].shape[1]
+    colors = agent_colors(meta["roles"])
+    for key, v in data.items():
+        if key in ("step", "t_s", "pos_m", "vel_mps", "u_mps2") or key.startswith("swarm."):
+            continue
+        v = np.asarray(v)
+        if v.ndim != 2 or v.shape[1] != N:
+            continue
+        for i in range(N):
+            w.series(f"/plots/plant/{key}/uav{i:02d}", v[:, i], colors[i], f"UAV {i}")
+        tab = "Plant commands" if "_cmd" in key else "Plant state"
+        layout.add(tab, _Plot(_label(key), f"/plots/plant/{key}",
+                              y_range=_robust_range(v) if w.S else None))
+
+
+# --- the default blueprint ------------------------------------------------------------
+
+
+def _scene_views(rrb, three_d: bool, meta: dict, n_agents: int):
+    """The map (the whole flight, north up) and the view around the malicious agent."""
     i_f = meta["malicious"]
-    scene = rrb.Vertical(
-        View(name="Map", origin="/world"),
-        View(name=f"Around UAV {i_f} (desired cage in orange)", origin="/world/follow",
-             contents="/world/**"),
-        row_shares=[1, 1],
-    )
-    ts = rrb.TimeSeriesView
-    fig4 = rrb.Tabs(
-        ts(name="Velocity x (m/s)", origin="/plots/velocity/x"),
-        ts(name="Velocity y (m/s)", origin="/plots/velocity/y"),
-        *([ts(name="Velocity z (m/s)", origin="/plots/velocity/z")] if three_d else []),
-        name="Fig. 4 velocities",
-    )
-    ctl = rrb.Tabs(
-        ts(name="Control x (m/s^2)", origin="/plots/control/x"),
-        ts(name="Control y (m/s^2)", origin="/plots/control/y"),
-        *([ts(name="Control z (m/s^2)", origin="/plots/control/z")] if three_d else []),
-        name="Fig. 4 control efforts",
-    )
-    dist = ts(name=f"Fig. 5 distance to UAV {i_f} (m)", origin="/plots/distance_to_malicious")
-    est = rrb.Tabs(
-        ts(name="k_v: estimate vs true", origin="/plots/estimate/k_v"),
-        ts(name="k_a: estimate vs true", origin="/plots/estimate/k_a"),
-        ts(name="k_r: estimate vs true", origin="/plots/estimate/k_r"),
-        ts(name="Lyapunov H", origin="/plots/lyapunov"),
-        ts(name="Swarm metrics", origin="/plots/metrics"),
-        *[ts(name=f"Plant: {k}", origin=f"/plots/plant/{k}") for k in extras],
-        rrb.TextDocumentView(name="Run", origin="/info"),
-    )
-    plots = rrb.Vertical(rrb.Horizontal(fig4, ctl), rrb.Horizontal(dist, est))
-    return rrb.Blueprint(rrb.Horizontal(scene, plots, column_shares=[2, 3]),
-                         rrb.TimePanel(timeline="sim_time", state="expanded"),
+    no_trails = [f"- /world/uav/{i:02d}/trail" for i in range(n_agents)]
+    no_paths = [f"- /world/uav/{i:02d}/path" for i in range(n_agents)]
+    if three_d:
+        return (rrb.Spatial3DView(name="Map", origin="/world"),
+                rrb.Spatial3DView(name=f"Around UAV {i_f}", origin="/world/follow",
+                                  contents=["+ /world/**", *no_trails, *no_paths]))
+    map_view = rrb.Spatial2DView(
+        name="Map (north up, grid in m; UAV ids as labels)", origin="/",
+        contents=["+ /world/**", "- /world/follow/**"])
+    follow = rrb.Spatial2DView(
+        name=f"Around UAV {i_f}: desired cage orange, its edges red (north up)",
+        origin="/world/follow",
+        contents=["+ /world/**", "- /world/grid/**", *no_trails, *no_paths],
+        visual_bounds=rrb.VisualBounds2D(x_range=[-FOLLOW_HALF_M, FOLLOW_HALF_M],
+                                         y_range=[-FOLLOW_HALF_M, FOLLOW_HALF_M]))
+    return map_view, follow
+
+
+def _time_series(rrb, p: _Plot, t_end: float):
+    """One plot: the whole run on the time axis, plus the legend's margin when it has one."""
+    end = t_end * (1 + LEGEND_MARGIN) if p.legend else t_end
+    axis_x = rrb.TimeAxis(link="Independent", view_range=rrb.TimeRange(
+        start=rrb.TimeRangeBoundary.absolute(seconds=0.0),
+        end=rrb.TimeRangeBoundary.absolute(seconds=end)))
+    kw = {} if p.y_range is None else {"axis_y": rrb.ScalarAxis(range=p.y_range)}
+    return rrb.TimeSeriesView(name=p.name, origin=p.origin, axis_x=axis_x,
+                              plot_legend=rrb.PlotLegend(corner="RightTop", visible=p.legend),
+                              **kw)
+
+
+def _tab(rrb, name: str, plots: list[_Plot], t_end: float):
+    views = [_time_series(rrb, p, t_end) for p in plots]
+    if len(views) <= 3:
+        return rrb.Horizontal(*views, name=name)
+    return rrb.Grid(*views, grid_columns=2 if len(views) == 4 else 3, name=name)
+
+
+def _blueprint(rrb, three_d: bool, meta: dict, layout: _Layout, t_end: float):
+    """The map above the follow view on the left; the run's description above the tabs."""
+    map_view, follow = _scene_views(rrb, three_d, meta, len(meta["roles"]))
+    scene = rrb.Vertical(map_view, follow, row_shares=[1, 1])
+    tabs = rrb.Tabs(*[_tab(rrb, name, plots, t_end) for name, plots in layout.tabs.items()])
+    right = rrb.Vertical(rrb.TextDocumentView(name="Run", origin="/info"), tabs,
+                         row_shares=[1, 5])
+    return rrb.Blueprint(rrb.Horizontal(scene, right, column_shares=[2, 3]),
+                         rrb.TimePanel(timeline="sim_time", state="collapsed"),
+                         rrb.BlueprintPanel(state="collapsed"),
                          rrb.SelectionPanel(state="collapsed"),
                          collapse_panels=False)
