@@ -89,7 +89,7 @@ WING_HALF_M = 3.0      # drawn half-span of the attitude glyph, m (about 2x the 
 FOLLOW_HALF_M = 35.0   # the view around the malicious agent shows +-this, m
 FOLLOW_GRID_M = 10.0   # grid spacing of that view, m
 LEGEND_MARGIN = 0.3    # time axis runs to (1 + this) x the run: the legend sits there
-TRANSIENT_Q = 0.01     # a plot's axis fits the samples' envelope between these quantiles
+TRANSIENT_S = 1.0      # a plot's axis may leave out the first this many seconds (transient)
 LOG_DECADES = 2.0      # a positive metric spanning more decades is plotted as log10
 # draw order in 2-D views (higher on top)
 DRAW = {"grid": 0.0, "path": 5.0, "trail": 10.0, "edges": 15.0, "cage": 20.0,
@@ -169,23 +169,23 @@ def _nice_step(span: float, lines: int = 6) -> float:
     return float(base * min((s for s in (1, 2, 5, 10) if s * base >= raw), default=10))
 
 
-def _robust_range(y: np.ndarray) -> tuple[float, float] | None:
-    """A y-axis range that a short burst (the t = 0 control transient) does not set.
+def _robust_range(t: np.ndarray, y: np.ndarray) -> tuple[float, float] | None:
+    """A y-axis range that the start-up transient (the t = 0 control burst) does not set.
 
-    ``y`` (S,) or (S, N). The envelope (min and max over the series at each
-    sample) is taken between its TRANSIENT_Q and 1 - TRANSIENT_Q quantiles over
-    the samples; None (let the viewer fit everything) unless the full range is
-    more than three times that.
+    ``t`` (S,) s, ``y`` (S,) or (S, N). The range of the samples after
+    min(TRANSIENT_S, a quarter of the run), padded by a tenth; None (let the
+    viewer fit everything) unless the whole run spans more than three times that.
     """
     y = np.asarray(y, dtype=float).reshape(len(y), -1)
-    ok = np.isfinite(y).any(axis=1)
-    if ok.sum() < 10:
+    if len(t) < 10 or not np.isfinite(y).any():
         return None
-    lo_k = np.nanmin(np.where(np.isfinite(y[ok]), y[ok], np.inf), axis=1)
-    hi_k = np.nanmax(np.where(np.isfinite(y[ok]), y[ok], -np.inf), axis=1)
-    lo, hi = float(np.quantile(lo_k, TRANSIENT_Q)), float(np.quantile(hi_k, 1 - TRANSIENT_Q))
+    late = y[t >= min(TRANSIENT_S, 0.25 * float(t[-1]))]
+    late = late[np.isfinite(late)]
+    if not len(late):
+        return None
+    lo, hi = float(late.min()), float(late.max())
     span = hi - lo
-    if not span > 0 or float(hi_k.max() - lo_k.min()) <= 3 * span:
+    if not span > 0 or float(np.nanmax(y) - np.nanmin(y)) <= 3 * span:
         return None
     return lo - 0.1 * span, hi + 0.1 * span
 
@@ -490,7 +490,7 @@ def _log_fig4(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
         for k, ax in enumerate("xyz"[:m]):
             for i in range(N):
                 w.series(f"/plots/{key}/{ax}/uav{i:02d}", arr[:, i, k], colors[i], f"UAV {i}")
-            rng = _robust_range(arr[:, :, k]) if w.S else None
+            rng = _robust_range(w.t, arr[:, :, k])
             name = f"Fig. 4: {key} {ax} ({unit})"
             if rng is not None:
                 name += (f"; peaks off the scale ({np.nanmin(arr[:, :, k]):.4g} to "
@@ -606,7 +606,7 @@ def _log_plant(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
             w.series(f"/plots/plant/{key}/uav{i:02d}", v[:, i], colors[i], f"UAV {i}")
         tab = "Plant commands" if "_cmd" in key else "Plant state"
         layout.add(tab, _Plot(_label(key), f"/plots/plant/{key}",
-                              y_range=_robust_range(v) if w.S else None))
+                              y_range=_robust_range(w.t, v)))
 
 
 # --- the default blueprint ------------------------------------------------------------

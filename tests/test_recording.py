@@ -1,16 +1,31 @@
-"""The rerun recording of a short run reads back with rerun's own reader."""
+"""The rerun recording of a short run reads back with rerun's own reader.
+
+What is read back: the logged values (positions, velocities, controls, metrics)
+against telemetry.parquet / swarm.parquet, and the default blueprint (views,
+origins, bounds, the north-up mirror, legends, time axes) a user opens it with.
+"""
 from __future__ import annotations
 
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from collections import defaultdict
+
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 
-from cosim.recording import recording_id
+from cosim.recording import FOLLOW_HALF_M, recording_id, recording_name
 from cosim.scenario import load_scenario
 
 from .conftest import SCENARIOS, run_scenario
 
 pytest.importorskip("rerun")
-from rerun.chunk import RrdReader  # noqa: E402
+from rerun.chunk import RrdReader
 
 DURATION_S = 1.0
 
@@ -19,7 +34,7 @@ DURATION_S = 1.0
 def recorded(tmp_path_factory):
     sc = load_scenario(SCENARIOS / "paper_13uav.toml")
     out = tmp_path_factory.mktemp("rec")
-    summary = run_scenario(sc, out, duration_s=DURATION_S)
+    summary = run_scenario(sc, out, duration_s=DURATION_S, report=False)
     assert summary["exit_code"] == 0
     return out, summary
 
@@ -38,6 +53,46 @@ def _contents(path):
     return entities, timelines, (float(t.min()), float(t.max()))
 
 
+def _column(rb, suffix):
+    names = [n for n in rb.schema.names if n.endswith(suffix)]
+    assert len(names) == 1, (suffix, rb.schema.names)
+    return rb.column(rb.schema.names.index(names[0])).to_pylist()
+
+
+def _logged(path, entity, suffix):
+    """{sim_time (ns): value} of one component of one entity, over all its chunks."""
+    out = {}
+    for ch in RrdReader(path).store().stream():
+        if ch.entity_path != entity:
+            continue
+        rb = ch.to_record_batch()
+        if not any(n.endswith(suffix) for n in rb.schema.names):
+            continue
+        if "sim_time" not in rb.schema.names:
+            out[None] = _column(rb, suffix)
+            continue
+        t = rb.column(rb.schema.names.index("sim_time")).cast("int64").to_pylist()
+        out.update(zip(t, _column(rb, suffix)))
+    return out
+
+
+def _static(path, entity, suffix):
+    """The (first) static value of one component of one entity."""
+    return _logged(path, entity, suffix)[None][0]
+
+
+def _telemetry(out):
+    """(t_ns (S,), {column: (S, N)}) of telemetry.parquet, rows sorted by (step, agent)."""
+    import pyarrow.compute as pc
+
+    tab = pq.read_table(out / "telemetry.parquet")
+    tab = tab.take(pc.sort_indices(tab, sort_keys=[("step", "ascending"),
+                                                   ("agent", "ascending")]))
+    n = len(pc.unique(tab.column("agent")))
+    cols = {c: tab.column(c).to_numpy().reshape(-1, n) for c in tab.column_names}
+    return np.round(cols["t_s"][:, 0] * 1e9).astype(np.int64), cols
+
+
 def test_recording_reads_back(recorded):
     out, s = recorded
     path = out / "recording.rrd"
@@ -46,14 +101,16 @@ def test_recording_reads_back(recorded):
     for i in range(s["n_agents"]):
         assert f"/world/uav/{i:02d}" in entities
         assert f"/world/uav/{i:02d}/trail" in entities
+        assert f"/world/uav/{i:02d}/path" in entities
         for series in ("velocity/x", "velocity/y", "control/x", "control/y"):
             assert f"/plots/{series}/uav{i:02d}" in entities
     for j in s["layer2"]:
         assert f"/plots/distance_to_malicious/uav{j:02d}" in entities
-    for name in ("/world/edges", "/world/cage", "/plots/distance_to_malicious/target",
+    for name in ("/world/edges", "/world/edges/malicious", "/world/cage", "/world/grid",
+                 "/world/follow/grid", "/plots/distance_to_malicious/target",
                  "/plots/estimate/k_v/k_hat", "/plots/estimate/k_a/k_hat",
-                 "/plots/estimate/k_r/k_hat", "/plots/estimate/k_r/k_true",
-                 "/plots/lyapunov/H", "/plots/metrics/velocity_spread_mps",
+                 "/plots/estimate/k_r/k_hat", "/plots/lyapunov/H",
+                 "/plots/metrics/velocity_spread_mps",
                  "/plots/metrics/containment_error_m", "/plots/metrics/min_separation_m"):
         assert name in entities, name
     # only simulated time: no wall-clock log_time / log_tick
@@ -63,25 +120,155 @@ def test_recording_reads_back(recorded):
     assert t1 == pytest.approx(DURATION_S, abs=1e-9)
 
 
-def test_recording_id_is_stable_and_blueprint_included(recorded):
+def test_logged_values_are_the_telemetry(recorded):
+    """Every UAV's logged position (x east, y north: not mirrored, not swapped), velocity
+    and control equal telemetry.parquet at every sample (positions as float32, the
+    type rerun stores them in); the metrics equal swarm.parquet."""
     out, s = recorded
-    r = RrdReader(out / "recording.rrd")
+    path = out / "recording.rrd"
+    t_ns, tel = _telemetry(out)
+    for i in range(s["n_agents"]):
+        got = _logged(path, f"/world/uav/{i:02d}", "positions")
+        assert sorted(got) == t_ns.tolist()
+        xy = np.array([got[k][0] for k in t_ns])                       # (S, 2)
+        want = np.stack([tel["x_m"][:, i], tel["y_m"][:, i]], axis=1).astype(np.float32)
+        np.testing.assert_array_equal(xy.astype(np.float32), want)
+        assert not np.allclose(xy[:, 0], xy[:, 1])                    # a swap would show
+        for key, col in (("velocity/x", "vx_mps"), ("velocity/y", "vy_mps"),
+                         ("control/x", "ux_mps2"), ("control/y", "uy_mps2")):
+            v = _logged(path, f"/plots/{key}/uav{i:02d}", "scalars")
+            np.testing.assert_array_equal([v[k][0] for k in t_ns], tel[col][:, i])
+        arrows = _logged(path, f"/world/uav/{i:02d}/velocity", "origins")
+        np.testing.assert_array_equal(np.array([arrows[k][0] for k in t_ns]).astype(np.float32),
+                                      want)
+    sw = pq.read_table(out / "swarm.parquet")
+    for name in ("containment_error_m", "velocity_spread_mps", "min_separation_m"):
+        v = _logged(path, f"/plots/metrics/{name}", "scalars")
+        np.testing.assert_array_equal([v[k][0] for k in t_ns], sw.column(name).to_numpy())
+    # the view around the malicious agent follows it: its translation is UAV 6's position
+    i_f = s["malicious"][0]
+    tr = _logged(path, "/world/follow", "translation")
+    np.testing.assert_array_equal(
+        np.array([tr[k][0][:2] for k in t_ns]).astype(np.float32),
+        np.stack([tel["x_m"][:, i_f], tel["y_m"][:, i_f]], axis=1).astype(np.float32))
+
+
+def _blueprint_views(path):
+    """{view id: {class, name, origin, legend, bounds, y_range, x_end_s, contents}}."""
+    r = RrdReader(path)
+    (bp,) = r.blueprints()
+    views = defaultdict(dict)
+    keys = {"ViewBlueprint:class_identifier": "class", "ViewBlueprint:display_name": "name",
+            "ViewBlueprint:space_origin": "origin", "PlotLegend:visible": "legend",
+            "VisualBounds2D:range": "bounds", "ScalarAxis:range": "y_range",
+            "TimeAxis:view_range": "x_range", "ViewContents:query": "contents"}
+    containers = []
+    for ch in r.store(store=bp).stream():
+        rb = ch.to_record_batch()
+        parts = ch.entity_path.strip("/").split("/")
+        if parts[0] == "container" and "ContainerBlueprint:display_name" in rb.schema.names:
+            containers += [x for row in _column(rb, "ContainerBlueprint:display_name")
+                           for x in (row or [])]
+        if parts[0] != "view":
+            continue
+        for col, key in keys.items():
+            if col in rb.schema.names:
+                (val,) = rb.column(rb.schema.names.index(col)).to_pylist()
+                views[parts[1]][key] = val[0] if key not in ("contents",) else val
+    return dict(views), containers
+
+
+def test_recording_id_name_and_blueprint(recorded):
+    out, s = recorded
+    path = out / "recording.rrd"
+    r = RrdReader(path)
     (entry,) = r.recordings()
     assert entry.recording_id == recording_id(s["scenario"], s["controller"], s["plant"],
                                               s["seed"])
     assert entry.recording_id == recording_id("paper_13uav", "paper", "ideal", 1)
     assert entry.recording_id != recording_id("paper_13uav", "conventional", "ideal", 1)
-    (bp,) = r.blueprints()
-    origins = set()
-    for ch in r.store(store=bp).stream():
-        rb = ch.to_record_batch()
-        if "ViewBlueprint:space_origin" in rb.schema.names:
-            col = rb.column(rb.schema.names.index("ViewBlueprint:space_origin"))
-            origins.update(x for row in col.to_pylist() for x in (row or []))
-    # the default layout: the map, the view around the malicious agent, the time series
-    for origin in ("/world", "/world/follow", "/plots/velocity/x", "/plots/control/x",
+    # listed by name, not "<unknown>"
+    name = _static(path, "/__properties", "name")
+    assert name == [recording_name("paper_13uav", "paper", "ideal", 1)]
+    assert name == ["paper_13uav / paper / ideal / seed 1"]
+
+    views, containers = _blueprint_views(path)
+    by_origin = defaultdict(list)
+    for v in views.values():
+        by_origin[v["origin"]].append(v)
+    # the map: the root (so /world's mirror applies), everything but the follow grid
+    (map_view,) = by_origin["/"]
+    assert map_view["class"] == "2D" and "- /world/follow/**" in map_view["contents"]
+    # the view around UAV 6: its frame, fixed bounds, no trails
+    (follow,) = by_origin["/world/follow"]
+    assert follow["bounds"] == {"x_range": [-FOLLOW_HALF_M, FOLLOW_HALF_M],
+                                "y_range": [-FOLLOW_HALF_M, FOLLOW_HALF_M]}
+    assert FOLLOW_HALF_M == 35.0
+    for i in range(s["n_agents"]):
+        assert f"- /world/uav/{i:02d}/trail" in follow["contents"]
+    # north up: /world and the follow frame mirror y (rerun's 2-D views draw +y down)
+    assert _static(path, "/world", "scale") == [[1.0, -1.0, 1.0]]
+    follow_scale = _logged(path, "/world/follow", "scale")
+    assert {tuple(v[0]) for v in follow_scale.values()} == {(1.0, -1.0, 1.0)}
+    # the time series: the whole run on every time axis, one tab per group, run text first
+    series = [v for v in views.values() if v["class"] == "TimeSeries"]
+    assert len(series) >= 14
+    for v in series:
+        assert v["x_range"]["start"] == 0
+        assert v["x_range"]["end"] >= round(s["sim_time_s"] * 1e9)
+    text = [v for v in views.values() if v["class"] == "TextDocument"]
+    assert [v["origin"] for v in text] == ["/info"]
+    for tab in ("Velocity", "Control", "Distance", "Estimate, H", "Metrics"):
+        assert tab in containers
+    for origin in ("/plots/velocity/x", "/plots/velocity/y", "/plots/control/x",
                    "/plots/distance_to_malicious", "/plots/estimate/k_r", "/plots/lyapunov"):
-        assert origin in origins, origin
+        assert origin in by_origin, origin
+
+
+def test_every_legend_lists_every_uav_and_leaves_the_data_alone(recorded):
+    """A plot that shows a legend names each of its series (every UAV in Fig. 4), and its
+    time axis runs past the run's end, so the legend (top right) sits beside the data."""
+    out, s = recorded
+    path = out / "recording.rrd"
+    views, _ = _blueprint_views(path)
+    entities, _, _ = _contents(path)
+    shown = [v for v in views.values() if v["class"] == "TimeSeries" and v.get("legend")]
+    assert {v["origin"] for v in shown} >= {"/plots/velocity/y", "/plots/control/y",
+                                            "/plots/distance_to_malicious"}
+    for v in shown:
+        assert v["x_range"]["end"] >= 1.2 * s["sim_time_s"] * 1e9, v["name"]
+        ents = sorted(e for e in entities if e.startswith(v["origin"] + "/"))
+        names = [_static(path, e, "SeriesLines:names")[0] for e in ents]
+        assert all(names) and len(set(names)) == len(names), names
+        if v["origin"].startswith(("/plots/velocity", "/plots/control")):
+            assert names == [f"UAV {i}" for i in range(s["n_agents"])]
+    # a plot without a legend needs none: one series, or the same UAVs as its shown twin
+    for v in views.values():
+        if v["class"] == "TimeSeries" and not v.get("legend"):
+            ents = [e for e in entities if e.startswith(v["origin"] + "/")]
+            twin = v["origin"][:-1] + "y" if v["origin"].endswith("/x") else None
+            assert len(ents) <= 1 or twin in {w["origin"] for w in shown}, v["name"]
+
+
+def test_axes_are_not_set_by_the_start_up_transient(recorded):
+    """The control effort's t = 0 transient (hundreds of m/s^2) is left off the axis, which
+    still holds everything after the first 30 % of this short run; k_r's true value, orders
+    of magnitude from its estimate, gets no line of its own on the estimate's axis."""
+    out, s = recorded
+    path = out / "recording.rrd"
+    views, _ = _blueprint_views(path)
+    _, tel = _telemetry(out)
+    t = tel["t_s"][:, 0]
+    (ux,) = [v for v in views.values() if v["origin"] == "/plots/control/x"]
+    lo, hi = ux["y_range"]
+    assert tel["ux_mps2"].min() < lo or tel["ux_mps2"].max() > hi     # the transient is off
+    late = tel["ux_mps2"][t >= 0.3 * t[-1]]
+    assert lo <= late.min() and late.max() <= hi
+    entities, _, _ = _contents(path)
+    assert "/plots/estimate/k_r/k_true" not in entities               # 4.5e5 vs ~1e2
+    assert "/plots/estimate/k_v/k_true" in entities
+    (kr,) = [v for v in views.values() if v["origin"] == "/plots/estimate/k_r"]
+    assert "4.5e+05" in kr["name"]
 
 
 def test_no_record(tmp_path):
@@ -121,15 +308,101 @@ def test_replay_of_a_dir_without_recording(tmp_path, capsys):
     assert "no recording.rrd" in capsys.readouterr().err
 
 
+def test_replay_web_refuses_a_bad_port(recorded, capsys):
+    from cosim.cli import main
+
+    out, _ = recorded
+    assert main(["replay", str(out), "--web", "--port", "70000"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--port" in err
+
+
+def _free_port() -> int:
+    with socket.socket() as sk:
+        sk.bind(("127.0.0.1", 0))
+        return sk.getsockname()[1]
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            return [int(x) for x in f.read().split()]
+    except OSError:
+        return []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_replay_web_serves_the_viewer_and_stops_on_ctrl_c(recorded):
+    """``cosim replay DIR --web`` prints the URL, serves rerun's web viewer page on it,
+    and on SIGINT stops the viewer, exits 130 without a traceback, leaves no process."""
+    from cosim.cli_report import find_viewer
+
+    if find_viewer() is None:
+        pytest.skip("no rerun viewer")
+    out, _ = recorded
+    port, data_port = _free_port(), _free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cosim", "replay", str(out), "--web", "--bind", "127.0.0.1",
+         "--port", str(port), "--data-port", str(data_port)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        first = proc.stdout.readline()
+        url = proc.stdout.readline().strip()
+        assert "serving" in first and url.startswith(f"http://127.0.0.1:{port}/?url=")
+        assert f"127.0.0.1%3A{data_port}%2Fproxy" in url
+        deadline = time.monotonic() + 120                 # generous: a loaded machine
+        page = None
+        while page is None:
+            assert proc.poll() is None, proc.stderr.read()
+            try:
+                with urllib.request.urlopen(url, timeout=10) as resp:
+                    page = resp.read().decode("utf-8", "replace")
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)                           # poll: retry until it answers
+        assert "<html" in page.lower() and "rerun" in page.lower()
+        kids = _children(proc.pid)
+        assert kids, "the viewer runs as a child process"
+        proc.send_signal(signal.SIGINT)
+        code = proc.wait(timeout=60)
+        err = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert code == 130
+    assert "Traceback" not in err and "stopped" in err
+    assert not [k for k in kids if _alive(k)]
+    with pytest.raises(OSError):
+        socket.create_connection(("127.0.0.1", port), timeout=2).close()
+
+
 def test_jsbsim_recording_shows_attitude(tmp_path):
     """For JSBSim runs the scene carries each UAV's attitude (its wing, by roll and yaw),
-    and the attitude angles are time series too."""
+    and the attitude angles are time series too, grouped in the plant's tabs."""
     pytest.importorskip("jsbsim")
     s = run_scenario(load_scenario(SCENARIOS / "flight_13uav.toml"), tmp_path, plant="jsbsim",
-                     duration_s=0.5)
+                     duration_s=0.5, report=False)
     assert s["exit_code"] == 0
-    entities, _, (t0, t1) = _contents(tmp_path / "recording.rrd")
+    path = tmp_path / "recording.rrd"
+    entities, _, (_, t1) = _contents(path)
     for i in range(s["n_agents"]):
         assert f"/world/uav/{i:02d}/wings" in entities
     assert any("roll_rad" in e for e in entities) and any("yaw_rad" in e for e in entities)
     assert t1 == pytest.approx(0.5)
+    views, containers = _blueprint_views(path)
+    assert {"Plant state", "Plant commands"} <= set(containers)
+    assert len(containers) - containers.count(None) <= 12
+    plant = [v for v in views.values() if v["origin"].startswith("/plots/plant/")]
+    assert len(plant) >= 8
+    assert all(v["name"] for v in plant)
