@@ -254,7 +254,7 @@ def test_axes_are_not_set_by_the_start_up_transient(recorded):
     """The control effort's t = 0 transient (hundreds of m/s^2) is left off the axis, which
     still holds everything after the first 30 % of this short run; k_r's true value, orders
     of magnitude from its estimate, gets no line of its own on the estimate's axis."""
-    out, s = recorded
+    out, _ = recorded
     path = out / "recording.rrd"
     views, _ = _blueprint_views(path)
     _, tel = _telemetry(out)
