@@ -1,0 +1,187 @@
+"""The sweep engine: a study's runs as tasks on a Dask cluster.
+
+By default a :class:`distributed.LocalCluster` with ``workers`` single-threaded
+worker processes (one per core); with ``scheduler`` ("tcp://HOST:PORT") the
+tasks go to that existing cluster instead, unchanged. One task is one run
+(:func:`cosim.study.task.run_task`) in ``DIR/runs/<run_id>/``.
+
+* The numba cache is loaded (compiled on a cold cache) once in this process
+  before any task starts, so workers load cached code instead of several of
+  them compiling into the same cache at once (numba#4807).
+* A run that fails is a row with ``status`` "failed" and its error; a worker
+  that dies under a task (after ``ALLOWED_FAILURES`` retries on another
+  worker, local cluster) is a row with ``status`` "worker_died"; the sweep goes on.
+* Ctrl-C (or SIGTERM, see :mod:`cosim.cli_sweep`) stops the sweep: the
+  running tasks are cancelled, the cluster (and its worker processes) closed,
+  and the finished rows written; :func:`run_study` returns 130.
+* ``resume``: runs whose directory already holds a finished summary of the
+  same task (``row.json``, see :func:`cosim.study.task.read_finished_row`)
+  are not run again; their rows are reused.
+
+Remote clusters: the run directories are written by the workers on their own
+file system (at the same path); every row comes back to this process, so
+``results.parquet`` is complete either way.
+"""
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import signal
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+from .progress import SweepProgress
+from .results import _frame, write_figure, write_markdown, write_results
+from .spec import Study, StudyError, Task
+from .task import _base_row, read_finished_row, run_task
+
+__all__ = ["CONNECT_TIMEOUT_S", "SweepResult", "run_study", "warm_numba_cache"]
+
+CONNECT_TIMEOUT_S = 5.0     # an unreachable --scheduler is reported after this
+ALLOWED_FAILURES = 1        # local cluster: a task whose worker died is retried once
+
+
+@dataclass
+class SweepResult:
+    rows: list[dict]
+    interrupted: bool
+    code: int
+
+
+def warm_numba_cache(study: Study) -> None:
+    """Load (or compile) every kernel the study's runs use, in this process, once."""
+    import copy
+
+    from controllers.swarm import SwarmController, preset
+
+    from ..compiled import warm_up
+    from ..initial import initial_state
+
+    kinds = {(t.controller, t.plant != "ideal") for t in study.tasks}
+    sc = study.scenarios[0]
+    init = initial_state(sc, study.tasks[0].seed, True)
+    dt = 1.0 / sc["sim"]["control_rate_hz"]
+    for controller, aircraft in sorted(kinds):
+        cfg = preset(copy.deepcopy(sc.flocking_config()), controller)
+        warm_up(SwarmController(cfg, init.pos_m, init.vel_mps), init, dt, aircraft=aircraft,
+                run_loop=True)
+
+
+def connect(workers: int | None, scheduler: str | None):
+    """(client, cluster or None): a new LocalCluster, or the cluster at ``scheduler``."""
+    import dask
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout=CONNECT_TIMEOUT_S), None
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise StudyError(f"--scheduler {scheduler}: no Dask scheduler reachable within "
+                             f"{CONNECT_TIMEOUT_S:g} s ({type(exc).__name__}: {exc})") from None
+    n = workers or os.cpu_count() or 1
+    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=logging.ERROR)
+        return Client(cluster), cluster
+
+
+def _row_of(future, task: Task) -> dict:
+    """The row a finished future holds, or a row saying why it has none."""
+    if future.status == "finished":
+        return future.result()
+    row = _base_row(task)
+    exc = future.exception() if future.status == "error" else None
+    died = type(exc).__name__ == "KilledWorker"
+    row.update(status="worker_died" if died else "failed", exit_code=None,
+               error=f"{type(exc).__name__}: {exc}" if exc is not None else future.status)
+    return row
+
+
+def _close(client, cluster, futures) -> None:
+    """Cancel what is left and stop the cluster; Ctrl-C during this is ignored."""
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        if futures:
+            with contextlib.suppress(Exception):   # closing anyway
+                client.cancel(futures)
+        client.close(timeout=10)
+        if cluster is not None:
+            cluster.close(timeout=20)
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _write_outputs(rows, study, out: Path, interrupted: bool, command: str | None) -> None:
+    write_results(rows, out, study.success)
+    df = _frame(rows, study.success)
+    write_markdown(df, study, out, interrupted=interrupted, command=command)
+    try:
+        write_figure(df, study, out)
+    except Exception as exc:  # noqa: BLE001 - the table and the data are kept
+        print(f"cosim sweep: study.png not written: {type(exc).__name__}: {exc}")
+
+
+def _submit_all(client, study: Study, todo: list[Task], runs: Path, task_fn) -> dict:
+    tag = uuid.uuid4().hex[:8]
+    futures = {}
+    for task in todo:
+        fut = client.submit(task_fn, task, study.scenarios[task.variant],
+                            str(runs / task.run_id), study.record,
+                            key=f"cosim-run-{task.run_id}-{tag}", pure=False)
+        futures[fut] = task
+    return futures
+
+
+def run_study(study: Study, out_dir: str | Path, *, workers: int | None = None,
+              scheduler: str | None = None, resume: bool = False, quiet: bool = False,
+              command: str | None = None, study_text: str | None = None,
+              task_fn=run_task) -> SweepResult:
+    """Run every task of ``study`` into ``out_dir``; see the module docstring.
+
+    ``task_fn``: what a worker runs per task, with the signature of
+    :func:`cosim.study.task.run_task` (an importable function).
+    """
+    from distributed import as_completed
+
+    out = Path(out_dir).resolve()
+    runs = out / "runs"
+    rows: dict[int, dict] = {}
+    if resume:
+        for task in study.tasks:
+            row = read_finished_row(task, runs / task.run_id)
+            if row is not None:
+                rows[task.index] = row
+    todo = [t for t in study.tasks if t.index not in rows]
+    client = cluster = None
+    futures: dict = {}
+    interrupted = False
+    if todo:
+        client, cluster = connect(workers, scheduler)   # before anything is written
+    runs.mkdir(parents=True, exist_ok=True)
+    if study_text is not None:
+        (out / "study.toml").write_text(study_text)
+    progress = SweepProgress(out, len(study.tasks), skipped=len(rows), quiet=quiet,
+                             label=study.name)
+    try:
+        if todo:
+            warm_numba_cache(study)
+            futures = _submit_all(client, study, todo, runs, task_fn)
+            for fut in as_completed(list(futures)):
+                task = futures.pop(fut)
+                row = _row_of(fut, task)
+                rows[task.index] = row
+                progress.add(failed=row.get("status") != "ok")
+                write_results(list(rows.values()), out, study.success)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        if client is not None:
+            _close(client, cluster, list(futures))
+        progress.close("interrupted" if interrupted else "finished")
+    finished = [r for r in rows.values() if r.get("status") != "interrupted"]
+    _write_outputs(finished, study, out, interrupted, command)
+    bad = sum(r.get("status") not in ("ok",) for r in finished)
+    return SweepResult(rows=sorted(finished, key=lambda r: r["index"]), interrupted=interrupted,
+                       code=130 if interrupted else (1 if bad else 0))

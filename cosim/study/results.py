@@ -1,0 +1,216 @@
+"""A sweep's outputs: results.parquet, study.md, study.png.
+
+* ``results.parquet``: one row per run (see :func:`cosim.study.task.run_task`):
+  the task (index, run_id, controller, plant, transport, seed, one column per
+  override ``section.key``), ``status`` (ok / failed / worker_died), the
+  ``outcome``, ``success``, the final metrics, min separation, the swarm
+  metrics of :mod:`cosim.swarm_metrics`, run and task times, ``error``.
+  Written atomically (a reader never sees half a file), after every finished
+  run and at the end, in task order.
+* ``study.md``: per group (plant, controller, transport, each grid value) the
+  runs, the success rate with its 95 % Wilson interval, median metrics.
+* ``study.png``: per controller (one column each) the success rate with
+  Wilson intervals per group, and the distributions of containment error,
+  velocity spread and min separation.
+"""
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "MEDIAN_COLUMNS",
+    "group_table",
+    "wilson_interval",
+    "write_figure",
+    "write_markdown",
+    "write_results",
+]
+
+Z95 = 1.959963984540054   # two-sided 95 % normal quantile
+MEDIAN_COLUMNS = (("containment_error_m", "containment m", "{:.3g}"),
+                  ("velocity_spread_mps", "spread m/s", "{:.3g}"),
+                  ("min_separation_m", "min sep m", "{:.2f}"),
+                  ("order_final", "order", "{:.4f}"),
+                  ("union_min", "union min", "{:.2f}"),
+                  ("lambda2_norm_final", "lambda2/N", "{:.3f}"),
+                  ("t_containment_s", "t contain s", "{:.1f}"))
+
+
+def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval for a binomial proportion, (low, high) in [0, 1].
+
+    .. math:: \\frac{\\hat p + z^2/(2n) \\pm z \\sqrt{\\hat p (1 - \\hat p)/n + z^2/(4 n^2)}}
+        {1 + z^2/n}, \\qquad \\hat p = k / n
+
+    (E. B. Wilson, JASA 22, 1927). (nan, nan) for n = 0.
+    """
+    if n <= 0:
+        return (math.nan, math.nan)
+    p = successes / n
+    den = 1.0 + z * z / n
+    centre = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def _frame(rows: list[dict], success: tuple[str, ...]):
+    import pandas as pd
+
+    df = pd.DataFrame(rows)
+    if df.empty:
+        return df
+    df = df.sort_values("index", kind="stable").reset_index(drop=True)
+    df["success"] = df["outcome"].isin(list(success)) if "outcome" in df else False
+    return df
+
+
+def write_results(rows: list[dict], out_dir: Path, success: tuple[str, ...]) -> Path:
+    """results.parquet in ``out_dir`` from ``rows`` (atomic replace)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    df = _frame(rows, success)
+    path = Path(out_dir) / "results.parquet"
+    tmp = path.with_suffix(".parquet.tmp")
+    pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp)
+    os.replace(tmp, path)
+    return path
+
+
+def group_columns(df, grid_keys) -> list[str]:
+    """The columns a study's table groups by: those that vary, in a fixed order."""
+    cols = [c for c in ("plant", "controller", "transport") if c in df and df[c].nunique() > 1]
+    cols += [k for k in grid_keys if k in df]
+    if not cols:
+        cols = ["controller"]
+    return cols
+
+
+def group_table(df, grid_keys) -> list[dict]:
+    """One dict per group: the group's values, n, k, rate, Wilson (lo, hi), medians.
+
+    Counted: runs that reached an outcome (status ok, or a run that failed with
+    an outcome, such as ``diverged``); runs without one are ``failed``.
+    """
+    cols = group_columns(df, grid_keys)
+    out = []
+    for values, g in df.groupby(cols, sort=True, dropna=False):
+        values = values if isinstance(values, tuple) else (values,)
+        has = g[g["outcome"].notna()] if "outcome" in g else g.iloc[0:0]
+        n, k = len(has), int(has["success"].sum()) if len(has) else 0
+        lo, hi = wilson_interval(k, n)
+        rec = {"group": dict(zip(cols, values)), "n": n, "k": k,
+               "rate": k / n if n else math.nan, "lo": lo, "hi": hi,
+               "failed": int(len(g) - n),
+               "outcomes": has["outcome"].value_counts().to_dict() if n else {}}
+        for col, _, _ in MEDIAN_COLUMNS:
+            vals = has[col].astype(float) if col in has else None
+            rec[col] = float(np.nanmedian(vals)) if vals is not None and \
+                np.isfinite(vals).any() else math.nan
+        out.append(rec)
+    return out
+
+
+def _fmt(v, f: str) -> str:
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else f.format(v)
+
+
+def write_markdown(df, study, out_dir: Path, interrupted: bool = False,
+                   command: str | None = None) -> Path:
+    """study.md: the table a person can paste into a paper."""
+    path = Path(out_dir) / "study.md"
+    lines = [f"# Study {study.name}", ""]
+    if study.description:
+        lines += [study.description, ""]
+    lines.append(f"Base scenario `{os.path.relpath(study.base_path)}`; success = "
+                 f"{' or '.join(study.success)}; {len(study.tasks)} runs planned, "
+                 f"{len(df)} finished{' (interrupted)' if interrupted else ''}.")
+    if command:
+        lines.append(f"Command: `{command}`.")
+    lines.append("Success rate with its 95 % Wilson interval; medians over the runs with "
+                 "an outcome; swarm metrics over the normal agents.")
+    lines.append("")
+    if df.empty:
+        path.write_text("\n".join(lines + ["No run finished."]) + "\n")
+        return path
+    table = group_table(df, study.grid_keys)
+    cols = list(table[0]["group"])
+    head = cols + ["runs", "success", "95 % CI"] + [h for _, h, _ in MEDIAN_COLUMNS] + \
+        ["failed", "outcomes"]
+    lines.append("| " + " | ".join(head) + " |")
+    lines.append("|" + "---|" * len(head))
+    for rec in table:
+        cells = [str(rec["group"][c]) for c in cols]
+        cells += [str(rec["n"]), f"{rec['k']}/{rec['n']} ({_fmt(rec['rate'] * 100, '{:.0f}')} %)"
+                  if rec["n"] else "-",
+                  f"{_fmt(rec['lo'] * 100, '{:.0f}')}-{_fmt(rec['hi'] * 100, '{:.0f}')} %"]
+        cells += [_fmt(rec[c], f) for c, _, f in MEDIAN_COLUMNS]
+        cells += [str(rec["failed"]),
+                  ", ".join(f"{k} {v}" for k, v in sorted(rec["outcomes"].items()))]
+        lines.append("| " + " | ".join(cells) + " |")
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _label(group: dict, skip: str) -> str:
+    return ", ".join(f"{v}" if k in ("plant", "transport") else f"{k.split('.')[-1]}={v}"
+                     for k, v in group.items() if k != skip) or "all"
+
+
+def write_figure(df, study, out_dir: Path) -> Path | None:
+    """study.png: one column per controller; success rate and three distributions."""
+    if df.empty:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ctrls = sorted(df["controller"].unique())
+    rows = (("success", "success rate (95 % Wilson)"),
+            ("containment_error_m", "final containment error, m"),
+            ("velocity_spread_mps", "final velocity spread, m/s"),
+            ("min_separation_m", "min separation, m"))
+    fig, axes = plt.subplots(len(rows), len(ctrls), figsize=(5.0 * len(ctrls), 12.0),
+                             squeeze=False)
+    for c, ctrl in enumerate(ctrls):
+        sub = df[df["controller"] == ctrl]
+        table = group_table(sub, study.grid_keys)
+        labels = [_label(rec["group"], "controller") for rec in table]
+        x = np.arange(len(table))
+        ax = axes[0, c]
+        rate = np.array([rec["rate"] for rec in table])
+        err = np.array([[rec["rate"] - rec["lo"], rec["hi"] - rec["rate"]] for rec in table]).T
+        ax.errorbar(x, rate, yerr=err, fmt="o", capsize=4)
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_title(f"{ctrl}")
+        ax.set_ylabel(rows[0][1])
+        for r, (col, label) in enumerate(rows[1:], start=1):
+            ax = axes[r, c]
+            data = []
+            for rec in table:
+                g = sub
+                for k, v in rec["group"].items():
+                    if k in g:
+                        g = g[g[k] == v]
+                vals = g[col].astype(float).to_numpy() if col in g else np.array([])
+                data.append(vals[np.isfinite(vals)])
+            for i, vals in enumerate(data):
+                if vals.size:
+                    ax.boxplot(vals, positions=[i], widths=0.5)
+            if col == "containment_error_m" and any((d > 0).any() for d in data if d.size):
+                ax.set_yscale("log")
+            ax.set_ylabel(label)
+        for r in range(len(rows)):
+            axes[r, c].set_xticks(x, labels, rotation=30, ha="right", fontsize=8)
+            axes[r, c].set_xlim(-0.6, len(table) - 0.4)
+    fig.suptitle(f"study {study.name}: {len(df)} runs")
+    fig.tight_layout()
+    path = Path(out_dir) / "study.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path

@@ -1,0 +1,224 @@
+"""The sweep engine on a real Dask LocalCluster (2 workers): studies/smoke.toml.
+
+    studies/smoke.toml ── cosim sweep --workers 2 ──► LocalCluster (2 processes)
+         4 runs: seeds 1, 2 x {paper, conventional}, ideal plant, 10 s
+                          │
+                          ▼  DIR/results.parquet, study.md, study.png, runs/<run_id>/
+
+A run through the sweep equals the same run made directly (cosim.run.execute).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from cosim import cli_sweep
+from cosim.run import RunOptions, execute
+from cosim.scenario import load_scenario
+from cosim.study import load_study, parse_study
+from cosim.study.engine import run_study
+
+ROOT = Path(__file__).resolve().parents[1]
+SMOKE = ROOT / "studies" / "smoke.toml"
+BASE = ROOT / "scenarios" / "paper_13uav.toml"
+WAIT_S = 600.0   # an upper bound for conditions that should hold long before
+
+
+def sweep_args(*argv):
+    parser = argparse.ArgumentParser()
+    cli_sweep.add_parser(parser.add_subparsers())
+    return parser.parse_args(["sweep", *map(str, argv)])
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    out = tmp_path_factory.mktemp("smoke")
+    code = cli_sweep.main(sweep_args(SMOKE, "--workers", 2, "--out", out, "--quiet"))
+    return out, code
+
+
+def test_smoke_runs_every_run_on_two_workers(smoke):
+    out, code = smoke
+    assert code == 0
+    df = pd.read_parquet(out / "results.parquet")
+    assert len(df) == 4 and (df["status"] == "ok").all()
+    assert sorted(zip(df["controller"], df["seed"])) == \
+        [("conventional", 1), ("conventional", 2), ("paper", 1), ("paper", 2)]
+    assert (df["plant"] == "ideal").all() and (df["sim_time_s"] == 10.0).all()
+    assert df["worker_pid"].nunique() == 2 and os.getpid() not in set(df["worker_pid"])
+    for col in ("outcome", "containment_error_m", "velocity_spread_mps", "min_separation_m",
+                "order_final", "safety_min", "union_min", "lambda2_norm_final",
+                "t_containment_s", "t_order_s", "run_wall_time_s", "error"):
+        assert col in df.columns, col
+    assert df["order_final"].between(-1, 1).all() and df["safety_min"].between(0, 1).all()
+    progress = json.loads((out / "progress.json").read_text())
+    assert progress == {**progress, "total": 4, "done": 4, "failed": 0, "state": "finished"}
+    md = (out / "study.md").read_text()
+    assert "| controller | runs | success | 95 % CI |" in md
+    assert (out / "study.png").stat().st_size > 10_000
+    for run_id in df["run_id"]:
+        assert (out / "runs" / run_id / "summary.json").is_file()
+        assert not (out / "runs" / run_id / "recording.rrd").exists()
+
+
+def test_a_sweep_run_equals_the_same_run_made_directly(smoke, tmp_path):
+    out, _ = smoke
+    df = pd.read_parquet(out / "results.parquet")
+    row = df[(df["controller"] == "paper") & (df["seed"] == 2)].iloc[0]
+    summary, code = execute(load_scenario(BASE), RunOptions(
+        controller="paper", seed=2, duration_s=10.0, out_dir=tmp_path, record=False))
+    assert code == 0 and row["exit_code"] == 0
+    assert row["outcome"] == summary["outcome"]
+    assert row["containment_error_m"] == summary["final"]["containment_error_m"]
+    assert row["velocity_spread_mps"] == summary["final"]["velocity_spread_mps"]
+    assert row["min_separation_m"] == summary["min_separation_m"]
+    swept = json.loads((out / "runs" / row["run_id"] / "summary.json").read_text())
+    assert swept["final"]["positions_m"] == summary["final"]["positions_m"]
+
+
+def test_resume_skips_finished_runs_and_redoes_the_rest(smoke, tmp_path):
+    out, _ = smoke
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    df0 = pd.read_parquet(copy / "results.parquet")
+    redo = df0.iloc[1]["run_id"]
+    (copy / "runs" / redo / "row.json").unlink()          # as if its worker had died
+    res = run_study(load_study(SMOKE), copy, workers=1, resume=True, quiet=True)
+    assert res.code == 0 and len(res.rows) == 4
+    df1 = pd.read_parquet(copy / "results.parquet")
+    again = df1["run_id"] == redo
+    # the three finished rows are the old ones (same worker pid, same task time)
+    assert (df1.loc[~again, "worker_pid"].to_numpy() ==
+            df0.loc[df0["run_id"] != redo, "worker_pid"].to_numpy()).all()
+    assert df1.loc[again, "worker_pid"].iloc[0] not in set(df0["worker_pid"])
+    assert df1.loc[again, "containment_error_m"].iloc[0] == \
+        df0.loc[df0["run_id"] == redo, "containment_error_m"].iloc[0]
+    progress = json.loads((copy / "progress.json").read_text())
+    assert (progress["skipped"], progress["done"]) == (3, 1)
+
+
+def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path):
+    # [swarm].layer2 = [2, 5, 7] passes the schema, but the initial graph gives UAV 6
+    # four neighbours: the run is refused in the worker (Assumption check)
+    st = parse_study(f'[study]\nname = "f"\nbase = "{BASE}"\nduration_s = 0.5\n'
+                     '[grid]\n"swarm.layer2" = [[2, 5, 7], [2, 5, 7, 10]]\n', "f.toml")
+    res = run_study(st, tmp_path, workers=1, quiet=True)
+    assert res.code == 1
+    df = pd.read_parquet(tmp_path / "results.parquet")
+    assert df["status"].tolist() == ["failed", "ok"]
+    assert "[swarm].layer2" in df["error"].iloc[0]
+    assert df["swarm.layer2"].tolist() == ["[2, 5, 7]", "[2, 5, 7, 10]"]
+    assert "failed" in (tmp_path / "study.md").read_text()
+
+
+def test_unreachable_scheduler_is_a_clear_error(tmp_path, capsys):
+    import socket
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()                         # nothing listens there now
+    t0 = time.monotonic()
+    code = cli_sweep.main(sweep_args(SMOKE, "--scheduler", f"tcp://127.0.0.1:{port}",
+                                     "--out", tmp_path / "o"))
+    took = time.monotonic() - t0
+    err = capsys.readouterr().err
+    assert code == 2 and "--scheduler" in err and "no Dask scheduler reachable" in err
+    assert len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "o").exists()
+    print(f"unreachable scheduler reported after {took:.1f} s")
+
+
+def _descendants(pid: int) -> list:
+    import psutil
+
+    return psutil.Process(pid).children(recursive=True)
+
+
+def _wait_for(cond, what: str, proc=None):
+    deadline = time.monotonic() + WAIT_S
+    while not cond():
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"sweep exited ({proc.returncode}) before {what}: "
+                                 f"{proc.stderr.read()}")
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.1)
+
+
+def _rows(path: Path) -> int:
+    try:
+        return len(pd.read_parquet(path))
+    except (OSError, ValueError):
+        return 0
+
+
+@pytest.mark.parametrize("sig, group", [(signal.SIGINT, True), (signal.SIGTERM, False)])
+def test_interrupt_keeps_finished_runs_and_leaves_no_process(tmp_path, sig, group):
+    """One 1-s run and one 100000-s run on 2 workers; interrupt once the first is in.
+
+    SIGINT goes to the sweep's whole process group (as Ctrl-C on a terminal),
+    SIGTERM to the sweep process alone. The long run cannot finish first.
+    """
+    import psutil
+
+    study = tmp_path / "s.toml"
+    study.write_text(f'[study]\nname = "i"\nbase = "{BASE}"\n'
+                     '[set]\n"sim.output_rate_hz" = 10\n'
+                     '[grid]\n"scenario.duration_s" = [1.0, 100000.0]\n')
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli_sweep", str(study), "--workers",
+                             "2", "--out", str(out), "--quiet"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        _wait_for(lambda: _rows(out / "results.parquet") >= 1, "the first row", proc)
+        kids = _descendants(proc.pid)
+        assert len(kids) >= 2            # the two worker processes at least
+        if group:
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
+        _, err = proc.communicate(timeout=WAIT_S)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, err
+    _, alive = psutil.wait_procs(kids, timeout=WAIT_S)
+    assert not [p for p in alive if p.status() != psutil.STATUS_ZOMBIE], alive
+    df = pd.read_parquet(out / "results.parquet")
+    assert df["status"].tolist() == ["ok"] and df["scenario.duration_s"].tolist() == [1.0]
+    assert json.loads((out / "progress.json").read_text())["state"] == "interrupted"
+    assert "(interrupted)" in (out / "study.md").read_text()
+    assert not math.isnan(df["containment_error_m"].iloc[0])
+
+
+def die_on_seed_2(task, sc, run_dir, record=False):
+    """A worker function whose process dies under the task of seed 2."""
+    if task.seed == 2:
+        os._exit(3)
+    from cosim.study.task import run_task
+
+    return run_task(task, sc, run_dir, record)
+
+
+def test_a_worker_that_dies_is_recorded_and_the_sweep_goes_on(tmp_path):
+    st = parse_study(f'[study]\nname = "d"\nbase = "{BASE}"\nduration_s = 0.5\n'
+                     '[vary]\nseeds = [1, 2, 3]\n', "d.toml")
+    res = run_study(st, tmp_path, workers=2, quiet=True, task_fn=die_on_seed_2)
+    assert res.code == 1
+    df = pd.read_parquet(tmp_path / "results.parquet")
+    assert df["seed"].tolist() == [1, 2, 3]
+    assert df["status"].tolist() == ["ok", "worker_died", "ok"]
+    assert "KilledWorker" in df["error"].iloc[1]

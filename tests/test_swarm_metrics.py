@@ -1,0 +1,120 @@
+"""The swarm metrics (cosim.swarm_metrics) against examples worked by hand."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from cosim import swarm_metrics as sm
+
+
+def one(x):
+    """A single sample as a series of length 1."""
+    return np.asarray(x)[None]
+
+
+def adj_of(n, edges):
+    a = np.zeros((n, n), dtype=bool)
+    for i, j in edges:
+        a[i, j] = a[j, i] = True
+    return a
+
+
+def test_order_is_the_mean_cosine_over_neighbour_pairs():
+    vel = one([[1.0, 0.0], [0.0, 2.0], [3.0, 0.0]])
+    # all three pairs: cos(0,1) = 0, cos(0,2) = 1, cos(1,2) = 0 -> 1/3
+    assert sm.order(vel, one(adj_of(3, [(0, 1), (0, 2), (1, 2)])))[0] == pytest.approx(1 / 3)
+    # only 0-1 are neighbours: perpendicular -> 0
+    assert sm.order(vel, one(adj_of(3, [(0, 1)])))[0] == pytest.approx(0.0)
+    # opposite headings -> -1
+    assert sm.order(one([[1.0, 1.0], [-2.0, -2.0]]), one(adj_of(2, [(0, 1)])))[0] == \
+        pytest.approx(-1.0)
+    # no pair: undefined
+    assert math.isnan(sm.order(vel, one(adj_of(3, [])))[0])
+
+
+def test_order_leaves_out_a_standing_agent():
+    vel = one([[1.0, 0.0], [0.0, 0.0], [1.0, 0.0]])
+    assert sm.order(vel, one(adj_of(3, [(0, 1), (1, 2), (0, 2)])))[0] == pytest.approx(1.0)
+
+
+def test_safety_counts_pairs_closer_than_the_collision_distance():
+    pos = one([[0.0, 0.0], [0.5, 0.0], [3.0, 0.0], [10.0, 0.0]])
+    d = sm.pair_distances(pos)
+    assert d[0, 0, 3] == pytest.approx(10.0)
+    # 6 pairs, one (0-1, 0.5 m) closer than 1 m
+    assert sm.safety(d, 1.0)[0] == pytest.approx(1 - 1 / 6)
+    # below 3.5 m: 0-1, 0-2, 1-2 -> 1 - 3/6
+    assert sm.safety(d, 3.5)[0] == pytest.approx(0.5)
+
+
+def test_union_is_n_minus_components_over_n_minus_one():
+    a = adj_of(5, [(0, 1), (3, 4)])          # {0,1}, {2}, {3,4}: 3 components
+    assert sm.union(one(a))[0] == pytest.approx((5 - 3) / 4)
+    assert sm.union(one(adj_of(5, [(0, 1), (1, 2), (2, 3), (3, 4)])))[0] == 1.0
+    assert sm.union(one(adj_of(5, [])))[0] == 0.0
+
+
+def test_algebraic_connectivity_of_known_graphs():
+    # path 0-1-2: Laplacian eigenvalues 0, 1, 3 -> lambda_2 / N = 1/3
+    assert sm.algebraic_connectivity(one(adj_of(3, [(0, 1), (1, 2)])))[0] == \
+        pytest.approx(1 / 3)
+    # complete graph K4: lambda_2 = N -> 1
+    k4 = adj_of(4, [(i, j) for i in range(4) for j in range(i + 1, 4)])
+    assert sm.algebraic_connectivity(one(k4))[0] == pytest.approx(1.0)
+    # two components: 0
+    assert sm.algebraic_connectivity(one(adj_of(4, [(0, 1), (2, 3)])))[0] == \
+        pytest.approx(0.0, abs=1e-12)
+    # cycle C4: eigenvalues 0, 2, 2, 4 -> 2/4
+    c4 = adj_of(4, [(0, 1), (1, 2), (2, 3), (3, 0)])
+    assert sm.algebraic_connectivity(one(c4))[0] == pytest.approx(0.5)
+
+
+def test_neighbours_are_strictly_inside_R():
+    d = sm.pair_distances(one([[0.0, 0.0], [5.0, 0.0], [0.0, 4.0]]))
+    a = sm.neighbours(d, 5.0)[0]
+    assert a.tolist() == [[False, False, True], [False, False, False], [True, False, False]]
+
+
+def test_time_to_containment_is_when_the_error_stays_below():
+    t = np.array([0.0, 1.0, 2.0, 3.0, 4.0])
+    err = np.array([1.0, 0.05, 0.2, 0.05, 0.01])
+    assert sm.time_to_containment(t, err, 0.1) == 3.0      # not 1.0: it left again at 2 s
+    assert sm.time_to_containment(t, np.full(5, 0.01), 0.1) == 0.0
+    assert math.isnan(sm.time_to_containment(t, np.array([0, 0, 0, 0, 0.5]), 0.1))
+    assert math.isnan(sm.time_to_containment(t, np.array([0, 0, 0, 0, np.nan]), 0.1))
+
+
+def test_time_to_order_is_when_order_stays_above_099():
+    t = np.array([0.0, 0.5, 1.0, 1.5])
+    assert sm.time_to_order(t, np.array([0.2, 0.995, 0.98, 0.999])) == 1.5
+    assert sm.time_to_order(t, np.array([0.991, 0.995, 0.993, 0.999])) == 0.0
+    assert math.isnan(sm.time_to_order(t, np.array([0.2, 0.995, 0.98, 0.99])))
+
+
+def test_summarise_leaves_the_malicious_agent_out():
+    """Four agents on a line, agent 1 malicious between 0 and 2; 3 far away.
+
+        0 ---- 1(m) ---- 2            3
+        x=0    x=6       x=12         x=40      (R = 10 m)
+
+    Over all four, 0-1-2 is connected through 1; over the normal agents 0, 2, 3
+    nobody is a neighbour (0-2 are 12 m apart): union 0, lambda_2 0.
+    The malicious agent flies the other way; the normal agents all east.
+    """
+    pos = np.array([[[0.0, 0.0], [6.0, 0.0], [12.0, 0.0], [40.0, 0.0]]] * 2)
+    vel = np.array([[[30.0, 0.0], [-30.0, 0.0], [30.0, 0.0], [30.0, 0.0]]] * 2)
+    t = np.array([0.0, 0.02])
+    m = sm.summarise(t, pos, vel, malicious=1, R_m=10.0, collision_distance_m=7.0,
+                     containment_error_m=np.array([0.5, 0.05]), containment_tol_m=0.1)
+    assert m["union_final"] == 0.0 and m["lambda2_norm_final"] == 0.0
+    assert math.isnan(m["order_final"])           # no neighbour pair among the normal agents
+    assert m["safety_min"] == 1.0                 # 0-1 (6 m) would collide, but 1 is malicious
+    assert m["t_containment_s"] == 0.02
+    # with R = 13 m, 0-2 are neighbours and fly alike
+    m = sm.summarise(t, pos, vel, malicious=1, R_m=13.0, collision_distance_m=7.0)
+    assert m["order_final"] == pytest.approx(1.0) and m["t_order_s"] == 0.0
+    assert m["union_final"] == pytest.approx((3 - 2) / 2)
+    assert math.isnan(m["t_containment_s"])
+    assert sm.normal_agents(4, 1).tolist() == [0, 2, 3]
