@@ -33,6 +33,7 @@ __all__ = [
     "order",
     "pair_distances",
     "safety",
+    "sample_metrics",
     "summarise",
     "time_settled",
     "time_to_containment",
@@ -185,6 +186,23 @@ def time_to_order(t_s: np.ndarray, order_t: np.ndarray, level: float = ORDER_LEV
     never settled.
     """
     return time_settled(t_s, np.asarray(order_t, dtype=float) > level)
+
+
+def sample_metrics(dist_m, adj, vel_mps, *, malicious, collision_distance_m: float) -> dict:
+    """One sample's order, safety, union and lambda_2/N over the normal agents.
+
+    For the run loop's per-sample swarm telemetry: ``dist_m`` (N, N) distances,
+    m, and ``adj`` (N, N) bool the run's own neighbour sets at this sample;
+    ``vel_mps`` (N, m), m/s. Same definitions as the series functions above.
+    """
+    keep = normal_agents(np.shape(dist_m)[0], malicious)
+    sub = np.ix_(keep, keep)
+    d = np.asarray(dist_m, dtype=float)[sub][None]
+    a = np.asarray(adj, dtype=bool)[sub][None]
+    return {"order": float(order(np.asarray(vel_mps, dtype=float)[keep][None], a)[0]),
+            "safety": float(safety(d, collision_distance_m)[0]),
+            "union": float(union(a)[0]),
+            "lambda2_norm": float(algebraic_connectivity(a)[0])}
 
 
 def summarise(t_s, pos_m, vel_mps, *, malicious, R_m: float, collision_distance_m: float,

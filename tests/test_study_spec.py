@@ -169,3 +169,30 @@ def test_wilson_interval_matches_published_values():
     lo, hi = wilson_interval(81, 263)
     assert (lo, hi) == (pytest.approx(0.2553, abs=1e-4), pytest.approx(0.3662, abs=1e-4))
     assert all(math.isnan(x) for x in wilson_interval(0, 0))
+
+
+def test_udp_runs_get_disjoint_port_blocks():
+    from cosim.study.task import UDP_PORT_BLOCKS, udp_base_port
+
+    n = 13
+    blocks = [range(udp_base_port(i, n), udp_base_port(i, n) + 2 * n + 1)
+              for i in range(UDP_PORT_BLOCKS)]
+    ports = [p for b in blocks for p in b]
+    assert len(ports) == len(set(ports)) and max(ports) <= 65535 and min(ports) >= 1024
+    st = study('[vary]\ntransports = ["inproc", "udp"]\n')
+    assert [t.transport for t in st.tasks] == ["inproc", "udp"]
+
+
+def test_resume_does_not_take_a_row_of_another_task(tmp_path):
+    import json
+
+    from cosim.study.task import read_finished_row
+
+    st = study('[vary]\nseeds = 2\n')
+    a, b = st.tasks
+    (tmp_path / "row.json").write_text(json.dumps({"task_key": a.key(), "status": "ok"}))
+    (tmp_path / "summary.json").write_text(json.dumps({"outcome": "contained", "seed": 1}))
+    assert read_finished_row(a, tmp_path)["status"] == "ok"
+    assert read_finished_row(b, tmp_path) is None
+    (tmp_path / "summary.json").write_text("{")          # a summary cut short
+    assert read_finished_row(a, tmp_path) is None

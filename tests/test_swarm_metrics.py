@@ -118,3 +118,19 @@ def test_summarise_leaves_the_malicious_agent_out():
     assert m["union_final"] == pytest.approx((3 - 2) / 2)
     assert math.isnan(m["t_containment_s"])
     assert sm.normal_agents(4, 1).tolist() == [0, 2, 3]
+
+
+def test_one_sample_equals_the_series():
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(0, 40, size=(5, 7, 2))
+    vel = rng.normal(30, 3, size=(5, 7, 2))
+    d = sm.pair_distances(pos)
+    adj = sm.neighbours(d, 20.0)
+    keep = sm.normal_agents(7, 4)
+    for s in range(5):
+        one_ = sm.sample_metrics(d[s], adj[s], vel[s], malicious=4, collision_distance_m=5.0)
+        sub = np.ix_(keep, keep)
+        assert one_["order"] == sm.order(vel[s][keep][None], adj[s][sub][None])[0]
+        assert one_["safety"] == sm.safety(d[s][sub][None], 5.0)[0]
+        assert one_["union"] == sm.union(adj[s][sub][None])[0]
+        assert one_["lambda2_norm"] == sm.algebraic_connectivity(adj[s][sub][None])[0]

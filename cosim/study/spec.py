@@ -136,7 +136,10 @@ def _check_type(src, where, value, types):
     if not ok:
         names = {str: "a string", int: "an integer", float: "a number", list: "a list",
                  dict: "a table", bool: "true or false"}
-        want = " or ".join(names[t] for t in (types if isinstance(types, tuple) else (types,)))
+        want = " or ".join(dict.fromkeys(
+            names[t] for t in (types if isinstance(types, tuple) else (types,))))
+        if set(want.split(" or ")) == {"an integer", "a number"}:
+            want = "a number"
         raise _err(src, where, f"expected {want}, got {type(value).__name__} {value!r}")
     return value
 
