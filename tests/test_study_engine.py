@@ -19,7 +19,6 @@ import sys
 import time
 from pathlib import Path
 
-import pandas as pd
 import pytest
 
 from cosim import cli_sweep
@@ -27,11 +26,16 @@ from cosim.run import RunOptions, execute
 from cosim.scenario import load_scenario
 from cosim.study import load_study, parse_study
 from cosim.study.engine import run_study
+from cosim.study.results import read_results
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "studies" / "smoke.toml"
 BASE = ROOT / "scenarios" / "paper_13uav.toml"
 WAIT_S = 600.0   # an upper bound for conditions that should hold long before
+
+
+def col(rows, name):
+    return [r.get(name) for r in rows]
 
 
 def sweep_args(*argv):
@@ -50,31 +54,33 @@ def smoke(tmp_path_factory):
 def test_smoke_runs_every_run_on_two_workers(smoke):
     out, code = smoke
     assert code == 0
-    df = pd.read_parquet(out / "results.parquet")
-    assert len(df) == 4 and (df["status"] == "ok").all()
-    assert sorted(zip(df["controller"], df["seed"])) == \
+    df = read_results(out / "results.parquet")
+    assert len(df) == 4 and col(df, "status") == ["ok"] * 4
+    assert sorted(zip(col(df, "controller"), col(df, "seed"))) == \
         [("conventional", 1), ("conventional", 2), ("paper", 1), ("paper", 2)]
-    assert (df["plant"] == "ideal").all() and (df["sim_time_s"] == 10.0).all()
-    assert df["worker_pid"].nunique() == 2 and os.getpid() not in set(df["worker_pid"])
-    for col in ("outcome", "containment_error_m", "velocity_spread_mps", "min_separation_m",
+    assert set(col(df, "plant")) == {"ideal"} and set(col(df, "sim_time_s")) == {10.0}
+    pids = set(col(df, "worker_pid"))
+    assert len(pids) == 2 and os.getpid() not in pids
+    for name in ("outcome", "containment_error_m", "velocity_spread_mps", "min_separation_m",
                 "order_final", "safety_min", "union_min", "lambda2_norm_final",
                 "t_containment_s", "t_order_s", "run_wall_time_s", "error"):
-        assert col in df.columns, col
-    assert df["order_final"].between(-1, 1).all() and df["safety_min"].between(0, 1).all()
+        assert name in df[0], name
+    assert all(-1 <= x <= 1 for x in col(df, "order_final"))
+    assert all(0 <= x <= 1 for x in col(df, "safety_min"))
     progress = json.loads((out / "progress.json").read_text())
     assert progress == {**progress, "total": 4, "done": 4, "failed": 0, "state": "finished"}
     md = (out / "study.md").read_text()
     assert "| controller | runs | success | 95 % CI |" in md
     assert (out / "study.png").stat().st_size > 10_000
-    for run_id in df["run_id"]:
+    for run_id in col(df, "run_id"):
         assert (out / "runs" / run_id / "summary.json").is_file()
         assert not (out / "runs" / run_id / "recording.rrd").exists()
 
 
 def test_a_sweep_run_equals_the_same_run_made_directly(smoke, tmp_path):
     out, _ = smoke
-    df = pd.read_parquet(out / "results.parquet")
-    row = df[(df["controller"] == "paper") & (df["seed"] == 2)].iloc[0]
+    df = read_results(out / "results.parquet")
+    row = next(r for r in df if r["controller"] == "paper" and r["seed"] == 2)
     summary, code = execute(load_scenario(BASE), RunOptions(
         controller="paper", seed=2, duration_s=10.0, out_dir=tmp_path, record=False))
     assert code == 0 and row["exit_code"] == 0
@@ -92,19 +98,20 @@ def test_resume_skips_finished_runs_and_redoes_the_rest(smoke, tmp_path):
 
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
-    df0 = pd.read_parquet(copy / "results.parquet")
-    redo = df0.iloc[1]["run_id"]
+    df0 = read_results(copy / "results.parquet")
+    redo = df0[1]["run_id"]
     (copy / "runs" / redo / "row.json").unlink()          # as if its worker had died
     res = run_study(load_study(SMOKE), copy, workers=1, resume=True, quiet=True)
     assert res.code == 0 and len(res.rows) == 4
-    df1 = pd.read_parquet(copy / "results.parquet")
-    again = df1["run_id"] == redo
+    df1 = read_results(copy / "results.parquet")
     # the three finished rows are the old ones (same worker pid, same task time)
-    assert (df1.loc[~again, "worker_pid"].to_numpy() ==
-            df0.loc[df0["run_id"] != redo, "worker_pid"].to_numpy()).all()
-    assert df1.loc[again, "worker_pid"].iloc[0] not in set(df0["worker_pid"])
-    assert df1.loc[again, "containment_error_m"].iloc[0] == \
-        df0.loc[df0["run_id"] == redo, "containment_error_m"].iloc[0]
+    kept = [(r["run_id"], r["worker_pid"], r["task_time_s"]) for r in df1 if r["run_id"] != redo]
+    assert kept == [(r["run_id"], r["worker_pid"], r["task_time_s"])
+                    for r in df0 if r["run_id"] != redo]
+    new = next(r for r in df1 if r["run_id"] == redo)
+    old = next(r for r in df0 if r["run_id"] == redo)
+    assert new["task_time_s"] != old["task_time_s"]
+    assert new["containment_error_m"] == old["containment_error_m"]
     progress = json.loads((copy / "progress.json").read_text())
     assert (progress["skipped"], progress["done"]) == (3, 1)
 
@@ -116,10 +123,10 @@ def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path):
                      '[grid]\n"swarm.layer2" = [[2, 5, 7], [2, 5, 7, 10]]\n', "f.toml")
     res = run_study(st, tmp_path, workers=1, quiet=True)
     assert res.code == 1
-    df = pd.read_parquet(tmp_path / "results.parquet")
-    assert df["status"].tolist() == ["failed", "ok"]
-    assert "[swarm].layer2" in df["error"].iloc[0]
-    assert df["swarm.layer2"].tolist() == ["[2, 5, 7]", "[2, 5, 7, 10]"]
+    df = read_results(tmp_path / "results.parquet")
+    assert col(df, "status") == ["failed", "ok"]
+    assert "[swarm].layer2" in df[0]["error"]
+    assert col(df, "swarm.layer2") == ["[2, 5, 7]", "[2, 5, 7, 10]"]
     assert "failed" in (tmp_path / "study.md").read_text()
 
 
@@ -159,7 +166,7 @@ def _wait_for(cond, what: str, proc=None):
 
 def _rows(path: Path) -> int:
     try:
-        return len(pd.read_parquet(path))
+        return len(read_results(path))
     except (OSError, ValueError):
         return 0
 
@@ -197,11 +204,11 @@ def test_interrupt_keeps_finished_runs_and_leaves_no_process(tmp_path, sig, grou
     assert proc.returncode == 130, err
     _, alive = psutil.wait_procs(kids, timeout=WAIT_S)
     assert not [p for p in alive if p.status() != psutil.STATUS_ZOMBIE], alive
-    df = pd.read_parquet(out / "results.parquet")
-    assert df["status"].tolist() == ["ok"] and df["scenario.duration_s"].tolist() == [1.0]
+    df = read_results(out / "results.parquet")
+    assert col(df, "status") == ["ok"] and col(df, "scenario.duration_s") == [1.0]
     assert json.loads((out / "progress.json").read_text())["state"] == "interrupted"
     assert "(interrupted)" in (out / "study.md").read_text()
-    assert not math.isnan(df["containment_error_m"].iloc[0])
+    assert math.isfinite(df[0]["containment_error_m"])
 
 
 def die_on_seed_2(task, sc, run_dir, record=False):
@@ -218,7 +225,7 @@ def test_a_worker_that_dies_is_recorded_and_the_sweep_goes_on(tmp_path):
                      '[vary]\nseeds = [1, 2, 3]\n', "d.toml")
     res = run_study(st, tmp_path, workers=2, quiet=True, task_fn=die_on_seed_2)
     assert res.code == 1
-    df = pd.read_parquet(tmp_path / "results.parquet")
-    assert df["seed"].tolist() == [1, 2, 3]
-    assert df["status"].tolist() == ["ok", "worker_died", "ok"]
-    assert "KilledWorker" in df["error"].iloc[1]
+    df = read_results(tmp_path / "results.parquet")
+    assert col(df, "seed") == [1, 2, 3]
+    assert col(df, "status") == ["ok", "worker_died", "ok"]
+    assert "KilledWorker" in df[1]["error"]

@@ -24,6 +24,7 @@ import numpy as np
 __all__ = [
     "MEDIAN_COLUMNS",
     "group_table",
+    "read_results",
     "wilson_interval",
     "write_figure",
     "write_markdown",
@@ -57,15 +58,21 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
-def _frame(rows: list[dict], success: tuple[str, ...]):
-    import pandas as pd
+def _frame(rows: list[dict], success: tuple[str, ...]) -> list[dict]:
+    """The rows in task order, each with ``success`` (its outcome is one of ``success``)."""
+    out = sorted((dict(r) for r in rows), key=lambda r: r["index"])
+    for r in out:
+        r["success"] = r.get("outcome") in success
+    return out
 
-    df = pd.DataFrame(rows)
-    if df.empty:
-        return df
-    df = df.sort_values("index", kind="stable").reset_index(drop=True)
-    df["success"] = df["outcome"].isin(list(success)) if "outcome" in df else False
-    return df
+
+def _column(values: list):
+    import pyarrow as pa
+
+    try:
+        return pa.array(values)
+    except (pa.ArrowInvalid, pa.ArrowTypeError):   # mixed types: keep them as text
+        return pa.array([None if v is None else str(v) for v in values])
 
 
 def write_results(rows: list[dict], out_dir: Path, success: tuple[str, ...]) -> Path:
@@ -74,43 +81,63 @@ def write_results(rows: list[dict], out_dir: Path, success: tuple[str, ...]) -> 
     import pyarrow.parquet as pq
 
     df = _frame(rows, success)
+    keys = list(dict.fromkeys(k for r in df for k in r))
+    table = pa.table({k: _column([r.get(k) for r in df]) for k in keys})
     path = Path(out_dir) / "results.parquet"
     tmp = path.with_suffix(".parquet.tmp")
-    pq.write_table(pa.Table.from_pandas(df, preserve_index=False), tmp)
+    pq.write_table(table, tmp)
     os.replace(tmp, path)
     return path
 
 
-def group_columns(df, grid_keys) -> list[str]:
+def read_results(path: Path) -> list[dict]:
+    """The rows of a results.parquet (``pandas.read_parquet`` reads it too)."""
+    import pyarrow.parquet as pq
+
+    return pq.read_table(path).to_pylist()
+
+
+def group_columns(df: list[dict], grid_keys) -> list[str]:
     """The columns a study's table groups by: those that vary, in a fixed order."""
-    cols = [c for c in ("plant", "controller", "transport") if c in df and df[c].nunique() > 1]
-    cols += [k for k in grid_keys if k in df]
-    if not cols:
-        cols = ["controller"]
-    return cols
+    cols = [c for c in ("plant", "controller", "transport")
+            if len({r.get(c) for r in df}) > 1]
+    cols += [k for k in grid_keys if any(k in r for r in df)]
+    return cols or ["controller"]
 
 
-def group_table(df, grid_keys) -> list[dict]:
-    """One dict per group: the group's values, n, k, rate, Wilson (lo, hi), medians.
+def _sort_key(values: tuple):
+    return tuple((0, v) if isinstance(v, (int, float)) else (1, str(v)) for v in values)
 
-    Counted: runs that reached an outcome (status ok, or a run that failed with
-    an outcome, such as ``diverged``); runs without one are ``failed``.
+
+def _median(rows: list[dict], col: str) -> float:
+    vals = np.array([r[col] for r in rows if isinstance(r.get(col), (int, float))], dtype=float)
+    vals = vals[np.isfinite(vals)]
+    return float(np.median(vals)) if vals.size else math.nan
+
+
+def group_table(df: list[dict], grid_keys) -> list[dict]:
+    """One dict per group: the group's values, its rows, n, k, rate, Wilson (lo, hi), medians.
+
+    Counted: runs that reached an outcome (status ok, which includes a run that
+    diverged); runs without one are counted as ``failed``.
     """
     cols = group_columns(df, grid_keys)
+    groups: dict[tuple, list[dict]] = {}
+    for r in df:
+        groups.setdefault(tuple(r.get(c) for c in cols), []).append(r)
     out = []
-    for values, g in df.groupby(cols, sort=True, dropna=False):
-        values = values if isinstance(values, tuple) else (values,)
-        has = g[g["outcome"].notna()] if "outcome" in g else g.iloc[0:0]
-        n, k = len(has), int(has["success"].sum()) if len(has) else 0
+    for values in sorted(groups, key=_sort_key):
+        g = groups[values]
+        has = [r for r in g if r.get("outcome") is not None]
+        n, k = len(has), sum(bool(r["success"]) for r in has)
         lo, hi = wilson_interval(k, n)
-        rec = {"group": dict(zip(cols, values)), "n": n, "k": k,
+        outcomes: dict[str, int] = {}
+        for r in has:
+            outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
+        rec = {"group": dict(zip(cols, values)), "rows": has, "n": n, "k": k,
                "rate": k / n if n else math.nan, "lo": lo, "hi": hi,
-               "failed": int(len(g) - n),
-               "outcomes": has["outcome"].value_counts().to_dict() if n else {}}
-        for col, _, _ in MEDIAN_COLUMNS:
-            vals = has[col].astype(float) if col in has else None
-            rec[col] = float(np.nanmedian(vals)) if vals is not None and \
-                np.isfinite(vals).any() else math.nan
+               "failed": len(g) - n, "outcomes": outcomes}
+        rec.update({col: _median(has, col) for col, _, _ in MEDIAN_COLUMNS})
         out.append(rec)
     return out
 
@@ -134,7 +161,7 @@ def write_markdown(df, study, out_dir: Path, interrupted: bool = False,
     lines.append("Success rate with its 95 % Wilson interval; medians over the runs with "
                  "an outcome; swarm metrics over the normal agents.")
     lines.append("")
-    if df.empty:
+    if not df:
         path.write_text("\n".join(lines + ["No run finished."]) + "\n")
         return path
     table = group_table(df, study.grid_keys)
@@ -163,14 +190,14 @@ def _label(group: dict, skip: str) -> str:
 
 def write_figure(df, study, out_dir: Path) -> Path | None:
     """study.png: one column per controller; success rate and three distributions."""
-    if df.empty:
+    if not df:
         return None
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    ctrls = sorted(df["controller"].unique())
+    ctrls = sorted({r["controller"] for r in df})
     rows = (("success", "success rate (95 % Wilson)"),
             ("containment_error_m", "final containment error, m"),
             ("velocity_spread_mps", "final velocity spread, m/s"),
@@ -178,7 +205,7 @@ def write_figure(df, study, out_dir: Path) -> Path | None:
     fig, axes = plt.subplots(len(rows), len(ctrls), figsize=(5.0 * len(ctrls), 12.0),
                              squeeze=False)
     for c, ctrl in enumerate(ctrls):
-        sub = df[df["controller"] == ctrl]
+        sub = [r for r in df if r["controller"] == ctrl]
         table = group_table(sub, study.grid_keys)
         labels = [_label(rec["group"], "controller") for rec in table]
         x = np.arange(len(table))
@@ -193,11 +220,8 @@ def write_figure(df, study, out_dir: Path) -> Path | None:
             ax = axes[r, c]
             data = []
             for rec in table:
-                g = sub
-                for k, v in rec["group"].items():
-                    if k in g:
-                        g = g[g[k] == v]
-                vals = g[col].astype(float).to_numpy() if col in g else np.array([])
+                vals = np.array([r[col] for r in rec["rows"]
+                                 if isinstance(r.get(col), (int, float))], dtype=float)
                 data.append(vals[np.isfinite(vals)])
             for i, vals in enumerate(data):
                 if vals.size:

@@ -54,17 +54,23 @@ def _metrics(run_dir: Path, summary: dict, sc) -> dict:
     """The swarm metrics of a finished run from its Parquet files (NaN if missing)."""
     import pyarrow.parquet as pq
 
-    tel = pq.read_table(run_dir / "telemetry.parquet").to_pandas()
-    swarm = pq.read_table(run_dir / "swarm.parquet").to_pandas()
+    tel = pq.read_table(run_dir / "telemetry.parquet").to_pydict()
+    swarm = pq.read_table(run_dir / "swarm.parquet").to_pydict()
     n = int(summary["n_agents"])
-    axes = [a for a in ("x", "y", "z") if f"{a}_m" in tel.columns]
-    tel = tel.sort_values(["step", "agent"], kind="stable")
-    s = len(tel) // n
-    pos = tel[[f"{a}_m" for a in axes]].to_numpy().reshape(s, n, len(axes))
-    vel = tel[[f"v{a}_mps" for a in axes]].to_numpy().reshape(s, n, len(axes))
-    t = tel["t_s"].to_numpy()[::n]
-    cont = swarm.sort_values("step")["containment_error_m"].to_numpy() \
-        if "containment_error_m" in swarm.columns else None
+    axes = [a for a in ("x", "y", "z") if f"{a}_m" in tel]
+    order = np.lexsort((np.asarray(tel["agent"]), np.asarray(tel["step"])))
+    s = len(order) // n
+
+    def stack(cols):
+        return np.stack([np.asarray(tel[c], dtype=float)[order] for c in cols],
+                        axis=-1).reshape(s, n, len(cols))
+
+    pos = stack([f"{a}_m" for a in axes])
+    vel = stack([f"v{a}_mps" for a in axes])
+    t = np.asarray(tel["t_s"], dtype=float)[order][::n]
+    cont = None
+    if "containment_error_m" in swarm:
+        cont = np.asarray(swarm["containment_error_m"], dtype=float)[np.argsort(swarm["step"])]
     return swarm_metrics.summarise(
         t, pos, vel, malicious=summary["malicious"], R_m=float(summary["sensing_radius_m"]),
         collision_distance_m=sc["outcome"]["collision_distance_m"],
