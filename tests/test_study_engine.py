@@ -229,3 +229,17 @@ def test_a_worker_that_dies_is_recorded_and_the_sweep_goes_on(tmp_path):
     assert col(df, "seed") == [1, 2, 3]
     assert col(df, "status") == ["ok", "worker_died", "ok"]
     assert "KilledWorker" in df[1]["error"]
+
+
+def test_sweep_on_an_existing_cluster_leaves_it_running(tmp_path):
+    from distributed import Client, LocalCluster
+
+    st = parse_study(f'[study]\nname = "x"\nbase = "{BASE}"\nduration_s = 0.5\n'
+                     '[vary]\nseeds = [1, 2]\n', "x.toml")
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        pids = set(client.run(os.getpid).values())
+        res = run_study(st, tmp_path, scheduler=cluster.scheduler_address, quiet=True)
+        assert res.code == 0 and col(res.rows, "status") == ["ok", "ok"]
+        assert set(col(res.rows, "worker_pid")) == pids
+        assert set(client.run(os.getpid).values()) == pids      # still there, unchanged

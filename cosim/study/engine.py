@@ -154,17 +154,17 @@ def run_study(study: Study, out_dir: str | Path, *, workers: int | None = None,
             if row is not None:
                 rows[task.index] = row
     todo = [t for t in study.tasks if t.index not in rows]
-    client = cluster = None
+    client = cluster = progress = None
     futures: dict = {}
     interrupted = False
-    if todo:
-        client, cluster = connect(workers, scheduler)   # before anything is written
-    runs.mkdir(parents=True, exist_ok=True)
-    if study_text is not None:
-        (out / "study.toml").write_text(study_text)
-    progress = SweepProgress(out, len(study.tasks), skipped=len(rows), quiet=quiet,
-                             label=study.name)
     try:
+        if todo:
+            client, cluster = connect(workers, scheduler)   # before anything is written
+        runs.mkdir(parents=True, exist_ok=True)
+        if study_text is not None:
+            (out / "study.toml").write_text(study_text)
+        progress = SweepProgress(out, len(study.tasks), skipped=len(rows), quiet=quiet,
+                                 label=study.name)
         if todo:
             warm_numba_cache(study)
             futures = _submit_all(client, study, todo, runs, task_fn)
@@ -179,7 +179,10 @@ def run_study(study: Study, out_dir: str | Path, *, workers: int | None = None,
     finally:
         if client is not None:
             _close(client, cluster, list(futures))
-        progress.close("interrupted" if interrupted else "finished")
+        if progress is not None:
+            progress.close("interrupted" if interrupted else "finished")
+    if progress is None:            # interrupted before anything started
+        return SweepResult(rows=[], interrupted=True, code=130)
     finished = [r for r in rows.values() if r.get("status") != "interrupted"]
     _write_outputs(finished, study, out, interrupted, command)
     bad = sum(r.get("status") not in ("ok",) for r in finished)

@@ -97,7 +97,9 @@ def row_from_run(task: Task, summary: dict, code: int, run_dir: Path, sc) -> dic
         "run_wall_time_s": _finite(summary.get("wall_time_s")),
     }
     try:
-        row.update({k: _finite(v) for k, v in _metrics(run_dir, summary, sc).items()})
+        # summary.json's own swarm metrics when the run loop computes them, else post hoc
+        metrics = summary.get("swarm_metrics") or _metrics(run_dir, summary, sc)
+        row.update({k: _finite(v) for k, v in metrics.items()})
     except Exception as exc:  # noqa: BLE001 - the run's own figures are kept
         row["metrics_error"] = f"{type(exc).__name__}: {exc}"
     return row
