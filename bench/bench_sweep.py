@@ -15,6 +15,9 @@ plain loop wall) / RUNS, as a fraction of one plain run (target < 5 % of a
 machine may be shared.
 
     python bench/bench_sweep.py [--runs 20] [--duration 75]
+
+With a shorter ``--duration`` the overhead is also given against a 75 s run
+whose wall time is the plain runs' scaled by 75 / duration.
 """
 from __future__ import annotations
 
@@ -46,9 +49,11 @@ def plain_loop(st, tmp: Path) -> tuple[float, list[float]]:
     walls = []
     for task in st.tasks:
         t = time.perf_counter()
-        execute(st.scenarios[task.variant], RunOptions(
+        _, code = execute(st.scenarios[task.variant], RunOptions(
             plant=task.plant, controller=task.controller, duration_s=task.duration_s,
             seed=task.seed, out_dir=tmp / task.run_id, record=False, report=False))
+        if code == 130:
+            raise KeyboardInterrupt
         walls.append(time.perf_counter() - t)
     return time.perf_counter() - t0, walls
 
@@ -97,6 +102,10 @@ def main() -> int:
     print(f"engine overhead per run (1 worker, start-up excluded): {overhead:.3f} s = "
           f"{overhead / per_plain * 100:.1f} % of a plain run (target < 5 %); of it, the "
           f"post-run metrics and row in the worker: median {task_extra:.3f} s")
+    if args.duration != 75.0:
+        run75 = per_plain * 75.0 / args.duration
+        print(f"  against a 75 s run (the plain runs' wall scaled by 75 / {args.duration:g}: "
+              f"{run75:.1f} s): {overhead / run75 * 100:.1f} %")
     print(f"load average after: {os.getloadavg()}")
     return 0
 

@@ -101,36 +101,33 @@ def safety(dist_m: np.ndarray, collision_distance_m: float) -> np.ndarray:
     return 1.0 - close / (n * (n - 1) / 2)
 
 
-def _n_components(adj: np.ndarray) -> int:
-    """Connected components of one undirected graph (N, N) bool (iterative search)."""
-    n = adj.shape[0]
-    seen = np.zeros(n, dtype=bool)
-    count = 0
-    for start in range(n):
-        if seen[start]:
-            continue
-        count += 1
-        stack = [start]
-        seen[start] = True
-        while stack:
-            i = stack.pop()
-            for j in np.flatnonzero(adj[i] & ~seen):
-                seen[j] = True
-                stack.append(int(j))
-    return count
+def _laplacian_eigenvalues(adj: np.ndarray) -> np.ndarray:
+    """Ascending eigenvalues (S, N) of L = D - A for unit-weight graphs ``adj`` (S, N, N)."""
+    a = np.asarray(adj, dtype=float)
+    lap = -a
+    idx = np.arange(a.shape[1])
+    lap[:, idx, idx] = a.sum(axis=2)
+    return np.linalg.eigvalsh(lap)
+
+
+ZERO_EIG = 1e-6   # a connected graph of N <= 1000 unit edges has lambda_2 >= 4/N^2 > 4e-6
 
 
 def union(adj: np.ndarray) -> np.ndarray:
     """Union: (N - number of connected components) / (N - 1), (S,).
 
     1 when the neighbour graph is connected, 0 when no agent has a neighbour.
-    ``adj`` (S, N, N) bool. 1 for a single agent.
+    The components are counted as the multiplicity of the Laplacian's zero
+    eigenvalue (below ``ZERO_EIG``; lambda_2 of a connected graph is at
+    least 4 / (N diam) >= 4 / N^2, Mohar 1991). ``adj`` (S, N, N) bool. 1 for a
+    single agent.
     """
     a = np.asarray(adj, dtype=bool)
     n = a.shape[1]
     if n < 2:
         return np.ones(a.shape[0])
-    return np.array([(n - _n_components(a[s])) / (n - 1) for s in range(a.shape[0])])
+    components = (_laplacian_eigenvalues(a) < ZERO_EIG).sum(axis=1)
+    return (n - components) / (n - 1)
 
 
 def algebraic_connectivity(adj: np.ndarray) -> np.ndarray:
@@ -143,14 +140,10 @@ def algebraic_connectivity(adj: np.ndarray) -> np.ndarray:
     graph Laplacian (Fiedler value): > 0 exactly when the graph is connected,
     1 for the complete graph (lambda_2 = N). ``adj`` (S, N, N) bool. 0 for N < 2.
     """
-    a = np.asarray(adj, dtype=float)
-    n = a.shape[1]
+    n = np.shape(adj)[1]
     if n < 2:
-        return np.zeros(a.shape[0])
-    lap = -a
-    idx = np.arange(n)
-    lap[:, idx, idx] = a.sum(axis=2)
-    lam = np.linalg.eigvalsh(lap)                              # ascending, (S, N)
+        return np.zeros(np.shape(adj)[0])
+    lam = _laplacian_eigenvalues(adj)                          # ascending, (S, N)
     return np.clip(lam[:, 1], 0.0, None) / n
 
 

@@ -134,3 +134,15 @@ def test_one_sample_equals_the_series():
         assert one_["safety"] == sm.safety(d[s][sub][None], 5.0)[0]
         assert one_["union"] == sm.union(adj[s][sub][None])[0]
         assert one_["lambda2_norm"] == sm.algebraic_connectivity(adj[s][sub][None])[0]
+
+
+def test_union_counts_components_like_a_graph_search():
+    from controllers.graph import components
+
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        n = int(rng.integers(2, 14))
+        a = rng.random((n, n)) < rng.uniform(0.05, 0.4)
+        a = np.triu(a, 1)
+        a = a | a.T
+        assert sm.union(one(a))[0] == pytest.approx((n - len(components(a))) / (n - 1))
