@@ -11,7 +11,7 @@
     <description> Aerosonde-class small fixed-wing UAV (11 kg, 2.9 m span) </description>
     <reference refID="BeardMcLain"
                author="R. Beard, T. McLain"
-               title="Small Unmanned Aircraft: Theory and Practice, 2nd-ed. supplement / mavsim parameters"/>
+               title="Small Unmanned Aircraft: Theory and Practice (Princeton University Press, 2012), 2nd-ed. supplement / mavsim parameters"/>
     <note>
       Source of every airframe number: R. Beard, T. McLain, "Small Unmanned
       Aircraft", 2nd-ed. supplement / mavsim parameters (Aerosonde):

@@ -26,7 +26,9 @@ channels:
     T &= m\left[(u_h + g)\sin\gamma + A\cos\gamma\right] + D(V, L)
 
 so :math:`\phi = \operatorname{atan2}(C, B)` and :math:`L = m\sqrt{B^2 + C^2}`
-(facts.md; checked by substitution: :math:`\mathbf u\cdot\mathbf t = \dot V`,
+(the transformation of the point-mass model to a double integrator, which the paper's
+experiment, Sec. IV, takes from [Me99]; derived here by projection and checked by
+substitution: :math:`\mathbf u\cdot\mathbf t = \dot V`,
 :math:`\mathbf u\cdot\mathbf n = V\dot\gamma`, :math:`\mathbf u\cdot\mathbf e =
 V\cos\gamma\,\dot\chi`). ``atan2`` rather than ``atan(C/B)`` keeps the sign of
 the lift: with :math:`L \ge 0`, :math:`B < 0` would need :math:`|\phi| > \pi/2`.
@@ -76,13 +78,18 @@ load-factor and the :math:`C_{L,max}` lift limits together), ``airspeed_min``
 :math:`[0, T_{max}]`). The achieved acceleration is always computed by the
 point-mass model from the saturated controls
 (:func:`cosim.flight.pointmass.accel_enu_mps2`), never assumed.
+
+References
+----------
+[Me99] P. K. Menon, G. D. Sweriduk, B. Sridhar, "Optimal strategies for free-flight air
+traffic conflict resolution", J. Guidance, Control, and Dynamics 22(2), 1999.
 """
 from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Mapping
 
 import numba
 import numpy as np
@@ -90,7 +97,7 @@ import numpy as np
 from cosim.flight import pointmass as pm
 from cosim.flight.params import G_MPS2, AircraftParams
 
-__all__ = ["SATURATION_KINDS", "AltitudeHold", "FBLResult", "invert", "FeedbackLinearisation"]
+__all__ = ["SATURATION_KINDS", "AltitudeHold", "FBLResult", "FeedbackLinearisation", "invert"]
 
 #: The kinds of saturation events the layer detects and counts.
 SATURATION_KINDS = ("bank", "load_factor", "thrust_max", "thrust_min", "airspeed_min",

@@ -12,14 +12,23 @@ commands and reads the state:
 * ``step(n)`` runs ``n`` physics steps;
 * ``state()`` / the properties return SI values in the local ENU frame.
 
+The concerns around it live in their own modules: JSBSim's property names and
+units in :mod:`cosim.flight.jsbsim_props`, the frame conversions in
+:mod:`cosim.flight.frames`, the trim in :mod:`cosim.flight.trim`, the batched
+read-out of N UAVs in :mod:`cosim.flight.swarm_io` (re-exported here).
+
 Frames and units
 ----------------
 SI everywhere (m, s, rad, N, kg). The local frame is the one of
 :mod:`cosim.plants.base`: ``x`` east, ``y`` north, ``z`` up, origin at the
 reference point ``(ref_lat_deg, ref_lon_deg)`` on the WGS84 ellipsoid (height
-0). Heading ``chi`` is measured from +x (east) towards +y (north),
-counter-clockwise; JSBSim's true heading ``psi`` (from north, clockwise) is
-``psi = pi/2 - chi``.
+0), with the flat-earth conversion of :mod:`cosim.flight.frames`; ``z`` is
+JSBSim's ``position/h-sl-ft`` (metres above the ellipsoid), latitude and
+longitude are ``position/lat-geod-rad`` and ``position/long-gc-rad``.
+Velocities are JSBSim's Earth-relative NED ground velocity rotated to ENU.
+JSBSim itself integrates the full rotating, ellipsoidal Earth. Heading ``chi``
+is measured from +x (east) towards +y (north), counter-clockwise; JSBSim's
+true heading ``psi`` (from north, clockwise) is ``psi = pi/2 - chi``.
 
 Signs of the bank and roll: aerospace, as JSBSim (right wing down > 0, so a
 positive bank turns towards -chi, clockwise seen from above); pitch nose up
@@ -31,142 +40,43 @@ wind-axis bank mu (lift vector about the air velocity, ``bank_rad``), which
 is the point-mass model's phi up to the sign; it differs from the Euler roll
 ``roll_rad`` by ~0.1 deg at 45 deg bank and alpha 0.055 rad.
 
-ENU <-> geodetic is a flat-earth (local tangent plane) conversion about the
-reference point, with the WGS84 radii of curvature at the reference latitude
-``lat0``::
-
-    R_N = a / sqrt(1 - e2 sin^2 lat0)          (prime vertical)
-    R_M = a (1 - e2) / (1 - e2 sin^2 lat0)^1.5 (meridian)
-    x = (lon - lon0) * R_N * cos(lat0)
-    y = (lat - lat0) * R_M
-    z = h                     (JSBSim position/h-sl-ft, metres above the ellipsoid)
-
-with geodetic latitude (``position/lat-geod-rad``) and longitude
-(``position/long-gc-rad``); the inverse is used for the initial position.
-The scale error of this plane is about h/R (1.6e-5 at 100 m) plus the
-curvature term d^2/(2R) in z (0.08 m at 1 km from the origin); it is the same
-for every UAV, so inter-agent distances are affected at the 1e-5 level.
-Velocities are JSBSim's Earth-relative NED ground velocity rotated to ENU.
-JSBSim itself integrates the full rotating, ellipsoidal Earth.
-
 Trim
 ----
-The constructor trims in straight, wings-level, level flight (relative to
-the air mass) with its own Newton solver instead of JSBSim's built-in trim:
-unknowns alpha, elevator bias (``ap/elevator-trim-rad``) and thrust; residuals
-the body accelerations udot, wdot, qdot as computed by JSBSim itself
-(``reset_to_initial_conditions`` with the autopilot integrators held at
-zero). The requested ground speed and course ``chi`` are converted to an air
-velocity with the horizontal wind; a vertical wind, and turbulence, are
-applied after the trim.
+The constructor trims in straight, wings-level, level flight relative to the
+air mass (:func:`cosim.flight.trim.trim_level`); a vertical wind, and
+turbulence, are applied after the trim.
 """
 from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
 
-import numba
 import numpy as np
 
 os.environ.setdefault("JSBSIM_DEBUG", "0")  # silence JSBSim's banner
-import jsbsim  # noqa: E402
+import jsbsim
 
-__all__ = ["JsbsimUav", "UavState", "SwarmMotion", "SwarmAttitude", "SwarmIO", "TrimResult",
-           "PROP", "REPO_ROOT"]
+from cosim.flight.frames import LocalTangentPlane, chi_from_psi, ned_to_enu
+from cosim.flight.jsbsim_props import (
+    FT_M,
+    G0_MPS2,
+    LBF_N,
+    PROP,
+    SLUGFT3_KGM3,
+    STATE_PROPS,
+    TURB_MILSPEC_DRYDEN,
+)
+from cosim.flight.params import REPO_ROOT, aircraft_root
+from cosim.flight.swarm_io import SwarmAttitude, SwarmIO, SwarmMotion
+from cosim.flight.trim import LevelFlightIC, TrimResult, trim_level
 
-from cosim.flight.params import REPO_ROOT, aircraft_root  # noqa: E402
-
-
-# Unit conversions (exact definitions).
-FT_M = 0.3048
-LBF_N = 4.4482216152605
-G0_MPS2 = 9.80665  # standard gravity (JSBSim's lbm -> lbf)
-SLUGFT3_KGM3 = 14.59390293720636 / FT_M**3
-
-# WGS84
-WGS84_A_M = 6378137.0
-WGS84_E2 = 6.69437999014e-3
-
-
-class PROP:
-    """Every JSBSim property name used by this module (one place)."""
-
-    # autopilot command interface (aircraft/<model>/Systems/autopilot.xml)
-    BANK_CMD = "ap/bank-cmd-rad"
-    NZ_CMD = "ap/nz-cmd"
-    THRUST_CMD = "ap/thrust-cmd-N"
-    ELEV_TRIM = "ap/elevator-trim-rad"
-    INT_RESET = "ap/integrator-reset"
-    NZ_MEAS = "ap/nz-meas"
-    MU = "ap/mu-rad"
-    THRUST = "fcs/thrust-N"
-    MOTOR_STATE = "fcs/motor-lag/initial-integrator-value"  # sets the lag's state
-    ELEV_POS = "fcs/elevator-pos-rad"
-    ELEV_CMD = "fcs/elevator-cmd-rad"
-    AIL_CMD = "fcs/aileron-cmd-rad"
-    RUD_CMD = "fcs/rudder-cmd-rad"
-    THRUST_CMD_FCS = "fcs/thrust-cmd-N"  # autopilot output, motor input
-    THRUST_CMD_SAT = "fcs/thrust-cmd-sat-N"
-    AIL_POS = "fcs/left-aileron-pos-rad"
-    RUD_POS = "fcs/rudder-pos-rad"
-    # initial conditions
-    IC_LAT = "ic/lat-geod-rad"
-    IC_LON = "ic/long-gc-rad"
-    IC_H = "ic/h-sl-ft"
-    IC_TERRAIN = "ic/terrain-elevation-ft"
-    IC_PHI = "ic/phi-rad"
-    IC_THETA = "ic/theta-rad"
-    IC_PSI = "ic/psi-true-rad"
-    IC_VN = "ic/vn-fps"
-    IC_VE = "ic/ve-fps"
-    IC_VD = "ic/vd-fps"
-    IC_WIND_MAG = "ic/vw-mag-fps"
-    IC_WIND_DIR = "ic/vw-dir-deg"
-    # state
-    LAT = "position/lat-geod-rad"
-    LON = "position/long-gc-rad"
-    H = "position/h-sl-ft"
-    V_N = "velocities/v-north-fps"
-    V_E = "velocities/v-east-fps"
-    V_D = "velocities/v-down-fps"
-    VT = "velocities/vt-fps"
-    P = "velocities/p-rad_sec"
-    Q = "velocities/q-rad_sec"
-    R = "velocities/r-rad_sec"
-    PHI = "attitude/phi-rad"
-    THETA = "attitude/theta-rad"
-    PSI = "attitude/psi-rad"
-    ALPHA = "aero/alpha-rad"
-    BETA = "aero/beta-rad"
-    FWX = "forces/fwx-aero-lbs"
-    FWZ = "forces/fwz-aero-lbs"
-    UDOT = "accelerations/udot-ft_sec2"
-    VDOT = "accelerations/vdot-ft_sec2"
-    WDOT = "accelerations/wdot-ft_sec2"
-    PDOT = "accelerations/pdot-rad_sec2"
-    QDOT = "accelerations/qdot-rad_sec2"
-    RDOT = "accelerations/rdot-rad_sec2"
-    RHO = "atmosphere/rho-slugs_ft3"
-    MASS_W = "inertia/weight-lbs"
-    SIM_TIME = "simulation/sim-time-sec"
-    # wind and turbulence
-    WIND_N = "atmosphere/wind-north-fps"
-    WIND_E = "atmosphere/wind-east-fps"
-    WIND_D = "atmosphere/wind-down-fps"
-    TURB_TYPE = "atmosphere/turb-type"
-    TURB_W20 = "atmosphere/turbulence/milspec/windspeed_at_20ft_AGL-fps"
-    TURB_SEV = "atmosphere/turbulence/milspec/severity"
-    SEED_ATM = "atmosphere/randomseed"
-    SEED_SIM = "simulation/randomseed"
-
-
-# FGFDMExec::ResetToInitialConditions mode flag (FGFDMExec.h)
-_DONT_EXECUTE_RUN_IC = 0x2
-
-TURB_MILSPEC_DRYDEN = 3  # JSBSim atmosphere/turb-type: MIL-F-8785C / MIL-HDBK-1797 Dryden
+# PROP, REPO_ROOT, SwarmIO, SwarmMotion, SwarmAttitude and TrimResult are re-exported:
+# this module is where they have been imported from.
+__all__ = ["PROP", "REPO_ROOT", "JsbsimUav", "SwarmAttitude", "SwarmIO", "SwarmMotion",
+           "TrimResult", "UavState"]
 
 
 @dataclass
@@ -189,21 +99,27 @@ class UavState:
     thrust_N: float
 
 
-@dataclass
-class TrimResult:
-    """Straight-and-level trim found by :meth:`JsbsimUav.trim`."""
+def _initial_position(pos_enu_m: Sequence[float], alt_m: float | None) -> tuple[list, float]:
+    """(x, y) and the altitude from ``pos_enu_m`` (2 or 3 components) and ``alt_m``."""
+    pos = [float(v) for v in pos_enu_m]
+    if len(pos) == 3:
+        if alt_m is not None:
+            raise ValueError("give the altitude either as pos_enu_m[2] or as alt_m, not both")
+        alt_m = pos[2]
+    elif len(pos) != 2:
+        raise ValueError(f"pos_enu_m must have 2 or 3 components, got {len(pos)}")
+    return pos[:2], 100.0 if alt_m is None else alt_m
 
-    airspeed_mps: float
-    alpha_rad: float
-    elevator_rad: float  # total elevator deflection
-    elevator_bias_rad: float  # ap/elevator-trim-rad
-    thrust_N: float
-    residual: np.ndarray  # (udot m/s^2, wdot m/s^2, qdot rad/s^2) at the solution
-    iterations: int
 
-
-def _wrap_pi(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+def _load_fdm(root_dir: Path, model: str, dt_s: float):
+    """A quiet FGFDMExec with ``model`` loaded and the time step set."""
+    fdm = jsbsim.FGFDMExec(str(root_dir))
+    fdm.set_debug_level(0)
+    fdm.disable_output()
+    if not fdm.load_model(model):
+        raise RuntimeError(f"JSBSim could not load model {model!r} from {root_dir}")
+    fdm.set_dt(dt_s)
+    return fdm
 
 
 class JsbsimUav:
@@ -235,7 +151,8 @@ class JsbsimUav:
     ----------
     mass_kg, weight_N : mass and standard weight m g0; the autopilot's load
         factor is (lift + thrust sin(alpha)) / weight_N.
-    trim_result : the :class:`TrimResult` of the initial trim.
+    plane : the :class:`cosim.flight.frames.LocalTangentPlane` of the local frame.
+    trim_result : the :class:`cosim.flight.trim.TrimResult` of the initial trim.
     """
 
     def __init__(
@@ -258,37 +175,15 @@ class JsbsimUav:
         self.root_dir = Path(root_dir) if root_dir is not None else aircraft_root()
         self.rate_hz = float(rate_hz)
         self.dt_s = 1.0 / self.rate_hz
+        pos_xy, alt_m = _initial_position(pos_enu_m, alt_m)
+        self.plane = LocalTangentPlane.at(ref_lat_deg, ref_lon_deg)
 
-        pos = [float(v) for v in pos_enu_m]
-        if len(pos) == 3:
-            if alt_m is not None:
-                raise ValueError("give the altitude either as pos_enu_m[2] or as alt_m, not both")
-            alt_m = pos[2]
-        elif len(pos) != 2:
-            raise ValueError(f"pos_enu_m must have 2 or 3 components, got {len(pos)}")
-        if alt_m is None:
-            alt_m = 100.0
-
-        self._lat0 = math.radians(ref_lat_deg)
-        self._lon0 = math.radians(ref_lon_deg)
-        s2 = math.sin(self._lat0) ** 2
-        self._r_n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s2)
-        self._r_m = WGS84_A_M * (1.0 - WGS84_E2) / (1.0 - WGS84_E2 * s2) ** 1.5
-        self._r_e_cos = self._r_n * math.cos(self._lat0)
-
-        fdm = jsbsim.FGFDMExec(str(self.root_dir))
-        fdm.set_debug_level(0)
-        fdm.disable_output()
-        if not fdm.load_model(model):
-            raise RuntimeError(f"JSBSim could not load model {model!r} from {self.root_dir}")
-        fdm.set_dt(self.dt_s)
-        self.fdm = fdm
+        self.fdm = fdm = _load_fdm(self.root_dir, model, self.dt_s)
         pm = fdm.get_property_manager()
-        self._node = {name: pm.get_node(name) for name in _STATE_PROPS}
+        self._node = {name: pm.get_node(name) for name in STATE_PROPS}
+        for name in (PROP.BANK_CMD, PROP.NZ_CMD, PROP.THRUST_CMD):
+            self._node[name] = pm.get_node(name)
         self._io = None  # SwarmIO([self]), made by the first state()
-        self._n_bank = pm.get_node(PROP.BANK_CMD)
-        self._n_nz = pm.get_node(PROP.NZ_CMD)
-        self._n_thrust = pm.get_node(PROP.THRUST_CMD)
         fdm.run_ic()  # mass properties are evaluated by the first run
         self.weight_N = fdm[PROP.MASS_W] * LBF_N
         self.mass_kg = self.weight_N / G0_MPS2
@@ -296,26 +191,18 @@ class JsbsimUav:
         # Initial condition: position, then the trim in the air mass.
         wn, we, wd = (float(v) for v in wind_ned_mps)
         self.wind_ned_mps = np.array([wn, we, wd])
-        vg_e = speed_mps * math.cos(chi_rad)
-        vg_n = speed_mps * math.sin(chi_rad)
-        va_n, va_e = vg_n - wn, vg_e - we
-        airspeed = math.hypot(va_n, va_e)
-        if airspeed < 1.0:
-            raise ValueError("ground speed minus wind gives an airspeed below 1 m/s")
-        psi = math.atan2(va_e, va_n)  # true heading of the air velocity
-        self._ic = dict(
-            lat=self._lat0 + pos[1] / self._r_m,
-            lon=self._lon0 + pos[0] / self._r_e_cos,
-            h_ft=alt_m / FT_M,
-            psi=psi,
-            wind_n=wn,
-            wind_e=we,
-        )
+        self.initial_condition, airspeed = LevelFlightIC.from_ground_track(
+            self.plane, pos_xy, alt_m, speed_mps, chi_rad, wn, we)
         self.trim_result = self.trim(airspeed)
+        self._set_air_after_trim(wd, seed, turb_severity, turb_wind20_mps)
+        self.set_command(0.0, 1.0, self.trim_result.thrust_N)
 
-        # After the trim: vertical wind and turbulence (not part of the trim).
-        if wd != 0.0:
-            fdm[PROP.WIND_D] = wd / FT_M
+    def _set_air_after_trim(self, wind_down_mps: float, seed: int | None, turb_severity: int,
+                            turb_wind20_mps: float) -> None:
+        """Vertical wind, random seeds and turbulence (not part of the trim)."""
+        fdm = self.fdm
+        if wind_down_mps != 0.0:
+            fdm[PROP.WIND_D] = wind_down_mps / FT_M
         if seed is not None:
             fdm[PROP.SEED_ATM] = int(seed)
             fdm[PROP.SEED_SIM] = int(seed)
@@ -323,121 +210,17 @@ class JsbsimUav:
             fdm[PROP.TURB_TYPE] = TURB_MILSPEC_DRYDEN
             fdm[PROP.TURB_W20] = turb_wind20_mps / FT_M
             fdm[PROP.TURB_SEV] = int(turb_severity)
-        self.set_command(0.0, 1.0, self.trim_result.thrust_N)
-
-    # ------------------------------------------------------------------ trim
-    def _apply_ic(self, airspeed_mps: float, alpha: float) -> None:
-        """Level, wings-level IC in the air mass: attitude, then the NED ground velocity.
-
-        JSBSim's airspeed/alpha IC setters interact with a wind in an
-        order-dependent way; Euler angles plus the Earth-relative NED velocity
-        (air velocity + wind) followed by the wind are unambiguous (checked:
-        the resulting vt, alpha, beta, gamma are the requested ones).
-        """
-        fdm, ic = self.fdm, self._ic
-        psi = ic["psi"]
-        wn, we = ic["wind_n"], ic["wind_e"]
-        fdm[PROP.IC_TERRAIN] = 0.0
-        fdm[PROP.IC_LAT] = ic["lat"]
-        fdm[PROP.IC_LON] = ic["lon"]
-        fdm[PROP.IC_H] = ic["h_ft"]
-        fdm[PROP.IC_PHI] = 0.0
-        fdm[PROP.IC_THETA] = alpha  # level flight: theta = alpha (gamma = 0, beta = 0)
-        fdm[PROP.IC_PSI] = psi
-        fdm[PROP.IC_VN] = (airspeed_mps * math.cos(psi) + wn) / FT_M
-        fdm[PROP.IC_VE] = (airspeed_mps * math.sin(psi) + we) / FT_M
-        fdm[PROP.IC_VD] = 0.0
-        wmag = math.hypot(wn, we)
-        fdm[PROP.IC_WIND_MAG] = wmag / FT_M
-        # JSBSim 1.3: ic/vw-dir-deg is the direction the air moves TOWARDS
-        # (measured here; trim() checks the resulting wind-north/east)
-        fdm[PROP.IC_WIND_DIR] = math.degrees(math.atan2(we, wn)) % 360.0 if wmag > 0 else 0.0
-
-    def _residual(self, airspeed_mps: float, x: np.ndarray) -> np.ndarray:
-        alpha, bias, thrust = x
-        fdm = self.fdm
-        # Re-initialise every model (filters, integrators) without running the
-        # IC yet: that also zeroes the XML-declared ap/* properties, so they
-        # are written afterwards, then run_ic() evaluates the derivatives.
-        fdm.reset_to_initial_conditions(_DONT_EXECUTE_RUN_IC)
-        self._apply_ic(airspeed_mps, alpha)
-        fdm[PROP.BANK_CMD] = 0.0
-        fdm[PROP.NZ_CMD] = 1.0
-        fdm[PROP.ELEV_TRIM] = bias
-        fdm[PROP.THRUST_CMD] = thrust
-        fdm[PROP.THRUST] = thrust
-        fdm[PROP.MOTOR_STATE] = thrust
-        fdm[PROP.INT_RESET] = 1.0
-        fdm.run_ic()
-        return np.array(
-            [fdm[PROP.UDOT] * FT_M, fdm[PROP.WDOT] * FT_M, fdm[PROP.QDOT]]
-        )
 
     def trim(self, airspeed_mps: float, tol: float = 1e-7, max_iter: int = 20) -> TrimResult:
-        """Trim in straight level flight at ``airspeed_mps`` and (re)start there.
-
-        Newton iteration on (alpha, elevator bias, thrust) with a finite-
-        difference Jacobian; the residual is JSBSim's own (udot, wdot, qdot).
-        Leaves the simulation at t = 0 in the trimmed state with the
-        integrators released.
-        """
-        x = np.array([0.03, 0.0, 15.0])
-        steps = np.array([1e-5, 1e-5, 1e-3])
-        r = self._residual(airspeed_mps, x)
-        it = 0
-        for it in range(1, max_iter + 1):
-            jac = np.empty((3, 3))
-            for j in range(3):
-                xp = x.copy()
-                xp[j] += steps[j]
-                jac[:, j] = (self._residual(airspeed_mps, xp) - r) / steps[j]
-            try:
-                dx = np.linalg.solve(jac, -r)
-            except np.linalg.LinAlgError:
-                raise RuntimeError(
-                    f"cannot trim at {airspeed_mps:.2f} m/s: singular Jacobian at alpha "
-                    f"{x[0]:.4f} rad (a control at its limit: below the 1-g stall speed?)"
-                ) from None
-            dx[0] = max(-0.05, min(0.05, dx[0]))
-            x = x + dx
-            r = self._residual(airspeed_mps, x)
-            if np.max(np.abs(r)) < tol:
-                break
-        else:
-            raise RuntimeError(
-                f"trim at {airspeed_mps} m/s did not converge: residual {r} at {x}"
-            )
-        fdm = self.fdm
-        w_n, w_e = fdm[PROP.WIND_N] * FT_M, fdm[PROP.WIND_E] * FT_M
-        if abs(w_n - self._ic["wind_n"]) > 1e-6 or abs(w_e - self._ic["wind_e"]) > 1e-6:
-            raise RuntimeError(
-                f"JSBSim wind ({w_n:.3f}, {w_e:.3f}) differs from the requested "
-                f"({self._ic['wind_n']:.3f}, {self._ic['wind_e']:.3f}) m/s (IC convention)"
-            )
-        if abs(fdm[PROP.VT] * FT_M - airspeed_mps) > 1e-6 or abs(fdm[PROP.ALPHA] - x[0]) > 1e-9:
-            raise RuntimeError(
-                f"JSBSim IC gives airspeed {fdm[PROP.VT] * FT_M:.6f} m/s, alpha "
-                f"{fdm[PROP.ALPHA]:.6f} rad; requested {airspeed_mps:.6f}, {x[0]:.6f}"
-            )
-        saturated = []
-        if abs(fdm[PROP.THRUST_CMD_SAT] - x[2]) > 1e-9:
-            saturated.append(f"thrust {x[2]:.2f} N outside the motor's range")
-        if abs(fdm[PROP.ELEV_CMD] - fdm[PROP.ELEV_POS]) > 1e-12:
-            saturated.append(f"elevator {fdm[PROP.ELEV_CMD]:.4f} rad beyond its limit")
-        if saturated:
-            raise RuntimeError(f"cannot trim at {airspeed_mps:.2f} m/s: {'; '.join(saturated)}")
-        fdm[PROP.INT_RESET] = 0.0
-        return TrimResult(
-            airspeed_mps=float(airspeed_mps),
-            alpha_rad=float(x[0]),
-            elevator_rad=float(fdm[PROP.ELEV_POS]),
-            elevator_bias_rad=float(x[1]),
-            thrust_N=float(x[2]),
-            residual=r,
-            iterations=it,
-        )
+        """Trim in straight level flight at ``airspeed_mps`` from the initial position
+        and heading, and (re)start there (:func:`cosim.flight.trim.trim_level`)."""
+        return trim_level(self.fdm, self.initial_condition, airspeed_mps, tol, max_iter)
 
     # ------------------------------------------------------------- interface
+    def node(self, name: str):
+        """The property node of ``name`` (one of :data:`STATE_PROPS` or a command)."""
+        return self._node[name]
+
     def set_command(self, bank_rad: float, load_factor: float, thrust_N: float) -> None:
         """Inner-loop set-points, held until the next call.
 
@@ -452,9 +235,9 @@ class JsbsimUav:
             ``lift_N / uav.weight_N``.
         thrust_N : thrust, N (the motor saturates to 0..50 N, lag 0.25 s).
         """
-        self._n_bank.set_double_value(float(bank_rad))
-        self._n_nz.set_double_value(float(load_factor))
-        self._n_thrust.set_double_value(float(thrust_N))
+        self._node[PROP.BANK_CMD].set_double_value(float(bank_rad))
+        self._node[PROP.NZ_CMD].set_double_value(float(load_factor))
+        self._node[PROP.THRUST_CMD].set_double_value(float(thrust_N))
 
     def step(self, n_physics_steps: int = 1) -> None:
         """Advance ``n_physics_steps`` steps of ``1/rate_hz`` s."""
@@ -471,20 +254,13 @@ class JsbsimUav:
 
     @property
     def pos_m(self) -> np.ndarray:
-        lat, lon = self._get(PROP.LAT), self._get(PROP.LON)
-        return np.array(
-            [
-                _wrap_pi(lon - self._lon0) * self._r_e_cos,
-                (lat - self._lat0) * self._r_m,
-                self._get(PROP.H) * FT_M,
-            ]
-        )
+        return self.plane.enu_from_geodetic(self._get(PROP.LAT), self._get(PROP.LON),
+                                            self._get(PROP.H) * FT_M)
 
     @property
     def vel_mps(self) -> np.ndarray:
-        return np.array(
-            [self._get(PROP.V_E) * FT_M, self._get(PROP.V_N) * FT_M, -self._get(PROP.V_D) * FT_M]
-        )
+        return np.array(ned_to_enu(self._get(PROP.V_N) * FT_M, self._get(PROP.V_E) * FT_M,
+                                   self._get(PROP.V_D) * FT_M))
 
     @property
     def airspeed_mps(self) -> float:
@@ -508,7 +284,7 @@ class JsbsimUav:
     @property
     def yaw_rad(self) -> float:
         """ENU heading chi of the body x axis: pi/2 - psi, wrapped to [-pi, pi)."""
-        return _wrap_pi(0.5 * math.pi - self._get(PROP.PSI))
+        return chi_from_psi(self._get(PROP.PSI))
 
     @property
     def alpha_rad(self) -> float:
@@ -559,132 +335,3 @@ class JsbsimUav:
         self.fdm = None  # type: ignore[assignment]
         self._node = {}
         self._io = None
-
-
-@dataclass
-class SwarmMotion:
-    """Position, ground velocity and airspeed of N UAVs (SI, local ENU).
-
-    ``pos_m`` and ``vel_mps`` are (N, 3) (x east, y north, z up), ``airspeed_mps`` (N,):
-    what the flight computer needs every control period.
-    """
-
-    pos_m: np.ndarray
-    vel_mps: np.ndarray
-    airspeed_mps: np.ndarray
-
-
-@dataclass
-class SwarmAttitude:
-    """Attitude and forces of N UAVs, each (N,); the quantities, signs and units
-    of :class:`UavState` (roll_rad, bank_rad, pitch_rad, yaw_rad, alpha_rad,
-    beta_rad, lift_N, drag_N, load_factor, thrust_N) plus the simulation time t_s."""
-
-    t_s: np.ndarray
-    roll_rad: np.ndarray
-    bank_rad: np.ndarray
-    pitch_rad: np.ndarray
-    yaw_rad: np.ndarray
-    alpha_rad: np.ndarray
-    beta_rad: np.ndarray
-    lift_N: np.ndarray
-    drag_N: np.ndarray
-    load_factor: np.ndarray
-    thrust_N: np.ndarray
-
-
-@numba.njit(cache=True, nogil=True)
-def _motion_enu(g, lat0, lon0, r_m, r_e_cos):
-    """Raw JSBSim values to the local ENU frame (the conversion of :meth:`JsbsimUav.state`).
-
-    ``g``: (7 N,) the :data:`_MOTION_PROPS` of UAV 0, then UAV 1, ... (rad, ft,
-    ft/s); lat0, lon0, r_m, r_e_cos: (N,) each UAV's frame origin and radii.
-    Returns pos_m (N, 3), vel_mps (N, 3) ENU and the airspeed (N,), m/s.
-    Compiled: as ~15 numpy operations on (N,) arrays it was ~30 us a period.
-    """
-    n = lat0.shape[0]
-    pos = np.empty((n, 3))
-    vel = np.empty((n, 3))
-    vt = np.empty(n)
-    for i in range(n):
-        k = 7 * i   # lat, lon, h, v_n, v_e, v_d, vt
-        pos[i, 0] = ((g[k + 1] - lon0[i] + math.pi) % (2.0 * math.pi) - math.pi) * r_e_cos[i]
-        pos[i, 1] = (g[k] - lat0[i]) * r_m[i]
-        pos[i, 2] = g[k + 2] * FT_M
-        vel[i, 0] = g[k + 4] * FT_M
-        vel[i, 1] = g[k + 3] * FT_M
-        vel[i, 2] = -g[k + 5] * FT_M
-        vt[i] = g[k + 6] * FT_M
-    return pos, vel, vt
-
-
-#: JSBSim properties of SwarmIO.motion() and SwarmIO.attitude(), in their order
-_MOTION_PROPS = (PROP.LAT, PROP.LON, PROP.H, PROP.V_N, PROP.V_E, PROP.V_D, PROP.VT)
-_ATTITUDE_PROPS = (PROP.SIM_TIME, PROP.PHI, PROP.THETA, PROP.PSI, PROP.ALPHA, PROP.BETA,
-                   PROP.FWX, PROP.FWZ, PROP.MU, PROP.THRUST)
-
-
-class SwarmIO:
-    """Batched access to N :class:`JsbsimUav`: commands, stepping and read-out.
-
-    Equivalent to calling :meth:`JsbsimUav.set_command`, :meth:`JsbsimUav.step`
-    and :meth:`JsbsimUav.state` on each UAV (the same commands and steps; the
-    read-out equal to rounding, as numpy's and math's sin may differ in the last
-    bit), with the per-call Python work hoisted out of the control loop: the
-    property nodes' bound getters and setters are collected once, and the unit
-    and frame conversions are done on (N,) arrays. The read-out is split in two,
-    :meth:`motion` (what the flight computer needs every period) and
-    :meth:`attitude` (for telemetry, at its rate): reading a JSBSim property
-    from Python costs about as much as a tenth of a physics step.
-    """
-
-    def __init__(self, uavs: Sequence[JsbsimUav]) -> None:
-        self.uavs = list(uavs)
-        self.n = len(self.uavs)
-        self._get_motion = [u._node[p].get_double_value for u in self.uavs for p in _MOTION_PROPS]
-        self._get_att = [u._node[p].get_double_value for u in self.uavs for p in _ATTITUDE_PROPS]
-        self._set = [(u._n_bank.set_double_value, u._n_nz.set_double_value,
-                      u._n_thrust.set_double_value, u.fdm.run) for u in self.uavs]
-        self._lat0 = np.array([u._lat0 for u in self.uavs])
-        self._lon0 = np.array([u._lon0 for u in self.uavs])
-        self._r_m = np.array([u._r_m for u in self.uavs])
-        self._r_e_cos = np.array([u._r_e_cos for u in self.uavs])
-        self._weight_N = np.array([u.weight_N for u in self.uavs])
-
-    def command_and_step(self, bank_rad, load_factor, thrust_N, n_physics_steps: int) -> None:
-        """Write each UAV's inner-loop set-points ((N,) each, as in
-        :meth:`JsbsimUav.set_command`), then run ``n_physics_steps`` physics
-        steps of each UAV in turn."""
-        k = int(n_physics_steps)
-        for (sb, sn, st, run), b, nz, t in zip(self._set, np.asarray(bank_rad, float).tolist(),
-                                               np.asarray(load_factor, float).tolist(),
-                                               np.asarray(thrust_N, float).tolist()):
-            sb(b)
-            sn(nz)
-            st(t)
-            for _ in range(k):
-                run()
-
-    def motion(self) -> SwarmMotion:
-        """Every UAV's position, ground velocity and airspeed."""
-        g = np.array([f() for f in self._get_motion])
-        pos, vel, vt = _motion_enu(g, self._lat0, self._lon0, self._r_m, self._r_e_cos)
-        return SwarmMotion(pos_m=pos, vel_mps=vel, airspeed_mps=vt)
-
-    def attitude(self) -> SwarmAttitude:
-        """Every UAV's attitude, aerodynamic angles and forces."""
-        g = np.array([f() for f in self._get_att]).reshape(self.n, len(_ATTITUDE_PROPS))
-        t, phi, theta, psi, alpha, beta, fwx, fwz, mu, thrust = g.T
-        lift = fwz * LBF_N
-        return SwarmAttitude(
-            t_s=t, roll_rad=phi, bank_rad=mu, pitch_rad=theta,
-            yaw_rad=(0.5 * math.pi - psi + math.pi) % (2.0 * math.pi) - math.pi,
-            alpha_rad=alpha, beta_rad=beta, lift_N=lift, drag_N=fwx * LBF_N,
-            load_factor=(lift + thrust * np.sin(alpha)) / self._weight_N, thrust_N=thrust)
-
-
-_STATE_PROPS = (
-    PROP.SIM_TIME, PROP.LAT, PROP.LON, PROP.H, PROP.V_N, PROP.V_E, PROP.V_D, PROP.VT,
-    PROP.PHI, PROP.THETA, PROP.PSI, PROP.ALPHA, PROP.BETA, PROP.FWX, PROP.FWZ,
-    PROP.NZ_MEAS, PROP.MU, PROP.THRUST, PROP.RHO,
-)

@@ -6,9 +6,11 @@ missing key, a value of the wrong type (a string, a boolean, an array...) or a
 value out of range, with a :class:`cosim.errors.ScenarioError` (a
 ``ValueError``) that names the key.
 
-Example (Aerosonde-class values from Beard & McLain, *Small Unmanned
-Aircraft*, 2nd-edition supplement, as quoted in ``shared/notes/facts.md``;
-``cl_max`` ... ``airspeed_max_mps`` are this project's choices)::
+Example (Aerosonde-class values of R. Beard, T. McLain, *Small Unmanned Aircraft:
+Theory and Practice*, Princeton University Press 2012, as revised in the book's
+supplement for the second edition and its simulation code (mavsim): mass, wing area,
+span, C_D0, e, C_L0, C_L_alpha; ``cl_max`` ... ``airspeed_max_mps`` are this
+project's choices)::
 
     mass_kg = 11.0
     wing_area_m2 = 0.55
@@ -31,15 +33,16 @@ from __future__ import annotations
 import math
 import os
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
 from cosim.errors import ScenarioError
 
-__all__ = ["G_MPS2", "AircraftParams", "load_params", "aircraft_root", "REPO_ROOT"]
+__all__ = ["G_MPS2", "REPO_ROOT", "AircraftParams", "aircraft_root", "load_params"]
 
 #: The repository this package runs from (holds aircraft/ in a checkout).
 REPO_ROOT = Path(__file__).resolve().parents[2]

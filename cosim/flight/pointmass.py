@@ -18,6 +18,11 @@ down positive); compare with a 6-DOF model's roll only after flipping it.
 
 Drag comes from the parameter polar (:meth:`AircraftParams.drag_N`). No wind:
 airspeed equals the speed over ground, V cos(gamma) is the horizontal ground speed.
+
+References
+----------
+[Me99] P. K. Menon, G. D. Sweriduk, B. Sridhar, "Optimal strategies for free-flight air
+traffic conflict resolution", J. Guidance, Control, and Dynamics 22(2), 1999.
 """
 from __future__ import annotations
 
@@ -26,8 +31,21 @@ import numpy as np
 from cosim.flight.params import G_MPS2, AircraftParams
 
 __all__ = [
-    "IX", "IY", "IH", "IV", "ICHI", "IGAMMA", "IPHI", "ILIFT", "ITHRUST",
-    "make_state", "derivative", "rk4_step", "velocity_enu_mps", "path_axes", "accel_enu_mps2",
+    "ICHI",
+    "IGAMMA",
+    "IH",
+    "ILIFT",
+    "IPHI",
+    "ITHRUST",
+    "IV",
+    "IX",
+    "IY",
+    "accel_enu_mps2",
+    "derivative",
+    "make_state",
+    "path_axes",
+    "rk4_step",
+    "velocity_enu_mps",
 ]
 
 IX, IY, IH, IV, ICHI, IGAMMA = range(6)
