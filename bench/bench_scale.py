@@ -1,0 +1,145 @@
+"""Real-time factor against the number of UAVs, for generated swarms (cosim.generate).
+
+Usage: python bench/bench_scale.py [--sizes 13,50,100,200,500,1000] [--duration 10]
+                                   [--jsbsim-sizes 13,50,100] [--jsbsim-duration 10]
+                                   [--max-steps N]
+
+Cases, each on a generated lattice (``cosim generate --n N --layout lattice``), in
+process, no recording and no figures, one run each:
+
+* ideal plant at 50 Hz with the flight gains (``--from scenarios/flight_13uav.toml``,
+  ``--plant ideal``): a step a flight computer takes;
+* ideal plant at 500 Hz with the paper's gains (``--from scenarios/paper_13uav.toml``);
+* JSBSim (``--from scenarios/flight_13uav.toml --plant jsbsim``) beside the same N JSBSim
+  models stepped bare at the same physics rate for the same simulated time
+  (bench/bench_jsbsim_bare.py's swarm), in the same run.
+
+For large N a case may be shortened so that it runs at most ``--max-steps`` control steps
+times 100 UAVs of work (the duration actually run is printed). Prints one table
+(N, simulated s, run-loop wall s, real-time factor, and the CPU seconds of the whole run,
+steadier on a shared machine) and the growth exponent p of wall (and CPU) time per
+simulated second ~ N^p fitted by least squares on log-log from N = 100 to 1000.
+The cost today is the all-pairs neighbour search and pair sums, O(N^2) per step.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "bench"))
+
+from cosim.generate import generate  # noqa: E402
+from cosim.run import RunOptions, execute  # noqa: E402
+from cosim.scenario import parse_scenario  # noqa: E402
+
+FLIGHT = REPO / "scenarios" / "flight_13uav.toml"
+PAPER = REPO / "scenarios" / "paper_13uav.toml"
+
+
+def _scenario(n: int, base: Path):
+    return parse_scenario(generate(n, layout="lattice", seed=1, base_scenario_path=base),
+                          f"generated lattice {n} from {base.name}")
+
+
+def run_case(n: int, base: Path, plant: str, duration_s: float) -> dict:
+    """One in-process run; its simulated time, run-loop wall time and real-time factor."""
+    sc = _scenario(n, base)
+    with tempfile.TemporaryDirectory() as tmp:
+        c0 = time.process_time()
+        s, code = execute(sc, RunOptions(plant=plant, duration_s=duration_s, out_dir=Path(tmp),
+                                         record=False, report=False))
+        cpu = time.process_time() - c0
+    if code and s.get("error"):
+        raise SystemExit(f"N = {n} {plant} from {base.name} failed: {s['error']}")
+    return {"sim_s": s["sim_time_s"], "wall_s": s["wall_time_s"], "cpu_s": cpu,
+            "rtf": s["real_time_factor"], "outcome": s["outcome"]}
+
+
+def run_bare(n: int, rate_hz: int, duration_s: float) -> dict:
+    from bench_jsbsim_bare import check_airborne, make_swarm, time_swarm  # noqa: PLC0415
+
+    fdms = make_swarm(n, rate_hz, None)
+    steps = int(round(duration_s * rate_hz))
+    wall, cpu = time_swarm(fdms, steps)
+    check_airborne(fdms)
+    return {"sim_s": steps / rate_hz, "wall_s": wall, "cpu_s": cpu,
+            "rtf": steps / rate_hz / wall}
+
+
+def growth_exponent(rows: list[tuple[int, dict]], lo: int = 100, hi: int = 1000,
+                    key: str = "wall_s") -> float:
+    """Least-squares slope of log(``key`` s per simulated s) against log N, lo <= N <= hi."""
+    pts = [(math.log(n), math.log(r[key] / r["sim_s"])) for n, r in rows if lo <= n <= hi]
+    if len(pts) < 2:
+        return float("nan")
+    mx = sum(x for x, _ in pts) / len(pts)
+    my = sum(y for _, y in pts) / len(pts)
+    return (sum((x - mx) * (y - my) for x, y in pts)
+            / sum((x - mx) ** 2 for x, _ in pts))
+
+
+def _duration(n: int, rate_hz: int, duration_s: float, max_steps: int) -> float:
+    """``duration_s``, shortened so that steps * N <= max_steps * 100."""
+    steps = duration_s * rate_hz
+    cap = max_steps * 100 / n
+    return duration_s if steps <= cap else max(1.0, round(cap / rate_hz, 1))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default="13,50,100,200,500,1000")
+    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--jsbsim-sizes", default="13,50,100")
+    ap.add_argument("--jsbsim-duration", type=float, default=10.0)
+    ap.add_argument("--max-steps", type=int, default=5000,
+                    help="shorten a case above this many control steps x 100 UAVs")
+    a = ap.parse_args(argv)
+    sizes = [int(x) for x in a.sizes.split(",") if x]
+    jsizes = [int(x) for x in a.jsbsim_sizes.split(",") if x]
+    t0 = time.perf_counter()
+    table: dict[str, list[tuple[int, dict]]] = {}
+    for label, base, rate in (("ideal 50 Hz, flight gains", FLIGHT, 50),
+                              ("ideal 500 Hz, paper gains", PAPER, 500)):
+        rows = table.setdefault(label, [])
+        for n in sizes:
+            dur = _duration(n, rate, a.duration, a.max_steps)
+            r = run_case(n, base, "ideal", dur)
+            rows.append((n, r))
+            print(f"{label}: N = {n}: {r['sim_s']:.1f} s in {r['wall_s']:.1f} s "
+                  f"({r['cpu_s']:.1f} CPU s), {r['rtf']:.2f}x ({r['outcome']})", flush=True)
+    phys = _scenario(13, FLIGHT)["flight"]["physics_rate_hz"]
+    for n in jsizes:
+        r = run_case(n, FLIGHT, "jsbsim", a.jsbsim_duration)
+        b = run_bare(n, phys, a.jsbsim_duration)
+        table.setdefault("jsbsim in process", []).append((n, r))
+        table.setdefault(f"jsbsim bare, {phys} Hz", []).append((n, b))
+        print(f"jsbsim: N = {n}: in process {r['rtf']:.2f}x, bare {b['rtf']:.2f}x, "
+              f"ratio {r['rtf'] / b['rtf']:.2f}", flush=True)
+    print()
+    print("| case | N | simulated s | wall s | real-time factor | CPU s | sim s per CPU s |")
+    print("|---|---|---|---|---|---|---|")
+    for label, rows in table.items():
+        for n, r in rows:
+            print(f"| {label} | {n} | {r['sim_s']:.1f} | {r['wall_s']:.1f} | {r['rtf']:.2f} "
+                  f"| {r['cpu_s']:.1f} | {r['sim_s'] / r['cpu_s']:.2f} |")
+    print()
+    for label, rows in table.items():
+        if label.startswith("ideal"):
+            print(f"{label}: wall time ~ N^{growth_exponent(rows):.2f}, CPU time ~ "
+                  f"N^{growth_exponent(rows, key='cpu_s'):.2f} (N = 100..1000)")
+    for (n, r), (_, b) in zip(table.get("jsbsim in process", []),
+                              table.get(f"jsbsim bare, {phys} Hz", []), strict=True):
+        print(f"jsbsim N = {n}: in process / bare = {r['rtf'] / b['rtf']:.2f} by the wall "
+              f"clock, {b['cpu_s'] / b['sim_s'] / (r['cpu_s'] / r['sim_s']):.2f} by CPU time")
+    print(f"bench total {time.perf_counter() - t0:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

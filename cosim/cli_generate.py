@@ -1,0 +1,89 @@
+"""``cosim generate --n N ... --out FILE.toml``: write a generated scenario (cosim.generate).
+
+Nothing is written unless the scenario passes its checks; a bad argument is one line on
+stderr and exit 2.
+"""
+from __future__ import annotations
+
+import os
+import shlex
+import sys
+import tempfile
+from pathlib import Path
+
+from .errors import ScenarioError
+from .generate import DEFAULT_BASE, LAYOUTS, MAVLINK_MAX_N, default_command, generate
+
+__all__ = ["add_parsers", "cmd_generate"]
+
+
+def add_parsers(sub) -> dict:
+    p = sub.add_parser(
+        "generate", help="write a scenario of N UAVs that satisfies Assumptions 2-4",
+        description="Write a scenario of N UAVs (UAV 0 malicious, its Layer 2 around it, "
+                    "Layer 3 outside its sensing disc) with the gains of a base scenario.")
+    p.add_argument("--n", type=int, required=True, metavar="N", help="number of UAVs")
+    p.add_argument("--dim", type=int, default=2, help="2 (3 is not supported yet)")
+    p.add_argument("--malicious", type=int, default=1, metavar="K",
+                   help="number of malicious agents (1; more are not supported yet)")
+    p.add_argument("--layout", choices=LAYOUTS, default="lattice",
+                   help="Layer-3 placement (default lattice)")
+    p.add_argument("--seed", type=int, default=1,
+                   help="seeds the random layout and the initial speeds/headings (default 1)")
+    p.add_argument("--from", dest="base", default=DEFAULT_BASE, metavar="SCENARIO",
+                   help=f"base scenario whose gains and settings are copied (default "
+                        f"{DEFAULT_BASE})")
+    p.add_argument("--spacing", type=float, metavar="M",
+                   help="Layer-3 spacing, m (default 2/3 of the sensing radius)")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="[scenario].duration_s (default: the base's)")
+    p.add_argument("--out", type=Path, required=True, metavar="FILE.toml",
+                   help="the scenario file to write")
+    return {"generate": cmd_generate}
+
+
+def _check_out(out: Path) -> None:
+    parent = out.parent if str(out.parent) else Path(".")
+    if out.is_dir():
+        raise ScenarioError(f"--out {out}: is a directory")
+    if not parent.is_dir():
+        raise ScenarioError(f"--out {out}: directory {parent} does not exist")
+    if not os.access(parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
+        raise ScenarioError(f"--out {out}: not writable")
+
+
+def _write(out: Path, text: str) -> None:
+    """Write ``text`` to ``out`` through a temporary file in the same directory."""
+    parent = out.parent if str(out.parent) else Path(".")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=parent)
+    except OSError as exc:
+        raise ScenarioError(f"--out {out}: cannot write: {exc.strerror}") from None
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, out)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        raise ScenarioError(f"--out {out}: cannot write: {exc.strerror}") from None
+
+
+def cmd_generate(args, argv: list[str] | None = None) -> int:
+    """Handler of ``cosim generate``; raises ScenarioError (the CLI prints it, exit 2)."""
+    _check_out(args.out)
+    if not Path(args.base).is_file():
+        raise ScenarioError(f"--from {args.base}: no such file")
+    words = sys.argv[1:] if argv is None else argv
+    if words and words[0] == "generate":
+        command = "cosim " + shlex.join(words)
+    else:
+        command = default_command(args.n, args.dim, args.malicious, args.layout, args.seed,
+                                  args.base, args.spacing, args.duration, args.out)
+    text = generate(args.n, args.dim, args.malicious, args.layout, args.seed, args.base,
+                    spacing_m=args.spacing, duration_s=args.duration, name=args.out.stem,
+                    command=command)
+    _write(args.out, text)
+    if args.n > MAVLINK_MAX_N:
+        print(f"cosim generate: note: {args.n} UAVs run in process only; --transport udp "
+              f"needs N <= {MAVLINK_MAX_N} (MAVLink system ids)", file=sys.stderr)
+    return 0

@@ -1,0 +1,298 @@
+"""Generated scenarios: N agents whose initial positions satisfy Assumptions 2-4.
+
+:func:`generate` places the malicious agent (id 0) at the origin, its Layer 2 on a
+regular polygon around it and Layer 3 outside its sensing disc, copies every other
+section (gains, rates, plant, outcome rules) from a base scenario, and returns TOML
+text in the format of ``scenarios/paper_13uav.toml``. The text is parsed back and its
+initial state checked with the project's own checks (:func:`cosim.initial.initial_state`,
+which runs :func:`controllers.layers.check_assumptions` and the ``[swarm].layer2`` list)
+before it is returned, so a layout that cannot satisfy the assumptions is refused.
+
+Geometry (planar, ENU, m; R the sensing radius of the base scenario):
+
+* UAV 0, malicious, at (0, 0).
+* Layer 2: ``min(4, N - 2)`` UAVs at radius ``0.9 * cage_radius_m`` (clipped below R/2,
+  so that opposite vertices are within R: Assumption 4), bearings 0, 90, 180, 270 deg.
+* Layer 3: at least ``R + margin`` from UAV 0 (``margin`` = the Layer-3 guard width when
+  the base uses the barrier guard, else 1 m), so no Layer-3 UAV is in its sensing disc.
+
+  - ``lattice``: points of a square lattice of ``spacing_m`` outside that radius, nearest
+    the origin first among those within R of a UAV already placed (spacing < R / sqrt 2
+    gives 8 neighbours to an interior UAV).
+  - ``ring``: concentric rings ``spacing_m`` apart from that radius outwards, each filled
+    with points ``spacing_m`` apart along it (the last ring may be partial).
+  - ``random``: each new UAV placed at a random bearing and distance from a randomly
+    chosen UAV already placed (``numpy.random.default_rng(seed)``), at least
+    ``0.5 * spacing_m`` from every other UAV; connected by construction.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ScenarioError
+
+__all__ = ["generate", "default_command", "LAYOUTS", "MIN_N", "MAX_N", "MAVLINK_MAX_N", "toml_text"]
+
+LAYOUTS = ("lattice", "ring", "random")
+MIN_N = 4            # malicious + 2 Layer 2 (Assumption 3) + 1 Layer 3
+MAX_N = 2000         # in process: the (N, N, m) pair arrays of the O(N^2) search (64 MB each)
+MAVLINK_MAX_N = 255  # MAVLink 2 system ids 1..255: the limit of --transport udp only
+MALICIOUS_ID = 0
+DEFAULT_BASE = "scenarios/paper_13uav.toml"
+
+_SECTION_ORDER = ("scenario", "swarm", "initial", "malicious", "layer2", "estimator",
+                  "layer3", "sim", "flight", "outcome", "net")
+
+
+def _layer2(n: int, radius_m: float) -> np.ndarray:
+    """(min(4, N - 2), 2) Layer-2 positions on a regular polygon, first vertex at bearing 0."""
+    k = min(4, n - 2)
+    ang = 2.0 * math.pi * np.arange(k) / k
+    return radius_m * np.column_stack([np.cos(ang), np.sin(ang)])
+
+
+def _lattice(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray,
+             R_m: float) -> np.ndarray:
+    """``count`` square-lattice points with |p| >= hole_m, (count, 2).
+
+    Grown from Layer 2: each step takes, of the lattice points within R of a UAV already
+    placed, the one nearest the origin (ties by bearing), so the graph is connected.
+    """
+    side = int(math.ceil(math.sqrt(count + math.pi * (hole_m / spacing_m + 2) ** 2))) + 2
+    ij = np.arange(-side, side + 1)
+    pts = spacing_m * np.array([(i, j) for i in ij for j in ij], dtype=float)
+    r = np.hypot(pts[:, 0], pts[:, 1])
+    keep = r >= hole_m
+    pts, r = pts[keep], r[keep]
+    order = np.lexsort((np.arctan2(pts[:, 1], pts[:, 0]), np.round(r, 9)))
+    pts = pts[order]
+    reach = np.zeros(len(pts), dtype=bool)
+    for q in layer2:
+        reach |= np.hypot(*(pts - q).T) < R_m
+    taken = np.zeros(len(pts), dtype=bool)
+    out = []
+    for _ in range(count):
+        free = np.flatnonzero(reach & ~taken)
+        if free.size == 0:
+            break
+        k = free[0]
+        taken[k] = True
+        out.append(pts[k])
+        reach |= np.hypot(*(pts - pts[k]).T) < R_m
+    if len(out) < count:
+        raise ScenarioError(f"--layout lattice cannot satisfy Assumption 2 (graph without "
+                            f"UAV 0 connected): only {len(out)} of {count} Layer-3 agents are "
+                            f"within R of the swarm at spacing {spacing_m:g} m; try a smaller "
+                            "--spacing")
+    return np.array(out, dtype=float).reshape(-1, 2)
+
+
+def _ring(count: int, hole_m: float, spacing_m: float) -> np.ndarray:
+    """``count`` points on rings of radius hole_m + k spacing_m, spacing_m apart, (count, 2)."""
+    out: list[tuple[float, float]] = []
+    radius = hole_m
+    while len(out) < count:
+        m = max(3, int(math.floor(2.0 * math.pi * radius / spacing_m)))
+        step = 2.0 * math.pi / m
+        for a in range(min(m, count - len(out))):
+            out.append((radius * math.cos(a * step), radius * math.sin(a * step)))
+        radius += spacing_m
+    return np.array(out, dtype=float)
+
+
+def _random(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray, R_m: float,
+            seed: int) -> np.ndarray:
+    """``count`` points grown from Layer 2 outwards, each within reach of one placed."""
+    rng = np.random.default_rng(seed)
+    d_min = 0.5 * spacing_m
+    placed = [tuple(p) for p in layer2]
+    out: list[tuple[float, float]] = []
+    for _ in range(200 * count + 1000):
+        if len(out) == count:
+            break
+        a = int(rng.integers(len(placed)))
+        anchor = np.asarray(placed[a])
+        reach_hi = 0.95 * R_m if a < len(layer2) else spacing_m
+        dist = rng.uniform(d_min, reach_hi)
+        bearing = rng.uniform(0.0, 2.0 * math.pi)
+        p = anchor + dist * np.array([math.cos(bearing), math.sin(bearing)])
+        if math.hypot(*p) < hole_m:
+            continue
+        if min(math.dist(p, q) for q in placed) < d_min:
+            continue
+        placed.append(tuple(p))
+        out.append(tuple(p))
+    if len(out) < count:
+        raise ScenarioError(f"--layout random cannot satisfy Assumption 2 (graph without "
+                            f"UAV 0 connected): placed {len(out)} of {count} Layer-3 agents "
+                            f"(spacing {spacing_m:g} m); try another --seed or --spacing")
+    return np.array(out, dtype=float)
+
+
+def _fmt(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def toml_text(data: dict, header: str, positions_m: np.ndarray, roles: list[str]) -> str:
+    """TOML text of ``data`` (section -> key -> value); positions written one row a line."""
+    lines = [header.rstrip("\n"), ""]
+    for section in _SECTION_ORDER:
+        table = data.get(section)
+        if table is None:
+            continue
+        lines.append(f"[{section}]")
+        for key, value in table.items():
+            if section == "initial" and key == "positions_m":
+                lines.append("positions_m = [")
+                for i, (p, role) in enumerate(zip(positions_m, roles, strict=True)):
+                    row = ", ".join(f"{round(float(c), 3) + 0.0:10.3f}" for c in p)
+                    lines.append(f"  [{row}],  # {i:<4d} {role}")
+                lines.append("]")
+            else:
+                lines.append(f"{key} = {_fmt(value)}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _refuse_unsupported(n: int, dim: int, malicious: int, layout: str) -> None:
+    if dim == 3:
+        raise ScenarioError("--dim 3: not supported yet; it waits for the 3-D cage "
+                            "(issue 13, 3-D)")
+    if dim != 2:
+        raise ScenarioError(f"--dim: must be 2 (3 waits for the 3-D cage), got {dim}")
+    if malicious > 1:
+        raise ScenarioError(f"--malicious {malicious}: only 1 for now; several malicious "
+                            "agents wait for the multi-malicious work (issue 15)")
+    if malicious < 1:
+        raise ScenarioError(f"--malicious: must be 1, got {malicious}")
+    if not MIN_N <= n <= MAX_N:
+        raise ScenarioError(f"--n: must be in {MIN_N}..{MAX_N} (a malicious agent, 2 Layer-2 "
+                            f"and 1 Layer-3 at least; at most {MAX_N} in process), got {n}")
+    if layout not in LAYOUTS:
+        raise ScenarioError(f"--layout: must be one of {', '.join(LAYOUTS)}, got {layout!r}")
+
+
+def _load_base(base_scenario_path) -> tuple[dict, object]:
+    from .scenario import load_scenario
+
+    p = Path(base_scenario_path)
+    sc = load_scenario(p)  # validates (and names) the file
+    raw = tomllib.loads(p.read_text())
+    if sc.dim != 2:
+        raise ScenarioError(f"--from {p}: [scenario].dim = {sc.dim}; only planar bases")
+    if sc["layer2"] is None:
+        raise ScenarioError(f"--from {p}: needs a [layer2] section (the cage radius)")
+    return raw, sc
+
+
+def _positions(n: int, layout: str, seed: int, sc, spacing_m: float | None):
+    """(N, 2) positions (malicious first, then Layer 2, then Layer 3) and the role names."""
+    R = sc.R_m
+    l3 = sc["layer3"]
+    margin = l3["guard_width_m"] if l3 is not None and l3["guard"] == "barrier" else 1.0
+    hole = R + margin
+    spacing = (2.0 / 3.0) * R if spacing_m is None else float(spacing_m)
+    if not 0 < spacing < R:
+        raise ScenarioError(f"--spacing: must be in (0, R = {R:g} m) for a connected "
+                            f"layout, got {spacing:g}")
+    d_min = spacing if layout != "random" else 0.5 * spacing
+    if not d_min > sc["outcome"]["collision_distance_m"]:
+        raise ScenarioError(f"--spacing {spacing:g}: the {layout} layout would place UAVs "
+                            f"{d_min:g} m apart, not above [outcome].collision_distance_m "
+                            f"({sc['outcome']['collision_distance_m']:g} m)")
+    r2 = min(0.9 * sc["layer2"]["cage_radius_m"], 0.45 * R)
+    layer2 = _layer2(n, r2)
+    count = n - 1 - len(layer2)
+    if layout == "lattice":
+        layer3 = _lattice(count, hole, spacing, layer2, R)
+    elif layout == "ring":
+        layer3 = _ring(count, hole, spacing)
+    else:
+        layer3 = _random(count, hole, spacing, layer2, R, seed)
+    pos = np.vstack([np.zeros((1, 2)), layer2, layer3.reshape(-1, 2)])
+    roles = ["malicious"] + ["Layer 2"] * len(layer2) + ["Layer 3"] * count
+    return pos, roles, len(layer2), spacing
+
+
+def default_command(n, dim, malicious, layout, seed, base_scenario_path, spacing_m,
+                    duration_s, out) -> str:
+    """The ``cosim generate`` command line that reproduces these arguments."""
+    cmd = f"cosim generate --n {n} --dim {dim} --malicious {malicious} --layout {layout}"
+    cmd += f" --seed {seed} --from {base_scenario_path}"
+    if spacing_m is not None:
+        cmd += f" --spacing {spacing_m:g}"
+    if duration_s is not None:
+        cmd += f" --duration {duration_s:g}"
+    return cmd + (f" --out {out}" if out else "")
+
+
+def generate(n: int, dim: int = 2, malicious: int = 1, layout: str = "lattice",
+             seed: int = 1, base_scenario_path: str | Path = DEFAULT_BASE, *,
+             spacing_m: float | None = None, duration_s: float | None = None,
+             name: str | None = None, command: str | None = None) -> str:
+    """TOML text of an N-agent scenario with the gains of ``base_scenario_path``.
+
+    ``seed`` seeds the random layout and becomes ``[scenario].seed`` (the initial speeds
+    and headings). ``spacing_m`` is the Layer-3 spacing (default 2/3 R); ``duration_s``
+    overrides the base's duration. ``command`` is written in the header (default: the
+    equivalent ``cosim generate`` command line).
+
+    Raises
+    ------
+    ScenarioError (one line) for an unsupported or bad argument, a base that does not
+    load, or a layout whose initial state violates Assumptions 2-4 (naming which).
+    """
+    _refuse_unsupported(n, dim, malicious, layout)
+    raw, sc = _load_base(base_scenario_path)
+    pos, roles, n_l2, spacing = _positions(n, layout, seed, sc, spacing_m)
+    data = {k: dict(v) for k, v in raw.items()}
+    name = name or f"generated_{layout}_{n}"
+    data["scenario"].update(
+        name=name, dim=2, seed=int(seed),
+        description=f"{n} UAVs on a generated {layout} (UAV 0 malicious), gains of "
+                    f"{Path(base_scenario_path).name}")
+    if duration_s is not None:
+        if not duration_s > 0:
+            raise ScenarioError(f"--duration: must be > 0, got {duration_s:g}")
+        data["scenario"]["duration_s"] = float(duration_s)
+    data["swarm"].update(n_agents=n, malicious=MALICIOUS_ID, layer2=list(range(1, 1 + n_l2)))
+    data["initial"]["positions_m"] = None  # written row by row by toml_text
+    command = command or default_command(n, dim, malicious, layout, seed,
+                                         base_scenario_path, spacing_m, duration_s, None)
+    header = (f"# Generated: {command}\n"
+              f"# {n} UAVs, {layout} layout, Layer-3 spacing {spacing:.3f} m; UAV 0 malicious,"
+              f" Layer 2 = UAVs 1-{n_l2}.\n"
+              f"# Every other value is copied from {base_scenario_path} (see its comments"
+              " for the reasons).\n"
+              "# Initial positions checked against Assumptions 2-4 when written.")
+    text = toml_text(data, header, pos, roles)
+    _check(text, name)
+    return text
+
+
+def _check(text: str, src: str) -> None:
+    """Parse ``text`` back and check its initial state (Assumptions 2-4, Layer 2 list)."""
+    from .initial import initial_state
+    from .scenario import parse_scenario
+
+    sc = parse_scenario(text, src)
+    try:
+        initial_state(sc, sc["scenario"]["seed"])
+    except ScenarioError as exc:
+        msg = str(exc).split(" (pass --allow")[0]
+        raise ScenarioError(f"the generated layout cannot satisfy the assumptions: {msg}; "
+                            "try another --spacing or --layout") from None

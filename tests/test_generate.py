@@ -1,0 +1,179 @@
+"""Generated scenarios (cosim.generate, ``cosim generate``).
+
+Each layout, for several N and seeds, is checked against Assumptions 2-4 with the
+distances and the graph recomputed here (not with the project's checks), then loaded
+with cosim.scenario.load_scenario; a generated 20-UAV swarm is run for 2 s.
+"""
+from __future__ import annotations
+
+import os
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import cosim.cli
+from cosim.generate import LAYOUTS, MAX_N, generate
+from cosim.run import RunOptions, execute
+from cosim.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "scenarios" / "paper_13uav.toml"
+FLIGHT = ROOT / "scenarios" / "flight_13uav.toml"
+
+
+def _connected(adj: np.ndarray) -> bool:
+    seen, stack = {0}, [0]
+    while stack:
+        i = stack.pop()
+        for j in np.flatnonzero(adj[i]):
+            if int(j) not in seen:
+                seen.add(int(j))
+                stack.append(int(j))
+    return len(seen) == adj.shape[0]
+
+
+def _check_assumptions(raw: dict) -> None:
+    """Assumptions 2-4 and the Layer-3 clearance, from the file's numbers alone."""
+    pos = np.asarray(raw["initial"]["positions_m"], dtype=float)
+    R = raw["swarm"]["sensing_radius_m"]
+    i_f = raw["swarm"]["malicious"]
+    d = np.sqrt(((pos[:, None, :] - pos[None, :, :]) ** 2).sum(-1))
+    adj = (d < R) & ~np.eye(len(pos), dtype=bool)
+    normal = [i for i in range(len(pos)) if i != i_f]
+    assert _connected(adj[np.ix_(normal, normal)]), "Assumption 2: G' not connected"
+    nbrs = np.flatnonzero(adj[i_f])
+    assert len(nbrs) >= 2, "Assumption 3"
+    assert all(adj[a, b] for a in nbrs for b in nbrs if a != b), "Assumption 4"
+    assert sorted(raw["swarm"]["layer2"]) == nbrs.tolist()
+    layer3 = [i for i in normal if i not in nbrs]
+    assert np.all(d[i_f, layer3] >= R), "a Layer-3 agent inside the malicious agent's disc"
+    off = d[~np.eye(len(pos), dtype=bool)]
+    assert off.min() > raw["outcome"]["collision_distance_m"]
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+@pytest.mark.parametrize("n", [4, 13, 57])
+@pytest.mark.parametrize("seed", [1, 7])
+def test_every_layout_satisfies_the_assumptions_and_loads(layout, n, seed, tmp_path):
+    text = generate(n, layout=layout, seed=seed, base_scenario_path=PAPER)
+    raw = tomllib.loads(text)
+    assert raw["swarm"]["n_agents"] == n == len(raw["initial"]["positions_m"])
+    assert raw["scenario"]["seed"] == seed
+    _check_assumptions(raw)
+    f = tmp_path / "gen.toml"
+    f.write_text(text)
+    sc = load_scenario(f)
+    assert sc.n == n and sc.dim == 2
+
+
+@pytest.mark.parametrize("base", [PAPER, FLIGHT])
+def test_gains_and_settings_are_the_base_scenarios(base):
+    raw = tomllib.loads(generate(30, layout="ring", base_scenario_path=base))
+    ref = tomllib.loads(base.read_text())
+    for section in ("malicious", "layer2", "estimator", "layer3", "sim", "outcome", "flight"):
+        assert raw.get(section) == ref.get(section), section
+    for key in ("sensing_radius_m", "edge_add_radius_m", "potential_E"):
+        assert raw["swarm"][key] == ref["swarm"][key]
+
+
+def test_random_layout_follows_its_seed():
+    a = generate(40, layout="random", seed=3, base_scenario_path=PAPER)
+    assert a == generate(40, layout="random", seed=3, base_scenario_path=PAPER)
+    b = generate(40, layout="random", seed=4, base_scenario_path=PAPER)
+    pa = tomllib.loads(a)["initial"]["positions_m"]
+    pb = tomllib.loads(b)["initial"]["positions_m"]
+    assert pa[5:] != pb[5:]
+
+
+def test_lattice_interior_agents_have_eight_neighbours():
+    raw = tomllib.loads(generate(200, layout="lattice", base_scenario_path=FLIGHT))
+    pos = np.asarray(raw["initial"]["positions_m"])
+    R = raw["swarm"]["sensing_radius_m"]
+    d = np.sqrt(((pos[:, None] - pos[None]) ** 2).sum(-1))
+    degree = ((d < R) & (d > 0)).sum(1)
+    assert degree.max() == 8
+
+
+def _cli(monkeypatch, argv):
+    if "cosim.cli_generate" not in cosim.cli.SUBCOMMAND_MODULES:
+        monkeypatch.setattr(cosim.cli, "SUBCOMMAND_MODULES",
+                            cosim.cli.SUBCOMMAND_MODULES + ("cosim.cli_generate",))
+    return cosim.cli.main(argv)
+
+
+def test_cli_writes_the_file_with_the_command_in_its_header(monkeypatch, tmp_path):
+    out = tmp_path / "swarm_30.toml"
+    argv = ["generate", "--n", "30", "--layout", "ring", "--seed", "2", "--from", str(PAPER),
+            "--out", str(out)]
+    assert _cli(monkeypatch, argv) == 0
+    text = out.read_text()
+    first = text.splitlines()[0]
+    assert first.startswith("# Generated: cosim generate --n 30 ") and "--layout ring" in first
+    sc = load_scenario(out)
+    assert sc.name == "swarm_30" and sc.n == 30 and sc["scenario"]["seed"] == 2
+    assert list(tmp_path.iterdir()) == [out]  # no temporary file left behind
+
+
+def test_cli_notes_the_mavlink_limit_above_255(monkeypatch, tmp_path, capsys):
+    out = tmp_path / "big.toml"
+    assert _cli(monkeypatch, ["generate", "--n", "300", "--out", str(out)]) == 0
+    assert load_scenario(out).n == 300
+    assert "255" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, words", [
+    (["--dim", "3"], "issue 13"),
+    (["--malicious", "2"], "issue 15"),
+    (["--n", "3"], "--n"),
+    (["--n", str(MAX_N + 1)], "--n"),
+    (["--spacing", "25"], "Assumption 2"),
+    (["--layout", "random", "--spacing", "1.5"], "collision_distance_m"),
+    (["--from", "scenarios/no_such.toml"], "no_such"),
+])
+def test_bad_input_is_one_line_exit_2_and_nothing_written(monkeypatch, tmp_path, capsys,
+                                                          extra, words):
+    out = tmp_path / "x.toml"
+    argv = ["generate", "--n", "20", "--out", str(out)]
+    argv = argv + extra if extra[0] != "--n" else ["generate", *extra, "--out", str(out)]
+    assert _cli(monkeypatch, argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and words in err, err
+    assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_unwritable_out_is_refused(monkeypatch, tmp_path, capsys):
+    missing = tmp_path / "no_dir" / "x.toml"
+    assert _cli(monkeypatch, ["generate", "--n", "20", "--out", str(missing)]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert _cli(monkeypatch, ["generate", "--n", "20", "--out", str(tmp_path)]) == 2
+    assert "is a directory" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_read_only_out_is_refused(monkeypatch, tmp_path, capsys):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        if os.access(ro, os.W_OK):  # root writes anywhere
+            pytest.skip("running as root: a read-only directory is writable")
+        assert _cli(monkeypatch, ["generate", "--n", "20", "--out", str(ro / "x.toml")]) == 2
+        assert "not writable" in capsys.readouterr().err
+    finally:
+        ro.chmod(0o700)
+    assert list(ro.iterdir()) == []
+
+
+def test_a_generated_20_uav_swarm_runs_in_process(tmp_path):
+    f = tmp_path / "swarm_20.toml"
+    f.write_text(generate(20, layout="lattice", seed=1, base_scenario_path=PAPER))
+    sc = load_scenario(f)
+    summary, code = execute(sc, RunOptions(duration_s=2.0, out_dir=tmp_path / "run",
+                                           record=False, report=False))
+    assert code == 0, summary.get("error")
+    assert summary["outcome"] in ("contained", "not_converged"), summary["outcome"]
+    assert summary["layer2"] == [1, 2, 3, 4]
+    assert summary["min_separation_m"] > sc["outcome"]["collision_distance_m"]
+    assert summary["sim_time_s"] == pytest.approx(2.0)
