@@ -103,6 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     sizes = [int(x) for x in a.sizes.split(",") if x]
     jsizes = [int(x) for x in a.jsbsim_sizes.split(",") if x]
     t0 = time.perf_counter()
+    for base in (FLIGHT, PAPER):   # compile / load the numba kernels outside the timings
+        run_case(13, base, "ideal", 0.2)
     table: dict[str, list[tuple[int, dict]]] = {}
     for label, base, rate in (("ideal 50 Hz, flight gains", FLIGHT, 50),
                               ("ideal 500 Hz, paper gains", PAPER, 500)):

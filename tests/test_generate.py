@@ -177,3 +177,32 @@ def test_a_generated_20_uav_swarm_runs_in_process(tmp_path):
     assert summary["layer2"] == [1, 2, 3, 4]
     assert summary["min_separation_m"] > sc["outcome"]["collision_distance_m"]
     assert summary["sim_time_s"] == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("name, base", [("swarm_100.toml", PAPER),
+                                        ("flight_100uav.toml", FLIGHT)])
+def test_shipped_100_uav_scenarios_are_what_their_header_command_makes(name, base):
+    """Comments aside, the file is the generator's output for the command in its header."""
+    text = (ROOT / "scenarios" / name).read_text()
+    first = text.splitlines()[0]
+    assert first.startswith("# Generated: cosim generate --n 100 ")
+    assert "--layout lattice --seed 1" in first and base.name in first
+    shipped = tomllib.loads(text)
+    made = tomllib.loads(generate(100, layout="lattice", seed=1, base_scenario_path=base))
+    for section in made:
+        if section != "scenario":
+            assert shipped[section] == made[section], section
+    assert shipped["scenario"]["duration_s"] == made["scenario"]["duration_s"]
+
+
+def test_flight_100uav_first_seconds_on_the_point_mass(tmp_path):
+    """A shorter flight_100uav: the first 3 s (the largest transient, the cage forming)."""
+    sc = load_scenario(ROOT / "scenarios" / "flight_100uav.toml")
+    summary, code = execute(sc, RunOptions(duration_s=3.0, out_dir=tmp_path, record=False,
+                                           report=False))
+    assert code == 0, summary.get("error")
+    assert summary["plant"] == "pointmass"
+    assert summary["outcome"] in ("contained", "not_converged"), summary["outcome"]
+    assert summary["min_separation_m"] > sc["outcome"]["collision_distance_m"]
+    assert summary["malicious_intrusion"]["steps"] == 0
+    assert summary["altitude_deviation_max_m"] < sc["outcome"]["altitude_tol_m"]
