@@ -15,7 +15,12 @@ import signal
 import sys
 from pathlib import Path
 
+from controllers.registry import law_names
+
 from .errors import EXIT_INTERRUPTED, RunAborted, ScenarioError, SimulationError
+from .plants.registry import plant_names
+from .scenario import RegistryNames
+from .transports import transport_names
 
 __all__ = ["main"]
 
@@ -24,15 +29,15 @@ def _add_run(sub) -> None:
     p = sub.add_parser("run", help="run a scenario headless",
                        description="Run a scenario headless and write its outputs.")
     p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/paper_13uav.toml")
-    p.add_argument("--plant", choices=("ideal", "pointmass", "jsbsim"),
+    p.add_argument("--plant", choices=RegistryNames(plant_names),
                    help="plant fidelity (default: the scenario's [sim].plant)")
-    p.add_argument("--controller", choices=("paper", "paper-literal", "conventional"),
+    p.add_argument("--controller", choices=RegistryNames(law_names),
                    help="control laws (default: the scenario's [sim].controller)")
     p.add_argument("--duration", type=float, metavar="S", help="simulated seconds")
     p.add_argument("--seed", type=int, metavar="N", help="seed of the initial speeds/headings")
     p.add_argument("--out", type=Path, metavar="DIR",
                    help="output directory (default runs/<scenario>-<controller>-<plant>-seed<N>)")
-    p.add_argument("--transport", choices=("inproc", "udp"), default="inproc",
+    p.add_argument("--transport", choices=RegistryNames(transport_names), default="inproc",
                    help="inproc: in this process; udp: a plant and a controller process per "
                         "UAV over MAVLink 2 (options below, cosim.net)")
     p.add_argument("--allow-assumption-violations", action="store_true",
@@ -135,7 +140,8 @@ def _cmd_run(args) -> int:
 
 # Further subcommands live in their own modules, each with
 # ``add_parsers(sub) -> {name: handler}``; list them here.
-SUBCOMMAND_MODULES: tuple[str, ...] = ("cosim.cli_net", "cosim.cli_report")
+SUBCOMMAND_MODULES: tuple[str, ...] = ("cosim.cli_net", "cosim.cli_report", "cosim.cli_sweep",
+                                        "cosim.cli_generate")
 
 
 def main(argv=None) -> int:

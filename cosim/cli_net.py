@@ -11,8 +11,11 @@ import os
 import sys
 from typing import NoReturn
 
+from controllers.registry import law_names
+
 from .net.options import CLOCK_NAMES, net_default
 from .plants.registry import plant_names
+from .scenario import RegistryNames
 
 __all__ = ["add_parsers"]
 
@@ -72,7 +75,7 @@ def _add_plant(sub) -> None:
                        description="Serve one UAV's plant over MAVLink 2 / UDP "
                                    "(see cosim.net.plant_proc).")
     _add_uav_args(p)
-    p.add_argument("--plant", choices=plant_names(),
+    p.add_argument("--plant", choices=RegistryNames(plant_names),
                    help="plant fidelity (default: the scenario's [sim].plant)")
     p.add_argument("--port", type=int, help="UDP port to serve on (0: any free; default: "
                                             "B+1+I from the scenario's [net], else 0)")
@@ -100,7 +103,7 @@ def _add_controller(sub) -> None:
     p = sub.add_parser("controller", help="one UAV's flocking controller over MAVLink 2 / UDP",
                        description="One UAV's flocking controller (see cosim.net.controller_proc).")
     _add_uav_args(p)
-    p.add_argument("--controller", choices=("paper", "paper-literal", "conventional"),
+    p.add_argument("--controller", choices=RegistryNames(law_names),
                    help="control laws (default: the scenario's [sim].controller)")
     p.add_argument("--port", type=int, help="UDP port (0: any free; default: B+1+N+I from "
                                             "the scenario's [net], else 0)")

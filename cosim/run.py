@@ -57,7 +57,6 @@ __all__ = [
     "new_run_id",
 ]
 
-PLANTS = plant_names()  # the registry's names at import (cosim.plants.registry)
 
 
 @dataclass
@@ -168,8 +167,9 @@ class _Plan:
 def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
     plant_kind = opts.plant or sc["sim"]["plant"]
     controller = opts.controller or sc["sim"]["controller"]
-    if plant_kind not in PLANTS:
-        raise ScenarioError(f"unknown plant {plant_kind!r}; choose one of {', '.join(PLANTS)}")
+    if plant_kind not in plant_names():
+        raise ScenarioError(f"unknown plant {plant_kind!r}; "
+                            f"choose one of {', '.join(plant_names())}")
     check_run_values(sc, duration_s=opts.duration_s, seed=opts.seed)
     seed = sc["scenario"]["seed"] if opts.seed is None else int(opts.seed)
     duration = sc["scenario"]["duration_s"] if opts.duration_s is None else float(opts.duration_s)

@@ -18,9 +18,12 @@ import numpy as np
 
 from controllers.estimator import EstimatorConfig
 from controllers.malicious import MaliciousGains
+from controllers.registry import law_names
 from controllers.swarm import FlockingConfig
 
 from .errors import ScenarioError
+from .net.options import CLOCK_NAMES, net_default
+from .plants.registry import plant_names
 
 __all__ = [
     "SCHEMA",
@@ -95,6 +98,27 @@ def _vec(shape, default=REQ, **kw) -> Key:
     return Key(list, default, shape=shape, item=NUM, **kw)
 
 
+
+class RegistryNames:
+    """The names a registry holds, read each time a value is checked, so that a law or a
+    plant registered after this module was imported is accepted too."""
+
+    def __init__(self, names):
+        self._names = names
+
+    def __iter__(self):
+        return iter(self._names())
+
+    def __contains__(self, value) -> bool:
+        return value in self._names()
+
+    def __len__(self) -> int:
+        return len(self._names())
+
+    def __repr__(self) -> str:
+        return repr(tuple(self._names()))
+
+
 # section -> key -> Key. Ranges that depend on other keys are checked in _cross_checks
 # (malicious < n_agents, edge_add_radius_m <= R, cage_radius_m < R, alpha_max >= alpha0,
 # output_rate_hz divides control_rate_hz, duration at least one control period, [net]).
@@ -158,8 +182,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "sim": {
         "control_rate_hz": Key(int, REQ, lo=1, hi=100000),
         "output_rate_hz": Key(int, 50, lo=1, hi=100000),
-        "controller": Key(str, "paper", ("paper", "paper-literal", "conventional")),
-        "plant": Key(str, "ideal", ("ideal", "pointmass", "jsbsim")),
+        "controller": Key(str, "paper", RegistryNames(law_names)),
+        "plant": Key(str, "ideal", RegistryNames(plant_names)),
     },
     "outcome": {
         "containment_tol_m": _pos(0.1),
@@ -187,13 +211,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
     # Ranges that depend on n_agents (the port block, the host lists) are _check_net's.
     "net": {
         # the orchestrator's router: the address it binds and the others send to
-        "host": Key(str, "127.0.0.1"),
-        "base_port": Key(int, 14600),                    # B .. B + 2N within 1024..65535
+        "host": Key(str, net_default("host")),
+        "base_port": Key(int, net_default("base_port")),  # B .. B + 2N within 1024..65535
         # where plant i / controller i binds and is reached: one host for all or a list of N
         "plant_hosts": Key((str, list), None),           # default: host
         "controller_hosts": Key((str, list), None),      # default: host
-        "clock": Key(str, "lockstep", ("lockstep", "realtime")),
-        "hold_ms": _pos(100.0),                          # realtime: hold a late set-point
+        "clock": Key(str, net_default("clock"), CLOCK_NAMES),
+        "hold_ms": _pos(net_default("hold_ms")),         # realtime: hold a late set-point
         "telemetry_out": Key(str, None),                 # "HOST:PORT" for a MAVLink viewer
     },
 }
