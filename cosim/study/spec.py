@@ -49,15 +49,17 @@ from typing import Any
 import numpy as np
 
 from ..errors import ScenarioError
-from ..scenario import SCHEMA, Scenario, load_scenario
+from ..scenario import SCHEMA, RegistryNames, Scenario, load_scenario
+from ..transports import transport_names
 from .overrides import apply_overrides, toml_value
 
 __all__ = ["Study", "StudyError", "Task", "load_study", "parse_study"]
 
-PLANTS = SCHEMA["sim"]["plant"][2]
-CONTROLLERS = SCHEMA["sim"]["controller"][2]
-TRANSPORTS = ("inproc", "udp")
-OUTCOMES = ("contained", "not_converged", "escaped", "collision", "altitude_lost", "diverged")
+PLANTS = SCHEMA["sim"]["plant"].allowed
+CONTROLLERS = SCHEMA["sim"]["controller"].allowed
+TRANSPORTS = RegistryNames(transport_names)
+OUTCOMES = ("contained", "not_converged", "fragmented", "escaped", "collision", "altitude_lost",
+            "diverged", "interrupted")
 DISTRIBUTIONS = {"uniform": ("low", "high"), "loguniform": ("low", "high"),
                  "normal": ("mean", "std"), "choice": ("values",)}
 
