@@ -1,11 +1,12 @@
 """Straight, wings-level, level trim of a JSBSim fixed-wing model (relative to the air mass).
 
-This project's own Newton solver instead of JSBSim's built-in trim: unknowns alpha, elevator bias
-(``ap/elevator-trim-rad``) and thrust; residuals the body accelerations udot, wdot,
-qdot as computed by JSBSim itself (``reset_to_initial_conditions`` with the autopilot
-integrators held at zero). The requested ground speed and course ``chi`` are
-converted to an air velocity with the horizontal wind (:meth:`LevelFlightIC.from_ground_track`);
-a vertical wind, and turbulence, are the caller's to apply after the trim.
+This project's own Newton solver instead of JSBSim's built-in trim: unknowns alpha,
+elevator bias (``ap/elevator-trim-rad``) and thrust; residuals the body accelerations
+udot, wdot, qdot as computed by JSBSim itself (``reset_to_initial_conditions`` with the
+autopilot integrators held at zero). The requested ground speed and course ``chi`` are
+converted to an air velocity with the horizontal wind
+(:meth:`LevelFlightIC.from_ground_track`); a vertical wind, and turbulence, are the
+caller's to apply after the trim.
 
 Frames and units: SI; NED for the wind and the true heading ``psi`` (from north,
 clockwise), ENU course ``chi`` (from east, counter-clockwise), see
