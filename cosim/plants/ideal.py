@@ -11,7 +11,7 @@ zero-order hold both amplify such an oscillation by a factor of about
 1 + (omega dt)^2/4 per step; symplectic Euler keeps it bounded for
 omega dt < 2 at one evaluation per step, and it keeps the estimator's
 filter identity (filter3) exact in discrete time. The step is chosen by the
-convergence test (tests/test_convergence.py): halving it changes the final
+halving test (tests/test_paper_13uav.py, fixture paper_runs): halving it changes the final
 containment error and velocity spread by less than 1e-3.
 """
 from __future__ import annotations
