@@ -211,7 +211,8 @@ def write_figure(df, study, out_dir: Path) -> Path | None:
         x = np.arange(len(table))
         ax = axes[0, c]
         rate = np.array([rec["rate"] for rec in table])
-        err = np.array([[rec["rate"] - rec["lo"], rec["hi"] - rec["rate"]] for rec in table]).T
+        err = np.clip(np.array([[rec["rate"] - rec["lo"], rec["hi"] - rec["rate"]]
+                                for rec in table]).T, 0.0, None)   # rounding at 0 and 1
         ax.errorbar(x, rate, yerr=err, fmt="o", capsize=4)
         ax.set_ylim(-0.05, 1.05)
         ax.set_title(f"{ctrl}")
