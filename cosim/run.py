@@ -42,6 +42,7 @@ from .plants.registry import make_plant as _registry_make_plant
 from .plants.registry import plant_names
 from .rundir import prepare_run_dir, run_identity
 from .runloop import StopRequest, run_loop
+from . import swarm_metrics
 from .scenario import Scenario, check_run_values
 from .summary import Estimate, FinalState, Lyapunov, RunSummary, write_json_atomic
 
@@ -137,6 +138,25 @@ def energy_bound_Q(pos_m, vel_mps, R_m: float) -> float:
 def _make_plant(kind: str, sc: Scenario, init, dt_s: float, seed: int | None = None,
                 uav_ids=None):
     return _registry_make_plant(kind, sc, init, dt_s, seed, uav_ids)
+
+
+#: above this many agents the per-sample Laplacian spectra (O(N^3) each) are not computed
+SWARM_METRICS_MAX_N = 300
+
+
+def _swarm_metrics(res, sc: Scenario, i_f: int, R_m: float) -> dict | None:
+    """order, safety, union, lambda_2/N and the times to containment and to order over the
+    telemetry samples (:func:`cosim.swarm_metrics.summarise`); None above
+    :data:`SWARM_METRICS_MAX_N` agents or without samples."""
+    a = res.telemetry.arrays()
+    if sc.n > SWARM_METRICS_MAX_N or len(a["t_s"]) == 0:
+        return None
+    m = swarm_metrics.summarise(
+        a["t_s"], a["pos_m"], a["vel_mps"], malicious=i_f, R_m=R_m,
+        collision_distance_m=sc["outcome"]["collision_distance_m"],
+        containment_error_m=a.get("swarm.containment_error_m"),
+        containment_tol_m=sc["outcome"]["containment_tol_m"])
+    return {k: _num(v) for k, v in m.items()}
 
 
 def _max_increase(H) -> float:
@@ -271,6 +291,7 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str) ->
     stop = opts.stop
     init_edges = np.triu(res.initial_adj, 1)
     return RunSummary(
+        swarm_metrics=_swarm_metrics(res, sc, i_f, cfg.R_m),
         scenario=sc.name, scenario_file=sc.path, plant=p.plant_kind, controller=p.controller,
         transport=opts.transport, seed=p.seed, duration_s=p.duration_s,
         control_rate_hz=p.rate_hz, sim_time_s=res.sim_time_s, wall_time_s=res.wall_time_s,

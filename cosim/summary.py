@@ -119,6 +119,8 @@ class RunSummary:
     outcome_estimate: str | None = None
     #: "SIGINT" or "SIGTERM" for an interrupted run
     interrupted_by: str | None = None
+    # the swarm metrics researchers report, over the normal agents (cosim.swarm_metrics)
+    swarm_metrics: dict | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

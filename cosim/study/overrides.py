@@ -1,12 +1,9 @@
-"""Scenario overrides ``section.key=VALUE`` (stand-in) and a scenario's TOML text.
+"""Scenario overrides ``section.key=VALUE`` and a scenario's TOML text.
 
 :func:`apply_overrides` is the one function the sweep uses to change a
-scenario; it has the signature of ``cosim.scenario.apply_overrides`` (the
-``cosim run --set`` option) and is a stand-in for it until that exists: each
-VALUE is TOML value syntax (``100``, ``[3, -2]``, ``"barrier"``), set into the
-scenario's TOML text and the text validated again by
-:func:`cosim.scenario.parse_scenario`, so a wrong key or type gets the same
-``[section].key`` error as in a scenario file.
+scenario: ``cosim.scenario.apply_overrides``, the same as ``cosim run --set``
+(each VALUE in TOML value syntax, validated by the schema with the same
+``[section].key`` errors as a scenario file).
 
 :func:`scenario_toml` writes a validated scenario back as TOML text (for runs
 whose processes load the scenario from a file: ``--transport udp``).
@@ -19,7 +16,7 @@ import tomllib
 from typing import Any
 
 from ..errors import ScenarioError
-from ..scenario import SCHEMA, Scenario, parse_scenario
+from ..scenario import Scenario, apply_overrides
 
 __all__ = ["apply_overrides", "parse_override", "scenario_toml", "toml_value"]
 
@@ -67,37 +64,3 @@ def scenario_toml(sc: Scenario) -> str:
     return "\n".join(lines)
 
 
-def apply_overrides(scenario_or_text: Scenario | str, overrides: list[str],
-                    src: str | None = None) -> Scenario:
-    """The scenario with each ``"section.key=VALUE"`` of ``overrides`` set, validated.
-
-    ``scenario_or_text``: a :class:`Scenario` or a scenario's TOML text.
-    Raises :class:`ScenarioError` naming ``[section].key`` for an unknown
-    section or key, a value of the wrong type or one the scenario's checks
-    refuse.
-    """
-    if isinstance(scenario_or_text, Scenario):
-        text, name = scenario_toml(scenario_or_text), scenario_or_text.path
-    else:
-        text, name = scenario_or_text, "<scenario>"
-    raw = tomllib.loads(text)
-    for item in overrides:
-        key, value = parse_override(item)
-        section, _, field = key.partition(".")
-        if section not in SCHEMA:
-            raise ScenarioError(f"[{section}].{field}: unknown section [{section}] "
-                                f"(known: {', '.join(SCHEMA)})")
-        if field not in SCHEMA[section]:
-            raise ScenarioError(f"[{section}].{field}: unknown key "
-                                f"(known: {', '.join(SCHEMA[section])})")
-        raw.setdefault(section, {})[field] = value
-    return parse_scenario(_dump(raw), src or name)
-
-
-def _dump(raw: dict) -> str:
-    out = []
-    for section, values in raw.items():
-        out.append(f"[{section}]")
-        out += [f"{k} = {toml_value(v)}" for k, v in values.items()]
-        out.append("")
-    return "\n".join(out)
