@@ -194,6 +194,10 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
     seed = sc["scenario"]["seed"] if opts.seed is None else int(opts.seed)
     duration = sc["scenario"]["duration_s"] if opts.duration_s is None else float(opts.duration_s)
     rate = sc["sim"]["control_rate_hz"]
+    if opts.transport == "udp":  # the UDP options are checked before anything is created
+        from .net.options import NetOptions
+
+        NetOptions.merged(sc["net"], opts.net)
     if opts.transport == "udp" and sc.overrides:
         raise ScenarioError("--set with --transport udp: the plant and controller processes "
                             "load the scenario file; write the changed scenario to a file")

@@ -193,3 +193,26 @@ def test_one_default_per_setting_for_cosim_run_cosim_plant_and_the_schema():
     assert plant.resend_ms == ctrl.resend_ms == NetOptions().resend_ms
     for key in SCENARIO_KEYS:
         assert SCHEMA["net"][key][1] == net_default(key), key
+
+
+@pytest.mark.parametrize("value", [-5.0, 0.0, float("nan"), float("inf")])
+def test_a_bad_udp_time_on_the_command_line_is_refused_before_anything_is_created(tmp_path,
+                                                                                  value):
+    """``--hold-ms -5`` was accepted on the command line (and refused in ``[net]``)."""
+    out = tmp_path / "run"
+    sc = load_scenario(SCENARIOS / "paper_13uav.toml")
+    with pytest.raises(ScenarioError, match=r"--hold-ms / \[net\]\.hold_ms must be a finite"):
+        execute(sc, RunOptions(out_dir=out, duration_s=0.1, transport="udp",
+                               net={"hold_ms": value}))
+    assert not out.exists()
+
+
+def test_cosim_plant_with_an_id_outside_the_swarm_is_bad_input_exit_2():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "cosim", "plant",
+                        str(SCENARIOS / "paper_13uav.toml"), "--id", "13"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().splitlines() == ["cosim plant 13: --id 13: the scenario has UAVs 0..12"]

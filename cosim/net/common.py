@@ -143,14 +143,14 @@ class UavSetup:
 
 def uav_setup(args) -> UavSetup:
     """Load ``args.scenario``, check ``args.id``, and build the seeded initial state."""
-    from cosim.errors import SimulationError
+    from cosim.errors import ScenarioError
     from cosim.initial import initial_state
     from cosim.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
     i = int(args.id)
     if not 0 <= i < sc.n:
-        raise SimulationError(f"--id {i}: the scenario has UAVs 0..{sc.n - 1}")
+        raise ScenarioError(f"--id {i}: the scenario has UAVs 0..{sc.n - 1}")
     seed = sc["scenario"]["seed"] if args.seed is None else int(args.seed)
     rate = sc["sim"]["control_rate_hz"]
     init = initial_state(sc, seed, args.allow_assumption_violations)
@@ -252,7 +252,8 @@ def stderr(msg: str) -> None:
 
 
 def run_node(label: str, make, run, close) -> int:
-    """The life of a plant or controller process: exit code 0, or 1 on an error.
+    """The life of a plant or controller process: exit code 0, 2 for bad input (a
+    :class:`cosim.errors.ScenarioError`, as ``cosim run``), or 1 on another error.
 
     ``make()`` builds the node, ``run(node)`` runs it, ``close(node)`` releases it.
     SIGTERM/SIGHUP (the orchestrator's stop) and Ctrl-C end it as "stopped" /
@@ -269,6 +270,11 @@ def run_node(label: str, make, run, close) -> int:
     except (SystemExit, KeyboardInterrupt) as exc:
         if node is not None:
             node.exit = "stopped" if isinstance(exc, SystemExit) else "interrupted"
+    except ScenarioError as exc:  # bad input: one line, exit 2 (as cosim run)
+        code = 2
+        stderr(f"{label}: {exc}")
+        if node is not None:
+            node.exit, node.error = "error", str(exc)
     except Exception as exc:  # noqa: BLE001 - reported in the exit report and on stderr
         code = 1
         stderr(f"{label}: {type(exc).__name__}: {exc}")

@@ -19,6 +19,11 @@ __all__ = ["CLOCK_NAMES", "SCENARIO_KEYS", "NetOptions", "net_default", "parse_k
 CLOCK_NAMES = ("lockstep", "realtime")
 
 
+#: the times that must be finite and > 0 (the command line reaches them unchecked otherwise)
+_POSITIVE = ("resend_ms", "ctrl_lost_s", "plant_fallback_ms", "plant_lost_s", "hold_ms",
+             "startup_s")
+
+
 @dataclass
 class NetOptions:
     """Settings of a UDP run (``cosim run --transport udp``).
@@ -48,11 +53,18 @@ class NetOptions:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> NetOptions:
+        """The options of ``d`` (unset ones: the defaults); an unknown key or a time that is
+        not a finite positive number is a :class:`ScenarioError` naming it."""
         d = {k: v for k, v in (d or {}).items() if v is not None}
         known = cls.__dataclass_fields__
         bad = set(d) - set(known)
         if bad:
             raise ScenarioError(f"unknown UDP option(s): {', '.join(sorted(bad))}")
+        for key in _POSITIVE:
+            if key in d and not (isinstance(d[key], (int, float)) and math.isfinite(d[key])
+                                 and d[key] > 0):
+                raise ScenarioError(f"--{key.replace('_', '-')} / [net].{key} must be a finite "
+                                    f"number > 0, got {d[key]!r}")
         return cls(**d)
 
     @classmethod
