@@ -192,7 +192,7 @@ def test_one_default_per_setting_for_cosim_run_cosim_plant_and_the_schema():
     assert plant.fallback_ms == NetOptions().plant_fallback_ms == net_default("plant_fallback_ms")
     assert plant.resend_ms == ctrl.resend_ms == NetOptions().resend_ms
     for key in SCENARIO_KEYS:
-        assert SCHEMA["net"][key][1] == net_default(key), key
+        assert SCHEMA["net"][key].default == net_default(key), key
 
 
 @pytest.mark.parametrize("value", [-5.0, 0.0, float("nan"), float("inf")])
