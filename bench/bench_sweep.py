@@ -32,9 +32,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cosim.run import RunOptions, execute
-from cosim.study import parse_study
-from cosim.study.engine import connect, run_study
+from cosim.run import RunOptions, execute  # noqa: E402 - after the sys.path insert
+from cosim.study import parse_study  # noqa: E402 - after the sys.path insert
+from cosim.study.engine import connect, run_study  # noqa: E402 - after the sys.path insert
 
 BASE = ROOT / "scenarios" / "paper_13uav.toml"
 

@@ -191,7 +191,8 @@ def lyapunov_H(geo: Geometry, cage: Cage, kappa_x: float, R_m: float, H_bar: flo
 
     .. math::
         H = \\kappa_x \\sum_j \\hat V_{j i_f}
-          + \\frac{\\kappa_x}{2}\\sum_j \\sum_{i\\in\\mathcal N(i_f)\\cap\\mathcal N(j)} \\hat V_{ji}
+          + \\frac{\\kappa_x}{2}\\sum_j
+            \\sum_{i\\in\\mathcal N(i_f)\\cap\\mathcal N(j)} \\hat V_{ji}
           + \\tfrac12 \\sum_j |v_j - v_{i_f}|^2 + \\tfrac12 \\tilde k^T \\Gamma_k^{-1} \\tilde k
 
     ``k_term`` is the last term (from the estimator). Evaluated over the pairs

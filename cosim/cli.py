@@ -73,7 +73,8 @@ def _print_summary(s: dict, out: Path) -> None:
         f"  containment error    {f['containment_error_m']:.4g} m   (Layer 2 to UAV "
         f"{s['malicious'][0]} vs {s['layer2']})",
         f"  velocity spread      {f['velocity_spread_mps']:.4g} m/s",
-        f"  min separation       {s['min_separation_m']:.3f} m at t = {s['min_separation_t_s']:.2f} s",
+        f"  min separation       {s['min_separation_m']:.3f} m at t = "
+        f"{s['min_separation_t_s']:.2f} s",
         f"  edges lost           {s['edges_lost']} of {s['edges_initial']}",
     ]
     if s["estimate"]["k_hat"] is not None:

@@ -243,7 +243,8 @@ class _Writer:
 
 def _info_text(meta: dict) -> str:
     run_id = meta.get("run_id")
-    rows = [f"## {recording_name(meta['scenario'], meta['controller'], meta['plant'], meta['seed'])}",
+    name = recording_name(meta['scenario'], meta['controller'], meta['plant'], meta['seed'])
+    rows = [f"## {name}",
             f"outcome **{meta.get('outcome', '?')}** after {meta.get('duration_s')} s simulated "
             f"(transport {meta.get('transport', 'inproc')}"
             + (f", run {run_id}" if run_id else "") + "). "

@@ -147,8 +147,8 @@ def fig4(s: dict, a: dict, path: Path) -> Path:
             if r == len(rows) - 1 or r == m - 1:
                 ax.set_xlabel("time t (s)")
     _agents_legend(fig, grid[0, 1], roles, colors)
-    fig.suptitle(f"Fig. 4: velocities and control efforts of UAVs 0-{len(roles) - 1} (malicious UAV {i_f} "
-                 f"drawn thicker)\n{_title(s)}", fontsize=11)
+    fig.suptitle(f"Fig. 4: velocities and control efforts of UAVs 0-{len(roles) - 1} "
+                 f"(malicious UAV {i_f} drawn thicker)\n{_title(s)}", fontsize=11)
     fig.savefig(path)
     return path
 
@@ -191,7 +191,8 @@ def _distances_axes(ax, s, a, adj, d, title=True, legend=True):
         handles.append(Line2D([], [], color=col, lw=1.8, ls=ls, label=f"UAV {i_f}-{j} ({lay})"))
     ax.axhline(delta, color="k", ls=(0, (4, 3)), lw=1.3, zorder=5)
     ax.axhline(R, color="k", ls=":", lw=1.0, zorder=2)
-    handles += [Line2D([], [], color="k", ls=(0, (4, 3)), lw=1.3, label=f"target $\\bar\\delta$ = {delta:g} m"),
+    handles += [Line2D([], [], color="k", ls=(0, (4, 3)), lw=1.3,
+                       label=f"target $\\bar\\delta$ = {delta:g} m"),
                 Line2D([], [], color="k", ls=":", lw=1.0, label=f"sensing radius R = {R:.2f} m"),
                 Line2D([], [], color="0.72", lw=0.7, label=f"other neighbour pairs ({others})")]
     ax.set_ylim(0, R * 1.08)
@@ -298,7 +299,8 @@ def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
     ax.set_ylabel("y (m)")
     ax.grid(alpha=0.3)
     if legend:
-        h = [Line2D([], [], marker="^", ls="", color=colors[1], mec="k", label=f"malicious UAV {i_f}"),
+        h = [Line2D([], [], marker="^", ls="", color=colors[1], mec="k",
+                    label=f"malicious UAV {i_f}"),
              Line2D([], [], marker="o", ls="", color=colors[2], mec="k", label="Layer 2"),
              Line2D([], [], marker="o", ls="", color=colors[3], mec="k", label="Layer 3"),
              Line2D([], [], color="0.6", lw=0.8, label="neighbour edge"),

@@ -108,9 +108,17 @@ def load_run(run_dir) -> tuple[dict, dict]:
     Raises :class:`NotARunDir` when summary.json or telemetry.parquet is missing
     or unreadable.
     """
+    d = Path(run_dir)
+    summary, tel, sw = _read_run_files(d)
+    summary = _checked_summary(summary, d)
+    _check_one_run(d, summary, tel, sw)
+    return summary, _run_arrays(d, int(summary["n_agents"]), tel, sw)
+
+
+def _read_run_files(d: Path) -> tuple:
+    """(parsed summary.json, telemetry table, swarm table) of run directory ``d``."""
     import pyarrow.parquet as pq
 
-    d = Path(run_dir)
     if not d.is_dir():
         raise NotARunDir(f"{d} is not a directory")
     missing = [f for f in ("summary.json", "telemetry.parquet", "swarm.parquet")
@@ -124,13 +132,21 @@ def load_run(run_dir) -> tuple[dict, dict]:
         sw = pq.read_table(d / "swarm.parquet")
     except Exception as exc:  # noqa: BLE001 - any unreadable file is reported the same way
         raise NotARunDir(f"{d}: unreadable run output ({type(exc).__name__}: {exc})") from None
-    summary = _checked_summary(summary, d)
+    return summary, tel, sw
+
+
+def _check_one_run(d: Path, summary: dict, tel, sw) -> None:
+    """Refuse a directory whose tables carry a run_id other than the summary's."""
     for name, table in (("telemetry.parquet", tel), ("swarm.parquet", sw)):
         rid = (table.schema.metadata or {}).get(b"run_id")
         if rid is not None and rid.decode() != summary.get("run_id"):
             raise NotARunDir(f"{d}: {name} is from run {rid.decode()}, summary.json from run "
                              f"{summary.get('run_id')}: the directory mixes two runs")
-    n = int(summary["n_agents"])
+
+
+def _run_arrays(d: Path, n: int, tel, sw) -> dict:
+    """The telemetry (one row per agent and step) as (S, n[, dim]) arrays, plus the
+    swarm table's columns as (S,) arrays under ``swarm.<column>``."""
     cols = {c: tel.column(c).to_numpy() for c in tel.column_names}
     rows = len(cols["t_s"]) if "t_s" in cols else 0
     if rows % n:
@@ -151,4 +167,4 @@ def load_run(run_dir) -> tuple[dict, dict]:
     for c in sw.column_names:
         if c not in ("step", "t_s"):
             out["swarm." + c] = sw.column(c).to_numpy()
-    return summary, out
+    return out

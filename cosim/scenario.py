@@ -307,13 +307,10 @@ def check_value(where: str, value: Any, spec: Key) -> Any:
 
 
 def _validate(raw: dict, src: str) -> dict[str, dict[str, Any]]:
+    """Every section of SCHEMA, checked and with defaults filled in (None for an
+    absent optional section)."""
+    _check_sections(raw, src)
     out: dict[str, dict[str, Any]] = {}
-    for section in raw:
-        if section not in SCHEMA:
-            raise ScenarioError(f"{src}: unknown section [{section}] "
-                                f"(known: {', '.join(SCHEMA)})")
-        if not isinstance(raw[section], dict):
-            raise ScenarioError(f"{src}: [{section}] must be a table")
     for section, spec in SCHEMA.items():
         table = raw.get(section)
         if table is None:
@@ -321,22 +318,36 @@ def _validate(raw: dict, src: str) -> dict[str, dict[str, Any]]:
                 raise ScenarioError(f"{src}: missing section [{section}]")
             out[section] = None
             continue
-        for key in table:
-            if key not in spec:
-                raise ScenarioError(f"{src}: unknown key [{section}].{key} "
-                                    f"(known: {', '.join(spec)})")
-        vals = {}
-        for key, k in spec.items():
-            where = f"{src}: [{section}].{key}"
-            if key in table:
-                vals[key] = check_value(where, table[key], k)
-            elif k.default is REQ:
-                raise ScenarioError(f"{where}: missing required key")
-            else:
-                vals[key] = k.default
-        out[section] = vals
+        out[section] = _validate_table(src, section, spec, table)
     return out
 
+
+def _check_sections(raw: dict, src: str) -> None:
+    """Refuse an unknown section or one that is not a table."""
+    for section in raw:
+        if section not in SCHEMA:
+            raise ScenarioError(f"{src}: unknown section [{section}] "
+                                f"(known: {', '.join(SCHEMA)})")
+        if not isinstance(raw[section], dict):
+            raise ScenarioError(f"{src}: [{section}] must be a table")
+
+
+def _validate_table(src: str, section: str, spec: dict[str, Key], table: dict) -> dict[str, Any]:
+    """One section's keys checked against ``spec``, defaults filled in."""
+    for key in table:
+        if key not in spec:
+            raise ScenarioError(f"{src}: unknown key [{section}].{key} "
+                                f"(known: {', '.join(spec)})")
+    vals = {}
+    for key, k in spec.items():
+        where = f"{src}: [{section}].{key}"
+        if key in table:
+            vals[key] = check_value(where, table[key], k)
+        elif k.default is REQ:
+            raise ScenarioError(f"{where}: missing required key")
+        else:
+            vals[key] = k.default
+    return vals
 
 def _check_shapes(sc: Scenario) -> None:
     """Lists of numbers with a fixed shape ("n" = n_agents, "dim")."""

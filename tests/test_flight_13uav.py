@@ -102,7 +102,7 @@ def test_jsbsim_plant_turns_and_accelerates_as_commanded():
                         heading_rad=0.6, alt_m=100.0, dt_s=0.02, physics_rate_hz=100)
     try:
         for along, lateral in ((0.0, 3.0), (1.0, 0.0)):
-            for k in range(75):
+            for _ in range(75):
                 v = plant.state().vel_mps[0]
                 t = v / np.linalg.norm(v)
                 e = np.array([-t[1], t[0]])
@@ -146,7 +146,7 @@ def test_jsbsim_lateral_step_of_2mps2_tracked_within_10pct_in_2s_altitude_within
                         heading_rad=0.3, alt_m=100.0, dt_s=dt, physics_rate_hz=100)
     try:
         lateral, alts = [], []
-        for k in range(int(4.0 / dt)):
+        for _ in range(int(4.0 / dt)):
             v = plant.state().vel_mps[0]
             t = v / np.linalg.norm(v)
             e = np.array([-t[1], t[0]])
@@ -169,7 +169,8 @@ def test_flight_13uav_conventional_jsbsim_is_not_contained(tmp_path):
                      plant="jsbsim", record=False)
     assert s["exit_code"] == 0 and s["plant"] == "jsbsim"
     assert s["outcome"] != "contained"
-    assert s["malicious_intrusion"]["steps"] > 0   # Layer 3 closes in on UAV 6, as on the ideal plant
+    # Layer 3 closes in on UAV 6, as on the ideal plant
+    assert s["malicious_intrusion"]["steps"] > 0
 
 
 def test_altitude_rule_turns_a_planar_success_into_altitude_lost(tmp_path):

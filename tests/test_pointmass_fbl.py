@@ -9,6 +9,7 @@ Frame: ENU, heading chi from +x (east) towards +y (north); bank > 0 turns toward
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -121,7 +122,7 @@ def test_params_load_and_derived(params):
     expect = q_s * (0.043 + p.induced_drag_factor * (lift / q_s) ** 2)
     assert float(p.drag_N(v, lift)) == pytest.approx(expect, rel=1e-12)
     assert p.stall_speed_1g_polar_mps == pytest.approx(15.198, abs=1e-3)
-    with pytest.raises(Exception):
+    with pytest.raises(dataclasses.FrozenInstanceError):
         p.mass_kg = 12.0          # frozen
 
 

@@ -20,16 +20,16 @@ import re
 
 import pytest
 
-hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
 from cosim.cli import main
 from cosim.errors import ScenarioError
 from cosim.scenario import SCHEMA, _toml_value, apply_overrides, load_scenario
 from cosim.summary import OUTCOMES
 
 from .conftest import SCENARIOS
+
+hypothesis = pytest.importorskip("hypothesis")
+from hypothesis import HealthCheck, given, settings  # noqa: E402 - after importorskip
+from hypothesis import strategies as st  # noqa: E402 - after importorskip
 
 SHIPPED = sorted(SCENARIOS.glob("*.toml"))
 KEYS = [(s, k) for s, keys in SCHEMA.items() for k in keys]

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 from cosim.flight.params import G_MPS2
 
-__all__ = ["FT_M", "G0_MPS2", "LBF_N", "PROP", "RESET_WITHOUT_RUN_IC", "SLUGFT3_KGM3", "STATE_PROPS",
-           "TURB_MILSPEC_DRYDEN"]
+__all__ = ["FT_M", "G0_MPS2", "LBF_N", "PROP", "RESET_WITHOUT_RUN_IC", "SLUGFT3_KGM3",
+           "STATE_PROPS", "TURB_MILSPEC_DRYDEN"]
 
 #: Feet to metres (international foot).
 FT_M = 0.3048

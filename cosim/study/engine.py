@@ -134,6 +134,31 @@ def _submit_all(client, study: Study, todo: list[Task], runs: Path, task_fn) -> 
     return futures
 
 
+def _finished_rows(study: Study, runs: Path) -> dict[int, dict]:
+    """The result rows, by task index, of the tasks already finished under ``runs``
+    (what ``--resume`` skips)."""
+    rows: dict[int, dict] = {}
+    for task in study.tasks:
+        row = read_finished_row(task, runs / task.run_id)
+        if row is not None:
+            rows[task.index] = row
+    return rows
+
+
+def _collect(futures: dict, rows: dict[int, dict], progress: SweepProgress, study: Study,
+             out: Path) -> None:
+    """Each task's row into ``rows`` as its future completes (popped from ``futures``,
+    so that what is left is what is still running), results.csv rewritten each time."""
+    from distributed import as_completed
+
+    for fut in as_completed(list(futures)):
+        task = futures.pop(fut)
+        row = _row_of(fut, task)
+        rows[task.index] = row
+        progress.add(failed=row.get("status") != "ok")
+        write_results(list(rows.values()), out, study.success)
+
+
 def run_study(study: Study, out_dir: str | Path, *, workers: int | None = None,
               scheduler: str | None = None, resume: bool = False, quiet: bool = False,
               command: str | None = None, study_text: str | None = None,
@@ -143,16 +168,9 @@ def run_study(study: Study, out_dir: str | Path, *, workers: int | None = None,
     ``task_fn``: what a worker runs per task, with the signature of
     :func:`cosim.study.task.run_task` (an importable function).
     """
-    from distributed import as_completed
-
     out = Path(out_dir).resolve()
     runs = out / "runs"
-    rows: dict[int, dict] = {}
-    if resume:
-        for task in study.tasks:
-            row = read_finished_row(task, runs / task.run_id)
-            if row is not None:
-                rows[task.index] = row
+    rows = _finished_rows(study, runs) if resume else {}
     todo = [t for t in study.tasks if t.index not in rows]
     client = cluster = progress = None
     futures: dict = {}
@@ -168,12 +186,7 @@ def run_study(study: Study, out_dir: str | Path, *, workers: int | None = None,
         if todo:
             warm_numba_cache(study)
             futures = _submit_all(client, study, todo, runs, task_fn)
-            for fut in as_completed(list(futures)):
-                task = futures.pop(fut)
-                row = _row_of(fut, task)
-                rows[task.index] = row
-                progress.add(failed=row.get("status") != "ok")
-                write_results(list(rows.values()), out, study.success)
+            _collect(futures, rows, progress, study, out)
     except KeyboardInterrupt:
         interrupted = True
     finally:

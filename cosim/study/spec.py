@@ -224,53 +224,60 @@ def _random_draws(src: str, table: dict) -> tuple[tuple[str, ...], list[tuple]]:
         raise _err(src, "[random].keys", "empty: give at least one key to draw")
     specs = {}
     for key, spec in sorted(keys.items()):
-        where = f"[random.keys].{key}"
-        if not isinstance(spec, dict):
-            raise _err(src, where, "expected a table with distribution = ...")
-        dist = spec.get("distribution")
-        if dist not in DISTRIBUTIONS:
-            raise _err(src, f"{where}.distribution",
-                       f"must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
-        params = DISTRIBUTIONS[dist]
-        for k in spec:
-            if k != "distribution" and k not in params:
-                raise _err(src, f"{where}.{k}", f"unknown key for {dist} "
-                           f"(known: {', '.join(params)})")
-        for k in params:
-            if k not in spec:
-                raise _err(src, f"{where}.{k}", "missing required key")
-        if dist == "choice":
-            if not isinstance(spec["values"], list) or not spec["values"]:
-                raise _err(src, f"{where}.values", "expected a non-empty list")
-        else:
-            for k in params:
-                _check_type(src, f"{where}.{k}", spec[k], (int, float))
-            a, b = float(spec[params[0]]), float(spec[params[1]])
-            if dist == "normal" and not b >= 0:
-                raise _err(src, f"{where}.std", f"must be >= 0, got {b}")
-            if dist != "normal" and not a <= b:
-                raise _err(src, f"{where}.high", f"must be >= low ({a}), got {b}")
-            if dist == "loguniform" and not a > 0:
-                raise _err(src, f"{where}.low", f"must be > 0 for loguniform, got {a}")
+        _check_distribution(src, f"[random.keys].{key}", spec)
         specs[key] = spec
     rng = np.random.default_rng(seed)
     draws = []
     for _ in range(count):
-        draw = []
-        for key, spec in specs.items():
-            dist = spec["distribution"]
-            if dist == "uniform":
-                v = float(rng.uniform(spec["low"], spec["high"]))
-            elif dist == "loguniform":
-                v = float(math.exp(rng.uniform(math.log(spec["low"]), math.log(spec["high"]))))
-            elif dist == "normal":
-                v = float(rng.normal(spec["mean"], spec["std"]))
-            else:
-                v = spec["values"][int(rng.integers(len(spec["values"])))]
-            draw.append((key, v))
-        draws.append(tuple(draw))
+        draws.append(tuple((key, _draw(rng, spec)) for key, spec in specs.items()))
     return tuple(specs), draws
 
+
+def _check_distribution(src: str, where: str, spec) -> None:
+    """One ``[random.keys]`` table: a known distribution with its parameters, valid."""
+    if not isinstance(spec, dict):
+        raise _err(src, where, "expected a table with distribution = ...")
+    dist = spec.get("distribution")
+    if dist not in DISTRIBUTIONS:
+        raise _err(src, f"{where}.distribution",
+                   f"must be one of {', '.join(DISTRIBUTIONS)}, got {dist!r}")
+    params = DISTRIBUTIONS[dist]
+    for k in spec:
+        if k != "distribution" and k not in params:
+            raise _err(src, f"{where}.{k}", f"unknown key for {dist} "
+                       f"(known: {', '.join(params)})")
+    for k in params:
+        if k not in spec:
+            raise _err(src, f"{where}.{k}", "missing required key")
+    if dist == "choice":
+        if not isinstance(spec["values"], list) or not spec["values"]:
+            raise _err(src, f"{where}.values", "expected a non-empty list")
+        return
+    for k in params:
+        _check_type(src, f"{where}.{k}", spec[k], (int, float))
+    _check_bounds(src, where, dist, float(spec[params[0]]), float(spec[params[1]]))
+
+
+def _check_bounds(src: str, where: str, dist: str, a: float, b: float) -> None:
+    """The two numeric parameters ``a``, ``b`` of ``dist`` (low/high, or mean/std)."""
+    if dist == "normal" and not b >= 0:
+        raise _err(src, f"{where}.std", f"must be >= 0, got {b}")
+    if dist != "normal" and not a <= b:
+        raise _err(src, f"{where}.high", f"must be >= low ({a}), got {b}")
+    if dist == "loguniform" and not a > 0:
+        raise _err(src, f"{where}.low", f"must be > 0 for loguniform, got {a}")
+
+
+def _draw(rng: np.random.Generator, spec: dict):
+    """One value from a checked ``[random.keys]`` table, drawn from ``rng``."""
+    dist = spec["distribution"]
+    if dist == "uniform":
+        return float(rng.uniform(spec["low"], spec["high"]))
+    if dist == "loguniform":
+        return float(math.exp(rng.uniform(math.log(spec["low"]), math.log(spec["high"]))))
+    if dist == "normal":
+        return float(rng.normal(spec["mean"], spec["std"]))
+    return spec["values"][int(rng.integers(len(spec["values"])))]
 
 def _variants(src: str, raw: dict) -> tuple[tuple[str, ...], tuple[str, ...], list[tuple]]:
     """(grid keys, random keys, the override tuples of every grid point x draw)."""
@@ -330,7 +337,7 @@ def parse_study(text: str, src: str = "<study>", base_dir: Path | None = None) -
                   description=st.get("description", ""), base_path=str(base_path),
                   success=success, record=st.get("record", False), grid_keys=grid_keys,
                   random_keys=random_keys)
-    for v, overrides in enumerate(variants):
+    for overrides in variants:
         study.scenarios.append(_scenario(src, base_text, str(base_path), overrides,
                                          grid_keys, random_keys))
     combos = itertools.product(range(len(variants)), plants, controllers, transports, seeds)
