@@ -95,7 +95,7 @@ def test_shipped_studies_validate():
     ("[grid]\n", "[grid]: empty grid"),
     ('[grid]\n"malicious.k_r" = []\n', "[grid].malicious.k_r: empty list"),
     ('[grid]\n"malicious.k_r" = 10.0\n', "[grid].malicious.k_r: expected a list"),
-    ('[grid]\n"malicious.k_rr" = [1.0]\n', "[malicious].k_rr: unknown key"),
+    ('[grid]\n"malicious.k_rr" = [1.0]\n', "unknown key [malicious].k_rr"),
     ('[grid]\n"malicious.k_r" = ["big"]\n', "[malicious].k_r: expected a number"),
     ('[grid]\n"layer2.cage_radius_m" = [30.0]\n', "[layer2].cage_radius_m must be in"),
     ('[grid]\nk_r = [1.0]\n', "[grid].k_r: expected a scenario key"),
@@ -142,14 +142,14 @@ def test_cli_bad_input_exits_2_with_one_line_and_starts_nothing(tmp_path, capsys
     assert "--workers" in capsys.readouterr().err and not out.exists()
 
 
-def test_overrides_stand_in_validates_like_a_scenario_file():
+def test_overrides_validate_like_a_scenario_file():
     base = load_scenario(BASE)
     sc = apply_overrides(base, ["malicious.k_r=100", "layer3.guard=\"none\""])
     assert sc["malicious"]["k_r"] == 100.0 and sc["layer3"]["guard"] == "none"
     assert sc["layer2"] == base["layer2"]
     for item, names in (("malicious.k_r=[1, 2]", "[malicious].k_r: expected a number"),
-                        ("malicious.kr=1", "[malicious].kr: unknown key"),
-                        ("magic.k=1", "[magic].k: unknown section"),
+                        ("malicious.kr=1", "unknown key [malicious].kr"),
+                        ("magic.k=1", "unknown section [magic]"),
                         ("malicious.k_r", "expected section.key=VALUE")):
         with pytest.raises(ScenarioError, match=r".*" + names.replace("[", r"\[")
                            .replace("]", r"\]").replace(".", r"\.")):
