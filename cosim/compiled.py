@@ -9,14 +9,26 @@ clock starts, so that the run's real-time factor measures the run: the
 in-process run calls it before the run loop, each UDP child while it gets
 ready, and the UDP orchestrator before it starts the children (which then
 load the code it compiled instead of 2N of them compiling it at once).
+
+The same holds for Python's own bytecode. A Python started with
+``PYTHONDONTWRITEBYTECODE=1`` (set by some CI and container images) reads
+``__pycache__/*.pyc`` but never writes it, so each of a UDP run's 2N children
+compiled the project's source again: ~0.9 s of CPU per process, most of it the
+1.8 MB MAVLink dialect (:mod:`cosim.transport.dialect`), ~25 s per 13-UAV run
+on 2 cores. :func:`compile_bytecode` writes it once before a fan-out (the UDP
+orchestrator, a sweep), in the ``__pycache__`` directories where numba's cache
+already lives; it does nothing where the files are current or the tree is
+read-only.
 """
 from __future__ import annotations
 
+import compileall
 import copy
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["warm_up"]
+__all__ = ["compile_bytecode", "warm_up"]
 
 
 def warm_up(ctrl=None, init=None, dt_s: float = 0.02, rows=None, *, aircraft: bool = False,
@@ -44,3 +56,24 @@ def warm_up(ctrl=None, init=None, dt_s: float = 0.02, rows=None, *, aircraft: bo
         z = np.zeros((2, 2))
         e = np.zeros((2, 2), dtype=bool)
         sample_checks(z, e, e, e.copy(), 0, np.ones(2, dtype=bool), z, z)
+
+
+#: the project's packages whose bytecode :func:`compile_bytecode` writes
+_PACKAGES = ("cosim", "controllers")
+
+
+def compile_bytecode() -> bool:
+    """Write the bytecode of the project's packages where it is missing or stale.
+
+    Returns whether every module has current bytecode afterwards (False, and nothing
+    raised, where a directory is not writable: the processes then compile on import,
+    as they would without this call).
+    """
+    root = Path(__file__).resolve().parents[1]
+    ok = True
+    for name in _PACKAGES:
+        try:
+            ok &= bool(compileall.compile_dir(root / name, quiet=2, workers=1))
+        except OSError:
+            ok = False
+    return ok

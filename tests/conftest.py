@@ -6,11 +6,18 @@ from pathlib import Path
 
 import pytest
 
+from cosim.compiled import compile_bytecode
 from cosim.run import RunOptions, execute
 from cosim.scenario import load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
+
+
+def pytest_sessionstart(session):
+    """The project's bytecode, once: the suite starts ~100 ``python -m cosim`` processes,
+    which would each compile the project again under PYTHONDONTWRITEBYTECODE=1."""
+    compile_bytecode()
 
 
 def edited(name: str, **keys) -> "object":

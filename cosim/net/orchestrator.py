@@ -82,7 +82,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.swarm import StepInfo
-from cosim.compiled import warm_up
+from cosim.compiled import compile_bytecode, warm_up
 from cosim.errors import ScenarioError, SimulationError
 from cosim.plants.base import PlantState
 from cosim.plants.registry import WIRE_EXTRAS, get_plant
@@ -163,6 +163,7 @@ class UdpSwarm:
         opts, init, spec, plant_kind, controller, seed = self._start_args
         try:
             # compile or load the code once here, before the 2N children load it
+            compile_bytecode()
             warm_up(self.local, init, self.dt, aircraft=spec.aircraft, run_loop=True)
             self.sup.spawn_all(opts, plant_kind, controller, seed, self.runkey.path,
                                self.scenario_file)

@@ -51,14 +51,16 @@ class SweepResult:
 
 
 def warm_numba_cache(study: Study) -> None:
-    """Load (or compile) every kernel the study's runs use, in this process, once."""
+    """Load (or compile) every kernel the study's runs use, and the project's bytecode,
+    in this process, once."""
     import copy
 
     from controllers.swarm import SwarmController, preset
 
-    from ..compiled import warm_up
+    from ..compiled import compile_bytecode, warm_up
     from ..initial import initial_state
 
+    compile_bytecode()
     kinds = {(t.controller, t.plant != "ideal") for t in study.tasks}
     sc = study.scenarios[0]
     init = initial_state(sc, study.tasks[0].seed, True)
