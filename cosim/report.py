@@ -429,16 +429,6 @@ def check_run(run_dir) -> None:
     _load_for_figures(Path(run_dir))
 
 
-def _finite_copy(a: dict) -> dict:
-    """The arrays with +-inf as NaN (matplotlib cannot place an infinite point)."""
-    out = {}
-    for k, v in a.items():
-        if isinstance(v, np.ndarray) and v.dtype.kind == "f":
-            v = np.where(np.isinf(v), np.nan, v)
-        out[k] = v
-    return out
-
-
 def _commit(paths: list[Path], partials: list[Path]) -> list[Path]:
     """All the figures at once: the partial files renamed (or, on failure, removed)."""
     for tmp, final in zip(partials, paths):
@@ -455,7 +445,6 @@ def write_report(run_dir) -> list[Path]:
     """
     d = Path(run_dir)
     s, a = _load_for_figures(d)
-    a = _finite_copy(a)
     adj, dist = _neighbour_pairs(s, a)
     paths = [d / f for f in FIGURES]
     partials = [d / (f[:-4] + ".partial.png") for f in FIGURES]
@@ -480,7 +469,6 @@ def write_comparison(run_dir, other_dir) -> Path:
     d1, d2 = Path(run_dir), Path(other_dir)
     s1, a1 = _load_for_figures(d1)
     s2, a2 = _load_for_figures(d2)
-    a1, a2 = _finite_copy(a1), _finite_copy(a2)
     runs = [(s1, a1), (s2, a2)]
     fig = _figure(13, 15)
     gs = fig.add_gridspec(4, 2, height_ratios=[1, 1, 0.8, 1.4])

@@ -224,3 +224,57 @@ def test_figure_titles_carry_the_run_id(two_runs, tmp_path, monkeypatch):
     assert all(run_id in t and other not in t for t in titles[:n])
     assert all(other in t and run_id not in t for t in titles[n:2 * n])
     assert run_id in titles[-1] and other in titles[-1]
+
+
+def test_a_failed_report_leaves_the_previous_figures_as_they_were(two_runs, tmp_path, capsys,
+                                                                   monkeypatch):
+    """Nothing lost on failure: figures are drawn beside the old ones, then swapped in."""
+    from cosim import report
+
+    d = _copy_run(two_runs["paper"], tmp_path / "r")
+    before = {f: f"the previous {f}".encode() for f in FIGURES}
+    for f, data in before.items():
+        (d / f).write_bytes(data)
+
+    def broken(*a, **kw):
+        raise ValueError("Axis limits cannot be NaN or Inf")
+
+    monkeypatch.setattr(report, "fig_estimate", broken)
+    assert main(["report", str(d)]) == 1
+    capsys.readouterr()
+    assert {f: (d / f).read_bytes() for f in FIGURES} == before
+    assert sorted(p.name for p in d.glob("*.png")) == sorted(FIGURES)
+
+
+def test_report_draws_a_run_non_finite_from_its_second_sample(two_runs, tmp_path, capsys):
+    """Every window of every figure non-finite but the first sample (NaN, +inf and -inf in
+    turn by column): no axis limit may come from them."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    d = _copy_run(two_runs["paper"], tmp_path / "blown")
+    values = (float("nan"), float("inf"), float("-inf"))
+    for name in ("telemetry.parquet", "swarm.parquet"):
+        t = pq.read_table(d / name)
+        cols = {}
+        for k, c in enumerate(t.column_names):
+            v = t.column(c).to_numpy().copy()
+            if v.dtype.kind == "f" and c != "t_s":
+                v[1:] = values[k % 3]
+            cols[c] = v
+        pq.write_table(pa.table(cols), d / name)
+    assert main(["report", str(d)]) == 0, capsys.readouterr().err
+    assert all(_is_png(d / f) for f in FIGURES)
+    from cosim.report import write_comparison
+
+    assert _is_png(write_comparison(d, two_runs["paper"]))
+
+
+def test_axis_limits_are_none_unless_both_ends_are_finite():
+    from cosim.report import _finite_lim
+
+    for lo, hi in [(float("nan"), 1.0), (0.0, float("inf")), (float("-inf"), float("nan"))]:
+        assert _finite_lim(lo, hi, 0.1) is None
+    assert _finite_lim(0.0, 10.0, 0.1) == (-1.0, 11.0)
+    lo, hi = _finite_lim(5.0, 5.0)   # a flat line gets a visible range around it
+    assert lo < 5.0 < hi
