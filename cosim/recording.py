@@ -235,10 +235,18 @@ class _Writer:
         """The draw_order keyword for a 2-D archetype (3-D archetypes have none)."""
         return {} if self.three_d else {"draw_order": DRAW[what]}
 
-    def series(self, ent: str, values, color, name: str, width: float = 1.5) -> None:
+    def series(self, ent: str, values, colors, names, width: float = 1.5) -> None:
+        """Line series on one entity: ``values`` (S,) one series, or (S, K) K series with
+        ``colors`` (K, 3) and ``names`` (K,) (one entity per plot: the viewer loads a
+        recording chunk by chunk, and an entity per UAV made that minutes in a browser)."""
         rr = self.rr
-        self.static(ent, rr.SeriesLines(colors=[color], names=[name], widths=[width]))
-        self.columns(ent, rr.Scalars.columns(scalars=np.asarray(values, float)))
+        v = np.asarray(values, float)
+        v = v[:, None] if v.ndim == 1 else v
+        k = v.shape[1]
+        colors = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
+        names = [names] if isinstance(names, str) else list(names)
+        self.static(ent, rr.SeriesLines(colors=colors, names=names, widths=[width] * k))
+        self.columns(ent, rr.Scalars.columns(scalars=v.reshape(-1)).partition([k] * self.S))
 
 
 def _info_text(meta: dict) -> str:
@@ -348,24 +356,29 @@ def _log_scene(w: _Writer, data: dict, meta: dict) -> None:
     dt = float(np.median(np.diff(w.t))) if S > 1 else 0.0
     tidx, tlen = _trail_index(S, dt)
     pstride = max(1, round(1.0 / (PATH_HZ * dt))) if dt > 0 else 1
-    for i in range(N):
-        ent = f"/world/uav/{i:02d}"
-        w.static(ent, w.Points.from_fields(colors=[colors[i]], radii=[0.8], labels=[f"{i}"],
-                                           show_labels=[True], **w.order("uav")))
-        w.static(ent + "/trail", w.Strips.from_fields(colors=[colors[i]], radii=[0.15],
-                                                      **w.order("trail")))
-        w.static(ent + "/velocity", w.Arrows.from_fields(colors=[colors[i]], radii=[0.12],
-                                                         **w.order("velocity")))
-        if not S:
-            continue
-        path = np.vstack([pos[::pstride, i], pos[-1:, i]])
-        faint = (np.asarray(colors[i], float) * 0.35 + 255 * 0.65).astype(np.uint8)
-        w.static(ent + "/path", w.Strips(strips=[path], colors=[faint], radii=[0.5],
+    ent = "/world/uav"
+    faint = (colors.astype(float) * 0.35 + 255 * 0.65).astype(np.uint8)
+    w.static(ent, w.Points.from_fields(colors=colors, radii=[0.8] * N,
+                                       labels=[f"{i}" for i in range(N)],
+                                       show_labels=[True], **w.order("uav")))
+    w.static(ent + "/trail", w.Strips.from_fields(colors=colors, radii=[0.15] * N,
+                                                  **w.order("trail")))
+    w.static(ent + "/velocity", w.Arrows.from_fields(colors=colors, radii=[0.12] * N,
+                                                     **w.order("velocity")))
+    if S:
+        paths = [np.vstack([pos[::pstride, i], pos[-1:, i]]) for i in range(N)]
+        w.static(ent + "/path", w.Strips(strips=paths, colors=faint, radii=[0.5] * N,
                                           **w.order("path")))
-        w.columns(ent, w.Points.columns(positions=pos[:, i]))
-        w.columns(ent + "/trail", w.Strips.columns(strips=_strips(rr, pos[tidx, i], tlen)))
-        w.columns(ent + "/velocity", w.Arrows.columns(origins=pos[:, i],
-                                                      vectors=vel[:, i] * ARROW_S))
+        per_row = [N] * S
+        w.columns(ent, w.Points.columns(positions=pos.reshape(-1, m)).partition(per_row))
+        # every sample's N trails laid end to end: sample-major, then UAV, then trail point
+        offs = np.concatenate([[0], np.cumsum(tlen)[:-1]])
+        rows = np.concatenate([np.tile(np.arange(o, o + n), N) for o, n in zip(offs, tlen)])
+        uavs = np.concatenate([np.repeat(np.arange(N), n) for n in tlen])
+        w.columns(ent + "/trail", w.Strips.columns(
+            strips=_strips(rr, pos[tidx[rows], uavs], np.repeat(tlen, N))).partition(per_row))
+        w.columns(ent + "/velocity", w.Arrows.columns(
+            origins=pos.reshape(-1, m), vectors=(vel * ARROW_S).reshape(-1, m)).partition(per_row))
     _log_wings(w, data, colors)
     if S:
         tr = np.zeros((S, 3))
@@ -426,11 +439,11 @@ def _log_wings(w: _Writer, data: dict, colors) -> None:
     half = WING_HALF_M * np.cos(roll)[..., None] * left
     if w.three_d:
         half[..., 2] = WING_HALF_M * np.sin(roll)              # left tip up for roll > 0
-    for i in range(N):
-        ent = f"/world/uav/{i:02d}/wings"
-        w.static(ent, w.Strips.from_fields(colors=[colors[i]], radii=[0.25], **w.order("wings")))
-        tips = np.stack([pos[:, i] + half[:, i], pos[:, i] - half[:, i]], axis=1)
-        w.columns(ent, w.Strips.columns(strips=tips))
+    ent = "/world/uav/wings"
+    w.static(ent, w.Strips.from_fields(colors=colors, radii=[0.25] * N, **w.order("wings")))
+    tips = np.stack([pos + half, pos - half], axis=2)                      # (S, N, 2, m)
+    w.columns(ent, w.Strips.columns(strips=_strips(w.rr, tips.reshape(-1, m), np.full(S * N, 2)))
+              .partition([N] * S))
 
 
 def _log_edges(w: _Writer, pos: np.ndarray, meta: dict) -> np.ndarray:
@@ -489,8 +502,7 @@ def _log_fig4(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
     for tab, key, arr, unit in (("Velocity", "velocity", vel, "m/s"),
                                 ("Control", "control", u, "m/s^2")):
         for k, ax in enumerate("xyz"[:m]):
-            for i in range(N):
-                w.series(f"/plots/{key}/{ax}/uav{i:02d}", arr[:, i, k], colors[i], f"UAV {i}")
+            w.series(f"/plots/{key}/{ax}", arr[:, :, k], colors, [f"UAV {i}" for i in range(N)])
             rng = _robust_range(w.t, arr[:, :, k])
             name = f"Fig. 4: {key} {ax} ({unit})"
             if rng is not None:
@@ -507,8 +519,8 @@ def _log_fig5(w: _Writer, pos: np.ndarray, adj: np.ndarray, meta: dict,
     d = np.linalg.norm(pos - pos[:, i_f][:, None, :], axis=-1)          # (S, N)
     ever = np.flatnonzero(adj[:, i_f, :].any(axis=0))
     shown = sorted({int(j) for j in meta["layer2"]} | {int(j) for j in ever})
-    for j in shown:
-        w.series(f"/plots/distance_to_malicious/uav{j:02d}", d[:, j], colors[j], f"UAV {j}")
+    w.series("/plots/distance_to_malicious/uav", d[:, shown], colors[shown],
+             [f"UAV {j}" for j in shown])
     delta = float(meta["cage_radius_m"])
     w.series("/plots/distance_to_malicious/target", np.full(w.S, delta), (0, 0, 0),
              f"target {delta:g} m", width=1.0)
@@ -603,8 +615,7 @@ def _log_plant(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
         v = np.asarray(v)
         if v.ndim != 2 or v.shape[1] != N:
             continue
-        for i in range(N):
-            w.series(f"/plots/plant/{key}/uav{i:02d}", v[:, i], colors[i], f"UAV {i}")
+        w.series(f"/plots/plant/{key}", v, colors, [f"UAV {i}" for i in range(N)])
         tab = "Plant commands" if "_cmd" in key else "Plant state"
         layout.add(tab, _Plot(_label(key), f"/plots/plant/{key}",
                               y_range=_robust_range(w.t, v)))
@@ -616,8 +627,8 @@ def _log_plant(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
 def _scene_views(rrb, three_d: bool, meta: dict, n_agents: int):
     """The map (the whole flight, north up) and the view around the malicious agent."""
     i_f = meta["malicious"]
-    no_trails = [f"- /world/uav/{i:02d}/trail" for i in range(n_agents)]
-    no_paths = [f"- /world/uav/{i:02d}/path" for i in range(n_agents)]
+    no_trails = ["- /world/uav/trail"]
+    no_paths = ["- /world/uav/path"]
     if three_d:
         return (rrb.Spatial3DView(name="Map", origin="/world"),
                 rrb.Spatial3DView(name=f"Around UAV {i_f}", origin="/world/follow",

@@ -19,7 +19,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from cosim.recording import FOLLOW_HALF_M, recording_id, recording_name
+from cosim.recording import FOLLOW_HALF_M, TRAIL_S, recording_id, recording_name
 from cosim.scenario import load_scenario
 
 from .conftest import SCENARIOS, run_scenario
@@ -98,15 +98,11 @@ def test_recording_reads_back(recorded):
     path = out / "recording.rrd"
     assert path.is_file()
     entities, timelines, (t0, t1) = _contents(path)
-    for i in range(s["n_agents"]):
-        assert f"/world/uav/{i:02d}" in entities
-        assert f"/world/uav/{i:02d}/trail" in entities
-        assert f"/world/uav/{i:02d}/path" in entities
-        for series in ("velocity/x", "velocity/y", "control/x", "control/y"):
-            assert f"/plots/{series}/uav{i:02d}" in entities
-    for j in s["layer2"]:
-        assert f"/plots/distance_to_malicious/uav{j:02d}" in entities
-    for name in ("/world/edges", "/world/edges/malicious", "/world/cage", "/world/grid",
+    # one entity per kind of thing (all UAVs as its instances), one per plot
+    for name in ("/world/uav", "/world/uav/trail", "/world/uav/path", "/world/uav/velocity",
+                 "/plots/velocity/x", "/plots/velocity/y", "/plots/control/x",
+                 "/plots/control/y", "/plots/distance_to_malicious/uav",
+                 "/world/edges", "/world/edges/malicious", "/world/cage", "/world/grid",
                  "/world/follow/grid", "/plots/distance_to_malicious/target",
                  "/plots/estimate/k_v/k_hat", "/plots/estimate/k_a/k_hat",
                  "/plots/estimate/k_r/k_hat", "/plots/lyapunov/H",
@@ -127,20 +123,28 @@ def test_logged_values_are_the_telemetry(recorded):
     out, s = recorded
     path = out / "recording.rrd"
     t_ns, tel = _telemetry(out)
-    for i in range(s["n_agents"]):
-        got = _logged(path, f"/world/uav/{i:02d}", "positions")
-        assert sorted(got) == t_ns.tolist()
-        xy = np.array([got[k][0] for k in t_ns])                       # (S, 2)
-        want = np.stack([tel["x_m"][:, i], tel["y_m"][:, i]], axis=1).astype(np.float32)
-        np.testing.assert_array_equal(xy.astype(np.float32), want)
-        assert not np.allclose(xy[:, 0], xy[:, 1])                    # a swap would show
-        for key, col in (("velocity/x", "vx_mps"), ("velocity/y", "vy_mps"),
-                         ("control/x", "ux_mps2"), ("control/y", "uy_mps2")):
-            v = _logged(path, f"/plots/{key}/uav{i:02d}", "scalars")
-            np.testing.assert_array_equal([v[k][0] for k in t_ns], tel[col][:, i])
-        arrows = _logged(path, f"/world/uav/{i:02d}/velocity", "origins")
-        np.testing.assert_array_equal(np.array([arrows[k][0] for k in t_ns]).astype(np.float32),
-                                      want)
+    n = s["n_agents"]
+    got = _logged(path, "/world/uav", "positions")
+    assert sorted(got) == t_ns.tolist()
+    xy = np.array([got[k] for k in t_ns])                                # (S, N, 2)
+    want = np.stack([tel["x_m"], tel["y_m"]], axis=2).astype(np.float32)
+    assert xy.shape == (len(t_ns), n, 2)
+    np.testing.assert_array_equal(xy.astype(np.float32), want)
+    assert not np.allclose(xy[..., 0], xy[..., 1])                      # a swap would show
+    for key, col in (("velocity/x", "vx_mps"), ("velocity/y", "vy_mps"),
+                     ("control/x", "ux_mps2"), ("control/y", "uy_mps2")):
+        v = _logged(path, f"/plots/{key}", "scalars")
+        np.testing.assert_array_equal([v[k] for k in t_ns], tel[col])
+    arrows = _logged(path, "/world/uav/velocity", "origins")
+    np.testing.assert_array_equal(np.array([arrows[k] for k in t_ns]).astype(np.float32), want)
+    # each UAV's trail ends at its position, and is at most TRAIL_S long
+    trails = _logged(path, "/world/uav/trail", "strips")
+    last = t_ns[-1]
+    assert len(trails[last]) == n
+    for i, strip in enumerate(trails[last]):
+        np.testing.assert_array_equal(np.float32(strip[-1]), want[-1, i])
+        np.testing.assert_array_equal(np.float32(strip[0]),
+                                      want[np.searchsorted(t_ns, last - TRAIL_S * 1e9), i])
     sw = pq.read_table(out / "swarm.parquet")
     for name in ("containment_error_m", "velocity_spread_mps", "min_separation_m"):
         v = _logged(path, f"/plots/metrics/{name}", "scalars")
@@ -204,8 +208,7 @@ def test_recording_id_name_and_blueprint(recorded):
     assert follow["bounds"] == {"x_range": [-FOLLOW_HALF_M, FOLLOW_HALF_M],
                                 "y_range": [-FOLLOW_HALF_M, FOLLOW_HALF_M]}
     assert FOLLOW_HALF_M == 35.0
-    for i in range(s["n_agents"]):
-        assert f"- /world/uav/{i:02d}/trail" in follow["contents"]
+    assert "- /world/uav/trail" in follow["contents"]
     # north up: /world and the follow frame mirror y (rerun's 2-D views draw +y down)
     assert _static(path, "/world", "scale") == [[1.0, -1.0, 1.0]]
     follow_scale = _logged(path, "/world/follow", "scale")
@@ -225,6 +228,18 @@ def test_recording_id_name_and_blueprint(recorded):
         assert origin in by_origin, origin
 
 
+def _series_names(path, entities, origin):
+    """The names of every line series a plot with this origin shows (all instances of
+    every entity at or under it), in order."""
+    ents = sorted(e for e in entities if e == origin or e.startswith(origin + "/"))
+    out = []
+    for e in ents:
+        got = _logged(path, e, "SeriesLines:names")
+        if None in got:
+            out += got[None][0]
+    return out
+
+
 def test_every_legend_lists_every_uav_and_leaves_the_data_alone(recorded):
     """A plot that shows a legend names each of its series (every UAV in Fig. 4), and its
     time axis runs past the run's end, so the legend (top right) sits beside the data."""
@@ -237,17 +252,19 @@ def test_every_legend_lists_every_uav_and_leaves_the_data_alone(recorded):
                                             "/plots/distance_to_malicious"}
     for v in shown:
         assert v["x_range"]["end"] >= 1.2 * s["sim_time_s"] * 1e9, v["name"]
-        ents = sorted(e for e in entities if e.startswith(v["origin"] + "/"))
-        names = [_static(path, e, "SeriesLines:names")[0] for e in ents]
+        names = _series_names(path, entities, v["origin"])
         assert all(names) and len(set(names)) == len(names), names
         if v["origin"].startswith(("/plots/velocity", "/plots/control")):
             assert names == [f"UAV {i}" for i in range(s["n_agents"])]
+    (fig5,) = [v for v in shown if v["origin"] == "/plots/distance_to_malicious"]
+    names = _series_names(path, entities, fig5["origin"])
+    assert {f"UAV {j}" for j in s["layer2"]} <= set(names) and "target 12 m" in names
     # a plot without a legend needs none: one series, or the same UAVs as its shown twin
     for v in views.values():
         if v["class"] == "TimeSeries" and not v.get("legend"):
-            ents = [e for e in entities if e.startswith(v["origin"] + "/")]
             twin = v["origin"][:-1] + "y" if v["origin"].endswith("/x") else None
-            assert len(ents) <= 1 or twin in {w["origin"] for w in shown}, v["name"]
+            assert (len(_series_names(path, entities, v["origin"])) <= 1
+                    or twin in {w["origin"] for w in shown}), v["name"]
 
 
 def test_axes_are_not_set_by_the_start_up_transient(recorded):
@@ -396,8 +413,9 @@ def test_jsbsim_recording_shows_attitude(tmp_path):
     assert s["exit_code"] == 0
     path = tmp_path / "recording.rrd"
     entities, _, (_, t1) = _contents(path)
-    for i in range(s["n_agents"]):
-        assert f"/world/uav/{i:02d}/wings" in entities
+    assert "/world/uav/wings" in entities
+    wings = _logged(path, "/world/uav/wings", "strips")
+    assert {len(v) for v in wings.values()} == {s["n_agents"]}
     assert any("roll_rad" in e for e in entities) and any("yaw_rad" in e for e in entities)
     assert t1 == pytest.approx(0.5)
     views, containers = _blueprint_views(path)
