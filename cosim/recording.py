@@ -16,21 +16,25 @@ open as the same recording and can be compared in one viewer.
 Frames. Logged values are the telemetry's own, local ENU in metres (x east,
 y north), so what the viewer shows on hover is telemetry.parquet. Rerun's 2-D
 views draw +y downwards; in 2-D, ``/world`` carries a static mirror
-(``Transform3D(scale=(1, -1, 1))``) so that the map is north up, east right,
-as in the report's figures, and ``/world/follow`` carries the malicious
-agent's position and the same mirror, so the view around it is north up too.
+(``Transform3D(scale=(1, -1, 1))``) and the map view has the root as its
+origin, so the mirror applies and the map is north up, east right, as in the
+report's figures. (A view does not apply its own origin's transform, and a moving
+transform on a view's origin is not applied to entities outside it: the view
+around the malicious agent therefore gets its own subtree ``/follow`` of
+positions relative to that agent, under the same mirror.)
 
-Entities (``NN`` is the UAV id, two digits)::
+Entities (one per kind of item, every UAV an instance of it, in id order: the
+viewer loads a recording chunk by chunk, so few entities load fast)::
 
     /world                 2-D: the north-up mirror; 3-D: ViewCoordinates RIGHT_HAND_Z_UP
     /world/grid            LineStrips: metre grid over the whole flight (static), with
     /world/grid/labels     Points: its values, "x 500 m" / "y 500 m"
-    /world/uav/NN          Points2D (Points3D in 3-D): position, label "NN",
-                           colour by layer (static label/colour/radius)
-    /world/uav/NN/path     LineStrips: its whole path (static, faint; the map's overview)
-    /world/uav/NN/trail    LineStrips: the last TRAIL_S seconds of its path
-    /world/uav/NN/velocity Arrows: its velocity (scaled by ARROW_S seconds)
-    /world/uav/NN/wings    LineStrips: its wing by roll and yaw (plants that report them)
+    /world/uav             Points2D (Points3D in 3-D): positions, labels "0".."12",
+                           colour by layer (static labels/colours/radii)
+    /world/uav/path        LineStrips: each UAV's whole path (static, faint; the overview)
+    /world/uav/trail       LineStrips: the last TRAIL_S seconds of each path
+    /world/uav/velocity    Arrows: velocities (scaled by ARROW_S seconds)
+    /world/uav/wings       LineStrips: wings by roll and yaw (plants that report them)
     /world/edges           LineStrips: the neighbour edges not touching the malicious
                            agent (0 < |x_ij| < R, with the run's edge hysteresis
                            evaluated at the samples), grey
@@ -38,19 +42,22 @@ Entities (``NN`` is the UAV id, two digits)::
     /world/cage            LineStrips: the desired cage, the regular polygon of radius
                            delta_bar around the malicious agent (x_if + x*_{j i_f})
     /world/cage/vertices   Points: its vertices (drawn over the UAVs)
-    /world/follow          Transform3D: translation = the malicious agent's position
-                           (the view around the malicious agent uses it as origin)
-    /world/follow/grid     LineStrips + labels: a FOLLOW_GRID_M grid around it
-    /plots/velocity/{x,y[,z]}/uavNN        Fig. 4 velocities, m/s
-    /plots/control/{x,y[,z]}/uavNN         Fig. 4 control efforts, m/s^2
-    /plots/distance_to_malicious/uavNN     Fig. 5, m (Layer 2 and any UAV that was
+    /follow                2-D: the same mirror; everything below relative to the
+                           malicious agent (x - x_if), m
+    /follow/uav            Points: the UAVs (labels, colours as /world/uav)
+    /follow/uav/wings, /follow/edges, /follow/edges/malicious, /follow/cage,
+    /follow/cage/vertices  as under /world
+    /follow/grid           LineStrips + labels: a FOLLOW_GRID_M grid, "+10 m E" / "-10 m N"
+    /plots/velocity/{x,y[,z]}              Fig. 4 velocities, m/s (a series per UAV)
+    /plots/control/{x,y[,z]}               Fig. 4 control efforts, m/s^2
+    /plots/distance_to_malicious/uav       Fig. 5, m (Layer 2 and any UAV that was
                                            ever a neighbour of the malicious agent)
     /plots/distance_to_malicious/target    delta_bar (12 m in the paper)
     /plots/estimate/{k_v,k_a,k_r}/{k_hat,k_true}
     /plots/lyapunov/{H,H_bar}
     /plots/metrics/<name>                  the swarm metrics of swarm.parquet
     /plots/metrics_log10/<name>            log10 of those that span > LOG_DECADES decades
-    /plots/plant/<name>/uavNN              per-agent plant extras (JSBSim/point-mass:
+    /plots/plant/<name>                    per-agent plant extras (JSBSim/point-mass:
                                            attitude, airspeed, ...)
     /info                                  TextDocument: what the run was and its outcome
 
@@ -321,8 +328,9 @@ def write_recording(path: Path, data: dict, summary: dict) -> Path:
 
     w.static("/info", rr.TextDocument(_info_text(meta), media_type=rr.MediaType.MARKDOWN))
     _log_scene(w, data, meta)
-    adj = _log_edges(w, data["pos_m"], meta) if w.S else None
-    _log_cage(w, data["pos_m"], meta)
+    adj = _log_edges(w, "/world", data["pos_m"], meta) if w.S else None
+    _log_cage(w, "/world", data["pos_m"], meta)
+    _log_follow(w, data, meta)
     _log_fig4(w, data, meta, layout)
     if adj is not None:
         _log_fig5(w, data["pos_m"], adj, meta, layout)
@@ -352,7 +360,7 @@ def _log_scene(w: _Writer, data: dict, meta: dict) -> None:
         w.static("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP)
     else:
         w.static("/world", rr.Transform3D(scale=[1.0, -1.0, 1.0]))
-        _log_grids(w, pos, int(meta["malicious"]))
+        _log_grids(w, pos)
     dt = float(np.median(np.diff(w.t))) if S > 1 else 0.0
     tidx, tlen = _trail_index(S, dt)
     pstride = max(1, round(1.0 / (PATH_HZ * dt))) if dt > 0 else 1
@@ -379,15 +387,38 @@ def _log_scene(w: _Writer, data: dict, meta: dict) -> None:
             strips=_strips(rr, pos[tidx[rows], uavs], np.repeat(tlen, N))).partition(per_row))
         w.columns(ent + "/velocity", w.Arrows.columns(
             origins=pos.reshape(-1, m), vectors=(vel * ARROW_S).reshape(-1, m)).partition(per_row))
-    _log_wings(w, data, colors)
+    _log_wings(w, "/world", pos, data, colors)
+
+
+def _log_follow(w: _Writer, data: dict, meta: dict) -> None:
+    """The scene around the malicious agent, in its own subtree ``/follow``.
+
+    Positions relative to the malicious agent (``pos - pos[:, i_f]``), with the
+    same north-up mirror (2-D) at ``/follow`` as ``/world`` has: logged as data,
+    not as a moving transform on a view's origin, which rerun's 2-D view does not
+    apply to the entities outside that origin's subtree.
+    """
+    rr = w.rr
+    pos = data["pos_m"]
+    S, N, m = pos.shape
+    rel = pos - pos[:, int(meta["malicious"])][:, None, :]
+    colors = agent_colors(meta["roles"])
+    if w.three_d:
+        w.static("/follow", rr.ViewCoordinates.RIGHT_HAND_Z_UP)
+    else:
+        w.static("/follow", rr.Transform3D(scale=[1.0, -1.0, 1.0]))
+        k = np.arange(-np.floor(FOLLOW_HALF_M / FOLLOW_GRID_M),
+                      np.floor(FOLLOW_HALF_M / FOLLOW_GRID_M) + 1) * FOLLOW_GRID_M
+        _grid(rr, w, "/follow/grid", k, k, lambda x: f"{x:+g} m E", lambda y: f"{y:+g} m N")
+    w.static("/follow/uav", w.Points.from_fields(colors=colors, radii=[0.8] * N,
+                                                 labels=[f"{i}" for i in range(N)],
+                                                 show_labels=[True], **w.order("uav")))
     if S:
-        tr = np.zeros((S, 3))
-        tr[:, :m] = pos[:, int(meta["malicious"])]
-        if w.three_d:
-            cols = rr.Transform3D.columns(translation=tr)
-        else:
-            cols = rr.Transform3D.columns(translation=tr, scale=np.tile([1.0, -1.0, 1.0], (S, 1)))
-        w.columns("/world/follow", cols)
+        w.columns("/follow/uav", w.Points.columns(positions=rel.reshape(-1, m))
+                  .partition([N] * S))
+        _log_edges(w, "/follow", rel, meta)
+    _log_cage(w, "/follow", rel, meta)
+    _log_wings(w, "/follow", rel, data, colors)
 
 
 def _grid(rr, w: _Writer, ent: str, xs, ys, xlab, ylab) -> None:
@@ -404,8 +435,8 @@ def _grid(rr, w: _Writer, ent: str, xs, ys, xlab, ylab) -> None:
                                           draw_order=DRAW["grid"]))
 
 
-def _log_grids(w: _Writer, pos: np.ndarray, i_f: int) -> None:
-    """The map's grid over the whole flight and the follow view's grid (2-D only)."""
+def _log_grids(w: _Writer, pos: np.ndarray) -> None:
+    """The map's grid over the whole flight (2-D only)."""
     rr = w.rr
     if len(pos):
         fin = pos[np.isfinite(pos).all(axis=2)]
@@ -414,14 +445,9 @@ def _log_grids(w: _Writer, pos: np.ndarray, i_f: int) -> None:
         xs = np.arange(np.floor(lo[0] / step), np.ceil(hi[0] / step) + 1) * step
         ys = np.arange(np.floor(lo[1] / step), np.ceil(hi[1] / step) + 1) * step
         _grid(rr, w, "/world/grid", xs, ys, lambda x: f"x {x:g} m", lambda y: f"y {y:g} m")
-    # in the follow frame y is mirrored (y_f = -(north offset)): label the north offset
-    k = np.arange(-np.floor(FOLLOW_HALF_M / FOLLOW_GRID_M),
-                  np.floor(FOLLOW_HALF_M / FOLLOW_GRID_M) + 1) * FOLLOW_GRID_M
-    _grid(rr, w, "/world/follow/grid", k, k[::-1], lambda x: f"{x:+g} m E",
-          lambda y: f"{-y:+g} m N")
 
 
-def _log_wings(w: _Writer, data: dict, colors) -> None:
+def _log_wings(w: _Writer, root: str, pos: np.ndarray, data: dict, colors) -> None:
     """Each UAV's wing as seen in the scene, for plants that report roll and yaw.
 
     Drawn WING_HALF_M each side, shortened by cos(roll) in the top-down
@@ -430,7 +456,6 @@ def _log_wings(w: _Writer, data: dict, colors) -> None:
     """
     if not w.S or "roll_rad" not in data or "yaw_rad" not in data:
         return
-    pos = data["pos_m"]
     S, N, m = pos.shape
     roll = np.asarray(data["roll_rad"], dtype=float)          # (S, N)
     yaw = np.asarray(data["yaw_rad"], dtype=float)
@@ -439,14 +464,14 @@ def _log_wings(w: _Writer, data: dict, colors) -> None:
     half = WING_HALF_M * np.cos(roll)[..., None] * left
     if w.three_d:
         half[..., 2] = WING_HALF_M * np.sin(roll)              # left tip up for roll > 0
-    ent = "/world/uav/wings"
+    ent = f"{root}/uav/wings"
     w.static(ent, w.Strips.from_fields(colors=colors, radii=[0.25] * N, **w.order("wings")))
     tips = np.stack([pos + half, pos - half], axis=2)                      # (S, N, 2, m)
     w.columns(ent, w.Strips.columns(strips=_strips(w.rr, tips.reshape(-1, m), np.full(S * N, 2)))
               .partition([N] * S))
 
 
-def _log_edges(w: _Writer, pos: np.ndarray, meta: dict) -> np.ndarray:
+def _log_edges(w: _Writer, root: str, pos: np.ndarray, meta: dict) -> np.ndarray:
     """Neighbour edges at every sample (the malicious agent's apart, on top); the adjacency."""
     rr = w.rr
     _, N, m = pos.shape
@@ -454,8 +479,8 @@ def _log_edges(w: _Writer, pos: np.ndarray, meta: dict) -> np.ndarray:
     adj = _edges(pos, float(meta["R_m"]), meta.get("R_add_m"))
     iu, ju = np.triu_indices(N, 1)
     mal = (iu == i_f) | (ju == i_f)
-    for ent, sel, color, what in (("/world/edges", ~mal, EDGE_COLOR, "edges"),
-                                  ("/world/edges/malicious", mal, LAYER_COLORS[1],
+    for ent, sel, color, what in ((f"{root}/edges", ~mal, EDGE_COLOR, "edges"),
+                                  (f"{root}/edges/malicious", mal, LAYER_COLORS[1],
                                    "malicious_edges")):
         e = adj[:, iu[sel], ju[sel]]                               # (S, P)
         kk, pp = np.nonzero(e)
@@ -468,7 +493,7 @@ def _log_edges(w: _Writer, pos: np.ndarray, meta: dict) -> np.ndarray:
     return adj
 
 
-def _log_cage(w: _Writer, pos: np.ndarray, meta: dict) -> None:
+def _log_cage(w: _Writer, root: str, pos: np.ndarray, meta: dict) -> None:
     """The desired cage: the polygon of the offsets around the malicious agent."""
     S, _, m = pos.shape
     i_f = int(meta["malicious"])
@@ -480,14 +505,14 @@ def _log_cage(w: _Writer, pos: np.ndarray, meta: dict) -> None:
     off = off[:, :m]
     order = np.argsort(np.arctan2(off[:, 1], off[:, 0]))
     ring = off[np.append(order, order[0])]                     # closed polygon
-    w.static("/world/cage", w.Strips.from_fields(colors=[CAGE_COLOR], radii=[0.12],
+    w.static(f"{root}/cage", w.Strips.from_fields(colors=[CAGE_COLOR], radii=[0.12],
                                                  **w.order("cage")))
-    w.columns("/world/cage", w.Strips.columns(strips=pos[:, i_f][:, None, :] + ring[None]))
-    w.static("/world/cage/vertices",
+    w.columns(f"{root}/cage", w.Strips.columns(strips=pos[:, i_f][:, None, :] + ring[None]))
+    w.static(f"{root}/cage/vertices",
              w.Points.from_fields(colors=[CAGE_COLOR] * len(off), radii=[0.4] * len(off),
                                   **w.order("vertices")))
     verts = pos[:, i_f][:, None, :] + off[None]                # (S, s, m)
-    w.columns("/world/cage/vertices",
+    w.columns(f"{root}/cage/vertices",
               w.Points.columns(positions=verts.reshape(-1, m)).partition([len(off)] * S))
 
 
@@ -627,19 +652,15 @@ def _log_plant(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
 def _scene_views(rrb, three_d: bool, meta: dict, n_agents: int):
     """The map (the whole flight, north up) and the view around the malicious agent."""
     i_f = meta["malicious"]
-    no_trails = ["- /world/uav/trail"]
-    no_paths = ["- /world/uav/path"]
     if three_d:
         return (rrb.Spatial3DView(name="Map", origin="/world"),
-                rrb.Spatial3DView(name=f"Around UAV {i_f}", origin="/world/follow",
-                                  contents=["+ /world/**", *no_trails, *no_paths]))
+                rrb.Spatial3DView(name=f"Around UAV {i_f}", origin="/follow"))
     map_view = rrb.Spatial2DView(
         name="Map (north up, grid in m; UAV ids as labels)", origin="/",
-        contents=["+ /world/**", "- /world/follow/**"])
+        contents=["+ /world/**"])
     follow = rrb.Spatial2DView(
         name=f"Around UAV {i_f}: desired cage orange, its edges red (north up)",
-        origin="/world/follow",
-        contents=["+ /world/**", "- /world/grid/**", *no_trails, *no_paths],
+        origin="/", contents=["+ /follow/**"],
         visual_bounds=rrb.VisualBounds2D(x_range=[-FOLLOW_HALF_M, FOLLOW_HALF_M],
                                          y_range=[-FOLLOW_HALF_M, FOLLOW_HALF_M]))
     return map_view, follow

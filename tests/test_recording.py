@@ -103,7 +103,7 @@ def test_recording_reads_back(recorded):
                  "/plots/velocity/x", "/plots/velocity/y", "/plots/control/x",
                  "/plots/control/y", "/plots/distance_to_malicious/uav",
                  "/world/edges", "/world/edges/malicious", "/world/cage", "/world/grid",
-                 "/world/follow/grid", "/plots/distance_to_malicious/target",
+                 "/follow/grid", "/plots/distance_to_malicious/target",
                  "/plots/estimate/k_v/k_hat", "/plots/estimate/k_a/k_hat",
                  "/plots/estimate/k_r/k_hat", "/plots/lyapunov/H",
                  "/plots/metrics/velocity_spread_mps",
@@ -149,12 +149,28 @@ def test_logged_values_are_the_telemetry(recorded):
     for name in ("containment_error_m", "velocity_spread_mps", "min_separation_m"):
         v = _logged(path, f"/plots/metrics/{name}", "scalars")
         np.testing.assert_array_equal([v[k][0] for k in t_ns], sw.column(name).to_numpy())
-    # the view around the malicious agent follows it: its translation is UAV 6's position
+    # the view around the malicious agent: its own data, relative to UAV 6
     i_f = s["malicious"][0]
-    tr = _logged(path, "/world/follow", "translation")
-    np.testing.assert_array_equal(
-        np.array([tr[k][0][:2] for k in t_ns]).astype(np.float32),
-        np.stack([tel["x_m"][:, i_f], tel["y_m"][:, i_f]], axis=1).astype(np.float32))
+    rel = _logged(path, "/follow/uav", "positions")
+    got = np.array([rel[k] for k in t_ns])                                # (S, N, 2)
+    np.testing.assert_allclose(got, want - want[:, i_f:i_f + 1], atol=1e-3)
+    np.testing.assert_array_equal(got[:, i_f], 0.0)
+
+
+def _y_sign_in_view(path, origin, entity):
+    """The sign a 2-D view with this origin gives ``entity``'s y, by rerun's rule: the
+    transforms on the path below the origin down to the entity apply (the origin's own
+    does not, nor any above it); a moving transform there would fail the test."""
+    assert entity == origin or entity.startswith(origin.rstrip("/") + "/"), (origin, entity)
+    parts = entity.strip("/").split("/")
+    depth = len([p for p in origin.strip("/").split("/") if p])
+    sign = 1.0
+    for n in range(depth + 1, len(parts) + 1):
+        scale = _logged(path, "/" + "/".join(parts[:n]), "scale")
+        assert set(scale) <= {None}, ("moving transform", parts[:n])
+        if scale:
+            sign *= scale[None][0][0][1]
+    return sign
 
 
 def _blueprint_views(path):
@@ -200,19 +216,33 @@ def test_recording_id_name_and_blueprint(recorded):
     by_origin = defaultdict(list)
     for v in views.values():
         by_origin[v["origin"]].append(v)
-    # the map: the root (so /world's mirror applies), everything but the follow grid
-    (map_view,) = by_origin["/"]
-    assert map_view["class"] == "2D" and "- /world/follow/**" in map_view["contents"]
-    # the view around UAV 6: its frame, fixed bounds, no trails
-    (follow,) = by_origin["/world/follow"]
+    scenes = {v["name"].split(" ")[0]: v for v in views.values() if v["class"] == "2D"}
+    map_view, follow = scenes["Map"], scenes["Around"]
+    assert map_view["contents"] == ["+ /world/**"]
+    assert follow["contents"] == ["+ /follow/**"]
+    assert f"UAV {s['malicious'][0]}" in follow["name"]
+    # the view around UAV 6: fixed bounds, no trails or paths (only UAVs, edges, cage, grid)
     assert follow["bounds"] == {"x_range": [-FOLLOW_HALF_M, FOLLOW_HALF_M],
                                 "y_range": [-FOLLOW_HALF_M, FOLLOW_HALF_M]}
     assert FOLLOW_HALF_M == 35.0
-    assert "- /world/uav/trail" in follow["contents"]
-    # north up: /world and the follow frame mirror y (rerun's 2-D views draw +y down)
-    assert _static(path, "/world", "scale") == [[1.0, -1.0, 1.0]]
-    follow_scale = _logged(path, "/world/follow", "scale")
-    assert {tuple(v[0]) for v in follow_scale.values()} == {(1.0, -1.0, 1.0)}
+    entities, _, _ = _contents(path)
+    under_follow = {e for e in entities if e.startswith("/follow/")}
+    assert not [e for e in under_follow if e.endswith(("/trail", "/path"))]
+    assert {"/follow/uav", "/follow/edges", "/follow/edges/malicious", "/follow/cage",
+            "/follow/grid"} <= under_follow
+    # north up, as the viewer applies transforms: every data entity of both views lies
+    # under the view's origin, and the transforms between them mirror y exactly once
+    for view in (map_view, follow):
+        root = view["contents"][0][2:-3]                                  # "/world"
+        shown = [e for e in entities if e.startswith(root + "/")]
+        assert shown
+        for e in shown:
+            assert _y_sign_in_view(path, view["origin"], e) == -1, (view["name"], e)
+    # UAV 6's edges over the other edges, the UAVs over both (draw order, 2-D)
+    for root in ("/world", "/follow"):
+        order = {k: _static(path, f"{root}/{k}", "draw_order")
+                 for k in ("edges", "edges/malicious", "uav")}
+        assert order["edges"] < order["edges/malicious"] < order["uav"], order
     # the time series: the whole run on every time axis, one tab per group, run text first
     series = [v for v in views.values() if v["class"] == "TimeSeries"]
     assert len(series) >= 14
