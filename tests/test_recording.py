@@ -19,7 +19,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from cosim.recording import FOLLOW_HALF_M, recording_id, recording_name
+from cosim.recording import FOLLOW_HALF_M, TRAIL_S, recording_id, recording_name
 from cosim.scenario import load_scenario
 
 from .conftest import SCENARIOS, run_scenario
@@ -98,16 +98,12 @@ def test_recording_reads_back(recorded):
     path = out / "recording.rrd"
     assert path.is_file()
     entities, timelines, (t0, t1) = _contents(path)
-    for i in range(s["n_agents"]):
-        assert f"/world/uav/{i:02d}" in entities
-        assert f"/world/uav/{i:02d}/trail" in entities
-        assert f"/world/uav/{i:02d}/path" in entities
-        for series in ("velocity/x", "velocity/y", "control/x", "control/y"):
-            assert f"/plots/{series}/uav{i:02d}" in entities
-    for j in s["layer2"]:
-        assert f"/plots/distance_to_malicious/uav{j:02d}" in entities
-    for name in ("/world/edges", "/world/edges/malicious", "/world/cage", "/world/grid",
-                 "/world/follow/grid", "/plots/distance_to_malicious/target",
+    # one entity per kind of thing (all UAVs as its instances), one per plot
+    for name in ("/world/uav", "/world/uav/trail", "/world/uav/path", "/world/uav/velocity",
+                 "/plots/velocity/x", "/plots/velocity/y", "/plots/control/x",
+                 "/plots/control/y", "/plots/distance_to_malicious/uav",
+                 "/world/edges", "/world/edges/malicious", "/world/cage", "/world/grid",
+                 "/follow/grid", "/plots/distance_to_malicious/target",
                  "/plots/estimate/k_v/k_hat", "/plots/estimate/k_a/k_hat",
                  "/plots/estimate/k_r/k_hat", "/plots/lyapunov/H",
                  "/plots/metrics/velocity_spread_mps",
@@ -127,30 +123,54 @@ def test_logged_values_are_the_telemetry(recorded):
     out, s = recorded
     path = out / "recording.rrd"
     t_ns, tel = _telemetry(out)
-    for i in range(s["n_agents"]):
-        got = _logged(path, f"/world/uav/{i:02d}", "positions")
-        assert sorted(got) == t_ns.tolist()
-        xy = np.array([got[k][0] for k in t_ns])                       # (S, 2)
-        want = np.stack([tel["x_m"][:, i], tel["y_m"][:, i]], axis=1).astype(np.float32)
-        np.testing.assert_array_equal(xy.astype(np.float32), want)
-        assert not np.allclose(xy[:, 0], xy[:, 1])                    # a swap would show
-        for key, col in (("velocity/x", "vx_mps"), ("velocity/y", "vy_mps"),
-                         ("control/x", "ux_mps2"), ("control/y", "uy_mps2")):
-            v = _logged(path, f"/plots/{key}/uav{i:02d}", "scalars")
-            np.testing.assert_array_equal([v[k][0] for k in t_ns], tel[col][:, i])
-        arrows = _logged(path, f"/world/uav/{i:02d}/velocity", "origins")
-        np.testing.assert_array_equal(np.array([arrows[k][0] for k in t_ns]).astype(np.float32),
-                                      want)
+    n = s["n_agents"]
+    got = _logged(path, "/world/uav", "positions")
+    assert sorted(got) == t_ns.tolist()
+    xy = np.array([got[k] for k in t_ns])                                # (S, N, 2)
+    want = np.stack([tel["x_m"], tel["y_m"]], axis=2).astype(np.float32)
+    assert xy.shape == (len(t_ns), n, 2)
+    np.testing.assert_array_equal(xy.astype(np.float32), want)
+    assert not np.allclose(xy[..., 0], xy[..., 1])                      # a swap would show
+    for key, col in (("velocity/x", "vx_mps"), ("velocity/y", "vy_mps"),
+                     ("control/x", "ux_mps2"), ("control/y", "uy_mps2")):
+        v = _logged(path, f"/plots/{key}", "scalars")
+        np.testing.assert_array_equal([v[k] for k in t_ns], tel[col])
+    arrows = _logged(path, "/world/uav/velocity", "origins")
+    np.testing.assert_array_equal(np.array([arrows[k] for k in t_ns]).astype(np.float32), want)
+    # each UAV's trail ends at its position, and is at most TRAIL_S long
+    trails = _logged(path, "/world/uav/trail", "strips")
+    last = t_ns[-1]
+    assert len(trails[last]) == n
+    for i, strip in enumerate(trails[last]):
+        np.testing.assert_array_equal(np.float32(strip[-1]), want[-1, i])
+        np.testing.assert_array_equal(np.float32(strip[0]),
+                                      want[np.searchsorted(t_ns, last - TRAIL_S * 1e9), i])
     sw = pq.read_table(out / "swarm.parquet")
     for name in ("containment_error_m", "velocity_spread_mps", "min_separation_m"):
         v = _logged(path, f"/plots/metrics/{name}", "scalars")
         np.testing.assert_array_equal([v[k][0] for k in t_ns], sw.column(name).to_numpy())
-    # the view around the malicious agent follows it: its translation is UAV 6's position
+    # the view around the malicious agent: its own data, relative to UAV 6
     i_f = s["malicious"][0]
-    tr = _logged(path, "/world/follow", "translation")
-    np.testing.assert_array_equal(
-        np.array([tr[k][0][:2] for k in t_ns]).astype(np.float32),
-        np.stack([tel["x_m"][:, i_f], tel["y_m"][:, i_f]], axis=1).astype(np.float32))
+    rel = _logged(path, "/follow/uav", "positions")
+    got = np.array([rel[k] for k in t_ns])                                # (S, N, 2)
+    np.testing.assert_allclose(got, want - want[:, i_f:i_f + 1], atol=1e-3)
+    np.testing.assert_array_equal(got[:, i_f], 0.0)
+
+
+def _y_sign_in_view(path, origin, entity):
+    """The sign a 2-D view with this origin gives ``entity``'s y, by rerun's rule: the
+    transforms on the path below the origin down to the entity apply (the origin's own
+    does not, nor any above it); a moving transform there would fail the test."""
+    assert entity == origin or entity.startswith(origin.rstrip("/") + "/"), (origin, entity)
+    parts = entity.strip("/").split("/")
+    depth = len([p for p in origin.strip("/").split("/") if p])
+    sign = 1.0
+    for n in range(depth + 1, len(parts) + 1):
+        scale = _logged(path, "/" + "/".join(parts[:n]), "scale")
+        assert set(scale) <= {None}, ("moving transform", parts[:n])
+        if scale:
+            sign *= scale[None][0][0][1]
+    return sign
 
 
 def _blueprint_views(path):
@@ -196,20 +216,33 @@ def test_recording_id_name_and_blueprint(recorded):
     by_origin = defaultdict(list)
     for v in views.values():
         by_origin[v["origin"]].append(v)
-    # the map: the root (so /world's mirror applies), everything but the follow grid
-    (map_view,) = by_origin["/"]
-    assert map_view["class"] == "2D" and "- /world/follow/**" in map_view["contents"]
-    # the view around UAV 6: its frame, fixed bounds, no trails
-    (follow,) = by_origin["/world/follow"]
+    scenes = {v["name"].split(" ")[0]: v for v in views.values() if v["class"] == "2D"}
+    map_view, follow = scenes["Map"], scenes["Around"]
+    assert map_view["contents"] == ["+ /world/**"]
+    assert follow["contents"] == ["+ /follow/**"]
+    assert f"UAV {s['malicious'][0]}" in follow["name"]
+    # the view around UAV 6: fixed bounds, no trails or paths (only UAVs, edges, cage, grid)
     assert follow["bounds"] == {"x_range": [-FOLLOW_HALF_M, FOLLOW_HALF_M],
                                 "y_range": [-FOLLOW_HALF_M, FOLLOW_HALF_M]}
     assert FOLLOW_HALF_M == 35.0
-    for i in range(s["n_agents"]):
-        assert f"- /world/uav/{i:02d}/trail" in follow["contents"]
-    # north up: /world and the follow frame mirror y (rerun's 2-D views draw +y down)
-    assert _static(path, "/world", "scale") == [[1.0, -1.0, 1.0]]
-    follow_scale = _logged(path, "/world/follow", "scale")
-    assert {tuple(v[0]) for v in follow_scale.values()} == {(1.0, -1.0, 1.0)}
+    entities, _, _ = _contents(path)
+    under_follow = {e for e in entities if e.startswith("/follow/")}
+    assert not [e for e in under_follow if e.endswith(("/trail", "/path"))]
+    assert {"/follow/uav", "/follow/edges", "/follow/edges/malicious", "/follow/cage",
+            "/follow/grid"} <= under_follow
+    # north up, as the viewer applies transforms: every data entity of both views lies
+    # under the view's origin, and the transforms between them mirror y exactly once
+    for view in (map_view, follow):
+        root = view["contents"][0][2:-3]                                  # "/world"
+        shown = [e for e in entities if e.startswith(root + "/")]
+        assert shown
+        for e in shown:
+            assert _y_sign_in_view(path, view["origin"], e) == -1, (view["name"], e)
+    # UAV 6's edges over the other edges, the UAVs over both (draw order, 2-D)
+    for root in ("/world", "/follow"):
+        order = {k: _static(path, f"{root}/{k}", "draw_order")
+                 for k in ("edges", "edges/malicious", "uav")}
+        assert order["edges"] < order["edges/malicious"] < order["uav"], order
     # the time series: the whole run on every time axis, one tab per group, run text first
     series = [v for v in views.values() if v["class"] == "TimeSeries"]
     assert len(series) >= 14
@@ -225,6 +258,18 @@ def test_recording_id_name_and_blueprint(recorded):
         assert origin in by_origin, origin
 
 
+def _series_names(path, entities, origin):
+    """The names of every line series a plot with this origin shows (all instances of
+    every entity at or under it), in order."""
+    ents = sorted(e for e in entities if e == origin or e.startswith(origin + "/"))
+    out = []
+    for e in ents:
+        got = _logged(path, e, "SeriesLines:names")
+        if None in got:
+            out += got[None][0]
+    return out
+
+
 def test_every_legend_lists_every_uav_and_leaves_the_data_alone(recorded):
     """A plot that shows a legend names each of its series (every UAV in Fig. 4), and its
     time axis runs past the run's end, so the legend (top right) sits beside the data."""
@@ -237,17 +282,19 @@ def test_every_legend_lists_every_uav_and_leaves_the_data_alone(recorded):
                                             "/plots/distance_to_malicious"}
     for v in shown:
         assert v["x_range"]["end"] >= 1.2 * s["sim_time_s"] * 1e9, v["name"]
-        ents = sorted(e for e in entities if e.startswith(v["origin"] + "/"))
-        names = [_static(path, e, "SeriesLines:names")[0] for e in ents]
+        names = _series_names(path, entities, v["origin"])
         assert all(names) and len(set(names)) == len(names), names
         if v["origin"].startswith(("/plots/velocity", "/plots/control")):
             assert names == [f"UAV {i}" for i in range(s["n_agents"])]
+    (fig5,) = [v for v in shown if v["origin"] == "/plots/distance_to_malicious"]
+    names = _series_names(path, entities, fig5["origin"])
+    assert {f"UAV {j}" for j in s["layer2"]} <= set(names) and "target 12 m" in names
     # a plot without a legend needs none: one series, or the same UAVs as its shown twin
     for v in views.values():
         if v["class"] == "TimeSeries" and not v.get("legend"):
-            ents = [e for e in entities if e.startswith(v["origin"] + "/")]
             twin = v["origin"][:-1] + "y" if v["origin"].endswith("/x") else None
-            assert len(ents) <= 1 or twin in {w["origin"] for w in shown}, v["name"]
+            assert (len(_series_names(path, entities, v["origin"])) <= 1
+                    or twin in {w["origin"] for w in shown}), v["name"]
 
 
 def test_axes_are_not_set_by_the_start_up_transient(recorded):
@@ -396,8 +443,9 @@ def test_jsbsim_recording_shows_attitude(tmp_path):
     assert s["exit_code"] == 0
     path = tmp_path / "recording.rrd"
     entities, _, (_, t1) = _contents(path)
-    for i in range(s["n_agents"]):
-        assert f"/world/uav/{i:02d}/wings" in entities
+    assert "/world/uav/wings" in entities
+    wings = _logged(path, "/world/uav/wings", "strips")
+    assert {len(v) for v in wings.values()} == {s["n_agents"]}
     assert any("roll_rad" in e for e in entities) and any("yaw_rad" in e for e in entities)
     assert t1 == pytest.approx(0.5)
     views, containers = _blueprint_views(path)
