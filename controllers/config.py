@@ -43,3 +43,5 @@ class FlockingConfig:
     alpha_max_mps2: float | None = None  # projection of the gains alpha; None: unbounded (literal)
     guard_rho_m: float | None = None    # None: no guard (literal)
     guard_weight: float = 1.0
+    # the W-MSR baseline (controllers.wmsr): values trimmed on each side
+    wmsr_F: int = 1

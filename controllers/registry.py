@@ -19,6 +19,7 @@ from .config import FlockingConfig
 from .conventional import conventional_law
 from .law import LawBuilder
 from .paper import PaperLaw
+from .wmsr import wmsr_law
 
 __all__ = ["LAWS", "LawSpec", "get_law", "law_names", "preset", "register_law"]
 
@@ -98,5 +99,8 @@ for _spec in (
             PaperLaw, _literal, estimator=True),
     LawSpec("conventional", "every normal agent on the conventional law (a2)",
             conventional_law),
+    LawSpec("wmsr", "every normal agent on (a2) with its velocity consensus W-MSR-trimmed "
+            "(the F largest and F smallest per component; F = [wmsr].F), potential kept",
+            wmsr_law),
 ):
     register_law(_spec)

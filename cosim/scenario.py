@@ -179,6 +179,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "guard_width_m": _pos(4.0),
         "guard_weight": Key(NUM, 1.0, lo=0.0),
     },
+    # the W-MSR baseline (--controller wmsr, controllers/wmsr.py): each normal agent trims
+    # the F largest and F smallest neighbour velocities per component
+    "wmsr": {
+        "F": Key(int, 1, lo=0),
+    },
     "sim": {
         "control_rate_hz": Key(int, REQ, lo=1, hi=100000),
         "output_rate_hz": Key(int, 50, lo=1, hi=100000),
@@ -221,7 +226,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "telemetry_out": Key(str, None),                 # "HOST:PORT" for a MAVLink viewer
     },
 }
-OPTIONAL_SECTIONS = {"layer2", "estimator", "layer3", "outcome", "flight", "net"}
+OPTIONAL_SECTIONS = {"layer2", "estimator", "layer3", "wmsr", "outcome", "flight", "net"}
 
 
 def defaults(section: str) -> dict[str, Any]:
@@ -458,7 +463,8 @@ class Scenario:
             gamma_kp=l3["gamma_kp"], alpha0=l3["alpha0"], switch=l3["switch"],
             switch_width_mps=l3["switch_width_mps"], alpha_max_mps2=l3["alpha_max_mps2"],
             guard_rho_m=guard,
-            guard_weight=l3["guard_weight"])
+            guard_weight=l3["guard_weight"],
+            wmsr_F=(self["wmsr"] or defaults("wmsr"))["F"])
 
 
 def _check_swarm(sc: Scenario) -> None:
