@@ -91,6 +91,8 @@ def table(rows: list[dict]) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10, help="seeds 1..N (default 10)")
+    ap.add_argument("--seed-list", help="comma-separated seeds instead of 1..N")
+    ap.add_argument("--controllers", default=",".join(CONTROLLERS))
     ap.add_argument("--cases", default="paper_13uav.toml,flight_13uav.toml")
     ap.add_argument("--out", type=Path, default=Path("wmsr_compare.jsonl"))
     ap.add_argument("--table", type=Path, help="print the table of a finished JSON-lines file")
@@ -99,12 +101,14 @@ def main(argv=None) -> int:
         print(table([json.loads(line) for line in a.table.read_text().splitlines()]))
         return 0
     plants = dict(CASES)
+    seeds = ([int(x) for x in a.seed_list.split(",")] if a.seed_list
+             else range(1, a.seeds + 1))
     rows = []
     with a.out.open("a") as f:
         for name in a.cases.split(","):         # in the order given
             plant = plants[name]
-            for seed in range(1, a.seeds + 1):
-                for ctrl in CONTROLLERS:
+            for seed in seeds:
+                for ctrl in a.controllers.split(","):
                     rows.append(pair(name, plant, ctrl, seed))
                     f.write(json.dumps(rows[-1]) + "\n")
                     f.flush()

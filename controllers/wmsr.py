@@ -50,7 +50,7 @@ from .conventional import potential_force
 from .graph import Geometry
 from .law import LawSample, LawSetup
 
-__all__ = ["kept_mask", "wmsr_accel", "wmsr_law"]
+__all__ = ["kept_mask", "trimmed_consensus", "wmsr_accel", "wmsr_law"]
 
 
 def _first_f(key: np.ndarray, side: np.ndarray, F: int) -> np.ndarray:
@@ -87,14 +87,31 @@ def kept_mask(geo: Geometry, adj: np.ndarray, F: int) -> np.ndarray:
     return nbr & ~trimmed
 
 
+def trimmed_consensus(geo: Geometry, adj: np.ndarray, F: int) -> np.ndarray:
+    """:math:`\\sum_{j\\in\\mathcal N(i)\\setminus\\mathcal T_{i,c}} (v_{j,c} - v_{i,c})`,
+    (N, m) m/s, the velocity consensus after trimming.
+
+    Computed by sorting, not from :func:`kept_mask` (the same sum, ``tests/test_wmsr.py``):
+    per (i, c) the values :math:`v_{j,c} - v_{i,c}` over all N columns (0 for a
+    non-neighbour) in increasing order; the negative ones except the first F, and the
+    positive ones except the last F, are summed. Zeros (non-neighbours, values equal to
+    v_i) add nothing.
+    """
+    if F < 0:
+        raise ValueError(f"F must be >= 0, got {F}")
+    n = adj.shape[0]
+    rel = np.sort(np.where(adj[:, :, None], -geo.v_ij, 0.0), axis=1)   # v_j - v_i, increasing
+    kept_below = np.minimum(rel[:, F:], 0.0).sum(axis=1)       # all but the F smallest
+    kept_above = np.maximum(rel[:, :max(n - F, 0)], 0.0).sum(axis=1)   # all but the F largest
+    return kept_below + kept_above
+
+
 def wmsr_accel(geo: Geometry, adj: np.ndarray, R_m: float, E: float, F: int) -> np.ndarray:
     """The W-MSR flocking law (module docstring) for every agent, (N, m) m/s^2.
 
     ``adj`` (N, N) bool are the neighbour sets; R_m (m) and E the constants of (E1).
     """
-    keep = kept_mask(geo, adj, F)
-    consensus = np.where(keep, geo.v_ij, 0.0).sum(axis=1)
-    return -consensus - potential_force(geo, adj, R_m, E)
+    return trimmed_consensus(geo, adj, F) - potential_force(geo, adj, R_m, E)
 
 
 def wmsr_law(setup: LawSetup):

@@ -23,7 +23,7 @@ from controllers.conventional import conventional_accel
 from controllers.graph import geometry
 from controllers.registry import get_law, preset
 from controllers.swarm import SwarmController
-from controllers.wmsr import kept_mask, wmsr_accel
+from controllers.wmsr import kept_mask, trimmed_consensus, wmsr_accel
 from cosim.errors import ScenarioError
 from cosim.initial import initial_state
 from cosim.scenario import apply_overrides, load_scenario
@@ -81,6 +81,21 @@ def test_trimming_removes_an_outlier_the_conventional_law_follows():
     geo = _geo(vel)
     assert conventional_accel(geo, geo.adj, R_M, E)[0, 0] == pytest.approx(1002.0)
     assert wmsr_accel(geo, geo.adj, R_M, E, 1)[0, 0] == pytest.approx(4.0)
+
+
+@pytest.mark.parametrize("F", [0, 1, 2, 4])
+def test_the_sorted_sum_is_the_sum_over_the_kept_set(F):
+    """wmsr_accel sums by sorting; kept_mask is the set it must equal, on random states
+    with ties (velocities rounded to 1 m/s) and neighbours in both directions."""
+    rng = np.random.default_rng(F)
+    for _ in range(5):
+        pos = rng.uniform(0.0, 60.0, (12, 2))
+        vel = np.round(rng.normal(30.0, 3.0, (12, 2)))
+        geo = geometry(pos, vel, R_M, E=E)
+        keep = kept_mask(geo, geo.adj, F)
+        by_set = np.where(keep, -geo.v_ij, 0.0).sum(axis=1)
+        np.testing.assert_allclose(trimmed_consensus(geo, geo.adj, F), by_set, atol=1e-12)
+        assert geo.adj.sum() > 12
 
 
 def test_with_F_0_it_is_the_conventional_law_in_every_row():
