@@ -39,8 +39,9 @@ Departures from the cited rules, all of them the project's choice:
 Parameters: F (``[wmsr].F``, an integer >= 0, default 1), the number of agents the rule
 tolerates among each agent's neighbours on each side (F-local model); the potential's R
 and E are the scenario's. The network conditions under which W-MSR is proved to reach
-consensus ((2F+1)-robustness) are not checked: the 13-UAV ring is far from them (a
-Layer-3 UAV has 2-3 neighbours), which is part of what the comparison shows.
+consensus ((2F+1)-robustness) are not checked: the 13-UAV swarm is far from them (at
+t = 0 each Layer-3 UAV of paper_13uav has 3 neighbours, a Layer-2 UAV 6), which is part
+of what the comparison (README) shows.
 """
 from __future__ import annotations
 
