@@ -10,7 +10,7 @@ run's (same law, same seed). Rows go to a JSON-lines file as they finish; the ta
 (medians over seeds) is printed at the end and can be rebuilt with ``--table``.
 
     python bench/compare_wmsr.py --seeds 10 --out /tmp/wmsr.jsonl
-    python bench/compare_wmsr.py --table /tmp/wmsr.jsonl
+    python bench/compare_wmsr.py --table /tmp/wmsr.jsonl [more.jsonl ...]
 """
 from __future__ import annotations
 
@@ -72,7 +72,10 @@ def _med(xs, fmt):
 
 
 def table(rows: list[dict]) -> str:
-    """Markdown: one line per (scenario, plant, controller), medians over its seeds."""
+    """Markdown: one line per (scenario, plant, controller), medians over its seeds (a run
+    given twice, e.g. from two files, counted once: the runs are deterministic)."""
+    rows = list({(r["scenario"], r["plant"], r["controller"], r["seed"]): r
+                 for r in rows}.values())
     out = ["| scenario (plant) | controller | seeds | outcomes | min sep: median (lowest) | "
            "malicious from centroid at end | mean-velocity deviation from attack-free |",
            "|---|---|---|---|---|---|---|"]
@@ -95,10 +98,12 @@ def main(argv=None) -> int:
     ap.add_argument("--controllers", default=",".join(CONTROLLERS))
     ap.add_argument("--cases", default="paper_13uav.toml,flight_13uav.toml")
     ap.add_argument("--out", type=Path, default=Path("wmsr_compare.jsonl"))
-    ap.add_argument("--table", type=Path, help="print the table of a finished JSON-lines file")
+    ap.add_argument("--table", type=Path, nargs="+",
+                    help="print the table of finished JSON-lines files")
     a = ap.parse_args(argv)
     if a.table:
-        print(table([json.loads(line) for line in a.table.read_text().splitlines()]))
+        print(table([json.loads(line) for path in a.table
+                     for line in path.read_text().splitlines()]))
         return 0
     plants = dict(CASES)
     seeds = ([int(x) for x in a.seed_list.split(",")] if a.seed_list
