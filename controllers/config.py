@@ -43,3 +43,7 @@ class FlockingConfig:
     alpha_max_mps2: float | None = None  # projection of the gains alpha; None: unbounded (literal)
     guard_rho_m: float | None = None    # None: no guard (literal)
     guard_weight: float = 1.0
+    # the known control delay (controllers.predict): commands reach the plant delay_steps
+    # control periods of control_period_s (s) after the state they were computed from
+    delay_steps: int = 0
+    control_period_s: float | None = None

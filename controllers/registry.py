@@ -19,6 +19,7 @@ from .config import FlockingConfig
 from .conventional import conventional_law
 from .law import LawBuilder
 from .paper import PaperLaw
+from .predict import PredictivePaperLaw
 
 __all__ = ["LAWS", "LawSpec", "get_law", "law_names", "preset", "register_law"]
 
@@ -98,5 +99,7 @@ for _spec in (
             PaperLaw, _literal, estimator=True),
     LawSpec("conventional", "every normal agent on the conventional law (a2)",
             conventional_law),
+    LawSpec("paper-predict", "the paper's laws on each agent's prediction of the state when "
+            "its set-point applies, [sim].delay_steps ahead", PredictivePaperLaw, estimator=True),
 ):
     register_law(_spec)

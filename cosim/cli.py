@@ -52,6 +52,10 @@ def _add_run(sub) -> None:
                    help="change one scenario key for this run, VALUE in TOML syntax (e.g. "
                         "malicious.k_r=100, flight.wind_ne_mps=[3,-2]); repeatable; "
                         "validated like the file; recorded in summary.json")
+    p.add_argument("--delay-steps", metavar="D",
+                   help="apply each set-point D control periods after the state it was "
+                        "computed from (0..1000; in process only; the same as --set "
+                        "sim.delay_steps=D; zero acceleration over the first D periods)")
     p.add_argument("--overwrite", action="store_true",
                    help="use DIR even if it holds another run (its outputs are removed); "
                         "without it only a finished run of the same command is replaced")
@@ -95,7 +99,10 @@ def _scenario_of(args):
     from .scenario import apply_overrides, load_scenario
 
     sc = load_scenario(args.scenario)
-    return apply_overrides(sc, args.overrides) if args.overrides else sc
+    overrides = list(args.overrides)
+    if getattr(args, "delay_steps", None) is not None:   # checked by the schema, like --set
+        overrides.append(f"sim.delay_steps={args.delay_steps}")
+    return apply_overrides(sc, overrides) if overrides else sc
 
 
 def _cmd_run(args) -> int:

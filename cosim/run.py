@@ -29,6 +29,7 @@ import numpy as np
 
 from controllers.swarm import SwarmController, preset
 
+from .delay import DelayedPlant
 from .errors import EXIT_INTERRUPTED, RunAborted, ScenarioError
 from .initial import initial_state
 from .metrics import (
@@ -182,6 +183,7 @@ class _Plan:
     rate_hz: int
     n_steps: int
     output_every: int
+    delay_steps: int = 0   # [sim].delay_steps: set-points applied this many periods late
 
 
 def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
@@ -194,6 +196,10 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
     seed = sc["scenario"]["seed"] if opts.seed is None else int(opts.seed)
     duration = sc["scenario"]["duration_s"] if opts.duration_s is None else float(opts.duration_s)
     rate = sc["sim"]["control_rate_hz"]
+    delay = sc["sim"]["delay_steps"]
+    if delay > 0 and opts.transport == "udp":
+        raise ScenarioError(f"[sim].delay_steps = {delay}: the control delay is in-process only "
+                            f"(--transport inproc), not --transport udp")
     if opts.transport == "udp":  # the UDP options are checked before anything is created
         from .net.options import NetOptions
 
@@ -203,7 +209,7 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
                             "load the scenario file; write the changed scenario to a file")
     return _Plan(plant_kind, controller, seed, duration,
                  Path(opts.out_dir or default_out_dir(sc, opts)), rate,
-                 int(round(duration * rate)), rate // sc["sim"]["output_rate_hz"])
+                 int(round(duration * rate)), rate // sc["sim"]["output_rate_hz"], delay)
 
 
 def _identity(sc: Scenario, opts: RunOptions, p: _Plan) -> dict:
@@ -232,6 +238,8 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
 
     plant, loop_ctrl = start_transport(opts.transport, sc, opts, init, ctrl, p.plant_kind,
                                        p.controller, p.seed, dt, out)
+    if p.delay_steps:   # zero acceleration until the first set-point leaves the line
+        plant = DelayedPlant(plant, p.delay_steps)
     stop = opts.stop
     try:
         res = run_loop(plant, loop_ctrl, n_steps=p.n_steps, dt_s=dt, output_every=p.output_every,
@@ -298,7 +306,8 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str) ->
         swarm_metrics=_swarm_metrics(res, sc, i_f, cfg.R_m),
         scenario=sc.name, scenario_file=sc.path, plant=p.plant_kind, controller=p.controller,
         transport=opts.transport, seed=p.seed, duration_s=p.duration_s,
-        control_rate_hz=p.rate_hz, sim_time_s=res.sim_time_s, wall_time_s=res.wall_time_s,
+        control_rate_hz=p.rate_hz, delay_steps=p.delay_steps,
+        sim_time_s=res.sim_time_s, wall_time_s=res.wall_time_s,
         real_time_factor=res.sim_time_s / res.wall_time_s if res.wall_time_s > 0 else None,
         n_agents=sc.n, sensing_radius_m=cfg.R_m, edge_add_radius_m=cfg.R_add_m,
         cage={"radius_m": cfg.cage_radius_m, "members": [int(j) for j in ctrl.cage.members],

@@ -184,6 +184,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "output_rate_hz": Key(int, 50, lo=1, hi=100000),
         "controller": Key(str, "paper", RegistryNames(law_names)),
         "plant": Key(str, "ideal", RegistryNames(plant_names)),
+        # control delay, in control periods: the set-point computed from the state sampled
+        # at step n is applied from step n + delay_steps (in process only; cosim.delay)
+        "delay_steps": Key(int, 0, lo=0, hi=1000),
     },
     "outcome": {
         "containment_tol_m": _pos(0.1),
@@ -458,7 +461,9 @@ class Scenario:
             gamma_kp=l3["gamma_kp"], alpha0=l3["alpha0"], switch=l3["switch"],
             switch_width_mps=l3["switch_width_mps"], alpha_max_mps2=l3["alpha_max_mps2"],
             guard_rho_m=guard,
-            guard_weight=l3["guard_weight"])
+            guard_weight=l3["guard_weight"],
+            delay_steps=self["sim"]["delay_steps"],
+            control_period_s=1.0 / self["sim"]["control_rate_hz"])
 
 
 def _check_swarm(sc: Scenario) -> None:

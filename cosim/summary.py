@@ -121,6 +121,8 @@ class RunSummary:
     interrupted_by: str | None = None
     # the swarm metrics researchers report, over the normal agents (cosim.swarm_metrics)
     swarm_metrics: dict | None = None
+    #: [sim].delay_steps: set-points applied this many control periods late (cosim.delay)
+    delay_steps: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
