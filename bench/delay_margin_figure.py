@@ -42,11 +42,12 @@ def tally(rows: list[dict]) -> dict[tuple[str, str], dict[int, tuple[int, int]]]
 
 
 def margin(cells: dict[int, tuple[int, int]]) -> int | None:
-    """The largest D such that every delay 0..D was run and succeeded every time (None: not D=0)."""
+    """The largest tested D such that every tested delay up to it succeeded in every run
+    (None: not even D = 0, or D = 0 not tested)."""
     best = None
-    for d in range(0, max(cells) + 1):
-        ok, n = cells.get(d, (0, 0))
-        if n == 0 or ok < n:
+    for d in sorted(cells):
+        ok, n = cells[d]
+        if ok < n or (best is None and d != 0):
             break
         best = d
     return best
