@@ -62,6 +62,10 @@ def table(t) -> str:
         mtxt = "none" if m is None else f"{m} ({m * PERIOD_S * 1e3:g} ms)"
         if m is not None and m == max(cells):
             mtxt = f">= {mtxt}"
+        elif m is not None:
+            nxt = min(d for d in cells if d > m)
+            if nxt > m + 1:      # the delays between were not run
+                mtxt += f", {m + 1}-{nxt - 1} not run" if nxt > m + 2 else f", {m + 1} not run"
         counts = [f"{cells[d][0]}/{cells[d][1]}" if d in cells else "" for d in delays]
         lines.append(f"| {plant} | {law} | {mtxt} | " + " | ".join(counts) + " |")
     return "\n".join(lines)
