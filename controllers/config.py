@@ -45,3 +45,7 @@ class FlockingConfig:
     guard_weight: float = 1.0
     # the W-MSR baseline (controllers.wmsr): values trimmed on each side
     wmsr_F: int = 1
+    # the known control delay (controllers.predict): commands reach the plant delay_steps
+    # control periods of control_period_s (s) after the state they were computed from
+    delay_steps: int = 0
+    control_period_s: float | None = None

@@ -19,6 +19,7 @@ from .config import FlockingConfig
 from .conventional import conventional_law
 from .law import LawBuilder
 from .paper import PaperLaw
+from .predict import PredictivePaperLaw
 from .wmsr import wmsr_law
 
 __all__ = ["LAWS", "LawSpec", "get_law", "law_names", "preset", "register_law"]
@@ -102,5 +103,7 @@ for _spec in (
     LawSpec("wmsr", "every normal agent on (a2) with its velocity consensus W-MSR-trimmed "
             "(the F largest and F smallest per component; F = [wmsr].F), potential kept",
             wmsr_law),
+    LawSpec("paper-predict", "the paper's laws on each agent's prediction of the state when "
+            "its set-point applies, [sim].delay_steps ahead", PredictivePaperLaw, estimator=True),
 ):
     register_law(_spec)

@@ -189,6 +189,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "output_rate_hz": Key(int, 50, lo=1, hi=100000),
         "controller": Key(str, "paper", RegistryNames(law_names)),
         "plant": Key(str, "ideal", RegistryNames(plant_names)),
+        # control delay, in control periods: the set-point computed from the state sampled
+        # at step n is applied from step n + delay_steps (in process only; cosim.delay)
+        "delay_steps": Key(int, 0, lo=0, hi=1000),
     },
     "outcome": {
         "containment_tol_m": _pos(0.1),
@@ -464,7 +467,9 @@ class Scenario:
             switch_width_mps=l3["switch_width_mps"], alpha_max_mps2=l3["alpha_max_mps2"],
             guard_rho_m=guard,
             guard_weight=l3["guard_weight"],
-            wmsr_F=(self["wmsr"] or defaults("wmsr"))["F"])
+            wmsr_F=(self["wmsr"] or defaults("wmsr"))["F"],
+            delay_steps=self["sim"]["delay_steps"],
+            control_period_s=1.0 / self["sim"]["control_rate_hz"])
 
 
 def _check_swarm(sc: Scenario) -> None:
