@@ -9,9 +9,10 @@ sample) and ``step`` (the control sample index). There is no wall-clock
 timeline: nothing is logged with ``log()`` on a time (only static data), and
 the recording properties (which carry the wall-clock start time) are not
 sent; only the recording's name ("<scenario> / <controller> / <plant> /
-seed <N>") is. The recording id is derived from scenario, controller, plant
-and seed (:func:`recording_id`), so two runs of the same scenario and seed
-open as the same recording and can be compared in one viewer.
+seed <N>") is. The recording id is the run's id (``run_id`` of summary.json,
+:func:`recording_id`): two runs of one scenario and seed open side by side as
+two recordings of that name, never merged into one (the viewer merges the
+data of recordings that share an id).
 
 Frames. Logged values are the telemetry's own, local ENU in metres (x east,
 y north), so what the viewer shows on hover is telemetry.parquet. Rerun's 2-D
@@ -105,8 +106,12 @@ DRAW = {"grid": 0.0, "path": 5.0, "trail": 10.0, "edges": 15.0, "cage": 20.0,
 NAMESPACE = uuid.UUID("6f0a7c1e-3b0e-4c55-9d5c-0c0515a1f10c")
 
 
-def recording_id(scenario: str, controller: str, plant: str, seed: int) -> str:
-    """Stable id: the same for every run of this scenario, controller, plant and seed."""
+def recording_id(run_id: str | None, scenario: str, controller: str, plant: str,
+                 seed: int) -> str:
+    """The run's id; for a summary without one (written by an older version), an id
+    derived from scenario, controller, plant and seed."""
+    if run_id:
+        return str(run_id)
     return str(uuid.uuid5(NAMESPACE, f"cosim/{scenario}/{controller}/{plant}/seed{seed}"))
 
 
@@ -319,7 +324,8 @@ def write_recording(path: Path, data: dict, summary: dict) -> Path:
     steps = np.asarray(data["step"], dtype=np.int64)
     m = data["pos_m"].shape[2]
     key = (meta["scenario"], meta["controller"], meta["plant"], meta["seed"])
-    rec = rr.RecordingStream("cosim", recording_id=recording_id(*key), send_properties=False)
+    rec = rr.RecordingStream("cosim", recording_id=recording_id(meta["run_id"], *key),
+                             send_properties=False)
     tmp = path.with_name(path.name + ".part")
     rec.save(tmp)
     rec.send_recording_name(recording_name(*key))

@@ -203,10 +203,10 @@ def test_recording_id_name_and_blueprint(recorded):
     path = out / "recording.rrd"
     r = RrdReader(path)
     (entry,) = r.recordings()
-    assert entry.recording_id == recording_id(s["scenario"], s["controller"], s["plant"],
-                                              s["seed"])
-    assert entry.recording_id == recording_id("paper_13uav", "paper", "ideal", 1)
-    assert entry.recording_id != recording_id("paper_13uav", "conventional", "ideal", 1)
+    # the run's own id: another run of the same scenario and seed is another recording
+    assert s["run_id"] and entry.recording_id == s["run_id"]
+    assert recording_id(None, "paper_13uav", "paper", "ideal", 1) != \
+        recording_id(None, "paper_13uav", "conventional", "ideal", 1)
     # listed by name, not "<unknown>"
     name = _static(path, "/__properties", "name")
     assert name == [recording_name("paper_13uav", "paper", "ideal", 1)]
