@@ -697,7 +697,7 @@ def _blueprint(rrb, three_d: bool, meta: dict, layout: _Layout, t_end: float):
     scene = rrb.Vertical(map_view, follow, row_shares=[1, 1])
     tabs = rrb.Tabs(*[_tab(rrb, name, plots, t_end) for name, plots in layout.tabs.items()])
     right = rrb.Vertical(rrb.TextDocumentView(name="Run", origin="/info"), tabs,
-                         row_shares=[1, 5])
+                         row_shares=[1, 3])
     return rrb.Blueprint(rrb.Horizontal(scene, right, column_shares=[2, 3]),
                          rrb.TimePanel(timeline="sim_time", state="collapsed"),
                          rrb.BlueprintPanel(state="collapsed"),
