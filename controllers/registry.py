@@ -44,6 +44,8 @@ class LawSpec:
     estimator : Layer 2 runs the estimator of the malicious gains (filter1)-(estimate):
         the controller computes H_bar (barH) when the scenario leaves it to "auto",
         hands the law the feed-forward :math:`C_{i_f}\\hat k`, and reports H and k_hat.
+    cage : Layer 2 flies the desired cage (b3) around the malicious agent (figures say
+        when a run's law does not).
     """
 
     name: str
@@ -51,6 +53,7 @@ class LawSpec:
     build: LawBuilder
     configure: Callable[[FlockingConfig], FlockingConfig] = _unchanged
     estimator: bool = False
+    cage: bool = False
 
 
 #: every law by name, in the order they were registered
@@ -94,16 +97,18 @@ def _literal(cfg: FlockingConfig) -> FlockingConfig:
 
 for _spec in (
     LawSpec("paper", "the paper's laws, (b3) with the estimator and (u3); the scenario's "
-            "settings (proof-consistent by default)", PaperLaw, estimator=True),
+            "settings (proof-consistent by default)", PaperLaw, estimator=True,
+            cage=True),
     LawSpec("paper-literal", "the paper's laws exactly as printed: (estimate) with its "
             "printed sign, (b3) over V_l, sgn in (u3) with unbounded gains, no guard",
-            PaperLaw, _literal, estimator=True),
+            PaperLaw, _literal, estimator=True, cage=True),
     LawSpec("conventional", "every normal agent on the conventional law (a2)",
             conventional_law),
     LawSpec("wmsr", "every normal agent on (a2) with its velocity consensus W-MSR-trimmed "
             "(the F largest and F smallest per component; F = [wmsr].F), potential kept",
             wmsr_law),
     LawSpec("paper-predict", "the paper's laws on each agent's prediction of the state when "
-            "its set-point applies, [sim].delay_steps ahead", PredictivePaperLaw, estimator=True),
+            "its set-point applies, [sim].delay_steps ahead", PredictivePaperLaw, estimator=True,
+            cage=True),
 ):
     register_law(_spec)

@@ -307,8 +307,8 @@ def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
              Line2D([], [], color=colors[1], lw=1.3, label=f"edge of UAV {i_f}"),
              Line2D([], [], color="orange", ls="--", lw=1.5,
                     label=f"desired cage ($\\bar\\delta$ = {float(cage.get('radius_m', 0)):g} m)"
-                    + ("\n(the paper's goal; not used\nby the conventional law)"
-                       if s.get("controller") == "conventional" else "")),
+                    + (f"\n(the paper's goal; not used\nby the {s.get('controller')} law)"
+                       if not _law_flag(s, "cage") else "")),
              Line2D([], [], marker="x", ls=":", color="darkorange",
                     label="desired vertex of a Layer-2 UAV"),
              Line2D([], [], color=colors[1], ls=":", lw=0.6, label=f"R around UAV {i_f}")]
@@ -316,6 +316,15 @@ def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
             h.append(Line2D([], [], color="0.3", lw=1, label="velocity (0.25 s of travel)"))
         ax.legend(handles=h, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0),
                   frameon=False)
+
+
+def _law_flag(s: dict, flag: str) -> bool:
+    """``flag`` of the run's law in the law registry; True for a law not registered in this
+    process (a figure then claims nothing about it)."""
+    from controllers.registry import LAWS
+
+    spec = LAWS.get(s.get("controller"))
+    return True if spec is None else bool(getattr(spec, flag))
 
 
 def uav_markers(roles, far: bool = False) -> list[tuple[int, int, str, int]]:
@@ -359,7 +368,7 @@ def fig_estimate(s: dict, a: dict, path: Path) -> Path:
             if name == "r":
                 ax.set_yscale("symlog", linthresh=1.0)
         else:
-            ax.text(0.5, 0.5, "no estimator\n(conventional law)", transform=ax.transAxes,
+            ax.text(0.5, 0.5, f"no estimator\n({s.get('controller')} law)", transform=ax.transAxes,
                     ha="center", va="center", color="0.4")
         ax.axhline(k_true[k], color=_rgb(LAYER_COLORS[1]), ls="--", lw=1.2,
                    label=f"true ${sym}$ = {k_true[k]:g}")
@@ -375,7 +384,7 @@ def fig_estimate(s: dict, a: dict, path: Path) -> Path:
             ax.axhline(hb, color="k", ls="--", lw=1.0, label=f"$\\bar H$ = {hb:.4g}")
         ax.legend(fontsize=8)
     else:
-        ax.text(0.5, 0.5, "no H (conventional law)", transform=ax.transAxes, ha="center",
+        ax.text(0.5, 0.5, f"no H ({s.get('controller')} law)", transform=ax.transAxes, ha="center",
                 va="center", color="0.4")
     ax.set_title("energy function H (log scale)", fontsize=10)
     ax.grid(alpha=0.3)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import re
+import signal
 from pathlib import Path
 
 import pytest
@@ -14,10 +15,22 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 
 
+def _terminated(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def unwind_on_sigterm() -> None:
+    """SIGTERM to pytest unwinds it like Ctrl-C, so the ``finally`` blocks and fixture
+    finalizers that stop the swarms and sweeps a test started still run (by default
+    SIGTERM ends Python at once and leaves those processes running)."""
+    signal.signal(signal.SIGTERM, _terminated)
+
+
 def pytest_sessionstart(session):
     """The project's bytecode, once: the suite starts ~100 ``python -m cosim`` processes,
     which would each compile the project again under PYTHONDONTWRITEBYTECODE=1."""
     compile_bytecode()
+    unwind_on_sigterm()
 
 
 def edited(name: str, **keys) -> "object":

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from controllers.registry import get_law, law_names
 from controllers.swarm import SwarmController, preset
 from cosim.initial import initial_state
 from cosim.plants.ideal import IdealPlant
@@ -39,16 +40,26 @@ def _fleet(scenario: str, controller: str, n_steps: int):
     return sc, full, per_agent, np.array(u_full), np.array(u_rows)
 
 
-@pytest.mark.parametrize("controller", ["paper", "conventional"])
+#: steps of the paper scenario (500 Hz) per law; paper-literal diverges at 0.18 s (README)
+STEPS = {"paper": 400, "paper-literal": 60}
+
+
+@pytest.mark.parametrize("controller", law_names())
 def test_single_rows_equal_the_whole_swarm_to_the_bit(controller):
-    _, full, per_agent, u_full, u_rows = _fleet("paper_13uav.toml", controller, 400)
+    """Every registered law keeps the contract one controller process per UAV relies on."""
+    _, full, per_agent, u_full, u_rows = _fleet("paper_13uav.toml", controller,
+                                                STEPS.get(controller, 200))
+    assert np.all(np.isfinite(u_full))
     assert np.array_equal(u_rows, u_full)
     # it is a real trajectory: the controls move and every layer acts
     assert np.abs(u_full).max() > 1.0
-    if controller == "paper":
+    if get_law(controller).estimator:
         layers = full.layers
+        def alpha(c):             # the paper law's adaptive gains (paper-predict wraps it)
+            return getattr(c.law, "paper", c.law).alpha
+
         for j in layers.layer3:       # each Layer-3 process advanced its own gains only
-            assert np.array_equal(per_agent[j].law.alpha[j], full.law.alpha[j])
+            assert np.array_equal(alpha(per_agent[j])[j], alpha(full)[j])
         for j in layers.layer2:       # every Layer-2 process ran the estimator
             assert np.array_equal(per_agent[j].estimator.k_hat, full.estimator.k_hat)
 

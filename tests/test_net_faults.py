@@ -1,8 +1,11 @@
 """Faults a ``cosim run --transport udp`` must survive, and no process left behind.
 
 Each test runs ``cosim run`` as a child process on 127.0.0.1 with its own
-block of ports. The scenario is flight_13uav's gains on the ideal plant at
-50 Hz (a stiffness the 50 Hz step integrates), which stays contained for at
+block of ports. The scenario is a generated swarm of :data:`N` UAVs (``cosim
+generate``: UAV 0 malicious, Layer 2 = UAVs 1-4, one Layer-3 UAV) with
+flight_13uav's gains on the ideal plant at 50 Hz (a stiffness the 50 Hz step
+integrates): 2 N + 1 processes per run instead of the 27 of the 13-UAV
+scenarios, which tests/test_net_lockstep.py runs. It stays contained for at
 least :data:`LONG_S` (checked in process by
 :func:`test_the_fixture_is_stable_for_as_long_as_a_fault_run_can_last`), so
 no run here can end early by diverging. Nothing depends on the machine's speed:
@@ -32,16 +35,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cosim.generate import generate
 from cosim.net.common import free_base_port, processes_mentioning
 from cosim.run import RunOptions, execute
-from cosim.scenario import load_scenario
+from cosim.scenario import load_scenario, parse_scenario
 from cosim.transport.codec import Mavlink2Codec
 from cosim.transport.messages import (COMPID_CONTROLLER, encode_setpoint, encode_state,
                                       AgentState, sysid_for_uav)
 
 from .conftest import SCENARIOS
 
-N = 13
+#: UAVs of the fault runs: the fewest the generator gives a Layer 3 (UAVs 3 and 5 are killed)
+N = 6
 READY_S = 400.0
 #: duration of the runs that a signal ends: far more lock steps (15000) than any machine
 #: makes between ``net/running`` and the signal, and within the fixture's checked stability
@@ -50,12 +55,14 @@ LONG_S = 300.0
 
 @pytest.fixture(scope="module")
 def scenario_50hz(tmp_path_factory) -> Path:
-    """flight_13uav (50 Hz control, k_r = 10) on the ideal plant, as a file the processes load."""
-    text = (SCENARIOS / "flight_13uav.toml").read_text()
+    """N UAVs with flight_13uav's gains (50 Hz control, k_r = 10) on the ideal plant, as a
+    file the processes load."""
+    text = generate(N, layout="lattice", seed=1, base_scenario_path=SCENARIOS / "flight_13uav.toml")
     lines = [ln for ln in text.splitlines() if ln.startswith('plant = "pointmass"')]
     assert len(lines) == 1
     text = text.replace(lines[0], 'plant = "ideal"')
-    path = tmp_path_factory.mktemp("scn") / "flight_13uav_ideal.toml"
+    assert parse_scenario(text, "generated").n == N
+    path = tmp_path_factory.mktemp("scn") / f"flight_{N}uav_ideal.toml"
     path.write_text(text)
     return path
 

@@ -108,13 +108,13 @@ def test_an_external_controller_started_by_hand_joins_the_lock_step(scenario_50h
     from cosim.run import RunOptions, execute
     from cosim.scenario import load_scenario
 
-    from .test_net_faults import _QUIET_OUTPUTS, _none_left
+    from .test_net_faults import _QUIET_OUTPUTS, N, _none_left
 
     duration = 4.0
     kw = {"record": False} if "record" in RunOptions.__dataclass_fields__ else {}
     ref, _ = execute(load_scenario(scenario_50hz),
                      RunOptions(out_dir=tmp_path / "inproc", duration_s=duration, **kw))
-    base = free_base_port(13)
+    base = free_base_port(N)
     out = tmp_path / "udp"
     run = subprocess.Popen(
         [sys.executable, "-m", "cosim", "run", str(scenario_50hz), "--transport", "udp",
@@ -144,7 +144,7 @@ def test_an_external_controller_started_by_hand_joins_the_lock_step(scenario_50h
             run.kill()
     s = json.loads((out / "summary.json").read_text())
     assert s["counters"]["net"]["external"] == ["controller0"]
-    assert s["counters"]["net"]["processes"] == 25
+    assert s["counters"]["net"]["processes"] == 2 * N - 1   # all but the external one
     assert s["outcome"] == ref["outcome"]
     import numpy as np
 

@@ -30,8 +30,8 @@ def realtime_run(scenario_50hz, tmp_path_factory):
     load = os.getloadavg()[0]
     if load > float(os.environ.get("COSIM_RT_MAX_LOAD", 2.0 * (os.cpu_count() or 1))):
         pytest.skip(f"load average {load:.1f} on {os.cpu_count()} CPUs: too busy for a "
-                    "real-time run (27 processes must each get their share every 20 ms); "
-                    "COSIM_RT_MAX_LOAD sets the threshold (default 2 x CPUs)")
+                    f"real-time run ({2 * N + 1} processes must each get their share every "
+                    "20 ms); COSIM_RT_MAX_LOAD sets the threshold (default 2 x CPUs)")
     out = tmp_path_factory.mktemp("rt")
     base = free_base_port(N)
     proc = _start(scenario_50hz, out, base, 6.0, "--clock", "realtime", "--controller",
@@ -47,7 +47,8 @@ def test_realtime_is_paced_to_the_wall_clock(realtime_run):
     code, err, s, base = realtime_run
     assert code == 0, err
     assert s["sim_time_s"] == pytest.approx(6.0)
-    # never ahead of the wall clock; behind it only by start-up and load (2 cores, 27 processes)
+    # never ahead of the wall clock; behind it only by start-up and load (2 cores, 2 N + 1
+    # processes)
     assert 0.3 <= s["real_time_factor"] <= 1.02
     net = s["counters"]["net"]
     assert net["clock"] == "realtime"

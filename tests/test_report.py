@@ -278,3 +278,16 @@ def test_axis_limits_are_none_unless_both_ends_are_finite():
     assert _finite_lim(0.0, 10.0, 0.1) == (-1.0, 11.0)
     lo, hi = _finite_lim(5.0, 5.0)   # a flat line gets a visible range around it
     assert lo < 5.0 < hi
+
+
+def test_the_cage_legend_asks_the_law_registry():
+    """The legend says the cage is not used by a law that does not fly it (conventional,
+    wmsr), and claims nothing about a law this process does not know."""
+    from controllers.registry import law_names
+
+    from cosim.report import _law_flag
+
+    flies = {name: _law_flag({"controller": name}, "cage") for name in law_names()}
+    assert flies == {"paper": True, "paper-literal": True, "conventional": False,
+                     "wmsr": False, "paper-predict": True}
+    assert _law_flag({"controller": "someone-elses-law"}, "cage")

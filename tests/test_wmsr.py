@@ -21,11 +21,8 @@ import pytest
 
 from controllers.conventional import conventional_accel
 from controllers.graph import geometry
-from controllers.registry import get_law, preset
-from controllers.swarm import SwarmController
 from controllers.wmsr import kept_mask, trimmed_consensus, wmsr_accel
 from cosim.errors import ScenarioError
-from cosim.initial import initial_state
 from cosim.scenario import apply_overrides, load_scenario
 
 from .conftest import SCENARIOS, run_scenario
@@ -114,21 +111,6 @@ def test_F_is_a_scenario_key_checked_like_the_others():
         apply_overrides(sc, ["wmsr.F=-1"])
     with pytest.raises(ScenarioError, match=r"\[wmsr\]\.F"):
         apply_overrides(sc, ["wmsr.F=1.5"])
-
-
-def test_its_rows_evaluated_one_at_a_time_equal_the_whole_swarm():
-    """The contract of controllers.law.Law that one controller process per UAV relies on."""
-    sc = load_scenario(SCENARIOS / "paper_13uav.toml")
-    init = initial_state(sc, 1)
-    cfg = preset(sc.flocking_config(), "wmsr")
-    assert get_law("wmsr").estimator is False
-    whole = SwarmController(cfg, init.pos_m, init.vel_mps).step(init.pos_m, init.vel_mps, 0.002)
-    assert np.abs(whole.u_mps2).max() > 1.0
-    for i in range(sc.n):
-        one = SwarmController(cfg, init.pos_m, init.vel_mps).step(init.pos_m, init.vel_mps,
-                                                                  0.002, rows=[i])
-        assert np.array_equal(one.u_mps2[i], whole.u_mps2[i])
-        assert not np.delete(one.u_mps2, i, axis=0).any()
 
 
 def test_a_run_is_determined_by_its_seed(tmp_path):
