@@ -25,6 +25,9 @@ class FlockingConfig:
     malicious: int
     gains: MaliciousGains
     law: str = "paper"
+    # steps of the malicious agent's gains: ((t0_s, MaliciousGains), ...), t0_s increasing
+    # (controllers.malicious.scheduled_gains); empty: ``gains`` for the whole run
+    gains_schedule: tuple = ()
     R_add_m: float | None = None        # edge-creation radius; None: R (literal)
     # Layer 2, (b3)
     kappa_v: float = 6.0

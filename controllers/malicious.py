@@ -14,6 +14,7 @@ __all__ = [
     "regressor",
     "regressor_reference",
     "regressor_sums",
+    "scheduled_gains",
 ]
 
 
@@ -31,6 +32,23 @@ class MaliciousGains:
 
     def vector(self) -> np.ndarray:
         return np.array([self.k_v, self.k_a, self.k_r], dtype=float)
+
+
+def scheduled_gains(gains: MaliciousGains, schedule, t_s: float) -> MaliciousGains:
+    """The malicious agent's gains in force at time ``t_s`` (s from the start of the run).
+
+    ``schedule``: ``((t0_s, MaliciousGains), ...)`` with increasing t0_s: from each t0_s on,
+    its gains (``[malicious].schedule``). Before the first change, and with no schedule,
+    ``gains``. The paper's agent keeps one k for the whole run (Assumption 1 bounds it and
+    the estimator's proof takes it constant); a schedule steps k, e.g. an agent that flies
+    as a normal one, k = (1, 1, 1), until t0_s and maliciously after.
+    """
+    k = gains
+    for t0_s, g in schedule:
+        if t_s < t0_s:
+            break
+        k = g
+    return k
 
 
 def regressor(geo: Geometry, i_f: int, nbr: np.ndarray, R_m: float, E: float) -> np.ndarray:

@@ -22,7 +22,7 @@ from .estimator import ParameterEstimator
 from .graph import Geometry, geometry
 from .law import LawSample, LawSetup
 from .layers import Layers, assign_layers
-from .malicious import malicious_accel, regressor
+from .malicious import malicious_accel, regressor, scheduled_gains
 from .registry import get_law, law_names, preset
 
 __all__ = ["CONTROLLERS", "FlockingConfig", "StepInfo", "SwarmController", "preset"]
@@ -63,7 +63,8 @@ class SwarmController:
         self.cfg = cfg
         n, m = pos0_m.shape
         self.n, self.m = n, m
-        self.k_true = cfg.gains.vector()
+        self.k_true = cfg.gains.vector()   # the malicious agent's gains at this sample
+        self._steps = 0                      # samples evaluated: the time is _steps x dt_s
         self.layers: Layers = assign_layers(pos0_m, cfg.malicious, cfg.R_m)
         self.roles = self.layers.roles(n)
         self.cage: Cage = make_cage(pos0_m, cfg.malicious, self.layers.layer2,
@@ -129,6 +130,10 @@ class SwarmController:
             k_hat are reported only when the estimator was advanced.
         """
         cfg = self.cfg
+        if cfg.gains_schedule:  # half a period early: the sample nearest each change
+            t_s = self._steps * dt_s + 0.5 * dt_s
+            self.k_true = scheduled_gains(cfg.gains, cfg.gains_schedule, t_s).vector()
+        self._steps += 1
         geo = geometry(pos_m, vel_mps, cfg.R_m, self._adj, cfg.R_add_m, cfg.E)
         self._adj = geo.adj
         i_f = cfg.malicious

@@ -151,6 +151,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "k_v": Key(NUM, REQ),
         "k_a": Key(NUM, REQ),
         "k_r": Key(NUM, REQ),
+        # steps of the gains: [{t_s = 20.0, k_v = .., k_a = .., k_r = ..}, ...], t_s
+        # increasing; k_v/k_a/k_r above until the first (Scenario.gains_schedule)
+        "schedule": Key(list, None),
     },
     "layer2": {
         "kappa_v": _pos(),
@@ -422,6 +425,24 @@ class Scenario:
         return _vector(self.path, "initial", "positions_m", self["initial"]["positions_m"],
                        rows=(self.n, self.dim))
 
+    def gains_schedule(self) -> tuple:
+        """``[malicious].schedule`` as ``((t0_s, MaliciousGains), ...)``; () when unset."""
+        items = self["malicious"]["schedule"] or []
+        out, last_t = [], 0.0
+        for i, item in enumerate(items):
+            w = f"{self.path}: [malicious].schedule[{i}]"
+            if not isinstance(item, dict) or set(item) != {"t_s", "k_v", "k_a", "k_r"}:
+                raise ScenarioError(f"{w}: expected a table {{t_s = .., k_v = .., k_a = .., "
+                                    f"k_r = ..}}, got {item!r}")
+            k = {key: float(check_value(f"{w}.{key}", item[key], Key(NUM)))
+                 for key in ("t_s", "k_v", "k_a", "k_r")}
+            if not k["t_s"] > last_t:
+                raise ScenarioError(f"{w}.t_s must be > {last_t:g} (after the start and the "
+                                    f"change before it), got {k['t_s']:g}")
+            last_t = k["t_s"]
+            out.append((k["t_s"], MaliciousGains(k["k_v"], k["k_a"], k["k_r"])))
+        return tuple(out)
+
     def flocking_config(self) -> FlockingConfig:
         """The controllers' constants; the law follows ``[sim].controller``."""
         sw, mal = self["swarm"], self["malicious"]
@@ -457,6 +478,7 @@ class Scenario:
         return FlockingConfig(
             R_m=R, E=sw["potential_E"], malicious=sw["malicious"],
             gains=MaliciousGains(mal["k_v"], mal["k_a"], mal["k_r"]),
+            gains_schedule=self.gains_schedule(),
             law="conventional" if self["sim"]["controller"] == "conventional" else "paper",
             R_add_m=sw["edge_add_radius_m"],
             kappa_v=l2["kappa_v"], kappa_x=l2["kappa_x"], cage_radius_m=l2["cage_radius_m"],
