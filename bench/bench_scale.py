@@ -2,7 +2,7 @@
 
 Usage: python bench/bench_scale.py [--sizes 13,50,100,200,500,1000] [--duration 10]
                                    [--jsbsim-sizes 13,50,100] [--jsbsim-duration 10]
-                                   [--max-steps N]
+                                   [--max-steps N] [--neighbours auto|dense|sparse]
 
 Cases, each on a generated lattice (``cosim generate --n N --layout lattice``), in
 process, no recording and no figures, one run each:
@@ -16,10 +16,11 @@ process, no recording and no figures, one run each:
 
 For large N a case may be shortened so that it runs at most ``--max-steps`` control steps
 times 100 UAVs of work (the duration actually run is printed). Prints one table
-(N, simulated s, run-loop wall s, real-time factor, and the CPU seconds of the whole run,
-steadier on a shared machine) and the growth exponent p of wall (and CPU) time per
-simulated second ~ N^p fitted by least squares on log-log from N = 100 to 1000.
-The cost today is the all-pairs neighbour search and pair sums, O(N^2) per step.
+(N, simulated s, run-loop wall s, real-time factor, the CPU seconds of the whole run,
+steadier on a shared machine, and CPU s per simulated s) and the growth exponent p of wall
+(and CPU) time per simulated second ~ N^p fitted by least squares on log-log from N = 100
+to 1000. ``--neighbours`` forces the all-pairs or the candidate-pair geometry
+(:mod:`controllers.neighbours`; default: chosen by N, candidate pairs above 64 UAVs).
 """
 from __future__ import annotations
 
@@ -34,6 +35,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))
 
+from controllers import neighbours  # noqa: E402
 from cosim.generate import generate  # noqa: E402
 from cosim.run import RunOptions, execute  # noqa: E402
 from cosim.scenario import parse_scenario  # noqa: E402
@@ -97,9 +99,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--jsbsim-sizes", default="13,50,100")
     ap.add_argument("--jsbsim-duration", type=float, default=10.0)
-    ap.add_argument("--max-steps", type=int, default=5000,
+    ap.add_argument("--max-steps", type=int, default=50000,
                     help="shorten a case above this many control steps x 100 UAVs")
+    ap.add_argument("--neighbours", choices=neighbours.MODES, default="auto")
     a = ap.parse_args(argv)
+    neighbours.FORCE = None if a.neighbours == "auto" else a.neighbours
     sizes = [int(x) for x in a.sizes.split(",") if x]
     jsizes = [int(x) for x in a.jsbsim_sizes.split(",") if x]
     t0 = time.perf_counter()
@@ -114,7 +118,8 @@ def main(argv: list[str] | None = None) -> int:
             r = run_case(n, base, "ideal", dur)
             rows.append((n, r))
             print(f"{label}: N = {n}: {r['sim_s']:.1f} s in {r['wall_s']:.1f} s "
-                  f"({r['cpu_s']:.1f} CPU s), {r['rtf']:.2f}x ({r['outcome']})", flush=True)
+                  f"({r['cpu_s']:.1f} CPU s), {r['rtf']:.2f}x, "
+                  f"{r['cpu_s'] / r['sim_s']:.3f} CPU s per sim s ({r['outcome']})", flush=True)
     phys = _scenario(13, FLIGHT)["flight"]["physics_rate_hz"]
     for n in jsizes:
         r = run_case(n, FLIGHT, "jsbsim", a.jsbsim_duration)
@@ -124,12 +129,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"jsbsim: N = {n}: in process {r['rtf']:.2f}x, bare {b['rtf']:.2f}x, "
               f"ratio {r['rtf'] / b['rtf']:.2f}", flush=True)
     print()
-    print("| case | N | simulated s | wall s | real-time factor | CPU s | sim s per CPU s |")
-    print("|---|---|---|---|---|---|---|")
+    print("| case | N | simulated s | wall s | real-time factor | CPU s | CPU s per sim s "
+          "| sim s per CPU s |")
+    print("|---|---|---|---|---|---|---|---|")
     for label, rows in table.items():
         for n, r in rows:
             print(f"| {label} | {n} | {r['sim_s']:.1f} | {r['wall_s']:.1f} | {r['rtf']:.2f} "
-                  f"| {r['cpu_s']:.1f} | {r['sim_s'] / r['cpu_s']:.2f} |")
+                  f"| {r['cpu_s']:.2f} | {r['cpu_s'] / r['sim_s']:.4f} "
+                  f"| {r['sim_s'] / r['cpu_s']:.2f} |")
     print()
     for label, rows in table.items():
         if label.startswith("ideal"):

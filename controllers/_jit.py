@@ -23,7 +23,11 @@ evaluated with it, to the last bit. One controller process per UAV
 
 Kernels: :func:`controllers.graph.pair_geometry`, :func:`controllers.cage.cage_rows`,
 :func:`controllers.cage.cage_energy`, :func:`controllers.adaptive.adaptive_rows`,
-:func:`controllers.malicious.regressor_rows`, :func:`controllers.estimator.estimator_step`.
+:func:`controllers.malicious.regressor_rows`, :func:`controllers.estimator.estimator_step`;
+over the candidate pairs of :mod:`controllers.neighbours` (above 64 agents):
+:func:`controllers.neighbours.sparse_pair_geometry` and
+:func:`controllers.adaptive.adaptive_rows_sparse`, each checked against its all-pairs
+kernel to the bit (tests/test_neighbours.py).
 """
 from __future__ import annotations
 

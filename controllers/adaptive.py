@@ -34,8 +34,10 @@ import numpy as np
 
 from ._jit import jit
 from .graph import Geometry
+from .neighbours import SparseGeometry
 
-__all__ = ["SWITCHES", "adaptive_rows", "layer3_accel", "layer3_accel_reference"]
+__all__ = ["SWITCHES", "adaptive_rows", "adaptive_rows_sparse", "layer3_accel",
+           "layer3_accel_reference"]
 
 #: the switch options of (u3)
 SWITCHES = ("sign", "sat")
@@ -43,7 +45,8 @@ SWITCHES = ("sign", "sat")
 
 def layer3_accel(geo: Geometry, rows: np.ndarray, cols: np.ndarray, alpha: np.ndarray,
                  gamma: float, R_m: float, E: float, switch: str, width_mps: float,
-                 dt_s: float, alpha_max_mps2: float | None = None, guard=None) -> np.ndarray:
+                 dt_s: float, alpha_max_mps2: float | None = None, guard=None,
+                 clamped: np.ndarray | None = None) -> np.ndarray:
     r"""(u3) for the Layer-3 agents ``rows``; advances their gains alpha in place.
 
     Parameters
@@ -60,6 +63,11 @@ def layer3_accel(geo: Geometry, rows: np.ndarray, cols: np.ndarray, alpha: np.nd
     guard : None, or (i_f, rho_m, weight) for the barrier W (module docstring);
         inside the sensing disc (d <= R, reachable only by a step that jumps the
         barrier) its force is that at d = R + 1e-3 m, pointing outwards.
+    clamped : (N,) bool, for a :class:`controllers.neighbours.SparseGeometry` only: the
+        rows of alpha already projected whole (set here; the caller keeps it from one
+        call to the next). A row's first evaluation projects all its N gains, as the
+        all-pairs kernel does at every evaluation; later ones only the candidates'
+        (the others are unchanged since, so already projected). None: every row whole.
 
     Returns
     -------
@@ -68,7 +76,7 @@ def layer3_accel(geo: Geometry, rows: np.ndarray, cols: np.ndarray, alpha: np.nd
     """
     if switch not in SWITCHES:
         raise ValueError(f"unknown switch {switch!r}; choose one of {', '.join(SWITCHES)}")
-    n = geo.adj.shape[0]
+    n = geo.n if isinstance(geo, SparseGeometry) else geo.adj.shape[0]
     rows = np.asarray(rows, dtype=np.intp)
     # the kernel does not check its indices, nor alpha's writes
     if alpha.shape != (n, n) or alpha.dtype != np.float64 or not alpha.flags.c_contiguous:
@@ -77,14 +85,25 @@ def layer3_accel(geo: Geometry, rows: np.ndarray, cols: np.ndarray, alpha: np.nd
         raise ValueError(f"cols must be ({n},), got {np.shape(cols)}")
     if rows.size and not (0 <= rows.min() and rows.max() < n):
         raise ValueError(f"rows must be agent ids 0..{n - 1}, got {rows}")
-    phi_r, phi_a = geo.factors(R_m, E)
     i_f, rho_m, weight = (0, math.inf, 0.0) if guard is None else guard
+    a_max = math.inf if alpha_max_mps2 is None else float(alpha_max_mps2)
+    if isinstance(geo, SparseGeometry) and (geo.R_m, geo.E) == (R_m, E):
+        if clamped is None:
+            clamped = np.zeros(n, dtype=bool)
+        elif np.shape(clamped) != (n,):
+            raise ValueError(f"clamped must be ({n},), got {np.shape(clamped)}")
+        return adaptive_rows_sparse(geo.pos_m, geo.indptr, geo.indices, geo.x, geo.v,
+                                    geo.edge, np.ascontiguousarray(cols, dtype=bool),
+                                    geo.phi_r, geo.phi_a, alpha, clamped, rows, float(gamma),
+                                    switch == "sign", 1.0 / width_mps, float(dt_s), a_max,
+                                    guard is not None, int(i_f), float(R_m), float(rho_m),
+                                    float(weight))
+    phi_r, phi_a = geo.factors(R_m, E)
     return adaptive_rows(geo.x_ij, geo.v_ij, geo.dist_m, geo.adj,
                          np.ascontiguousarray(cols, dtype=bool), phi_r, phi_a, alpha,
                          rows, float(gamma), switch == "sign",
-                         1.0 / width_mps, float(dt_s),
-                         math.inf if alpha_max_mps2 is None else float(alpha_max_mps2),
-                         guard is not None, int(i_f), float(R_m), float(rho_m), float(weight))
+                         1.0 / width_mps, float(dt_s), a_max, guard is not None, int(i_f),
+                         float(R_m), float(rho_m), float(weight))
 
 
 @jit
@@ -126,6 +145,80 @@ def adaptive_rows(x_ij, v_ij, dist, adj, cols, phi_r, phi_a, alpha, rows, gamma,
             f = dW / max(d, 1e-9)
             for c in range(m):
                 out[a, c] -= f * x_ij[k, i_f, c]
+    return out
+
+
+@jit
+def _guard_row(out, a, pos_m, k, i_f, R_m, rho_m, weight):
+    """Subtracts the barrier W's force on agent k (row a of ``out``), the pair (k, i_f)
+    computed from positions as :func:`controllers.graph.pair_geometry` does."""
+    m = pos_m.shape[1]
+    s = 0.0
+    for c in range(m):
+        dx = pos_m[k, c] - pos_m[i_f, c]
+        s += dx * dx
+    d = math.sqrt(s)
+    dc = min(max(d, R_m + 1e-3), rho_m)
+    dW = (-weight) * (rho_m - dc) * (rho_m + dc - 2.0 * R_m) / ((dc - R_m) * (dc - R_m))
+    f = dW / max(d, 1e-9)
+    for c in range(m):
+        out[a, c] -= f * (pos_m[k, c] - pos_m[i_f, c])
+
+
+@jit
+def _u3_pair(out, a, q, al, x, v, phi_r, phi_a, sign, inv_width, dt_s, gamma):
+    """Adds candidate pair q's term of (u3) to row a of ``out``; returns alpha advanced."""
+    ph = phi_r[q] + phi_a[q]
+    l1 = 0.0
+    for c in range(x.shape[1]):
+        z = v[q, c]
+        if sign:
+            sw = np.sign(z)
+        else:
+            sw = min(max(z * inv_width, -1.0), 1.0)
+        out[a, c] -= al * sw + ph * x[q, c]
+        l1 += abs(z)
+    return al + dt_s * (gamma * l1)
+
+
+@jit
+def adaptive_rows_sparse(pos_m, indptr, indices, x, v, edge, cols, phi_r, phi_a, alpha,
+                         clamped, rows, gamma, sign, inv_width, dt_s, alpha_max, guard, i_f,
+                         R_m, rho_m, weight):
+    """:func:`adaptive_rows` over the candidate pairs (CSR ``indptr``, ``indices``; per
+    pair x, v (nnz, m), ``edge``, phi_r, phi_a (nnz,)); the same result to the bit.
+
+    Row k sums its edges p with ``cols[p]`` in increasing p, as the all-pairs kernel
+    does. Its gains alpha[k] are projected whole at its first evaluation
+    (``clamped[k]`` False, then set True), afterwards only at its candidates.
+    """
+    n = alpha.shape[0]
+    m = x.shape[1]
+    out = np.zeros((rows.shape[0], m))
+    for a in range(rows.shape[0]):
+        k = rows[a]
+        q = indptr[k]
+        qe = indptr[k + 1]
+        if clamped[k]:
+            for q in range(indptr[k], qe):
+                p = indices[q]
+                al = alpha[k, p]
+                if edge[q] and cols[p]:
+                    al = _u3_pair(out, a, q, al, x, v, phi_r, phi_a, sign, inv_width, dt_s,
+                                  gamma)
+                alpha[k, p] = min(al, alpha_max)
+        else:
+            for p in range(n):
+                al = alpha[k, p]
+                if q < qe and indices[q] == p:
+                    if edge[q] and cols[p]:
+                        al = _u3_pair(out, a, q, al, x, v, phi_r, phi_a, sign, inv_width,
+                                      dt_s, gamma)
+                    q += 1
+                alpha[k, p] = min(al, alpha_max)
+            clamped[k] = True
+        if guard:
+            _guard_row(out, a, pos_m, k, i_f, R_m, rho_m, weight)
     return out
 
 

@@ -10,6 +10,10 @@ literal sensing model) a new edge appears at ``|x_ij|`` just below R, where
 the bounded potential (E1) equals E and its gradient is at its steepest: the
 new neighbour is pulled in with an acceleration of order E/R (see README,
 "Notes on the paper").
+
+This module computes every pair, O(N^2) per evaluation; above 64 agents the
+controllers use the candidate pairs of :mod:`controllers.neighbours` instead
+(the same edges and pair values, to the bit).
 """
 from __future__ import annotations
 
@@ -48,6 +52,10 @@ class Geometry:
     dist_m: np.ndarray
     adj: np.ndarray
     _factors: tuple | None = None
+
+    def adj_row(self, i: int) -> np.ndarray:
+        """(N,) bool, the edges of agent i (a view of ``adj``)."""
+        return self.adj[i]
 
     def factors(self, R_m: float, E: float):
         """(phi_r, phi_a), each (N, N), of (E1) at ``dist_m`` (computed once)."""

@@ -12,6 +12,7 @@ import numpy as np
 from .adaptive import layer3_accel
 from .cage import layer2_accel
 from .law import LawSample, LawSetup
+from .neighbours import group_view, local_cage
 
 __all__ = ["PaperLaw"]
 
@@ -22,6 +23,10 @@ class PaperLaw:
     Attributes
     ----------
     alpha : (N, N) the adaptive gains alpha_kp of (u3), advanced by Layer 3's rows.
+
+    On a :class:`controllers.neighbours.SparseGeometry` Layer 2 is evaluated on the
+    all-pairs geometry of the cage's agents (:func:`controllers.neighbours.group_view`)
+    and Layer 3 over the candidate pairs: the same result to the bit.
     """
 
     def __init__(self, setup: LawSetup):
@@ -38,6 +43,8 @@ class PaperLaw:
             self._l3_cols[cfg.malicious] = False
             self._guard = (cfg.malicious, cfg.guard_rho_m, cfg.guard_weight)
         self.alpha = np.full((n, n), float(cfg.alpha0))
+        self._clamped = np.zeros(n, dtype=bool)   # rows of alpha projected whole (sparse)
+        self._cage_local = local_cage(self.cage)
 
     def __call__(self, s: LawSample, u: np.ndarray) -> None:
         cfg, geo = self.cfg, s.geo
@@ -50,11 +57,12 @@ class PaperLaw:
             l2_ids = self._members[l2_pos]
             l3_ids = self._l3[s.rows[self._l3]]
         if len(l2_ids):
-            u[l2_ids] = layer2_accel(geo, self.cage, cfg.kappa_v, cfg.kappa_x, cfg.R_m,
+            geo_g, cage = group_view(geo, self.cage, self._cage_local)
+            u[l2_ids] = layer2_accel(geo_g, cage, cfg.kappa_v, cfg.kappa_x, cfg.R_m,
                                      self.H_bar, cfg.imath, s.feedforward,
                                      cfg.layer2_include_malicious, members=l2_pos)
         # Layer 3 (advances the gains alpha of its rows)
         if len(l3_ids):
             u[l3_ids] = layer3_accel(geo, l3_ids, self._l3_cols, self.alpha, cfg.gamma_kp,
                                      cfg.R_m, cfg.E, cfg.switch, cfg.switch_width_mps,
-                                     s.dt_s, cfg.alpha_max_mps2, self._guard)
+                                     s.dt_s, cfg.alpha_max_mps2, self._guard, self._clamped)

@@ -23,6 +23,7 @@ from .graph import Geometry, geometry
 from .law import LawSample, LawSetup
 from .layers import Layers, assign_layers
 from .malicious import malicious_accel, regressor
+from .neighbours import NeighbourSearch, group_view, local_cage, row_view, use_sparse
 from .registry import get_law, law_names, preset
 
 __all__ = ["CONTROLLERS", "FlockingConfig", "StepInfo", "SwarmController", "preset"]
@@ -56,9 +57,14 @@ class SwarmController:
     ----------
     spec : the law's :class:`controllers.registry.LawSpec`; ``law`` the law built from it.
     estimator : the Layer-2 estimator (None unless ``spec.estimator``).
+    neighbours : "dense" (the all-pairs :func:`controllers.graph.geometry`), "sparse"
+        (the candidate pairs of :class:`controllers.neighbours.NeighbourSearch`, O(N k)
+        per evaluation, the same results to the bit) or None/"auto": by N
+        (:func:`controllers.neighbours.use_sparse`).
     """
 
-    def __init__(self, cfg: FlockingConfig, pos0_m: np.ndarray, vel0_mps: np.ndarray):
+    def __init__(self, cfg: FlockingConfig, pos0_m: np.ndarray, vel0_mps: np.ndarray,
+                 neighbours: str | None = None):
         self.spec = get_law(cfg.law)
         self.cfg = cfg
         n, m = pos0_m.shape
@@ -81,6 +87,8 @@ class SwarmController:
         self.law = self.spec.build(LawSetup(cfg, pos0_m, vel0_mps, self.layers, self.cage,
                                             self.H_bar))
         self._adj = None
+        self._search = NeighbourSearch(cfg.R_m) if use_sparse(n, neighbours) else None
+        self._cage_local = local_cage(self.cage)
 
     def _make_estimator(self, pos0_m, vel0_mps) -> None:
         cfg = self.cfg
@@ -95,16 +103,21 @@ class SwarmController:
     def _malicious(self, geo: Geometry):
         """u of the malicious agent from its true neighbour set, and that regressor."""
         i_f = self.cfg.malicious
-        C_true = regressor(geo, i_f, geo.adj[i_f], self.cfg.R_m, self.cfg.E)
+        C_true = self._regressor(geo, geo.adj_row(i_f))
         return malicious_accel(C_true, self.k_true), C_true
+
+    def _regressor(self, geo, nbr: np.ndarray) -> np.ndarray:
+        """The malicious agent's regressor over the agents ``nbr`` (N,) bool."""
+        g, i_loc, ids = row_view(geo, self.cfg.malicious)
+        return regressor(g, i_loc, nbr if ids is None else nbr[ids], self.cfg.R_m, self.cfg.E)
 
     def _regressor_known(self, geo: Geometry, C_true: np.ndarray) -> np.ndarray:
         """The regressor over the neighbours of i_f that Layer 2 knows (the true one
         exactly when N(i_f) is Layer 2 only)."""
         cfg = self.cfg
-        nbr_f = geo.adj[cfg.malicious]
+        nbr_f = geo.adj_row(cfg.malicious)
         if (nbr_f & self._not_l2).any():
-            return regressor(geo, cfg.malicious, nbr_f & self._l2, cfg.R_m, cfg.E)
+            return self._regressor(geo, nbr_f & self._l2)
         return C_true
 
     def step(self, pos_m: np.ndarray, vel_mps: np.ndarray, dt_s: float,
@@ -129,11 +142,14 @@ class SwarmController:
             k_hat are reported only when the estimator was advanced.
         """
         cfg = self.cfg
-        geo = geometry(pos_m, vel_mps, cfg.R_m, self._adj, cfg.R_add_m, cfg.E)
-        self._adj = geo.adj
+        if self._search is None:
+            geo = geometry(pos_m, vel_mps, cfg.R_m, self._adj, cfg.R_add_m, cfg.E)
+            self._adj = geo.adj
+        else:
+            geo = self._search.geometry(pos_m, vel_mps, cfg.R_add_m, cfg.E)
         i_f = cfg.malicious
         u = np.zeros((self.n, self.m))
-        info = StepInfo(geo=geo, u_mps2=u, malicious_nbrs=geo.adj[i_f])
+        info = StepInfo(geo=geo, u_mps2=u, malicious_nbrs=geo.adj_row(i_f))
         if rows is None:
             sel, normal = None, self._all_normal
         else:
@@ -162,7 +178,8 @@ class SwarmController:
         """H at this sample (before the internal states move), k_hat, then one estimator step."""
         cfg, est = self.cfg, self.estimator
         if want_H:
-            info.H = lyapunov_H(geo, self.cage, cfg.kappa_x, cfg.R_m, self.H_bar,
+            geo_g, cage = group_view(geo, self.cage, self._cage_local)
+            info.H = lyapunov_H(geo_g, cage, cfg.kappa_x, cfg.R_m, self.H_bar,
                                 cfg.imath, est.lyapunov_term(self.k_true))
         info.k_hat = est.k_hat.copy()
         sum_dv = -C_hat[:, 0]   # sum_j (v_j - v_if) over known: C_hat's first column

@@ -29,10 +29,14 @@ the same agreement.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
+
+from controllers.neighbours import SparseGeometry, lose_edges, min_separation
 
 from .metrics import containment_error, sample_checks, velocity_spread
 from .telemetry import TelemetryBuffer
@@ -124,8 +128,77 @@ def _swarm_row(info, st, malicious: int, l2: list, cage_radius_m: float, sep: fl
         "malicious_accel_mps2": float(np.linalg.norm(u[malicious])),
         "max_control_mps2": float(np.max(np.linalg.norm(u, axis=1))),
         "min_separation_m": sep,
-        "malicious_n_neighbours": int(info.geo.adj[malicious].sum()),
+        "malicious_n_neighbours": int(_adj_row(info.geo, malicious).sum()),
     }
+
+
+def _adj_row(geo, i: int) -> np.ndarray:
+    return geo.adj_row(i) if isinstance(geo, SparseGeometry) else geo.adj[i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _finite_speed(u_mps2, vel_mps):
+    """(finite, speed_max_mps) as :func:`cosim.metrics.sample_checks` computes them."""
+    total = 0.0
+    v2max = 0.0
+    for i in range(vel_mps.shape[0]):
+        v2 = 0.0
+        for c in range(vel_mps.shape[1]):
+            total += u_mps2[i, c] + vel_mps[i, c]
+            v2 += vel_mps[i, c] * vel_mps[i, c]
+        v2max = max(v2max, v2)
+    return math.isfinite(total), math.sqrt(v2max)
+
+
+class _Checks:
+    """The run loop's per-sample bookkeeping from the first sample's geometry on:
+    :func:`cosim.metrics.sample_checks` on an all-pairs geometry, :class:`_SparseChecks`
+    on a :class:`controllers.neighbours.SparseGeometry`."""
+
+    def __init__(self, geo0, malicious: int, not_l2: np.ndarray):
+        self.initial_adj = geo0.adj.copy()
+        self.malicious, self.not_l2 = malicious, not_l2
+        self.sparse = _SparseChecks(geo0) if isinstance(geo0, SparseGeometry) else None
+        self.broken = None if self.sparse else np.zeros_like(self.initial_adj)
+
+    def __call__(self, geo, u_mps2, vel_mps):
+        """(min_sep_m, intruded, finite, speed_max_mps) of this sample."""
+        u, vel = np.ascontiguousarray(u_mps2), np.ascontiguousarray(vel_mps)
+        if self.sparse is not None:
+            return self.sparse(geo, self.malicious, self.not_l2, u, vel)
+        return sample_checks(geo.dist_m, geo.adj, self.initial_adj, self.broken,
+                             self.malicious, self.not_l2, u, vel)
+
+    def broken_count(self) -> int:
+        """Initial edges broken at some sample."""
+        if self.sparse is not None:
+            return self.sparse.broken_count()
+        return int(np.triu(self.broken, 1).sum())
+
+
+class _SparseChecks:
+    """:func:`cosim.metrics.sample_checks` on a :class:`controllers.neighbours.SparseGeometry`:
+    the same results, in O(N k) (the initial edges kept as a CSR, each with a broken flag)."""
+
+    def __init__(self, geo0: SparseGeometry):
+        rows = np.repeat(np.arange(geo0.n), np.diff(geo0.indptr))[geo0.edge]
+        self.e_rows = rows
+        self.e_indices = np.ascontiguousarray(geo0.indices[geo0.edge])
+        self.e_indptr = np.zeros(geo0.n + 1, dtype=np.intp)
+        np.cumsum(np.bincount(rows, minlength=geo0.n), out=self.e_indptr[1:])
+        self.broken = np.zeros(len(self.e_indices), dtype=bool)
+
+    def __call__(self, geo: SparseGeometry, malicious: int, not_l2: np.ndarray, u, vel):
+        sep = min_separation(geo.pos_m, geo.indptr, geo.indices, geo.dist, geo.R_m)
+        lose_edges(geo.indptr, geo.indices, geo.edge, self.e_indptr, self.e_indices,
+                   self.broken)
+        intruded = bool((geo.adj_row(malicious) & not_l2).any())
+        finite, speed_max = _finite_speed(u, vel)
+        return sep, intruded, finite, speed_max
+
+    def broken_count(self) -> int:
+        """Initial edges (i < j) broken at some sample."""
+        return int((self.broken & (self.e_indices > self.e_rows)).sum())
 
 
 def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
@@ -137,7 +210,8 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
     not_l2 = np.ones(plant.n_agents, dtype=bool)
     not_l2[l2] = False
     res = LoopResult(0, 0.0, 0.0, tel, np.inf, 0.0)
-    broken = None
+    checks = None
+    final_geo = None
     wall0 = time.perf_counter()
     halt = stop is not None and stop.requested
     st = plant.state()
@@ -149,20 +223,18 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
             info = controller.step(st.pos_m, st.vel_mps, dt_s, want_H=record)
             u = info.u_mps2
             geo = info.geo
-            if res.initial_adj is None:
-                res.initial_adj = geo.adj.copy()
-                broken = np.zeros_like(geo.adj)
-            sep, intruded, finite, speed_max = sample_checks(
-                geo.dist_m, geo.adj, res.initial_adj, broken, malicious, not_l2,
-                np.ascontiguousarray(u), np.ascontiguousarray(st.vel_mps))
+            if checks is None:
+                checks = _Checks(geo, malicious, not_l2)
+                res.initial_adj = checks.initial_adj
+            sep, intruded, finite, speed_max = checks(geo, u, st.vel_mps)
             res.note(n * dt_s, sep, intruded)
             if record:
                 swarm = _swarm_row(info, st, malicious, l2, cage_radius_m, sep)
                 tel.add(n, n * dt_s, st.pos_m, st.vel_mps, u, st.extra, swarm)
                 res.H.append(info.H)
-                last_rec = (n, st.pos_m, st.vel_mps, u, geo.adj)
+                last_rec = (n, st.pos_m, st.vel_mps, u, geo)
             res.final_pos_m, res.final_vel_mps, res.final_u_mps2 = st.pos_m, st.vel_mps, u
-            res.final_adj = geo.adj
+            final_geo = geo   # its (N, N) edges are taken once, after the loop
             res.steps_done = n
             if record and progress is not None:
                 progress(n * dt_s, time.perf_counter() - wall0, swarm)
@@ -181,7 +253,7 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
     except KeyboardInterrupt:
         if last_rec is not None:   # the last sample recorded whole is the final one
             (res.steps_done, res.final_pos_m, res.final_vel_mps, res.final_u_mps2,
-             res.final_adj) = last_rec
+             final_geo) = last_rec
         res.interrupted = True
         res.error = f"interrupted at t = {res.steps_done * dt_s:.3f} s"
     except Exception as exc:  # noqa: BLE001 - reported, and everything recorded is kept
@@ -189,5 +261,6 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
         res.error = f"{type(exc).__name__} at t = {n * dt_s:.3f} s: {exc}"
     res.wall_time_s = time.perf_counter() - wall0
     res.sim_time_s = res.steps_done * dt_s
-    res.edges_broken_ever = 0 if broken is None else int(np.triu(broken, 1).sum())
+    res.final_adj = None if final_geo is None else final_geo.adj
+    res.edges_broken_ever = 0 if checks is None else checks.broken_count()
     return res
