@@ -16,10 +16,12 @@ process, no recording and no figures, one run each:
 
 For large N a case may be shortened so that it runs at most ``--max-steps`` control steps
 times 100 UAVs of work (the duration actually run is printed). Prints one table
-(N, simulated s, run-loop wall s, real-time factor, the CPU seconds of the whole run,
-steadier on a shared machine, and CPU s per simulated s) and the growth exponent p of wall
-(and CPU) time per simulated second ~ N^p fitted by least squares on log-log from N = 100
-to 1000. ``--neighbours`` forces the all-pairs or the candidate-pair geometry
+(N, simulated s, run-loop wall s, real-time factor, the CPU seconds of the whole run, and
+the run loop's own CPU seconds per simulated second, from the first to the last telemetry
+sample: steadier on a shared machine, and free of the set-up and output writing that do
+not grow with the duration) and the growth exponent p of wall (and CPU) time per
+simulated second ~ N^p fitted by least squares on log-log from N = 100 to 1000.
+``--neighbours`` forces the all-pairs or the candidate-pair geometry
 (:mod:`controllers.neighbours`; default: chosen by N, candidate pairs above 64 UAVs).
 """
 from __future__ import annotations
@@ -49,17 +51,40 @@ def _scenario(n: int, base: Path):
                           f"generated lattice {n} from {base.name}")
 
 
+class _LoopClock:
+    """The run's progress callback: CPU time at the first and the last telemetry sample,
+    i.e. of the run loop alone (stepping, control, checks, telemetry), without the set-up
+    and the writing of the outputs."""
+
+    def __init__(self):
+        self.first = self.last = None
+        self.t_first = self.t_last = 0.0
+
+    def __call__(self, t_s, wall_s, swarm) -> None:
+        now = time.process_time()
+        if self.first is None:
+            self.first, self.t_first = now, t_s
+        self.last, self.t_last = now, t_s
+
+    def cpu_per_sim_s(self) -> float:
+        dt = self.t_last - self.t_first
+        return (self.last - self.first) / dt if dt > 0 else float("nan")
+
+
 def run_case(n: int, base: Path, plant: str, duration_s: float) -> dict:
-    """One in-process run; its simulated time, run-loop wall time and real-time factor."""
+    """One in-process run; its simulated time, run-loop wall time, real-time factor, the
+    whole run's CPU time and the run loop's CPU time per simulated second."""
     sc = _scenario(n, base)
+    clock = _LoopClock()
     with tempfile.TemporaryDirectory() as tmp:
         c0 = time.process_time()
         s, code = execute(sc, RunOptions(plant=plant, duration_s=duration_s, out_dir=Path(tmp),
-                                         record=False, report=False))
+                                         record=False, report=False, progress=clock))
         cpu = time.process_time() - c0
     if code and s.get("error"):
         raise SystemExit(f"N = {n} {plant} from {base.name} failed: {s['error']}")
     return {"sim_s": s["sim_time_s"], "wall_s": s["wall_time_s"], "cpu_s": cpu,
+            "loop_cpu_per_s": clock.cpu_per_sim_s(),
             "rtf": s["real_time_factor"], "outcome": s["outcome"]}
 
 
@@ -75,9 +100,11 @@ def run_bare(n: int, rate_hz: int, duration_s: float) -> dict:
 
 
 def growth_exponent(rows: list[tuple[int, dict]], lo: int = 100, hi: int = 1000,
-                    key: str = "wall_s") -> float:
-    """Least-squares slope of log(``key`` s per simulated s) against log N, lo <= N <= hi."""
-    pts = [(math.log(n), math.log(r[key] / r["sim_s"])) for n, r in rows if lo <= n <= hi]
+                    key: str = "wall_s", per_sim: bool = True) -> float:
+    """Least-squares slope of log(``key`` s per simulated s) against log N, lo <= N <= hi
+    (``per_sim`` False: ``key`` is already per simulated second)."""
+    pts = [(math.log(n), math.log(r[key] / (r["sim_s"] if per_sim else 1.0)))
+           for n, r in rows if lo <= n <= hi]
     if len(pts) < 2:
         return float("nan")
     mx = sum(x for x, _ in pts) / len(pts)
@@ -99,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--jsbsim-sizes", default="13,50,100")
     ap.add_argument("--jsbsim-duration", type=float, default=10.0)
-    ap.add_argument("--max-steps", type=int, default=50000,
+    ap.add_argument("--max-steps", type=int, default=5000,
                     help="shorten a case above this many control steps x 100 UAVs")
     ap.add_argument("--neighbours", choices=neighbours.MODES, default="auto")
     a = ap.parse_args(argv)
@@ -118,8 +145,8 @@ def main(argv: list[str] | None = None) -> int:
             r = run_case(n, base, "ideal", dur)
             rows.append((n, r))
             print(f"{label}: N = {n}: {r['sim_s']:.1f} s in {r['wall_s']:.1f} s "
-                  f"({r['cpu_s']:.1f} CPU s), {r['rtf']:.2f}x, "
-                  f"{r['cpu_s'] / r['sim_s']:.3f} CPU s per sim s ({r['outcome']})", flush=True)
+                  f"({r['cpu_s']:.1f} CPU s), {r['rtf']:.2f}x, run loop "
+                  f"{r['loop_cpu_per_s']:.4f} CPU s per sim s ({r['outcome']})", flush=True)
     phys = _scenario(13, FLIGHT)["flight"]["physics_rate_hz"]
     for n in jsizes:
         r = run_case(n, FLIGHT, "jsbsim", a.jsbsim_duration)
@@ -129,23 +156,26 @@ def main(argv: list[str] | None = None) -> int:
         print(f"jsbsim: N = {n}: in process {r['rtf']:.2f}x, bare {b['rtf']:.2f}x, "
               f"ratio {r['rtf'] / b['rtf']:.2f}", flush=True)
     print()
-    print("| case | N | simulated s | wall s | real-time factor | CPU s | CPU s per sim s "
-          "| sim s per CPU s |")
+    print("| case | N | simulated s | wall s | real-time factor | CPU s (whole run) "
+          "| run-loop CPU s per sim s | sim s per run-loop CPU s |")
     print("|---|---|---|---|---|---|---|---|")
     for label, rows in table.items():
         for n, r in rows:
+            lc = r.get("loop_cpu_per_s", r["cpu_s"] / r["sim_s"])
             print(f"| {label} | {n} | {r['sim_s']:.1f} | {r['wall_s']:.1f} | {r['rtf']:.2f} "
-                  f"| {r['cpu_s']:.2f} | {r['cpu_s'] / r['sim_s']:.4f} "
-                  f"| {r['sim_s'] / r['cpu_s']:.2f} |")
+                  f"| {r['cpu_s']:.2f} | {lc:.4f} | {1.0 / lc:.1f} |")
     print()
     for label, rows in table.items():
         if label.startswith("ideal"):
-            print(f"{label}: wall time ~ N^{growth_exponent(rows):.2f}, CPU time ~ "
-                  f"N^{growth_exponent(rows, key='cpu_s'):.2f} (N = 100..1000)")
+            print(f"{label}: wall time ~ N^{growth_exponent(rows):.2f}, whole-run CPU time ~ "
+                  f"N^{growth_exponent(rows, key='cpu_s'):.2f}, run-loop CPU time ~ "
+                  f"N^{growth_exponent(rows, key='loop_cpu_per_s', per_sim=False):.2f} "
+                  "(N = 100..1000)")
     for (n, r), (_, b) in zip(table.get("jsbsim in process", []),
                               table.get(f"jsbsim bare, {phys} Hz", []), strict=True):
         print(f"jsbsim N = {n}: in process / bare = {r['rtf'] / b['rtf']:.2f} by the wall "
-              f"clock, {b['cpu_s'] / b['sim_s'] / (r['cpu_s'] / r['sim_s']):.2f} by CPU time")
+              f"clock, {b['cpu_s'] / b['sim_s'] / r['loop_cpu_per_s']:.2f} by CPU time "
+              "(run loop against the bare stepping)")
     print(f"bench total {time.perf_counter() - t0:.0f} s")
     return 0
 
