@@ -149,39 +149,6 @@ def adaptive_rows(x_ij, v_ij, dist, adj, cols, phi_r, phi_a, alpha, rows, gamma,
 
 
 @jit
-def _guard_row(out, a, pos_m, k, i_f, R_m, rho_m, weight):
-    """Subtracts the barrier W's force on agent k (row a of ``out``), the pair (k, i_f)
-    computed from positions as :func:`controllers.graph.pair_geometry` does."""
-    m = pos_m.shape[1]
-    s = 0.0
-    for c in range(m):
-        dx = pos_m[k, c] - pos_m[i_f, c]
-        s += dx * dx
-    d = math.sqrt(s)
-    dc = min(max(d, R_m + 1e-3), rho_m)
-    dW = (-weight) * (rho_m - dc) * (rho_m + dc - 2.0 * R_m) / ((dc - R_m) * (dc - R_m))
-    f = dW / max(d, 1e-9)
-    for c in range(m):
-        out[a, c] -= f * (pos_m[k, c] - pos_m[i_f, c])
-
-
-@jit
-def _u3_pair(out, a, q, al, x, v, phi_r, phi_a, sign, inv_width, dt_s, gamma):
-    """Adds candidate pair q's term of (u3) to row a of ``out``; returns alpha advanced."""
-    ph = phi_r[q] + phi_a[q]
-    l1 = 0.0
-    for c in range(x.shape[1]):
-        z = v[q, c]
-        if sign:
-            sw = np.sign(z)
-        else:
-            sw = min(max(z * inv_width, -1.0), 1.0)
-        out[a, c] -= al * sw + ph * x[q, c]
-        l1 += abs(z)
-    return al + dt_s * (gamma * l1)
-
-
-@jit
 def adaptive_rows_sparse(pos_m, indptr, indices, x, v, edge, cols, phi_r, phi_a, alpha,
                          clamped, rows, gamma, sign, inv_width, dt_s, alpha_max, guard, i_f,
                          R_m, rho_m, weight):
@@ -197,28 +164,44 @@ def adaptive_rows_sparse(pos_m, indptr, indices, x, v, edge, cols, phi_r, phi_a,
     out = np.zeros((rows.shape[0], m))
     for a in range(rows.shape[0]):
         k = rows[a]
+        full = not clamped[k]
         q = indptr[k]
         qe = indptr[k + 1]
-        if clamped[k]:
-            for q in range(indptr[k], qe):
+        for t in range(n if full else qe - q):
+            if full:                      # every p, the candidates met on the way
+                p = t
+                cand = q < qe and indices[q] == p
+            else:                         # the candidates only
                 p = indices[q]
-                al = alpha[k, p]
+                cand = True
+            al = alpha[k, p]
+            if cand:
                 if edge[q] and cols[p]:
-                    al = _u3_pair(out, a, q, al, x, v, phi_r, phi_a, sign, inv_width, dt_s,
-                                  gamma)
-                alpha[k, p] = min(al, alpha_max)
-        else:
-            for p in range(n):
-                al = alpha[k, p]
-                if q < qe and indices[q] == p:
-                    if edge[q] and cols[p]:
-                        al = _u3_pair(out, a, q, al, x, v, phi_r, phi_a, sign, inv_width,
-                                      dt_s, gamma)
-                    q += 1
-                alpha[k, p] = min(al, alpha_max)
-            clamped[k] = True
-        if guard:
-            _guard_row(out, a, pos_m, k, i_f, R_m, rho_m, weight)
+                    ph = phi_r[q] + phi_a[q]
+                    l1 = 0.0
+                    for c in range(m):
+                        z = v[q, c]
+                        if sign:
+                            sw = np.sign(z)
+                        else:
+                            sw = min(max(z * inv_width, -1.0), 1.0)
+                        out[a, c] -= al * sw + ph * x[q, c]
+                        l1 += abs(z)
+                    al = al + dt_s * (gamma * l1)
+                q += 1
+            alpha[k, p] = min(al, alpha_max)
+        clamped[k] = True
+        if guard:   # the barrier W, the pair (k, i_f) from positions as pair_geometry does
+            d2 = 0.0
+            for c in range(m):
+                dx = pos_m[k, c] - pos_m[i_f, c]
+                d2 += dx * dx
+            d = math.sqrt(d2)
+            dc = min(max(d, R_m + 1e-3), rho_m)
+            dW = (-weight) * (rho_m - dc) * (rho_m + dc - 2.0 * R_m) / ((dc - R_m) * (dc - R_m))
+            f = dW / max(d, 1e-9)
+            for c in range(m):
+                out[a, c] -= f * (pos_m[k, c] - pos_m[i_f, c])
     return out
 
 
