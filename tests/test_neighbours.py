@@ -10,6 +10,8 @@
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -119,10 +121,10 @@ def test_choice_by_n_and_forcing(monkeypatch):
     assert not isinstance(info.geo, SparseGeometry)
 
 
-def _lockstep(sc, duration_s: float, controller: str = "paper"):
+def _lockstep(sc, duration_s: float, controller: str = "paper", **cfg_changes):
     """Drive two ideal plants, one per neighbour mode, and compare everything at every step."""
     init = initial_state(sc, 1)
-    cfg = preset(sc.flocking_config(), controller)
+    cfg = dataclasses.replace(preset(sc.flocking_config(), controller), **cfg_changes)
     dt = 1.0 / sc["sim"]["control_rate_hz"]
     pair = [(SwarmController(cfg, init.pos_m, init.vel_mps, neighbours=mode),
              IdealPlant(init.pos_m, init.vel_mps, dt)) for mode in ("dense", "sparse")]
@@ -139,11 +141,14 @@ def _lockstep(sc, duration_s: float, controller: str = "paper"):
         assert np.array_equal(i0.u_mps2, i1.u_mps2), f"u differs at step {n}"
         assert np.array_equal(i0.malicious_nbrs, i1.malicious_nbrs)
         assert np.array_equal(i0.H, i1.H, equal_nan=True)
-        assert np.array_equal(i0.k_hat, i1.k_hat)
+        assert (i0.k_hat is None and i1.k_hat is None) or np.array_equal(i0.k_hat, i1.k_hat)
     (c0, _), (c1, _) = pair
-    assert np.array_equal(c0.law.alpha, c1.law.alpha)
-    assert np.array_equal(c0.estimator.C_F, c1.estimator.C_F)
-    assert np.array_equal(c0.estimator.v_F, c1.estimator.v_F)
+    if c0.estimator is not None:
+        assert np.array_equal(c0.estimator.C_F, c1.estimator.C_F)
+        assert np.array_equal(c0.estimator.v_F, c1.estimator.v_F)
+    law0 = getattr(c0.law, "paper", c0.law)
+    if hasattr(law0, "alpha"):
+        assert np.array_equal(law0.alpha, getattr(c1.law, "paper", c1.law).alpha)
     assert np.array_equal(i0.geo.adj, i1.geo.adj)
     return c1
 
@@ -159,6 +164,35 @@ def test_sparse_path_is_bit_equal_on_a_200_uav_lattice():
                                  base_scenario_path=SCENARIOS / "flight_13uav.toml"), "lattice")
     ctrl = _lockstep(sc, 2.0)
     assert ctrl._search.builds >= 1
+
+
+@pytest.mark.parametrize("controller, changes", [("conventional", {}), ("wmsr", {}),
+                                                ("paper-predict", {"delay_steps": 3})])
+def test_laws_without_a_sparse_kernel_get_the_same_values(controller, changes):
+    """They read the (N, N) arrays the sparse geometry builds on demand."""
+    _lockstep(load_scenario(SCENARIOS / "flight_13uav.toml"), 0.5, controller, **changes)
+
+
+def test_one_row_per_controller_on_the_sparse_path():
+    """As tests/test_controller_rows.py, forced sparse: a row evaluated alone (rows=[i], what
+    one controller process per UAV does) equals the whole-swarm evaluation to the bit."""
+    sc = load_scenario(SCENARIOS / "paper_13uav.toml")
+    init = initial_state(sc, 1)
+    cfg = preset(sc.flocking_config(), "paper")
+    full = SwarmController(cfg, init.pos_m, init.vel_mps, neighbours="sparse")
+    per = [SwarmController(cfg, init.pos_m, init.vel_mps, neighbours="sparse")
+           for _ in range(sc.n)]
+    dt = 1.0 / sc["sim"]["control_rate_hz"]
+    plant = IdealPlant(init.pos_m, init.vel_mps, dt)
+    for n in range(100):
+        st = plant.state()
+        info = full.step(st.pos_m, st.vel_mps, dt, want_H=False)
+        for i, c in enumerate(per):
+            ri = c.step(st.pos_m, st.vel_mps, dt, want_H=False, rows=[i])
+            assert np.array_equal(ri.u_mps2[i], info.u_mps2[i]), (n, i)
+        plant.step(setpoint_precision(info.u_mps2))
+    for i, c in enumerate(per):
+        assert np.array_equal(c.law.alpha[i], full.law.alpha[i])
 
 
 def test_forced_sparse_run_has_the_same_summary(tmp_path, monkeypatch):
