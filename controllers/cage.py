@@ -4,7 +4,11 @@
 The desired cage is a regular s-gon of radius delta_bar centred on the
 malicious agent, in the horizontal plane, with its vertices assigned to the
 neighbours in order of their initial bearing and rotated to fit those
-bearings in the least-squares sense.
+bearings in the least-squares sense. In R^3 (positions (N, 3)) it is the
+configuration of :mod:`controllers.cage3d` instead (a tetrahedron, an
+octahedron or a balanced set on the sphere around the malicious agent, fitted
+to the initial offsets by a rotation and an assignment); the 2-D construction
+and the kernels below are the same for every dimension.
 """
 from __future__ import annotations
 
@@ -92,9 +96,14 @@ def make_cage(pos_m: np.ndarray, malicious: int, members, radius_m: float) -> Ca
 
     Parameters
     ----------
-    pos_m : (N, m) initial positions, m.
+    pos_m : (N, m) initial positions, m; m = 3 builds the cage of
+        :func:`controllers.cage3d.make_cage_3d` instead.
     members : ids of N(i_f) at t = 0 (at least 2, Assumption 3).
     """
+    if pos_m.shape[1] == 3:
+        from .cage3d import make_cage_3d
+
+        return make_cage_3d(pos_m, malicious, members, radius_m)
     members = [int(j) for j in members]
     s = len(members)
     if s < 2:

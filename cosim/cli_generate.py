@@ -23,7 +23,9 @@ def add_parsers(sub) -> dict:
         description="Write a scenario of N UAVs (UAV 0 malicious, its Layer 2 around it, "
                     "Layer 3 outside its sensing disc) with the gains of a base scenario.")
     p.add_argument("--n", type=int, required=True, metavar="N", help="number of UAVs")
-    p.add_argument("--dim", type=int, default=2, help="2 (3 is not supported yet)")
+    p.add_argument("--dim", type=int, default=2,
+                   help="2 or 3 (3: Layer 2 on a regular octahedron, or a tetrahedron for "
+                        "N < 8; lattice or random layouts; an ideal-plant base)")
     p.add_argument("--malicious", type=int, default=1, metavar="K",
                    help="number of malicious agents (1; more are not supported yet)")
     p.add_argument("--layout", choices=LAYOUTS, default="lattice",

@@ -8,7 +8,7 @@ initial state checked with the project's own checks (:func:`cosim.initial.initia
 which runs :func:`controllers.layers.check_assumptions` and the ``[swarm].layer2`` list)
 before it is returned, so a layout that cannot satisfy the assumptions is refused.
 
-Geometry (planar, ENU, m; R the sensing radius of the base scenario):
+Geometry (planar with ``dim=2``, ENU, m; R the sensing radius of the base scenario):
 
 * UAV 0, malicious, at (0, 0).
 * Layer 2: ``min(4, N - 2)`` UAVs at radius ``0.9 * cage_radius_m`` (clipped below R/2,
@@ -24,6 +24,17 @@ Geometry (planar, ENU, m; R the sensing radius of the base scenario):
   - ``random``: each new UAV placed at a random bearing and distance from a randomly
     chosen UAV already placed (``numpy.random.default_rng(seed)``), at least
     ``0.5 * spacing_m`` from every other UAV; connected by construction.
+
+In 3-D (``dim=3``, N >= 6, an ideal-plant base: the aircraft plants fly planar scenarios
+only) UAV 0 is at the origin, Layer 2 on a regular octahedron (6 UAVs, N >= 8) or a
+regular tetrahedron (4 UAVs) of the same radius, the vertices of
+:func:`controllers.cage3d.template_3d`, so that UAV 0 is strictly inside their hull
+(in 3-D a planar Layer 2 makes its balance point a saddle: see controllers.cage3d);
+the octahedron's opposite vertices are 2 x radius < 0.9 R apart (Assumption 4). Layer 3
+on a cubic ``lattice`` (grown from Layer 2 as in 2-D; spacing 2/3 R has face and edge
+diagonals within R) or ``random`` (directions uniform on the sphere); ``ring`` is planar
+and refused. The check on write adds, in 3-D, UAV 0 strictly inside the hull of Layer 2
+at its start and the desired cage's members pairwise within R.
 """
 from __future__ import annotations
 
@@ -39,11 +50,13 @@ __all__ = ["generate", "default_command", "LAYOUTS", "MIN_N", "MAX_N", "MAVLINK_
 
 LAYOUTS = ("lattice", "ring", "random")
 MIN_N = 4            # malicious + 2 Layer 2 (Assumption 3) + 1 Layer 3
+MIN_N_3D = 6         # --dim 3: malicious + 4 Layer 2 (a tetrahedron: a hull with an interior) + 1
 MAX_N = 2000         # in process: the (N, N, m) pair arrays of the O(N^2) search (64 MB each)
 MAVLINK_MAX_N = 255  # MAVLink 2 system ids 1..255: the limit of --transport udp only
 MALICIOUS_ID = 0
 DEFAULT_BASE = "scenarios/paper_13uav.toml"
 
+_LAYER2_SHAPE = {(3, 4): " on a regular tetrahedron", (3, 6): " on a regular octahedron"}
 _SECTION_ORDER = ("scenario", "swarm", "initial", "malicious", "layer2", "estimator",
                   "layer3", "sim", "flight", "outcome", "net")
 
@@ -169,42 +182,47 @@ def toml_text(data: dict, header: str, positions_m: np.ndarray, roles: list[str]
 
 
 def _refuse_unsupported(n: int, dim: int, malicious: int, layout: str) -> None:
-    if dim == 3:
-        raise ScenarioError("--dim 3: not supported yet; it waits for the 3-D cage "
-                            "(issue 13, 3-D)")
-    if dim != 2:
-        raise ScenarioError(f"--dim: must be 2 (3 waits for the 3-D cage), got {dim}")
+    if dim not in (2, 3):
+        raise ScenarioError(f"--dim: must be 2 or 3, got {dim}")
     if malicious > 1:
         raise ScenarioError(f"--malicious {malicious}: only 1 for now; several malicious "
                             "agents wait for the multi-malicious work (issue 15)")
     if malicious < 1:
         raise ScenarioError(f"--malicious: must be 1, got {malicious}")
-    if not MIN_N <= n <= MAX_N:
+    if dim == 2 and not MIN_N <= n <= MAX_N:
         raise ScenarioError(f"--n: must be in {MIN_N}..{MAX_N} (a malicious agent, 2 Layer-2 "
                             f"and 1 Layer-3 at least; at most {MAX_N} in process), got {n}")
+    if dim == 3 and not MIN_N_3D <= n <= MAX_N:
+        raise ScenarioError(f"--n: must be in {MIN_N_3D}..{MAX_N} with --dim 3 (a malicious "
+                            "agent, 4 Layer-2 on a tetrahedron around it and 1 Layer-3 at "
+                            f"least; at most {MAX_N} in process), got {n}")
     if layout not in LAYOUTS:
         raise ScenarioError(f"--layout: must be one of {', '.join(LAYOUTS)}, got {layout!r}")
+    if dim == 3 and layout == "ring":
+        raise ScenarioError("--layout ring: the rings are planar; with --dim 3 use lattice "
+                            "or random")
 
 
-def _load_base(base_scenario_path) -> tuple[dict, object]:
+def _load_base(base_scenario_path, dim: int = 2) -> tuple[dict, object]:
     from .scenario import load_scenario
 
     p = Path(base_scenario_path)
     sc = load_scenario(p)  # validates (and names) the file
     raw = tomllib.loads(p.read_text())
-    if sc.dim != 2:
+    if dim == 2 and sc.dim != 2:
         raise ScenarioError(f"--from {p}: [scenario].dim = {sc.dim}; only planar bases")
+    if dim == 3 and sc["sim"]["plant"] != "ideal":
+        raise ScenarioError(f"--dim 3 --from {p}: [sim].plant = {sc['sim']['plant']!r}, but "
+                            "the aircraft plants fly planar scenarios only; use a base with "
+                            "plant = \"ideal\" (e.g. scenarios/paper_13uav.toml)")
     if sc["layer2"] is None:
         raise ScenarioError(f"--from {p}: needs a [layer2] section (the cage radius)")
     return raw, sc
 
 
-def _positions(n: int, layout: str, seed: int, sc, spacing_m: float | None):
-    """(N, 2) positions (malicious first, then Layer 2, then Layer 3) and the role names."""
+def _check_spacing(sc, layout: str, spacing_m: float | None) -> float:
+    """The Layer-3 spacing (default 2/3 R), refused when it cannot connect or collides."""
     R = sc.R_m
-    l3 = sc["layer3"]
-    margin = l3["guard_width_m"] if l3 is not None and l3["guard"] == "barrier" else 1.0
-    hole = R + margin
     spacing = (2.0 / 3.0) * R if spacing_m is None else float(spacing_m)
     if not 0 < spacing < R:
         raise ScenarioError(f"--spacing: must be in (0, R = {R:g} m) for a connected "
@@ -214,18 +232,117 @@ def _positions(n: int, layout: str, seed: int, sc, spacing_m: float | None):
         raise ScenarioError(f"--spacing {spacing:g}: the {layout} layout would place UAVs "
                             f"{d_min:g} m apart, not above [outcome].collision_distance_m "
                             f"({sc['outcome']['collision_distance_m']:g} m)")
+    return spacing
+
+
+def _positions(n: int, layout: str, seed: int, sc, spacing_m: float | None, dim: int = 2):
+    """(N, dim) positions (malicious first, then Layer 2, then Layer 3) and the role names."""
+    R = sc.R_m
+    l3 = sc["layer3"]
+    margin = l3["guard_width_m"] if l3 is not None and l3["guard"] == "barrier" else 1.0
+    hole = R + margin
+    spacing = _check_spacing(sc, layout, spacing_m)
     r2 = min(0.9 * sc["layer2"]["cage_radius_m"], 0.45 * R)
-    layer2 = _layer2(n, r2)
-    count = n - 1 - len(layer2)
-    if layout == "lattice":
-        layer3 = _lattice(count, hole, spacing, layer2, R)
-    elif layout == "ring":
-        layer3 = _ring(count, hole, spacing)
+    if dim == 3:
+        layer2 = _layer2_3d(n, r2)
+        count = n - 1 - len(layer2)
+        layer3 = (_lattice_3d(count, hole, spacing, layer2, R) if layout == "lattice"
+                  else _random_3d(count, hole, spacing, layer2, R, seed))
     else:
-        layer3 = _random(count, hole, spacing, layer2, R, seed)
-    pos = np.vstack([np.zeros((1, 2)), layer2, layer3.reshape(-1, 2)])
+        layer2 = _layer2(n, r2)
+        count = n - 1 - len(layer2)
+        if layout == "lattice":
+            layer3 = _lattice(count, hole, spacing, layer2, R)
+        elif layout == "ring":
+            layer3 = _ring(count, hole, spacing)
+        else:
+            layer3 = _random(count, hole, spacing, layer2, R, seed)
+    pos = np.vstack([np.zeros((1, dim)), layer2, layer3.reshape(-1, dim)])
     roles = ["malicious"] + ["Layer 2"] * len(layer2) + ["Layer 3"] * count
     return pos, roles, len(layer2), spacing
+
+
+# ---------------------------------------------------------------- 3-D (--dim 3)
+def _layer2_3d(n: int, radius_m: float) -> np.ndarray:
+    """Layer 2 in R^3: a regular octahedron (6 UAVs) for N >= 8, else a regular tetrahedron
+    (4), radius ``radius_m``, so the malicious agent is strictly inside their hull and the
+    desired cage (controllers.cage3d) fits them exactly. The octahedron is
+    :func:`controllers.cage3d.template_3d`'s (vertices on the axes); the tetrahedron is
+    turned to have a vertex on +x, next to the lattice's axis points (its vertices on the
+    cube diagonals would be farther than R from every lattice point outside the hole)."""
+    from controllers.cage3d import template_3d
+
+    if n >= 8:
+        return radius_m * template_3d(6)
+    a = 2.0 * math.pi * np.arange(3) / 3.0 + 0.5 * math.pi
+    ring = (2.0 * math.sqrt(2.0) / 3.0) * np.column_stack([np.cos(a), np.sin(a)])
+    rest = np.column_stack([np.full(3, -1.0 / 3.0), ring])
+    return radius_m * np.vstack([[1.0, 0.0, 0.0], rest])
+
+
+def _lattice_3d(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray,
+                R_m: float) -> np.ndarray:
+    """``count`` cubic-lattice points with |p| >= hole_m, (count, 3), grown from Layer 2 as
+    :func:`_lattice` does (nearest the origin first among those within R of a UAV placed;
+    ties by height, then bearing)."""
+    shell = (4.0 / 3.0) * math.pi * (hole_m / spacing_m + 2) ** 3
+    side = int(math.ceil((count + shell) ** (1.0 / 3.0))) + 2
+    ij = np.arange(-side, side + 1)
+    g = np.stack(np.meshgrid(ij, ij, ij, indexing="ij"), axis=-1).reshape(-1, 3)
+    pts = spacing_m * g.astype(float)
+    r = np.linalg.norm(pts, axis=1)
+    keep = r >= hole_m
+    pts, r = pts[keep], r[keep]
+    order = np.lexsort((np.arctan2(pts[:, 1], pts[:, 0]), np.round(pts[:, 2], 9),
+                        np.round(r, 9)))
+    pts = pts[order]
+    reach = np.zeros(len(pts), dtype=bool)
+    for q in layer2:
+        reach |= np.linalg.norm(pts - q, axis=1) < R_m
+    taken = np.zeros(len(pts), dtype=bool)
+    out = []
+    for _ in range(count):
+        free = np.flatnonzero(reach & ~taken)
+        if free.size == 0:
+            break
+        k = free[0]
+        taken[k] = True
+        out.append(pts[k])
+        reach |= np.linalg.norm(pts - pts[k], axis=1) < R_m
+    if len(out) < count:
+        raise ScenarioError(f"--layout lattice cannot satisfy Assumption 2 (graph without "
+                            f"UAV 0 connected): only {len(out)} of {count} Layer-3 agents are "
+                            f"within R of the swarm at spacing {spacing_m:g} m; try a smaller "
+                            "--spacing")
+    return np.array(out, dtype=float).reshape(-1, 3)
+
+
+def _random_3d(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray, R_m: float,
+               seed: int) -> np.ndarray:
+    """:func:`_random` in R^3: directions uniform on the sphere (normalised normal draws)."""
+    rng = np.random.default_rng(seed)
+    d_min = 0.5 * spacing_m
+    placed = [np.asarray(p, dtype=float) for p in layer2]
+    out: list[np.ndarray] = []
+    for _ in range(200 * count + 1000):
+        if len(out) == count:
+            break
+        a = int(rng.integers(len(placed)))
+        reach_hi = 0.95 * R_m if a < len(layer2) else spacing_m
+        dist = rng.uniform(d_min, reach_hi)
+        u = rng.normal(size=3)
+        p = placed[a] + dist * u / np.linalg.norm(u)
+        if np.linalg.norm(p) < hole_m:
+            continue
+        if min(float(np.linalg.norm(p - q)) for q in placed) < d_min:
+            continue
+        placed.append(p)
+        out.append(p)
+    if len(out) < count:
+        raise ScenarioError(f"--layout random cannot satisfy Assumption 2 (graph without "
+                            f"UAV 0 connected): placed {len(out)} of {count} Layer-3 agents "
+                            f"(spacing {spacing_m:g} m); try another --seed or --spacing")
+    return np.array(out, dtype=float).reshape(-1, 3)
 
 
 def default_command(n, dim, malicious, layout, seed, base_scenario_path, spacing_m,
@@ -257,13 +374,14 @@ def generate(n: int, dim: int = 2, malicious: int = 1, layout: str = "lattice",
     load, or a layout whose initial state violates Assumptions 2-4 (naming which).
     """
     _refuse_unsupported(n, dim, malicious, layout)
-    raw, sc = _load_base(base_scenario_path)
-    pos, roles, n_l2, spacing = _positions(n, layout, seed, sc, spacing_m)
+    raw, sc = _load_base(base_scenario_path, dim)
+    pos, roles, n_l2, spacing = _positions(n, layout, seed, sc, spacing_m, dim)
     data = {k: dict(v) for k, v in raw.items()}
     name = name or f"generated_{layout}_{n}"
     data["scenario"].update(
-        name=name, dim=2, seed=int(seed),
-        description=f"{n} UAVs on a generated {layout} (UAV 0 malicious), gains of "
+        name=name, dim=int(dim), seed=int(seed),
+        description=f"{n} UAVs on a generated {layout}{' in 3-D' if dim == 3 else ''} "
+                    "(UAV 0 malicious), gains of "
                     f"{Path(base_scenario_path).name}")
     if duration_s is not None:
         if not duration_s > 0:
@@ -275,10 +393,12 @@ def generate(n: int, dim: int = 2, malicious: int = 1, layout: str = "lattice",
                                          base_scenario_path, spacing_m, duration_s, None)
     header = (f"# Generated: {command}\n"
               f"# {n} UAVs, {layout} layout, Layer-3 spacing {spacing:.3f} m; UAV 0 malicious,"
-              f" Layer 2 = UAVs 1-{n_l2}.\n"
+              f" Layer 2 = UAVs 1-{n_l2}{_LAYER2_SHAPE.get((dim, n_l2), '')}.\n"
               f"# Every other value is copied from {base_scenario_path} (see its comments"
               " for the reasons).\n"
-              "# Initial positions checked against Assumptions 2-4 when written.")
+              "# Initial positions checked against Assumptions 2-4 when written"
+              + (" (and, in 3-D, UAV 0 strictly inside the hull of Layer 2, the desired cage's"
+                 "\n# members pairwise within R)." if dim == 3 else "."))
     text = toml_text(data, header, pos, roles)
     _check(text, name)
     return text
@@ -291,8 +411,35 @@ def _check(text: str, src: str) -> None:
 
     sc = parse_scenario(text, src)
     try:
-        initial_state(sc, sc["scenario"]["seed"])
+        init = initial_state(sc, sc["scenario"]["seed"])
     except ScenarioError as exc:
         msg = str(exc).split(" (pass --allow")[0]
         raise ScenarioError(f"the generated layout cannot satisfy the assumptions: {msg}; "
                             "try another --spacing or --layout") from None
+    if sc.dim == 3:
+        _check_3d(sc, init.pos_m)
+
+
+def _check_3d(sc, pos_m: np.ndarray) -> None:
+    """3-D: the malicious agent strictly inside the hull of its Layer 2 at its start, with a
+    positive stiffness there in every direction (a minimum of its repulsion, not a saddle:
+    controllers.cage3d.balance_stiffness), and the desired cage's members pairwise within
+    R (hat-V of (b3) is finite only there)."""
+    from controllers.cage3d import balance_stiffness, make_cage_3d
+
+    from .metrics import malicious_in_hull
+
+    i_f, l2 = sc["swarm"]["malicious"], sc["swarm"]["layer2"]
+    if not malicious_in_hull(pos_m, i_f, l2):
+        raise ScenarioError(f"the generated layout cannot hold UAV {i_f} in 3-D: it is not "
+                            f"strictly inside the convex hull of its Layer 2 {l2}")
+    mal = sc["malicious"]
+    k = balance_stiffness(pos_m[i_f], pos_m[l2], sc.R_m, sc["swarm"]["potential_E"],
+                          mal["k_a"], mal["k_r"])
+    if not k.min() > 0.0:
+        raise ScenarioError(f"the generated layout cannot hold UAV {i_f} in 3-D: its start is a "
+                            f"saddle of its repulsion (stiffness {k.min():.3g} 1/s^2)")
+    try:
+        make_cage_3d(pos_m, i_f, l2, sc["layer2"]["cage_radius_m"], R_m=sc.R_m)
+    except ValueError as exc:
+        raise ScenarioError(f"--from: [layer2].cage_radius_m: {exc}") from None

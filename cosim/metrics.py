@@ -15,7 +15,10 @@ Outcome rules (first that applies), thresholds from the scenario's [outcome]:
 * ``fragmented``: at the end the normal agents' sensing graph (the malicious
   agent left out) has more than one connected component;
 * ``contained``: at the end the containment error is below
-  ``containment_tol_m`` and the velocity spread below ``velocity_spread_tol_mps``;
+  ``containment_tol_m`` and the velocity spread below ``velocity_spread_tol_mps``,
+  and, in 3-D, the malicious agent is strictly inside the convex hull of Layer 2
+  (:func:`malicious_in_hull`; in 3-D equal distances alone allow a flat Layer 2
+  through the malicious agent, which does not hold it);
 * ``not_converged``: anything else (the swarm may still be settling).
 
 An interrupted run (Ctrl-C, SIGTERM) has no outcome of its own: cosim.run
@@ -33,6 +36,7 @@ __all__ = [
     "altitude_deviation",
     "classify",
     "containment_error",
+    "malicious_in_hull",
     "normal_components",
     "sample_checks",
     "velocity_spread",
@@ -59,6 +63,37 @@ def containment_error(pos_m: np.ndarray, malicious: int, layer2, radius_m: float
     """max over Layer 2 of | |x_j - x_m| - delta_bar |, m."""
     d = np.linalg.norm(pos_m[list(layer2)] - pos_m[malicious], axis=1)
     return float(np.max(np.abs(d - radius_m)))
+
+
+def malicious_in_hull(pos_m: np.ndarray, malicious: int, layer2, rel_tol: float = 1e-9) -> bool:
+    """Whether the malicious agent is strictly inside the convex hull of Layer 2.
+
+    ``pos_m`` (N, m) positions, m (any m >= 2). A Layer 2 that does not span R^m
+    (fewer than m + 1 agents, or all on one hyperplane: a flat cage in 3-D) has no
+    interior, so the answer is False; so is a malicious agent on a face (within
+    ``rel_tol`` times the hull's extent) or outside. Uses the facets of
+    :class:`scipy.spatial.ConvexHull` (``equations``: outward normal n and offset b
+    with n.x + b <= 0 inside).
+    """
+    from scipy.spatial import ConvexHull, QhullError
+
+    pts = np.asarray(pos_m, dtype=float)[list(layer2)]
+    x = np.asarray(pos_m, dtype=float)[malicious]
+    m = pts.shape[1]
+    if len(pts) < m + 1:
+        return False
+    centred = pts - pts.mean(axis=0)
+    extent = float(np.max(np.abs(centred))) if centred.size else 0.0
+    if extent == 0.0 or not np.all(np.isfinite(pts)) or not np.all(np.isfinite(x)):
+        return False
+    sv = np.linalg.svd(centred, compute_uv=False)
+    if sv[-1] <= rel_tol * sv[0]:
+        return False
+    try:
+        eq = ConvexHull(pts).equations
+    except QhullError:
+        return False
+    return bool(np.max(eq[:, :m] @ x + eq[:, m]) < -rel_tol * extent)
 
 
 def normal_components(adj: np.ndarray, malicious: int) -> list[list[int]]:
@@ -118,13 +153,16 @@ def sample_checks(dist_m, adj, initial_adj, broken, malicious, not_layer2, u_mps
 def classify(*, diverged: bool, min_sep_m: float, malicious_nbrs_final, layer2,
              containment_m: float, spread_mps: float, thresholds: dict,
              altitude_dev_m: float | None = None,
-             components: list[list[int]] | None = None) -> str:
+             components: list[list[int]] | None = None,
+             enclosed: bool | None = None) -> str:
     """The run's outcome by the rules in the module docstring.
 
     ``altitude_dev_m``: the run's largest |altitude - initial altitude| over all
     UAVs, m, or None for a plant without altitude. ``components``: the normal
     agents' connected components at the end (:func:`normal_components`), or None
-    not to check fragmentation.
+    not to check fragmentation. ``enclosed``: whether the malicious agent is strictly
+    inside the convex hull of Layer 2 at the end (:func:`malicious_in_hull`; the run
+    computes it in 3-D), or None not to check it (2-D: the paper's distance rule only).
     """
     if diverged:
         return "diverged"
@@ -139,6 +177,6 @@ def classify(*, diverged: bool, min_sep_m: float, malicious_nbrs_final, layer2,
     if components is not None and len(components) > 1:
         return "fragmented"
     if (containment_m < thresholds["containment_tol_m"]
-            and spread_mps < thresholds["velocity_spread_tol_mps"]):
+            and spread_mps < thresholds["velocity_spread_tol_mps"] and enclosed is not False):
         return "contained"
     return "not_converged"

@@ -36,6 +36,7 @@ from .metrics import (
     altitude_deviation,
     classify,
     containment_error,
+    malicious_in_hull,
     normal_components,
     velocity_spread,
 )
@@ -294,12 +295,14 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str) ->
     cont = containment_error(fin_pos, i_f, l2, cfg.cage_radius_m)
     nb_final = np.flatnonzero(res.final_adj[i_f])
     comps = normal_components(res.final_adj, i_f)
+    # 3-D: the malicious agent strictly inside the hull of Layer 2 (cosim.metrics)
+    enclosed = malicious_in_hull(fin_pos, i_f, l2) if fin_pos.shape[1] == 3 else None
     alt_samples = res.telemetry.extra.get("alt_m")
     alt_dev = altitude_deviation(np.array(alt_samples)) if alt_samples else None
     verdict = classify(diverged=res.diverged or res.error is not None and not res.interrupted,
                        min_sep_m=res.min_sep_m, malicious_nbrs_final=nb_final, layer2=l2,
                        containment_m=cont, spread_mps=spread, thresholds=sc["outcome"],
-                       altitude_dev_m=alt_dev, components=comps)
+                       altitude_dev_m=alt_dev, components=comps, enclosed=enclosed)
     stop = opts.stop
     init_edges = np.triu(res.initial_adj, 1)
     return RunSummary(
@@ -320,6 +323,7 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str) ->
             malicious_accel_mps2=float(np.linalg.norm(res.final_u_mps2[i_f])),
             max_control_mps2=float(np.max(np.linalg.norm(res.final_u_mps2, axis=1))),
             malicious_neighbours=[int(j) for j in nb_final], components=comps,
+            malicious_in_hull=enclosed,
             positions_m=fin_pos.tolist(), velocities_mps=fin_vel.tolist()),
         min_separation_m=res.min_sep_m, min_separation_t_s=res.min_sep_t_s,
         # largest |altitude - initial altitude| over the output samples, m (aircraft plants)

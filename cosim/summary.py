@@ -56,6 +56,9 @@ class FinalState:
     components: list[list[int]]
     positions_m: list
     velocities_mps: list
+    #: 3-D: the malicious agent strictly inside the convex hull of Layer 2 at the end
+    #: (cosim.metrics.malicious_in_hull); None in 2-D
+    malicious_in_hull: bool | None = None
 
 
 @dataclass

@@ -124,7 +124,8 @@ def test_cli_notes_the_mavlink_limit_above_255(monkeypatch, tmp_path, capsys):
 
 
 @pytest.mark.parametrize("extra, words", [
-    (["--dim", "3"], "issue 13"),
+    (["--dim", "4"], "--dim"),
+    (["--dim", "3", "--layout", "ring"], "planar"),
     (["--malicious", "2"], "issue 15"),
     (["--n", "3"], "--n"),
     (["--n", str(MAX_N + 1)], "--n"),
