@@ -41,7 +41,7 @@ from .metrics import (
     velocity_spread,
 )
 from .plants.registry import make_plant as _registry_make_plant
-from .plants.registry import plant_names
+from .plants.registry import get_plant, plant_names
 from .rundir import prepare_run_dir, run_identity
 from .runloop import StopRequest, run_loop
 from . import swarm_metrics
@@ -193,6 +193,10 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
     if plant_kind not in plant_names():
         raise ScenarioError(f"unknown plant {plant_kind!r}; "
                             f"choose one of {', '.join(plant_names())}")
+    if sc.dim == 3 and get_plant(plant_kind).aircraft:   # before anything is created
+        raise ScenarioError(f"{sc.path}: [scenario].dim: 3 is flown by the ideal plant only; "
+                            f"the aircraft plant {plant_kind!r} flies planar scenarios "
+                            "(dim = 2): use --plant ideal")
     check_run_values(sc, duration_s=opts.duration_s, seed=opts.seed)
     seed = sc["scenario"]["seed"] if opts.seed is None else int(opts.seed)
     duration = sc["scenario"]["duration_s"] if opts.duration_s is None else float(opts.duration_s)

@@ -2,11 +2,15 @@
 
 ::
 
-            2 (Layer 2)                 Layer 3: paper_13uav's ring of 8 at 29-31 m,
-           /|\\                         heights +-4 m alternating
-     7 ---/-6-\\--- 10    UAV 6 inside the tetrahedron 2-5-7-10 (radii 10.7-11.6 m)
-           \\|/
-            5
+                 3                   paper_13uav_3d: Layer 2 (2, 4, 5, 7, 8, 10) within
+                 |                   0.3 m and 1 deg of a regular octahedron around UAV 6;
+                 5     4 -- 1        each Layer-3 UAV (0, 1, 3, 9, 11, 12) 31 m out along
+                 |   /               one Layer-2 direction, sensing only that UAV
+     9 -- 7 ---- 6 ---- 2 -- 0
+               / |
+         11 - 8  10
+                 |
+                 12
 
 The cage is built, fitted and checked here against numbers recomputed from the
 scenario file; the cause of the planar cage's failure in 3-D (a saddle) is shown on
@@ -39,6 +43,7 @@ from cosim.scenario import load_scenario
 from .conftest import SCENARIOS
 
 SC3 = SCENARIOS / "paper_13uav_3d.toml"
+L2 = [2, 4, 5, 7, 8, 10]
 PAPER = SCENARIOS / "paper_13uav.toml"
 
 
@@ -70,19 +75,24 @@ def test_tetrahedron_and_octahedron_are_regular():
 def test_paper_13uav_3d_cage_is_regular_and_holds_uav_6():
     sc = load_scenario(SC3)
     init = initial_state(sc, 1)
-    cage = make_cage(init.pos_m, 6, [2, 5, 7, 10], 12.0)
+    cage = make_cage(init.pos_m, 6, L2, 12.0)
     off = cage.offsets_m
-    assert cage.members == (2, 5, 7, 10) and off.shape == (4, 3)
-    np.testing.assert_allclose(np.linalg.norm(off, axis=1), 12.0, rtol=1e-12)
-    np.testing.assert_allclose(off.sum(axis=0), 0.0, atol=1e-12)
-    np.testing.assert_allclose(_pairwise(off)[~np.eye(4, dtype=bool)],
-                               12.0 * np.sqrt(8.0 / 3.0), rtol=1e-12)
+    assert cage.members == tuple(L2) and off.shape == (6, 3)
+    np.testing.assert_allclose(np.linalg.norm(off, axis=1), 12.0, rtol=1e-12)   # (bb1)
+    np.testing.assert_allclose(off.sum(axis=0), 0.0, atol=1e-12)                # (b1)
+    d = np.sort(_pairwise(off), axis=1)[:, 1:]
+    np.testing.assert_allclose(d[:, :4], 12.0 * np.sqrt(2.0), rtol=1e-12)       # regular
+    np.testing.assert_allclose(d[:, 4], 24.0, rtol=1e-12)
     assert _pairwise(off).max() < sc.R_m                         # Assumption 4 in the cage
     desired = np.vstack([init.pos_m[6], init.pos_m[6] + off])
-    assert malicious_in_hull(desired, 0, [1, 2, 3, 4])
-    # every member is sent to the vertex nearest its own bearing, and moves less than 2 m
-    rel = init.pos_m[[2, 5, 7, 10]] - init.pos_m[6]
-    assert np.linalg.norm(rel - off, axis=1).max() < 2.0
+    assert malicious_in_hull(desired, 0, range(1, 7))
+    k = balance_stiffness(np.zeros(3), off, sc.R_m, 1.0e4, 0.0, 450000.0)
+    assert k.min() > 0.0 and np.ptp(k) < 1e-6 * k.max()          # isotropic minimum
+    # every member is sent to the vertex nearest to it, less than 3 m away (UAV 6 starts
+    # 1.1 m from the octahedron's centre, at its balance point)
+    rel = init.pos_m[L2] - init.pos_m[6]
+    near = np.linalg.norm(rel[:, None, :] - off[None, :, :], axis=-1)
+    assert near.argmin(axis=1).tolist() == list(range(6)) and near.min(axis=1).max() < 3.0
 
 
 def _best_by_brute_force(y, v):
@@ -205,7 +215,7 @@ def test_paper_13uav_3d_satisfies_assumptions_2_to_4():
     d = _pairwise(pos)
     adj = (d < R) & (d > 0)
     l2 = np.flatnonzero(adj[6])
-    assert l2.tolist() == raw["swarm"]["layer2"] == [2, 5, 7, 10]
+    assert l2.tolist() == raw["swarm"]["layer2"] == L2
     assert all(adj[a, b] for a in l2 for b in l2 if a != b)                      # A4
     normal = [i for i in range(13) if i != 6]
     sub = adj[np.ix_(normal, normal)]
@@ -223,24 +233,31 @@ def test_paper_13uav_3d_satisfies_assumptions_2_to_4():
 
 
 def test_a_short_run_of_paper_13uav_3d_closes_the_cage(tmp_path):
-    """5 s at the scenario's own step: finite, no collision, H falls, the containment error
-    falls by half, UAV 6 stays inside the hull of Layer 2 throughout."""
-    import pandas as pd
+    """5 s at the scenario's own step: finite, no collision, H below H_bar and rising by less
+    than 1e-3 of H0 (the integration error of the 2 ms step, as in 2-D), the containment
+    error falls by a third (2.1 -> 1.2 m; 0.6 m at 10 s), UAV 6 stays inside the hull of
+    Layer 2 at every output sample."""
+    import pyarrow.parquet as pq
 
     sc = load_scenario(SC3)
     summary, code = execute(sc, RunOptions(duration_s=5.0, out_dir=tmp_path / "run",
                                            record=False, report=False))
     assert code == 0 and summary["outcome"] != "diverged", summary.get("error")
     assert summary["min_separation_m"] > 5.0
-    assert summary["lyapunov"]["H_final"] < summary["lyapunov"]["H0"]
-    sw = pd.read_parquet(tmp_path / "run" / "swarm.parquet")
-    err = sw["containment_error_m"].to_numpy()
-    assert err[-1] < 0.5 * err[0]
-    tel = pd.read_parquet(tmp_path / "run" / "telemetry.parquet")
-    assert "z_m" in tel.columns
-    for _, g in tel.groupby("t_s"):
-        p = g.sort_values("agent")[["x_m", "y_m", "z_m"]].to_numpy()
-        assert malicious_in_hull(p, 6, [2, 5, 7, 10])
+    ly = summary["lyapunov"]
+    assert ly["H_final"] < ly["H_bar"] and ly["max_increase"] < 1e-3 * ly["H0"]
+    sw = pq.read_table(tmp_path / "run" / "swarm.parquet").to_pydict()
+    err = np.asarray(sw["containment_error_m"])
+    assert err[-1] < 0.65 * err[0] and err[-1] < err[len(err) // 2]
+    tel = pq.read_table(tmp_path / "run" / "telemetry.parquet").to_pydict()
+    t_s, agent = np.asarray(tel["t_s"]), np.asarray(tel["agent"])
+    xyz = np.column_stack([tel["x_m"], tel["y_m"], tel["z_m"]])
+    times = np.unique(t_s)
+    assert len(times) > 100
+    for t in times:
+        rows = np.flatnonzero(t_s == t)
+        p = xyz[rows[np.argsort(agent[rows])]]
+        assert malicious_in_hull(p, 6, L2), t
     assert summary["final"]["malicious_in_hull"] is True
 
 
@@ -326,4 +343,5 @@ def test_a_generated_3d_swarm_runs(tmp_path):
                                                          record=False, report=False))
     assert code == 0 and summary["outcome"] != "diverged", summary.get("error")
     assert summary["final"]["malicious_in_hull"] is True
-    assert summary["lyapunov"]["H_final"] <= summary["lyapunov"]["H0"]
+    ly = summary["lyapunov"]
+    assert ly["H_final"] < ly["H_bar"] and ly["max_increase"] < 1e-3 * ly["H0"]
