@@ -33,6 +33,7 @@ from controllers.cage3d import (
     make_cage_3d,
     template_3d,
 )
+from controllers.malicious import MaliciousGains, balance_point
 from controllers.potentials import bounded_gradient_factors
 from cosim.generate import generate
 from cosim.initial import initial_state
@@ -44,6 +45,7 @@ from .conftest import SCENARIOS
 
 SC3 = SCENARIOS / "paper_13uav_3d.toml"
 L2 = [2, 4, 5, 7, 8, 10]
+R_PAPER = 25.455844122715710
 PAPER = SCENARIOS / "paper_13uav.toml"
 
 
@@ -161,6 +163,41 @@ def test_a_planar_cage_is_a_saddle_for_the_malicious_agent_and_a_tetrahedron_is_
         fd = np.sort(-np.linalg.eigvalsh(_repulsion_hessian(np.zeros(3), nbrs)))
         k = balance_stiffness(np.zeros(3), nbrs, 25.455844122715710, 1.0e4, 0.0, 450000.0)
         np.testing.assert_allclose(k, fd, rtol=1e-5)
+
+
+def _start(pos, nbrs):
+    """UAV 6's balance point among ``nbrs`` and its stiffness there (paper gains)."""
+    gains = MaliciousGains(0.8, 0.0, 450000.0)
+    x = balance_point(pos, 6, nbrs, R_PAPER, 1.0e4, gains)
+    return x, balance_stiffness(x, pos[nbrs], R_PAPER, 1.0e4, 0.0, 450000.0)
+
+
+def test_paper_13uav_lifted_to_3d_starts_on_a_saddle():
+    """paper_13uav's layout with heights 1-6 m (UAV i at 1 + i mod 6 m): UAV 6's balance
+    point among its four neighbours is a saddle (it diverges within 0.04 s whichever cage
+    Layer 2 aims for); the planar layout's is a minimum."""
+    pos = np.asarray(tomllib.loads(PAPER.read_text())["initial"]["positions_m"], dtype=float)
+    l2 = [2, 5, 7, 10]
+    _, k2 = _start(pos, l2)
+    assert k2.min() > 1.0e5                                   # 2-D: a minimum
+    _, k3 = _start(np.column_stack([pos, 1.0 + np.arange(13) % 6]), l2)
+    assert k3[0] < -1.0e5 and k3[1] > 0.0                     # 3-D: one way out
+
+
+def test_an_octahedron_tolerates_irregularity_a_tetrahedron_does_not():
+    """Radii 10.2-10.8 m on a tetrahedron's directions leave UAV 6 no balance point inside
+    (Newton runs off to infinity); 9.9-11.1 m on an octahedron's still hold it."""
+    def layout(s, radii):
+        pos = np.zeros((7, 3))
+        pos[[0, 1, 2, 3, 4, 5][:s]] = template_3d(s) * np.asarray(radii)[:, None]
+        return pos, [0, 1, 2, 3, 4, 5][:s]
+
+    x, _ = _start(*layout(4, [10.2, 10.8, 10.5, 10.35]))
+    assert np.linalg.norm(x) > 100.0
+    x, k = _start(*layout(4, [10.45, 10.55, 10.5, 10.5]))
+    assert np.linalg.norm(x) < 0.5 and k.min() > 0.0
+    x, k = _start(*layout(6, [9.9, 11.1, 10.5, 10.2, 10.8, 10.5]))
+    assert np.linalg.norm(x) < 1.5 and k.min() > 5.0e4
 
 
 # ---------------------------------------------------------------- containment in the hull
