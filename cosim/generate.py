@@ -397,8 +397,9 @@ def generate(n: int, dim: int = 2, malicious: int = 1, layout: str = "lattice",
               f"# Every other value is copied from {base_scenario_path} (see its comments"
               " for the reasons).\n"
               "# Initial positions checked against Assumptions 2-4 when written"
-              + (" (and, in 3-D, UAV 0 strictly inside the hull of Layer 2, the desired cage's"
-                 "\n# members pairwise within R)." if dim == 3 else "."))
+              + (";\n# in 3-D also UAV 0 strictly inside the hull of Layer 2 with a positive "
+                 "stiffness there,\n# and the desired cage's members pairwise within R."
+                 if dim == 3 else "."))
     text = toml_text(data, header, pos, roles)
     _check(text, name)
     return text
