@@ -193,10 +193,11 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
     if plant_kind not in plant_names():
         raise ScenarioError(f"unknown plant {plant_kind!r}; "
                             f"choose one of {', '.join(plant_names())}")
-    if sc.dim == 3 and get_plant(plant_kind).aircraft:   # before anything is created
-        raise ScenarioError(f"{sc.path}: [scenario].dim: 3 is flown by the ideal plant only; "
-                            f"the aircraft plant {plant_kind!r} flies planar scenarios "
-                            "(dim = 2): use --plant ideal")
+    dims = get_plant(plant_kind).dims
+    if sc.dim not in dims:   # before anything is created
+        raise ScenarioError(f"{sc.path}: [scenario].dim: {sc.dim} is not flown by the "
+                            f"{plant_kind!r} plant (dim {' or '.join(map(str, dims))} only): "
+                            "use --plant ideal or pointmass")
     check_run_values(sc, duration_s=opts.duration_s, seed=opts.seed)
     seed = sc["scenario"]["seed"] if opts.seed is None else int(opts.seed)
     duration = sc["scenario"]["duration_s"] if opts.duration_s is None else float(opts.duration_s)

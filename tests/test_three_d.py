@@ -321,14 +321,53 @@ def test_a_dim_that_does_not_match_the_positions_is_one_line_exit_2(monkeypatch,
     assert not out.exists()
 
 
-@pytest.mark.parametrize("plant", ["pointmass", "jsbsim"])
-def test_aircraft_plants_refuse_3d_in_one_line(monkeypatch, tmp_path, capsys, plant):
+def test_jsbsim_refuses_3d_in_one_line_before_anything_is_created(monkeypatch, tmp_path,
+                                                                   capsys):
     out = tmp_path / "out"
-    argv = ["run", str(SC3), "--plant", plant, "--out", str(out), "--quiet"]
+    argv = ["run", str(SC3), "--plant", "jsbsim", "--out", str(out), "--quiet"]
     assert _cli(monkeypatch, argv) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "[scenario].dim" in err, err
+    assert len(err.splitlines()) == 1 and "[scenario].dim: 3" in err, err
     assert not out.exists()
+
+
+def _flight_3d_text() -> str:
+    """flight_13uav's gains and aircraft with paper_13uav_3d's layout (dim = 3)."""
+    import re
+
+    t = (SCENARIOS / "flight_13uav.toml").read_text()
+    t3 = SC3.read_text()
+    a3, a = t3.index("positions_m = ["), t.index("positions_m = [")
+    b3 = t3.index("]\n", t3.index("# 12 Layer 3")) + 2
+    b = t.index("]\n", t.index("# 12 Layer 3")) + 2
+    t = t[:a] + t3[a3:b3] + t[b:]
+    t = re.sub(r"(?m)^layer2 = .*$", f"layer2 = {L2}", t)
+    return re.sub(r"(?m)^dim = .*$", "dim = 3", t)
+
+
+def test_the_point_mass_flies_3d_on_the_full_inverse(tmp_path):
+    """flight_13uav's gains on paper_13uav_3d's layout, point mass, 3 s at 50 Hz: commands
+    (N, 3) reach the plant, the heights move with the cage (no altitude hold: the
+    flight-path angle is a control), the containment error falls after its peak at ~1 s
+    (2.1 -> 4.2 -> 2.1 m), UAV 6 ends inside the hull."""
+    import pyarrow.parquet as pq
+
+    from cosim.scenario import parse_scenario
+
+    sc = parse_scenario(_flight_3d_text(), "flight_13uav_3d")
+    summary, code = execute(sc, RunOptions(plant="pointmass", duration_s=3.0,
+                                           out_dir=tmp_path / "run", record=False,
+                                           report=False))
+    assert code == 0 and summary["outcome"] != "diverged", summary.get("error")
+    assert summary["final"]["malicious_in_hull"] is True
+    tel = pq.read_table(tmp_path / "run" / "telemetry.parquet").to_pydict()
+    t_s, z, uz = (np.asarray(tel[k]) for k in ("t_s", "z_m", "uz_mps2"))
+    z0, z1 = z[t_s == t_s.min()], z[t_s == t_s.max()]
+    init = np.asarray(summary["initial"]["positions_m"])[:, 2]
+    np.testing.assert_allclose(z0, sc["initial"]["altitude_m"] + init, atol=1e-9)
+    assert np.abs(z1 - z0).max() > 0.5 and np.abs(uz).max() > 0.1
+    err = np.asarray(pq.read_table(tmp_path / "run" / "swarm.parquet")["containment_error_m"])
+    assert err[-1] < 0.6 * err.max() and err[-1] < err[len(err) // 2]   # past its 1-s peak
 
 
 # ---------------------------------------------------------------- cosim generate --dim 3

@@ -123,9 +123,9 @@ def make_plant(kind: str, sc, init, dt_s: float, *, seed: int | None = None, uav
     fl = _flight(sc)
     rate = fl["physics_rate_hz"]
     alt = sc["initial"]["altitude_m"]
-    if sc.dim != 2:
-        raise ScenarioError(f"{sc.path}: the aircraft plants fly planar scenarios only "
-                            f"([scenario].dim = 2), got dim = {sc.dim}")
+    if sc.dim != 2 and kind != "pointmass":
+        raise ScenarioError(f"{sc.path}: [scenario].dim: the {kind} plant flies planar "
+                            f"scenarios only (dim = 2), got dim = {sc.dim}")
     if seed is None:
         seed = sc["scenario"]["seed"]
     plant = _make(kind, sc, init, dt_s, fl, rate, alt, int(seed), uav_ids)
@@ -145,9 +145,12 @@ def _make(kind, sc, init, dt_s, fl, rate, alt, seed, uav_ids):
             raise ScenarioError(f"{sc.path}: the point-mass plant has no air mass: "
                                 "[flight].wind_ne_mps must be zero and [flight].turbulence "
                                 "'none' (use --plant jsbsim)")
+        # 3-D: the altitude channel is a flocking coordinate (the full inverse with the
+        # flight-path angle), each UAV starting at [initial].altitude_m + its z
+        alt_m = alt if sc.dim == 2 else alt + init.pos_m[:, 2]
         return PointMassPlant(_load_params(sc), pos_m=init.pos_m[:, :2],
                               ground_speed_mps=init.speed_mps, heading_rad=init.heading_rad,
-                              alt_m=alt, dt_s=dt_s, physics_rate_hz=rate, dim=2)
+                              alt_m=alt_m, dt_s=dt_s, physics_rate_hz=rate, dim=sc.dim)
     if kind == "jsbsim":
         try:
             from cosim.flight.jsbsim_uav import JsbsimUav  # noqa: F401

@@ -57,6 +57,8 @@ class PlantSpec:
     make: Callable
     wire_extras: tuple[str, ...] = ()
     aircraft: bool = False
+    #: the scenario dimensions ([scenario].dim) it flies; cosim.run refuses the others
+    dims: tuple[int, ...] = (2, 3)
 
     def __post_init__(self):
         bad = [x for x in self.wire_extras if x not in WIRE_EXTRAS]
@@ -120,4 +122,4 @@ register_plant(PlantSpec("pointmass", "point-mass aircraft behind the flight com
                          _flight_maker("pointmass"), ("alt_m",), aircraft=True))
 register_plant(PlantSpec("jsbsim", "JSBSim 6-DOF aircraft behind the flight computer",
                          _flight_maker("jsbsim"), ("alt_m", "roll_rad", "pitch_rad", "yaw_rad"),
-                         aircraft=True))
+                         aircraft=True, dims=(2,)))
