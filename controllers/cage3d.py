@@ -7,7 +7,11 @@ passes through the malicious agent, and the repulsion of (a3)-(aa3) has a negati
 curvature across that plane (for :math:`V_r \\approx R^2/r^2` the second derivative
 along the normal at the centre is :math:`-2R^2/\\rho^4` per neighbour at in-plane
 distance :math:`\\rho`), so the balance point the cage makes is a saddle and the
-malicious agent leaves it along the normal (README, "Notes on the paper", 3-D).
+malicious agent leaves it along the normal (README, "Notes on the paper", note 9).
+The same holds for the start: with k_a = 0 the malicious agent begins at the balance
+point of its neighbours' repulsion, which in 3-D is a minimum only for a Layer 2 close
+to a regular polytope (:func:`balance_stiffness` says which; the octahedron tolerates
+far more irregularity than the tetrahedron).
 
 The configuration used here for s neighbours (unit vectors :math:`p_k`, scaled by
 :math:`\\bar\\delta`; each set sums to zero, so (b1) holds to rounding):

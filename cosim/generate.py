@@ -25,10 +25,11 @@ Geometry (planar with ``dim=2``, ENU, m; R the sensing radius of the base scenar
     chosen UAV already placed (``numpy.random.default_rng(seed)``), at least
     ``0.5 * spacing_m`` from every other UAV; connected by construction.
 
-In 3-D (``dim=3``, N >= 6, an ideal-plant base: the aircraft plants fly planar scenarios
-only) UAV 0 is at the origin, Layer 2 on a regular octahedron (6 UAVs, N >= 8) or a
-regular tetrahedron (4 UAVs) of the same radius, the vertices of
-:func:`controllers.cage3d.template_3d`, so that UAV 0 is strictly inside their hull
+In 3-D (``dim=3``, N >= 6, an ideal-plant base: JSBSim flies planar scenarios only, and
+on the point mass a 3-D flock drifts in height, README "3-D") UAV 0 is at the origin,
+Layer 2 on a regular octahedron (6 UAVs, N >= 8; that of
+:func:`controllers.cage3d.template_3d`) or a regular tetrahedron (4 UAVs, a vertex on +x)
+of the same radius, so that UAV 0 is strictly inside their hull
 (in 3-D a planar Layer 2 makes its balance point a saddle: see controllers.cage3d);
 the octahedron's opposite vertices are 2 x radius < 0.9 R apart (Assumption 4). Layer 3
 on a cubic ``lattice`` (grown from Layer 2 as in 2-D; spacing 2/3 R has face and edge
@@ -212,9 +213,10 @@ def _load_base(base_scenario_path, dim: int = 2) -> tuple[dict, object]:
     if dim == 2 and sc.dim != 2:
         raise ScenarioError(f"--from {p}: [scenario].dim = {sc.dim}; only planar bases")
     if dim == 3 and sc["sim"]["plant"] != "ideal":
-        raise ScenarioError(f"--dim 3 --from {p}: [sim].plant = {sc['sim']['plant']!r}, but "
-                            "the aircraft plants fly planar scenarios only; use a base with "
-                            "plant = \"ideal\" (e.g. scenarios/paper_13uav.toml)")
+        raise ScenarioError(f"--dim 3 --from {p}: [sim].plant = {sc['sim']['plant']!r}; 3-D "
+                            "scenarios are generated for the ideal plant only (JSBSim flies "
+                            "planar scenarios; on the point mass a 3-D flock drifts in "
+                            "height, README 3-D): use a base with plant = \"ideal\"")
     if sc["layer2"] is None:
         raise ScenarioError(f"--from {p}: needs a [layer2] section (the cage radius)")
     return raw, sc
