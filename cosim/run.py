@@ -36,11 +36,12 @@ from .metrics import (
     altitude_deviation,
     classify,
     containment_error,
+    malicious_in_hull,
     normal_components,
     velocity_spread,
 )
 from .plants.registry import make_plant as _registry_make_plant
-from .plants.registry import plant_names
+from .plants.registry import get_plant, plant_names
 from .rundir import prepare_run_dir, run_identity
 from .runloop import StopRequest, run_loop
 from . import swarm_metrics
@@ -192,6 +193,11 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
     if plant_kind not in plant_names():
         raise ScenarioError(f"unknown plant {plant_kind!r}; "
                             f"choose one of {', '.join(plant_names())}")
+    dims = get_plant(plant_kind).dims
+    if sc.dim not in dims:   # before anything is created
+        raise ScenarioError(f"{sc.path}: [scenario].dim: {sc.dim} is not flown by the "
+                            f"{plant_kind!r} plant (dim {' or '.join(map(str, dims))} only): "
+                            "use --plant ideal or pointmass")
     check_run_values(sc, duration_s=opts.duration_s, seed=opts.seed)
     seed = sc["scenario"]["seed"] if opts.seed is None else int(opts.seed)
     duration = sc["scenario"]["duration_s"] if opts.duration_s is None else float(opts.duration_s)
@@ -294,12 +300,14 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str) ->
     cont = containment_error(fin_pos, i_f, l2, cfg.cage_radius_m)
     nb_final = np.flatnonzero(res.final_adj[i_f])
     comps = normal_components(res.final_adj, i_f)
+    # 3-D: the malicious agent strictly inside the hull of Layer 2 (cosim.metrics)
+    enclosed = malicious_in_hull(fin_pos, i_f, l2) if fin_pos.shape[1] == 3 else None
     alt_samples = res.telemetry.extra.get("alt_m")
     alt_dev = altitude_deviation(np.array(alt_samples)) if alt_samples else None
     verdict = classify(diverged=res.diverged or res.error is not None and not res.interrupted,
                        min_sep_m=res.min_sep_m, malicious_nbrs_final=nb_final, layer2=l2,
                        containment_m=cont, spread_mps=spread, thresholds=sc["outcome"],
-                       altitude_dev_m=alt_dev, components=comps)
+                       altitude_dev_m=alt_dev, components=comps, enclosed=enclosed)
     stop = opts.stop
     init_edges = np.triu(res.initial_adj, 1)
     return RunSummary(
@@ -320,6 +328,7 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str) ->
             malicious_accel_mps2=float(np.linalg.norm(res.final_u_mps2[i_f])),
             max_control_mps2=float(np.max(np.linalg.norm(res.final_u_mps2, axis=1))),
             malicious_neighbours=[int(j) for j in nb_final], components=comps,
+            malicious_in_hull=enclosed,
             positions_m=fin_pos.tolist(), velocities_mps=fin_vel.tolist()),
         min_separation_m=res.min_sep_m, min_separation_t_s=res.min_sep_t_s,
         # largest |altitude - initial altitude| over the output samples, m (aircraft plants)
