@@ -56,6 +56,12 @@ def _add_run(sub) -> None:
                    help="apply each set-point D control periods after the state it was "
                         "computed from (0..1000; in process only; the same as --set "
                         "sim.delay_steps=D; zero acceleration over the first D periods)")
+    p.add_argument("--impair", metavar="KEY=V[,...]",
+                   help="udp: impair every link, seeded by the run's seed, e.g. loss=0.2,"
+                        "dup=0.05,reorder=0.1,delay_ms=20,jitter_ms=5,corrupt=0.01 (keys of "
+                        "[net.impair], replacing the scenario's one by one; CLASS.KEY=V for "
+                        "one link class: states, setpoints, relay; the same as --set "
+                        "net.impair={...}; cosim.net.impair)")
     p.add_argument("--overwrite", action="store_true",
                    help="use DIR even if it holds another run (its outputs are removed); "
                         "without it only a finished run of the same command is replaced")
@@ -102,7 +108,21 @@ def _scenario_of(args):
     overrides = list(args.overrides)
     if getattr(args, "delay_steps", None) is not None:   # checked by the schema, like --set
         overrides.append(f"sim.delay_steps={args.delay_steps}")
-    return apply_overrides(sc, overrides) if overrides else sc
+    sc = apply_overrides(sc, overrides) if overrides else sc
+    if getattr(args, "impair", None) is not None:
+        sc = _with_impair(sc, args.impair)
+    return sc
+
+
+def _with_impair(sc, spec: str):
+    """``--impair SPEC``: the scenario's ``[net.impair]`` with SPEC's keys replacing its own,
+    as the override ``net.impair={...}`` (checked first, errors starting ``--impair: ``)."""
+    from .net.impair import merge_impair, parse_impair_spec
+    from .scenario import apply_overrides, check_impair_table
+
+    merged = merge_impair((sc.raw.get("net") or {}).get("impair"), parse_impair_spec(spec))
+    check_impair_table("--impair: ", merged)
+    return apply_overrides(sc, {"net.impair": merged})
 
 
 def _cmd_run(args) -> int:

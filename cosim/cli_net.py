@@ -68,6 +68,9 @@ def _add_uav_args(p) -> None:
     p.add_argument("--no-signing", action="store_true", help="sign nothing, check nothing")
     p.add_argument("--report", help="write a JSON report here on exit")
     p.add_argument("--allow-assumption-violations", action="store_true")
+    p.add_argument("--impair", metavar="KEY=V[,...]",
+                   help="impair what this process sends (the run's whole [net.impair] as "
+                        "cosim run --impair writes it; default: the scenario's [net.impair])")
 
 
 def _add_plant(sub) -> None:

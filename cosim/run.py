@@ -141,6 +141,10 @@ def _make_plant(kind: str, sc: Scenario, init, dt_s: float, seed: int | None = N
     return _registry_make_plant(kind, sc, init, dt_s, seed, uav_ids)
 
 
+#: the override that --impair makes (cosim.cli): the only one --transport udp takes
+IMPAIR_OVERRIDE = "net.impair="
+
+
 #: above this many agents the per-sample Laplacian spectra (O(N^3) each) are not computed
 SWARM_METRICS_MAX_N = 300
 
@@ -204,7 +208,12 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
         from .net.options import NetOptions
 
         NetOptions.merged(sc["net"], opts.net)
-    if opts.transport == "udp" and sc.overrides:
+    impair = [o for o in sc.overrides if o.startswith(IMPAIR_OVERRIDE)]
+    if impair and opts.transport != "udp":
+        raise ScenarioError("--impair / --set net.impair: the network impairment is for "
+                            "--transport udp only")
+    if opts.transport == "udp" and len(impair) < len(sc.overrides):
+        # [net.impair] reaches the processes on their command line (cosim.net.supervisor)
         raise ScenarioError("--set with --transport udp: the plant and controller processes "
                             "load the scenario file; write the changed scenario to a file")
     return _Plan(plant_kind, controller, seed, duration,

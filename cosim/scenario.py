@@ -22,6 +22,7 @@ from controllers.registry import law_names
 from controllers.swarm import FlockingConfig
 
 from .errors import ScenarioError
+from .net.impair import LINK_CLASSES, impair_default
 from .net.options import CLOCK_NAMES, net_default
 from .plants.registry import plant_names
 
@@ -30,7 +31,9 @@ __all__ = [
     "Key",
     "Scenario",
     "apply_overrides",
+    "IMPAIR_SCHEMA",
     "check_duration",
+    "check_impair_table",
     "check_run_values",
     "check_value",
     "defaults",
@@ -227,9 +230,72 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "clock": Key(str, net_default("clock"), CLOCK_NAMES),
         "hold_ms": _pos(net_default("hold_ms")),         # realtime: hold a late set-point
         "telemetry_out": Key(str, None),                 # "HOST:PORT" for a MAVLink viewer
+        # [net.impair]: the seeded network impairment (IMPAIR_SCHEMA, check_impair_table)
+        "impair": Key(dict, None),
     },
 }
 OPTIONAL_SECTIONS = {"layer2", "estimator", "layer3", "wmsr", "outcome", "flight", "net"}
+
+
+def _prob(default=0.0, **kw) -> Key:
+    """A probability per datagram in [0, 1) (1 would lose or corrupt every datagram)."""
+    return Key(NUM, default, lo=0.0, hi=1.0, hi_open=True, **kw)
+
+
+# [net.impair] (and each link class's [net.impair.states|setpoints|relay], which overrides
+# the keys it sets): the network impairment of a UDP run, cosim.net.impair. Delays in ms.
+IMPAIR_SCHEMA: dict[str, Key] = {
+    "loss": _prob(impair_default("loss")),                # Bernoulli loss
+    "dup": _prob(impair_default("dup")),                  # a second copy delivered
+    "reorder": _prob(impair_default("reorder")),          # held reorder_ms longer
+    "reorder_ms": Key(NUM, impair_default("reorder_ms"), lo=0.0),
+    "delay_ms": Key(NUM, impair_default("delay_ms"), lo=0.0),
+    "jitter_ms": Key(NUM, impair_default("jitter_ms"), lo=0.0),   # uniform +-jitter_ms
+    "corrupt": _prob(impair_default("corrupt")),          # one bit flipped
+    # Gilbert-Elliott loss: transitions good -> bad, bad -> good per datagram, the loss
+    # probability in each state (both ge_p_gb and ge_p_bg, or neither)
+    "ge_p_gb": _prob(impair_default("ge_p_gb")),
+    "ge_p_bg": Key(NUM, impair_default("ge_p_bg"), lo=0.0, lo_open=True, hi=1.0),
+    "ge_loss_good": _prob(impair_default("ge_loss_good")),
+    "ge_loss_bad": Key(NUM, impair_default("ge_loss_bad"), lo=0.0, hi=1.0),
+}
+
+
+def _impair_keys(where: str, table: dict, classes: bool) -> None:
+    """Refuse an unknown key of ``[net.impair]`` (``where``), naming the known ones."""
+    known = list(IMPAIR_SCHEMA) + (list(LINK_CLASSES) if classes else [])
+    for key in table:
+        if key not in known:
+            raise ScenarioError(f"{where}.{key}: unknown key (known: {', '.join(known)})")
+
+
+def check_impair_table(src: str, table: Any) -> dict[str, Any]:
+    """``[net.impair]`` checked against :data:`IMPAIR_SCHEMA`: every key with its default
+    filled in, and each link class's subtable (:data:`cosim.net.impair.LINK_CLASSES`)
+    with the keys it sets. ``src`` starts each error (``"paper.toml: "``, ``"--impair: "``),
+    which then names ``[net.impair].key`` or ``[net.impair.<class>].key``."""
+    where = f"{src}[net.impair]"
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{where}: expected a table, got {type(table).__name__} {table!r}")
+    _impair_keys(where, table, classes=True)
+    out: dict[str, Any] = {}
+    for key, k in IMPAIR_SCHEMA.items():
+        v = table.get(key)  # None (from Python): unset
+        out[key] = k.default if v is None else check_value(f"{where}.{key}", v, k)
+    for cls in LINK_CLASSES:
+        sub, w = table.get(cls), f"{src}[net.impair.{cls}]"
+        sub = {} if sub is None else sub
+        if not isinstance(sub, dict):
+            raise ScenarioError(f"{where}.{cls}: expected a table, got "
+                                f"{type(sub).__name__} {sub!r}")
+        _impair_keys(w, sub, classes=False)
+        out[cls] = {key: check_value(f"{w}.{key}", v, IMPAIR_SCHEMA[key])
+                    for key, v in sub.items() if v is not None}
+        merged = {**out, **out[cls]}
+        if (merged["ge_p_gb"] is None) != (merged["ge_p_bg"] is None):
+            raise ScenarioError(f"{w if sub else where}: ge_p_gb and ge_p_bg go together "
+                                f"(the Gilbert-Elliott channel): give both or neither")
+    return out
 
 
 def defaults(section: str) -> dict[str, Any]:
@@ -243,7 +309,8 @@ def _type_name(t) -> str:
         return "a number"
     if isinstance(t, tuple):
         return " or ".join(_type_name(x) for x in t)
-    return {str: "a string", int: "an integer", list: "a list", float: "a number"}[t]
+    return {str: "a string", int: "an integer", list: "a list", float: "a number",
+            dict: "a table"}[t]
 
 
 def _is(value, types) -> bool:
@@ -533,6 +600,9 @@ def _cross_checks(sc: Scenario) -> None:
     sc.flocking_config()  # the controllers' own checks (Gamma_k positive definite...)
     if sc["net"] is not None:
         _check_net(sc)
+        impair = sc["net"].pop("impair", None)  # [net].impair only when [net.impair] is given
+        if impair is not None:
+            sc["net"]["impair"] = check_impair_table(f"{sc.path}: ", impair)
 
 
 def _check_net(sc: Scenario) -> None:
@@ -644,6 +714,9 @@ def _toml_value(v: Any) -> str:
                                      "-inf" if v == -math.inf else repr(v))
     if isinstance(v, list):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):   # an inline table (bare keys: the schema's names; None: absent)
+        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()
+                               if x is not None) + "}"
     return repr(v)
 
 

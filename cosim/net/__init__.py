@@ -7,6 +7,7 @@ UAV, relays the swarm's states, keeps the clock (lock step or real time),
 records, supervises and stops them. The parts: :mod:`.options` (settings, one
 default each), :mod:`.runkey`, :mod:`.children` and :mod:`.supervisor`
 (processes), :mod:`.router`, :mod:`.clock` (lockstep / realtime policies),
-:mod:`.viewer` (``--telemetry-out``), :mod:`.recorder` (the run loop's side).
+:mod:`.viewer` (``--telemetry-out``), :mod:`.recorder` (the run loop's side),
+:mod:`.impair` (the seeded network impairment of ``[net.impair]`` / ``--impair``).
 The link layer is :mod:`cosim.transport`.
 """

@@ -37,6 +37,9 @@ class Lockstep:
     def after_pump(self, router) -> None:
         """The batch is relayed by the recorder's call (:meth:`gather_states`)."""
 
+    def on_plant_hello(self, router, j: int) -> None:
+        """A plant's HEARTBEAT: nothing to answer (its state 0 starts the lock step)."""
+
     def gather_states(self, swarm, k: int) -> dict:
         """Wait for the N states of step ``k`` and relay them at once (so the controllers
         compute while the run loop evaluates its own law, for the metrics)."""
@@ -67,6 +70,12 @@ class Realtime:
         for i in range(swarm.n):
             for _ in range(3):
                 r.link.send(encode_timesync_request(int(r.t0 * 1e9)), swarm.ports.plant(i))
+
+    def on_plant_hello(self, router, j: int) -> None:
+        """A plant still saying hello after the start (its three copies of the epoch were
+        lost: an impaired network) gets the epoch again, until its first state arrives."""
+        if router.t0 is not None and j not in router.last_state:
+            router.link.send(encode_timesync_request(int(router.t0 * 1e9)), router.ports.plant(j))
 
     def after_pump(self, router) -> None:
         """Relay every complete step at once, and a step whose deadline (half a period

@@ -50,6 +50,8 @@ __all__ = [
     "load_key_arg",
     "pad3",
     "parse_addr",
+    "peers_of",
+    "process_impairment",
     "run_node",
     "scenario_ports",
     "sigterm_exits",
@@ -121,6 +123,28 @@ def scenario_ports(sc) -> Ports:
                  hosts_tuple(net.get("controller_hosts"), sc.n, "[net].controller_hosts"))
 
 
+def process_impairment(table, seed: int, sender: str, peers, uav: int | None = None):
+    """The :class:`~cosim.net.impair.Impairment` of process ``sender`` (``plant3``,
+    ``controller3``, ``router``) from the run's checked ``[net.impair]`` table; ``peers``:
+    address -> (process name, UAV) of where it sends (:func:`peers_of`); None when its
+    link class is not impaired."""
+    if not table:
+        return None
+    from .impair import Impairment
+
+    imp = Impairment(table, seed, sender, peers, uav)
+    return imp if imp.active else None
+
+
+def peers_of(ports: Ports) -> dict[tuple[str, int], tuple[str, int | None]]:
+    """Every process of the run by address: (name, UAV) (the router's UAV is None)."""
+    peers: dict[tuple[str, int], tuple[str, int | None]] = {ports.router: ("router", None)}
+    for i in range(ports.n):
+        peers[ports.plant(i)] = (f"plant{i}", i)
+        peers[ports.controller(i)] = (f"controller{i}", i)
+    return peers
+
+
 @dataclass
 class UavSetup:
     """What a plant or controller process of UAV ``i`` derives from its scenario.
@@ -128,7 +152,8 @@ class UavSetup:
     ``init`` is the whole swarm's initial state (the same seeded state as inproc),
     ``seed`` the run's seed (it also seeds the plant's turbulence);
     ``ports`` the scenario's addresses (:func:`scenario_ports`), ``net`` its ``[net]``
-    section (None if it has none).
+    section (None if it has none), ``impair`` the run's checked ``[net.impair]`` table
+    (``--impair``, else the scenario's; None: no impairment).
     """
 
     sc: object
@@ -139,6 +164,7 @@ class UavSetup:
     init: object
     ports: Ports
     net: dict | None
+    impair: dict | None = None
 
 
 def uav_setup(args) -> UavSetup:
@@ -154,8 +180,15 @@ def uav_setup(args) -> UavSetup:
     seed = sc["scenario"]["seed"] if args.seed is None else int(args.seed)
     rate = sc["sim"]["control_rate_hz"]
     init = initial_state(sc, seed, args.allow_assumption_violations)
+    impair = (sc["net"] or {}).get("impair")
+    if getattr(args, "impair", None) is not None:  # the orchestrator's table, complete
+        from cosim.scenario import check_impair_table
+
+        from .impair import parse_impair_spec
+
+        impair = check_impair_table("--impair: ", parse_impair_spec(args.impair))
     return UavSetup(sc, i, 1.0 / rate, round(1e6 / rate), seed, init, scenario_ports(sc),
-                    sc["net"])
+                    sc["net"], impair)
 
 
 def parse_addr(text: str) -> tuple[str, int]:

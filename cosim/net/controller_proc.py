@@ -43,7 +43,16 @@ from cosim.transport.messages import (
     sysid_for_uav,
 )
 
-from .common import ParentWatch, is_end, load_key_arg, pad3, parse_addr, run_node, uav_setup
+from .common import (
+    ParentWatch,
+    is_end,
+    load_key_arg,
+    pad3,
+    parse_addr,
+    process_impairment,
+    run_node,
+    uav_setup,
+)
 
 __all__ = ["ControllerNode", "run_controller"]
 
@@ -71,8 +80,11 @@ class ControllerNode:
         port = args.port if args.port is not None else (port if u.net else 0)
         self.router = parse_addr(args.router) if args.router else u.ports.router
         plant = parse_addr(args.plant_addr) if args.plant_addr else u.ports.plant(self.i)
+        peers = {plant: (f"plant{self.i}", self.i), self.router: ("router", None)}
+        self.impairment = process_impairment(u.impair, u.seed, f"controller{self.i}", peers,
+                                             self.i)
         self.link = MavlinkUdpLink((host, port), plant, self.sysid, COMPID_CONTROLLER, key,
-                                   rcvbuf_bytes=1 << 21)
+                                   rcvbuf_bytes=1 << 21, impairment=self.impairment)
         self.resend_s = args.resend_ms / 1e3
         self.watch = ParentWatch()
         self.report_path = args.report
@@ -148,6 +160,7 @@ class ControllerNode:
     def report(self) -> dict:
         return {"role": "controller", "uav": self.i, "next_step": self.k, **self.stats,
                 "loop_cpu_s": round(time.process_time() - self.cpu0, 4),
+                "impair": None if self.impairment is None else self.impairment.report(),
                 "link": self.link.counters.as_dict(), "exit": self.exit, "error": self.error}
 
 

@@ -69,8 +69,9 @@ class NetOptions:
 
     @classmethod
     def merged(cls, scenario_net: dict | None, cli: dict | None) -> NetOptions:
-        """The scenario's ``[net]`` section, each key overridden by the command line's."""
-        d = {k: v for k, v in (scenario_net or {}).items() if v is not None}
+        """The scenario's ``[net]`` section, each key overridden by the command line's.
+        ``[net.impair]`` is not an option of the processes' own (cosim.net.impair)."""
+        d = {k: v for k, v in (scenario_net or {}).items() if v is not None and k != "impair"}
         d.update({k: v for k, v in (cli or {}).items() if v is not None})
         return cls.from_dict(d)
 

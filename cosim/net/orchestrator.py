@@ -88,7 +88,8 @@ from cosim.plants.base import PlantState
 from cosim.plants.registry import WIRE_EXTRAS, get_plant
 
 from .clock import get_clock
-from .common import Ports, hosts_tuple, parse_addr
+from .common import Ports, hosts_tuple, parse_addr, peers_of, process_impairment
+from .impair import summarise_links
 from .options import NetOptions
 from .recorder import RX_DROPS, InterruptedStart, RemoteController, RemoteSwarmPlant
 from .router import Router
@@ -109,10 +110,13 @@ def _check_setup(sc, dt: float) -> str:
     if not Path(sc.path).is_file():
         raise ScenarioError(f"--transport udp: the scenario must be a file the processes "
                             f"can load, got {sc.path!r}")
-    from cosim.scenario import load_scenario
+    from cosim.scenario import apply_overrides, load_scenario
 
     path = str(Path(sc.path).resolve())
-    if load_scenario(path).sections != sc.sections:
+    on_file = load_scenario(path)
+    if sc.overrides:  # [net.impair] only (cosim.run): given to the processes with --impair
+        on_file = apply_overrides(on_file, sc.overrides)
+    if on_file.sections != sc.sections:
         raise ScenarioError(f"--transport udp: the scenario differs from its file "
                             f"{sc.path} (changed after loading?); the processes load the "
                             f"file, so write the changed scenario to a file first")
@@ -151,8 +155,12 @@ class UdpSwarm:
             rate = sc["sim"]["control_rate_hz"]
             viewer = ViewerOut(parse_addr(net.telemetry_out), self.n, self.runkey.key,
                                max(1, rate // sc["sim"]["output_rate_hz"]), rate)
+        # [net.impair] (with --impair): the router's own links here, the others' in their
+        # processes (the table on their command line, cosim.net.supervisor)
+        self.impair_table = (sc["net"] or {}).get("impair")
         self.router = Router(self.ports, self.n, self.dim, dt, self.runkey.key, self.clock,
-                             viewer)
+                             viewer, process_impairment(self.impair_table, seed, "router",
+                                                        peers_of(self.ports)))
         self.sup = Supervisor(net, self.ports, self.n, dt, self.net_dir, self.router)
         self.on_close = None
         self._start_args = (opts, init, spec, plant_kind, controller, seed)
@@ -166,7 +174,7 @@ class UdpSwarm:
             compile_bytecode()
             warm_up(self.local, init, self.dt, aircraft=spec.aircraft, run_loop=True)
             self.sup.spawn_all(opts, plant_kind, controller, seed, self.runkey.path,
-                               self.scenario_file)
+                               self.scenario_file, self.impair_table)
             self.sup.wait_ready()
             self.cpu0 = time.process_time()
             (self.net_dir / "ready").write_text(f"{time.time():.6f}\n")  # for supervisors, tests
@@ -303,6 +311,20 @@ class UdpSwarm:
                 out[name] = None
         return out
 
+    def _impair_report(self, plants: list, ctrls: list) -> dict | None:
+        """``counters.net.impair``: the run's ``[net.impair]`` and what it did per link class,
+        per UAV and per link (:func:`cosim.net.impair.summarise_links`); None without one."""
+        if self.impair_table is None:
+            return None
+        links: dict = {}
+        for rep in [x.get("impair") for x in plants + ctrls]:
+            links.update(rep or {})
+        r = self.router
+        if r.impairment is not None:
+            links.update(r.impairment.report())
+        return {"config": self.impair_table, **summarise_links(links, self.n),
+                "links": dict(sorted(links.items()))}
+
     def net_report(self) -> dict:
         """The UDP run's own summary (in summary.json under ``counters.net``)."""
         r, sup = self.router, self.sup
@@ -340,6 +362,7 @@ class UdpSwarm:
             {"addr": self.net.telemetry_out, **r.viewer.stats},
             "link_totals": totals,
             "rx_dropped_total": sum(totals.get(k, 0) for k in RX_DROPS),
+            "impair": self._impair_report(plants, ctrls),
             "per_process": {"plants": plants, "controllers": ctrls},
         }
 

@@ -74,6 +74,7 @@ from .common import (
     is_tick,
     load_key_arg,
     parse_addr,
+    process_impairment,
     run_node,
     uav_setup,
 )
@@ -110,7 +111,10 @@ class PlantServer:
         host = args.host or host
         port = args.port if args.port is not None else (port if u.net else 0)
         router = parse_addr(args.router) if args.router else (u.ports.router if u.net else None)
-        self.link = MavlinkUdpLink((host, port), router, self.sysid, COMPID_PLANT, key)
+        peers = {router: ("router", None)} if router is not None else {}
+        self.impairment = process_impairment(u.impair, u.seed, f"plant{self.i}", peers, self.i)
+        self.link = MavlinkUdpLink((host, port), router, self.sysid, COMPID_PLANT, key,
+                                   impairment=self.impairment)
         self.output = args.output
         self.clock = args.clock or (u.net["clock"] if u.net else net_default("clock"))
         self.resend_s = args.resend_ms / 1e3
@@ -128,6 +132,7 @@ class PlantServer:
                       "ticks": 0, "resends": 0, "overruns": 0, "plant_cpu_s": 0.0}
         self.cpu0 = time.process_time()  # reset when the loop starts (loop_cpu_s)
         self.first_fallback = None
+        self.sp_stamps: set[int] = set()  # the steps a set-point was received for
         self.episodes: list[dict] = []  # fallback episodes: first step, time, reason, length
         self.exit = "running"
         self.error = None
@@ -149,7 +154,9 @@ class PlantServer:
         """(accel (dim,), step) of a set-point message, or None (counted) if unusable."""
         try:
             accel, t_ms = decode_setpoint(rx.msg)
-            return accel[:self.dim], time_ms_to_step(t_ms, self.period_us)
+            step = time_ms_to_step(t_ms, self.period_us)
+            self.sp_stamps.add(step)
+            return accel[:self.dim], step
         except WireFormatError:
             self.stats["bad_setpoints"] += 1
             return None
@@ -292,8 +299,11 @@ class PlantServer:
                 "sim_time_s": self.k * self.dt, **self.stats,
                 "loop_cpu_s": round(time.process_time() - self.cpu0, 4),
                 "first_fallback": self.first_fallback, "fallback_episodes": self.episodes,
+                "lost_setpoints": self.k - sum(1 for s in self.sp_stamps if s < self.k),
                 "plant_counters": self.plant.counters(),
-                "link": self.link.counters.as_dict(), "exit": self.exit, "error": self.error,
+                "link": self.link.counters.as_dict(),
+                "impair": None if self.impairment is None else self.impairment.report(),
+                "exit": self.exit, "error": self.error,
                 "final": {"pos_m": self.st.pos_m[0].tolist(),
                           "vel_mps": self.st.vel_mps[0].tolist()}}
 

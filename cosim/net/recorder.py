@@ -18,7 +18,8 @@ def plant_counters(net: dict, n: int) -> dict:
     """Per-UAV plant counts (lists of N) from the plant processes' reports, and ``net``."""
     plants = net["per_process"]["plants"]
     out: dict = {}
-    for key in ("fallback_steps", "held_steps", "late_setpoints", "setpoints_applied"):
+    for key in ("fallback_steps", "held_steps", "late_setpoints", "lost_setpoints",
+                "setpoints_applied"):
         out[key] = [int(p.get(key, 0)) for p in plants]
     merged: dict[str, list[int]] = {}
     for i, p in enumerate(plants):

@@ -21,6 +21,7 @@ from cosim.transport.messages import (
     encode_timesync_request,
     time_ms_to_step,
 )
+from cosim.transport.outbox import Outbox
 
 from .common import ROUTER_COMPID, ROUTER_SYSID
 
@@ -54,7 +55,8 @@ class Router:
     a tick instead of a batch). ``clock``: the clock policy (:mod:`cosim.net.clock`).
     """
 
-    def __init__(self, ports, n: int, dim: int, dt: float, key, clock, viewer=None):
+    def __init__(self, ports, n: int, dim: int, dt: float, key, clock, viewer=None,
+                 impairment=None):
         self.ports, self.n, self.dim, self.dt = ports, n, dim, dt
         self.period_us = round(dt * 1e6)
         self.clock, self.viewer = clock, viewer
@@ -71,10 +73,14 @@ class Router:
         self.relayed = -1    # the newest step relayed
         self.recorder_k = 0  # the run loop's step (tables are kept from two steps before it)
         self.link = MavlinkUdpLink(ports.router, None, ROUTER_SYSID, ROUTER_COMPID, key,
-                                   stamp_rules={}, rcvbuf_bytes=1 << 22)
+                                   stamp_rules={}, rcvbuf_bytes=1 << 22,
+                                   impairment=impairment)
         self._relay_codec = Mavlink2Codec(ROUTER_SYSID, ROUTER_COMPID, key, link_id=1)
         self.relay_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.relay_sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 22)
+        self.relay = Outbox(self.relay_sock, impairment)  # the batches leave here
+        self.link.add_outbox(self.relay)  # delayed batches go out while the router reads
+        self.impairment = impairment
         loopback = all(ports.controller(i)[0].startswith("127.") for i in range(n))
         self._relay_max = 65000 if loopback else 1400
 
@@ -96,7 +102,10 @@ class Router:
             self._on_state(rx)
         elif typ == "SET_POSITION_TARGET_LOCAL_NED" and rx.compid == COMPID_CONTROLLER:
             self._on_setpoint(rx)
-        elif typ != "HEARTBEAT":
+        elif typ == "HEARTBEAT":
+            if rx.compid == COMPID_PLANT and 0 <= rx.sysid - 1 < self.n:
+                self.clock.on_plant_hello(self, rx.sysid - 1)
+        else:
             self.stats["other_messages"] += 1
 
     def _on_state(self, rx) -> None:
@@ -186,7 +195,7 @@ class Router:
         addr = self.ports.controller(j)
         for data in self.batches[s]:
             try:
-                self.relay_sock.sendto(data, addr)
+                self.relay.send(data, addr)
                 self.stats["relay_datagrams"] += 1
             except OSError:
                 self.stats["relay_errors"] += 1
@@ -222,4 +231,5 @@ class Router:
 
     def close(self) -> None:
         self.link.close()
+        self.relay.close()
         self.relay_sock.close()

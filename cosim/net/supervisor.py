@@ -10,6 +10,7 @@ from cosim.errors import ScenarioError, SimulationError
 from cosim.transport.messages import COMPID_CONTROLLER, COMPID_PLANT
 
 from .children import Children
+from .impair import format_impair_spec
 from .options import parse_kills
 
 __all__ = ["Supervisor"]
@@ -38,13 +39,18 @@ class Supervisor:
         self.wall0 = time.monotonic()
 
     # --- start --------------------------------------------------------------------
-    def spawn_all(self, opts, plant_kind, controller, seed, key_path, scenario_file) -> None:
+    def spawn_all(self, opts, plant_kind, controller, seed, key_path, scenario_file,
+                  impair_table=None) -> None:
+        """Start the 2N processes; ``impair_table``: the run's checked ``[net.impair]`` (with
+        ``--impair``), given to each on its command line (None: the file's, which is none)."""
         env = dict(os.environ)
         env.setdefault("JSBSIM_DEBUG", "0")
         net = self.net
         common = [scenario_file, "--seed", str(seed), "--resend-ms", str(net.resend_ms)]
         if opts.allow_violations:
             common.append("--allow-assumption-violations")
+        if impair_table is not None:
+            common.append(f"--impair={format_impair_spec(impair_table)}")
         if key_path is not None:
             common += ["--key-file", str(key_path)]
         elif not net.signing:

@@ -1,7 +1,8 @@
 """The MAVLink 2 / UDP link layer between plant and controller processes.
 
 Modules: ``link`` (:class:`MavlinkUdpLink`, the socket), ``codec`` (framing,
-signing, per-drop counters), ``messages`` (ENU <-> NED encode/decode of the
+signing, per-drop counters), ``outbox`` (where datagrams leave a socket, through an
+optional network impairment), ``messages`` (ENU <-> NED encode/decode of the
 project's messages), ``stamps`` (stale/duplicate filter), ``keys`` (signing
 keys), ``dialect`` (``cosim.xml`` and its generated pymavlink module).
 """

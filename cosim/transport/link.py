@@ -36,6 +36,7 @@ from cosim.errors import ScenarioError
 from cosim.transport.codec import Decoded, LinkCounters, Mavlink2Codec
 from cosim.transport.dialect import cosim as mavlink
 from cosim.transport.messages import DEFAULT_STAMP_RULES, StampRule
+from cosim.transport.outbox import Outbox
 from cosim.transport.stamps import StampFilter, Verdict
 
 __all__ = ["Address", "MavlinkUdpLink", "Received"]
@@ -95,6 +96,12 @@ class MavlinkUdpLink:
         datagrams. On Linux, datagrams the kernel dropped because the buffer was
         full are counted in ``rx_kernel_drops`` (reported with the next datagram
         that does arrive).
+    impairment : an object with ``active`` and ``model_for(dest)`` (a
+        :class:`cosim.net.impair.Impairment`): every datagram sent goes through it
+        (:class:`~cosim.transport.outbox.Outbox`); None or inactive: sent as it is.
+        Delayed copies are sent by :meth:`recv` / :meth:`recv_all` / :meth:`send`
+        when due (and by :meth:`flush`), so a process that waits in :meth:`recv`
+        never holds them back.
 
     Every method that reads the network returns normally whatever arrives; only
     set-up mistakes raise (ScenarioError) and packing a field out of range raises
@@ -104,7 +111,8 @@ class MavlinkUdpLink:
     def __init__(self, local_addr: Address, remote_addr: Address | None, sysid: int, compid: int,
                  signing_key: bytes | None, accept_unsigned: bool = False, *, link_id: int = 0,
                  stamp_rules: Mapping[str, StampRule] | None = None,
-                 max_datagram_bytes: int = 1400, rcvbuf_bytes: int | None = None) -> None:
+                 max_datagram_bytes: int = 1400, rcvbuf_bytes: int | None = None,
+                 impairment=None) -> None:
         self.counters = LinkCounters()
         self._codec = Mavlink2Codec(sysid, compid, signing_key, accept_unsigned,
                                     link_id=link_id, counters=self.counters)
@@ -124,6 +132,23 @@ class MavlinkUdpLink:
             self._sock.close()
             raise ScenarioError(f"cannot bind MAVLink UDP link to {local_addr}: {exc}") from exc
         self._kernel_drops = self._enable_kernel_drop_count()
+        self.outbox = Outbox(self._sock, impairment)
+        #: outboxes flushed with this link's own (e.g. the router's relay socket)
+        self._outboxes: list[Outbox] = [self.outbox] if self.outbox.impaired else []
+
+    def add_outbox(self, outbox: Outbox) -> None:
+        """Flush ``outbox`` too whenever this link looks at its socket (:meth:`recv`)."""
+        if outbox.impaired:
+            self._outboxes.append(outbox)
+
+    def flush(self) -> None:
+        """Send the delayed datagrams that are due (see ``impairment``)."""
+        for ob in self._outboxes:
+            ob.flush()
+
+    def _next_due(self) -> float | None:
+        due = [t for t in (ob.next_due() for ob in self._outboxes) if t is not None]
+        return min(due) if due else None
 
     def _enable_kernel_drop_count(self) -> bool:
         if not sys.platform.startswith("linux") or not _OVFL_CMSG_SPACE:
@@ -180,6 +205,7 @@ class MavlinkUdpLink:
         return self._sock.fileno()
 
     def close(self) -> None:
+        self.outbox.close()
         self._sock.close()
 
     def __enter__(self) -> MavlinkUdpLink:  # noqa: PYI034 - a final class
@@ -226,7 +252,7 @@ class MavlinkUdpLink:
             c.tx_no_remote += n_msgs
             return False
         try:
-            self._sock.sendto(data, dest)
+            self.outbox.send(data, dest)
         except OSError:  # buffer full (BlockingIOError), unreachable, closed...
             c.tx_errors += n_msgs
             return False
@@ -245,6 +271,8 @@ class MavlinkUdpLink:
         checks the clock every 256 datagrams).
         """
         deadline = time.monotonic() + max(0.0, timeout_s)
+        if self._outboxes:
+            return self._recv_flushing(deadline)
         while True:
             reads = 0
             while not self._queue and self._read_one():
@@ -257,8 +285,29 @@ class MavlinkUdpLink:
             if remaining <= 0.0 or not self._wait_readable(remaining):
                 return None
 
+    def _recv_flushing(self, deadline: float) -> Received | None:
+        """:meth:`recv` with impaired outboxes: their delayed datagrams are sent when due,
+        and the wait for input never outlasts the next one's release time."""
+        while True:
+            self.flush()
+            reads = 0
+            while not self._queue and self._read_one():
+                reads += 1
+                if reads % 256 == 0 and time.monotonic() >= deadline:
+                    break
+            if self._queue:
+                return self._queue.popleft()
+            now = time.monotonic()
+            if now >= deadline:
+                return None
+            due = self._next_due()
+            wait = deadline - now if due is None else min(deadline - now, max(0.0, due - now))
+            if not self._wait_readable(wait) and (due is None or wait >= deadline - now):
+                return None
+
     def recv_all(self, max_datagrams: int = 4096) -> list[Received]:
         """Every accepted message available now (reading at most ``max_datagrams``), no waiting."""
+        self.flush()
         for _ in range(max_datagrams):
             if not self._read_one():
                 break
