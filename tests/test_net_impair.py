@@ -337,7 +337,10 @@ def test_lockstep_over_an_impaired_network_reproduces_inproc_on_jsbsim(tmp_path)
     impaired = apply_overrides(sc, {"net.impair": check_impair_table("",
                                                                      parse_impair_spec(IMPAIR))})
     udp, code_udp = execute(impaired, RunOptions(
-        out_dir=tmp_path / "udp", transport="udp", net={"base_port": _free_port_block(sc.n)},
+        out_dir=tmp_path / "udp", transport="udp",
+        # re-sends every 20 ms instead of 50: the same result (stamps decide, not timers), a
+        # shorter stall per lost datagram
+        net={"base_port": _free_port_block(sc.n), "resend_ms": 20.0},
         **kw))
     assert code_ref == code_udp == 0, (ref.get("error"), udp.get("error"))
     assert udp["outcome"] == ref["outcome"]
