@@ -370,3 +370,54 @@ def test_lockstep_over_an_impaired_network_reproduces_inproc_on_jsbsim(tmp_path)
     assert tot["replayed"] + tot["duplicate"] + tot["stale"] > 0
     assert json.loads((tmp_path / "udp" / "summary.json").read_text())["overrides"] == \
         impaired.overrides
+
+
+def test_a_link_sends_its_delayed_datagrams_while_it_waits_in_recv():
+    """MavlinkUdpLink on loopback: a datagram delayed 5 ms (and duplicated) leaves while the
+    sender waits in its own recv(); the receiver takes the first copy, drops the second."""
+    from cosim.transport import MavlinkUdpLink
+
+    key = bytes(range(32))
+    rx_link = MavlinkUdpLink(("127.0.0.1", 0), None, 255, 190, key)
+    dest = rx_link.local_addr
+    imp = Impairment({"delay_ms": 5.0, "dup": 0.999}, 1, "plant0", {dest: ("router", None)}, 0)
+    tx_link = MavlinkUdpLink(("127.0.0.1", 0), dest, 1, 1, key, impairment=imp)
+    try:
+        tx_link.send(encode_state(AgentState(0, 7, 7 * 20000, np.zeros(3), np.ones(3),
+                                             np.zeros(3))))
+        assert tx_link.outbox.next_due() is not None  # held, not sent
+        assert tx_link.recv(timeout_s=0.2) is None    # waits 0.2 s: past the 5 ms release
+        assert tx_link.outbox.next_due() is None
+        got = rx_link.recv(timeout_s=30.0)
+        assert got is not None and got.msg.step == 7
+        assert rx_link.recv(timeout_s=0.5) is None   # the copy: a duplicate stamp
+        assert rx_link.counters.duplicate + rx_link.counters.replayed == 1
+        assert imp.report()["plant0>router"]["duplicated"] == 1
+    finally:
+        tx_link.close()
+        rx_link.close()
+
+
+def test_real_time_repeats_the_start_epoch_to_a_plant_still_saying_hello():
+    from cosim.net.clock import Lockstep, Realtime
+    from cosim.net.common import Ports
+
+    class Router:
+        t0, last_state, ports = 100.0, {}, Ports(20000, 13)
+
+        class link:  # noqa: N801 - stands in for the router's MavlinkUdpLink
+            sent: list = []
+
+            @classmethod
+            def send(cls, msg, addr):
+                cls.sent.append((msg, addr))
+
+    Lockstep().on_plant_hello(Router, 3)
+    assert Router.link.sent == []
+    Realtime().on_plant_hello(Router, 3)
+    (msg, addr), = Router.link.sent
+    assert addr == Router.ports.plant(3) and msg.get_type() == "TIMESYNC" and \
+        msg.ts1 == 100 * 10**9 and msg.tc1 == 0
+    Router.last_state[3] = object()   # its first state is in: started
+    Realtime().on_plant_hello(Router, 3)
+    assert len(Router.link.sent) == 1
