@@ -153,15 +153,19 @@ SWARM_METRICS_MAX_N = 300
 def _swarm_metrics(res, sc: Scenario, i_f: int, R_m: float) -> dict | None:
     """order, safety, union, lambda_2/N and the times to containment and to order over the
     telemetry samples (:func:`cosim.swarm_metrics.summarise`); None above
-    :data:`SWARM_METRICS_MAX_N` agents or without samples."""
+    :data:`SWARM_METRICS_MAX_N` agents or without samples. The per-sample series become
+    columns of the run's swarm telemetry (swarm.parquet), so call it before writing that."""
     a = res.telemetry.arrays()
     if sc.n > SWARM_METRICS_MAX_N or len(a["t_s"]) == 0:
         return None
+    coll = sc["outcome"]["collision_distance_m"]
+    per_sample = swarm_metrics.series(a["pos_m"], a["vel_mps"], malicious=i_f, R_m=R_m,
+                                      collision_distance_m=coll)
+    res.telemetry.add_series(per_sample)
     m = swarm_metrics.summarise(
-        a["t_s"], a["pos_m"], a["vel_mps"], malicious=i_f, R_m=R_m,
-        collision_distance_m=sc["outcome"]["collision_distance_m"],
+        a["t_s"], a["pos_m"], a["vel_mps"], malicious=i_f, R_m=R_m, collision_distance_m=coll,
         containment_error_m=a.get("swarm.containment_error_m"),
-        containment_tol_m=sc["outcome"]["containment_tol_m"])
+        containment_tol_m=sc["outcome"]["containment_tol_m"], per_sample=per_sample)
     return {k: _num(v) for k, v in m.items()}
 
 
@@ -265,8 +269,9 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
         counters = plant.counters()
     finally:
         plant.close()
+    metrics = _swarm_metrics(res, sc, cfg.malicious, cfg.R_m)   # adds swarm.parquet columns
     res.telemetry.write(out, run_id)
-    summary = _summary(sc, opts, p, res, ctrl, cfg, init, counters, run_id)
+    summary = _summary(sc, opts, p, res, ctrl, cfg, init, counters, run_id, metrics)
     write_json_atomic(out / "summary.json", summary.to_dict())
     signalled = stop is not None and stop.requested
     if not signalled:
@@ -301,7 +306,8 @@ def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop) -
             print(f"cosim: figures not written: {type(exc).__name__}: {exc}", file=sys.stderr)
 
 
-def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str) -> RunSummary:
+def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
+             metrics: dict | None) -> RunSummary:
     l2 = list(ctrl.layers.layer2)
     i_f = cfg.malicious
     fin_pos, fin_vel = res.final_pos_m, res.final_vel_mps
@@ -320,7 +326,7 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str) ->
     stop = opts.stop
     init_edges = np.triu(res.initial_adj, 1)
     return RunSummary(
-        swarm_metrics=_swarm_metrics(res, sc, i_f, cfg.R_m),
+        swarm_metrics=metrics,
         scenario=sc.name, scenario_file=sc.path, plant=p.plant_kind, controller=p.controller,
         transport=opts.transport, seed=p.seed, duration_s=p.duration_s,
         control_rate_hz=p.rate_hz, delay_steps=p.delay_steps,

@@ -34,6 +34,7 @@ __all__ = [
     "pair_distances",
     "safety",
     "sample_metrics",
+    "series",
     "summarise",
     "time_settled",
     "time_to_containment",
@@ -198,8 +199,29 @@ def sample_metrics(dist_m, adj, vel_mps, *, malicious, collision_distance_m: flo
             "lambda2_norm": float(algebraic_connectivity(a)[0])}
 
 
+#: the per-sample series of :func:`series`, as columns of swarm.parquet
+SERIES = ("order", "safety", "union", "lambda2_norm")
+
+
+def series(pos_m, vel_mps, *, malicious, R_m: float, collision_distance_m: float) -> dict:
+    """The per-sample order, safety, union and lambda_2/N over the normal agents.
+
+    ``pos_m``, ``vel_mps`` (S, N, m) every agent's positions (m) and velocities (m/s);
+    neighbours are the pairs closer than ``R_m`` at each sample. Returns a dict of (S,)
+    arrays keyed by :data:`SERIES` (the columns of swarm.parquet).
+    """
+    keep = normal_agents(np.shape(pos_m)[1], malicious)
+    pos = np.asarray(pos_m, dtype=float)[:, keep]
+    vel = np.asarray(vel_mps, dtype=float)[:, keep]
+    dist = pair_distances(pos)
+    adj = neighbours(dist, R_m)
+    return {"order": order(vel, adj), "safety": safety(dist, collision_distance_m),
+            "union": union(adj), "lambda2_norm": algebraic_connectivity(adj)}
+
+
 def summarise(t_s, pos_m, vel_mps, *, malicious, R_m: float, collision_distance_m: float,
-              containment_error_m=None, containment_tol_m: float | None = None) -> dict:
+              containment_error_m=None, containment_tol_m: float | None = None,
+              per_sample: dict | None = None) -> dict:
     """The run's scalar swarm metrics over the normal agents.
 
     Parameters
@@ -218,16 +240,14 @@ def summarise(t_s, pos_m, vel_mps, *, malicious, R_m: float, collision_distance_
     ``safety_min``, ``union_final``,
     ``union_min``, ``lambda2_norm_final``, ``lambda2_norm_min``,
     ``t_containment_s``, ``t_order_s``.
+
+    ``per_sample``: the :func:`series` of these samples when already computed.
     """
     t = np.asarray(t_s, dtype=float)
-    keep = normal_agents(np.shape(pos_m)[1], malicious)
-    pos = np.asarray(pos_m, dtype=float)[:, keep]
-    vel = np.asarray(vel_mps, dtype=float)[:, keep]
-    dist = pair_distances(pos)
-    adj = neighbours(dist, R_m)
-    phi = order(vel, adj)
-    uni = union(adj)
-    lam = algebraic_connectivity(adj)
+    if per_sample is None:
+        per_sample = series(pos_m, vel_mps, malicious=malicious, R_m=R_m,
+                            collision_distance_m=collision_distance_m)
+    phi, uni, lam = per_sample["order"], per_sample["union"], per_sample["lambda2_norm"]
     t_cont = math.nan
     if containment_error_m is not None and containment_tol_m is not None:
         t_cont = time_to_containment(t, containment_error_m, containment_tol_m)
@@ -242,7 +262,7 @@ def summarise(t_s, pos_m, vel_mps, *, malicious, R_m: float, collision_distance_
     return {
         "order_final": last(phi),
         "order_mean": float(np.nanmean(phi)) if np.isfinite(phi).any() else math.nan,
-        "safety_min": low(safety(dist, collision_distance_m)),
+        "safety_min": low(per_sample["safety"]),
         "union_final": last(uni), "union_min": low(uni),
         "lambda2_norm_final": last(lam), "lambda2_norm_min": low(lam),
         "t_containment_s": t_cont, "t_order_s": t_ord,

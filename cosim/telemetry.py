@@ -10,7 +10,10 @@ Two files in the run directory, both readable by ``pandas.read_parquet`` or
 * ``swarm.parquet``: one row per sample: ``step``, ``t_s``, ``H``,
   ``k_hat_v``, ``k_hat_a``, ``k_hat_r``, ``velocity_spread_mps``,
   ``containment_error_m``, ``malicious_accel_mps2``, ``max_control_mps2``,
-  ``min_separation_m``, ``malicious_n_neighbours``.
+  ``min_separation_m``, ``malicious_n_neighbours``, and over the normal agents the
+  swarm metrics ``order``, ``safety``, ``union``, ``lambda2_norm``
+  (cosim.swarm_metrics.series; left out above 300 UAVs, whose Laplacian spectra
+  would cost O(N^3) per sample).
 """
 from __future__ import annotations
 
@@ -47,6 +50,16 @@ class TelemetryBuffer:
             self.extra.setdefault(k, []).append(np.asarray(v, dtype=float))
         for k, v in swarm.items():
             self.swarm.setdefault(k, []).append(float(v))
+
+    def add_series(self, columns: dict) -> None:
+        """Whole-run swarm columns computed after the run, one value per sample each
+        (``columns``: name -> (S,) array); written to swarm.parquet like the others."""
+        for k, v in columns.items():
+            v = np.asarray(v, dtype=float)
+            if v.shape != (len(self),):
+                raise ValueError(f"swarm column {k!r}: expected {len(self)} samples, got "
+                                 f"shape {v.shape}")
+            self.swarm[k] = v.tolist()
 
     def __len__(self) -> int:
         return len(self.t)
