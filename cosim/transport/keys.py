@@ -1,8 +1,11 @@
-"""MAVLink 2 signing keys: loading, checking and making them.
+"""MAVLink 2 signing keys: loading, checking, making and deriving them.
 
-A signing key is 32 bytes shared by every process of a run (MAVLink message
-signing, https://mavlink.io/en/guide/message_signing.html). The project
-stores it as 64 hexadecimal digits, in a file or in an environment variable
+A signing key is 32 bytes (MAVLink message signing,
+https://mavlink.io/en/guide/message_signing.html). A run has one *swarm
+secret*, held by the orchestrator only, and one key per UAV derived from it
+(:func:`derive_uav_key`): plant i and controller i hold UAV i's key and
+nothing else, the router holds all N. The project stores a key as 64
+hexadecimal digits, in a file or in an environment variable
 (``COSIM_MAVLINK_KEY`` by default). Whitespace (a trailing newline) is
 ignored; anything else that is not exactly 64 hex digits is a
 :class:`~cosim.errors.ScenarioError` that says how to make a valid key.
@@ -24,7 +27,10 @@ from cosim.errors import ScenarioError
 __all__ = [
     "DEFAULT_KEY_ENV",
     "KEY_LEN_BYTES",
+    "UAV_KEY_PERSON",
     "check_key",
+    "derive_uav_key",
+    "derive_uav_keys",
     "generate_key_hex",
     "key_from_env",
     "key_from_file",
@@ -113,3 +119,29 @@ def key_from_passphrase(passphrase: str) -> bytes:
 def generate_key_hex() -> str:
     """A fresh random key as 64 hex digits."""
     return secrets.token_hex(KEY_LEN_BYTES)
+
+
+#: BLAKE2b personalisation prefix of the per-UAV keys (followed by the UAV index).
+UAV_KEY_PERSON = b"cosim-uav"
+
+
+def derive_uav_key(secret: bytes, uav: int) -> bytes:
+    """UAV ``uav``'s 32-byte signing key, derived from the swarm ``secret``.
+
+    ``k_i = BLAKE2b-256(key=S, person=b"cosim-uav" + i as 4 bytes big-endian, data=b"")``
+
+    BLAKE2b used as a keyed PRF (a KDF for a uniformly random secret, RFC 7693 sec. 2.5):
+    deterministic, distinct per UAV, and one UAV's key tells nothing about the secret or
+    another UAV's key. ``uav`` is the UAV index (0-based, sysid - 1).
+    """
+    if not isinstance(uav, int) or not 0 <= uav < 2**32:
+        raise ScenarioError(f"UAV index for a signing key must be an int in 0..2**32-1, "
+                            f"got {uav!r}")
+    person = UAV_KEY_PERSON + uav.to_bytes(4, "big")
+    return hashlib.blake2b(b"", digest_size=KEY_LEN_BYTES, key=check_key(secret),
+                           person=person).digest()
+
+
+def derive_uav_keys(secret: bytes, n: int) -> list[bytes]:
+    """The keys of UAVs 0..n-1 (:func:`derive_uav_key`)."""
+    return [derive_uav_key(secret, i) for i in range(n)]
