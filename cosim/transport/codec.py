@@ -50,13 +50,15 @@ import operator
 import struct
 import time
 from dataclasses import asdict, dataclass
+from collections.abc import Mapping
 from typing import Any
 
 from cosim.errors import ScenarioError
 from cosim.transport.dialect import cosim as mavlink
 from cosim.transport.keys import check_key
 
-__all__ = ["Decoded", "LinkCounters", "Mavlink2Codec", "crc16_mcrf4xx", "signing_time_now"]
+__all__ = ["Decoded", "LinkCounters", "Mavlink2Codec", "crc16_mcrf4xx", "resign_frame",
+           "signing_time_now"]
 
 _MAGIC_V2 = 0xFD
 _MAGIC_V1 = 0xFE
@@ -150,6 +152,20 @@ def signing_time_now() -> int:
     return int((time.time() - _SIGNING_EPOCH_UNIX_S) * 100_000)
 
 
+def resign_frame(frame: bytes, key: bytes, link_id: int, timestamp: int) -> bytes:
+    """``frame`` (a signed MAVLink 2 frame) with its signature replaced: the same header,
+    payload and CRC, signed with ``key`` on ``link_id`` at signing time ``timestamp``.
+
+    What a relay does to hand each receiver a frame signed with that receiver's key: the
+    decoded message is the original's, bit for bit. Raises ValueError for a frame that is
+    not marked signed (signing off: relay it as it is).
+    """
+    if len(frame) < _HEADER_V2 + _CRC_LEN + _SIG_LEN or not frame[2] & _IFLAG_SIGNED:
+        raise ValueError("resign_frame needs a signed MAVLink 2 frame")
+    body = frame[:-_SIG_LEN] + _LINK_TS.pack(link_id, timestamp)[:7]
+    return body + hashlib.sha256(key + body).digest()[:6]
+
+
 @dataclass
 class LinkCounters:
     """Everything a link received, sent and dropped, as plain ints.
@@ -160,7 +176,7 @@ class LinkCounters:
     (MAVLink 1 frames, refused), ``truncated`` (frame cut short by the end
     of the datagram), ``unsupported_flags``, ``unknown_msg`` (id not in the
     dialect), ``bad_crc``, ``bad_signature`` (signature does not match our
-    key), ``replayed`` (valid signature but signing timestamp not newer
+    key, or the sender's in ``rx_keys``, or no key for the sender), ``replayed`` (valid signature but signing timestamp not newer
     than the stream's last, or a new stream over a minute old),
     ``unsigned`` (no signature while signing is required), ``decode_error``,
     ``wrong_target`` (addressed to another system/component), ``stale`` and
@@ -245,11 +261,17 @@ class Mavlink2Codec:
         Wrongly signed frames are always dropped.
     link_id : the signing link id written into outgoing signatures.
     counters : a :class:`LinkCounters` to update (a new one by default).
+    rx_keys : sender sysid -> the key its frames must be signed with (a process that
+        talks to several UAVs, each with its own key: the router). A signed frame from
+        a sysid not in the table is ``bad_signature``. None: every frame is checked
+        with ``signing_key``. Needs ``signing_key`` (what is sent unless :meth:`pack` is
+        given another key).
     """
 
     def __init__(self, sysid: int, compid: int, signing_key: bytes | None,
                  accept_unsigned: bool = False, *, link_id: int = 0,
-                 counters: LinkCounters | None = None) -> None:
+                 counters: LinkCounters | None = None,
+                 rx_keys: Mapping[int, bytes] | None = None) -> None:
         if not 1 <= sysid <= 255 or not 0 <= compid <= 255 or not 0 <= link_id <= 255:
             raise ScenarioError(f"MAVLink ids out of range: sysid {sysid} (1..255), "
                                 f"compid {compid} (0..255), link_id {link_id} (0..255)")
@@ -258,6 +280,10 @@ class Mavlink2Codec:
         self.accept_unsigned = bool(accept_unsigned)
         self.counters = counters if counters is not None else LinkCounters()
         self._key = None if signing_key is None else check_key(signing_key)
+        if rx_keys is not None and self._key is None:
+            raise ScenarioError("rx_keys (a key per sender) needs a signing key")
+        self._rx_keys = None if rx_keys is None else \
+            {int(k): check_key(v) for k, v in rx_keys.items()}
         # Packing/signing state: seq and the signing timestamp live here.
         self._tx = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         if self._key is not None:
@@ -275,17 +301,23 @@ class Mavlink2Codec:
 
     # --- send ---------------------------------------------------------------
 
-    def pack(self, msg: mavlink.MAVLink_message) -> bytes:
+    def pack(self, msg: mavlink.MAVLink_message, key: bytes | None = None) -> bytes:
         """One MAVLink 2 frame for ``msg`` (signed if we have a key); advances seq.
 
+        ``key``: sign this frame with ``key`` instead of the codec's own (the router,
+        signing for each receiver with the receiver's key; ignored without signing). One
+        signing timestamp counter serves every key, so each receiver's stream increases.
         Each call makes a new frame (new seq, new signing timestamp), so a
         re-send after a timeout is never mistaken for a replay.
         Raises ValueError if a field does not fit its wire type.
         """
-        if self._key is not None:
+        own = self._key
+        if own is not None:
             # Follow the wall clock (the spec's rule) instead of pymavlink's +1 per frame only.
             now = signing_time_now()
             self._tx.signing.timestamp = max(self._tx.signing.timestamp, now)
+            if key is not None:
+                self._key = self._tx.signing.secret_key = check_key(key)
         plan = _PLANS.get(msg.id)
         try:
             if plan is not None and type(msg) is plan.cls:
@@ -294,6 +326,9 @@ class Mavlink2Codec:
                 buf = msg.pack(self._tx)
         except Exception as exc:  # struct.error, OverflowError, TypeError from field packing
             raise ValueError(f"cannot pack {msg.get_type()}: {exc}") from exc
+        finally:
+            if own is not None:
+                self._key = self._tx.signing.secret_key = own
         self._tx.seq = (self._tx.seq + 1) & 0xFF
         return buf
 
@@ -390,9 +425,13 @@ class Mavlink2Codec:
         out.append(Decoded(msg, frame[5], frame[6], authenticated, frame))
 
     def _signature_ok(self, frame: bytes) -> bool:
-        """Verify the signature, then the stream's timestamp; count a failure."""
-        assert self._key is not None
-        digest = hashlib.sha256(self._key + frame[:-6]).digest()[:6]
+        """Verify the signature (with the sender's key: ``rx_keys``), then the stream's
+        timestamp; count a failure."""
+        key = self._key if self._rx_keys is None else self._rx_keys.get(frame[5])
+        if key is None:  # a sender we hold no key for
+            self.counters.bad_signature += 1
+            return False
+        digest = hashlib.sha256(key + frame[:-6]).digest()[:6]
         if not hmac.compare_digest(digest, frame[-6:]):
             self.counters.bad_signature += 1
             return False

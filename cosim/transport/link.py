@@ -84,6 +84,11 @@ class MavlinkUdpLink:
     sysid, compid : this endpoint's MAVLink ids (UAV index + 1; plant 1, controller 191).
     signing_key : 32-byte key; outgoing frames are signed, incoming frames must be
         signed with it. None turns signing off entirely.
+    rx_keys : sender sysid -> key: incoming frames must be signed with their sender's key
+        (a link that serves several UAVs, each with its own key: the router); needs
+        ``signing_key``.
+    tx_keys : destination address -> key: frames sent there are signed with that key
+        (the receiver's), others with ``signing_key``.
     accept_unsigned : with a key, accept unsigned frames too (counted).
     link_id : signing link id of outgoing frames.
     stamp_rules : message name -> rule giving ``(subkey, stamp)``; messages of these
@@ -112,10 +117,12 @@ class MavlinkUdpLink:
                  signing_key: bytes | None, accept_unsigned: bool = False, *, link_id: int = 0,
                  stamp_rules: Mapping[str, StampRule] | None = None,
                  max_datagram_bytes: int = 1400, rcvbuf_bytes: int | None = None,
-                 impairment=None) -> None:
+                 impairment=None, rx_keys: Mapping[int, bytes] | None = None,
+                 tx_keys: Mapping[Address, bytes] | None = None) -> None:
         self.counters = LinkCounters()
         self._codec = Mavlink2Codec(sysid, compid, signing_key, accept_unsigned,
-                                    link_id=link_id, counters=self.counters)
+                                    link_id=link_id, counters=self.counters, rx_keys=rx_keys)
+        self._tx_keys = dict(tx_keys or {})
         self._rules = self._rules_by_id(DEFAULT_STAMP_RULES if stamp_rules is None else stamp_rules)
         self.stamps = StampFilter()
         self._remote = remote_addr
@@ -223,7 +230,7 @@ class MavlinkUdpLink:
         seq and signing timestamp, and the receiver's stamp filter decides
         whether the content is new.
         """
-        return self._send_datagram(self._codec.pack(msg), 1, addr)
+        return self._send_datagram(self._codec.pack(msg, self._tx_key(addr)), 1, addr)
 
     def send_many(self, msgs: Iterable[mavlink.MAVLink_message],
                   addr: Address | None = None) -> bool:
@@ -231,7 +238,8 @@ class MavlinkUdpLink:
         ``max_datagram_bytes`` (e.g. a swarm's 13 COSIM_STATE frames, 114 bytes each
         signed). True if every datagram was sent. All messages are packed before
         anything is sent, so a field out of range sends nothing."""
-        frames = [self._codec.pack(m) for m in msgs]
+        key = self._tx_key(addr)
+        frames = [self._codec.pack(m, key) for m in msgs]
         ok = True
         chunk: list[bytes] = []
         size = 0
@@ -244,6 +252,12 @@ class MavlinkUdpLink:
         if chunk:
             ok &= self._send_datagram(b"".join(chunk), len(chunk), addr)
         return ok
+
+    def _tx_key(self, addr: Address | None) -> bytes | None:
+        """The key frames to ``addr`` (None: the remote) are signed with (None: our own)."""
+        if not self._tx_keys:
+            return None
+        return self._tx_keys.get(addr if addr is not None else self._remote)
 
     def _send_datagram(self, data: bytes, n_msgs: int, addr: Address | None) -> bool:
         c = self.counters
