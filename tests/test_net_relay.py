@@ -1,23 +1,27 @@
-"""The router's relay: the plants' own signed frames, one datagram on loopback, and a
-frame too old for a receiver's new signing stream re-signed by the router."""
+"""The router's relay: the plants' frames (header, payload, CRC unchanged) re-signed for
+each controller with that UAV's key, one datagram on loopback; a state the router filled
+in is packed by the router; a frame signed long ago is relayed with a fresh signature."""
 from __future__ import annotations
 
 import numpy as np
 
 from cosim.net.common import ROUTER_COMPID, ROUTER_SYSID
-from cosim.net.router import Router
+from cosim.net.router import RELAY_LINK_ID, Router
 from cosim.transport.codec import _PLANS, Mavlink2Codec, signing_time_now
+from cosim.transport.keys import derive_uav_keys
 from cosim.transport.messages import AgentState, COMPID_CONTROLLER, encode_state
 
-KEY = bytes(range(32))
+SECRET = bytes(range(32))
 N = 13
+KEYS = derive_uav_keys(SECRET, N)
 
 
 def _router(relay_max: int) -> Router:
     """A Router with only what pack_batch uses (no processes, no sockets)."""
     r = Router.__new__(Router)
-    r.n, r.raw, r._relay_max = N, {}, relay_max
-    r._relay_codec = Mavlink2Codec(ROUTER_SYSID, ROUTER_COMPID, KEY, link_id=1)
+    r.n, r.raw, r._relay_max, r._keys, r._relay_ts = N, {}, relay_max, KEYS, 0
+    r._relay_codec = Mavlink2Codec(ROUTER_SYSID, ROUTER_COMPID, bytes(32),
+                                   link_id=RELAY_LINK_ID)
     return r
 
 
@@ -26,40 +30,53 @@ def _state(j: int, s: int) -> AgentState:
                       np.zeros(3))
 
 
-def test_batch_is_the_plants_frames_unchanged_in_one_datagram_on_loopback():
-    plants = [Mavlink2Codec(j + 1, 1, KEY) for j in range(N)]
+def test_batch_is_the_plants_frames_re_signed_per_controller_in_one_datagram_on_loopback():
+    plants = [Mavlink2Codec(j + 1, 1, KEYS[j]) for j in range(N)]
     states = {j: _state(j, 5) for j in range(N)}
     r = _router(65000)
     r.raw[5] = {j: plants[j].pack(encode_state(states[j])) for j in range(N)}
     frames = dict(r.raw[5])
     out = r.pack_batch(5, states)
-    assert out == [b"".join(frames[j] for j in range(N))] and 5 not in r.raw
-    # a controller accepts all 13, authenticated, as sent by each plant
-    got = Mavlink2Codec(4, COMPID_CONTROLLER, KEY).decode_datagram(out[0])
+    assert sorted(out) == list(range(N)) and 5 not in r.raw
+    assert all(len(out[j]) == 1 for j in range(N))
+    # the same frames but for the signature (13 bytes), which differs per controller
+    for j in range(N):
+        got = out[j][0]
+        sizes = [len(frames[m]) for m in range(N)]
+        ends = np.cumsum(sizes)
+        for m, (a, b) in enumerate(zip(ends - sizes, ends)):
+            assert got[a:b - 13] == frames[m][:-13]
+            assert got[b - 13] == RELAY_LINK_ID
+    assert out[3][0] != out[4][0]
+    # controller 3 accepts its batch, all 13 authenticated, the plants' ids and bits
+    rx = Mavlink2Codec(4, COMPID_CONTROLLER, KEYS[3])
+    got = rx.decode_datagram(out[3][0])
     assert [(d.sysid, d.msg.uav_id, d.authenticated) for d in got] == \
         [(j + 1, j, True) for j in range(N)]
+    assert [d.msg.x for d in got] == [states[j].pos_enu_m[1] for j in range(N)]
+    # ... and none of controller 4's (signed with UAV 4's key)
+    assert rx.decode_datagram(out[4][0]) == [] and rx.counters.bad_signature == N
     # off loopback: datagrams of at most 1400 bytes
     r = _router(1400)
     r.raw[5] = frames
-    out = r.pack_batch(5, states)
-    assert len(out) == 2 and max(map(len, out)) <= 1400
-    assert b"".join(out) == b"".join(frames[j] for j in range(N))
+    out = r.pack_batch(5, states, [2])
+    assert list(out) == [2] and len(out[2]) == 2 and max(map(len, out[2])) <= 1400
 
 
-def test_a_missing_or_stale_frame_is_packed_and_signed_by_the_router():
+def test_a_missing_or_old_frame_is_relayed_with_a_fresh_signature():
     states = {j: _state(j, 0) for j in range(N)}
     # UAV 0's frame signed 2 min ago (a long start-up; pack itself follows the wall clock,
     # so the frame is made with the codec's fast path directly); the others are missing
-    c = Mavlink2Codec(1, 1, KEY)
+    c = Mavlink2Codec(1, 1, KEYS[0])
     c._tx.signing.timestamp = signing_time_now() - 120 * 100_000
     msg = encode_state(states[0])
     stale = c._pack_fast(msg, _PLANS[msg.id])
     r = _router(65000)
     r.raw[0] = {0: stale}
     out = r.pack_batch(0, states)
-    got = Mavlink2Codec(4, COMPID_CONTROLLER, KEY).decode_datagram(out[0])
+    got = Mavlink2Codec(4, COMPID_CONTROLLER, KEYS[3]).decode_datagram(out[3][0])
     assert [(d.sysid, d.msg.uav_id, d.authenticated) for d in got] == \
-        [(ROUTER_SYSID, j, True) for j in range(N)]
-    # the same stale frame straight to a fresh receiver is refused (why it is re-signed)
-    rx = Mavlink2Codec(4, COMPID_CONTROLLER, KEY)
+        [(1, 0, True)] + [(ROUTER_SYSID, j, True) for j in range(1, N)]
+    # the same old frame straight to a fresh receiver is refused (why it is re-signed)
+    rx = Mavlink2Codec(1, COMPID_CONTROLLER, KEYS[0])
     assert rx.decode_datagram(stale) == [] and rx.counters.replayed == 1

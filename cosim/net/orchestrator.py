@@ -68,9 +68,10 @@ Supervision: the children are started with ``sys.executable -m cosim`` in
 their own sessions (so a Ctrl-C reaches the orchestrator only, which then
 stops them), stopped with SIGTERM (they write their JSON reports), killed
 after a grace period, and always reaped; a child also exits by itself when
-its parent is gone. Signing is on by default: ``--key-file``, else
-COSIM_MAVLINK_KEY, else a fresh per-run key in a private temporary file
-that the children read and that is deleted at the end.
+its parent is gone. Signing is on by default, with a key per UAV derived from
+the swarm secret (``--key-file``, else COSIM_MAVLINK_KEY, else a fresh one;
+:mod:`.runkey`): plant i and controller i get UAV i's key only (a private
+temporary file, deleted at the end), the router holds all N.
 """
 from __future__ import annotations
 
@@ -149,16 +150,16 @@ class UdpSwarm:
         self.cur = None
         self.cpu0 = time.process_time()
         self._closed = False
-        self.runkey = RunKey(net.signing, net.key_file)
+        self.runkey = RunKey(net.signing, net.key_file, self.n)
         viewer = None
         if net.telemetry_out:
             rate = sc["sim"]["control_rate_hz"]
-            viewer = ViewerOut(parse_addr(net.telemetry_out), self.n, self.runkey.key,
+            viewer = ViewerOut(parse_addr(net.telemetry_out), self.n, self.runkey.uav_keys,
                                max(1, rate // sc["sim"]["output_rate_hz"]), rate)
         # [net.impair] (with --impair): the router's own links here, the others' in their
         # processes (the table on their command line, cosim.net.supervisor)
         self.impair_table = (sc["net"] or {}).get("impair")
-        self.router = Router(self.ports, self.n, self.dim, dt, self.runkey.key, self.clock,
+        self.router = Router(self.ports, self.n, self.dim, dt, self.runkey.uav_keys, self.clock,
                              viewer, process_impairment(self.impair_table, seed, "router",
                                                         peers_of(self.ports)))
         self.sup = Supervisor(net, self.ports, self.n, dt, self.net_dir, self.router)
@@ -173,7 +174,7 @@ class UdpSwarm:
             # compile or load the code once here, before the 2N children load it
             compile_bytecode()
             warm_up(self.local, init, self.dt, aircraft=spec.aircraft, run_loop=True)
-            self.sup.spawn_all(opts, plant_kind, controller, seed, self.runkey.path,
+            self.sup.spawn_all(opts, plant_kind, controller, seed, self.runkey.paths,
                                self.scenario_file, self.impair_table)
             self.sup.wait_ready()
             self.cpu0 = time.process_time()

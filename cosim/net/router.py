@@ -3,13 +3,14 @@ controllers, keeps the controllers' set-point copies for the telemetry, and cloc
 plants of lost controllers (see :mod:`cosim.net.orchestrator` for the protocol)."""
 from __future__ import annotations
 
+import secrets
 import socket
 from dataclasses import replace
 
 import numpy as np
 
 from cosim.transport import MavlinkUdpLink
-from cosim.transport.codec import Mavlink2Codec, signing_time_now
+from cosim.transport.codec import Mavlink2Codec, resign_frame, signing_time_now
 from cosim.transport.messages import (
     COMPID_CONTROLLER,
     COMPID_PLANT,
@@ -19,6 +20,7 @@ from cosim.transport.messages import (
     encode_end_of_run,
     encode_state,
     encode_timesync_request,
+    sysid_for_uav,
     time_ms_to_step,
 )
 from cosim.transport.outbox import Outbox
@@ -27,15 +29,8 @@ from .common import ROUTER_COMPID, ROUTER_SYSID
 
 __all__ = ["Router"]
 
-#: A plant's frame older than this (signing time, 10 us units) is re-signed by the relay.
-_RELAY_MAX_AGE_10US = 30 * 100_000
-
-
-def _fresh(frame: bytes, oldest: int) -> bool:
-    """True for an unsigned frame or one whose signing timestamp is at least ``oldest``."""
-    if not frame[2] & 0x01:
-        return True
-    return int.from_bytes(frame[-12:-6], "little") >= oldest
+#: The signing link id of the relayed frames (the router's own messages are on link 0).
+RELAY_LINK_ID = 1
 
 
 def _new_stats() -> dict:
@@ -49,20 +44,26 @@ class Router:
     """The router's link and tables.
 
     ``states[s][j]`` / ``raw[s][j]``: UAV j's state of step s (decoded / its plant's signed
-    frame); ``batches[s]``: the datagrams relayed for step s; ``sp[s][j]``: controller j's
+    frame); ``batches[s][j]``: the datagrams relayed to controller j for step s (signed with
+    UAV j's key); ``sp[s][j]``: controller j's
     set-point copy for step s; ``latest_sp[j]``: its newest (step, accel); ``last_state[j]``:
     UAV j's newest state. ``lost_ctrl``: the UAVs whose controller is lost (their plant gets
     a tick instead of a batch). ``clock``: the clock policy (:mod:`cosim.net.clock`).
+
+    ``uav_keys``: UAV j's signing key for each j (None: signing off). The router checks
+    what plant j and controller j send with key j (a frame whose sysid names UAV j but is
+    signed with another key is ``bad_signature``), and signs what it sends to them with
+    key j: ticks, the start epoch, the end of the run, and the relayed states.
     """
 
-    def __init__(self, ports, n: int, dim: int, dt: float, key, clock, viewer=None,
+    def __init__(self, ports, n: int, dim: int, dt: float, uav_keys, clock, viewer=None,
                  impairment=None):
         self.ports, self.n, self.dim, self.dt = ports, n, dim, dt
         self.period_us = round(dt * 1e6)
         self.clock, self.viewer = clock, viewer
         self.lost_ctrl: dict[int, dict] = {}
         self.states: dict[int, dict[int, object]] = {}
-        self.batches: dict[int, list] = {}
+        self.batches: dict[int, dict[int, list[bytes]]] = {}
         self.raw: dict[int, dict[int, bytes]] = {}
         self.sp: dict[int, dict[int, np.ndarray]] = {}
         self.latest_sp: dict[int, tuple[int, np.ndarray]] = {}
@@ -72,10 +73,20 @@ class Router:
         self.t0 = None       # real time: the wall-clock epoch of step 0, s
         self.relayed = -1    # the newest step relayed
         self.recorder_k = 0  # the run loop's step (tables are kept from two steps before it)
-        self.link = MavlinkUdpLink(ports.router, None, ROUTER_SYSID, ROUTER_COMPID, key,
+        self._keys = None if uav_keys is None else list(uav_keys)
+        # frames to an address that is no UAV's are signed with a key nobody else holds
+        own = None if uav_keys is None else secrets.token_bytes(32)
+        rx_keys = tx_keys = None
+        if self._keys is not None:
+            rx_keys = {sysid_for_uav(j): k for j, k in enumerate(self._keys)}
+            tx_keys = {**{ports.plant(j): k for j, k in enumerate(self._keys)},
+                       **{ports.controller(j): k for j, k in enumerate(self._keys)}}
+        self.link = MavlinkUdpLink(ports.router, None, ROUTER_SYSID, ROUTER_COMPID, own,
                                    stamp_rules={}, rcvbuf_bytes=1 << 22,
-                                   impairment=impairment)
-        self._relay_codec = Mavlink2Codec(ROUTER_SYSID, ROUTER_COMPID, key, link_id=1)
+                                   impairment=impairment, rx_keys=rx_keys, tx_keys=tx_keys)
+        self._relay_codec = Mavlink2Codec(ROUTER_SYSID, ROUTER_COMPID, own,
+                                          link_id=RELAY_LINK_ID)
+        self._relay_ts = 0  # the newest signing timestamp of a relayed frame
         self.relay_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.relay_sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 22)
         self.relay = Outbox(self.relay_sock, impairment)  # the batches leave here
@@ -164,19 +175,34 @@ class Router:
         return d
 
     # --- relaying ------------------------------------------------------------------
-    def pack_batch(self, s: int, states: dict) -> list[bytes]:
-        """The batch's datagrams, built once for all N controllers. Each state goes as its
-        plant sent and signed it (``raw``: nothing to re-pack or re-sign); a state the router
-        filled in (real time: a missing UAV's last state, re-stamped) is packed and signed
-        as the router on signing link 1, a stream of its own, so its signing timestamps
-        never interleave with the router link's (link 0). On loopback the batch is one
-        datagram, else datagrams of at most 1400 bytes. A plant's frame signed more than
-        30 s ago (a long start-up) is re-signed too: a receiver refuses a new signing stream
-        that starts over a minute behind its clock."""
+    def pack_batch(self, s: int, states: dict, to=None) -> dict[int, list[bytes]]:
+        """Step ``s``'s batch for each controller in ``to`` (default: all N): {j: datagrams}.
+
+        Each state is its plant's frame as received (``raw``: header, payload and CRC
+        unchanged, so every controller decodes the plant's bits); a state the router filled
+        in (real time: a missing UAV's last state, re-stamped) is packed as the router. With
+        signing, each frame is re-signed for controller j with UAV j's key
+        (:func:`~cosim.transport.codec.resign_frame`) on signing link 1, a stream of its
+        own, at signing time now (so a long start-up never makes a frame too old for a new
+        stream); controller j holds key j only and accepts nothing else. On loopback a
+        controller's batch is one datagram, else datagrams of at most 1400 bytes."""
         raw = self.raw.pop(s, {})
-        oldest = signing_time_now() - _RELAY_MAX_AGE_10US
-        frames = [raw[j] if j in raw and _fresh(raw[j], oldest)
-                  else self._relay_codec.pack(encode_state(states[j])) for j in range(self.n)]
+        frames = [raw[j] if j in raw else self._relay_codec.pack(encode_state(states[j]))
+                  for j in range(self.n)]
+        to = range(self.n) if to is None else to
+        if self._keys is None:
+            same = self._datagrams(frames)
+            return {j: same for j in to}
+        out = {}
+        for j in to:
+            ts = self._relay_ts = max(self._relay_ts + 1, signing_time_now())
+            self._relay_ts += len(frames) - 1
+            key = self._keys[j]
+            out[j] = self._datagrams([resign_frame(f, key, RELAY_LINK_ID, ts + m)
+                                      for m, f in enumerate(frames)])
+        return out
+
+    def _datagrams(self, frames: list[bytes]) -> list[bytes]:
         out, chunk, size = [], [], 0
         for frame in frames:
             if chunk and size + len(frame) > self._relay_max:
@@ -189,11 +215,11 @@ class Router:
         return out
 
     def send_batch_to(self, j: int, s: int) -> None:
-        if j in self.lost_ctrl:
+        if j in self.lost_ctrl or j not in self.batches[s]:
             self.tick(j, s)
             return
         addr = self.ports.controller(j)
-        for data in self.batches[s]:
+        for data in self.batches[s][j]:
             try:
                 self.relay.send(data, addr)
                 self.stats["relay_datagrams"] += 1
@@ -208,7 +234,8 @@ class Router:
     def forward(self, s: int, states: dict) -> None:
         """Relay step ``s``'s batch to every controller (and the viewer); prune old steps."""
         self.relayed = max(self.relayed, s)
-        self.batches[s] = self.pack_batch(s, states)
+        self.batches[s] = self.pack_batch(s, states,
+                                          [j for j in range(self.n) if j not in self.lost_ctrl])
         self.stats["batches"] += 1
         if self.viewer is not None:
             self.viewer.send(s, states)

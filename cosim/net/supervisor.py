@@ -7,6 +7,7 @@ import socket
 import time
 
 from cosim.errors import ScenarioError, SimulationError
+from cosim.transport.keys import DEFAULT_KEY_ENV
 from cosim.transport.messages import COMPID_CONTROLLER, COMPID_PLANT
 
 from .children import Children
@@ -39,11 +40,14 @@ class Supervisor:
         self.wall0 = time.monotonic()
 
     # --- start --------------------------------------------------------------------
-    def spawn_all(self, opts, plant_kind, controller, seed, key_path, scenario_file,
+    def spawn_all(self, opts, plant_kind, controller, seed, key_paths, scenario_file,
                   impair_table=None) -> None:
-        """Start the 2N processes; ``impair_table``: the run's checked ``[net.impair]`` (with
-        ``--impair``), given to each on its command line (None: the file's, which is none)."""
+        """Start the 2N processes; ``key_paths``: UAV i's key file for plant i and controller
+        i (None: signing off); ``impair_table``: the run's checked ``[net.impair]`` (with
+        ``--impair``), given to each on its command line (None: the file's, which is none).
+        The swarm secret stays here: COSIM_MAVLINK_KEY is not passed on."""
         env = dict(os.environ)
+        env.pop(DEFAULT_KEY_ENV, None)
         env.setdefault("JSBSIM_DEBUG", "0")
         net = self.net
         common = [scenario_file, "--seed", str(seed), "--resend-ms", str(net.resend_ms)]
@@ -51,15 +55,17 @@ class Supervisor:
             common.append("--allow-assumption-violations")
         if impair_table is not None:
             common.append(f"--impair={format_impair_spec(impair_table)}")
-        if key_path is not None:
-            common += ["--key-file", str(key_path)]
-        elif not net.signing:
+        if key_paths is None:
             common.append("--no-signing")
         router = f"{net.host}:{self.ports.base}"
         self.check_local_hosts()
+
+        def key(i: int) -> list[str]:
+            return [] if key_paths is None else ["--key-file", str(key_paths[i])]
+
         for i in range(self.n):
             self.children.spawn(f"plant{i}", [
-                "plant", *common, "--id", str(i), "--plant", plant_kind,
+                "plant", *common, *key(i), "--id", str(i), "--plant", plant_kind,
                 "--host", self.ports.plant(i)[0],
                 "--port", str(self.ports.plant(i)[1]), "--router", router,
                 "--clock", net.clock, "--fallback-ms", str(net.plant_fallback_ms),
@@ -68,7 +74,7 @@ class Supervisor:
         for i in range(self.n):
             host, port = self.ports.plant(i)
             self.children.spawn(f"controller{i}", [
-                "controller", *common, "--id", str(i), "--controller", controller,
+                "controller", *common, *key(i), "--id", str(i), "--controller", controller,
                 "--host", self.ports.controller(i)[0],
                 "--port", str(self.ports.controller(i)[1]), "--plant-addr", f"{host}:{port}",
                 "--router", router, "--report", str(self.net_dir / f"controller{i}.json")], env)

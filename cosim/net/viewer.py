@@ -18,12 +18,14 @@ class ViewerOut:
     """The swarm as N MAVLink systems for third-party viewers (MAVProxy, QGroundControl,
     a plain ``mavutil`` connection): each UAV's HEARTBEAT (once per simulated second) and
     LOCAL_POSITION_NED + ATTITUDE (at the scenario's output rate), sent as system
-    ``i + 1``, component 1, signed with the run's key (a viewer without the key can still
-    read them), to one UDP address."""
+    ``i + 1``, component 1, signed with UAV i's key (``uav_keys``, None: unsigned; a viewer
+    without the keys can still read them), to one UDP address."""
 
-    def __init__(self, addr, n: int, key, every: int, rate_hz: int):
+    def __init__(self, addr, n: int, uav_keys, every: int, rate_hz: int):
         self.addr, self.every, self.rate = addr, every, rate_hz
-        self.codecs = [Mavlink2Codec(sysid_for_uav(i), COMPID_PLANT, key) for i in range(n)]
+        self.codecs = [Mavlink2Codec(sysid_for_uav(i), COMPID_PLANT,
+                                     None if uav_keys is None else uav_keys[i])
+                       for i in range(n)]
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.hb = encode_heartbeat("plant")
