@@ -176,8 +176,9 @@ class LinkCounters:
     (MAVLink 1 frames, refused), ``truncated`` (frame cut short by the end
     of the datagram), ``unsupported_flags``, ``unknown_msg`` (id not in the
     dialect), ``bad_crc``, ``bad_signature`` (signature does not match our
-    key, or the sender's in ``rx_keys``, or no key for the sender), ``replayed`` (valid signature but signing timestamp not newer
-    than the stream's last, or a new stream over a minute old),
+    key, or the sender's in ``rx_keys``, or no key for the sender), ``replayed``
+    (valid signature but signing timestamp not newer than the stream's last, or a
+    new stream over a minute old),
     ``unsigned`` (no signature while signing is required), ``decode_error``,
     ``wrong_target`` (addressed to another system/component), ``stale`` and
     ``duplicate`` (simulation stamp older than / equal to the stream's last; these
