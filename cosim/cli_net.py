@@ -38,8 +38,9 @@ def _add_run_options(run) -> None:
                    help="udp: likewise for controller i (default: [net].controller_hosts, "
                         "else --host)")
     g.add_argument("--key-file", dest="net_key_file", metavar="FILE",
-                   help="udp: MAVLink signing key (64 hex digits); default $COSIM_MAVLINK_KEY, "
-                        "else a fresh key for this run")
+                   help="udp: the swarm secret (64 hex digits; each UAV's key is derived from "
+                        "it), or a directory of uav<i>.key; default $COSIM_MAVLINK_KEY, "
+                        "else a fresh secret for this run")
     g.add_argument("--no-signing", dest="net_signing", action="store_false", default=None,
                    help="udp: sign nothing and check nothing (trusted set-ups only)")
     g.add_argument("--telemetry-out", dest="net_telemetry_out", metavar="HOST:PORT",
@@ -64,7 +65,7 @@ def _add_uav_args(p) -> None:
     p.add_argument("--seed", type=int, help="seed of the initial state (default: scenario's)")
     p.add_argument("--host", help="address to bind (default: the scenario's [net], else "
                                   "127.0.0.1)")
-    p.add_argument("--key-file", help="signing key file (default: $COSIM_MAVLINK_KEY)")
+    p.add_argument("--key-file", help="this UAV's signing key file (default: $COSIM_MAVLINK_KEY)")
     p.add_argument("--no-signing", action="store_true", help="sign nothing, check nothing")
     p.add_argument("--report", help="write a JSON report here on exit")
     p.add_argument("--allow-assumption-violations", action="store_true")
