@@ -1,7 +1,7 @@
 """The orchestrator of ``cosim run --transport udp``: composes the parts of a UDP run.
 
 The parts, one job each: :mod:`.options` (settings and their defaults),
-:mod:`.runkey` (the signing key), :mod:`.supervisor` and :mod:`.children`
+:mod:`.runkey` (the signing keys), :mod:`.supervisor` and :mod:`.children`
 (starting, watching, stopping the processes), :mod:`.router` (states in,
 batches out), :mod:`.clock` (lockstep / realtime: who waits for whom),
 :mod:`.viewer` (``--telemetry-out``), :mod:`.recorder` (what the run loop is
