@@ -25,6 +25,16 @@ sensing disc by the barrier
     \\qquad W = 0,\\ d \\ge \\rho
 
 which is unbounded at d = R and C^1 at d = rho.
+
+``pair_weight`` (opt-in, ``[layer3].degree_normalised_ref``) scales both pair terms of
+the pair (k, p) by the symmetric weight
+
+.. math::
+    w_{kp} = \\frac{2 s_{ref}}{|\\mathcal N_k(0)| + |\\mathcal N_p(0)|}
+
+fixed from the degrees at t = 0, so that an agent's summed gain does not grow with its
+neighbour count; w_kp = w_pk keeps the pair forces symmetric. The gains' law
+:math:`\\dot\\alpha_{kp}` is not weighted.
 """
 from __future__ import annotations
 
@@ -46,7 +56,7 @@ SWITCHES = ("sign", "sat")
 def layer3_accel(geo: Geometry, rows: np.ndarray, cols: np.ndarray, alpha: np.ndarray,
                  gamma: float, R_m: float, E: float, switch: str, width_mps: float,
                  dt_s: float, alpha_max_mps2: float | None = None, guard=None,
-                 clamped: np.ndarray | None = None) -> np.ndarray:
+                 clamped: np.ndarray | None = None, pair_weight=None) -> np.ndarray:
     r"""(u3) for the Layer-3 agents ``rows``; advances their gains alpha in place.
 
     Parameters
@@ -68,6 +78,9 @@ def layer3_accel(geo: Geometry, rows: np.ndarray, cols: np.ndarray, alpha: np.nd
         call to the next). A row's first evaluation projects all its N gains, as the
         all-pairs kernel does at every evaluation; later ones only the candidates'
         (the others are unchanged since, so already projected). None: every row whole.
+    pair_weight : None (w_kp = 1, the paper's law), or (s_ref, deg0) with deg0 (N,) the
+        agents' neighbour counts at t = 0: both pair terms of (k, p) are multiplied by
+        w_kp = 2 s_ref / (deg0[k] + deg0[p]) (module docstring).
 
     Returns
     -------
@@ -87,6 +100,10 @@ def layer3_accel(geo: Geometry, rows: np.ndarray, cols: np.ndarray, alpha: np.nd
         raise ValueError(f"rows must be agent ids 0..{n - 1}, got {rows}")
     i_f, rho_m, weight = (0, math.inf, 0.0) if guard is None else guard
     a_max = math.inf if alpha_max_mps2 is None else float(alpha_max_mps2)
+    s_ref, deg0 = (0.0, np.zeros(n)) if pair_weight is None else pair_weight
+    deg0 = np.ascontiguousarray(deg0, dtype=np.float64)
+    if deg0.shape != (n,):
+        raise ValueError(f"pair_weight degrees must be ({n},), got {deg0.shape}")
     if isinstance(geo, SparseGeometry) and (geo.R_m, geo.E) == (R_m, E):
         if clamped is None:
             clamped = np.zeros(n, dtype=bool)
@@ -97,18 +114,26 @@ def layer3_accel(geo: Geometry, rows: np.ndarray, cols: np.ndarray, alpha: np.nd
                                     geo.phi_r, geo.phi_a, alpha, clamped, rows, float(gamma),
                                     switch == "sign", 1.0 / width_mps, float(dt_s), a_max,
                                     guard is not None, int(i_f), float(R_m), float(rho_m),
-                                    float(weight))
+                                    float(weight), float(s_ref), deg0)
     phi_r, phi_a = geo.factors(R_m, E)
     return adaptive_rows(geo.x_ij, geo.v_ij, geo.dist_m, geo.adj,
                          np.ascontiguousarray(cols, dtype=bool), phi_r, phi_a, alpha,
                          rows, float(gamma), switch == "sign",
                          1.0 / width_mps, float(dt_s), a_max, guard is not None, int(i_f),
-                         float(R_m), float(rho_m), float(weight))
+                         float(R_m), float(rho_m), float(weight), float(s_ref), deg0)
+
+
+@jit
+def _pair_weight(s_ref, deg_k, deg_p):
+    """2 s_ref / (deg_k + deg_p); 1.0 (the unweighted law, to the bit) when s_ref <= 0."""
+    if s_ref > 0.0:
+        return 2.0 * s_ref / (deg_k + deg_p)
+    return 1.0
 
 
 @jit
 def adaptive_rows(x_ij, v_ij, dist, adj, cols, phi_r, phi_a, alpha, rows, gamma, sign,
-                  inv_width, dt_s, alpha_max, guard, i_f, R_m, rho_m, weight):
+                  inv_width, dt_s, alpha_max, guard, i_f, R_m, rho_m, weight, s_ref, deg0):
     """Kernel of :func:`layer3_accel`: (u3) for the agents ``rows``; advances their gains.
 
     A row k sums over p with ``adj[k, p] and cols[p]``. The switch is sgn
@@ -116,7 +141,8 @@ def adaptive_rows(x_ij, v_ij, dist, adj, cols, phi_r, phi_a, alpha, rows, gamma,
     in place by forward Euler over ``dt_s`` (alpha_kp += dt gamma |v_k - v_p|_1
     for its neighbours), then projected onto alpha <= ``alpha_max`` (pass inf
     for none). With ``guard`` the force of the barrier W (module docstring) is
-    subtracted. Returns (len(rows), m).
+    subtracted. With ``s_ref > 0`` the pair terms of (k, p) are multiplied by
+    2 s_ref / (deg0[k] + deg0[p]). Returns (len(rows), m).
     """
     n = x_ij.shape[0]
     m = x_ij.shape[2]
@@ -127,6 +153,7 @@ def adaptive_rows(x_ij, v_ij, dist, adj, cols, phi_r, phi_a, alpha, rows, gamma,
             al = alpha[k, p]
             if adj[k, p] and cols[p]:
                 ph = phi_r[k, p] + phi_a[k, p]
+                w = _pair_weight(s_ref, deg0[k], deg0[p])
                 l1 = 0.0
                 for c in range(m):
                     z = v_ij[k, p, c]
@@ -134,7 +161,7 @@ def adaptive_rows(x_ij, v_ij, dist, adj, cols, phi_r, phi_a, alpha, rows, gamma,
                         sw = np.sign(z)
                     else:
                         sw = min(max(z * inv_width, -1.0), 1.0)
-                    out[a, c] -= al * sw + ph * x_ij[k, p, c]
+                    out[a, c] -= w * (al * sw + ph * x_ij[k, p, c])
                     l1 += abs(z)
                 al = al + dt_s * (gamma * l1)
             alpha[k, p] = min(al, alpha_max)
@@ -151,7 +178,7 @@ def adaptive_rows(x_ij, v_ij, dist, adj, cols, phi_r, phi_a, alpha, rows, gamma,
 @jit
 def adaptive_rows_sparse(pos_m, indptr, indices, x, v, edge, cols, phi_r, phi_a, alpha,
                          clamped, rows, gamma, sign, inv_width, dt_s, alpha_max, guard, i_f,
-                         R_m, rho_m, weight):
+                         R_m, rho_m, weight, s_ref, deg0):
     """:func:`adaptive_rows` over the candidate pairs (CSR ``indptr``, ``indices``; per
     pair x, v (nnz, m), ``edge``, phi_r, phi_a (nnz,)); the same result to the bit.
 
@@ -178,6 +205,7 @@ def adaptive_rows_sparse(pos_m, indptr, indices, x, v, edge, cols, phi_r, phi_a,
             if cand:
                 if edge[q] and cols[p]:
                     ph = phi_r[q] + phi_a[q]
+                    w = _pair_weight(s_ref, deg0[k], deg0[p])
                     l1 = 0.0
                     for c in range(m):
                         z = v[q, c]
@@ -185,7 +213,7 @@ def adaptive_rows_sparse(pos_m, indptr, indices, x, v, edge, cols, phi_r, phi_a,
                             sw = np.sign(z)
                         else:
                             sw = min(max(z * inv_width, -1.0), 1.0)
-                        out[a, c] -= al * sw + ph * x[q, c]
+                        out[a, c] -= w * (al * sw + ph * x[q, c])
                         l1 += abs(z)
                     al = al + dt_s * (gamma * l1)
                 q += 1
@@ -219,7 +247,7 @@ def _guard_force_reference(geo, rows, i_f, R_m, rho_m, weight):
 
 
 def layer3_accel_reference(geo: Geometry, rows, cols, alpha, gamma, R_m, E, switch, width_mps,
-                           dt_s, alpha_max_mps2=None, guard=None):
+                           dt_s, alpha_max_mps2=None, guard=None, pair_weight=None):
     """The numpy formulation of :func:`layer3_accel` (same arguments), without side effects.
 
     Returns (u (n3, m), the advanced gains of those rows (n3, N)); ``alpha`` is not changed.
@@ -230,7 +258,13 @@ def layer3_accel_reference(geo: Geometry, rows, cols, alpha, gamma, R_m, E, swit
     v = geo.v_ij[rows]
     w_sw = (alpha[rows] * m)[:, :, None] * _switch_reference(v, switch, width_mps)
     w_x = ((phi_r[rows] + phi_a[rows]) * m)[:, :, None] * geo.x_ij[rows]
-    u = -(w_sw + w_x).sum(axis=1)
+    if pair_weight is None:
+        u = -(w_sw + w_x).sum(axis=1)
+    else:
+        s_ref, deg0 = pair_weight
+        deg0 = np.asarray(deg0, dtype=np.float64)
+        w = 2.0 * s_ref / (deg0[rows][:, None] + deg0[None, :])
+        u = -(w[:, :, None] * (w_sw + w_x)).sum(axis=1)
     if guard is not None:
         i_f, rho_m, weight = guard
         u -= _guard_force_reference(geo, rows, i_f, R_m, rho_m, weight)

@@ -46,6 +46,9 @@ class FlockingConfig:
     alpha_max_mps2: float | None = None  # projection of the gains alpha; None: unbounded (literal)
     guard_rho_m: float | None = None    # None: no guard (literal)
     guard_weight: float = 1.0
+    # the pair weight 2 s_ref / (|N_k(0)| + |N_p(0)|) on (u3)'s pair terms
+    # (controllers.adaptive); None: unweighted (literal)
+    degree_normalised_ref: float | None = None
     # the W-MSR baseline (controllers.wmsr): values trimmed on each side
     wmsr_F: int = 1
     # the known control delay (controllers.predict): commands reach the plant delay_steps

@@ -44,6 +44,12 @@ class PaperLaw:
             self._guard = (cfg.malicious, cfg.guard_rho_m, cfg.guard_weight)
         self.alpha = np.full((n, n), float(cfg.alpha0))
         self._clamped = np.zeros(n, dtype=bool)   # rows of alpha projected whole (sparse)
+        self._pair_weight = None
+        if cfg.degree_normalised_ref is not None:   # neighbour counts at t = 0, >= 1
+            d = np.linalg.norm(setup.pos0_m[:, None] - setup.pos0_m[None, :], axis=-1)
+            deg0 = (((d < cfg.R_m) & (d > 0.0)) & self._l3_cols[None, :]).sum(axis=1)
+            self._pair_weight = (float(cfg.degree_normalised_ref),
+                                 np.maximum(deg0, 1).astype(np.float64))
         self._cage_local = local_cage(self.cage)
 
     def __call__(self, s: LawSample, u: np.ndarray) -> None:
@@ -65,4 +71,5 @@ class PaperLaw:
         if len(l3_ids):
             u[l3_ids] = layer3_accel(geo, l3_ids, self._l3_cols, self.alpha, cfg.gamma_kp,
                                      cfg.R_m, cfg.E, cfg.switch, cfg.switch_width_mps,
-                                     s.dt_s, cfg.alpha_max_mps2, self._guard, self._clamped)
+                                     s.dt_s, cfg.alpha_max_mps2, self._guard, self._clamped,
+                                     self._pair_weight)

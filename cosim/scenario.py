@@ -181,6 +181,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "guard": Key(str, "none", ("none", "barrier")),
         "guard_width_m": _pos(4.0),
         "guard_weight": Key(NUM, 1.0, lo=0.0),
+        # (u3)'s pair terms weighted by 2 ref / (|N_k(0)| + |N_p(0)|); unset: unweighted
+        "degree_normalised_ref": _pos(None),
     },
     # the W-MSR baseline (--controller wmsr, controllers/wmsr.py): each normal agent trims
     # the F largest and F smallest neighbour velocities per component
@@ -489,6 +491,7 @@ class Scenario:
             switch_width_mps=l3["switch_width_mps"], alpha_max_mps2=l3["alpha_max_mps2"],
             guard_rho_m=guard,
             guard_weight=l3["guard_weight"],
+            degree_normalised_ref=l3["degree_normalised_ref"],
             wmsr_F=(self["wmsr"] or defaults("wmsr"))["F"],
             delay_steps=self["sim"]["delay_steps"],
             control_period_s=1.0 / self["sim"]["control_rate_hz"])

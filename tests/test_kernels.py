@@ -97,6 +97,51 @@ def test_adaptive_controller_equals_the_numpy_formulation(switch, guard, alpha_m
     assert (clipped > 0) == (alpha_max is not None)
 
 
+@pytest.mark.parametrize("guard", [None, (0, 45.0, 1.5)])
+def test_degree_weighted_adaptive_controller_equals_the_numpy_formulation(guard):
+    """[layer3].degree_normalised_ref: each pair term of (k, p) times 2 s / (d_k + d_p);
+    the gains' law is not weighted, and a high-degree pair is pulled less than unweighted."""
+    rng = np.random.default_rng(5)
+    for pos, vel in _states(6):
+        geo = geometry(pos, vel, R, E=E)
+        rows = np.array([2, 4, 7, 11])
+        cols = np.ones(13, dtype=bool)
+        if guard is not None:
+            cols[guard[0]] = False
+        deg0 = rng.integers(1, 9, 13).astype(float)
+        alpha0 = rng.uniform(0.0, 1.0, (13, 13))
+        alpha, plain_alpha = alpha0.copy(), alpha0.copy()
+        got = layer3_accel(geo, rows, cols, alpha, 0.7, R, E, "sat", 0.05, 0.02, 0.8, guard,
+                           pair_weight=(3.0, deg0))
+        want_u, want_alpha = layer3_accel_reference(geo, rows, cols, alpha0, 0.7, R, E, "sat",
+                                                    0.05, 0.02, 0.8, guard, (3.0, deg0))
+        plain = layer3_accel(geo, rows, cols, plain_alpha, 0.7, R, E, "sat", 0.05, 0.02, 0.8,
+                             guard)
+        assert _close(got, want_u)
+        assert not _close(got, plain)
+        assert np.array_equal(alpha, plain_alpha), "the gains advance as without the weight"
+    # every degree equal to s: the weight is 1 and the law is the unweighted one
+    geo = geometry(pos, vel, R, E=E)
+    one = layer3_accel(geo, rows, cols, alpha0.copy(), 0.7, R, E, "sat", 0.05, 0.02, 0.8,
+                       guard, pair_weight=(3.0, np.full(13, 3.0)))
+    assert np.array_equal(one, layer3_accel(geo, rows, cols, alpha0.copy(), 0.7, R, E, "sat",
+                                            0.05, 0.02, 0.8, guard))
+
+
+def test_degree_weighted_sparse_path_is_bit_equal():
+    """The weight on a generated 100-UAV lattice: all-pairs and candidate-pairs kernels
+    agree to the bit at every step (as tests/test_neighbours.py checks unweighted)."""
+    from cosim.generate import generate
+    from cosim.scenario import parse_scenario
+
+    from .conftest import SCENARIOS
+    from .test_neighbours import _lockstep
+    sc = parse_scenario(generate(100, layout="lattice", seed=1,
+                                 base_scenario_path=SCENARIOS / "flight_13uav.toml"), "lattice")
+    ctrl = _lockstep(sc, 1.0, degree_normalised_ref=3.0)
+    assert ctrl.law._pair_weight is not None and ctrl.law._pair_weight[1].max() >= 6
+
+
 def test_guard_pushes_out_of_the_sensing_disc():
     """An agent just outside R of the malicious agent is pushed away from it, one beyond
     rho feels nothing, and one inside R (a step that jumped the barrier) is pushed out."""
