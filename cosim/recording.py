@@ -77,7 +77,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["LAYER_COLORS", "LAYER_NAMES", "TRAIL_S", "agent_colors", "recording_id",
+__all__ = ["LAYER_COLORS", "LAYER_NAMES", "TRAIL_S", "agent_colors", "cage_edges", "recording_id",
            "recording_name", "roles_of", "write_recording"]
 
 # Layer colours (RGB 0-255), shared with the report's figures.
@@ -271,7 +271,9 @@ def _info_text(meta: dict) -> str:
             f"Malicious UAV {meta['malicious']} (red), Layer 2 {list(meta['layer2'])} (blue), "
             f"Layer 3 green; sensing radius R = {meta['R_m']:.4g} m; desired cage "
             f"(orange) of radius {meta['cage_radius_m']:.4g} m. "
-            "Map: north up, x east, y north, metres. UAV colours as in the report's figures; "
+            + ("Map: 3-D, x east, y north, z up, metres; the Altitude tab plots z. "
+             if meta.get("dim") == 3 else "Map: north up, x east, y north, metres. ")
+            + "UAV colours as in the report's figures; "
             "Fig. 4's legend lists them.",
             ]
     return "\n\n".join(rows)
@@ -331,6 +333,7 @@ def write_recording(path: Path, data: dict, summary: dict) -> Path:
     rec.send_recording_name(recording_name(*key))
     w = _Writer(rr, rec, t, steps, m)
     layout = _Layout()
+    meta["dim"] = m
 
     w.static("/info", rr.TextDocument(_info_text(meta), media_type=rr.MediaType.MARKDOWN))
     _log_scene(w, data, meta)
@@ -338,6 +341,7 @@ def write_recording(path: Path, data: dict, summary: dict) -> Path:
     _log_cage(w, "/world", data["pos_m"], meta)
     _log_follow(w, data, meta)
     _log_fig4(w, data, meta, layout)
+    _log_altitude(w, data, meta, layout)
     if adj is not None:
         _log_fig5(w, data["pos_m"], adj, meta, layout)
     _log_estimate(w, data, meta, layout)
@@ -345,6 +349,7 @@ def write_recording(path: Path, data: dict, summary: dict) -> Path:
     _log_plant(w, data, meta, layout)
 
     t_end = float(t[-1]) if w.S else 1.0
+    meta["grid_m"] = _map_grid_step(data["pos_m"])
     rec.send_blueprint(_blueprint(rrb, w.three_d, meta, layout, t_end), make_active=True,
                        make_default=True)
     rec.flush()
@@ -441,6 +446,14 @@ def _grid(rr, w: _Writer, ent: str, xs, ys, xlab, ylab) -> None:
                                           draw_order=DRAW["grid"]))
 
 
+def _map_grid_step(pos: np.ndarray) -> float:
+    """The map grid's spacing, m: about six lines over the whole flight's x-y extent."""
+    fin = pos[np.isfinite(pos).all(axis=2)] if len(pos) else np.zeros((0, 2))
+    if not len(fin):
+        return 1.0
+    return _nice_step(float(max(fin[:, :2].max(axis=0) - fin[:, :2].min(axis=0))))
+
+
 def _log_grids(w: _Writer, pos: np.ndarray) -> None:
     """The map's grid over the whole flight (2-D only)."""
     rr = w.rr
@@ -499,8 +512,28 @@ def _log_edges(w: _Writer, root: str, pos: np.ndarray, meta: dict) -> np.ndarray
     return adj
 
 
+def cage_edges(off: np.ndarray) -> np.ndarray | None:
+    """(E, 2) vertex index pairs: the edges of the convex hull of 3-D cage offsets ``off``
+    (s, 3), m (the 12 edges of the paper's octahedron; a hull facet of more than three
+    vertices also gives its triangulation's diagonals); None for a flat or degenerate
+    cage (drawn as a polygon instead)."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    off = np.asarray(off, dtype=float)
+    if len(off) < 4 or not np.isfinite(off).all():
+        return None
+    try:
+        hull = ConvexHull(off)
+    except QhullError:
+        return None
+    tri = np.sort(hull.simplices, axis=1)
+    pairs = np.vstack([tri[:, [0, 1]], tri[:, [0, 2]], tri[:, [1, 2]]])
+    return np.unique(pairs, axis=0)
+
+
 def _log_cage(w: _Writer, root: str, pos: np.ndarray, meta: dict) -> None:
-    """The desired cage: the polygon of the offsets around the malicious agent."""
+    """The desired cage around the malicious agent: in 2-D the polygon of the offsets,
+    in 3-D the edges of their convex hull (:func:`cage_edges`)."""
     S, _, m = pos.shape
     i_f = int(meta["malicious"])
     off = np.asarray(meta.get("cage_offsets_m") or np.zeros((0, m)), dtype=float)
@@ -509,11 +542,18 @@ def _log_cage(w: _Writer, root: str, pos: np.ndarray, meta: dict) -> None:
     if off.shape[1] < m:
         off = np.hstack([off, np.zeros((len(off), m - off.shape[1]))])
     off = off[:, :m]
-    order = np.argsort(np.arctan2(off[:, 1], off[:, 0]))
-    ring = off[np.append(order, order[0])]                     # closed polygon
     w.static(f"{root}/cage", w.Strips.from_fields(colors=[CAGE_COLOR], radii=[0.12],
                                                  **w.order("cage")))
-    w.columns(f"{root}/cage", w.Strips.columns(strips=pos[:, i_f][:, None, :] + ring[None]))
+    pairs = cage_edges(off) if m == 3 else None
+    if pairs is None:
+        order = np.argsort(np.arctan2(off[:, 1], off[:, 0]))
+        ring = off[np.append(order, order[0])]                 # closed polygon
+        w.columns(f"{root}/cage", w.Strips.columns(strips=pos[:, i_f][:, None, :] + ring[None]))
+    else:                                                      # the polyhedron's edges
+        seg = pos[:, i_f][:, None, None, :] + off[pairs][None]           # (S, E, 2, m)
+        w.columns(f"{root}/cage", w.Strips.columns(
+            strips=_strips(w.rr, seg.reshape(-1, m), np.full(S * len(pairs), 2)))
+            .partition([len(pairs)] * S))
     w.static(f"{root}/cage/vertices",
              w.Points.from_fields(colors=[CAGE_COLOR] * len(off), radii=[0.4] * len(off),
                                   **w.order("vertices")))
@@ -540,6 +580,18 @@ def _log_fig4(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
                 name += (f"; peaks off the scale ({np.nanmin(arr[:, :, k]):.4g} to "
                          f"{np.nanmax(arr[:, :, k]):.4g})")
             layout.add(tab, _Plot(name, f"/plots/{key}/{ax}", legend=k == m - 1, y_range=rng))
+
+
+def _log_altitude(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
+    """3-D runs: every UAV's altitude z (telemetry ``z_m``, m, local ENU), a series each."""
+    pos = data["pos_m"]
+    if not w.three_d:
+        return
+    N = pos.shape[1]
+    w.series("/plots/altitude/z", pos[:, :, 2], agent_colors(meta["roles"]),
+             [f"UAV {i}" for i in range(N)])
+    layout.add("Altitude", _Plot("altitude z of every UAV (m, up)", "/plots/altitude/z",
+                                 legend=True))
 
 
 def _log_fig5(w: _Writer, pos: np.ndarray, adj: np.ndarray, meta: dict,
@@ -659,8 +711,20 @@ def _scene_views(rrb, three_d: bool, meta: dict, n_agents: int):
     """The map (the whole flight, north up) and the view around the malicious agent."""
     i_f = meta["malicious"]
     if three_d:
-        return (rrb.Spatial3DView(name="Map", origin="/world"),
-                rrb.Spatial3DView(name=f"Around UAV {i_f}", origin="/follow"))
+        grid_m = float(meta.get("grid_m") or 10.0)
+        map_view = rrb.Spatial3DView(
+            name=f"Map (3-D: x east, y north, z up; grid {grid_m:g} m at z = 0; UAV ids as "
+            "labels)", origin="/world",
+            line_grid=rrb.LineGrid3D(visible=True, spacing=grid_m))
+        r = FOLLOW_HALF_M
+        follow = rrb.Spatial3DView(
+            name=f"Around UAV {i_f} (3-D, z up): desired cage orange, its edges red",
+            origin="/follow",
+            line_grid=rrb.LineGrid3D(visible=True, spacing=FOLLOW_GRID_M),
+            eye_controls=rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital,
+                                           position=(1.6 * r, -1.6 * r, 1.0 * r),
+                                           look_target=(0.0, 0.0, 0.0), eye_up=(0.0, 0.0, 1.0)))
+        return map_view, follow
     map_view = rrb.Spatial2DView(
         name="Map (north up, grid in m; UAV ids as labels)", origin="/",
         contents=["+ /world/**"])
