@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .recording import LAYER_COLORS, LAYER_NAMES, _edges, agent_colors, roles_of
+from .recording import LAYER_COLORS, LAYER_NAMES, _edges, agent_colors, cage_edges, roles_of
 from .rundir import NotARunDir, load_run
 
 __all__ = ["FIGURES", "SNAPSHOT_T_S", "NotARunDir", "check_run", "uav_markers", "write_comparison",
@@ -126,10 +126,13 @@ def fig4(s: dict, a: dict, path: Path) -> Path:
     colors = agent_colors(roles)
     m = vel.shape[2]
     zoom = min(ZOOM_S, float(t[-1]))
-    fig = _figure(12, 2.3 * 2 * m + 0.8)
-    grid = fig.subplots(2 * m, 2, squeeze=False)
-    rows = [(vel, k, f"$v_{{{ax}}}$ (m/s)", f"velocity, {ax} component", False)
-            for k, ax in enumerate("xyz"[:m])]
+    alt = m == 3                     # 3-D: every UAV's altitude z on top
+    n_rows = 2 * m + alt
+    fig = _figure(12, 2.3 * n_rows + 0.8)
+    grid = fig.subplots(n_rows, 2, squeeze=False)
+    rows = [(a["pos_m"], 2, "$z$ (m, up)", "altitude z", False)] if alt else []
+    rows += [(vel, k, f"$v_{{{ax}}}$ (m/s)", f"velocity, {ax} component", False)
+             for k, ax in enumerate("xyz"[:m])]
     rows += [(u, k, f"$u_{{{ax}}}$ (m/s$^2$, symlog)", f"control effort, {ax} component", True)
              for k, ax in enumerate("xyz"[:m])]
     for r, (y, k, ylabel, title, symlog) in enumerate(rows):
@@ -139,15 +142,17 @@ def fig4(s: dict, a: dict, path: Path) -> Path:
             if symlog:
                 ax.set_yscale("symlog", linthresh=1.0)
             else:
-                _ylim_normal(ax, t, y[:, :, k], roles, i_f, t0, t1, "m/s")
+                _ylim_normal(ax, t, y[:, :, k], roles, i_f, t0, t1, "m" if y is a["pos_m"]
+                             else "m/s")
             ax.set_xlim(t0, t1)
             ax.set_ylabel(ylabel)
             ax.set_title(title + ("" if c == 0 else f", first {zoom:g} s"), fontsize=10)
             ax.grid(alpha=0.3)
-            if r == len(rows) - 1 or r == m - 1:
+            if r == len(rows) - 1 or r == m - 1 + alt:
                 ax.set_xlabel("time t (s)")
     _agents_legend(fig, grid[0, 1], roles, colors)
-    fig.suptitle(f"Fig. 4: velocities and control efforts of UAVs 0-{len(roles) - 1} "
+    what = "altitudes, velocities" if alt else "velocities"
+    fig.suptitle(f"Fig. 4: {what} and control efforts of UAVs 0-{len(roles) - 1} "
                  f"(malicious UAV {i_f} drawn thicker)\n{_title(s)}", fontsize=11)
     fig.savefig(path)
     return path
@@ -339,14 +344,60 @@ def uav_markers(roles, far: bool = False) -> list[tuple[int, int, str, int]]:
     return out
 
 
+def _pattern_axes_3d(ax, s, a, adj, k: int) -> None:
+    """Flocking pattern at sample k in 3-D (an mplot3d axes): edges, the desired cage's
+    hull edges and vertices around the malicious UAV, the UAVs by layer with their ids;
+    equal scales on x, y, z (m, local ENU)."""
+    pos = a["pos_m"][k]
+    roles, i_f = roles_of(s), int(s["malicious"][0])
+    iu, ju = np.triu_indices(len(roles), 1)
+    for p in np.flatnonzero(adj[k, iu, ju]):
+        i, j = iu[p], ju[p]
+        mal = i_f in (i, j)
+        ax.plot(*pos[[i, j]].T, color=_rgb(LAYER_COLORS[1]) if mal else "0.6",
+                lw=1.3 if mal else 0.8, gid="edge_malicious" if mal else "edge")
+    off = np.asarray((s.get("cage") or {}).get("offsets_m") or [], dtype=float)
+    shown = pos[np.isfinite(pos).all(axis=1)]
+    if off.size and off.shape[1] == 3 and np.isfinite(pos[i_f]).all():
+        verts = pos[i_f] + off
+        edges = cage_edges(off)
+        for e in [] if edges is None else edges:
+            ax.plot(*verts[list(e)].T, ls="--", color="orange", lw=1.2, gid="cage")
+        ax.scatter(*verts.T, marker="x", color="darkorange", s=40, gid="cage_vertices")
+    colors = {k_: _rgb(col) for k_, col in LAYER_COLORS.items()}
+    for i, r, marker, size in uav_markers(roles):
+        if np.isfinite(pos[i]).all():
+            ax.scatter(*pos[i], s=size, color=colors[r], edgecolor="k", lw=0.6, marker=marker,
+                       depthshade=False, gid=f"uav{i}")
+            ax.text(*pos[i], f" {i}", fontsize=8)
+    if len(shown):
+        c = (shown.max(axis=0) + shown.min(axis=0)) / 2
+        half = float((shown.max(axis=0) - shown.min(axis=0)).max()) / 2 + 4.0
+        ax.set_xlim(c[0] - half, c[0] + half)
+        ax.set_ylim(c[1] - half, c[1] + half)
+        ax.set_zlim(c[2] - half, c[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel("x (m, east)")
+    ax.set_ylabel("y (m, north)")
+    ax.set_zlabel("z (m, up)")
+    ax.set_title("in 3-D (cage: the hull of the desired vertices)", fontsize=10)
+
+
 def fig6(s: dict, a: dict, path: Path, adj=None) -> Path:
     if adj is None:
         adj, _ = _neighbour_pairs(s, a)
     t = a["t_s"]
     k = int(np.argmin(np.abs(t - SNAPSHOT_T_S)))
-    fig = _figure(8.5, 6.5)
-    ax = fig.subplots()
-    _pattern_axes(ax, s, a, adj, k)
+    three_d = a["pos_m"].shape[2] == 3
+    fig = _figure(15.5 if three_d else 8.5, 6.5)
+    if three_d:
+        ax = fig.add_subplot(1, 2, 1)
+        _pattern_axes(ax, s, a, adj, k)
+        ax.set_title("seen from above (x-y)", fontsize=10)
+        _pattern_axes_3d(fig.add_subplot(1, 2, 2, projection="3d"), s, a, adj, k)
+    else:
+        ax = fig.subplots()
+        _pattern_axes(ax, s, a, adj, k)
     note = "" if abs(t[k] - SNAPSHOT_T_S) < 1e-6 else f" (run ends before {SNAPSHOT_T_S:g} s)"
     fig.suptitle(f"Fig. 6: flocking pattern at t = {t[k]:.2f} s{note}\n" + _title(s),
                  fontsize=11)
