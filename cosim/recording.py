@@ -41,7 +41,8 @@ viewer loads a recording chunk by chunk, so few entities load fast)::
                            evaluated at the samples), grey
     /world/edges/malicious LineStrips: the malicious agent's edges, red, drawn on top
     /world/cage            LineStrips: the desired cage, the regular polygon of radius
-                           delta_bar around the malicious agent (x_if + x*_{j i_f})
+                           delta_bar around the malicious agent (x_if + x*_{j i_f});
+                           in 3-D the edges of its vertices' convex hull (the octahedron)
     /world/cage/vertices   Points: its vertices (drawn over the UAVs)
     /follow                2-D: the same mirror; everything below relative to the
                            malicious agent (x - x_if), m
@@ -51,6 +52,7 @@ viewer loads a recording chunk by chunk, so few entities load fast)::
     /follow/grid           LineStrips + labels: a FOLLOW_GRID_M grid, "+10 m E" / "-10 m N"
     /plots/velocity/{x,y[,z]}              Fig. 4 velocities, m/s (a series per UAV)
     /plots/control/{x,y[,z]}               Fig. 4 control efforts, m/s^2
+    /plots/altitude/z                      3-D only: every UAV's z, m (a series per UAV)
     /plots/distance_to_malicious/uav       Fig. 5, m (Layer 2 and any UAV that was
                                            ever a neighbour of the malicious agent)
     /plots/distance_to_malicious/target    delta_bar (12 m in the paper)
@@ -67,6 +69,9 @@ metre grid) above the view around the malicious agent (fixed bounds of
 +-FOLLOW_HALF_M, no trails); on the right the run's description above a
 few tabs of time series (one quantity per plot, its unit in the title, the
 whole run on the time axis plus a margin on the right where the legend sits).
+In 3-D both scene views are 3-D views (z up, a line grid at z = 0: the map's spacing
+from the flight's x-y extent, FOLLOW_GRID_M around the malicious agent, whose view
+looks at it from a fixed eye), and an Altitude tab holds the z series.
 """
 from __future__ import annotations
 

@@ -5,12 +5,14 @@ swarm.parquet and writes into DIR:
 
 * ``fig4_velocities_controls.png``: velocity components and control efforts of
   every UAV over time (Fig. 4); control efforts on a symmetric-log axis (the
-  malicious agent's first accelerations are ~1e3 m/s^2, the settled ones ~1e-3).
+  malicious agent's first accelerations are ~1e3 m/s^2, the settled ones ~1e-3);
+  in 3-D a first row with every UAV's altitude z.
 * ``fig5_distances.png``: distances between neighbouring UAVs (every pair that
   is a neighbour pair at some sample, grey) with the malicious agent's
   neighbours highlighted, the target delta_bar (12 m) and R marked (Fig. 5).
 * ``fig6_flocking_t4.png``: the flocking pattern at t = 4 s (Fig. 6): positions by
-  layer, ids, neighbour edges, velocity arrows and the desired cage.
+  layer, ids, neighbour edges, velocity arrows and the desired cage; in 3-D a
+  second, 3-D panel (mplot3d) with the cage as the edges of its vertices' hull.
 * ``fig_estimate_lyapunov.png``: k_hat against k, H against H_bar, swarm metrics
   (paper controller only; the conventional law has no estimate and no H).
 
