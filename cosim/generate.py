@@ -69,6 +69,32 @@ def _layer2(n: int, radius_m: float) -> np.ndarray:
     return radius_m * np.column_stack([np.cos(ang), np.sin(ang)])
 
 
+def _grow_connected(pts: np.ndarray, layer2: np.ndarray, count: int, R_m: float,
+                    spacing_m: float, dist) -> np.ndarray:
+    """``count`` of the candidate points ``pts`` (K, m), in their order, each within R of
+    Layer 2 or of a point already taken, so the graph without UAV 0 is connected
+    (Assumption 2); ``dist`` maps offsets (K, m) to distances (K,), m. (count, m)."""
+    reach = np.zeros(len(pts), dtype=bool)
+    for q in layer2:
+        reach |= dist(pts - q) < R_m
+    taken = np.zeros(len(pts), dtype=bool)
+    out = []
+    for _ in range(count):
+        free = np.flatnonzero(reach & ~taken)
+        if free.size == 0:
+            break
+        k = free[0]
+        taken[k] = True
+        out.append(pts[k])
+        reach |= dist(pts - pts[k]) < R_m
+    if len(out) < count:
+        raise ScenarioError(f"--layout lattice cannot satisfy Assumption 2 (graph without "
+                            f"UAV 0 connected): only {len(out)} of {count} Layer-3 agents are "
+                            f"within R of the swarm at spacing {spacing_m:g} m; try a smaller "
+                            "--spacing")
+    return np.array(out, dtype=float).reshape(-1, pts.shape[1])
+
+
 def _lattice(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray,
              R_m: float) -> np.ndarray:
     """``count`` square-lattice points with |p| >= hole_m, (count, 2).
@@ -83,26 +109,8 @@ def _lattice(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray,
     keep = r >= hole_m
     pts, r = pts[keep], r[keep]
     order = np.lexsort((np.arctan2(pts[:, 1], pts[:, 0]), np.round(r, 9)))
-    pts = pts[order]
-    reach = np.zeros(len(pts), dtype=bool)
-    for q in layer2:
-        reach |= np.hypot(*(pts - q).T) < R_m
-    taken = np.zeros(len(pts), dtype=bool)
-    out = []
-    for _ in range(count):
-        free = np.flatnonzero(reach & ~taken)
-        if free.size == 0:
-            break
-        k = free[0]
-        taken[k] = True
-        out.append(pts[k])
-        reach |= np.hypot(*(pts - pts[k]).T) < R_m
-    if len(out) < count:
-        raise ScenarioError(f"--layout lattice cannot satisfy Assumption 2 (graph without "
-                            f"UAV 0 connected): only {len(out)} of {count} Layer-3 agents are "
-                            f"within R of the swarm at spacing {spacing_m:g} m; try a smaller "
-                            "--spacing")
-    return np.array(out, dtype=float).reshape(-1, 2)
+    return _grow_connected(pts[order], layer2, count, R_m, spacing_m,
+                           lambda d: np.hypot(*d.T))
 
 
 def _ring(count: int, hole_m: float, spacing_m: float) -> np.ndarray:
@@ -297,26 +305,8 @@ def _lattice_3d(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray,
     pts, r = pts[keep], r[keep]
     order = np.lexsort((np.arctan2(pts[:, 1], pts[:, 0]), np.round(pts[:, 2], 9),
                         np.round(r, 9)))
-    pts = pts[order]
-    reach = np.zeros(len(pts), dtype=bool)
-    for q in layer2:
-        reach |= np.linalg.norm(pts - q, axis=1) < R_m
-    taken = np.zeros(len(pts), dtype=bool)
-    out = []
-    for _ in range(count):
-        free = np.flatnonzero(reach & ~taken)
-        if free.size == 0:
-            break
-        k = free[0]
-        taken[k] = True
-        out.append(pts[k])
-        reach |= np.linalg.norm(pts - pts[k], axis=1) < R_m
-    if len(out) < count:
-        raise ScenarioError(f"--layout lattice cannot satisfy Assumption 2 (graph without "
-                            f"UAV 0 connected): only {len(out)} of {count} Layer-3 agents are "
-                            f"within R of the swarm at spacing {spacing_m:g} m; try a smaller "
-                            "--spacing")
-    return np.array(out, dtype=float).reshape(-1, 3)
+    return _grow_connected(pts[order], layer2, count, R_m, spacing_m,
+                           lambda d: np.linalg.norm(d, axis=1))
 
 
 def _random_3d(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray, R_m: float,
