@@ -13,7 +13,9 @@ no run here can end early by diverging. Nothing depends on the machine's speed:
 * a controller or a plant killed at a known *simulated* time (``--kill
   NAME@S``: the orchestrator kills it when the lock step reaches S): the
   controller's plant falls back and the run finishes; a lost plant ends the
-  run "diverged", with telemetry and summary written;
+  run "diverged", with telemetry and summary written (its last state is of S
+  or of the step before, as the kill races the plant's send: the test allows
+  both);
 * Ctrl-C (SIGINT), SIGTERM and SIGKILL of the orchestrator, sent while the
   lock step is under way (``DIR/net/running``) in a run of :data:`LONG_S`
   that cannot have ended by then: every child goes;
@@ -151,7 +153,11 @@ def test_plant_killed_mid_run_ends_diverged_with_outputs_written(scenario_50hz, 
     assert "plant of UAV 5" in err
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["outcome"] == "diverged" and "plant of UAV 5" in s["error"]
-    assert 2.0 - 1e-9 <= s["sim_time_s"] <= 2.0 + 0.1  # the kill's step or the next few
+    # The kill is made when the lock step reaches 2.0 s, before that step's states are
+    # gathered: whether plant 5 had already sent its state of 2.0 s is up to the machine,
+    # so the last step completed is 2.0 s or the one before it (one 50 Hz period earlier).
+    dt = 1.0 / 50.0
+    assert 2.0 - dt - 1e-9 <= s["sim_time_s"] <= 2.0 + 0.1
     (lost,) = s["counters"]["net"]["plants_lost"]
     assert lost["uav"] == 5 and 2.0 - 1e-9 <= lost["t_s"] <= 2.0 + 0.1
     import pyarrow.parquet as pq
