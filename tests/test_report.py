@@ -99,8 +99,10 @@ def test_progress_only_on_a_terminal_and_not_quiet():
     assert isinstance(make_progress(75.0, "x", {}, stream=_Tty()), ProgressBar)
 
 
-def test_progress_line_shows_time_rtf_and_outcome():
+def test_progress_line_shows_time_rtf_and_outcome(monkeypatch):
     from cosim.progress import make_progress
+
+    monkeypatch.setenv("COLUMNS", "200")       # the line is cut to the terminal's width
 
     out = _Tty()
     bar = make_progress(75.0, "paper_13uav", {"containment_tol_m": 0.1,

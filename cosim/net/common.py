@@ -321,10 +321,22 @@ def run_node(label: str, make, run, close) -> int:
 
 
 def free_base_port(n: int, lo: int = 20000, hi: int = 60000, tries: int = 50) -> int:
-    """A base port whose 2N + 1 UDP ports on 127.0.0.1 are free right now (for tests)."""
+    """A base port whose 2N + 1 UDP ports on 127.0.0.1 are free right now (for tests).
+
+    Under pytest-xdist (``PYTEST_XDIST_WORKER`` = ``gw<K>`` of
+    ``PYTEST_XDIST_WORKER_COUNT``) worker K draws from its own K-th slice of
+    ``[lo, hi)``: a free block is only checked, not held, so two workers drawing from
+    one range could both pick overlapping blocks before either run binds them.
+    """
     import random
     import socket
 
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1)
+    if worker.startswith("gw") and worker[2:].isdigit() and count > 1:
+        width = (hi - lo) // count
+        lo = lo + int(worker[2:]) % count * width
+        hi = lo + width
     for _ in range(tries):
         base = random.randrange(lo, hi - 2 * n - 1)
         socks = []
