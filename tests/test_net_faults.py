@@ -19,16 +19,17 @@ no run here can end early by diverging. Nothing depends on the machine's speed:
 * Ctrl-C (SIGINT), SIGTERM and SIGKILL of the orchestrator, sent while the
   lock step is under way (``DIR/net/running``) in a run of :data:`LONG_S`
   that cannot have ended by then: every child goes;
-* non-MAVLink bytes, truncated frames, unsigned and wrongly signed set-points
-  sent to every port of such a run, which is then interrupted: counted,
-  nothing crashes, and every telemetry sample up to the interruption is the
-  in-process run's, exactly.
+* :data:`FUZZ_COUNT` hostile datagrams (:mod:`cosim.transport.fuzz`: valid CRCs over
+  random payloads, bit flips, truncations, random message ids, oversize datagrams,
+  garbage, unsigned and forged frames spoofing any UAV) sent to every port of such a run,
+  which is then interrupted: each counted by the reason predicted for it, nothing
+  crashes, and every telemetry sample up to the interruption is the in-process run's,
+  exactly.
 """
 from __future__ import annotations
 
 import json
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -41,9 +42,8 @@ from cosim.generate import generate
 from cosim.net.common import free_base_port, processes_mentioning
 from cosim.run import RunOptions, execute
 from cosim.scenario import load_scenario, parse_scenario
-from cosim.transport.codec import Mavlink2Codec
-from cosim.transport.messages import (COMPID_CONTROLLER, encode_setpoint, encode_state,
-                                      AgentState, sysid_for_uav)
+from cosim.net.fuzzing import send_fuzz
+from cosim.transport.codec import LinkCounters
 
 from .conftest import SCENARIOS
 
@@ -228,30 +228,28 @@ def test_orchestrator_killed_children_exit_by_themselves(scenario_50hz, tmp_path
     _none_left(base, within_s=15.0)
 
 
-def _attack(base: int, rounds: int = 5) -> dict:
-    """Garbage, truncated frames and unsigned set-points/states to all 2N + 1 ports."""
-    sent = {"not_mavlink": 0, "truncated": 0, "unsigned": 0, "bad_signature": 0}
-    junk = b"this is not MAVLink, just bytes" * 2  # no 0xFD / 0xFE in it
-    ports = list(range(base, base + 2 * N + 1))
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        for _ in range(rounds):
-            for port in ports:
-                i = (port - base - 1) % N
-                unsigned = Mavlink2Codec(sysid_for_uav(i), COMPID_CONTROLLER, None)
-                forger = Mavlink2Codec(sysid_for_uav(i), COMPID_CONTROLLER, bytes(32))
-                sp_msg = encode_setpoint(np.array([50.0, -50.0, 0.0]), 0, sysid_for_uav(i))
-                sp = unsigned.pack(sp_msg)
-                forged = forger.pack(sp_msg)
-                st = unsigned.pack(encode_state(AgentState(i, 10**6, 0, np.zeros(3), np.zeros(3),
-                                                           np.zeros(3))))
-                for data in (junk, sp[:15], sp, st, forged):
-                    s.sendto(data, ("127.0.0.1", port))
-                sent["not_mavlink"] += len(junk)
-                sent["truncated"] += 1
-                sent["unsigned"] += 2
-                sent["bad_signature"] += 1
-            time.sleep(0.2)
-    return sent
+#: hostile datagrams sent to a running swarm (bench/fuzz_link.py sends 100000)
+FUZZ_COUNT = 2000
+#: counters no clean lock-step run on a loopback touches, so a fuzz run's are the fuzz's
+#: (not: stale, duplicate and replayed, which a re-send of a step's frames after a time-out
+#: gives, and socket errors; the fuzz reaches none of them, as it holds no key)
+_FUZZ_COUNTERS = [k for k in LinkCounters.RX_DROPS
+                  if k not in ("stale", "duplicate", "replayed", "rx_errors", "rx_kernel_drops")]
+
+
+def _check_fuzz_counted(rep, totals: dict) -> None:
+    """Every fuzz datagram is counted by the reason :func:`cosim.transport.fuzz.predict`
+    gives. A loopback loses a datagram only to a full receive buffer, which the kernel
+    counts: with none lost the counts are exact (but for the sentinels a process may not
+    have counted when the run was stopped: :mod:`cosim.net.fuzzing`), else each loss may
+    take off at most what one datagram adds."""
+    assert rep.total == FUZZ_COUNT and rep.expected_accepted == 0
+    assert set(rep.expected) <= set(_FUZZ_COUNTERS), rep.expected
+    lost = max(rep.kernel_drops, totals["rx_kernel_drops"])
+    for k in _FUZZ_COUNTERS:
+        want, got = rep.expected.get(k, 0), totals[k]
+        low = want - lost * rep.max_per_datagram.get(k, 0) - rep.in_flight.get(k, 0)
+        assert low <= got <= want, (k, got, want, lost)
 
 
 def test_garbage_truncated_and_unsigned_to_every_port_counted_result_unchanged(
@@ -262,16 +260,13 @@ def test_garbage_truncated_and_unsigned_to_every_port_counted_result_unchanged(
     out = tmp_path / "udp"
     proc = _start(scenario_50hz, out, base, LONG_S)
     _wait_ready(proc, out, "running")
-    sent = _attack(base)
+    rep = send_fuzz(list(range(base, base + 2 * N + 1)), FUZZ_COUNT, N, seed=1)
     proc.send_signal(signal.SIGINT)  # a run of LONG_S cannot have ended: see the module doc
     code, err = _finish(proc)
     assert code == 130, err
     s = json.loads((out / "summary.json").read_text())
-    tot = s["counters"]["net"]["link_totals"]
-    assert tot["not_mavlink_bytes"] >= sent["not_mavlink"]
-    assert tot["truncated"] >= sent["truncated"]
-    assert tot["unsigned"] >= sent["unsigned"]
-    assert tot["bad_signature"] >= sent["bad_signature"]
+    assert s["counters"]["net"]["signing"] != "off"  # unsigned, fuzz could be accepted
+    _check_fuzz_counted(rep, s["counters"]["net"]["link_totals"])
     assert set(s["counters"]["net"]["exit_codes"].values()) == {0}
     # every sample the UDP run recorded is the in-process run's, to the bit
     cols = ["t_s", "agent", "x_m", "y_m", "vx_mps", "vy_mps", "ux_mps2", "uy_mps2"]
