@@ -80,3 +80,18 @@ def test_a_missing_or_old_frame_is_relayed_with_a_fresh_signature():
     # the same old frame straight to a fresh receiver is refused (why it is re-signed)
     rx = Mavlink2Codec(1, COMPID_CONTROLLER, KEYS[0])
     assert rx.decode_datagram(stale) == [] and rx.counters.replayed == 1
+
+
+def test_resign_frames_is_resign_frame_per_frame_and_key():
+    """The batch form (each frame's signed part built once) gives resign_frame's bytes."""
+    from cosim.transport.codec import resign_frame, resign_frames  # noqa: PLC0415
+
+    frames = [Mavlink2Codec(j + 1, 1, KEYS[j]).pack(encode_state(_state(j, 7)))
+              for j in range(N)]
+    ts = signing_time_now()
+    got = resign_frames(frames, KEYS[:3], RELAY_LINK_ID, ts)
+    assert got == [[resign_frame(f, k, RELAY_LINK_ID, ts + m) for m, f in enumerate(frames)]
+                   for k in KEYS[:3]]
+    unsigned = Mavlink2Codec(1, 1, None).pack(encode_state(_state(0, 7)))
+    with np.testing.assert_raises(ValueError):
+        resign_frames([unsigned], KEYS[:1], RELAY_LINK_ID, ts)

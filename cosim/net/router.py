@@ -10,7 +10,7 @@ from dataclasses import replace
 import numpy as np
 
 from cosim.transport import MavlinkUdpLink
-from cosim.transport.codec import Mavlink2Codec, resign_frame, signing_time_now
+from cosim.transport.codec import Mavlink2Codec, resign_frames, signing_time_now
 from cosim.transport.messages import (
     COMPID_CONTROLLER,
     COMPID_PLANT,
@@ -182,7 +182,8 @@ class Router:
         unchanged, so every controller decodes the plant's bits); a state the router filled
         in (real time: a missing UAV's last state, re-stamped) is packed as the router. With
         signing, each frame is re-signed for controller j with UAV j's key
-        (:func:`~cosim.transport.codec.resign_frame`) on signing link 1, a stream of its
+        (:func:`~cosim.transport.codec.resign_frames`: each frame's signed part built once,
+        the same signing time for every controller) on signing link 1, a stream of its
         own, at signing time now (so a long start-up never makes a frame too old for a new
         stream); controller j holds key j only and accepts nothing else. On loopback a
         controller's batch is one datagram, else datagrams of at most 1400 bytes."""
@@ -193,14 +194,11 @@ class Router:
         if self._keys is None:
             same = self._datagrams(frames)
             return {j: same for j in to}
-        out = {}
-        for j in to:
-            ts = self._relay_ts = max(self._relay_ts + 1, signing_time_now())
-            self._relay_ts += len(frames) - 1
-            key = self._keys[j]
-            out[j] = self._datagrams([resign_frame(f, key, RELAY_LINK_ID, ts + m)
-                                      for m, f in enumerate(frames)])
-        return out
+        to = list(to)
+        ts = self._relay_ts = max(self._relay_ts + 1, signing_time_now())
+        self._relay_ts += len(frames) - 1
+        signed = resign_frames(frames, [self._keys[j] for j in to], RELAY_LINK_ID, ts)
+        return {j: self._datagrams(batch) for j, batch in zip(to, signed)}
 
     def _datagrams(self, frames: list[bytes]) -> list[bytes]:
         out, chunk, size = [], [], 0

@@ -58,7 +58,7 @@ from cosim.transport.dialect import cosim as mavlink
 from cosim.transport.keys import check_key
 
 __all__ = ["Decoded", "LinkCounters", "Mavlink2Codec", "crc16_mcrf4xx", "resign_frame",
-           "signing_time_now"]
+           "resign_frames", "signing_time_now"]
 
 _MAGIC_V2 = 0xFD
 _MAGIC_V1 = 0xFE
@@ -164,6 +164,23 @@ def resign_frame(frame: bytes, key: bytes, link_id: int, timestamp: int) -> byte
         raise ValueError("resign_frame needs a signed MAVLink 2 frame")
     body = frame[:-_SIG_LEN] + _LINK_TS.pack(link_id, timestamp)[:7]
     return body + hashlib.sha256(key + body).digest()[:6]
+
+
+def resign_frames(frames: list[bytes], keys: list[bytes], link_id: int,
+                  timestamp: int) -> list[list[bytes]]:
+    """For each key, ``[resign_frame(f, key, link_id, timestamp + m) for m, f in
+    enumerate(frames)]``: a relay's batch for each receiver, with each frame's signed part
+    (header, payload, CRC, link id, timestamp) built once for all receivers, not once per
+    receiver (the same bytes: frame m carries signing time ``timestamp + m`` whoever
+    receives it; each receiver's stream still increases)."""
+    tail = _LINK_TS.pack
+    bodies = []
+    for m, f in enumerate(frames):
+        if len(f) < _HEADER_V2 + _CRC_LEN + _SIG_LEN or not f[2] & _IFLAG_SIGNED:
+            raise ValueError("resign_frames needs signed MAVLink 2 frames")
+        bodies.append(f[:-_SIG_LEN] + tail(link_id, timestamp + m)[:7])
+    sha = hashlib.sha256
+    return [[b + sha(key + b).digest()[:6] for b in bodies] for key in keys]
 
 
 @dataclass
