@@ -43,7 +43,7 @@ from cosim.net.common import free_base_port, processes_mentioning
 from cosim.run import RunOptions, execute
 from cosim.scenario import load_scenario, parse_scenario
 from cosim.net.fuzzing import send_fuzz
-from cosim.transport.codec import LinkCounters
+from cosim.transport.codec import LinkCounters, Mavlink2Codec
 
 from .conftest import SCENARIOS
 
@@ -235,6 +235,32 @@ FUZZ_COUNT = 2000
 #: gives, and socket errors; the fuzz reaches none of them, as it holds no key)
 _FUZZ_COUNTERS = [k for k in LinkCounters.RX_DROPS
                   if k not in ("stale", "duplicate", "replayed", "rx_errors", "rx_kernel_drops")]
+
+
+def test_fuzz_is_the_seeds_and_stops_where_predicted_whatever_the_receivers_keys():
+    """In process, no sockets: the same seed gives the same datagrams (of every kind), and
+    a plant's codec (its own key) and the router's (a key per sender) count each datagram
+    as :func:`~cosim.transport.fuzz.predict` does, accepting none."""
+    import itertools  # noqa: PLC0415
+
+    from cosim.transport.fuzz import KINDS, FuzzFrames, predict  # noqa: PLC0415
+    from cosim.transport.keys import derive_uav_keys  # noqa: PLC0415
+
+    a = list(itertools.islice(FuzzFrames(N, 3), 400))
+    assert a == list(itertools.islice(FuzzFrames(N, 3), 400))
+    assert a != list(itertools.islice(FuzzFrames(N, 4), 400))
+    assert {k for k, _ in a} == set(KINDS)
+    keys = derive_uav_keys(bytes(range(32)), N)
+    plant = Mavlink2Codec(1, 1, keys[0])
+    router = Mavlink2Codec(255, 190, bytes(32), rx_keys={j + 1: k for j, k in enumerate(keys)})
+    for _, data in a:
+        want, accepted = predict(data)
+        assert accepted == 0
+        for codec in (plant, router):
+            codec.counters = LinkCounters()
+            assert codec.decode_datagram(data) == []
+            got = {k: v for k in LinkCounters.RX_DROPS if (v := getattr(codec.counters, k))}
+            assert got == dict(want)
 
 
 def _check_fuzz_counted(rep, totals: dict) -> None:
