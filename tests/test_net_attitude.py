@@ -147,7 +147,8 @@ def _check_ground_station(n: int, gs_out: str, tlog: dict, tel: dict) -> None:
 def test_a_viewer_reads_jsbsim_pitch_with_its_sign(tmp_path):
     """Through MAVProxy when it is installed (see the module doc), else directly."""
     pytest.importorskip("jsbsim")
-    has_gs = importlib.util.find_spec("MAVProxy") is not None
+    # MAVProxy 1.8.74 imports `future` without requiring it: both are in the test extra
+    has_gs = all(importlib.util.find_spec(m) is not None for m in ("MAVProxy", "future"))
     sc = load_scenario(SCENARIOS / "flight_13uav.toml")
     vport = free_base_port(0)
     viewer = subprocess.Popen([sys.executable, "-c", VIEWER, str(vport)],
@@ -185,5 +186,6 @@ def test_a_viewer_reads_jsbsim_pitch_with_its_sign(tmp_path):
     assert np.all(want > 0.0)  # trimmed level flight: nose up by the angle of attack
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-6)
     if not has_gs:
-        pytest.skip("MAVProxy not installed (the test extra): the ground station not checked")
+        pytest.skip("MAVProxy or future not installed (the test extra): the ground station "
+                    "not checked")
     _check_ground_station(sc.n, gs_out, _tlog(tmp_path / "gs" / "gs.tlog"), tel)
