@@ -46,7 +46,7 @@ from ._jit import jit
 from .graph import Geometry
 from .neighbours import SparseGeometry
 
-__all__ = ["SWITCHES", "adaptive_rows", "adaptive_rows_sparse", "layer3_accel",
+__all__ = ["SWITCHES", "adaptive_rows", "adaptive_rows_sparse", "guard_force", "layer3_accel",
            "layer3_accel_reference"]
 
 #: the switch options of (u3)
@@ -231,6 +231,21 @@ def adaptive_rows_sparse(pos_m, indptr, indices, x, v, edge, cols, phi_r, phi_a,
             for c in range(m):
                 out[a, c] -= f * (pos_m[k, c] - pos_m[i_f, c])
     return out
+
+
+def guard_force(geo, rows: np.ndarray, i_f: int, R_m: float, rho_m: float,
+                 weight: float) -> np.ndarray:
+    """(len(rows), m) the barrier force of W on the agents ``rows`` from malicious agent
+    ``i_f``, m/s^2, the kernel's formula (:func:`adaptive_rows`), to subtract from their
+    (u3); for the malicious agents after the first, whose guard the kernel does not hold."""
+    if isinstance(geo, SparseGeometry):
+        x = geo.pos_m[rows] - geo.pos_m[i_f]
+        d = np.sqrt(np.sum(x * x, axis=1))
+    else:
+        x, d = geo.x_ij[rows, i_f], geo.dist_m[rows, i_f]
+    dc = np.minimum(np.maximum(d, R_m + 1e-3), rho_m)
+    dW = (-weight) * (rho_m - dc) * (rho_m + dc - 2.0 * R_m) / ((dc - R_m) * (dc - R_m))
+    return (dW / np.maximum(d, 1e-9))[:, None] * x
 
 
 def _switch_reference(v_ij, switch, width_mps):

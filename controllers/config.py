@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from .estimator import EstimatorConfig
-from .malicious import MaliciousGains
+from .malicious import MaliciousAgent, MaliciousGains
 
 __all__ = ["FlockingConfig"]
 
@@ -28,6 +28,9 @@ class FlockingConfig:
     # steps of the malicious agent's gains: ((t0_s, MaliciousGains), ...), t0_s increasing
     # (controllers.malicious.scheduled_gains); empty: ``gains`` for the whole run
     gains_schedule: tuple = ()
+    # the other malicious agents, (MaliciousAgent, ...): each gets its own Layer 2, cage and
+    # estimator (controllers.swarm); empty: one malicious agent, ``malicious``
+    others: tuple = ()
     R_add_m: float | None = None        # edge-creation radius; None: R (literal)
     # Layer 2, (b3)
     kappa_v: float = 6.0
@@ -55,3 +58,12 @@ class FlockingConfig:
     # control periods of control_period_s (s) after the state they were computed from
     delay_steps: int = 0
     control_period_s: float | None = None
+
+    def malicious_agents(self) -> tuple[MaliciousAgent, ...]:
+        """Every malicious agent, ``malicious`` first, then ``others`` in their order."""
+        first = MaliciousAgent(int(self.malicious), self.gains, self.gains_schedule)
+        return (first, *self.others)
+
+    def malicious_ids(self) -> tuple[int, ...]:
+        """The malicious agents' ids, ``malicious`` first."""
+        return tuple(a.id for a in self.malicious_agents())

@@ -33,6 +33,8 @@ class LawSetup:
     layers : Layer 1 (the malicious agent), Layer 2 (its neighbours at t = 0), Layer 3.
     cage : the desired configuration of Layers 1-2 (:func:`controllers.cage.make_cage`).
     H_bar : the bound of (barH) when the law runs the estimator, else ``cfg.H_bar``.
+    cages, H_bars : one per malicious agent (``layers.all_groups()`` order), the first
+        being ``cage`` and ``H_bar``; empty: the one ``cage``.
     """
 
     cfg: FlockingConfig
@@ -41,6 +43,8 @@ class LawSetup:
     layers: Layers
     cage: Cage
     H_bar: float | None
+    cages: tuple = ()
+    H_bars: tuple = ()
 
 
 @dataclass(slots=True)
@@ -55,7 +59,10 @@ class LawSample:
     rows : (N,) bool, the agents to evaluate; None: every agent.
     normal : (N,) bool, the normal agents to evaluate (``rows`` without the malicious agent).
     feedforward : (m,) :math:`C_{i_f}\\hat k` of the estimator, m/s^2, when the law's spec
-        has ``estimator`` and a Layer-2 agent is evaluated; else None.
+        has ``estimator`` and a Layer-2 agent is evaluated; else None. It is the first
+        malicious agent's.
+    feedforwards : with several malicious agents, one such (m,) array or None per agent
+        (``LawSetup.cages`` order); None with one.
     """
 
     geo: Geometry
@@ -64,6 +71,7 @@ class LawSample:
     rows: np.ndarray | None
     normal: np.ndarray
     feedforward: np.ndarray | None = None
+    feedforwards: list | None = None
 
 
 class Law(Protocol):

@@ -9,6 +9,7 @@ from ._jit import jit
 from .graph import Geometry
 
 __all__ = [
+    "MaliciousAgent",
     "MaliciousGains",
     "malicious_accel",
     "regressor",
@@ -32,6 +33,19 @@ class MaliciousGains:
 
     def vector(self) -> np.ndarray:
         return np.array([self.k_v, self.k_a, self.k_r], dtype=float)
+
+
+@dataclass(frozen=True)
+class MaliciousAgent:
+    """One malicious agent: its id, its gains k and their steps over the run.
+
+    ``gains_schedule``: ``((t0_s, MaliciousGains), ...)``, t0_s increasing
+    (:func:`scheduled_gains`); empty: ``gains`` for the whole run.
+    """
+
+    id: int
+    gains: MaliciousGains
+    gains_schedule: tuple = ()
 
 
 def scheduled_gains(gains: MaliciousGains, schedule, t_s: float) -> MaliciousGains:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .adaptive import layer3_accel
+from .adaptive import guard_force, layer3_accel
 from .cage import layer2_accel
 from .law import LawSample, LawSetup
 from .neighbours import group_view, local_cage
@@ -35,12 +35,18 @@ class PaperLaw:
         self.cage = setup.cage
         self.H_bar = setup.H_bar
         self._l3 = np.array(setup.layers.layer3, dtype=np.intp)
-        self._members = np.array(setup.cage.members, dtype=np.intp)
+        # Layer 2 of each malicious agent: (cage, its local view, member ids, H_bar)
+        cages = setup.cages or (setup.cage,)
+        h_bars = setup.H_bars or (setup.H_bar,)
+        self._cages = [(c, local_cage(c), np.array(c.members, dtype=np.intp), h)
+                       for c, h in zip(cages, h_bars)]
         # columns Layer 3 may use: all but the malicious agent when the guard is on
         self._l3_cols = np.ones(n, dtype=bool)
         self._guard = None
+        # the barrier of the malicious agents after the first (the kernel holds the first's)
+        self._other_guards = [int(c.malicious) for c in cages[1:]]
         if cfg.guard_rho_m is not None:
-            self._l3_cols[cfg.malicious] = False
+            self._l3_cols[[int(c.malicious) for c in cages]] = False
             self._guard = (cfg.malicious, cfg.guard_rho_m, cfg.guard_weight)
         self.alpha = np.full((n, n), float(cfg.alpha0))
         self._clamped = np.zeros(n, dtype=bool)   # rows of alpha projected whole (sparse)
@@ -50,26 +56,30 @@ class PaperLaw:
             deg0 = (((d < cfg.R_m) & (d > 0.0)) & self._l3_cols[None, :]).sum(axis=1)
             self._pair_weight = (float(cfg.degree_normalised_ref),
                                  np.maximum(deg0, 1).astype(np.float64))
-        self._cage_local = local_cage(self.cage)
 
     def __call__(self, s: LawSample, u: np.ndarray) -> None:
         cfg, geo = self.cfg, s.geo
-        if s.rows is None:
-            l2_pos = None                       # every member of the cage
-            l2_ids = self._members
-            l3_ids = self._l3
-        else:
-            l2_pos = np.flatnonzero(s.rows[self._members])
-            l2_ids = self._members[l2_pos]
-            l3_ids = self._l3[s.rows[self._l3]]
-        if len(l2_ids):
-            geo_g, cage = group_view(geo, self.cage, self._cage_local)
-            u[l2_ids] = layer2_accel(geo_g, cage, cfg.kappa_v, cfg.kappa_x, cfg.R_m,
-                                     self.H_bar, cfg.imath, s.feedforward,
-                                     cfg.layer2_include_malicious, members=l2_pos)
+        for k, (cage_k, cage_local, members, H_bar) in enumerate(self._cages):
+            if s.rows is None:
+                l2_pos = None                       # every member of the cage
+                l2_ids = members
+            else:
+                l2_pos = np.flatnonzero(s.rows[members])
+                l2_ids = members[l2_pos]
+            if len(l2_ids):
+                ff = s.feedforward if s.feedforwards is None else s.feedforwards[k]
+                geo_g, cage = group_view(geo, cage_k, cage_local)
+                u[l2_ids] = layer2_accel(geo_g, cage, cfg.kappa_v, cfg.kappa_x, cfg.R_m,
+                                         H_bar, cfg.imath, ff,
+                                         cfg.layer2_include_malicious, members=l2_pos)
+        l3_ids = self._l3 if s.rows is None else self._l3[s.rows[self._l3]]
         # Layer 3 (advances the gains alpha of its rows)
         if len(l3_ids):
             u[l3_ids] = layer3_accel(geo, l3_ids, self._l3_cols, self.alpha, cfg.gamma_kp,
                                      cfg.R_m, cfg.E, cfg.switch, cfg.switch_width_mps,
                                      s.dt_s, cfg.alpha_max_mps2, self._guard, self._clamped,
                                      self._pair_weight)
+            if self._guard is not None:
+                for i_f in self._other_guards:
+                    u[l3_ids] -= guard_force(geo, l3_ids, i_f, cfg.R_m, cfg.guard_rho_m,
+                                             cfg.guard_weight)

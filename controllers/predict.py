@@ -183,7 +183,8 @@ class PredictivePaperLaw:
             return
         geo_hat = predicted_geometry(s.geo, s.vel_mps, self.pipe_mps2, self.period_s,
                                      self._R, self._R_add, self._E)
-        self.paper(LawSample(geo_hat, s.vel_mps, s.dt_s, s.rows, s.normal, s.feedforward), u)
+        self.paper(LawSample(geo_hat, s.vel_mps, s.dt_s, s.rows, s.normal, s.feedforward,
+                             s.feedforwards), u)
         rows = np.flatnonzero(s.normal)
         self.pipe_mps2[:-1] = self.pipe_mps2[1:]
         self.pipe_mps2[-1, rows] = np.asarray(u[rows], dtype=np.float32)

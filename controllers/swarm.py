@@ -12,7 +12,7 @@ the sample period. It never touches files, sockets or clocks.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -22,11 +22,12 @@ from .estimator import ParameterEstimator
 from .graph import Geometry, geometry
 from .law import LawSample, LawSetup
 from .layers import Layers, assign_layers
-from .malicious import malicious_accel, regressor, scheduled_gains
+from .malicious import MaliciousAgent, malicious_accel, regressor, scheduled_gains
 from .neighbours import NeighbourSearch, group_view, local_cage, row_view, use_sparse
 from .registry import get_law, law_names, preset
 
-__all__ = ["CONTROLLERS", "FlockingConfig", "StepInfo", "SwarmController", "preset"]
+__all__ = ["CONTROLLERS", "FlockingConfig", "MaliciousGroup", "StepInfo", "SwarmController",
+           "preset"]
 
 #: the registered laws' names (:func:`controllers.registry.law_names` at import)
 CONTROLLERS = law_names()
@@ -34,13 +35,44 @@ CONTROLLERS = law_names()
 
 @dataclass
 class StepInfo:
-    """What one evaluation computed, for metrics and telemetry (no copies made)."""
+    """What one evaluation computed, for metrics and telemetry (no copies made).
+
+    ``H``, ``k_hat`` and ``malicious_nbrs`` are the first malicious agent's;
+    ``H_each`` and ``k_hat_each`` map every malicious id whose estimator was advanced
+    to its H and k_hat.
+    """
 
     geo: Geometry
     u_mps2: np.ndarray
     H: float = float("nan")
     k_hat: np.ndarray | None = None
     malicious_nbrs: np.ndarray | None = None
+    H_each: dict = field(default_factory=dict)
+    k_hat_each: dict = field(default_factory=dict)
+
+
+@dataclass
+class MaliciousGroup:
+    """One malicious agent with its Layer 2 (its neighbours at t = 0), cage and estimator.
+
+    ``l2``, ``not_l2``: (N,) bool masks of its Layer 2; ``members``: the cage's ids;
+    ``k_true``: (3,) its gains at this sample.
+    """
+
+    agent: MaliciousAgent
+    layer2: tuple
+    cage: Cage
+    cage_local: object
+    members: np.ndarray
+    l2: np.ndarray
+    not_l2: np.ndarray
+    k_true: np.ndarray
+    estimator: ParameterEstimator | None = None
+    H_bar: float | None = None
+
+    @property
+    def id(self) -> int:
+        return self.agent.id
 
 
 class SwarmController:
@@ -56,6 +88,8 @@ class SwarmController:
     Attributes
     ----------
     spec : the law's :class:`controllers.registry.LawSpec`; ``law`` the law built from it.
+    groups : one :class:`MaliciousGroup` per malicious agent (``cfg.malicious_agents()``);
+        ``cage``, ``estimator``, ``H_bar`` and ``k_true`` are the first group's.
     estimator : the Layer-2 estimator (None unless ``spec.estimator``).
     neighbours : "dense" (the all-pairs :func:`controllers.graph.geometry`), "sparse"
         (the candidate pairs of :class:`controllers.neighbours.NeighbourSearch`, O(N k)
@@ -69,56 +103,72 @@ class SwarmController:
         self.cfg = cfg
         n, m = pos0_m.shape
         self.n, self.m = n, m
-        self.k_true = cfg.gains.vector()   # the malicious agent's gains at this sample
         self._steps = 0                      # samples evaluated: the time is _steps x dt_s
-        self.layers: Layers = assign_layers(pos0_m, cfg.malicious, cfg.R_m)
+        agents = cfg.malicious_agents()
+        self._mal_ids = np.array([a.id for a in agents], dtype=np.intp)
+        self.layers: Layers = assign_layers(
+            pos0_m, cfg.malicious if len(agents) == 1 else list(self._mal_ids), cfg.R_m)
         self.roles = self.layers.roles(n)
-        self.cage: Cage = make_cage(pos0_m, cfg.malicious, self.layers.layer2,
-                                    cfg.cage_radius_m)
-        self._l2 = np.zeros(n, dtype=bool)
-        self._l2[list(self.layers.layer2)] = True
-        self._members = np.array(self.cage.members, dtype=np.intp)
-        self._not_l2 = ~self._l2
+        self.groups = [self._make_group(a, l2, pos0_m, vel0_mps)
+                       for a, (_, l2) in zip(agents, self.layers.all_groups())]
+        g0 = self.groups[0]
+        self.cage: Cage = g0.cage
         self._all_normal = np.ones(n, dtype=bool)
-        self._all_normal[cfg.malicious] = False
-        self.estimator = None
-        self.H_bar = cfg.H_bar
-        if self.spec.estimator:
-            self._make_estimator(pos0_m, vel0_mps)
-        self.law = self.spec.build(LawSetup(cfg, pos0_m, vel0_mps, self.layers, self.cage,
-                                            self.H_bar))
+        self._all_normal[self._mal_ids] = False
+        self.law = self.spec.build(LawSetup(
+            cfg, pos0_m, vel0_mps, self.layers, self.cage, self.H_bar,
+            cages=tuple(g.cage for g in self.groups), H_bars=tuple(g.H_bar for g in self.groups)))
         self._adj = None
         self._search = NeighbourSearch(cfg.R_m) if use_sparse(n, neighbours) else None
-        self._cage_local = local_cage(self.cage)
 
-    def _make_estimator(self, pos0_m, vel0_mps) -> None:
-        cfg = self.cfg
-        self.estimator = ParameterEstimator(cfg.estimator, vel0_mps[cfg.malicious])
-        if self.H_bar is None:
-            geo0 = geometry(pos0_m, vel0_mps, cfg.R_m)
-            lam = float(np.max(np.linalg.eigvalsh(np.linalg.inv(cfg.estimator.gamma))))
-            self.H_bar = cage_bound_H_bar(pos0_m, vel0_mps, self.cage, geo0.adj, cfg.R_m,
-                                          cfg.kappa_x, lam, cfg.k_bound, cfg.estimator.k_hat0)
+    @property
+    def k_true(self) -> np.ndarray:
+        """(3,) the first malicious agent's gains at this sample."""
+        return self.groups[0].k_true
+
+    @property
+    def estimator(self) -> ParameterEstimator | None:
+        return self.groups[0].estimator
+
+    @property
+    def H_bar(self) -> float | None:
+        return self.groups[0].H_bar if self.groups else self.cfg.H_bar
+
+    def _make_group(self, agent: MaliciousAgent, layer2, pos0_m, vel0_mps) -> MaliciousGroup:
+        cfg, n = self.cfg, self.n
+        cage = make_cage(pos0_m, agent.id, layer2, cfg.cage_radius_m)
+        l2 = np.zeros(n, dtype=bool)
+        l2[list(layer2)] = True
+        g = MaliciousGroup(agent, tuple(layer2), cage, local_cage(cage),
+                           np.array(cage.members, dtype=np.intp), l2, ~l2,
+                           agent.gains.vector(), H_bar=cfg.H_bar)
+        if self.spec.estimator:
+            g.estimator = ParameterEstimator(cfg.estimator, vel0_mps[agent.id])
+            if g.H_bar is None:
+                geo0 = geometry(pos0_m, vel0_mps, cfg.R_m)
+                lam = float(np.max(np.linalg.eigvalsh(np.linalg.inv(cfg.estimator.gamma))))
+                g.H_bar = cage_bound_H_bar(pos0_m, vel0_mps, cage, geo0.adj, cfg.R_m,
+                                           cfg.kappa_x, lam, cfg.k_bound, cfg.estimator.k_hat0)
+        return g
 
     # ------------------------------------------------------------------ laws
-    def _malicious(self, geo: Geometry):
+    def _malicious(self, geo: Geometry, g: MaliciousGroup):
         """u of the malicious agent from its true neighbour set, and that regressor."""
-        i_f = self.cfg.malicious
-        C_true = self._regressor(geo, geo.adj_row(i_f))
-        return malicious_accel(C_true, self.k_true), C_true
+        C_true = self._regressor(geo, g.id, geo.adj_row(g.id))
+        return malicious_accel(C_true, g.k_true), C_true
 
-    def _regressor(self, geo, nbr: np.ndarray) -> np.ndarray:
-        """The malicious agent's regressor over the agents ``nbr`` (N,) bool."""
-        g, i_loc, ids = row_view(geo, self.cfg.malicious)
+    def _regressor(self, geo, i_f: int, nbr: np.ndarray) -> np.ndarray:
+        """The regressor of malicious agent ``i_f`` over the agents ``nbr`` (N,) bool."""
+        g, i_loc, ids = row_view(geo, i_f)
         return regressor(g, i_loc, nbr if ids is None else nbr[ids], self.cfg.R_m, self.cfg.E)
 
-    def _regressor_known(self, geo: Geometry, C_true: np.ndarray) -> np.ndarray:
-        """The regressor over the neighbours of i_f that Layer 2 knows (the true one
-        exactly when N(i_f) is Layer 2 only)."""
-        cfg = self.cfg
-        nbr_f = geo.adj_row(cfg.malicious)
-        if (nbr_f & self._not_l2).any():
-            return self._regressor(geo, nbr_f & self._l2)
+    def _regressor_known(self, geo: Geometry, g: MaliciousGroup,
+                         C_true: np.ndarray) -> np.ndarray:
+        """The regressor over the neighbours of i_f that its Layer 2 knows (the true one
+        exactly when N(i_f) is its Layer 2 only)."""
+        nbr_f = geo.adj_row(g.id)
+        if (nbr_f & g.not_l2).any():
+            return self._regressor(geo, g.id, nbr_f & g.l2)
         return C_true
 
     def step(self, pos_m: np.ndarray, vel_mps: np.ndarray, dt_s: float,
@@ -134,58 +184,69 @@ class SwarmController:
         rows : optional agent ids to evaluate (default: every agent). The
             other rows of ``u_mps2`` are zero, and only the internal states
             those agents own are advanced: the law's states of their rows
-            (the Layer-3 gains alpha of the paper's law), and the parameter
-            estimator when one of them is in Layer 2 (every Layer-2 agent runs
-            the same estimator). For the agents it evaluates the result equals
-            the whole-swarm evaluation to the last bit
+            (the Layer-3 gains alpha of the paper's law), and a malicious agent's
+            estimator when one of its Layer-2 agents is evaluated (every agent of
+            that Layer 2 runs the same estimator). For the agents it evaluates the
+            result equals the whole-swarm evaluation to the last bit
             (tests/test_controller_rows.py), which is what lets one controller
             process per UAV (cosim.net) reproduce the in-process run. H and
             k_hat are reported only when the estimator was advanced.
         """
         cfg = self.cfg
-        if cfg.gains_schedule:  # half a period early: the sample nearest each change
-            t_s = self._steps * dt_s + 0.5 * dt_s
-            self.k_true = scheduled_gains(cfg.gains, cfg.gains_schedule, t_s).vector()
+        t_s = self._steps * dt_s + 0.5 * dt_s  # half a period early: the sample nearest a change
+        for g in self.groups:
+            if g.agent.gains_schedule:
+                g.k_true = scheduled_gains(g.agent.gains, g.agent.gains_schedule, t_s).vector()
         self._steps += 1
         if self._search is None:
             geo = geometry(pos_m, vel_mps, cfg.R_m, self._adj, cfg.R_add_m, cfg.E)
             self._adj = geo.adj
         else:
             geo = self._search.geometry(pos_m, vel_mps, cfg.R_add_m, cfg.E)
-        i_f = cfg.malicious
         u = np.zeros((self.n, self.m))
-        info = StepInfo(geo=geo, u_mps2=u, malicious_nbrs=geo.adj_row(i_f))
+        info = StepInfo(geo=geo, u_mps2=u, malicious_nbrs=geo.adj_row(self.groups[0].id))
         if rows is None:
             sel, normal = None, self._all_normal
         else:
             sel = np.zeros(self.n, dtype=bool)
             sel[np.asarray(rows, dtype=np.intp)] = True
             normal = sel.copy()
-            normal[i_f] = False
-        run_estimator = self.spec.estimator and (sel is None or sel[self._members].any())
-        own_row = sel is None or sel[i_f]
-        C_true = None
-        if own_row or run_estimator:
-            u_f, C_true = self._malicious(geo)
-            if own_row:
-                u[i_f] = u_f
-        sample = LawSample(geo, vel_mps, dt_s, sel, normal)
-        if run_estimator:
-            C_hat = self._regressor_known(geo, C_true)
-            sample.feedforward = C_hat @ self.estimator.k_hat
+            normal[self._mal_ids] = False
+        c_hats = [self._group_sample(g, geo, u, sel) for g in self.groups]
+        ffs = [None if c is None else c @ g.estimator.k_hat for g, c in zip(self.groups, c_hats)]
+        sample = LawSample(geo, vel_mps, dt_s, sel, normal, ffs[0],
+                           ffs if len(ffs) > 1 else None)
         self.law(sample, u)
-        if run_estimator:
-            self._advance_estimator(info, geo, C_hat, vel_mps[i_f], dt_s, want_H)
+        for g, c_hat in zip(self.groups, c_hats):
+            if c_hat is not None:
+                self._advance_estimator(info, geo, g, c_hat, vel_mps[g.id], dt_s, want_H)
         return info
 
-    def _advance_estimator(self, info: StepInfo, geo: Geometry, C_hat: np.ndarray,
-                           v_if_mps: np.ndarray, dt_s: float, want_H: bool) -> None:
+    def _group_sample(self, g: MaliciousGroup, geo: Geometry, u: np.ndarray, sel):
+        """The malicious agent's row of ``u`` when evaluated, and the regressor its Layer 2
+        knows when its estimator runs at this sample (else None)."""
+        run_estimator = self.spec.estimator and (sel is None or sel[g.members].any())
+        own_row = sel is None or sel[g.id]
+        if not (own_row or run_estimator):
+            return None
+        u_f, C_true = self._malicious(geo, g)
+        if own_row:
+            u[g.id] = u_f
+        return self._regressor_known(geo, g, C_true) if run_estimator else None
+
+    def _advance_estimator(self, info: StepInfo, geo: Geometry, g: MaliciousGroup,
+                           C_hat: np.ndarray, v_if_mps: np.ndarray, dt_s: float,
+                           want_H: bool) -> None:
         """H at this sample (before the internal states move), k_hat, then one estimator step."""
-        cfg, est = self.cfg, self.estimator
+        cfg, est = self.cfg, g.estimator
+        H = float("nan")
         if want_H:
-            geo_g, cage = group_view(geo, self.cage, self._cage_local)
-            info.H = lyapunov_H(geo_g, cage, cfg.kappa_x, cfg.R_m, self.H_bar,
-                                cfg.imath, est.lyapunov_term(self.k_true))
-        info.k_hat = est.k_hat.copy()
+            geo_g, cage = group_view(geo, g.cage, g.cage_local)
+            H = lyapunov_H(geo_g, cage, cfg.kappa_x, cfg.R_m, g.H_bar,
+                           cfg.imath, est.lyapunov_term(g.k_true))
+        k_hat = est.k_hat.copy()
+        if g is self.groups[0]:
+            info.H, info.k_hat = (H if want_H else info.H), k_hat
+        info.H_each[g.id], info.k_hat_each[g.id] = H, k_hat
         sum_dv = -C_hat[:, 0]   # sum_j (v_j - v_if) over known: C_hat's first column
         est.step(C_hat, v_if_mps, sum_dv, dt_s)

@@ -57,6 +57,7 @@ MAVLINK_MAX_N = 255  # MAVLink 2 system ids 1..255: the limit of --transport udp
 MALICIOUS_ID = 0
 DEFAULT_BASE = "scenarios/paper_13uav.toml"
 
+_L2_PER_GROUP = 4    # --malicious K > 1: the square of Layer 2 around each malicious agent
 _LAYER2_SHAPE = {(3, 4): " on a regular tetrahedron", (3, 6): " on a regular octahedron"}
 _SECTION_ORDER = ("scenario", "swarm", "initial", "malicious", "layer2", "estimator",
                   "layer3", "sim", "flight", "outcome", "net")
@@ -193,11 +194,10 @@ def toml_text(data: dict, header: str, positions_m: np.ndarray, roles: list[str]
 def _refuse_unsupported(n: int, dim: int, malicious: int, layout: str) -> None:
     if dim not in (2, 3):
         raise ScenarioError(f"--dim: must be 2 or 3, got {dim}")
-    if malicious > 1:
-        raise ScenarioError(f"--malicious {malicious}: only 1 for now; several malicious "
-                            "agents wait for the multi-malicious work (issue 15)")
     if malicious < 1:
-        raise ScenarioError(f"--malicious: must be 1, got {malicious}")
+        raise ScenarioError(f"--malicious: must be >= 1, got {malicious}")
+    if malicious > 1:
+        _refuse_several(n, dim, malicious, layout)
     if dim == 2 and not MIN_N <= n <= MAX_N:
         raise ScenarioError(f"--n: must be in {MIN_N}..{MAX_N} (a malicious agent, 2 Layer-2 "
                             f"and 1 Layer-3 at least; at most {MAX_N} in process), got {n}")
@@ -210,6 +210,20 @@ def _refuse_unsupported(n: int, dim: int, malicious: int, layout: str) -> None:
     if dim == 3 and layout == "ring":
         raise ScenarioError("--layout ring: the rings are planar; with --dim 3 use lattice "
                             "or random")
+
+
+def _refuse_several(n: int, dim: int, k: int, layout: str) -> None:
+    """--malicious K > 1: planar, lattice or random, room for K groups of 5 and one more."""
+    if dim != 2:
+        raise ScenarioError(f"--malicious {k}: several malicious agents are generated in 2-D "
+                            "only (--dim 2)")
+    if layout == "ring":
+        raise ScenarioError(f"--malicious {k}: --layout ring circles one malicious agent; "
+                            "use lattice or random")
+    if not k * (1 + _L2_PER_GROUP) + 1 <= n <= MAX_N:
+        raise ScenarioError(f"--n: --malicious {k} needs {k * (1 + _L2_PER_GROUP) + 1}.."
+                            f"{MAX_N} UAVs ({_L2_PER_GROUP} Layer-2 around each malicious "
+                            f"agent and 1 Layer-3 at least), got {n}")
 
 
 def _load_base(base_scenario_path, dim: int = 2) -> tuple[dict, object]:
@@ -270,6 +284,124 @@ def _positions(n: int, layout: str, seed: int, sc, spacing_m: float | None, dim:
     pos = np.vstack([np.zeros((1, dim)), layer2, layer3.reshape(-1, dim)])
     roles = ["malicious"] + ["Layer 2"] * len(layer2) + ["Layer 3"] * count
     return pos, roles, len(layer2), spacing
+
+
+# ---------------------------------------------------------------- several malicious agents
+def _positions_several(n: int, k: int, layout: str, seed: int, sc, spacing_m: float | None):
+    """(N, 2) positions for ``k`` > 1 malicious agents (ids 0..k-1), their Layer 2 (ids k..5k-1,
+    4 each, the square of the single case around each), then Layer 3; and the role names.
+
+    The malicious agents sit on the x axis ``2 (R + margin)`` apart: every Layer-3 UAV is
+    at least R + margin from each of them, a Layer-2 UAV is within r2 < R/2 of its own one
+    and farther than R from the others, so no normal UAV senses two malicious agents and
+    none senses another; one Layer-3 UAV fits between two neighbouring groups on the axis,
+    within R of both their Layer 2, so Layer 3 links them (Assumption 2).
+    """
+    R = sc.R_m
+    l3 = sc["layer3"]
+    margin = l3["guard_width_m"] if l3 is not None and l3["guard"] == "barrier" else 1.0
+    hole = R + margin
+    spacing = _check_spacing(sc, layout, spacing_m)
+    r2 = min(0.9 * sc["layer2"]["cage_radius_m"], 0.45 * R)
+    centres = np.column_stack([2.0 * hole * np.arange(k), np.zeros(k)])
+    groups = [c + _layer2(_L2_PER_GROUP + 2, r2) for c in centres]
+    count = n - k * (1 + _L2_PER_GROUP)
+    if layout == "lattice":
+        layer3 = _lattice_several(count, hole, spacing, centres, groups, R)
+    else:
+        layer3 = _random_several(count, hole, spacing, centres, groups, R, seed)
+    pos = np.vstack([centres, *groups, layer3.reshape(-1, 2)])
+    roles = (["malicious"] * k
+             + [f"Layer 2 of {g}" for g in range(k) for _ in range(_L2_PER_GROUP)]
+             + ["Layer 3"] * count)
+    return pos, roles, k * _L2_PER_GROUP, spacing
+
+
+def _outside(pts: np.ndarray, centres: np.ndarray, hole_m: float) -> np.ndarray:
+    """(K,) bool: the points (K, 2) at least ``hole_m`` from every centre."""
+    d = np.linalg.norm(pts[:, None, :] - centres[None, :, :], axis=-1)
+    return d.min(axis=1) >= hole_m
+
+
+def _lattice_several(count: int, hole_m: float, spacing_m: float, centres: np.ndarray,
+                     groups: list, R_m: float) -> np.ndarray:
+    """``count`` square-lattice points outside every malicious agent's hole, (count, 2),
+    grown from the first Layer 2 (each within R of a UAV placed; nearest the axis segment
+    through the malicious agents first), a group's Layer 2 joining once a point reaches it;
+    refused unless every group is joined (the graph without the malicious agents
+    connected, Assumption 2)."""
+    span = float(centres[-1, 0])
+    side = int(math.ceil(math.sqrt(count + math.pi * (hole_m / spacing_m + 2) ** 2))) + 2
+    side += int(math.ceil(span / spacing_m))
+    ij = np.arange(-side, side + 1)
+    pts = spacing_m * np.array([(i, j) for i in ij for j in ij], dtype=float)
+    pts = pts[_outside(pts, centres, hole_m)]
+    dx = np.clip(pts[:, 0], 0.0, span) - pts[:, 0]
+    seg = np.hypot(dx, pts[:, 1])
+    order = np.lexsort((pts[:, 1], pts[:, 0], np.round(seg, 9)))
+    pts = pts[order]
+    reach = np.zeros(len(pts), dtype=bool)
+    joined = [False] * len(groups)
+    out: list[np.ndarray] = []
+
+    def join(g: int) -> None:
+        joined[g] = True
+        for q in groups[g]:
+            reach[:] |= np.hypot(*(pts - q).T) < R_m
+
+    join(0)
+    taken = np.zeros(len(pts), dtype=bool)
+    while len(out) < count:
+        free = np.flatnonzero(reach & ~taken)
+        if free.size == 0:
+            break
+        p = pts[free[0]]
+        taken[free[0]] = True
+        out.append(p)
+        reach |= np.hypot(*(pts - p).T) < R_m
+        for g, q in enumerate(groups):
+            if not joined[g] and (np.hypot(*(q - p).T) < R_m).any():
+                join(g)
+    if len(out) < count or not all(joined):
+        raise ScenarioError(f"--layout lattice cannot satisfy Assumption 2 (graph without the "
+                            f"malicious agents connected) with {count} Layer-3 agents at "
+                            f"spacing {spacing_m:g} m; try a larger --n or a smaller --spacing")
+    return np.array(out, dtype=float)
+
+
+def _random_several(count: int, hole_m: float, spacing_m: float, centres: np.ndarray,
+                    groups: list, R_m: float, seed: int) -> np.ndarray:
+    """:func:`_random` with several holes: the first Layer-3 UAV of each gap between two
+    neighbouring groups sits on the axis midway (linking them), the rest are grown at
+    random from any UAV placed, outside every hole."""
+    rng = np.random.default_rng(seed)
+    d_min = 0.5 * spacing_m
+    mids = [0.5 * (centres[g] + centres[g + 1]) for g in range(len(centres) - 1)]
+    if count < len(mids):
+        raise ScenarioError(f"--layout random: {len(mids)} Layer-3 agents needed to link the "
+                            f"groups, {count} given; try a larger --n")
+    placed = [np.asarray(p) for grp in groups for p in grp]
+    n_l2 = len(placed)
+    out = [np.asarray(m) for m in mids]
+    placed += out
+    for _ in range(200 * count + 1000):
+        if len(out) == count:
+            break
+        a = int(rng.integers(len(placed)))
+        reach_hi = 0.95 * R_m if a < n_l2 else spacing_m
+        dist = rng.uniform(d_min, reach_hi)
+        bearing = rng.uniform(0.0, 2.0 * math.pi)
+        p = placed[a] + dist * np.array([math.cos(bearing), math.sin(bearing)])
+        if not _outside(p[None, :], centres, hole_m)[0]:
+            continue
+        if min(math.dist(p, q) for q in placed) < d_min:
+            continue
+        placed.append(p)
+        out.append(p)
+    if len(out) < count:
+        raise ScenarioError(f"--layout random: placed {len(out)} of {count} Layer-3 agents "
+                            f"(spacing {spacing_m:g} m); try another --seed or --spacing")
+    return np.array(out, dtype=float)
 
 
 # ---------------------------------------------------------------- 3-D (--dim 3)
@@ -367,7 +499,11 @@ def generate(n: int, dim: int = 2, malicious: int = 1, layout: str = "lattice",
     """
     _refuse_unsupported(n, dim, malicious, layout)
     raw, sc = _load_base(base_scenario_path, dim)
-    pos, roles, n_l2, spacing = _positions(n, layout, seed, sc, spacing_m, dim)
+    if malicious > 1:
+        pos, roles, n_l2, spacing = _positions_several(n, malicious, layout, seed, sc,
+                                                       spacing_m)
+    else:
+        pos, roles, n_l2, spacing = _positions(n, layout, seed, sc, spacing_m, dim)
     data = {k: dict(v) for k, v in raw.items()}
     name = name or f"generated_{layout}_{n}"
     data["scenario"].update(
@@ -379,11 +515,40 @@ def generate(n: int, dim: int = 2, malicious: int = 1, layout: str = "lattice",
         if not duration_s > 0:
             raise ScenarioError(f"--duration: must be > 0, got {duration_s:g}")
         data["scenario"]["duration_s"] = float(duration_s)
-    data["swarm"].update(n_agents=n, malicious=MALICIOUS_ID, layer2=list(range(1, 1 + n_l2)))
+    ids = MALICIOUS_ID if malicious == 1 else list(range(malicious))
+    first_l2 = 1 if malicious == 1 else malicious
+    data["swarm"].update(n_agents=n, malicious=ids,
+                         layer2=list(range(first_l2, first_l2 + n_l2)))
     data["initial"]["positions_m"] = None  # written row by row by toml_text
     command = command or default_command(n, dim, malicious, layout, seed,
                                          base_scenario_path, spacing_m, duration_s, None)
-    header = (f"# Generated: {command}\n"
+    if malicious > 1:
+        data["scenario"]["description"] = (
+            f"{n} UAVs on a generated {layout} (UAVs 0-{malicious - 1} malicious), gains of "
+            f"{Path(base_scenario_path).name}")
+        header = _header_several(command, n, malicious, layout, spacing, base_scenario_path)
+    else:
+        header = _header(command, n, dim, layout, spacing, n_l2, base_scenario_path)
+    text = toml_text(data, header, pos, roles)
+    _check(text, name)
+    return text
+
+
+def _header_several(command, n, k, layout, spacing, base) -> str:
+    return (f"# Generated: {command}\n"
+            f"# {n} UAVs, {layout} layout, Layer-3 spacing {spacing:.3f} m; UAVs 0-{k - 1} "
+            f"malicious, each with its own Layer 2\n# of {_L2_PER_GROUP} (UAVs {k}-"
+            f"{k + _L2_PER_GROUP - 1} around UAV 0, the next {_L2_PER_GROUP} around UAV 1, "
+            "...), 2 (R + margin) apart on the x axis.\n"
+            f"# Every other value is copied from {base} (see its comments for the reasons);"
+            "\n# [malicious] holds for every malicious agent unless a [malicious.<id>] table "
+            "is added.\n# Initial positions checked against Assumptions 2-4 when written, and "
+            "no normal UAV within R\n# of two malicious agents, no malicious agent within R "
+            "of another.")
+
+
+def _header(command, n, dim, layout, spacing, n_l2, base_scenario_path) -> str:
+    return (f"# Generated: {command}\n"
               f"# {n} UAVs, {layout} layout, Layer-3 spacing {spacing:.3f} m; UAV 0 malicious,"
               f" Layer 2 = UAVs 1-{n_l2}{_LAYER2_SHAPE.get((dim, n_l2), '')}.\n"
               f"# Every other value is copied from {base_scenario_path} (see its comments"
@@ -392,9 +557,6 @@ def generate(n: int, dim: int = 2, malicious: int = 1, layout: str = "lattice",
               + (";\n# in 3-D also UAV 0 strictly inside the hull of Layer 2 with a positive "
                  "stiffness there,\n# and the desired cage's members pairwise within R."
                  if dim == 3 else "."))
-    text = toml_text(data, header, pos, roles)
-    _check(text, name)
-    return text
 
 
 def _check(text: str, src: str) -> None:

@@ -5,8 +5,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controllers.layers import check_assumptions
-from controllers.malicious import MaliciousGains, balance_point
+from controllers.layers import check_assumptions, layer_conflicts
+from controllers.malicious import balance_point
 
 from .errors import ScenarioError
 from .scenario import Scenario
@@ -36,16 +36,17 @@ def initial_state(sc: Scenario, seed: int, allow_violations: bool = False) -> In
     ------
     ScenarioError naming the assumption and agents, unless ``allow_violations``.
     """
-    ini, sw, mal = sc["initial"], sc["swarm"], sc["malicious"]
+    ini, sw = sc["initial"], sc["swarm"]
     pos = sc.positions_m()
-    i_f = sw["malicious"]
+    agents = sc.malicious_agents()
+    ids = [a.id for a in agents]
     R = sc.R_m
     if ini["malicious_position"] == "balance":
-        d = np.linalg.norm(pos - pos[i_f], axis=1)
-        nbrs = [j for j in range(sc.n) if j != i_f and d[j] < R]
-        if len(nbrs) >= 2:
-            gains = MaliciousGains(mal["k_v"], mal["k_a"], mal["k_r"])
-            pos[i_f] = balance_point(pos, i_f, nbrs, R, sw["potential_E"], gains)
+        for a in agents:
+            d = np.linalg.norm(pos - pos[a.id], axis=1)
+            nbrs = [j for j in range(sc.n) if j != a.id and d[j] < R]
+            if len(nbrs) >= 2:
+                pos[a.id] = balance_point(pos, a.id, nbrs, R, sw["potential_E"], a.gains)
     rng = np.random.default_rng(seed)
     lo, hi = ini["speed_range_mps"]
     speed = rng.uniform(lo, hi, sc.n)
@@ -54,14 +55,22 @@ def initial_state(sc: Scenario, seed: int, allow_violations: bool = False) -> In
     vel = np.zeros_like(pos)
     vel[:, 0] = speed * np.cos(heading)
     vel[:, 1] = speed * np.sin(heading)
-    violations = check_assumptions(pos, i_f, R)
+    if len(ids) > 1:
+        conflicts = layer_conflicts(pos, ids, R)
+        if conflicts:   # not an assumption to waive: the layers are undefined
+            raise ScenarioError(f"{sc.path}: [swarm].malicious: " + "; ".join(conflicts))
+    violations = check_assumptions(pos, ids[0] if len(ids) == 1 else ids, R)
     expected = sw["layer2"]
     if expected is not None:
-        d = np.linalg.norm(pos - pos[i_f], axis=1)
-        actual = sorted(j for j in range(sc.n) if j != i_f and d[j] < R)
+        actual = set()
+        for i_f in ids:
+            d = np.linalg.norm(pos - pos[i_f], axis=1)
+            actual |= {j for j in range(sc.n) if j not in ids and d[j] < R}
+        actual = sorted(actual)
         if sorted(expected) != actual:
+            who = f"agent {ids[0]}" if len(ids) == 1 else f"agents {ids}"
             violations.append(f"[swarm].layer2 lists {sorted(expected)} but the neighbours of "
-                              f"agent {i_f} at t = 0 are {actual}")
+                              f"{who} at t = 0 are {actual}")
     if violations and not allow_violations:
         raise ScenarioError(f"{sc.path}: " + "; ".join(violations)
                             + " (pass --allow-assumption-violations to run it anyway)")

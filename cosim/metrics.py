@@ -38,6 +38,8 @@ __all__ = [
     "containment_error",
     "malicious_in_hull",
     "normal_components",
+    "per_malicious",
+    "worst_malicious",
     "sample_checks",
     "velocity_spread",
 ]
@@ -96,15 +98,17 @@ def malicious_in_hull(pos_m: np.ndarray, malicious: int, layer2, rel_tol: float 
     return bool(np.max(eq[:, :m] @ x + eq[:, m]) < -rel_tol * extent)
 
 
-def normal_components(adj: np.ndarray, malicious: int) -> list[list[int]]:
+def normal_components(adj: np.ndarray, malicious) -> list[list[int]]:
     """Connected components of the normal agents' graph, as UAV ids (sorted).
 
-    ``adj``: (N, N) bool sensing graph; the malicious agent's row and column are
-    left out, the other agents keep their own ids.
+    ``adj``: (N, N) bool sensing graph; the malicious agent's (an id, or a sequence of
+    ids: every malicious agent's) rows and columns are left out, the other agents keep
+    their own ids.
     """
     from controllers.graph import components
 
-    ids = np.array([i for i in range(adj.shape[0]) if i != malicious])
+    bad = {int(m) for m in np.atleast_1d(malicious)}
+    ids = np.array([i for i in range(adj.shape[0]) if i not in bad])
     sub = np.asarray(adj, dtype=bool)[np.ix_(ids, ids)]
     return [[int(ids[k]) for k in comp] for comp in components(sub)]
 
@@ -180,3 +184,36 @@ def classify(*, diverged: bool, min_sep_m: float, malicious_nbrs_final, layer2,
             and spread_mps < thresholds["velocity_spread_tol_mps"] and enclosed is not False):
         return "contained"
     return "not_converged"
+
+
+def per_malicious(pos_m: np.ndarray, adj: np.ndarray, groups, radius_m: float,
+                  containment_tol_m: float) -> list[dict]:
+    """Each malicious agent's cage at the end, one dict per ``(i_f, layer2)`` of ``groups``.
+
+    ``pos_m``: (N, m) final positions, m; ``adj``: (N, N) bool final sensing graph. Keys:
+    ``id``, ``layer2``, ``containment_error_m`` (:func:`containment_error`), ``in_hull``
+    (3-D: :func:`malicious_in_hull`; None in 2-D), ``malicious_neighbours``, ``escaped``
+    (no neighbour left, or one of its Layer 2 lost) and ``contained``: not escaped, the
+    containment error below ``containment_tol_m`` and, in 3-D, inside the hull.
+    """
+    out = []
+    for i_f, layer2 in groups:
+        l2 = [int(j) for j in layer2]
+        cont = containment_error(pos_m, i_f, l2, radius_m)
+        nbrs = [int(j) for j in np.flatnonzero(adj[i_f])]
+        enclosed = malicious_in_hull(pos_m, i_f, l2) if pos_m.shape[1] == 3 else None
+        escaped = not nbrs or not set(l2) <= set(nbrs)
+        out.append({"id": int(i_f), "layer2": l2, "containment_error_m": cont,
+                    "in_hull": enclosed, "malicious_neighbours": nbrs, "escaped": escaped,
+                    "contained": bool(not escaped and cont < containment_tol_m
+                                      and enclosed is not False)})
+    return out
+
+
+def worst_malicious(entries: list[dict]) -> dict:
+    """The entry of :func:`per_malicious` that decides the outcome: the first that escaped,
+    else the largest containment error (with one malicious agent, its own)."""
+    escaped = [e for e in entries if e["escaped"]]
+    if escaped:
+        return escaped[0]
+    return max(entries, key=lambda e: e["containment_error_m"])

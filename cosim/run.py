@@ -35,10 +35,10 @@ from .initial import initial_state
 from .metrics import (
     altitude_deviation,
     classify,
-    containment_error,
-    malicious_in_hull,
     normal_components,
+    per_malicious,
     velocity_spread,
+    worst_malicious,
 )
 from .plants.registry import make_plant as _registry_make_plant
 from .plants.registry import get_plant, plant_names
@@ -262,14 +262,16 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     stop = opts.stop
     try:
         res = run_loop(plant, loop_ctrl, n_steps=p.n_steps, dt_s=dt, output_every=p.output_every,
-                       malicious=cfg.malicious, layer2=ctrl.layers.layer2,
+                       malicious=cfg.malicious, layer2=ctrl.groups[0].layer2,
                        cage_radius_m=cfg.cage_radius_m,
                        divergence_speed_mps=sc["outcome"]["divergence_speed_mps"],
                        progress=opts.progress, stop=stop)
         counters = plant.counters()
     finally:
         plant.close()
-    metrics = _swarm_metrics(res, sc, cfg.malicious, cfg.R_m)   # adds swarm.parquet columns
+    ids = list(ctrl.layers.malicious_ids())
+    # adds swarm.parquet columns
+    metrics = _swarm_metrics(res, sc, cfg.malicious if len(ids) == 1 else ids, cfg.R_m)
     res.telemetry.write(out, run_id)
     summary = _summary(sc, opts, p, res, ctrl, cfg, init, counters, run_id, metrics)
     write_json_atomic(out / "summary.json", summary.to_dict())
@@ -306,21 +308,41 @@ def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop) -
             print(f"cosim: figures not written: {type(exc).__name__}: {exc}", file=sys.stderr)
 
 
+def _per_malicious(ctrl, res, cfg, containment_tol_m: float) -> list[dict]:
+    """:func:`cosim.metrics.per_malicious` at the end of the run, with each malicious agent's
+    k_hat, k_true, acceleration (m/s^2) and cage (members, offsets_m)."""
+    groups = [(g.id, g.layer2) for g in ctrl.groups]
+    each = per_malicious(res.final_pos_m, res.final_adj, groups, cfg.cage_radius_m,
+                         containment_tol_m)
+    for e, g in zip(each, ctrl.groups):
+        e["k_hat"] = None if g.estimator is None else g.estimator.k_hat.tolist()
+        e["k_true"] = g.k_true.tolist()
+        e["malicious_accel_mps2"] = float(np.linalg.norm(res.final_u_mps2[g.id]))
+        e["cage"] = {"members": [int(j) for j in g.cage.members],
+                     "offsets_m": np.asarray(g.cage.offsets_m).tolist()}
+    return each
+
+
 def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
              metrics: dict | None) -> RunSummary:
     l2 = list(ctrl.layers.layer2)
     i_f = cfg.malicious
     fin_pos, fin_vel = res.final_pos_m, res.final_vel_mps
     spread = velocity_spread(fin_vel)
-    cont = containment_error(fin_pos, i_f, l2, cfg.cage_radius_m)
-    nb_final = np.flatnonzero(res.final_adj[i_f])
-    comps = normal_components(res.final_adj, i_f)
+    ids = list(ctrl.layers.malicious_ids())
+    each = _per_malicious(ctrl, res, cfg, sc["outcome"]["containment_tol_m"])
+    worst = worst_malicious(each)
+    cont = worst["containment_error_m"]
+    nb_final = np.array(worst["malicious_neighbours"], dtype=np.intp)
+    comps = normal_components(res.final_adj, i_f if len(ids) == 1 else ids)
     # 3-D: the malicious agent strictly inside the hull of Layer 2 (cosim.metrics)
-    enclosed = malicious_in_hull(fin_pos, i_f, l2) if fin_pos.shape[1] == 3 else None
+    enclosed = None if fin_pos.shape[1] != 3 else all(e["in_hull"] for e in each)
+    accel = max(float(np.linalg.norm(res.final_u_mps2[i])) for i in ids)
     alt_samples = res.telemetry.extra.get("alt_m")
     alt_dev = altitude_deviation(np.array(alt_samples)) if alt_samples else None
     verdict = classify(diverged=res.diverged or res.error is not None and not res.interrupted,
-                       min_sep_m=res.min_sep_m, malicious_nbrs_final=nb_final, layer2=l2,
+                       min_sep_m=res.min_sep_m, malicious_nbrs_final=nb_final,
+                       layer2=worst["layer2"],
                        containment_m=cont, spread_mps=spread, thresholds=sc["outcome"],
                        altitude_dev_m=alt_dev, components=comps, enclosed=enclosed)
     stop = opts.stop
@@ -335,15 +357,15 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
         n_agents=sc.n, sensing_radius_m=cfg.R_m, edge_add_radius_m=cfg.R_add_m,
         cage={"radius_m": cfg.cage_radius_m, "members": [int(j) for j in ctrl.cage.members],
               "offsets_m": np.asarray(ctrl.cage.offsets_m).tolist()},
-        malicious=[i_f], layer2=l2, layer3=list(ctrl.layers.layer3),
+        malicious=ids, layer2=l2, layer3=list(ctrl.layers.layer3),
         outcome="interrupted" if res.interrupted else verdict,
         error=res.error,
         final=FinalState(
             velocity_spread_mps=spread, containment_error_m=cont,
-            malicious_accel_mps2=float(np.linalg.norm(res.final_u_mps2[i_f])),
+            malicious_accel_mps2=accel,
             max_control_mps2=float(np.max(np.linalg.norm(res.final_u_mps2, axis=1))),
             malicious_neighbours=[int(j) for j in nb_final], components=comps,
-            malicious_in_hull=enclosed,
+            malicious_in_hull=enclosed, per_malicious=each,
             positions_m=fin_pos.tolist(), velocities_mps=fin_vel.tolist()),
         min_separation_m=res.min_sep_m, min_separation_t_s=res.min_sep_t_s,
         # largest |altitude - initial altitude| over the output samples, m (aircraft plants)

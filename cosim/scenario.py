@@ -10,14 +10,14 @@ import copy
 import math
 import tomllib
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from controllers.estimator import EstimatorConfig
-from controllers.malicious import MaliciousGains
+from controllers.malicious import MaliciousAgent, MaliciousGains
 from controllers.registry import law_names
 from controllers.swarm import FlockingConfig
 
@@ -136,7 +136,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "swarm": {
         "n_agents": Key(int, REQ, lo=2, hi=10000),
-        "malicious": Key(int, REQ, lo=0),
+        # one id, or a list of distinct ids (each its own Layer 2, [malicious.<id>] gains)
+        "malicious": Key((int, list), REQ, item=int, lo=0),
         "layer2": Key(list, None, item=int, lo=0),
         "sensing_radius_m": _pos(),
         "edge_add_radius_m": _pos(None),
@@ -157,6 +158,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         # steps of the gains: [{t_s = 20.0, k_v = .., k_a = .., k_r = ..}, ...], t_s
         # increasing; k_v/k_a/k_r above until the first (Scenario.gains_schedule)
         "schedule": Key(list, None),
+        # [malicious.<id>] tables: the same keys for one of several malicious agents, each
+        # falling back to the values above (Scenario.malicious_agents)
     },
     "layer2": {
         "kappa_v": _pos(),
@@ -398,6 +401,8 @@ def _validate(raw: dict, src: str) -> dict[str, dict[str, Any]]:
                 raise ScenarioError(f"{src}: missing section [{section}]")
             out[section] = None
             continue
+        if section == "malicious":   # [malicious.<id>] tables: Scenario.malicious_agents
+            table = {k: v for k, v in table.items() if not isinstance(v, dict)}
         out[section] = _validate_table(src, section, spec, table)
     return out
 
@@ -494,12 +499,54 @@ class Scenario:
         return _vector(self.path, "initial", "positions_m", self["initial"]["positions_m"],
                        rows=(self.n, self.dim))
 
+    def malicious_ids(self) -> tuple[int, ...]:
+        """``[swarm].malicious`` as a tuple of ids (one or several, in the file's order)."""
+        ids = self["swarm"]["malicious"]
+        return (ids,) if isinstance(ids, int) else tuple(ids)
+
+    def malicious_tables(self) -> dict[int, dict[str, Any]]:
+        """The ``[malicious.<id>]`` tables, checked, each key falling back to ``[malicious]``."""
+        base = self["malicious"]
+        sub = {k: v for k, v in (self.raw.get("malicious") or {}).items() if isinstance(v, dict)}
+        ids = self.malicious_ids()
+        out = {}
+        for key, table in sub.items():
+            where = f"{self.path}: [malicious.{key}]"
+            if not key.isdigit() or int(key) not in ids:
+                raise ScenarioError(f"{where}: {key!r} is not a malicious agent's id "
+                                    f"([swarm].malicious = {list(ids)})")
+            spec = {k: replace(v, default=base[k]) for k, v in SCHEMA["malicious"].items()}
+            out[int(key)] = _validate_table(self.path, f"malicious.{key}", spec, table)
+        return out
+
+    def malicious_agents(self) -> tuple[MaliciousAgent, ...]:
+        """One :class:`controllers.malicious.MaliciousAgent` per id of ``[swarm].malicious``:
+        its ``[malicious.<id>]`` gains and schedule, else ``[malicious]``'s."""
+        tables = self.malicious_tables()
+        out = []
+        for i in self.malicious_ids():
+            t = tables.get(i)
+            if t is None:
+                out.append(MaliciousAgent(i, self._gains(self["malicious"]),
+                                          self.gains_schedule()))
+            else:
+                out.append(MaliciousAgent(i, self._gains(t), self._schedule(
+                    t["schedule"], f"malicious.{i}")))
+        return tuple(out)
+
+    @staticmethod
+    def _gains(table: dict) -> MaliciousGains:
+        return MaliciousGains(table["k_v"], table["k_a"], table["k_r"])
+
     def gains_schedule(self) -> tuple:
         """``[malicious].schedule`` as ``((t0_s, MaliciousGains), ...)``; () when unset."""
-        items = self["malicious"]["schedule"] or []
+        return self._schedule(self["malicious"]["schedule"], "malicious")
+
+    def _schedule(self, items, section: str) -> tuple:
+        items = items or []
         out, last_t = [], 0.0
         for i, item in enumerate(items):
-            w = f"{self.path}: [malicious].schedule[{i}]"
+            w = f"{self.path}: [{section}].schedule[{i}]"
             if not isinstance(item, dict) or set(item) != {"t_s", "k_v", "k_a", "k_r"}:
                 raise ScenarioError(f"{w}: expected a table {{t_s = .., k_v = .., k_a = .., "
                                     f"k_r = ..}}, got {item!r}")
@@ -514,7 +561,7 @@ class Scenario:
 
     def flocking_config(self) -> FlockingConfig:
         """The controllers' constants; the law follows ``[sim].controller``."""
-        sw, mal = self["swarm"], self["malicious"]
+        sw = self["swarm"]
         l2, est, l3 = self["layer2"], self["estimator"], self["layer3"]
         if l2 is None or est is None or l3 is None:
             raise ScenarioError(f"{self.path}: sections [layer2], [estimator] and [layer3] "
@@ -544,10 +591,11 @@ class Scenario:
         guard = None
         if l3["guard"] == "barrier":
             guard = R + l3["guard_width_m"]
+        agents = self.malicious_agents()
         return FlockingConfig(
-            R_m=R, E=sw["potential_E"], malicious=sw["malicious"],
-            gains=MaliciousGains(mal["k_v"], mal["k_a"], mal["k_r"]),
-            gains_schedule=self.gains_schedule(),
+            R_m=R, E=sw["potential_E"], malicious=agents[0].id,
+            gains=agents[0].gains, gains_schedule=agents[0].gains_schedule,
+            others=agents[1:],
             law="conventional" if self["sim"]["controller"] == "conventional" else "paper",
             R_add_m=sw["edge_add_radius_m"],
             kappa_v=l2["kappa_v"], kappa_x=l2["kappa_x"], cage_radius_m=l2["cage_radius_m"],
@@ -569,9 +617,15 @@ def _check_swarm(sc: Scenario) -> None:
     src, sw = sc.path, sc["swarm"]
     if sc.n < 2:
         raise ScenarioError(f"{src}: [swarm].n_agents: need at least 2 agents")
-    if not 0 <= sw["malicious"] < sc.n:
-        raise ScenarioError(f"{src}: [swarm].malicious: id {sw['malicious']} is not in "
-                            f"0..{sc.n - 1}")
+    ids = sc.malicious_ids()
+    for i in ids:
+        if not 0 <= i < sc.n:
+            raise ScenarioError(f"{src}: [swarm].malicious: id {i} is not in 0..{sc.n - 1}")
+    if not ids:
+        raise ScenarioError(f"{src}: [swarm].malicious: expected an id or a list of ids, got []")
+    twice = sorted({i for i in ids if ids.count(i) > 1})
+    if twice:
+        raise ScenarioError(f"{src}: [swarm].malicious: id(s) {twice} listed more than once")
     name = sc["scenario"]["name"]
     if not name or name in (".", "..") or any(c in name for c in "/\\\0") or \
             name != name.strip() or not name.isprintable():
@@ -579,11 +633,12 @@ def _check_swarm(sc: Scenario) -> None:
                             f"directory: no '/', no spaces around it), got {name!r}")
     l2_ids = sw["layer2"]
     if l2_ids is not None:
-        bad = [j for j in l2_ids if not 0 <= j < sc.n or j == sw["malicious"]]
+        bad = [j for j in l2_ids if not 0 <= j < sc.n or j in ids]
         if bad or len(set(l2_ids)) != len(l2_ids) or not l2_ids:
+            mal = ids[0] if len(ids) == 1 else list(ids)
             raise ScenarioError(f"{src}: [swarm].layer2: expected distinct UAV ids in "
                                 f"0..{sc.n - 1} other than the malicious "
-                                f"{sw['malicious']}, got {l2_ids!r}")
+                                f"{mal}, got {l2_ids!r}")
     if sw["edge_add_radius_m"] is not None and not 0 < sw["edge_add_radius_m"] <= sc.R_m:
         raise ScenarioError(f"{src}: [swarm].edge_add_radius_m must be in (0, R]")
 
