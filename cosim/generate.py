@@ -323,50 +323,38 @@ def _outside(pts: np.ndarray, centres: np.ndarray, hole_m: float) -> np.ndarray:
     return d.min(axis=1) >= hole_m
 
 
+def _midpoints(centres: np.ndarray, count: int, layout: str) -> list[np.ndarray]:
+    """The first Layer-3 UAVs: one midway between each two neighbouring malicious agents, at
+    R + margin from both and within R of both their Layer 2 (it links the groups)."""
+    mids = [0.5 * (centres[g] + centres[g + 1]) for g in range(len(centres) - 1)]
+    if count < len(mids):
+        raise ScenarioError(f"--layout {layout}: {len(mids)} Layer-3 agents needed to link "
+                            f"the groups, {count} given; try a larger --n")
+    return mids
+
+
 def _lattice_several(count: int, hole_m: float, spacing_m: float, centres: np.ndarray,
                      groups: list, R_m: float) -> np.ndarray:
-    """``count`` square-lattice points outside every malicious agent's hole, (count, 2),
-    grown from the first Layer 2 (each within R of a UAV placed; nearest the axis segment
-    through the malicious agents first), a group's Layer 2 joining once a point reaches it;
-    refused unless every group is joined (the graph without the malicious agents
-    connected, Assumption 2)."""
+    """``count`` Layer-3 points, (count, 2): the midpoints (:func:`_midpoints`), then points
+    of a square lattice through the first midpoint, outside every malicious agent's hole,
+    grown as :func:`_lattice` does (each within R of a UAV placed; nearest the axis segment
+    through the malicious agents first)."""
+    mids = _midpoints(centres, count, "lattice")
     span = float(centres[-1, 0])
     side = int(math.ceil(math.sqrt(count + math.pi * (hole_m / spacing_m + 2) ** 2))) + 2
     side += int(math.ceil(span / spacing_m))
     ij = np.arange(-side, side + 1)
-    pts = spacing_m * np.array([(i, j) for i in ij for j in ij], dtype=float)
+    pts = mids[0] + spacing_m * np.array([(i, j) for i in ij for j in ij], dtype=float)
     pts = pts[_outside(pts, centres, hole_m)]
+    near_mid = np.linalg.norm(pts[:, None] - np.array(mids)[None], axis=-1).min(axis=1)
+    pts = pts[near_mid >= 0.5 * spacing_m]
     dx = np.clip(pts[:, 0], 0.0, span) - pts[:, 0]
     seg = np.hypot(dx, pts[:, 1])
     order = np.lexsort((pts[:, 1], pts[:, 0], np.round(seg, 9)))
-    pts = pts[order]
-    reach = np.zeros(len(pts), dtype=bool)
-    joined = [False] * len(groups)
-    out: list[np.ndarray] = []
-
-    def join(g: int) -> None:
-        joined[g] = True
-        for q in groups[g]:
-            reach[:] |= np.hypot(*(pts - q).T) < R_m
-
-    join(0)
-    taken = np.zeros(len(pts), dtype=bool)
-    while len(out) < count:
-        free = np.flatnonzero(reach & ~taken)
-        if free.size == 0:
-            break
-        p = pts[free[0]]
-        taken[free[0]] = True
-        out.append(p)
-        reach |= np.hypot(*(pts - p).T) < R_m
-        for g, q in enumerate(groups):
-            if not joined[g] and (np.hypot(*(q - p).T) < R_m).any():
-                join(g)
-    if len(out) < count or not all(joined):
-        raise ScenarioError(f"--layout lattice cannot satisfy Assumption 2 (graph without the "
-                            f"malicious agents connected) with {count} Layer-3 agents at "
-                            f"spacing {spacing_m:g} m; try a larger --n or a smaller --spacing")
-    return np.array(out, dtype=float)
+    seed = np.vstack([np.vstack(groups), np.array(mids)])
+    rest = _grow_connected(pts[order], seed, count - len(mids), R_m, spacing_m,
+                           lambda d: np.hypot(*d.T))
+    return np.vstack([np.array(mids), rest.reshape(-1, 2)])
 
 
 def _random_several(count: int, hole_m: float, spacing_m: float, centres: np.ndarray,
@@ -376,10 +364,7 @@ def _random_several(count: int, hole_m: float, spacing_m: float, centres: np.nda
     random from any UAV placed, outside every hole."""
     rng = np.random.default_rng(seed)
     d_min = 0.5 * spacing_m
-    mids = [0.5 * (centres[g] + centres[g + 1]) for g in range(len(centres) - 1)]
-    if count < len(mids):
-        raise ScenarioError(f"--layout random: {len(mids)} Layer-3 agents needed to link the "
-                            f"groups, {count} given; try a larger --n")
+    mids = _midpoints(centres, count, "random")
     placed = [np.asarray(p) for grp in groups for p in grp]
     n_l2 = len(placed)
     out = [np.asarray(m) for m in mids]

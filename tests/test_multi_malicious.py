@@ -1,0 +1,199 @@
+"""Several malicious agents: the schema, the layers, the generator and a short run.
+
+Layout of the generated scenarios (``cosim generate --malicious 2``), x axis to the right::
+
+        L3  L3  L3  L3  L3  L3
+      L2        L3        L2
+    L2  M0  L2  L3  L2  M1  L2        M0, M1 malicious, 2 (R + margin) apart;
+      L2        L3        L2          each L2 square senses one of them only;
+        L3  L3  L3  L3  L3  L3        Layer 3 links the two groups
+
+Each malicious agent has its own Layer 2, cage and estimator; Layer 3 is every other
+normal agent. The layers refuse a normal agent within R of two malicious agents and a
+malicious agent within R of another.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from controllers.layers import AssumptionViolation, assign_layers, layer_conflicts
+from controllers.swarm import SwarmController, preset
+from cosim.errors import ScenarioError
+from cosim.generate import generate
+from cosim.initial import initial_state
+from cosim.scenario import load_scenario, parse_scenario
+
+from .conftest import ROOT, SCENARIOS, run_scenario
+
+SHIPPED = SCENARIOS / "two_malicious_28uav.toml"
+
+
+@pytest.fixture(scope="module")
+def text11() -> str:
+    """An 11-UAV scenario, UAVs 0 and 1 malicious (generated from paper_13uav's gains)."""
+    return generate(11, malicious=2, base_scenario_path=SCENARIOS / "paper_13uav.toml")
+
+
+def test_generated_two_groups_pass_the_checks_and_are_apart(text11):
+    sc = parse_scenario(text11)
+    assert sc.malicious_ids() == (0, 1)
+    init = initial_state(sc, 1)
+    assert init.violations == []
+    layers = assign_layers(init.pos_m, [0, 1], sc.R_m)
+    (m0, l2a), (m1, l2b) = layers.all_groups()
+    assert (m0, m1) == (0, 1) and len(l2a) == len(l2b) == 4 and not set(l2a) & set(l2b)
+    assert set(layers.layer3) == set(range(11)) - {0, 1} - set(l2a) - set(l2b)
+    d = np.linalg.norm(init.pos_m[:, None] - init.pos_m[None], axis=-1)
+    normal = [j for j in range(11) if j not in (0, 1)]
+    assert ((d[[0, 1]][:, normal] < sc.R_m).sum(axis=0) <= 1).all()   # one range at most
+    assert layers.roles(11).tolist()[:2] == [1, 1]
+
+
+def test_generator_refuses_what_it_does_not_place():
+    base = SCENARIOS / "paper_13uav.toml"
+    with pytest.raises(ScenarioError, match="--dim 2"):
+        generate(20, dim=3, malicious=2, base_scenario_path=SCENARIOS / "paper_13uav_3d.toml")
+    with pytest.raises(ScenarioError, match="ring"):
+        generate(20, malicious=2, layout="ring", base_scenario_path=base)
+    with pytest.raises(ScenarioError, match=r"--n: --malicious 3 needs 16"):
+        generate(15, malicious=3, base_scenario_path=base)
+
+
+def test_per_agent_tables_fall_back_to_malicious(text11):
+    sc = parse_scenario(text11 + "\n[malicious.1]\nk_a = 40.0\nk_r = 0.0\n")
+    a0, a1 = sc.malicious_agents()
+    base = sc["malicious"]
+    assert (a0.gains.k_v, a0.gains.k_a, a0.gains.k_r) == (base["k_v"], base["k_a"], base["k_r"])
+    assert (a1.id, a1.gains.k_v, a1.gains.k_a, a1.gains.k_r) == (1, base["k_v"], 40.0, 0.0)
+    cfg = sc.flocking_config()
+    assert cfg.malicious_ids() == (0, 1) and cfg.others[0].gains.k_a == 40.0
+    sched = "\n[malicious.1]\nschedule = [{t_s = 2.0, k_v = 1.0, k_a = 1.0, k_r = 1.0}]\n"
+    a0, a1 = parse_scenario(text11 + sched).malicious_agents()
+    assert a0.gains_schedule == () and a1.gains_schedule[0][0] == 2.0
+
+
+@pytest.mark.parametrize("edit, match", [
+    (("", "\n[malicious.1]\nk_r = \"x\"\n"), r"\[malicious\.1\]\.k_r: expected a number"),
+    (("", "\n[malicious.7]\nk_r = 1.0\n"), r"\[malicious\.7\]: '7' is not a malicious agent"),
+    (("malicious = [0, 1]", "malicious = [0, 1, 0]"), r"\[swarm\]\.malicious: id\(s\) \[0\] "
+                                                       "listed more than once"),
+    (("malicious = [0, 1]", "malicious = [0, 11]"), r"\[swarm\]\.malicious: id 11 is not in"),
+    (("", "\n[malicious.1]\nk_q = 1.0\n"), r"unknown key \[malicious\.1\]\.k_q"),
+])
+def test_bad_input_names_the_key(text11, edit, match):
+    old, new = edit
+    text = text11.replace(old, new) if old else text11 + new
+    with pytest.raises(ScenarioError, match=match):
+        parse_scenario(text)
+
+
+def test_cli_refuses_bad_input_in_one_line_and_creates_nothing(tmp_path, text11):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text11 + "\n[malicious.1]\nk_r = \"x\"\n")
+    out = tmp_path / "o"
+    p = subprocess.run([sys.executable, "-m", "cosim", "run", str(bad), "--out", str(out)],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "[malicious.1].k_r" in lines[0]
+    assert not out.exists()
+
+
+def _moved(text: str, uav: int, xy: tuple[float, float]) -> str:
+    """The scenario text with UAV ``uav``'s initial position row replaced."""
+    rows = text.split("\n")
+    k = next(i for i, r in enumerate(rows) if r.strip().startswith("[") and f"# {uav:<4d}" in r)
+    rows[k] = f"  [{xy[0]:10.3f}, {xy[1]:10.3f}],  # {uav:<4d} moved"
+    return "\n".join(rows)
+
+
+def test_layers_refuse_a_normal_agent_in_two_ranges(text11):
+    sc = parse_scenario(text11)
+    pos = sc.positions_m()
+    mid = 0.5 * (pos[0] + pos[1])
+    pos_bad = pos.copy()
+    pos_bad[1] = pos[0] + [sc.R_m + 5.0, 0.0]   # UAV 1 near enough for UAV 0's square
+    msgs = layer_conflicts(pos_bad, [0, 1], sc.R_m)
+    assert msgs and "two malicious agents' sensing ranges" in msgs[0] and "agent 2" in msgs[0]
+    with pytest.raises(AssumptionViolation, match="agent 2 senses"):
+        assign_layers(pos_bad, [0, 1], sc.R_m)
+    # through the scenario: a one-line ScenarioError naming the agents, not waivable
+    text = _moved(text11, 1, tuple(pos_bad[1]))
+    with pytest.raises(ScenarioError, match=r"\[swarm\]\.malicious: normal agents in two"):
+        initial_state(parse_scenario(text), 1, allow_violations=True)
+    assert np.linalg.norm(mid - pos[0]) > sc.R_m   # the generated one was apart
+
+
+def test_layers_refuse_a_malicious_agent_in_anothers_range(text11):
+    sc = parse_scenario(text11)
+    pos = sc.positions_m()
+    pos[1] = pos[0] + [0.5 * sc.R_m, 0.0]
+    msgs = layer_conflicts(pos, [0, 1], sc.R_m)
+    assert "malicious agents sense each other at t = 0: [(0, 1)]" in msgs[0]
+
+
+def test_two_groups_rows_equal_the_whole_swarm(text11):
+    """The one-row evaluation (a controller process) equals the whole-swarm one for K = 2."""
+    from cosim.plants.ideal import IdealPlant
+
+    sc = parse_scenario(text11 + "\n[malicious.1]\nk_v = 0.0\nk_a = 40.0\nk_r = 0.0\n")
+    init = initial_state(sc, 1)
+    cfg = preset(sc.flocking_config(), "paper")
+    full = SwarmController(cfg, init.pos_m, init.vel_mps)
+    per = [SwarmController(cfg, init.pos_m, init.vel_mps) for _ in range(sc.n)]
+    dt = 1.0 / sc["sim"]["control_rate_hz"]
+    plant = IdealPlant(init.pos_m, init.vel_mps, dt)
+    for _ in range(150):
+        st = plant.state()
+        info = full.step(st.pos_m, st.vel_mps, dt)
+        for i, c in enumerate(per):
+            assert np.array_equal(c.step(st.pos_m, st.vel_mps, dt, rows=[i]).u_mps2[i],
+                                  info.u_mps2[i])
+        plant.step(info.u_mps2)
+    assert np.abs(info.u_mps2).max() > 0.1
+    for g, (_, l2) in enumerate(full.layers.all_groups()):
+        for j in l2:   # each Layer-2 process ran its own malicious agent's estimator
+            assert np.array_equal(per[j].groups[g].estimator.k_hat,
+                                  full.groups[g].estimator.k_hat)
+    k0, k1 = (g.estimator.k_hat for g in full.groups)
+    assert not np.array_equal(k0, k1)            # two estimators, two agents
+    assert set(info.H_each) == {0, 1}
+
+
+@pytest.fixture(scope="module")
+def shipped_run(tmp_path_factory):
+    sc = load_scenario(SHIPPED)
+    return sc, run_scenario(sc, tmp_path_factory.mktemp("two"), duration_s=4.0, record=False)
+
+
+def test_shipped_scenario_closes_both_cages(shipped_run):
+    sc, s = shipped_run
+    assert s["exit_code"] == 0 and s["malicious"] == [0, 1]
+    init = np.array(s["initial"]["positions_m"])
+    each = s["final"]["per_malicious"]
+    assert [e["id"] for e in each] == [0, 1]
+    radius = s["cage"]["radius_m"]
+    for e in each:
+        d0 = np.linalg.norm(init[e["layer2"]] - init[e["id"]], axis=1)
+        assert e["containment_error_m"] < 0.2 * float(np.max(np.abs(d0 - radius)))
+        assert not e["escaped"] and len(e["layer2"]) == 4 and len(e["k_hat"]) == 3
+        assert e["cage"]["members"] == e["layer2"]
+    # the single-agent keys are the worst of the two
+    assert s["final"]["containment_error_m"] == max(e["containment_error_m"] for e in each)
+    assert s["min_separation_m"] > sc["outcome"]["collision_distance_m"]
+    assert each[0]["k_true"] != each[1]["k_true"]    # two types of malicious agent
+
+
+def test_one_malicious_summary_has_one_entry_equal_to_its_keys(tmp_path):
+    s = run_scenario(load_scenario(SCENARIOS / "paper_13uav.toml"), tmp_path,
+                     duration_s=0.2, record=False)
+    (e,) = s["final"]["per_malicious"]
+    assert e["id"] == s["malicious"][0] == 6 and e["layer2"] == s["layer2"]
+    assert e["containment_error_m"] == s["final"]["containment_error_m"]
+    assert e["k_hat"] == s["estimate"]["k_hat"]
+    json.dumps(s)   # JSON-clean
