@@ -307,6 +307,9 @@ def _meta(summary: dict) -> dict:
         "cage_offsets_m": cage.get("offsets_m"), "cage_members": cage.get("members"),
         "k_true": (summary.get("estimate") or {}).get("k_true"),
         "H_bar": (summary.get("lyapunov") or {}).get("H_bar"),
+        # the cages of the malicious agents after the first: [(id, offsets_m), ...]
+        "other_cages": [(int(e["id"]), (e.get("cage") or {}).get("offsets_m"))
+                        for e in ((summary.get("final") or {}).get("per_malicious") or [])[1:]],
     }
 
 
@@ -537,33 +540,39 @@ def cage_edges(off: np.ndarray) -> np.ndarray | None:
 
 
 def _log_cage(w: _Writer, root: str, pos: np.ndarray, meta: dict) -> None:
-    """The desired cage around the malicious agent: in 2-D the polygon of the offsets,
-    in 3-D the edges of their convex hull (:func:`cage_edges`)."""
+    """The desired cage around each malicious agent (the first's at ``cage``, the others'
+    at ``cage_uav<id>``): in 2-D the polygon of the offsets, in 3-D the edges of their
+    convex hull (:func:`cage_edges`)."""
+    _log_one_cage(w, f"{root}/cage", pos, int(meta["malicious"]), meta.get("cage_offsets_m"))
+    for i_f, off in meta.get("other_cages") or []:
+        _log_one_cage(w, f"{root}/cage_uav{i_f}", pos, i_f, off)
+
+
+def _log_one_cage(w: _Writer, ent: str, pos: np.ndarray, i_f: int, offsets_m) -> None:
+    """One cage, offsets (s, m) m around agent ``i_f``, as entity ``ent``."""
     S, _, m = pos.shape
-    i_f = int(meta["malicious"])
-    off = np.asarray(meta.get("cage_offsets_m") or np.zeros((0, m)), dtype=float)
+    off = np.asarray(offsets_m or np.zeros((0, m)), dtype=float)
     if not S or not len(off):
         return
     if off.shape[1] < m:
         off = np.hstack([off, np.zeros((len(off), m - off.shape[1]))])
     off = off[:, :m]
-    w.static(f"{root}/cage", w.Strips.from_fields(colors=[CAGE_COLOR], radii=[0.12],
-                                                 **w.order("cage")))
+    w.static(ent, w.Strips.from_fields(colors=[CAGE_COLOR], radii=[0.12], **w.order("cage")))
     pairs = cage_edges(off) if m == 3 else None
     if pairs is None:
         order = np.argsort(np.arctan2(off[:, 1], off[:, 0]))
         ring = off[np.append(order, order[0])]                 # closed polygon
-        w.columns(f"{root}/cage", w.Strips.columns(strips=pos[:, i_f][:, None, :] + ring[None]))
+        w.columns(ent, w.Strips.columns(strips=pos[:, i_f][:, None, :] + ring[None]))
     else:                                                      # the polyhedron's edges
         seg = pos[:, i_f][:, None, None, :] + off[pairs][None]           # (S, E, 2, m)
-        w.columns(f"{root}/cage", w.Strips.columns(
+        w.columns(ent, w.Strips.columns(
             strips=_strips(w.rr, seg.reshape(-1, m), np.full(S * len(pairs), 2)))
             .partition([len(pairs)] * S))
-    w.static(f"{root}/cage/vertices",
+    w.static(f"{ent}/vertices",
              w.Points.from_fields(colors=[CAGE_COLOR] * len(off), radii=[0.4] * len(off),
                                   **w.order("vertices")))
     verts = pos[:, i_f][:, None, :] + off[None]                # (S, s, m)
-    w.columns(f"{root}/cage/vertices",
+    w.columns(f"{ent}/vertices",
               w.Points.columns(positions=verts.reshape(-1, m)).partition([len(off)] * S))
 
 

@@ -250,6 +250,34 @@ def _draw_uavs(ax, pos, roles, far: bool, colors: dict) -> None:
                     zorder=5)
 
 
+def _cages(s: dict) -> list[tuple[int, dict]]:
+    """(malicious id, cage {members, offsets_m}) of every malicious agent: the summary's
+    ``final.per_malicious`` when it has several, else its one ``cage``."""
+    each = (s.get("final") or {}).get("per_malicious") or []
+    if len(each) > 1:
+        return [(int(e["id"]), e.get("cage") or {}) for e in each]
+    return [(int(s["malicious"][0]), s.get("cage") or {})]
+
+
+def _draw_cage(ax, pos, i_f: int, cage: dict, R: float) -> None:
+    """The desired cage around malicious UAV ``i_f`` (dashed ring, vertices, a dotted line
+    from each member to its vertex) and its sensing circle of radius R (m)."""
+    off = np.asarray(cage.get("offsets_m") or [], dtype=float)
+    if not off.size:
+        return
+    off = off[:, :2]
+    order = np.argsort(np.arctan2(off[:, 1], off[:, 0]))
+    ring = pos[i_f, :2] + off[np.append(order, order[0])]
+    ax.plot(ring[:, 0], ring[:, 1], ls="--", color="orange", lw=1.5, zorder=2)
+    verts = pos[i_f, :2] + off
+    ax.scatter(verts[:, 0], verts[:, 1], marker="x", color="darkorange", s=40, zorder=2)
+    for j, v in zip(cage.get("members", []), verts):
+        ax.plot([pos[j, 0], v[0]], [pos[j, 1], v[1]], ls=":", color="darkorange", lw=1.0)
+    circ = np.linspace(0, 2 * np.pi, 100)
+    ax.plot(pos[i_f, 0] + R * np.cos(circ), pos[i_f, 1] + R * np.sin(circ),
+            color=_rgb(LAYER_COLORS[1]), lw=0.6, ls=":", alpha=0.6, zorder=1)
+
+
 def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
     """Flocking pattern at sample k: edges, cage, UAVs by layer, ids."""
     pos, vel = a["pos_m"][k], a["vel_mps"][k]
@@ -262,24 +290,12 @@ def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
     iu, ju = np.triu_indices(N, 1)
     for p in np.flatnonzero(adj[k, iu, ju]):
         i, j = iu[p], ju[p]
-        mal = i_f in (i, j)
+        mal = roles[i] == 1 or roles[j] == 1
         ax.plot(pos[[i, j], 0], pos[[i, j], 1], color=_rgb(LAYER_COLORS[1]) if mal else "0.6",
                 lw=1.3 if mal else 0.8, zorder=1)
-    cage = s.get("cage") or {}
-    off = np.asarray(cage.get("offsets_m") or [], dtype=float)
-    if off.size and not far:
-        off = off[:, :2]
-        order = np.argsort(np.arctan2(off[:, 1], off[:, 0]))
-        ring = pos[i_f, :2] + off[np.append(order, order[0])]
-        ax.plot(ring[:, 0], ring[:, 1], ls="--", color="orange", lw=1.5, zorder=2)
-        verts = pos[i_f, :2] + off
-        ax.scatter(verts[:, 0], verts[:, 1], marker="x", color="darkorange", s=40, zorder=2)
-        for j, v in zip(cage.get("members", []), verts):
-            ax.plot([pos[j, 0], v[0]], [pos[j, 1], v[1]], ls=":", color="darkorange", lw=1.0)
-        circ = np.linspace(0, 2 * np.pi, 100)
-        R = float(s["sensing_radius_m"])
-        ax.plot(pos[i_f, 0] + R * np.cos(circ), pos[i_f, 1] + R * np.sin(circ),
-                color=_rgb(LAYER_COLORS[1]), lw=0.6, ls=":", alpha=0.6, zorder=1)
+    if not far:
+        for m_id, cage in _cages(s):
+            _draw_cage(ax, pos, m_id, cage, float(s["sensing_radius_m"]))
     colors = {k_: _rgb(col) for k_, col in LAYER_COLORS.items()}
     _draw_uavs(ax, pos, roles, far, colors)
     if arrows:

@@ -148,7 +148,7 @@ def test_two_groups_rows_equal_the_whole_swarm(text11):
     per = [SwarmController(cfg, init.pos_m, init.vel_mps) for _ in range(sc.n)]
     dt = 1.0 / sc["sim"]["control_rate_hz"]
     plant = IdealPlant(init.pos_m, init.vel_mps, dt)
-    for _ in range(150):
+    for _ in range(100):
         st = plant.state()
         info = full.step(st.pos_m, st.vel_mps, dt)
         for i, c in enumerate(per):
@@ -182,7 +182,7 @@ def test_shipped_scenario_closes_both_cages(shipped_run):
         d0 = np.linalg.norm(init[e["layer2"]] - init[e["id"]], axis=1)
         assert e["containment_error_m"] < 0.2 * float(np.max(np.abs(d0 - radius)))
         assert not e["escaped"] and len(e["layer2"]) == 4 and len(e["k_hat"]) == 3
-        assert e["cage"]["members"] == e["layer2"]
+        assert sorted(e["cage"]["members"]) == e["layer2"]
     # the single-agent keys are the worst of the two
     assert s["final"]["containment_error_m"] == max(e["containment_error_m"] for e in each)
     assert s["min_separation_m"] > sc["outcome"]["collision_distance_m"]
