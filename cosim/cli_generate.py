@@ -27,7 +27,8 @@ def add_parsers(sub) -> dict:
                    help="2 or 3 (3: Layer 2 on a regular octahedron, or a tetrahedron for "
                         "N < 8; lattice or random layouts; an ideal-plant base)")
     p.add_argument("--malicious", type=int, default=1, metavar="K",
-                   help="number of malicious agents (1; more are not supported yet)")
+                   help="number of malicious agents (default 1; K > 1: 2-D, lattice or "
+                        "random, UAVs 0..K-1, each with its own Layer 2 of 4)")
     p.add_argument("--layout", choices=LAYOUTS, default="lattice",
                    help="Layer-3 placement (default lattice)")
     p.add_argument("--seed", type=int, default=1,

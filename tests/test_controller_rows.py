@@ -83,3 +83,34 @@ def test_rows_subset_and_reporting():
     info = c.step(init.pos_m, init.vel_mps, 0.002, want_H=True, rows=[j2, j3])
     assert info.k_hat is not None and np.isfinite(info.H)
     assert np.count_nonzero(np.abs(info.u_mps2).sum(axis=1)) == 2
+
+
+def test_two_malicious_rows_equal_the_whole_swarm():
+    """Two malicious agents (each its own Layer 2, cage and estimator; generated, 11 UAVs,
+    the second with its own gains): one row equals the whole swarm too."""
+    from cosim.generate import generate
+    from cosim.scenario import parse_scenario
+
+    text11 = generate(11, malicious=2, base_scenario_path=SCENARIOS / "paper_13uav.toml")
+    sc = parse_scenario(text11 + "\n[malicious.1]\nk_v = 0.0\nk_a = 40.0\nk_r = 0.0\n")
+    init = initial_state(sc, 1)
+    cfg = preset(sc.flocking_config(), "paper")
+    full = SwarmController(cfg, init.pos_m, init.vel_mps)
+    per = [SwarmController(cfg, init.pos_m, init.vel_mps) for _ in range(sc.n)]
+    dt = 1.0 / sc["sim"]["control_rate_hz"]
+    plant = IdealPlant(init.pos_m, init.vel_mps, dt)
+    for _ in range(100):
+        st = plant.state()
+        info = full.step(st.pos_m, st.vel_mps, dt)
+        for i, c in enumerate(per):
+            assert np.array_equal(c.step(st.pos_m, st.vel_mps, dt, rows=[i]).u_mps2[i],
+                                  info.u_mps2[i])
+        plant.step(info.u_mps2)
+    assert np.abs(info.u_mps2).max() > 0.1
+    for g, (_, l2) in enumerate(full.layers.all_groups()):
+        for j in l2:   # each Layer-2 process ran its own malicious agent's estimator
+            assert np.array_equal(per[j].groups[g].estimator.k_hat,
+                                  full.groups[g].estimator.k_hat)
+    k0, k1 = (g.estimator.k_hat for g in full.groups)
+    assert not np.array_equal(k0, k1)            # two estimators, two agents
+    assert set(info.H_each) == {0, 1}

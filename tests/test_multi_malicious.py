@@ -22,7 +22,6 @@ import numpy as np
 import pytest
 
 from controllers.layers import AssumptionViolation, assign_layers, layer_conflicts
-from controllers.swarm import SwarmController, preset
 from cosim.errors import ScenarioError
 from cosim.generate import generate
 from cosim.initial import initial_state
@@ -137,34 +136,6 @@ def test_layers_refuse_a_malicious_agent_in_anothers_range(text11):
     assert "malicious agents sense each other at t = 0: [(0, 1)]" in msgs[0]
 
 
-def test_two_groups_rows_equal_the_whole_swarm(text11):
-    """The one-row evaluation (a controller process) equals the whole-swarm one for K = 2."""
-    from cosim.plants.ideal import IdealPlant
-
-    sc = parse_scenario(text11 + "\n[malicious.1]\nk_v = 0.0\nk_a = 40.0\nk_r = 0.0\n")
-    init = initial_state(sc, 1)
-    cfg = preset(sc.flocking_config(), "paper")
-    full = SwarmController(cfg, init.pos_m, init.vel_mps)
-    per = [SwarmController(cfg, init.pos_m, init.vel_mps) for _ in range(sc.n)]
-    dt = 1.0 / sc["sim"]["control_rate_hz"]
-    plant = IdealPlant(init.pos_m, init.vel_mps, dt)
-    for _ in range(100):
-        st = plant.state()
-        info = full.step(st.pos_m, st.vel_mps, dt)
-        for i, c in enumerate(per):
-            assert np.array_equal(c.step(st.pos_m, st.vel_mps, dt, rows=[i]).u_mps2[i],
-                                  info.u_mps2[i])
-        plant.step(info.u_mps2)
-    assert np.abs(info.u_mps2).max() > 0.1
-    for g, (_, l2) in enumerate(full.layers.all_groups()):
-        for j in l2:   # each Layer-2 process ran its own malicious agent's estimator
-            assert np.array_equal(per[j].groups[g].estimator.k_hat,
-                                  full.groups[g].estimator.k_hat)
-    k0, k1 = (g.estimator.k_hat for g in full.groups)
-    assert not np.array_equal(k0, k1)            # two estimators, two agents
-    assert set(info.H_each) == {0, 1}
-
-
 @pytest.fixture(scope="module")
 def shipped_run(tmp_path_factory):
     sc = load_scenario(SHIPPED)
@@ -197,3 +168,28 @@ def test_one_malicious_summary_has_one_entry_equal_to_its_keys(tmp_path):
     assert e["containment_error_m"] == s["final"]["containment_error_m"]
     assert e["k_hat"] == s["estimate"]["k_hat"]
     json.dumps(s)   # JSON-clean
+
+
+def test_guard_force_is_the_kernels_barrier():
+    """The barrier of the malicious agents after the first (controllers.adaptive.guard_force)
+    is the one the Layer-3 kernel applies for the first."""
+    from controllers.adaptive import guard_force, layer3_accel
+    from controllers.graph import geometry
+
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(-40.0, 40.0, (9, 2))
+    vel = rng.uniform(-2.0, 2.0, (9, 2))
+    R, rho = 25.0, 29.0
+    geo = geometry(pos, vel, R, None, None, 10000.0)
+    rows = np.arange(1, 9)
+    cols = np.ones(9, dtype=bool)
+    cols[0] = False
+
+    def accel(guard):
+        return layer3_accel(geo, rows, cols, np.zeros((9, 9)), 1.0, R, 10000.0, "sat", 0.05,
+                            0.01, None, guard)
+
+    with_guard, without = accel((0, rho, 1.0)), accel(None)
+    f = guard_force(geo, rows, 0, R, rho, 1.0)
+    assert np.abs(f).max() > 0.0
+    assert np.allclose(without - f, with_guard, rtol=1e-12, atol=1e-12)
