@@ -294,8 +294,11 @@ def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
         ax.plot(pos[[i, j], 0], pos[[i, j], 1], color=_rgb(LAYER_COLORS[1]) if mal else "0.6",
                 lw=1.3 if mal else 0.8, zorder=1)
     if not far:
-        for m_id, cage in _cages(s):
-            _draw_cage(ax, pos, m_id, cage, float(s["sensing_radius_m"]))
+        for m_id, one in _cages(s):
+            _draw_cage(ax, pos, m_id, one, float(s["sensing_radius_m"]))
+    cage = s.get("cage") or {}
+    who = f"UAV {i_f}" if len(s["malicious"]) == 1 else "UAVs " + ", ".join(
+        str(int(i)) for i in s["malicious"])
     colors = {k_: _rgb(col) for k_, col in LAYER_COLORS.items()}
     _draw_uavs(ax, pos, roles, far, colors)
     if arrows:
@@ -323,18 +326,18 @@ def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
     ax.grid(alpha=0.3)
     if legend:
         h = [Line2D([], [], marker="^", ls="", color=colors[1], mec="k",
-                    label=f"malicious UAV {i_f}"),
+                    label=f"malicious {who}"),
              Line2D([], [], marker="o", ls="", color=colors[2], mec="k", label="Layer 2"),
              Line2D([], [], marker="o", ls="", color=colors[3], mec="k", label="Layer 3"),
              Line2D([], [], color="0.6", lw=0.8, label="neighbour edge"),
-             Line2D([], [], color=colors[1], lw=1.3, label=f"edge of UAV {i_f}"),
+             Line2D([], [], color=colors[1], lw=1.3, label=f"edge of {who}"),
              Line2D([], [], color="orange", ls="--", lw=1.5,
                     label=f"desired cage ($\\bar\\delta$ = {float(cage.get('radius_m', 0)):g} m)"
                     + (f"\n(the paper's goal; not used\nby the {s.get('controller')} law)"
                        if not _law_flag(s, "cage") else "")),
              Line2D([], [], marker="x", ls=":", color="darkorange",
                     label="desired vertex of a Layer-2 UAV"),
-             Line2D([], [], color=colors[1], ls=":", lw=0.6, label=f"R around UAV {i_f}")]
+             Line2D([], [], color=colors[1], ls=":", lw=0.6, label=f"R around {who}")]
         if arrows:
             h.append(Line2D([], [], color="0.3", lw=1, label="velocity (0.25 s of travel)"))
         ax.legend(handles=h, fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0),
@@ -481,8 +484,11 @@ def fig_estimate(s: dict, a: dict, path: Path) -> Path:
     for ax in grid[1]:
         ax.set_xlabel("time t (s)")
         ax.set_xlim(t[0], t[-1])
+    first = "" if len(s["malicious"]) == 1 else (
+        f" (the first, UAV {int(s['malicious'][0])}, of {len(s['malicious'])} malicious agents;"
+        " the others' final k_hat: summary.json final.per_malicious)")
     fig.suptitle("Estimate of the malicious agent's gains, energy function H and swarm metrics"
-                 "\n" + _title(s), fontsize=11)
+                 + first + "\n" + _title(s), fontsize=11)
     fig.savefig(path)
     return path
 

@@ -139,7 +139,8 @@ def test_layers_refuse_a_malicious_agent_in_anothers_range(text11):
 @pytest.fixture(scope="module")
 def shipped_run(tmp_path_factory):
     sc = load_scenario(SHIPPED)
-    return sc, run_scenario(sc, tmp_path_factory.mktemp("two"), duration_s=4.0, record=False)
+    out = tmp_path_factory.mktemp("two")
+    return sc, run_scenario(sc, out, duration_s=4.0) | {"out": out}
 
 
 def test_shipped_scenario_closes_both_cages(shipped_run):
@@ -158,6 +159,17 @@ def test_shipped_scenario_closes_both_cages(shipped_run):
     assert s["final"]["containment_error_m"] == max(e["containment_error_m"] for e in each)
     assert s["min_separation_m"] > sc["outcome"]["collision_distance_m"]
     assert each[0]["k_true"] != each[1]["k_true"]    # two types of malicious agent
+
+
+def test_recording_and_figure_show_each_cage(shipped_run):
+    from cosim.report import _cages
+
+    from .test_recording import _contents
+
+    _, s = shipped_run
+    entities = _contents(s["out"] / "recording.rrd")[0]
+    assert {"/world/cage", "/world/cage_uav1", "/world/cage_uav1/vertices"} <= set(entities)
+    assert [i for i, _ in _cages(s)] == [0, 1]
 
 
 def test_one_malicious_summary_has_one_entry_equal_to_its_keys(tmp_path):
