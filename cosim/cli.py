@@ -72,6 +72,17 @@ def _add_run(sub) -> None:
                 "abandons them and exits at once (130).")
 
 
+def _containment_lines(s: dict) -> list[str]:
+    """One line per malicious agent (its cage's containment error and Layer 2)."""
+    f = s["final"]
+    per = f.get("per_malicious") or []
+    if len(per) <= 1:
+        return [f"  containment error    {f['containment_error_m']:.4g} m   (Layer 2 to UAV "
+                f"{s['malicious'][0]} vs {s['layer2']})"]
+    return [f"  containment error    {g['containment_error_m']:.4g} m   (Layer 2 to UAV "
+            f"{g['id']} vs {g['layer2']}{', escaped' if g['escaped'] else ''})" for g in per]
+
+
 def _print_summary(s: dict, out: Path) -> None:
     f = s["final"]
     outcome = s["outcome"]
@@ -80,8 +91,7 @@ def _print_summary(s: dict, out: Path) -> None:
     lines = [
         f"{s['scenario']}: {s['controller']} controller, {s['plant']} plant, seed {s['seed']}",
         f"  outcome              {outcome}",
-        f"  containment error    {f['containment_error_m']:.4g} m   (Layer 2 to UAV "
-        f"{s['malicious'][0]} vs {s['layer2']})",
+        *_containment_lines(s),
         f"  velocity spread      {f['velocity_spread_mps']:.4g} m/s",
         f"  min separation       {s['min_separation_m']:.3f} m at t = "
         f"{s['min_separation_t_s']:.2f} s",
@@ -201,6 +211,11 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("cosim: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # the reader of stdout went away (`cosim run ... | head`): what the run wrote is
+        # kept; no traceback, and none from the flush at exit either
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 if __name__ == "__main__":

@@ -191,3 +191,19 @@ def test_telemetry_carries_the_run_id_and_a_mixed_directory_is_refused(tmp_path,
     assert main(["report", str(a)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "mixes two runs" in err
+
+
+def test_stdout_closed_by_its_reader_is_no_traceback_and_the_run_is_kept(tmp_path):
+    """`cosim run ... | head -3`: the reader leaves before the summary is printed."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "run", PAPER, "--duration", "0.1",
+                             "--no-record", "--no-report", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()                 # no reader left: the first print is a broken pipe
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=300) == 1
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
+    assert json.loads((out / "summary.json").read_text())["sim_time_s"] == pytest.approx(0.1)
