@@ -21,6 +21,18 @@ the printed first term adds a second copy of it instead of cancelling it, so
 (b7) does not follow. ``sign="proof"`` (the default) uses
 :math:`+\\Gamma_k C_{i_f}^T \\sum_j (v_j - v_{i_f})`, which cancels it and gives
 (b7); ``sign="printed"`` keeps the literal law. See README, "Notes on the paper".
+
+``leakage_per_s`` (sigma > 0, opt-in; 0 is the law above, bit for bit) adds the
+sigma-modification of robust adaptive control (Ioannou and Sun, *Robust Adaptive
+Control*, 1996, Sec. 8.4.1) towards the initial estimate,
+
+.. math::
+    \dot{\hat k} = (\text{above}) - \sigma \Gamma_k (\hat k - \hat k(0)),
+
+so that what the transient integrates into :math:`\hat k` (the cross term is
+driven by the Layer-2 velocity errors, which inner-loop lag makes larger and
+longer) leaks away once the cage has formed, instead of staying as a wrong
+feed-forward (docs/scale.md, "The aircraft swarm at 100 UAVs").
 """
 from __future__ import annotations
 
@@ -44,12 +56,15 @@ class EstimatorConfig:
         so a diagonal with very different entries is the usual choice).
     k_hat0 : (3,) initial estimate of (k_v, k_a, k_r).
     sign : "proof" (consistent with (b7)) or "printed" (literal (estimate)).
+    leakage_per_s : sigma >= 0 of the sigma-modification (module docstring), 1/s;
+        0: none (the law as printed in the proof).
     """
 
     a: float
     gamma: np.ndarray
     k_hat0: np.ndarray
     sign: str = "proof"
+    leakage_per_s: float = 0.0
 
     def __post_init__(self):
         g = np.asarray(self.gamma, dtype=float)
@@ -59,6 +74,8 @@ class EstimatorConfig:
             raise ValueError("estimator gamma must be positive definite")
         if self.a <= 0.0:
             raise ValueError("estimator filter gain a must be > 0")
+        if not self.leakage_per_s >= 0.0:
+            raise ValueError("estimator leakage_per_s must be >= 0")
         if self.sign not in ("proof", "printed"):
             raise ValueError(f"estimator sign must be 'proof' or 'printed', not {self.sign!r}")
         object.__setattr__(self, "gamma", g)
@@ -93,7 +110,8 @@ class ParameterEstimator:
                 - \\Gamma_k (C^F)^T (C^F \\hat k + v_{i_f} - v^F)
 
         with + for ``sign="proof"`` and - for ``"printed"`` (module docstring),
-        every right-hand side evaluated at the state before the step
+        and :math:`-\sigma\Gamma_k(\hat k - \hat k(0))` added when
+        ``leakage_per_s`` is set, every right-hand side evaluated at the state before the step
         (the kernel :func:`estimator_step`; the arrays ``v_F``, ``C_F``
         and ``k_hat`` are updated in place).
 
@@ -104,10 +122,15 @@ class ParameterEstimator:
         sum_vj_minus_vif : (m,) :math:`\\sum_{j} (v_j - v_{i_f})` over Layer 2, m/s.
         """
         cfg = self.config
+        leak = None
+        if cfg.leakage_per_s > 0.0:   # from k_hat before the step (forward Euler)
+            leak = dt_s * cfg.leakage_per_s * (cfg.gamma @ (self.k_hat - cfg.k_hat0))
         estimator_step(self.v_F, self.C_F, self.k_hat, np.ascontiguousarray(C, dtype=float),
                        np.ascontiguousarray(v_if, dtype=float),
                        np.ascontiguousarray(sum_vj_minus_vif, dtype=float), float(cfg.a),
                        cfg.gamma, cfg.sign == "printed", float(dt_s))
+        if leak is not None:
+            self.k_hat -= leak
 
     def lyapunov_term(self, k_true: np.ndarray) -> float:
         """:math:`\\frac12 \\tilde k^T \\Gamma_k^{-1} \\tilde k`, the last term of (H)."""

@@ -173,6 +173,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "k_hat0": _vec((3,)),
         "k_bound": _vec((3,), lo=0.0, lo_open=True),
         "sign": Key(str, "proof", ("proof", "printed")),
+        # sigma-modification of (estimate): - sigma Gamma (k_hat - k_hat0), 1/s; 0: none
+        "leakage_per_s": Key(NUM, 0.0, lo=0.0),
     },
     "layer3": {
         "gamma_kp": Key(NUM, REQ, lo=0.0),
@@ -537,7 +539,7 @@ class Scenario:
             est_cfg = EstimatorConfig(
                 a=est["filter_gain_a"], gamma=gamma,
                 k_hat0=_vector(self.path, "estimator", "k_hat0", est["k_hat0"], 3),
-                sign=est["sign"])
+                sign=est["sign"], leakage_per_s=float(est["leakage_per_s"]))
         except ValueError as exc:
             raise ScenarioError(f"{self.path}: [estimator]: {exc}") from None
         R = self.R_m
