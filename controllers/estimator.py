@@ -27,9 +27,9 @@ sigma-modification of robust adaptive control (Ioannou and Sun, *Robust Adaptive
 Control*, 1996, Sec. 8.4.1) towards the initial estimate,
 
 .. math::
-    \dot{\hat k} = (\text{above}) - \sigma \Gamma_k (\hat k - \hat k(0)),
+    \\dot{\\hat k} = (\\text{above}) - \\sigma \\Gamma_k (\\hat k - \\hat k(0)),
 
-so that what the transient integrates into :math:`\hat k` (the cross term is
+so that what the transient integrates into :math:`\\hat k` (the cross term is
 driven by the Layer-2 velocity errors, which inner-loop lag makes larger and
 longer) leaks away once the cage has formed, instead of staying as a wrong
 feed-forward (docs/scale.md, "The aircraft swarm at 100 UAVs").
@@ -110,7 +110,7 @@ class ParameterEstimator:
                 - \\Gamma_k (C^F)^T (C^F \\hat k + v_{i_f} - v^F)
 
         with + for ``sign="proof"`` and - for ``"printed"`` (module docstring),
-        and :math:`-\sigma\Gamma_k(\hat k - \hat k(0))` added when
+        and :math:`-\\sigma\\Gamma_k(\\hat k - \\hat k(0))` added when
         ``leakage_per_s`` is set, every right-hand side evaluated at the state before the step
         (the kernel :func:`estimator_step`; the arrays ``v_F``, ``C_F``
         and ``k_hat`` are updated in place).
