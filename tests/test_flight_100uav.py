@@ -51,7 +51,7 @@ def _cage_alone(leakage_per_s=None):
     k_hat, heading = [], []
     try:
         st = plant.state()
-        for n in range(int(round(DURATION_S / dt)) + 1):
+        for _ in range(int(round(DURATION_S / dt)) + 1):
             info = ctrl.step(st.pos_m, st.vel_mps, dt, want_H=False)
             k_hat.append(info.k_hat)
             heading.append(np.arctan2(st.vel_mps[0, 1], st.vel_mps[0, 0]))
