@@ -72,3 +72,27 @@ def test_flight_100uav_cage_settles_on_jsbsim():
     # and the cage stops turning: heading rate of UAV 0 over the last second
     rate_deg_s = np.degrees(heading[-1] - heading[t >= t[-1] - 1.0][0]) / 1.0
     assert abs(rate_deg_s) < 1.5                              # 3.3 deg/s without
+
+
+def test_leakage_is_sigma_modification_and_zero_is_the_law_unchanged():
+    """One step with leakage sigma = the reference step - dt sigma Gamma (k_hat - k_hat0);
+    sigma = 0 is the step without the key, to the bit."""
+    from controllers.estimator import EstimatorConfig, ParameterEstimator, estimator_step_reference
+
+    rng = np.random.default_rng(3)
+    gamma = np.diag([0.001, 0.001, 1.0])
+    C, v_if, sum_dv = rng.normal(size=(2, 3)), rng.normal(size=2), rng.normal(size=2)
+    C_F0, k0 = rng.normal(size=(2, 3)), np.array([0.7, 1.2, 8.0])     # k0 away from k_hat0
+    out = {}
+    for sigma in (None, 0.0, 1.5):
+        kw = {} if sigma is None else {"leakage_per_s": sigma}
+        est = ParameterEstimator(EstimatorConfig(10.0, gamma, np.ones(3), **kw), v_if + 0.3)
+        est.k_hat[:], est.C_F[:] = k0, C_F0
+        est.step(C, v_if, sum_dv, 0.02)
+        out[sigma] = est.k_hat.copy()
+    assert np.array_equal(out[None], out[0.0])
+    ref = estimator_step_reference(v_if + 0.3, C_F0, k0, C, v_if, sum_dv, 10.0, gamma,
+                                   "proof", 0.02)[2]
+    np.testing.assert_allclose(out[1.5], ref - 0.02 * 1.5 * gamma @ (k0 - 1.0), rtol=0,
+                               atol=1e-12)
+    assert abs(out[1.5][2] - ref[2]) > 0.1                    # 0.21: the leakage acts on k_r
