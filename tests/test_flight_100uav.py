@@ -14,8 +14,9 @@ initial velocities the 100-UAV run draws for those five (seed 1)::
 Without the leakage (``[estimator].leakage_per_s = 0``) the cross term of (estimate)
 integrates the formation transient into k_hat_r = 12.3 by 6 s (true 10) and the cage
 keeps turning right at 3.3 deg/s at 8 s (heading 39.8 -> -20.6 deg by 20 s); with the
-shipped sigma = 1, k_hat_r is 1.1 and the turn 0.85 deg/s at 8 s (docs/scale.md, "The
-aircraft swarm at 100 UAVs"). 8 simulated seconds on JSBSim, ~10 s of test time.
+shipped sigma = 0.3, k_hat_r is at most 3.9 from 6 s on and the turn 0.96 deg/s at 8 s
+(sigma = 1: 1.1 and 0.85; docs/scale.md, "The aircraft swarm at 100 UAVs").
+8 simulated seconds on JSBSim, ~10 s of test time.
 """
 import numpy as np
 import pytest
@@ -64,7 +65,7 @@ def _cage_alone(leakage_per_s=None):
 
 def test_flight_100uav_cage_settles_on_jsbsim():
     k_hat, heading, t, ctrl = _cage_alone()
-    assert ctrl.cfg.estimator.leakage_per_s == 1.0          # as shipped
+    assert ctrl.cfg.estimator.leakage_per_s == 0.3          # as shipped
     assert list(ctrl.layers.layer2) == [1, 2, 3, 4] and ctrl.k_true[2] == 10.0
     late = t >= 6.0
     # the transient's k_hat_r is let go: below the true k_r from 6 s on (12.3 without)
