@@ -259,14 +259,19 @@ def _check_spacing(sc, layout: str, spacing_m: float | None) -> float:
     return spacing
 
 
-def _positions(n: int, layout: str, seed: int, sc, spacing_m: float | None, dim: int = 2):
-    """(N, dim) positions (malicious first, then Layer 2, then Layer 3) and the role names."""
+def _radii(sc, layout: str, spacing_m: float | None) -> tuple[float, float, float, float]:
+    """R (m); the hole around a malicious agent that Layer 3 keeps out of (R plus the
+    barrier guard's width, else 1 m); the Layer-3 spacing (m); the Layer-2 radius (m)."""
     R = sc.R_m
     l3 = sc["layer3"]
     margin = l3["guard_width_m"] if l3 is not None and l3["guard"] == "barrier" else 1.0
-    hole = R + margin
     spacing = _check_spacing(sc, layout, spacing_m)
-    r2 = min(0.9 * sc["layer2"]["cage_radius_m"], 0.45 * R)
+    return R, R + margin, spacing, min(0.9 * sc["layer2"]["cage_radius_m"], 0.45 * R)
+
+
+def _positions(n: int, layout: str, seed: int, sc, spacing_m: float | None, dim: int = 2):
+    """(N, dim) positions (malicious first, then Layer 2, then Layer 3) and the role names."""
+    R, hole, spacing, r2 = _radii(sc, layout, spacing_m)
     if dim == 3:
         layer2 = _layer2_3d(n, r2)
         count = n - 1 - len(layer2)
@@ -297,12 +302,7 @@ def _positions_several(n: int, k: int, layout: str, seed: int, sc, spacing_m: fl
     none senses another; one Layer-3 UAV fits between two neighbouring groups on the axis,
     within R of both their Layer 2, so Layer 3 links them (Assumption 2).
     """
-    R = sc.R_m
-    l3 = sc["layer3"]
-    margin = l3["guard_width_m"] if l3 is not None and l3["guard"] == "barrier" else 1.0
-    hole = R + margin
-    spacing = _check_spacing(sc, layout, spacing_m)
-    r2 = min(0.9 * sc["layer2"]["cage_radius_m"], 0.45 * R)
+    R, hole, spacing, r2 = _radii(sc, layout, spacing_m)
     centres = np.column_stack([2.0 * hole * np.arange(k), np.zeros(k)])
     groups = [c + _layer2(_L2_PER_GROUP + 2, r2) for c in centres]
     count = n - k * (1 + _L2_PER_GROUP)
