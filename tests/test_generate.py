@@ -181,16 +181,23 @@ def test_a_generated_20_uav_swarm_runs_in_process(tmp_path):
     assert summary["sim_time_s"] == pytest.approx(2.0)
 
 
+#: what a shipped generated file sets beyond its header command (each explained in the file)
+HAND_EDITS = {"flight_100uav.toml": {"estimator": {"leakage_per_s": 0.3}}}
+
+
 @pytest.mark.parametrize("name, base", [("swarm_100.toml", PAPER),
                                         ("flight_100uav.toml", FLIGHT)])
 def test_shipped_100_uav_scenarios_are_what_their_header_command_makes(name, base):
-    """Comments aside, the file is the generator's output for the command in its header."""
+    """Comments aside, the file is the generator's output for the command in its header
+    (and the hand edits of :data:`HAND_EDITS`)."""
     text = (ROOT / "scenarios" / name).read_text()
     first = text.splitlines()[0]
     assert first.startswith("# Generated: cosim generate --n 100 ")
     assert "--layout lattice --seed 1" in first and base.name in first
     shipped = tomllib.loads(text)
     made = tomllib.loads(generate(100, layout="lattice", seed=1, base_scenario_path=base))
+    for section, keys in HAND_EDITS.get(name, {}).items():
+        made[section].update(keys)
     for section in made:
         if section != "scenario":
             assert shipped[section] == made[section], section
