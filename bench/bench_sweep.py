@@ -7,12 +7,19 @@ DURATION s each) three ways, one after the other in this run:
 2. ``cosim sweep`` on a LocalCluster of 1 worker;
 3. ``cosim sweep`` on a LocalCluster of 2 workers.
 
-Prints the wall time and throughput (runs/s) of each, the ratio 2 workers /
-1 worker (target >= 1.7 on a 2-core machine) and the engine's overhead per
-run against the plain loop: (sweep wall with 1 worker - cluster start-up -
-plain loop wall) / RUNS, as a fraction of one plain run (target < 5 % of a
-75 s ideal-plant run). The load average is printed before and after: the
-machine may be shared.
+Prints the wall time and throughput (runs/s) of each and the ratio 2 workers /
+1 worker (target >= 1.7 on a 2-core machine). The engine's cost is split in two:
+
+* per run (the target, < 5 % of a 75 s ideal-plant run): on the 1-worker sweep, the
+  time from the end of the first task to the end of the last, over the RUNS - 1 tasks
+  in it, less the median plain run: scheduling, handing the task over, the worker's
+  results row (its swarm metrics) and collecting it. The tasks' start and end times
+  come from the rows (``task_started_unix_s``, ``task_ended_unix_s``);
+* per sweep (once, whatever RUNS is): the cluster's start-up, the numba warm-up before
+  the fan-out, the first task's extra time (the worker process importing the project),
+  and the tail (results.parquet, study.md, study.png, closing the cluster).
+
+The load average is printed before and after: the machine may be shared.
 
     python bench/bench_sweep.py [--runs 20] [--duration 75]
 
@@ -89,19 +96,24 @@ def main() -> int:
         wall1, rows1 = sweep(st, tmp / "w1", 1)
         wall2, _ = sweep(st, tmp / "w2", 2)
     n = args.runs
-    per_plain = plain_wall / n
-    overhead = (wall1 - start1 - plain_wall) / n
+    per_plain = statistics.median(plain_runs)
+    rows1 = sorted(rows1, key=lambda r: r["task_ended_unix_s"])
+    span = rows1[-1]["task_ended_unix_s"] - rows1[0]["task_ended_unix_s"]
+    overhead = span / (n - 1) - per_plain
     task_extra = statistics.median(r["task_time_s"] - r["run_wall_time_s"] for r in rows1)
+    first_extra = rows1[0]["task_time_s"] - statistics.median(r["task_time_s"] for r in rows1)
     print(f"study: {n} runs of paper_13uav, ideal plant, paper controller, {args.duration:g} s")
     print(f"plain in-process loop : {plain_wall:7.1f} s  {n / plain_wall:.3f} runs/s "
-          f"(median run {statistics.median(plain_runs):.2f} s)")
+          f"(median run {per_plain:.2f} s)")
     print(f"sweep, 1 worker       : {wall1:7.1f} s  {n / wall1:.3f} runs/s")
     print(f"sweep, 2 workers      : {wall2:7.1f} s  {n / wall2:.3f} runs/s")
     print(f"throughput 2 / 1 workers: {wall1 / wall2:.2f}x (target >= 1.7x)")
-    print(f"local cluster start-up (1 worker): {start1:.1f} s, once per sweep")
-    print(f"engine overhead per run (1 worker, start-up excluded): {overhead:.3f} s = "
-          f"{overhead / per_plain * 100:.1f} % of a plain run (target < 5 %); of it, the "
-          f"post-run metrics and row in the worker: median {task_extra:.3f} s")
+    print(f"engine cost per run (1 worker, tasks 2-{n}): {overhead:.3f} s = "
+          f"{overhead / per_plain * 100:.1f} % of a plain run (target < 5 % of a 75 s run); "
+          f"of it, the results row in the worker: median {task_extra:.3f} s")
+    print(f"engine cost per sweep (1 worker): {wall1 - n * per_plain - n * overhead:.1f} s, of "
+          f"it the cluster's start-up {start1:.1f} s and the first task's extra "
+          f"{first_extra:.1f} s")
     if args.duration != 75.0:
         run75 = per_plain * 75.0 / args.duration
         print(f"  against a 75 s run (the plain runs' wall scaled by 75 / {args.duration:g}: "

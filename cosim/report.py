@@ -252,9 +252,10 @@ def _draw_uavs(ax, pos, roles, far: bool, colors: dict) -> None:
 
 def _cages(s: dict) -> list[tuple[int, dict]]:
     """(malicious id, cage {members, offsets_m}) of every malicious agent: the summary's
-    ``final.per_malicious`` when it has several, else its one ``cage``."""
+    ``final.per_malicious`` (written for one malicious agent too), else (a summary written
+    before it existed) its one ``cage``."""
     each = (s.get("final") or {}).get("per_malicious") or []
-    if len(each) > 1:
+    if each:
         return [(int(e["id"]), e.get("cage") or {}) for e in each]
     return [(int(s["malicious"][0]), s.get("cage") or {})]
 

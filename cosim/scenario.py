@@ -589,6 +589,15 @@ class Scenario:
                 sign=est["sign"], leakage_per_s=float(est["leakage_per_s"]))
         except ValueError as exc:
             raise ScenarioError(f"{self.path}: [estimator]: {exc}") from None
+        # forward Euler of the leak alone, k_hat -= dt sigma Gamma (k_hat - k_hat0), overshoots
+        # k_hat0 once dt sigma lambda_max(Gamma) >= 1 (and diverges from 2): refused
+        dt_s = 1.0 / self["sim"]["control_rate_hz"]
+        leak = dt_s * est_cfg.leakage_per_s * float(np.max(np.linalg.eigvalsh(est_cfg.gamma)))
+        if leak >= 1.0:
+            raise ScenarioError(
+                f"{self.path}: [estimator].leakage_per_s: {est_cfg.leakage_per_s:g} 1/s is too "
+                f"large for this Gamma and step: dt sigma max eig(Gamma) = {leak:.3g} must be < 1 "
+                f"(dt = {dt_s:g} s)")
         R = self.R_m
         guard = None
         if l3["guard"] == "barrier":

@@ -136,6 +136,7 @@ def run_task(task: Task, sc, run_dir: str, record: bool = False) -> dict:
 
     os.environ.setdefault("JSBSIM_DEBUG", "0")
     t0 = time.perf_counter()
+    started_unix_s = time.time()
     out = Path(run_dir)
     out.mkdir(parents=True, exist_ok=True)
     row = _base_row(task)
@@ -157,6 +158,9 @@ def run_task(task: Task, sc, run_dir: str, record: bool = False) -> dict:
         where = f" ({last[0].filename.rsplit('/', 1)[-1]}:{last[0].lineno})" if last else ""
         row.update(status="failed", error=f"{type(exc).__name__}: {exc}{where}", exit_code=1)
     row["task_time_s"] = time.perf_counter() - t0
+    # wall-clock span of the task on its worker (Unix s): how bench/bench_sweep.py tells the
+    # engine's per-run cost (the gaps between one task and the next) from its per-sweep cost
+    row["task_started_unix_s"], row["task_ended_unix_s"] = started_unix_s, time.time()
     if row["status"] != "interrupted":
         tmp = out / (ROW_FILE + ".tmp")
         tmp.write_text(json.dumps(row, default=_json_default) + "\n")
