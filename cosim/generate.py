@@ -36,6 +36,11 @@ on a cubic ``lattice`` (grown from Layer 2 as in 2-D; spacing 2/3 R has face and
 diagonals within R) or ``random`` (directions uniform on the sphere); ``ring`` is planar
 and refused. The check on write adds, in 3-D, UAV 0 strictly inside the hull of Layer 2
 at its start and the desired cage's members pairwise within R.
+
+Several malicious agents (``malicious=K`` > 1, ids 0..K-1): each with its own Layer 2 (the
+square of 4 in 2-D, the octahedron of 6 in 3-D), the malicious agents 2 (R + margin)
+apart on the x axis, a Layer-3 UAV midway between each two; the checks above are made
+for each malicious agent with its own Layer 2.
 """
 from __future__ import annotations
 
@@ -58,6 +63,11 @@ MALICIOUS_ID = 0
 DEFAULT_BASE = "scenarios/paper_13uav.toml"
 
 _L2_PER_GROUP = 4    # --malicious K > 1: the square of Layer 2 around each malicious agent
+_L2_PER_GROUP_3D = 6  # ... and in 3-D the regular octahedron
+
+
+def _l2_per_group(dim: int) -> int:
+    return _L2_PER_GROUP if dim == 2 else _L2_PER_GROUP_3D
 _LAYER2_SHAPE = {(3, 4): " on a regular tetrahedron", (3, 6): " on a regular octahedron"}
 _SECTION_ORDER = ("scenario", "swarm", "initial", "malicious", "layer2", "estimator",
                   "layer3", "sim", "flight", "outcome", "net")
@@ -213,16 +223,14 @@ def _refuse_unsupported(n: int, dim: int, malicious: int, layout: str) -> None:
 
 
 def _refuse_several(n: int, dim: int, k: int, layout: str) -> None:
-    """--malicious K > 1: planar, lattice or random, room for K groups of 5 and one more."""
-    if dim != 2:
-        raise ScenarioError(f"--malicious {k}: several malicious agents are generated in 2-D "
-                            "only (--dim 2)")
+    """--malicious K > 1: lattice or random, room for K groups (1 + Layer 2 each) and one more."""
     if layout == "ring":
         raise ScenarioError(f"--malicious {k}: --layout ring circles one malicious agent; "
                             "use lattice or random")
-    if not k * (1 + _L2_PER_GROUP) + 1 <= n <= MAX_N:
-        raise ScenarioError(f"--n: --malicious {k} needs {k * (1 + _L2_PER_GROUP) + 1}.."
-                            f"{MAX_N} UAVs ({_L2_PER_GROUP} Layer-2 around each malicious "
+    per = _l2_per_group(dim)
+    if not k * (1 + per) + 1 <= n <= MAX_N:
+        raise ScenarioError(f"--n: --malicious {k} needs {k * (1 + per) + 1}.."
+                            f"{MAX_N} UAVs ({per} Layer-2 around each malicious "
                             f"agent and 1 Layer-3 at least), got {n}")
 
 
@@ -292,9 +300,11 @@ def _positions(n: int, layout: str, seed: int, sc, spacing_m: float | None, dim:
 
 
 # ---------------------------------------------------------------- several malicious agents
-def _positions_several(n: int, k: int, layout: str, seed: int, sc, spacing_m: float | None):
-    """(N, 2) positions for ``k`` > 1 malicious agents (ids 0..k-1), their Layer 2 (ids k..5k-1,
-    4 each, the square of the single case around each), then Layer 3; and the role names.
+def _positions_several(n: int, k: int, layout: str, seed: int, sc, spacing_m: float | None,
+                       dim: int = 2):
+    """(N, dim) positions for ``k`` > 1 malicious agents (ids 0..k-1), their Layer 2 (4 each in
+    2-D, the square of the single case around each; 6 in 3-D, the octahedron), then Layer 3;
+    and the role names.
 
     The malicious agents sit on the x axis ``2 (R + margin)`` apart: every Layer-3 UAV is
     at least R + margin from each of them, a Layer-2 UAV is within r2 < R/2 of its own one
@@ -303,22 +313,24 @@ def _positions_several(n: int, k: int, layout: str, seed: int, sc, spacing_m: fl
     within R of both their Layer 2, so Layer 3 links them (Assumption 2).
     """
     R, hole, spacing, r2 = _radii(sc, layout, spacing_m)
-    centres = np.column_stack([2.0 * hole * np.arange(k), np.zeros(k)])
-    groups = [c + _layer2(_L2_PER_GROUP + 2, r2) for c in centres]
-    count = n - k * (1 + _L2_PER_GROUP)
+    per = _l2_per_group(dim)
+    centres = np.column_stack([2.0 * hole * np.arange(k), np.zeros((k, dim - 1))])
+    shape = _layer2(per + 2, r2) if dim == 2 else _layer2_3d(per + 2, r2)
+    groups = [c + shape for c in centres]
+    count = n - k * (1 + per)
     if layout == "lattice":
         layer3 = _lattice_several(count, hole, spacing, centres, groups, R)
     else:
         layer3 = _random_several(count, hole, spacing, centres, groups, R, seed)
-    pos = np.vstack([centres, *groups, layer3.reshape(-1, 2)])
+    pos = np.vstack([centres, *groups, layer3.reshape(-1, dim)])
     roles = (["malicious"] * k
-             + [f"Layer 2 of {g}" for g in range(k) for _ in range(_L2_PER_GROUP)]
+             + [f"Layer 2 of {g}" for g in range(k) for _ in range(per)]
              + ["Layer 3"] * count)
-    return pos, roles, k * _L2_PER_GROUP, spacing
+    return pos, roles, k * per, spacing
 
 
 def _outside(pts: np.ndarray, centres: np.ndarray, hole_m: float) -> np.ndarray:
-    """(K,) bool: the points (K, 2) at least ``hole_m`` from every centre."""
+    """(K,) bool: the points (K, m) at least ``hole_m`` from every centre (C, m)."""
     d = np.linalg.norm(pts[:, None, :] - centres[None, :, :], axis=-1)
     return d.min(axis=1) >= hole_m
 
@@ -335,26 +347,45 @@ def _midpoints(centres: np.ndarray, count: int, layout: str) -> list[np.ndarray]
 
 def _lattice_several(count: int, hole_m: float, spacing_m: float, centres: np.ndarray,
                      groups: list, R_m: float) -> np.ndarray:
-    """``count`` Layer-3 points, (count, 2): the midpoints (:func:`_midpoints`), then points
-    of a square lattice through the first midpoint, outside every malicious agent's hole,
-    grown as :func:`_lattice` does (each within R of a UAV placed; nearest the axis segment
-    through the malicious agents first)."""
+    """``count`` Layer-3 points, (count, m): the midpoints (:func:`_midpoints`), then points
+    of a square (2-D) or cubic (3-D) lattice through the first midpoint, outside every
+    malicious agent's hole, grown as :func:`_lattice` does (each within R of a UAV placed;
+    nearest the axis segment through the malicious agents first; ties by y, then x, then
+    z)."""
     mids = _midpoints(centres, count, "lattice")
+    dim = centres.shape[1]
     span = float(centres[-1, 0])
-    side = int(math.ceil(math.sqrt(count + math.pi * (hole_m / spacing_m + 2) ** 2))) + 2
-    side += int(math.ceil(span / spacing_m))
-    ij = np.arange(-side, side + 1)
-    pts = mids[0] + spacing_m * np.array([(i, j) for i in ij for j in ij], dtype=float)
+    ij = np.arange(-(side := _lattice_side(count, hole_m, spacing_m, span, dim)), side + 1)
+    if dim == 2:
+        grid = np.array([(i, j) for i in ij for j in ij], dtype=float)
+    else:
+        grid = np.stack(np.meshgrid(ij, ij, ij, indexing="ij"), axis=-1).reshape(-1, 3)
+    pts = mids[0] + spacing_m * grid.astype(float)
     pts = pts[_outside(pts, centres, hole_m)]
     near_mid = np.linalg.norm(pts[:, None] - np.array(mids)[None], axis=-1).min(axis=1)
     pts = pts[near_mid >= 0.5 * spacing_m]
     dx = np.clip(pts[:, 0], 0.0, span) - pts[:, 0]
-    seg = np.hypot(dx, pts[:, 1])
-    order = np.lexsort((pts[:, 1], pts[:, 0], np.round(seg, 9)))
+    if dim == 2:
+        seg = np.hypot(dx, pts[:, 1])
+        order = np.lexsort((pts[:, 1], pts[:, 0], np.round(seg, 9)))
+        dist = lambda d: np.hypot(*d.T)  # noqa: E731 - as in 2-D before 3-D was added
+    else:
+        seg = np.sqrt(dx ** 2 + pts[:, 1] ** 2 + pts[:, 2] ** 2)
+        order = np.lexsort((pts[:, 2], pts[:, 0], pts[:, 1], np.round(seg, 9)))
+        dist = lambda d: np.linalg.norm(d, axis=1)  # noqa: E731
     seed = np.vstack([np.vstack(groups), np.array(mids)])
-    rest = _grow_connected(pts[order], seed, count - len(mids), R_m, spacing_m,
-                           lambda d: np.hypot(*d.T))
-    return np.vstack([np.array(mids), rest.reshape(-1, 2)])
+    rest = _grow_connected(pts[order], seed, count - len(mids), R_m, spacing_m, dist)
+    return np.vstack([np.array(mids), rest.reshape(-1, dim)])
+
+
+def _lattice_side(count: int, hole_m: float, spacing_m: float, span_m: float, dim: int) -> int:
+    """Half the side, in lattice steps, of a grid holding ``count`` points outside the holes."""
+    if dim == 2:
+        side = int(math.ceil(math.sqrt(count + math.pi * (hole_m / spacing_m + 2) ** 2))) + 2
+    else:
+        shell = (4.0 / 3.0) * math.pi * (hole_m / spacing_m + 2) ** 3
+        side = int(math.ceil((count + shell) ** (1.0 / 3.0))) + 2
+    return side + int(math.ceil(span_m / spacing_m))
 
 
 def _random_several(count: int, hole_m: float, spacing_m: float, centres: np.ndarray,
@@ -375,8 +406,12 @@ def _random_several(count: int, hole_m: float, spacing_m: float, centres: np.nda
         a = int(rng.integers(len(placed)))
         reach_hi = 0.95 * R_m if a < n_l2 else spacing_m
         dist = rng.uniform(d_min, reach_hi)
-        bearing = rng.uniform(0.0, 2.0 * math.pi)
-        p = placed[a] + dist * np.array([math.cos(bearing), math.sin(bearing)])
+        if centres.shape[1] == 2:
+            bearing = rng.uniform(0.0, 2.0 * math.pi)
+            p = placed[a] + dist * np.array([math.cos(bearing), math.sin(bearing)])
+        else:   # a direction uniform on the sphere, as _random_3d
+            u = rng.normal(size=3)
+            p = placed[a] + dist * u / np.linalg.norm(u)
         if not _outside(p[None, :], centres, hole_m)[0]:
             continue
         if min(math.dist(p, q) for q in placed) < d_min:
@@ -486,7 +521,7 @@ def generate(n: int, dim: int = 2, malicious: int = 1, layout: str = "lattice",
     raw, sc = _load_base(base_scenario_path, dim)
     if malicious > 1:
         pos, roles, n_l2, spacing = _positions_several(n, malicious, layout, seed, sc,
-                                                       spacing_m)
+                                                       spacing_m, dim)
     else:
         pos, roles, n_l2, spacing = _positions(n, layout, seed, sc, spacing_m, dim)
     data = {k: dict(v) for k, v in raw.items()}
@@ -509,9 +544,11 @@ def generate(n: int, dim: int = 2, malicious: int = 1, layout: str = "lattice",
                                          base_scenario_path, spacing_m, duration_s, None)
     if malicious > 1:
         data["scenario"]["description"] = (
-            f"{n} UAVs on a generated {layout} (UAVs 0-{malicious - 1} malicious), gains of "
+            f"{n} UAVs on a generated {layout}{' in 3-D' if dim == 3 else ''} (UAVs "
+            f"0-{malicious - 1} malicious), gains of "
             f"{Path(base_scenario_path).name}")
-        header = _header_several(command, n, malicious, layout, spacing, base_scenario_path)
+        header = _header_several(command, n, dim, malicious, layout, spacing,
+                                 base_scenario_path)
     else:
         header = _header(command, n, dim, layout, spacing, n_l2, base_scenario_path)
     text = toml_text(data, header, pos, roles)
@@ -519,11 +556,14 @@ def generate(n: int, dim: int = 2, malicious: int = 1, layout: str = "lattice",
     return text
 
 
-def _header_several(command, n, k, layout, spacing, base) -> str:
+def _header_several(command, n, dim, k, layout, spacing, base) -> str:
+    per = _l2_per_group(dim)
+    shape = " on a regular octahedron" if dim == 3 else ""
     return (f"# Generated: {command}\n"
-            f"# {n} UAVs, {layout} layout, Layer-3 spacing {spacing:.3f} m; UAVs 0-{k - 1} "
-            f"malicious, each with its own Layer 2\n# of {_L2_PER_GROUP} (UAVs {k}-"
-            f"{k + _L2_PER_GROUP - 1} around UAV 0, the next {_L2_PER_GROUP} around UAV 1, "
+            f"# {n} UAVs, {layout} layout{' in 3-D' if dim == 3 else ''}, Layer-3 spacing "
+            f"{spacing:.3f} m; UAVs 0-{k - 1} "
+            f"malicious, each with its own Layer 2\n# of {per}{shape} (UAVs {k}-"
+            f"{k + per - 1} around UAV 0, the next {per} around UAV 1, "
             "...), 2 (R + margin) apart on the x axis.\n"
             f"# Every other value is copied from {base} (see its comments for the reasons);"
             "\n# [malicious] holds for every malicious agent unless a [malicious.<id>] table "
@@ -561,25 +601,29 @@ def _check(text: str, src: str) -> None:
 
 
 def _check_3d(sc, pos_m: np.ndarray) -> None:
-    """3-D: the malicious agent strictly inside the hull of its Layer 2 at its start, with a
-    positive stiffness there in every direction (a minimum of its repulsion, not a saddle:
-    controllers.cage3d.balance_stiffness), and the desired cage's members pairwise within
-    R (hat-V of (b3) is finite only there)."""
+    """3-D: each malicious agent strictly inside the hull of its Layer 2 (the Layer-2 UAVs
+    within R of it) at its start, with a positive stiffness there in every direction (a
+    minimum of its repulsion, not a saddle: controllers.cage3d.balance_stiffness), and the
+    desired cage's members pairwise within R (hat-V of (b3) is finite only there)."""
     from controllers.cage3d import balance_stiffness, make_cage_3d
 
     from .metrics import malicious_in_hull
 
-    i_f, l2 = sc["swarm"]["malicious"], sc["swarm"]["layer2"]
-    if not malicious_in_hull(pos_m, i_f, l2):
-        raise ScenarioError(f"the generated layout cannot hold UAV {i_f} in 3-D: it is not "
-                            f"strictly inside the convex hull of its Layer 2 {l2}")
-    mal = sc["malicious"]
-    k = balance_stiffness(pos_m[i_f], pos_m[l2], sc.R_m, sc["swarm"]["potential_E"],
-                          mal["k_a"], mal["k_r"])
-    if not k.min() > 0.0:
-        raise ScenarioError(f"the generated layout cannot hold UAV {i_f} in 3-D: its start is a "
-                            f"saddle of its repulsion (stiffness {k.min():.3g} 1/s^2)")
-    try:
-        make_cage_3d(pos_m, i_f, l2, sc["layer2"]["cage_radius_m"], R_m=sc.R_m)
-    except ValueError as exc:
-        raise ScenarioError(f"--from: [layer2].cage_radius_m: {exc}") from None
+    every_l2 = np.asarray(sc["swarm"]["layer2"])
+    for agent in sc.malicious_agents():
+        i_f = agent.id
+        near = np.linalg.norm(pos_m[every_l2] - pos_m[i_f], axis=1) < sc.R_m
+        l2 = [int(j) for j in every_l2[near]]
+        if not malicious_in_hull(pos_m, i_f, l2):
+            raise ScenarioError(f"the generated layout cannot hold UAV {i_f} in 3-D: it is not "
+                                f"strictly inside the convex hull of its Layer 2 {l2}")
+        k = balance_stiffness(pos_m[i_f], pos_m[l2], sc.R_m, sc["swarm"]["potential_E"],
+                              agent.gains.k_a, agent.gains.k_r)
+        if not k.min() > 0.0:
+            raise ScenarioError(f"the generated layout cannot hold UAV {i_f} in 3-D: its start "
+                                f"is a saddle of its repulsion (stiffness {k.min():.3g} "
+                                "1/s^2)")
+        try:
+            make_cage_3d(pos_m, i_f, l2, sc["layer2"]["cage_radius_m"], R_m=sc.R_m)
+        except ValueError as exc:
+            raise ScenarioError(f"--from: [layer2].cage_radius_m: {exc}") from None

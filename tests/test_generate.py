@@ -126,7 +126,7 @@ def test_cli_notes_the_mavlink_limit_above_255(monkeypatch, tmp_path, capsys):
 @pytest.mark.parametrize("extra, words", [
     (["--dim", "4"], "--dim"),
     (["--dim", "3", "--layout", "ring"], "planar"),
-    (["--malicious", "2", "--dim", "3"], "2-D only"),
+    (["--malicious", "3", "--dim", "3"], "--malicious 3 needs 22"),
     (["--malicious", "0"], "--malicious"),
     (["--n", "3"], "--n"),
     (["--n", str(MAX_N + 1)], "--n"),

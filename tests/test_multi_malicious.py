@@ -25,6 +25,7 @@ from controllers.layers import AssumptionViolation, assign_layers, layer_conflic
 from cosim.errors import ScenarioError
 from cosim.generate import generate
 from cosim.initial import initial_state
+from cosim.metrics import malicious_in_hull
 from cosim.scenario import load_scenario, parse_scenario
 
 from .conftest import ROOT, SCENARIOS, run_scenario
@@ -55,12 +56,31 @@ def test_generated_two_groups_pass_the_checks_and_are_apart(text11):
 
 def test_generator_refuses_what_it_does_not_place():
     base = SCENARIOS / "paper_13uav.toml"
-    with pytest.raises(ScenarioError, match="--dim 2"):
-        generate(20, dim=3, malicious=2, base_scenario_path=SCENARIOS / "paper_13uav_3d.toml")
+    with pytest.raises(ScenarioError, match=r"--n: --malicious 2 needs 15"):
+        generate(14, dim=3, malicious=2, base_scenario_path=SCENARIOS / "paper_13uav_3d.toml")
     with pytest.raises(ScenarioError, match="ring"):
         generate(20, malicious=2, layout="ring", base_scenario_path=base)
     with pytest.raises(ScenarioError, match=r"--n: --malicious 3 needs 16"):
         generate(15, malicious=3, base_scenario_path=base)
+
+
+def test_generated_two_groups_in_3d_are_octahedra_each_holding_its_malicious_agent():
+    """--dim 3 --malicious 2: each malicious agent strictly inside the hull of its own six
+    Layer-2 UAVs (a regular octahedron), no normal UAV within R of both."""
+    text = generate(20, dim=3, malicious=2, base_scenario_path=SCENARIOS / "paper_13uav_3d.toml")
+    sc = parse_scenario(text)
+    init = initial_state(sc, 1)
+    assert sc.dim == 3 and init.violations == [] and sc.malicious_ids() == (0, 1)
+    (m0, l2a), (m1, l2b) = assign_layers(init.pos_m, [0, 1], sc.R_m).all_groups()
+    assert len(l2a) == len(l2b) == 6 and not set(l2a) & set(l2b)
+    for m, l2 in ((m0, l2a), (m1, l2b)):
+        assert malicious_in_hull(init.pos_m, m, list(l2))
+        r = np.linalg.norm(init.pos_m[list(l2)] - init.pos_m[m], axis=1)
+        assert np.ptp(r) < 1e-9                                   # all on one sphere
+        assert np.allclose(init.pos_m[list(l2)].mean(axis=0), init.pos_m[m])  # centred
+    d = np.linalg.norm(init.pos_m[:, None] - init.pos_m[None], axis=-1)
+    normal = [j for j in range(20) if j not in (0, 1)]
+    assert ((d[[0, 1]][:, normal] < sc.R_m).sum(axis=0) <= 1).all()
 
 
 def test_per_agent_tables_fall_back_to_malicious(text11):
