@@ -52,6 +52,9 @@ class FlockingConfig:
     # the pair weight 2 s_ref / (|N_k(0)| + |N_p(0)|) on (u3)'s pair terms
     # (controllers.adaptive); None: unweighted (literal)
     degree_normalised_ref: float | None = None
+    # 3-D: every normal agent's u_z -= climb_damping_per_s * v_z (controllers.vertical),
+    # a zero climb-rate reference for the flock, 1/s; None: off (literal)
+    climb_damping_per_s: float | None = None
     # the W-MSR baseline (controllers.wmsr): values trimmed on each side
     wmsr_F: int = 1
     # the known control delay (controllers.predict): commands reach the plant delay_steps

@@ -25,6 +25,7 @@ from .layers import Layers, assign_layers
 from .malicious import MaliciousAgent, malicious_accel, regressor, scheduled_gains
 from .neighbours import NeighbourSearch, group_view, local_cage, row_view, use_sparse
 from .registry import get_law, law_names, preset
+from .vertical import damp_climb
 
 __all__ = ["CONTROLLERS", "FlockingConfig", "MaliciousGroup", "StepInfo", "SwarmController",
            "preset"]
@@ -103,6 +104,9 @@ class SwarmController:
         self.cfg = cfg
         n, m = pos0_m.shape
         self.n, self.m = n, m
+        if cfg.climb_damping_per_s is not None and m != 3:
+            raise ValueError(f"climb_damping_per_s damps a 3-D flock's climb rate; the state "
+                             f"is (N, {m})")
         self._steps = 0                      # samples evaluated: the time is _steps x dt_s
         agents = cfg.malicious_agents()
         self._mal_ids = np.array([a.id for a in agents], dtype=np.intp)
@@ -217,6 +221,8 @@ class SwarmController:
         sample = LawSample(geo, vel_mps, dt_s, sel, normal, ffs[0],
                            ffs if len(ffs) > 1 else None)
         self.law(sample, u)
+        if cfg.climb_damping_per_s is not None:   # opt-in, 3-D (controllers.vertical)
+            damp_climb(u, vel_mps, normal, cfg.climb_damping_per_s)
         for g, c_hat in zip(self.groups, c_hats):
             if c_hat is not None:
                 self._advance_estimator(info, geo, g, c_hat, vel_mps[g.id], dt_s, want_H)

@@ -142,6 +142,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "sensing_radius_m": _pos(),
         "edge_add_radius_m": _pos(None),
         "potential_E": _pos(),
+        # 3-D only: each normal agent's u_z -= k v_z, 1/s (controllers.vertical); unset: off
+        "climb_damping_per_s": _pos(None),
     },
     "initial": {
         "positions_m": _vec(("n", "dim")),
@@ -599,7 +601,7 @@ class Scenario:
             gains=agents[0].gains, gains_schedule=agents[0].gains_schedule,
             others=agents[1:],
             law="conventional" if self["sim"]["controller"] == "conventional" else "paper",
-            R_add_m=sw["edge_add_radius_m"],
+            R_add_m=sw["edge_add_radius_m"], climb_damping_per_s=_climb_damping(self),
             kappa_v=l2["kappa_v"], kappa_x=l2["kappa_x"], cage_radius_m=l2["cage_radius_m"],
             H_bar=h_bar, imath=l2["imath"], layer2_include_malicious=l2["sum_over"] == "V_g",
             estimator=est_cfg,
@@ -612,6 +614,15 @@ class Scenario:
             wmsr_F=(self["wmsr"] or defaults("wmsr"))["F"],
             delay_steps=self["sim"]["delay_steps"],
             control_period_s=1.0 / self["sim"]["control_rate_hz"])
+
+
+def _climb_damping(sc: Scenario) -> float | None:
+    """[swarm].climb_damping_per_s, refused outside 3-D (there is no climb rate to damp)."""
+    k = sc["swarm"]["climb_damping_per_s"]
+    if k is not None and sc.dim != 3:
+        raise ScenarioError(f"{sc.path}: [swarm].climb_damping_per_s: damps the climb rate of "
+                            f"a 3-D flock; this scenario has dim = {sc.dim} (remove the key)")
+    return k
 
 
 def _check_swarm(sc: Scenario) -> None:

@@ -321,11 +321,22 @@ def test_a_dim_that_does_not_match_the_positions_is_one_line_exit_2(monkeypatch,
     assert not out.exists()
 
 
-def test_jsbsim_refuses_3d_in_one_line_before_anything_is_created(monkeypatch, tmp_path,
-                                                                   capsys):
-    out = tmp_path / "out"
-    argv = ["run", str(SC3), "--plant", "jsbsim", "--out", str(out), "--quiet"]
-    assert _cli(monkeypatch, argv) == 2
+def test_a_planar_plant_refuses_3d_in_one_line_before_anything_is_created(monkeypatch,
+                                                                         tmp_path, capsys):
+    """Every built-in plant flies dim = 3 (tests/test_flight_3d.py for the aircraft); a
+    plant registered for dim 2 only is refused before anything is created."""
+    from cosim.plants.ideal import IdealPlant
+    from cosim.plants.registry import PlantSpec, register_plant, unregister_plant
+
+    register_plant(PlantSpec("planar_only", "a plant of dim 2 only",
+                             lambda sc, init, dt_s, seed, uav_ids:
+                                 IdealPlant(init.pos_m, init.vel_mps, dt_s), dims=(2,)))
+    try:
+        out = tmp_path / "out"
+        argv = ["run", str(SC3), "--plant", "planar_only", "--out", str(out), "--quiet"]
+        assert _cli(monkeypatch, argv) == 2
+    finally:
+        unregister_plant("planar_only")
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "[scenario].dim: 3" in err, err
     assert not out.exists()
@@ -349,7 +360,8 @@ def test_the_point_mass_flies_3d_on_the_full_inverse(tmp_path):
     """flight_13uav's gains on paper_13uav_3d's layout, point mass, 3 s at 50 Hz: commands
     (N, 3) reach the plant, the heights move with the cage (no altitude hold: the
     flight-path angle is a control), the containment error falls after its peak at ~1 s
-    (2.1 -> 4.2 -> 2.1 m), UAV 6 ends inside the hull."""
+    (2.1 -> 4.2 -> 2.1 m), UAV 6 ends inside the hull. Positions are in the scenario's
+    frame (z = altitude - [initial].altitude_m); the extra alt_m is the altitude."""
     import pyarrow.parquet as pq
 
     from cosim.scenario import parse_scenario
@@ -361,10 +373,11 @@ def test_the_point_mass_flies_3d_on_the_full_inverse(tmp_path):
     assert code == 0 and summary["outcome"] != "diverged", summary.get("error")
     assert summary["final"]["malicious_in_hull"] is True
     tel = pq.read_table(tmp_path / "run" / "telemetry.parquet").to_pydict()
-    t_s, z, uz = (np.asarray(tel[k]) for k in ("t_s", "z_m", "uz_mps2"))
+    t_s, z, uz, alt = (np.asarray(tel[k]) for k in ("t_s", "z_m", "uz_mps2", "alt_m"))
     z0, z1 = z[t_s == t_s.min()], z[t_s == t_s.max()]
     init = np.asarray(summary["initial"]["positions_m"])[:, 2]
-    np.testing.assert_allclose(z0, sc["initial"]["altitude_m"] + init, atol=1e-9)
+    np.testing.assert_allclose(z0, init, atol=1e-9)
+    np.testing.assert_allclose(alt, sc["initial"]["altitude_m"] + z, atol=1e-9)
     assert np.abs(z1 - z0).max() > 0.5 and np.abs(uz).max() > 0.1
     err = np.asarray(pq.read_table(tmp_path / "run" / "swarm.parquet")["containment_error_m"])
     assert err[-1] < 0.6 * err.max() and err[-1] < err[len(err) // 2]   # past its 1-s peak

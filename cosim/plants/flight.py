@@ -20,6 +20,12 @@ What is taken from the scenario
 * the altitude ``[initial].altitude_m`` (held by the altitude loop in 2-D);
 * initial horizontal positions, ground speeds and headings from ``init``
   (:class:`cosim.initial.InitialState`), flight-path angle 0 (paper);
+* in 3-D (``[scenario].dim = 3``) each UAV starts at ``[initial].altitude_m`` + its z
+  and the altitude channel is a flocking coordinate: both plants invert the full
+  (N, 3) desired acceleration with the flight-path angle
+  (:meth:`cosim.flight.fbl.FeedbackLinearisation.full`, no altitude hold), and
+  :class:`AltitudeOrigin` reports positions in the scenario's frame, z = altitude -
+  ``[initial].altitude_m`` (the extra ``alt_m`` is the altitude);
 * ``[flight].wind_ne_mps`` and ``[flight].turbulence`` (JSBSim only: the
   point-mass model has no air mass, so a non-zero wind or any turbulence is
   refused for it rather than silently ignored).
@@ -48,7 +54,8 @@ from cosim.flight.params import G_MPS2, AircraftParams, aircraft_root
 from cosim.plants.base import PlantState
 from cosim.plants.pointmass import PointMassPlant, substeps_per_period
 
-__all__ = ["TURBULENCE_SEVERITY", "CommandLimiter", "JsbsimPlant", "make_plant", "params_path"]
+__all__ = ["TURBULENCE_SEVERITY", "AltitudeOrigin", "CommandLimiter", "JsbsimPlant", "make_plant",
+           "params_path"]
 
 #: [flight].turbulence -> (JSBSim MIL-spec severity index, wind at 20 ft AGL, m/s).
 #: JSBSim's milspec severity index selects a probability of exceedance of the
@@ -123,12 +130,11 @@ def make_plant(kind: str, sc, init, dt_s: float, *, seed: int | None = None, uav
     fl = _flight(sc)
     rate = fl["physics_rate_hz"]
     alt = sc["initial"]["altitude_m"]
-    if sc.dim != 2 and kind != "pointmass":
-        raise ScenarioError(f"{sc.path}: [scenario].dim: the {kind} plant flies planar "
-                            f"scenarios only (dim = 2), got dim = {sc.dim}")
     if seed is None:
         seed = sc["scenario"]["seed"]
     plant = _make(kind, sc, init, dt_s, fl, rate, alt, int(seed), uav_ids)
+    if sc.dim == 3:
+        plant = AltitudeOrigin(plant, alt)
     lim = fl.get("accel_limit_mps2")
     if lim is None:
         return plant
@@ -147,7 +153,7 @@ def _make(kind, sc, init, dt_s, fl, rate, alt, seed, uav_ids):
                                 "'none' (use --plant jsbsim)")
         # 3-D: the altitude channel is a flocking coordinate (the full inverse with the
         # flight-path angle), each UAV starting at [initial].altitude_m + its z
-        alt_m = alt if sc.dim == 2 else alt + init.pos_m[:, 2]
+        alt_m = _altitudes(sc, init, alt)
         return PointMassPlant(_load_params(sc), pos_m=init.pos_m[:, :2],
                               ground_speed_mps=init.speed_mps, heading_rad=init.heading_rad,
                               alt_m=alt_m, dt_s=dt_s, physics_rate_hz=rate, dim=sc.dim)
@@ -160,10 +166,48 @@ def _make(kind, sc, init, dt_s, fl, rate, alt, seed, uav_ids):
         sev, w20 = TURBULENCE_SEVERITY[fl["turbulence"]]
         return JsbsimPlant(_load_params(sc), model=fl["aircraft"], pos_m=init.pos_m[:, :2],
                            ground_speed_mps=init.speed_mps, heading_rad=init.heading_rad,
-                           alt_m=alt, dt_s=dt_s, physics_rate_hz=rate,
+                           alt_m=_altitudes(sc, init, alt), dt_s=dt_s, physics_rate_hz=rate,
                            wind_ne_mps=_wind_ne(sc, fl), turb_severity=sev,
-                           turb_wind20_mps=w20, seed=seed, uav_ids=uav_ids)
+                           turb_wind20_mps=w20, seed=seed, uav_ids=uav_ids, dim=sc.dim)
     raise ScenarioError(f"unknown aircraft plant {kind!r}")
+
+
+def _altitudes(sc, init, alt_m: float):
+    """Each UAV's initial altitude, m: ``[initial].altitude_m`` in 2-D (held there), and
+    ``[initial].altitude_m`` + its z in 3-D, (N,)."""
+    return alt_m if sc.dim == 2 else alt_m + init.pos_m[:, 2]
+
+
+class AltitudeOrigin:
+    r"""A 3-D aircraft plant seen in the scenario's frame: z = altitude - ``z0_m``.
+
+    The aircraft plants integrate, and report, the altitude itself (the point-mass
+    model's h, JSBSim's height above the ellipsoid); the scenario's positions, the
+    controllers, the telemetry's ``z_m`` and summary.json speak the local ENU frame of
+    :mod:`cosim.plants.base`, whose origin is the reference point at
+    ``[initial].altitude_m`` (``z0_m``): a UAV at z = 5 m flies at altitude_m + 5 m.
+    This adapter subtracts ``z0_m`` from the positions' z column; the velocities and
+    the per-UAV extras pass unchanged (``alt_m`` stays the altitude, m).
+    """
+
+    def __init__(self, plant, z0_m: float) -> None:
+        self.plant = plant
+        self.z0_m = float(z0_m)
+        self.n_agents, self.dim = plant.n_agents, plant.dim
+
+    def state(self, extra: bool = True) -> PlantState:
+        st = self.plant.state(extra)
+        st.pos_m[:, 2] -= self.z0_m   # the plants hand out copies
+        return st
+
+    def step(self, accel_cmd_mps2: np.ndarray) -> None:
+        self.plant.step(accel_cmd_mps2)
+
+    def counters(self) -> dict[str, list[int]]:
+        return self.plant.counters()
+
+    def close(self) -> None:
+        self.plant.close()
 
 
 class CommandLimiter:
@@ -250,11 +294,16 @@ def warm_up() -> None:
 class JsbsimPlant:
     """N JSBSim UAVs behind the Plant protocol, with the FBL flight computer.
 
-    Each control period: the FBL layer (:class:`cosim.flight.fbl.FeedbackLinearisation`,
-    planar mode with altitude hold) inverts the held desired acceleration at the
-    measured state into bank, lift and thrust; the UAV's inner loops get
-    ``bank_cmd = -bank`` (JSBSim's sign), ``load factor = L / (m g)`` and the
-    thrust, and JSBSim runs ``dt_s * physics_rate_hz`` physics steps.
+    Each control period: the FBL layer (:class:`cosim.flight.fbl.FeedbackLinearisation`)
+    inverts the held desired acceleration at the measured state into bank, lift and
+    thrust, in the planar mode with the altitude hold (``dim=2``: the command is (N, 2)
+    and each UAV holds ``alt_m``) or in the full mode (``dim=3``: the command is (N, 3),
+    its vertical component part of the lift and thrust demand through the flight-path
+    angle); the UAV's inner loops get ``bank_cmd = -bank`` (JSBSim's sign),
+    ``load factor = L / (m g)`` and the thrust, and JSBSim runs ``dt_s *
+    physics_rate_hz`` physics steps. Positions and velocities are (N, dim), local ENU;
+    in 3-D the position's z is the altitude itself (:class:`AltitudeOrigin` moves it
+    to the scenario's frame). ``alt_m``: the initial altitude, scalar or (N,), m.
 
     The point-mass state the inverse needs is built from the measurement:
     x, y, h; V = the airspeed (drag and lift limits depend on it); chi and gamma
@@ -269,14 +318,17 @@ class JsbsimPlant:
     """
 
     def __init__(self, params: AircraftParams, *, model: str, pos_m, ground_speed_mps,
-                 heading_rad, alt_m: float, dt_s: float, physics_rate_hz: float,
+                 heading_rad, alt_m, dt_s: float, physics_rate_hz: float,
                  wind_ne_mps=(0.0, 0.0), turb_severity: int = 0, turb_wind20_mps: float = 0.0,
-                 seed: int | None = None, uav_ids=None, root_dir=None) -> None:
+                 seed: int | None = None, uav_ids=None, root_dir=None, dim: int = 2) -> None:
         from cosim.flight.jsbsim_uav import JsbsimUav, SwarmIO
 
         pos = np.asarray(pos_m, dtype=float)
         n = pos.shape[0]
-        self.n_agents, self.dim = n, 2
+        if dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+        self.n_agents, self.dim = n, int(dim)
+        alt = np.broadcast_to(np.asarray(alt_m, float), (n,))
         self.dt_s = float(dt_s)
         self.n_substeps = substeps_per_period(dt_s, physics_rate_hz)
         spd = np.broadcast_to(np.asarray(ground_speed_mps, float), (n,))
@@ -291,7 +343,7 @@ class JsbsimPlant:
                 self.uavs.append(JsbsimUav(
                     model=model, root_dir=root_dir, rate_hz=float(physics_rate_hz),
                     pos_enu_m=(pos[i, 0], pos[i, 1]), speed_mps=float(spd[i]),
-                    chi_rad=float(hdg[i]), alt_m=float(alt_m), wind_ned_mps=(wn, we, 0.0),
+                    chi_rad=float(hdg[i]), alt_m=float(alt[i]), wind_ned_mps=(wn, we, 0.0),
                     turb_severity=int(turb_severity), turb_wind20_mps=float(turb_wind20_mps),
                     seed=None if seed is None else int(seed) * 1000 + ids[i]))
         except Exception as exc:  # noqa: BLE001
@@ -300,7 +352,7 @@ class JsbsimPlant:
                                 f"failed ({type(exc).__name__}: {exc})") from None
         self.params = replace(params, mass_kg=float(self.uavs[0].mass_kg))
         self.fbl = FeedbackLinearisation(self.params, n)
-        self.alt_ref_m = np.full(n, float(alt_m))
+        self.alt_ref_m = alt.astype(float)   # held in 2-D
         self.tick = 0
         self._bank = np.zeros(n)
         self._nz = np.ones(n)
@@ -324,7 +376,7 @@ class JsbsimPlant:
         return _point_mass_state(st.pos_m, st.vel_mps, st.airspeed_mps)
 
     def state(self, extra: bool = True) -> PlantState:
-        """Positions and ground velocities ((N, 2), ENU); with ``extra`` also the
+        """Positions and ground velocities ((N, dim), ENU); with ``extra`` also the
         per-UAV extras (airspeed, bank, attitude, altitude, load factor, thrust and
         the FBL's commands), which cost a second read of the JSBSim properties."""
         st = self._meas
@@ -345,13 +397,15 @@ class JsbsimPlant:
                 "nz_cmd": self._nz,
                 "thrust_cmd_N": self._thrust,
             }
-        return PlantState(pos_m=st.pos_m[:, :2].copy(), vel_mps=st.vel_mps[:, :2].copy(),
+        m = self.dim
+        return PlantState(pos_m=st.pos_m[:, :m].copy(), vel_mps=st.vel_mps[:, :m].copy(),
                           extra=ex)
 
     def step(self, accel_cmd_mps2: np.ndarray) -> None:
         a = np.asarray(accel_cmd_mps2, dtype=float)
-        if a.shape != (self.n_agents, 2):
-            raise ValueError(f"accel_cmd_mps2 must have shape ({self.n_agents}, 2), got {a.shape}")
+        if a.shape != (self.n_agents, self.dim):
+            raise ValueError(f"accel_cmd_mps2 must have shape ({self.n_agents}, {self.dim}), "
+                             f"got {a.shape}")
         if not math.isfinite(a.sum()):
             bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1)).tolist()
             raise SimulationError(f"non-finite acceleration command for agents {bad} at "
@@ -359,7 +413,10 @@ class JsbsimPlant:
         x, in_domain = self._pm_state()
         if not in_domain:
             raise SimulationError(f"JSBSim state outside the FBL domain at t = {self.time_s:.3f} s")
-        res = self.fbl.planar(x, a, self.alt_ref_m, count=True, achieved=False, checked=True)
+        if self.dim == 2:
+            res = self.fbl.planar(x, a, self.alt_ref_m, count=True, achieved=False, checked=True)
+        else:
+            res = self.fbl.full(x, a, count=True, achieved=False, checked=True)
         # fresh arrays each period: state() hands them out without copying
         self._bank = res.bank_rad
         self._nz = res.lift_N / (self.params.mass_kg * G_MPS2)

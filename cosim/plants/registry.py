@@ -122,4 +122,4 @@ register_plant(PlantSpec("pointmass", "point-mass aircraft behind the flight com
                          _flight_maker("pointmass"), ("alt_m",), aircraft=True))
 register_plant(PlantSpec("jsbsim", "JSBSim 6-DOF aircraft behind the flight computer",
                          _flight_maker("jsbsim"), ("alt_m", "roll_rad", "pitch_rad", "yaw_rad"),
-                         aircraft=True, dims=(2,)))
+                         aircraft=True))
