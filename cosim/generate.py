@@ -25,8 +25,9 @@ Geometry (planar with ``dim=2``, ENU, m; R the sensing radius of the base scenar
     chosen UAV already placed (``numpy.random.default_rng(seed)``), at least
     ``0.5 * spacing_m`` from every other UAV; connected by construction.
 
-In 3-D (``dim=3``, N >= 6, an ideal-plant base: JSBSim flies planar scenarios only, and
-on the point mass a 3-D flock drifts in height, README "3-D") UAV 0 is at the origin,
+In 3-D (``dim=3``, N >= 6; an ideal-plant base, or an aircraft base with the climb damping
+``[swarm].climb_damping_per_s`` without which a 3-D aircraft flock drifts in height, README
+"3-D") UAV 0 is at the origin,
 Layer 2 on a regular octahedron (6 UAVs, N >= 8; that of
 :func:`controllers.cage3d.template_3d`) or a regular tetrahedron (4 UAVs, a vertex on +x)
 of the same radius, so that UAV 0 is strictly inside their hull
@@ -242,11 +243,11 @@ def _load_base(base_scenario_path, dim: int = 2) -> tuple[dict, object]:
     raw = tomllib.loads(p.read_text())
     if dim == 2 and sc.dim != 2:
         raise ScenarioError(f"--from {p}: [scenario].dim = {sc.dim}; only planar bases")
-    if dim == 3 and sc["sim"]["plant"] != "ideal":
-        raise ScenarioError(f"--dim 3 --from {p}: [sim].plant = {sc['sim']['plant']!r}; 3-D "
-                            "scenarios are generated for the ideal plant only (JSBSim flies "
-                            "planar scenarios; on the point mass a 3-D flock drifts in "
-                            "height, README 3-D): use a base with plant = \"ideal\"")
+    if dim == 3 and sc["sim"]["plant"] != "ideal" and sc["swarm"]["climb_damping_per_s"] is None:
+        raise ScenarioError(f"--dim 3 --from {p}: [sim].plant = {sc['sim']['plant']!r} without "
+                            "[swarm].climb_damping_per_s: a 3-D aircraft flock drifts in height "
+                            "without it (README 3-D); use a 3-D aircraft base such as "
+                            "scenarios/flight_13uav_3d.toml, or an ideal-plant base")
     if sc["layer2"] is None:
         raise ScenarioError(f"--from {p}: needs a [layer2] section (the cage radius)")
     return raw, sc

@@ -16,7 +16,8 @@ import pytest
 import cosim.cli
 from cosim.generate import LAYOUTS, MAX_N, generate
 from cosim.run import RunOptions, execute
-from cosim.scenario import load_scenario
+from cosim.initial import initial_state
+from cosim.scenario import load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper_13uav.toml"
@@ -127,6 +128,7 @@ def test_cli_notes_the_mavlink_limit_above_255(monkeypatch, tmp_path, capsys):
     (["--dim", "4"], "--dim"),
     (["--dim", "3", "--layout", "ring"], "planar"),
     (["--malicious", "3", "--dim", "3"], "--malicious 3 needs 22"),
+    (["--dim", "3", "--from", "scenarios/flight_13uav.toml"], "[swarm].climb_damping_per_s"),
     (["--malicious", "0"], "--malicious"),
     (["--n", "3"], "--n"),
     (["--n", str(MAX_N + 1)], "--n"),
@@ -143,6 +145,18 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(monkeypatch, tmp_path,
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and words in err, err
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_a_3d_aircraft_base_with_climb_damping_generates_3d_aircraft_swarms():
+    """--dim 3 from flight_13uav_3d (point mass, climb damping): its gains, damping and plant
+    are kept and the 3-D checks pass on write."""
+    base = ROOT / "scenarios" / "flight_13uav_3d.toml"
+    sc = parse_scenario(generate(30, dim=3, base_scenario_path=base))
+    ref = load_scenario(base)
+    assert sc.dim == 3 and sc.n == 30 and sc["sim"]["plant"] == ref["sim"]["plant"]
+    assert sc["swarm"]["climb_damping_per_s"] == ref["swarm"]["climb_damping_per_s"] > 0
+    assert sc["layer2"]["kappa_v"] == ref["layer2"]["kappa_v"]
+    assert initial_state(sc, 1).violations == []
 
 
 def test_unwritable_out_is_refused(monkeypatch, tmp_path, capsys):
