@@ -3,6 +3,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from .detect import DetectConfig
 from .estimator import EstimatorConfig
 from .malicious import MaliciousAgent, MaliciousGains
 
@@ -28,6 +29,9 @@ class FlockingConfig:
     # steps of the malicious agent's gains: ((t0_s, MaliciousGains), ...), t0_s increasing
     # (controllers.malicious.scheduled_gains); empty: ``gains`` for the whole run
     gains_schedule: tuple = ()
+    # moves of the malicious role: ((t0_s, agent), ...), t0_s increasing; from t0_s on that
+    # agent runs (a3) with the gains in force and the one before it is normal again
+    role_schedule: tuple = ()
     # the other malicious agents, (MaliciousAgent, ...): each gets its own Layer 2, cage and
     # estimator (controllers.swarm); empty: one malicious agent, ``malicious``
     others: tuple = ()
@@ -58,10 +62,13 @@ class FlockingConfig:
     # control periods of control_period_s (s) after the state they were computed from
     delay_steps: int = 0
     control_period_s: float | None = None
+    # the residual detector of --controller paper-detect (controllers.detect): [detect]
+    detect: DetectConfig = field(default_factory=DetectConfig)
 
     def malicious_agents(self) -> tuple[MaliciousAgent, ...]:
         """Every malicious agent, ``malicious`` first, then ``others`` in their order."""
-        first = MaliciousAgent(int(self.malicious), self.gains, self.gains_schedule)
+        first = MaliciousAgent(int(self.malicious), self.gains, self.gains_schedule,
+                               self.role_schedule)
         return (first, *self.others)
 
     def malicious_ids(self) -> tuple[int, ...]:

@@ -16,7 +16,7 @@ import numpy as np
 from .graph import components
 
 __all__ = ["AssumptionViolation", "Layers", "assign_layers", "check_assumptions",
-           "layer_conflicts"]
+           "layer_conflicts", "online_group_refusals"]
 
 
 class AssumptionViolation(ValueError):
@@ -145,3 +145,26 @@ def _assumptions_3_4(adj: np.ndarray, malicious: int) -> list[str]:
         out.append(f"Assumption 4 violated: neighbours of agent {malicious} that are not "
                    f"neighbours of each other: {missing}")
     return out
+
+
+def online_group_refusals(adj: np.ndarray, i_f: int, groups) -> list[str]:
+    """Why a group cannot be built around agent ``i_f`` during the run, each a sentence.
+
+    ``adj``: (N, N) bool, the sensing graph at this sample; ``groups``: ``((i_g, layer2),
+    ...)`` the groups already built. The same cases :func:`layer_conflicts` and
+    Assumptions 3-4 refuse at t = 0, on the current graph: ``i_f`` in another group's
+    Layer 2 or sensing another malicious agent, a neighbour of ``i_f`` in another group
+    or sensing its malicious agent, fewer than two neighbours, neighbours that are not
+    neighbours of each other. Empty: Layer 2 = ``i_f``'s neighbours can be built.
+    """
+    out = []
+    nbrs = [int(j) for j in np.flatnonzero(adj[i_f])]
+    for i_g, l2 in groups:
+        if i_f in l2 or adj[i_f, i_g]:
+            out.append(f"agent {i_f} is in agent {i_g}'s Layer 2 or senses it (each "
+                       "malicious agent needs a Layer 2 of normal agents only)")
+        shared = [j for j in nbrs if j in l2 or adj[j, i_g]]
+        if shared:
+            out.append(f"neighbours {shared} of agent {i_f} are in agent {i_g}'s group (the "
+                       "layers need each Layer-2 agent to sense one malicious agent)")
+    return out + _assumptions_3_4(adj, i_f)

@@ -11,6 +11,7 @@ from .graph import Geometry
 __all__ = [
     "MaliciousAgent",
     "MaliciousGains",
+    "acting_agent",
     "malicious_accel",
     "regressor",
     "regressor_reference",
@@ -40,12 +41,15 @@ class MaliciousAgent:
     """One malicious agent: its id, its gains k and their steps over the run.
 
     ``gains_schedule``: ``((t0_s, MaliciousGains), ...)``, t0_s increasing
-    (:func:`scheduled_gains`); empty: ``gains`` for the whole run.
+    (:func:`scheduled_gains`); empty: ``gains`` for the whole run. ``role_schedule``:
+    ``((t0_s, agent), ...)``, t0_s increasing: from t0_s on ``agent`` runs (a3) in its
+    place (:func:`acting_agent`); empty: ``id`` for the whole run.
     """
 
     id: int
     gains: MaliciousGains
     gains_schedule: tuple = ()
+    role_schedule: tuple = ()
 
 
 def scheduled_gains(gains: MaliciousGains, schedule, t_s: float) -> MaliciousGains:
@@ -63,6 +67,17 @@ def scheduled_gains(gains: MaliciousGains, schedule, t_s: float) -> MaliciousGai
             break
         k = g
     return k
+
+
+def acting_agent(agent: MaliciousAgent, t_s: float) -> int:
+    """The id that runs ``agent``'s (a3) at time ``t_s`` (s): ``agent.id`` before the first
+    role move of ``agent.role_schedule``, then the last move's agent."""
+    i = agent.id
+    for t0_s, j in agent.role_schedule:
+        if t_s < t0_s:
+            break
+        i = j
+    return int(i)
 
 
 def regressor(geo: Geometry, i_f: int, nbr: np.ndarray, R_m: float, E: float) -> np.ndarray:

@@ -19,6 +19,7 @@ from .config import FlockingConfig
 from .conventional import conventional_law
 from .law import LawBuilder
 from .paper import PaperLaw
+from .paper_detect import DetectingPaperLaw
 from .predict import PredictivePaperLaw
 from .wmsr import wmsr_law
 
@@ -110,5 +111,8 @@ for _spec in (
     LawSpec("paper-predict", "the paper's laws on each agent's prediction of the state when "
             "its set-point applies, [sim].delay_steps ahead", PredictivePaperLaw, estimator=True,
             cage=True),
+    LawSpec("paper-detect", "no identity given: every agent on (a2) until the residual "
+            "detector ([detect]) flags one, then its neighbours on (b3) with the estimator and "
+            "the rest on (u3), built at that sample", DetectingPaperLaw),
 ):
     register_law(_spec)

@@ -22,7 +22,9 @@ from .estimator import ParameterEstimator
 from .graph import Geometry, geometry
 from .law import LawSample, LawSetup
 from .layers import Layers, assign_layers
-from .malicious import MaliciousAgent, malicious_accel, regressor, scheduled_gains
+from .conventional import conventional_accel
+from .malicious import (MaliciousAgent, acting_agent, malicious_accel, regressor,
+                        scheduled_gains)
 from .neighbours import NeighbourSearch, group_view, local_cage, row_view, use_sparse
 from .registry import get_law, law_names, preset
 
@@ -56,7 +58,8 @@ class MaliciousGroup:
     """One malicious agent with its Layer 2 (its neighbours at t = 0), cage and estimator.
 
     ``l2``, ``not_l2``: (N,) bool masks of its Layer 2; ``members``: the cage's ids;
-    ``k_true``: (3,) its gains at this sample.
+    ``k_true``: (3,) its gains at this sample; ``acting``: the agent that runs its (a3) at
+    this sample (``id`` unless the role has moved, ``agent.role_schedule``).
     """
 
     agent: MaliciousAgent
@@ -69,6 +72,11 @@ class MaliciousGroup:
     k_true: np.ndarray
     estimator: ParameterEstimator | None = None
     H_bar: float | None = None
+    acting: int = -1
+
+    def __post_init__(self):
+        if self.acting < 0:
+            self.acting = self.agent.id
 
     @property
     def id(self) -> int:
@@ -115,6 +123,7 @@ class SwarmController:
         self.cage: Cage = g0.cage
         self._all_normal = np.ones(n, dtype=bool)
         self._all_normal[self._mal_ids] = False
+        self._moves = any(a.role_schedule for a in agents)
         self.law = self.spec.build(LawSetup(
             cfg, pos0_m, vel0_mps, self.layers, self.cage, self.H_bar,
             cages=tuple(g.cage for g in self.groups), H_bars=tuple(g.H_bar for g in self.groups)))
@@ -154,7 +163,7 @@ class SwarmController:
     # ------------------------------------------------------------------ laws
     def _malicious(self, geo: Geometry, g: MaliciousGroup):
         """u of the malicious agent from its true neighbour set, and that regressor."""
-        C_true = self._regressor(geo, g.id, geo.adj_row(g.id))
+        C_true = self._regressor(geo, g.acting, geo.adj_row(g.acting))
         return malicious_accel(C_true, g.k_true), C_true
 
     def _regressor(self, geo, i_f: int, nbr: np.ndarray) -> np.ndarray:
@@ -194,9 +203,7 @@ class SwarmController:
         """
         cfg = self.cfg
         t_s = self._steps * dt_s + 0.5 * dt_s  # half a period early: the sample nearest a change
-        for g in self.groups:
-            if g.agent.gains_schedule:
-                g.k_true = scheduled_gains(g.agent.gains, g.agent.gains_schedule, t_s).vector()
+        self._follow_schedules(t_s)
         self._steps += 1
         if self._search is None:
             geo = geometry(pos_m, vel_mps, cfg.R_m, self._adj, cfg.R_add_m, cfg.E)
@@ -205,34 +212,73 @@ class SwarmController:
             geo = self._search.geometry(pos_m, vel_mps, cfg.R_add_m, cfg.E)
         u = np.zeros((self.n, self.m))
         info = StepInfo(geo=geo, u_mps2=u, malicious_nbrs=geo.adj_row(self.groups[0].id))
-        if rows is None:
-            sel, normal = None, self._all_normal
-        else:
-            sel = np.zeros(self.n, dtype=bool)
-            sel[np.asarray(rows, dtype=np.intp)] = True
-            normal = sel.copy()
-            normal[self._mal_ids] = False
+        sel, normal = self._masks(rows)
         c_hats = [self._group_sample(g, geo, u, sel) for g in self.groups]
+        if self._moves:
+            moved = self._moved_rows(geo, u, sel)
         ffs = [None if c is None else c @ g.estimator.k_hat for g, c in zip(self.groups, c_hats)]
         sample = LawSample(geo, vel_mps, dt_s, sel, normal, ffs[0],
                            ffs if len(ffs) > 1 else None)
         self.law(sample, u)
+        if self._moves:   # the acting agents' (a3) rows over whatever a law wrote there
+            for i, u_f in moved:
+                u[i] = u_f
         for g, c_hat in zip(self.groups, c_hats):
             if c_hat is not None:
                 self._advance_estimator(info, geo, g, c_hat, vel_mps[g.id], dt_s, want_H)
         return info
 
+    def _follow_schedules(self, t_s: float) -> None:
+        """Each malicious group's gains and acting agent at time ``t_s`` (s)."""
+        for g in self.groups:
+            if g.agent.gains_schedule:
+                g.k_true = scheduled_gains(g.agent.gains, g.agent.gains_schedule, t_s).vector()
+            if g.agent.role_schedule:
+                g.acting = acting_agent(g.agent, t_s)
+
+    def _masks(self, rows):
+        """(sel, normal): the rows asked for ((N,) bool, None: all) and the normal agents
+        among them (every agent but those running (a3) at this sample)."""
+        acting = [g.acting for g in self.groups] if self._moves else self._mal_ids
+        if rows is None:
+            if not self._moves:
+                return None, self._all_normal
+            normal = np.ones(self.n, dtype=bool)
+            normal[acting] = False
+            return None, normal
+        sel = np.zeros(self.n, dtype=bool)
+        sel[np.asarray(rows, dtype=np.intp)] = True
+        normal = sel.copy()
+        normal[acting] = False
+        return sel, normal
+
     def _group_sample(self, g: MaliciousGroup, geo: Geometry, u: np.ndarray, sel):
         """The malicious agent's row of ``u`` when evaluated, and the regressor its Layer 2
         knows when its estimator runs at this sample (else None)."""
         run_estimator = self.spec.estimator and (sel is None or sel[g.members].any())
-        own_row = sel is None or sel[g.id]
+        own_row = sel is None or sel[g.acting]
         if not (own_row or run_estimator):
             return None
         u_f, C_true = self._malicious(geo, g)
         if own_row:
-            u[g.id] = u_f
-        return self._regressor_known(geo, g, C_true) if run_estimator else None
+            u[g.acting] = u_f
+        if not run_estimator:
+            return None
+        if g.acting != g.id:   # the role has moved: Layer 2 still estimates its Layer 1
+            return self._regressor(geo, g.id, geo.adj_row(g.id) & g.l2)
+        return self._regressor_known(geo, g, C_true)
+
+    def _moved_rows(self, geo: Geometry, u: np.ndarray, sel) -> list:
+        """After a role move: the (a2) row of each Layer-1 agent that is normal again (a law
+        that covers it overwrites it) and the acting agents' (a3) rows, (id, (m,)) each."""
+        out = []
+        for g in self.groups:
+            if g.acting != g.id and (sel is None or sel[g.id]):
+                gv, i_loc, _ = row_view(geo, g.id)
+                u[g.id] = conventional_accel(gv, gv.adj, self.cfg.R_m, self.cfg.E)[i_loc]
+            if sel is None or sel[g.acting]:
+                out.append((g.acting, u[g.acting].copy()))
+        return out
 
     def _advance_estimator(self, info: StepInfo, geo: Geometry, g: MaliciousGroup,
                            C_hat: np.ndarray, v_if_mps: np.ndarray, dt_s: float,

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from controllers.detect import DetectConfig
 from controllers.estimator import EstimatorConfig
 from controllers.malicious import MaliciousAgent, MaliciousGains
 from controllers.registry import law_names
@@ -156,7 +157,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "k_a": Key(NUM, REQ),
         "k_r": Key(NUM, REQ),
         # steps of the gains: [{t_s = 20.0, k_v = .., k_a = .., k_r = ..}, ...], t_s
-        # increasing; k_v/k_a/k_r above until the first (Scenario.gains_schedule)
+        # increasing; k_v/k_a/k_r above until the first (Scenario.gains_schedule); an entry
+        # with agent = ID moves the role to that agent (Scenario.role_schedule)
         "schedule": Key(list, None),
         # [malicious.<id>] tables: the same keys for one of several malicious agents, each
         # falling back to the values above (Scenario.malicious_agents)
@@ -196,6 +198,16 @@ SCHEMA: dict[str, dict[str, Key]] = {
     # the F largest and F smallest neighbour velocities per component
     "wmsr": {
         "F": Key(int, 1, lo=0),
+    },
+    # the residual detector of --controller paper-detect (controllers/detect.py): an agent is
+    # flagged when |its measured acceleration - the law's prediction| stays above
+    # threshold_mps2 for hold_s; the defaults are measured (README, "Detection and re-layering")
+    "detect": {
+        "threshold_mps2": _pos(DetectConfig.threshold_mps2),
+        "hold_s": _pos(DetectConfig.hold_s, hi=1.0e5),
+        # the flight computers' command limit the prediction applies, m/s^2; unset: on an
+        # aircraft plant [flight].accel_limit_mps2, on the ideal plant none (cosim.run)
+        "command_limit_mps2": _pos(None),
     },
     "sim": {
         "control_rate_hz": Key(int, REQ, lo=1, hi=100000),
@@ -244,7 +256,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "impair": Key(dict, None),
     },
 }
-OPTIONAL_SECTIONS = {"layer2", "estimator", "layer3", "wmsr", "outcome", "flight", "net"}
+OPTIONAL_SECTIONS = {"layer2", "estimator", "layer3", "wmsr", "outcome", "flight", "net",
+                     "detect"}
 
 
 def _prob(default=0.0, **kw) -> Key:
@@ -530,7 +543,7 @@ class Scenario:
             t = tables.get(i)
             if t is None:
                 out.append(MaliciousAgent(i, self._gains(self["malicious"]),
-                                          self.gains_schedule()))
+                                          self.gains_schedule(), self.role_schedule()))
             else:
                 out.append(MaliciousAgent(i, self._gains(t), self._schedule(
                     t["schedule"], f"malicious.{i}")))
@@ -545,21 +558,47 @@ class Scenario:
         return self._schedule(self["malicious"]["schedule"], "malicious")
 
     def _schedule(self, items, section: str) -> tuple:
+        return self._schedule_steps(items, section)[0]
+
+    def role_schedule(self) -> tuple:
+        """``[malicious].schedule``'s role moves as ``((t0_s, agent), ...)``: from t0_s on,
+        ``agent`` is the malicious one (the one before it normal again); () when none."""
+        return self._schedule_steps(self["malicious"]["schedule"], "malicious")[1]
+
+    def _schedule_steps(self, items, section: str) -> tuple[tuple, tuple]:
+        """A schedule's gain steps ``((t0_s, MaliciousGains), ...)`` and role moves
+        ``((t0_s, agent), ...)``. An entry is ``{t_s, k_v, k_a, k_r}``, ``{t_s, agent}`` or
+        both: the role moves to ``agent`` at t_s with the gains in force then (or those
+        given)."""
         items = items or []
-        out, last_t = [], 0.0
+        gains, roles, last_t = [], [], 0.0
+        full = {"t_s", "k_v", "k_a", "k_r"}
         for i, item in enumerate(items):
             w = f"{self.path}: [{section}].schedule[{i}]"
-            if not isinstance(item, dict) or set(item) != {"t_s", "k_v", "k_a", "k_r"}:
+            if not isinstance(item, dict) or set(item) not in (full, full | {"agent"},
+                                                                 {"t_s", "agent"}):
                 raise ScenarioError(f"{w}: expected a table {{t_s = .., k_v = .., k_a = .., "
-                                    f"k_r = ..}}, got {item!r}")
-            k = {key: float(check_value(f"{w}.{key}", item[key], Key(NUM)))
-                 for key in ("t_s", "k_v", "k_a", "k_r")}
-            if not k["t_s"] > last_t:
+                                    f"k_r = ..}} or {{t_s = .., agent = ID}} (the gains "
+                                    f"optional with agent), got {item!r}")
+            t_s = float(check_value(f"{w}.t_s", item["t_s"], Key(NUM)))
+            if not t_s > last_t:
                 raise ScenarioError(f"{w}.t_s must be > {last_t:g} (after the start and the "
-                                    f"change before it), got {k['t_s']:g}")
-            last_t = k["t_s"]
-            out.append((k["t_s"], MaliciousGains(k["k_v"], k["k_a"], k["k_r"])))
-        return tuple(out)
+                                    f"change before it), got {t_s:g}")
+            last_t = t_s
+            if "agent" in item:
+                roles.append((t_s, self._role_agent(w, item["agent"], section)))
+            if "k_v" in item:
+                k = {key: float(check_value(f"{w}.{key}", item[key], Key(NUM)))
+                     for key in ("k_v", "k_a", "k_r")}
+                gains.append((t_s, MaliciousGains(k["k_v"], k["k_a"], k["k_r"])))
+        return tuple(gains), tuple(roles)
+
+    def _role_agent(self, w: str, agent, section: str) -> int:
+        """The id of a role move, checked: one malicious agent, an id of the swarm."""
+        if section != "malicious" or len(self.malicious_ids()) != 1:
+            raise ScenarioError(f"{w}.agent: a role move needs one malicious agent "
+                                f"([swarm].malicious = one id) and [malicious].schedule")
+        return int(check_value(f"{w}.agent", agent, Key(int, lo=0, hi=self.n - 1)))
 
     def flocking_config(self) -> FlockingConfig:
         """The controllers' constants; the law follows ``[sim].controller``."""
@@ -597,6 +636,7 @@ class Scenario:
         return FlockingConfig(
             R_m=R, E=sw["potential_E"], malicious=agents[0].id,
             gains=agents[0].gains, gains_schedule=agents[0].gains_schedule,
+            role_schedule=agents[0].role_schedule,
             others=agents[1:],
             law="conventional" if self["sim"]["controller"] == "conventional" else "paper",
             R_add_m=sw["edge_add_radius_m"],
@@ -611,7 +651,8 @@ class Scenario:
             degree_normalised_ref=l3["degree_normalised_ref"],
             wmsr_F=(self["wmsr"] or defaults("wmsr"))["F"],
             delay_steps=self["sim"]["delay_steps"],
-            control_period_s=1.0 / self["sim"]["control_rate_hz"])
+            control_period_s=1.0 / self["sim"]["control_rate_hz"],
+            detect=DetectConfig(**(self["detect"] or defaults("detect"))))
 
 
 def _check_swarm(sc: Scenario) -> None:

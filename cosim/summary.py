@@ -131,6 +131,16 @@ class RunSummary:
     swarm_metrics: dict | None = None
     #: [sim].delay_steps: set-points applied this many control periods late (cosim.delay)
     delay_steps: int = 0
+    #: --controller paper-detect (controllers.paper_detect): one entry per flag (agent, t_s,
+    #: residual_mps2, layer2 or the refusal, whether the agent was malicious then, latency_s
+    #: from its onset, its group's containment at the end); None for the other laws
+    detections: list[dict] | None = None
+    #: the first malicious agent's detection time minus its onset (the first time its gains
+    #: differ from (1, 1, 1)), s; None: not detected or no malicious agent
+    detection_latency_s: float | None = None
+    #: the detector's settings and margins: threshold_mps2, hold_s, false_positives, missed,
+    #: the largest held residual of the agents that are never malicious
+    detect: dict | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
