@@ -27,8 +27,8 @@ from cosim.scenario import apply_overrides, load_scenario
 
 CASES = {"free": ["malicious.k_v=1.0", "malicious.k_a=1.0", "malicious.k_r=1.0"],
          "repulsive": [], "collide": ["malicious.k_a=40.0", "malicious.k_r=0.0"]}
-HOLDS_S = (0.02, 0.1, 0.2, 0.5, 1.0)
-THRESHOLDS = (0.5, 1.0, 2.0, 3.0, 5.0)
+HOLDS_S = (0.02, 0.1, 0.2, 0.5, 1.0, 2.0, 3.0)
+THRESHOLDS = (0.1, 0.5, 1.0, 2.0, 5.0)
 
 
 def residuals(plant_kind: str, case: str, seed: int, duration_s: float) -> tuple:
