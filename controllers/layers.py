@@ -16,7 +16,7 @@ import numpy as np
 from .graph import components
 
 __all__ = ["AssumptionViolation", "Layers", "assign_layers", "check_assumptions",
-           "layer_conflicts", "online_group_refusals"]
+           "layer_conflicts", "neighbour_assumptions", "online_group_refusals"]
 
 
 class AssumptionViolation(ValueError):
@@ -134,6 +134,12 @@ def check_assumptions(pos_m: np.ndarray, malicious: int | Sequence[int],
     return out
 
 
+def neighbour_assumptions(adj: np.ndarray, malicious: int) -> list[str]:
+    """Violations of Assumptions 3-4 for agent ``malicious`` on the sensing graph ``adj``
+    (N, N) bool, each a sentence naming the agents."""
+    return _assumptions_3_4(adj, malicious)
+
+
 def _assumptions_3_4(adj: np.ndarray, malicious: int) -> list[str]:
     out = []
     nbrs = [int(j) for j in np.flatnonzero(adj[malicious])]
@@ -154,8 +160,10 @@ def online_group_refusals(adj: np.ndarray, i_f: int, groups) -> list[str]:
     ...)`` the groups already built. The same cases :func:`layer_conflicts` and
     Assumptions 3-4 refuse at t = 0, on the current graph: ``i_f`` in another group's
     Layer 2 or sensing another malicious agent, a neighbour of ``i_f`` in another group
-    or sensing its malicious agent, fewer than two neighbours, neighbours that are not
-    neighbours of each other. Empty: Layer 2 = ``i_f``'s neighbours can be built.
+    or sensing its malicious agent, fewer than two neighbours (Assumption 3: the cage needs
+    two). Empty: Layer 2 = ``i_f``'s neighbours can be built. Assumption 4 (its neighbours
+    pairwise neighbours) is not required here: Remark 4 relaxes it, and (b3) sums only over
+    the pairs that sense each other (:func:`check_assumptions` reports it).
     """
     out = []
     nbrs = [int(j) for j in np.flatnonzero(adj[i_f])]
@@ -167,4 +175,4 @@ def online_group_refusals(adj: np.ndarray, i_f: int, groups) -> list[str]:
         if shared:
             out.append(f"neighbours {shared} of agent {i_f} are in agent {i_g}'s group (the "
                        "layers need each Layer-2 agent to sense one malicious agent)")
-    return out + _assumptions_3_4(adj, i_f)
+    return out + [v for v in _assumptions_3_4(adj, i_f) if v.startswith("Assumption 3")]

@@ -37,7 +37,7 @@ from .conventional import conventional_accel
 from .detect import Detection, ResidualDetector
 from .estimator import ParameterEstimator
 from .law import LawSample, LawSetup
-from .layers import Layers, online_group_refusals
+from .layers import Layers, neighbour_assumptions, online_group_refusals
 from .malicious import regressor
 from .paper import PaperLaw
 
@@ -68,7 +68,8 @@ class DetectingPaperLaw:
     detector : the :class:`controllers.detect.ResidualDetector` (built at the first sample).
     groups : the :class:`OnlineGroup` built so far, in the order of their detections.
     events : one dict per flag: ``agent``, ``t_s``, ``residual_mps2``, ``layer2`` (None when
-        refused) and ``refused`` (the reasons, None when the group was built).
+        refused), ``refused`` (the reasons, None when the group was built) and ``notes``
+        (an Assumption 4 violation at the flag, which does not refuse the group).
     """
 
     def __init__(self, setup: LawSetup):
@@ -117,8 +118,9 @@ class DetectingPaperLaw:
         geo, cfg = s.geo, self.cfg
         i_f = d.agent
         refused = online_group_refusals(geo.adj, i_f, [(g.agent, g.layer2) for g in self.groups])
+        notes = [v for v in neighbour_assumptions(geo.adj, i_f) if v.startswith("Assumption 4")]
         event = {"agent": i_f, "t_s": t_s, "residual_mps2": d.residual_mps2,
-                 "layer2": None, "refused": refused or None}
+                 "layer2": None, "refused": refused or None, "notes": notes or None}
         self.events.append(event)
         if refused:
             return
