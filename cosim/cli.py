@@ -83,6 +83,26 @@ def _containment_lines(s: dict) -> list[str]:
             f"{g['id']} vs {g['layer2']}{', escaped' if g['escaped'] else ''})" for g in per]
 
 
+def _detection_lines(s: dict) -> list[str]:
+    """One line per flag of a detecting law (``--controller paper-detect``): when, the
+    latency against the true onset, and the Layer 2 built or why none was."""
+    det = s.get("detect")
+    if det is None:
+        return []
+    events = s.get("detections") or []
+    if not events:
+        return ["  detections           none"]
+    out = []
+    for e in events:
+        what = (f"latency {e['latency_s']:.2f} s" if e.get("latency_s") is not None
+                else "false positive")
+        built = (f"Layer 2 {e['layer2']}" if e.get("layer2") is not None
+                 else "refused: " + "; ".join(e.get("refused") or []))
+        out.append(f"  detected             UAV {e['agent']} at {e['t_s']:.2f} s ({what}), "
+                   f"{built}")
+    return out
+
+
 def _print_summary(s: dict, out: Path) -> None:
     f = s["final"]
     outcome = s["outcome"]
@@ -97,6 +117,7 @@ def _print_summary(s: dict, out: Path) -> None:
         f"{s['min_separation_t_s']:.2f} s",
         f"  edges lost           {s['edges_lost']} of {s['edges_initial']}",
     ]
+    lines += _detection_lines(s)
     if s["estimate"]["k_hat"] is not None:
         kh = ", ".join(f"{x:.4g}" for x in s["estimate"]["k_hat"])
         kt = ", ".join(f"{x:.4g}" for x in s["estimate"]["k_true"])

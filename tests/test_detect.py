@@ -140,6 +140,22 @@ def test_bad_detect_input_is_one_line_exit_2_nothing_created(tmp_path):
     assert not out.exists()
 
 
+def test_cosim_run_prints_each_flag_with_its_latency_and_layer2(tmp_path, capsys):
+    from cosim.cli import main
+
+    code = main(["run", str(FLIGHT), "--plant", "ideal", "--controller", "paper-detect",
+                 "--duration", "0.5", "--out", str(tmp_path / "o"), "--no-record",
+                 "--no-report"])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    assert ("detected             UAV 6 at 0.10 s (latency 0.10 s), Layer 2 [2, 5, 7, 10]"
+            in out), out
+    code = main(["run", str(FLIGHT), "--plant", "ideal", "--duration", "0.1", "--out",
+                 str(tmp_path / "p"), "--no-record", "--no-report"])
+    lines = capsys.readouterr().out.splitlines()
+    assert code == 0 and not [x for x in lines if x.startswith("  detect")]  # does not detect
+
+
 def test_paper_detect_refuses_the_udp_transport_before_anything(tmp_path):
     sc = load_scenario(FLIGHT)
     with pytest.raises(ScenarioError, match="paper-detect: in process only"):
