@@ -56,6 +56,11 @@ def _add_run(sub) -> None:
                    help="apply each set-point D control periods after the state it was "
                         "computed from (0..1000; in process only; the same as --set "
                         "sim.delay_steps=D; zero acceleration over the first D periods)")
+    p.add_argument("--setpoint-loss", metavar="P",
+                   help="lose each UAV's set-point of a control period with probability P "
+                        "(0 <= P < 1; in process only; the same as --set sim.setpoint_loss=P; "
+                        "seeded by the run's seed; the last one held for [sim].setpoint_hold_ms, "
+                        "then zero acceleration; cosim.loss)")
     p.add_argument("--impair", metavar="KEY=V[,...]",
                    help="udp: impair every link, seeded by the run's seed, e.g. loss=0.2,"
                         "dup=0.05,reorder=0.1,delay_ms=20,jitter_ms=5,corrupt=0.01 (keys of "
@@ -118,6 +123,8 @@ def _scenario_of(args):
     overrides = list(args.overrides)
     if getattr(args, "delay_steps", None) is not None:   # checked by the schema, like --set
         overrides.append(f"sim.delay_steps={args.delay_steps}")
+    if getattr(args, "setpoint_loss", None) is not None:
+        overrides.append(f"sim.setpoint_loss={args.setpoint_loss}")
     sc = apply_overrides(sc, overrides) if overrides else sc
     if getattr(args, "impair", None) is not None:
         sc = _with_impair(sc, args.impair)

@@ -32,6 +32,7 @@ from controllers.swarm import SwarmController, preset
 from .delay import DelayedPlant
 from .errors import EXIT_INTERRUPTED, RunAborted, ScenarioError
 from .initial import initial_state
+from .loss import SetpointLoss, check_setpoint_loss, hold_steps
 from .metrics import (
     altitude_deviation,
     classify,
@@ -214,6 +215,7 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
     if delay > 0 and opts.transport == "udp":
         raise ScenarioError(f"[sim].delay_steps = {delay}: the control delay is in-process only "
                             f"(--transport inproc), not --transport udp")
+    check_setpoint_loss(sc["sim"], opts.transport)   # cosim.loss
     if opts.transport == "udp":  # the UDP options are checked before anything is created
         from .net.options import NetOptions
 
@@ -259,6 +261,10 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
                                        p.controller, p.seed, dt, out)
     if p.delay_steps:   # zero acceleration until the first set-point leaves the line
         plant = DelayedPlant(plant, p.delay_steps)
+    sim = sc["sim"]
+    if sim["setpoint_loss"] > 0:   # lost before the delay line: held, then zero (cosim.loss)
+        plant = SetpointLoss(plant, sim["setpoint_loss"], hold_steps(sim["setpoint_hold_ms"], dt),
+                             p.seed, sim["setpoint_loss_burst_periods"])
     stop = opts.stop
     try:
         res = run_loop(plant, loop_ctrl, n_steps=p.n_steps, dt_s=dt, output_every=p.output_every,

@@ -205,6 +205,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
         # control delay, in control periods: the set-point computed from the state sampled
         # at step n is applied from step n + delay_steps (in process only; cosim.delay)
         "delay_steps": Key(int, 0, lo=0, hi=1000),
+        # set-point loss, in process (cosim.loss): each UAV's set-point of a period lost with
+        # probability setpoint_loss; Gilbert-Elliott bursts of this mean length (periods;
+        # unset: Bernoulli); the last one held while at most setpoint_hold_ms old (as the UDP
+        # plant's [net].hold_ms), then zero acceleration
+        "setpoint_loss": Key(NUM, 0.0, lo=0.0, hi=1.0, hi_open=True),   # 0 <= p < 1
+        "setpoint_loss_burst_periods": Key(NUM, None, lo=1.0),
+        "setpoint_hold_ms": _pos(net_default("hold_ms")),
     },
     "outcome": {
         "containment_tol_m": _pos(0.1),
