@@ -1,18 +1,30 @@
-"""The delay-margin figure and table from a sweep of studies/delay_margin*.toml.
+"""The delay- and loss-margin figures and tables from sweeps of studies/delay_margin*.toml
+and studies/loss_margin.toml.
 
-Reads ``DIR/results.parquet`` (``cosim sweep studies/delay_margin.toml --out DIR``), and
-for every (plant, controller) and control delay D (``sim.delay_steps``, control periods)
-counts the successful runs (the study's ``success``, here: contained, hence no
-collision). Writes one figure, success rate against delay with 95 % Wilson intervals,
-one line per law (a panel per plant), and prints the table in Markdown: per law and
-plant the margin, the largest D such that every delay from 0 to D succeeded in every
-seed, then the successes per D.
+Reads ``DIR/results.parquet`` of each sweep (``cosim sweep studies/delay_margin.toml --out
+DIR``). Every run is scored twice from its outcome: **contained** (the outcome rules put a
+collision first, so also no collision) and **no collision** (any outcome but
+``collision`` and ``diverged``, which the rules check first); the table gives the
+no-collision counts for a law that is contained in no run.
+
+Delay (default): per (plant, law) and control delay D (``sim.delay_steps``, control
+periods of 20 ms) the successes over the seeds; the margin is the largest D such that
+every delay from 0 to D succeeded in every seed. One figure, success rate against delay
+with 95 % Wilson intervals, a line per law (dashed: no collision), a panel per plant.
+
+Loss (``--loss``): per (plant, law, D) and set-point loss p (``sim.setpoint_loss``; a run
+without it is p = 0, e.g. the delay sweep's), restricted to the delays of the loss sweep;
+the margin is the largest p up to which every tested p gave every seed. One figure,
+success rate against p, a line per (law, D). With the run directories present it prints
+the periods held and fallen back per UAV (summary.json ``counters``).
 
     python bench/delay_margin_figure.py DIR [DIR2 ...] [--out docs/img/delay_margin.png]
+    python bench/delay_margin_figure.py --loss DIR [DIR2 ...] [--out docs/img/loss_margin.png]
 """
 from __future__ import annotations
 
 import argparse
+import json
 from collections import defaultdict
 from pathlib import Path
 
@@ -20,84 +32,186 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 
 from cosim.study.results import read_results, wilson_interval  # noqa: E402
 
-KEY = "sim.delay_steps"
+DELAY = "sim.delay_steps"
+LOSS = "sim.setpoint_loss"
 PERIOD_S = 0.02   # flight_13uav: [sim].control_rate_hz = 50
-MARKERS = ("o-", "s--", "^:")
+STEPS = 3000      # 60 s at 50 Hz
+MARKERS = ("o-", "s-", "^-", "v-", "D-")
 PLANT_NAMES = {"pointmass": "the point mass", "jsbsim": "JSBSim"}
+MEASURES = ("contained", "no collision")
 
 
-def tally(rows: list[dict]) -> dict[tuple[str, str], dict[int, tuple[int, int]]]:
-    """(plant, controller) -> D -> (successes, runs); rows without a delay count as D = 0."""
+def scored(r: dict, measure: str) -> bool:
+    if measure == "contained":
+        return r.get("outcome") == "contained"
+    return r.get("outcome") not in (None, "collision", "diverged")
+
+
+def tally(rows: list[dict], key: str, by: tuple[str, ...], measure: str):
+    """``by`` values -> value of ``key`` -> (successes, runs); runs without an outcome are
+    left out, a row without ``key`` counts as 0."""
     out: dict = defaultdict(lambda: defaultdict(lambda: [0, 0]))
     for r in rows:
-        if r.get("status") == "interrupted":
+        if r.get("outcome") is None:
             continue
-        cell = out[(r["plant"], r["controller"])][int(r.get(KEY) or 0)]
-        cell[0] += bool(r["success"])
+        cell = out[tuple(r.get(b) or 0 for b in by)][r.get(key) or 0]
+        cell[0] += scored(r, measure)
         cell[1] += 1
-    return {k: {d: tuple(v) for d, v in sorted(c.items())} for k, c in out.items()}
+    return {k: {x: tuple(v) for x, v in sorted(c.items())} for k, c in out.items()}
 
 
-def margin(cells: dict[int, tuple[int, int]]) -> int | None:
-    """The largest tested D such that every tested delay up to it succeeded in every run
-    (None: not even D = 0, or D = 0 not tested)."""
+def margin(cells: dict) -> float | None:
+    """The largest tested value such that every tested value up to it succeeded in every
+    run (None: not even 0, or 0 not tested)."""
     best = None
-    for d in sorted(cells):
-        ok, n = cells[d]
-        if ok < n or (best is None and d != 0):
+    for x in sorted(cells):
+        ok, n = cells[x]
+        if ok < n or (best is None and x != 0):
             break
-        best = d
+        best = x
     return best
 
 
-def table(t) -> str:
-    delays = sorted({d for c in t.values() for d in c})
-    head = "| plant | law | margin (periods, ms) | " + " | ".join(f"D={d}" for d in delays) + " |"
-    lines = [head, "|" + "---|" * (3 + len(delays))]
-    for (plant, law), cells in sorted(t.items()):
-        m = margin(cells)
-        mtxt = "none" if m is None else f"{m} ({m * PERIOD_S * 1e3:g} ms)"
-        if m is not None and m == max(cells):
-            mtxt = f">= {mtxt}"
-        elif m is not None:
-            nxt = min(d for d in cells if d > m)
-            if nxt > m + 1:      # the delays between were not run
-                mtxt += f", {m + 1}-{nxt - 1} not run" if nxt > m + 2 else f", {m + 1} not run"
+def _margin_text(cells, unit) -> str:
+    m = margin(cells)
+    if m is None:
+        return "none"
+    txt = unit(m)
+    return f">= {txt}" if m == max(cells) else txt
+
+
+def _laws_shown(t_cont) -> dict:
+    """(key) -> measure: 'contained', plus 'no collision' for a law never contained."""
+    shown = {}
+    for k, cells in t_cont.items():
+        shown[(k, "contained")] = True
+        if not any(ok for ok, _ in cells.values()):
+            shown[(k, "no collision")] = True
+    return shown
+
+
+def delay_table(rows) -> str:
+    t = {m: tally(rows, DELAY, ("plant", "controller"), m) for m in MEASURES}
+    delays = sorted({d for c in t["contained"].values() for d in c})
+    lines = ["| plant | law | success | margin (periods, ms) | " +
+             " | ".join(f"D={d}" for d in delays) + " |",
+             "|" + "---|" * (4 + len(delays))]
+    for (k, measure) in sorted(_laws_shown(t["contained"])):
+        cells = t[measure][k]
+        mtxt = _margin_text(cells, lambda m: f"{m} ({m * PERIOD_S * 1e3:g} ms)")
         counts = [f"{cells[d][0]}/{cells[d][1]}" if d in cells else "" for d in delays]
-        lines.append(f"| {plant} | {law} | {mtxt} | " + " | ".join(counts) + " |")
+        lines.append(f"| {k[0]} | {k[1]} | {measure} | {mtxt} | " + " | ".join(counts) + " |")
     return "\n".join(lines)
 
 
-def figure(t, out: Path) -> None:
-    plants = sorted({p for p, _ in t})
-    fig, axes = plt.subplots(1, len(plants), figsize=(6.4 * len(plants), 4.2), squeeze=False)
+def _errorbar(ax, cells, shift, fmt, label, **kw):
+    xs = sorted(cells)
+    rate = [cells[x][0] / cells[x][1] for x in xs]
+    ci = [wilson_interval(*cells[x]) for x in xs]
+    err = [[max(0.0, r - c[0]) for r, c in zip(rate, ci)],
+           [max(0.0, c[1] - r) for r, c in zip(rate, ci)]]
+    ax.errorbar([x + shift for x in xs], rate, yerr=err, fmt=fmt, capsize=3, label=label, **kw)
+
+
+def delay_figure(rows, out: Path) -> None:
+    t = {m: tally(rows, DELAY, ("plant", "controller"), m) for m in MEASURES}
+    shown = sorted(_laws_shown(t["contained"]))
+    plants = sorted({k[0] for k, _ in shown})
+    fig, axes = plt.subplots(1, len(plants), figsize=(6.4 * len(plants), 4.4), squeeze=False)
     for ax, plant in zip(axes[0], plants):
-        laws = sorted(law for p, law in t if p == plant)
-        for k, law in enumerate(laws):
-            cells = t[(plant, law)]
-            ds = sorted(cells)
-            shift = 0.08 * (k - (len(laws) - 1) / 2)        # lines that coincide stay visible
-            rate = [cells[d][0] / cells[d][1] for d in ds]
-            ci = [wilson_interval(*cells[d]) for d in ds]
-            err = [[max(0.0, r - c[0]) for r, c in zip(rate, ci)],
-                   [max(0.0, c[1] - r) for r, c in zip(rate, ci)]]
-            ax.errorbar([d + shift for d in ds], rate, yerr=err, fmt=MARKERS[k % len(MARKERS)],
-                        capsize=3, label=law)
-        ax.set_xticks(range(0, max(d for c in t.values() for d in c) + 1))
-        n = max(c[1] for k, cc in t.items() if k[0] == plant for c in cc.values())
-        ax.set_title(f"flight_13uav, {PLANT_NAMES.get(plant, plant)}: contained without "
-                     f"collision, {n} seeds", fontsize=10)
+        here = [(k, m) for k, m in shown if k[0] == plant]
+        for j, (k, measure) in enumerate(here):
+            shift = 0.08 * (j - (len(here) - 1) / 2)        # lines that coincide stay visible
+            label = k[1] if measure == "contained" else f"{k[1]}: no collision"
+            _errorbar(ax, t[measure][k], shift, MARKERS[j % len(MARKERS)], label,
+                      ls="--" if measure != "contained" else "-")
+        dmax = max(d for (p, _), c in t["contained"].items() if p == plant for d in c)
+        n = max(c[1] for (p, _), cc in t["contained"].items() if p == plant
+                for c in cc.values())
+        ax.set_xticks(range(0, dmax + 1))
+        ax.set_title(f"flight_13uav, {PLANT_NAMES.get(plant, plant)}, 60 s: contained "
+                     f"without collision, {n} seeds", fontsize=10)
         ax.set_xlabel("control delay D (control periods of 20 ms)")
         ax.set_ylabel("success rate (bars: 95 % Wilson interval)")
         ax.set_ylim(-0.03, 1.03)
         ax.grid(alpha=0.3)
-        ax.legend(loc="best")
+        ax.legend(loc="best", fontsize=8)
         top = ax.secondary_xaxis("top", functions=(lambda d: d * PERIOD_S * 1e3,
                                                    lambda ms: ms / (PERIOD_S * 1e3)))
         top.set_xlabel("delay, ms")
+    _save(fig, out)
+
+
+def _loss_rows(rows):
+    """The rows at the delays the loss sweep ran (a row with a loss marks its delay)."""
+    delays = {r.get(DELAY) or 0 for r in rows if r.get(LOSS)}
+    return [r for r in rows if (r.get(DELAY) or 0) in delays]
+
+
+def loss_table(rows) -> str:
+    t = tally(_loss_rows(rows), LOSS, ("plant", "controller", DELAY), "contained")
+    ps = sorted({p for c in t.values() for p in c})
+    lines = ["| plant | law | D | margin (loss rate) | " + " | ".join(f"p={p:g}" for p in ps)
+             + " |", "|" + "---|" * (4 + len(ps))]
+    for k, cells in sorted(t.items()):
+        counts = [f"{cells[p][0]}/{cells[p][1]}" if p in cells else "" for p in ps]
+        lines.append(f"| {k[0]} | {k[1]} | {k[2]} | {_margin_text(cells, lambda m: f'{m:g}')} | "
+                     + " | ".join(counts) + " |")
+    return "\n".join(lines)
+
+
+def loss_figure(rows, out: Path) -> None:
+    t = tally(_loss_rows(rows), LOSS, ("plant", "controller", DELAY), "contained")
+    plants = sorted({k[0] for k in t})
+    fig, axes = plt.subplots(1, len(plants), figsize=(6.4 * len(plants), 4.4), squeeze=False)
+    for ax, plant in zip(axes[0], plants):
+        keys = sorted(k for k in t if k[0] == plant)
+        for j, k in enumerate(keys):
+            shift = 0.006 * (j - (len(keys) - 1) / 2)
+            _errorbar(ax, t[k], shift, MARKERS[j % len(MARKERS)],
+                      f"{k[1]}, D = {k[2]} ({k[2] * PERIOD_S * 1e3:g} ms)",
+                      ls="-" if k[2] == 0 else "--")
+        n = max(c[1] for k in keys for c in t[k].values())
+        ax.set_title(f"flight_13uav, {PLANT_NAMES.get(plant, plant)}, 60 s: contained "
+                     f"without collision, {n} seeds", fontsize=10)
+        ax.set_xlabel("set-point loss rate p per UAV and period (held <= 100 ms, then zero)")
+        ax.set_ylabel("success rate (bars: 95 % Wilson interval)")
+        ax.set_ylim(-0.03, 1.03)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    _save(fig, out)
+
+
+def loss_counts(rows, dirs) -> str:
+    """Per (law, D, p): the mean share of UAV-periods lost, held and fallen back."""
+    acc: dict = defaultdict(lambda: np.zeros(3))
+    runs: dict = defaultdict(int)
+    for r in rows:
+        if not r.get(LOSS):
+            continue
+        for d in dirs:
+            path = d / "runs" / r["run_id"] / "summary.json"
+            if path.exists():
+                s = json.loads(path.read_text())
+                c, n = s["counters"], s["n_agents"] * round(s["sim_time_s"] / PERIOD_S)
+                k = (r["controller"], r.get(DELAY) or 0, r[LOSS])
+                acc[k] += [sum(c[x]) / n for x in ("setpoint_lost", "setpoint_held",
+                                                   "setpoint_fallback")]
+                runs[k] += 1
+                break
+    lines = ["| law | D | p | lost | held | fallback (share of UAV-periods) |",
+             "|---|---|---|---|---|---|"]
+    for k in sorted(acc):
+        m = acc[k] / runs[k]
+        lines.append(f"| {k[0]} | {k[1]} | {k[2]:g} | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.4f} |")
+    return "\n".join(lines)
+
+
+def _save(fig, out: Path) -> None:
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
@@ -107,13 +221,22 @@ def figure(t, out: Path) -> None:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("dirs", nargs="+", type=Path, help="sweep output directories")
-    ap.add_argument("--out", type=Path, default=Path("docs/img/delay_margin.png"))
+    ap.add_argument("--loss", action="store_true", help="the loss margin (sim.setpoint_loss)")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="default docs/img/delay_margin.png (--loss: loss_margin.png)")
     args = ap.parse_args(argv)
     rows = [r for d in args.dirs for r in read_results(d / "results.parquet")]
-    t = tally(rows)
-    figure(t, args.out)
-    print(table(t))
-    print(f"\nfigure: {args.out}")
+    out = args.out or Path("docs/img") / ("loss_margin.png" if args.loss else
+                                          "delay_margin.png")
+    if args.loss:
+        loss_figure(rows, out)
+        print(loss_table(rows))
+        print()
+        print(loss_counts(rows, args.dirs))
+    else:
+        delay_figure(rows, out)
+        print(delay_table(rows))
+    print(f"\nfigure: {out}")
     return 0
 
 
