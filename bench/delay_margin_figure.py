@@ -40,7 +40,7 @@ DELAY = "sim.delay_steps"
 LOSS = "sim.setpoint_loss"
 PERIOD_S = 0.02   # flight_13uav: [sim].control_rate_hz = 50
 STEPS = 3000      # 60 s at 50 Hz
-MARKERS = ("o-", "s-", "^-", "v-", "D-")
+MARKERS = ("o", "s", "^", "v", "D")
 PLANT_NAMES = {"pointmass": "the point mass", "jsbsim": "JSBSim"}
 MEASURES = ("contained", "no collision")
 
@@ -103,6 +103,10 @@ def delay_table(rows) -> str:
     for (k, measure) in sorted(_laws_shown(t["contained"])):
         cells = t[measure][k]
         mtxt = _margin_text(cells, lambda m: f"{m} ({m * PERIOD_S * 1e3:g} ms)")
+        m = margin(cells)
+        gaps = [d for d in range(0, m) if d not in cells] if m is not None else []
+        if gaps:   # delays below the margin that were not run
+            mtxt += f"; D = {', '.join(map(str, gaps))} not run"
         counts = [f"{cells[d][0]}/{cells[d][1]}" if d in cells else "" for d in delays]
         lines.append(f"| {k[0]} | {k[1]} | {measure} | {mtxt} | " + " | ".join(counts) + " |")
     return "\n".join(lines)
