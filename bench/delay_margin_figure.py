@@ -104,8 +104,10 @@ def delay_table(rows) -> str:
         cells = t[measure][k]
         mtxt = _margin_text(cells, lambda m: f"{m} ({m * PERIOD_S * 1e3:g} ms)")
         m = margin(cells)
-        gaps = [d for d in range(0, m) if d not in cells] if m is not None else []
-        if gaps:   # delays below the margin that were not run
+        above = [d for d in cells if m is not None and d > m]
+        top = min(above) if above else (m or 0)
+        gaps = [d for d in range(0, top) if d not in cells] if m is not None else []
+        if gaps:   # delays below the margin, or between it and the first failure, not run
             mtxt += f"; D = {', '.join(map(str, gaps))} not run"
         counts = [f"{cells[d][0]}/{cells[d][1]}" if d in cells else "" for d in delays]
         lines.append(f"| {k[0]} | {k[1]} | {measure} | {mtxt} | " + " | ".join(counts) + " |")
@@ -124,7 +126,7 @@ def _errorbar(ax, cells, shift, fmt, label, **kw):
 def delay_figure(rows, out: Path) -> None:
     t = {m: tally(rows, DELAY, ("plant", "controller"), m) for m in MEASURES}
     shown = sorted(_laws_shown(t["contained"]))
-    plants = sorted({k[0] for k, _ in shown})
+    plants = sorted({k[0] for k, _ in shown}, key=lambda p: (p != "pointmass", p))
     fig, axes = plt.subplots(1, len(plants), figsize=(6.4 * len(plants), 4.4), squeeze=False)
     for ax, plant in zip(axes[0], plants):
         here = [(k, m) for k, m in shown if k[0] == plant]
@@ -190,23 +192,21 @@ def loss_figure(rows, out: Path) -> None:
     _save(fig, out)
 
 
-def loss_counts(rows, dirs) -> str:
+def loss_counts(rows) -> str:
     """Per (law, D, p): the mean share of UAV-periods lost, held and fallen back."""
     acc: dict = defaultdict(lambda: np.zeros(3))
     runs: dict = defaultdict(int)
     for r in rows:
         if not r.get(LOSS):
             continue
-        for d in dirs:
-            path = d / "runs" / r["run_id"] / "summary.json"
-            if path.exists():
-                s = json.loads(path.read_text())
-                c, n = s["counters"], s["n_agents"] * round(s["sim_time_s"] / PERIOD_S)
-                k = (r["controller"], r.get(DELAY) or 0, r[LOSS])
-                acc[k] += [sum(c[x]) / n for x in ("setpoint_lost", "setpoint_held",
-                                                   "setpoint_fallback")]
-                runs[k] += 1
-                break
+        path = r["_dir"] / "runs" / r["run_id"] / "summary.json"
+        if path.exists():
+            s = json.loads(path.read_text())
+            c, n = s["counters"], s["n_agents"] * round(s["sim_time_s"] / PERIOD_S)
+            k = (r["controller"], r.get(DELAY) or 0, r[LOSS])
+            acc[k] += [sum(c[x]) / n for x in ("setpoint_lost", "setpoint_held",
+                                               "setpoint_fallback")]
+            runs[k] += 1
     lines = ["| law | D | p | lost | held | fallback (share of UAV-periods) |",
              "|---|---|---|---|---|---|"]
     for k in sorted(acc):
@@ -229,14 +229,14 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None,
                     help="default docs/img/delay_margin.png (--loss: loss_margin.png)")
     args = ap.parse_args(argv)
-    rows = [r for d in args.dirs for r in read_results(d / "results.parquet")]
+    rows = [{**r, "_dir": d} for d in args.dirs for r in read_results(d / "results.parquet")]
     out = args.out or Path("docs/img") / ("loss_margin.png" if args.loss else
                                           "delay_margin.png")
     if args.loss:
         loss_figure(rows, out)
         print(loss_table(rows))
         print()
-        print(loss_counts(rows, args.dirs))
+        print(loss_counts(rows))
     else:
         delay_figure(rows, out)
         print(delay_table(rows))
