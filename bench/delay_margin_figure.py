@@ -211,7 +211,7 @@ def loss_counts(rows) -> str:
              "|---|---|---|---|---|---|"]
     for k in sorted(acc):
         m = acc[k] / runs[k]
-        lines.append(f"| {k[0]} | {k[1]} | {k[2]:g} | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.4f} |")
+        lines.append(f"| {k[0]} | {k[1]} | {k[2]:g} | {m[0]:.3f} | {m[1]:.3f} | {m[2]:.2g} |")
     return "\n".join(lines)
 
 
