@@ -26,10 +26,12 @@ from collections import deque
 
 import numpy as np
 
+from .plants.base import PlantWrapper
+
 __all__ = ["DelayedPlant"]
 
 
-class DelayedPlant:
+class DelayedPlant(PlantWrapper):
     """``plant`` behind a line of ``delay_steps`` set-points (see the module docstring).
 
     Parameters
@@ -53,23 +55,8 @@ class DelayedPlant:
         self._line: deque[np.ndarray] = deque(zero.copy() for _ in range(self.delay_steps))
         self.applied_mps2: np.ndarray | None = None
 
-    def state(self, extra: bool = True):
-        return self._plant.state(extra)
-
     def step(self, accel_cmd_mps2: np.ndarray) -> None:
         """Queue ``accel_cmd_mps2`` (N, m) and step the plant with the one queued D steps ago."""
         self._line.append(np.array(accel_cmd_mps2, dtype=float, copy=True))
         self.applied_mps2 = self._line.popleft()
         self._plant.step(self.applied_mps2)
-
-    def counters(self) -> dict[str, list[int]]:
-        return self._plant.counters()
-
-    def close(self) -> None:
-        self._plant.close()
-
-    def __getattr__(self, name: str):
-        # what else a plant offers (e.g. an aircraft plant's extras) is the wrapped plant's
-        if name == "_plant":
-            raise AttributeError(name)
-        return getattr(self._plant, name)

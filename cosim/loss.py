@@ -53,6 +53,7 @@ from __future__ import annotations
 import numpy as np
 
 from .errors import ScenarioError
+from .plants.base import PlantWrapper
 
 __all__ = ["LOSS_KEYS", "SetpointLoss", "check_setpoint_loss", "hold_steps", "loss_rng"]
 
@@ -88,7 +89,7 @@ def check_setpoint_loss(sim: dict, transport: str) -> None:
                             f"{p / (1.0 - p):.4g} for [sim].setpoint_loss = {p:g}, got {burst:g}")
 
 
-class SetpointLoss:
+class SetpointLoss(PlantWrapper):
     """``plant`` behind a lossy set-point link (see the module docstring).
 
     Parameters
@@ -148,9 +149,6 @@ class SetpointLoss:
             self._bad = np.where(self._bad, u >= p_bg, u < p_gb)
         return self._bad.copy()
 
-    def state(self, extra: bool = True):
-        return self._plant.state(extra)
-
     def step(self, accel_cmd_mps2: np.ndarray) -> None:
         """Deliver, hold or replace by zero each row of ``accel_cmd_mps2`` (N, m), then step."""
         u = np.array(accel_cmd_mps2, dtype=float, copy=True)
@@ -172,12 +170,3 @@ class SetpointLoss:
     def counters(self) -> dict[str, list[int]]:
         return {**self._plant.counters(), "setpoint_lost": self.lost.tolist(),
                 "setpoint_held": self.held.tolist(), "setpoint_fallback": self.fallback.tolist()}
-
-    def close(self) -> None:
-        self._plant.close()
-
-    def __getattr__(self, name: str):
-        # what else a plant offers (e.g. an aircraft plant's extras) is the wrapped plant's
-        if name == "_plant":
-            raise AttributeError(name)
-        return getattr(self._plant, name)

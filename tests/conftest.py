@@ -7,7 +7,10 @@ from pathlib import Path
 
 import pytest
 
+import numpy as np
+
 from cosim.compiled import compile_bytecode
+from cosim.plants.registry import PlantSpec, get_plant, register_plant, unregister_plant
 from cosim.run import RunOptions, execute
 from cosim.scenario import load_scenario, parse_scenario
 
@@ -57,3 +60,39 @@ def paper_runs(tmp_path_factory):
             load_scenario(SCENARIOS / "paper_13uav.toml")
         out[rate] = run_scenario(sc, tmp_path_factory.mktemp(f"paper{rate}"))
     return out
+
+
+class RecordingPlant:
+    """The ideal plant, keeping a copy of every command it is stepped with."""
+
+    def __init__(self, plant):
+        self.plant, self.applied = plant, []
+        self.n_agents, self.dim = plant.n_agents, plant.dim
+
+    def state(self, extra: bool = True):
+        return self.plant.state(extra)
+
+    def step(self, u):
+        self.applied.append(np.array(u, copy=True))
+        self.plant.step(u)
+
+    def counters(self):
+        return self.plant.counters()
+
+    def close(self):
+        self.plant.close()
+
+
+@pytest.fixture
+def recording_plant():
+    """A plant "recording" (the ideal plant keeping every command it is stepped with,
+    :class:`RecordingPlant`) registered for the test; yields the list of those made."""
+    made = []
+
+    def make(sc, init, dt_s, seed, uav_ids):
+        made.append(RecordingPlant(get_plant("ideal").make(sc, init, dt_s, seed, uav_ids)))
+        return made[-1]
+
+    register_plant(PlantSpec("recording", "the ideal plant, recording its commands", make))
+    yield made
+    unregister_plant("recording")

@@ -26,7 +26,6 @@ from controllers.predict import predict_states
 from controllers.swarm import SwarmController, preset
 from cosim.cli import main
 from cosim.initial import initial_state
-from cosim.plants.registry import PlantSpec, get_plant, register_plant, unregister_plant
 from cosim.scenario import apply_overrides, load_scenario
 
 from .conftest import SCENARIOS, run_scenario
@@ -67,40 +66,6 @@ def test_predictive_law_without_delay_is_the_paper_law(tmp_path):
     assert pred["controller"] == "paper-predict"
     assert pred["final"] == paper["final"] and pred["estimate"] == paper["estimate"]
     _same_run(tmp_path / "paper", tmp_path / "pred")
-
-
-class RecordingPlant:
-    """The ideal plant, keeping a copy of every command it is stepped with."""
-
-    def __init__(self, plant):
-        self.plant, self.applied = plant, []
-        self.n_agents, self.dim = plant.n_agents, plant.dim
-
-    def state(self, extra: bool = True):
-        return self.plant.state(extra)
-
-    def step(self, u):
-        self.applied.append(np.array(u, copy=True))
-        self.plant.step(u)
-
-    def counters(self):
-        return self.plant.counters()
-
-    def close(self):
-        self.plant.close()
-
-
-@pytest.fixture
-def recording_plant():
-    made = []
-
-    def make(sc, init, dt_s, seed, uav_ids):
-        made.append(RecordingPlant(get_plant("ideal").make(sc, init, dt_s, seed, uav_ids)))
-        return made[-1]
-
-    register_plant(PlantSpec("recording", "the ideal plant, recording its commands", make))
-    yield made
-    unregister_plant("recording")
 
 
 @pytest.mark.parametrize("controller", ["paper", "paper-predict"])

@@ -23,7 +23,6 @@ import pytest
 from cosim.cli import main
 from cosim.delay import DelayedPlant
 from cosim.loss import SetpointLoss, hold_steps, loss_rng
-from cosim.plants.registry import PlantSpec, get_plant, register_plant, unregister_plant
 from cosim.scenario import apply_overrides, load_scenario
 
 from .conftest import SCENARIOS, run_scenario
@@ -124,39 +123,6 @@ def test_rate_and_burst_length(burst):
 
 
 # ---- whole runs ---------------------------------------------------------------------
-
-class RecordingPlant:
-    """The ideal plant, keeping a copy of every command it is stepped with."""
-
-    def __init__(self, plant):
-        self.plant, self.applied = plant, []
-        self.n_agents, self.dim = plant.n_agents, plant.dim
-
-    def state(self, extra: bool = True):
-        return self.plant.state(extra)
-
-    def step(self, u):
-        self.applied.append(np.array(u, copy=True))
-        self.plant.step(u)
-
-    def counters(self):
-        return self.plant.counters()
-
-    def close(self):
-        self.plant.close()
-
-
-@pytest.fixture
-def recording_plant():
-    made = []
-
-    def make(sc, init, dt_s, seed, uav_ids):
-        made.append(RecordingPlant(get_plant("ideal").make(sc, init, dt_s, seed, uav_ids)))
-        return made[-1]
-
-    register_plant(PlantSpec("recording", "the ideal plant, recording its commands", make))
-    yield made
-    unregister_plant("recording")
 
 
 def _computed(run_dir, steps: int, n: int) -> np.ndarray:

@@ -62,3 +62,26 @@ class Plant(Protocol):
 
     def close(self) -> None:
         """Release resources (processes, sockets, JSBSim instances)."""
+
+
+class PlantWrapper:
+    """A plant in front of another (a control delay, a lossy set-point link): ``state``,
+    ``counters``, ``close`` and every other attribute (e.g. an aircraft plant's extras)
+    are those of the wrapped plant ``self._plant``; a subclass sets ``_plant``,
+    ``n_agents`` and ``dim`` and defines ``step`` (and may add to ``counters``)."""
+
+    _plant: Plant
+
+    def state(self, extra: bool = True) -> PlantState:
+        return self._plant.state(extra)
+
+    def counters(self) -> dict[str, list[int]]:
+        return self._plant.counters()
+
+    def close(self) -> None:
+        self._plant.close()
+
+    def __getattr__(self, name: str):
+        if name == "_plant":   # not set yet (or being unpickled): no recursion
+            raise AttributeError(name)
+        return getattr(self._plant, name)
