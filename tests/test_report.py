@@ -290,6 +290,8 @@ def test_the_cage_legend_asks_the_law_registry():
     from cosim.report import _law_flag
 
     flies = {name: _law_flag({"controller": name}, "cage") for name in law_names()}
+    # paper-detect builds its cages online around the UAVs it flags, so the desired cage of
+    # the scenario's Layer 2 at t = 0, which the figures draw, is not one it flies
     assert flies == {"paper": True, "paper-literal": True, "conventional": False,
-                     "wmsr": False, "paper-predict": True}
+                     "wmsr": False, "paper-predict": True, "paper-detect": False}
     assert _law_flag({"controller": "someone-elses-law"}, "cage")
