@@ -339,18 +339,24 @@ def test_lockstep_over_an_impaired_network_reproduces_inproc_on_jsbsim(tmp_path)
     udp, code_udp = execute(impaired, RunOptions(
         out_dir=tmp_path / "udp", transport="udp",
         # re-sends every 20 ms instead of 50: the same result (stamps decide, not timers), a
-        # shorter stall per lost datagram
-        net={"base_port": _free_port_block(sc.n), "resend_ms": 20.0},
+        # shorter stall per lost datagram. The liveness timeouts (a controller silent for
+        # ctrl_lost_s is lost, a plant falls back after plant_fallback_ms) are timers: on a
+        # loaded machine a process can stall for seconds, which is not what this tests.
+        net={"base_port": _free_port_block(sc.n), "resend_ms": 20.0, "ctrl_lost_s": 300.0,
+             "plant_fallback_ms": 300e3},
         **kw))
     assert code_ref == code_udp == 0, (ref.get("error"), udp.get("error"))
-    assert udp["outcome"] == ref["outcome"]
-    p_ref, p_udp = np.array(ref["final"]["positions_m"]), np.array(udp["final"]["positions_m"])
-    assert np.max(np.abs(p_udp - p_ref)) <= 1e-6
+    # why a run would differ, before whether it does
     net = udp["counters"]["net"]
     assert net["controllers_lost"] == [] and net["plant_fallbacks"] == []
     n_steps = round(UDP_S * 50)
     c = udp["counters"]
     assert c["fallback_steps"] == [0] * 13 and c["lost_setpoints"] == [0] * 13
+    ctrls = [json.loads(p.read_text()) for p in (tmp_path / "udp" / "net").glob("controller*.json")]
+    assert len(ctrls) == 13 and all(x["skipped_steps"] == 0 for x in ctrls)
+    assert udp["outcome"] == ref["outcome"]
+    p_ref, p_udp = np.array(ref["final"]["positions_m"]), np.array(udp["final"]["positions_m"])
+    assert np.max(np.abs(p_udp - p_ref)) <= 1e-6
     assert all(s in (n_steps, n_steps + 1) for s in c["setpoints_applied"])
     imp = net["impair"]
     assert imp["config"]["loss"] == 0.2

@@ -242,6 +242,10 @@ class UdpSwarm:
                 return
             self.supervise()
             if time.monotonic() - t_wait > self.net.ctrl_lost_s:
+                # what is queued first: a stall of this process is not a silent controller
+                self.router.pump(0.0)
+                got = self.router.sp.get(k, {})
+                missing = [j for j in missing if j not in got]
                 for j in missing:
                     self.sup.lose_controller(j, f"no set-point for {self.net.ctrl_lost_s:g} s",
                                              self.k)
