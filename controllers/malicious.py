@@ -9,6 +9,7 @@ from ._jit import jit
 from .graph import Geometry
 
 __all__ = [
+    "NORMAL_GAINS",
     "MaliciousAgent",
     "MaliciousGains",
     "acting_agent",
@@ -34,6 +35,14 @@ class MaliciousGains:
 
     def vector(self) -> np.ndarray:
         return np.array([self.k_v, self.k_a, self.k_r], dtype=float)
+
+    def is_normal(self) -> bool:
+        """k = (1, 1, 1): (a3) with these gains is the normal law (a2)."""
+        return self == NORMAL_GAINS
+
+
+#: The gains of a normal agent: (a3) with k = (1, 1, 1) is (a2).
+NORMAL_GAINS = MaliciousGains(1.0, 1.0, 1.0)
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from .paper_detect import DetectingPaperLaw
 from .predict import PredictivePaperLaw
 from .wmsr import wmsr_law
 
-__all__ = ["LAWS", "LawSpec", "get_law", "law_names", "preset", "register_law"]
+__all__ = ["LAWS", "LawSpec", "check_law_runs", "get_law", "law_names", "preset", "register_law"]
 
 
 def _unchanged(cfg: FlockingConfig) -> FlockingConfig:
@@ -47,6 +47,10 @@ class LawSpec:
         hands the law the feed-forward :math:`C_{i_f}\\hat k`, and reports H and k_hat.
     cage : Layer 2 flies the desired cage (b3) around the malicious agent (figures say
         when a run's law does not).
+    inproc_only : None, or why the law cannot run one row per controller process
+        (``--transport udp`` is then refused with this reason, as is ``cosim controller``).
+    dense_only : the law needs the all-pairs neighbour geometry (refused for swarms
+        large enough to use the candidate pairs, :func:`controllers.neighbours.use_sparse`).
     """
 
     name: str
@@ -55,6 +59,8 @@ class LawSpec:
     configure: Callable[[FlockingConfig], FlockingConfig] = _unchanged
     estimator: bool = False
     cage: bool = False
+    inproc_only: str | None = None
+    dense_only: bool = False
 
 
 #: every law by name, in the order they were registered
@@ -85,6 +91,20 @@ def get_law(name: str) -> LawSpec:
                          f"{', '.join(LAWS)}") from None
 
 
+def check_law_runs(name: str, n_agents: int, transport: str) -> None:
+    """ValueError (one line) if the law ``name`` cannot fly ``n_agents`` over ``transport``
+    (its spec's ``inproc_only`` and ``dense_only``)."""
+    from .neighbours import use_sparse
+
+    spec = get_law(name)
+    if spec.inproc_only and transport != "inproc":
+        raise ValueError(f"--controller {name}: in process only (--transport inproc), not "
+                         f"--transport {transport} ({spec.inproc_only})")
+    if spec.dense_only and use_sparse(n_agents):
+        raise ValueError(f"--controller {name}: all-pairs neighbours only, "
+                         f"[swarm].n_agents = {n_agents} uses the candidate pairs")
+
+
 def preset(cfg: FlockingConfig, name: str) -> FlockingConfig:
     """The configuration for the law ``name``: its ``configure``, and ``law = name``."""
     return replace(get_law(name).configure(cfg), law=name)
@@ -113,6 +133,7 @@ for _spec in (
             cage=True),
     LawSpec("paper-detect", "no identity given: every agent on (a2) until the residual "
             "detector ([detect]) flags one, then its neighbours on (b3) with the estimator and "
-            "the rest on (u3), built at that sample", DetectingPaperLaw),
+            "the rest on (u3), built at that sample", DetectingPaperLaw,
+            inproc_only="it evaluates the whole swarm at once", dense_only=True),
 ):
     register_law(_spec)

@@ -27,9 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.registry import check_law_runs
 from controllers.swarm import SwarmController, preset
 
 from .delay import DelayedPlant
+from .detections import detection_summary
 from .errors import EXIT_INTERRUPTED, RunAborted, ScenarioError
 from .initial import initial_state
 from .loss import SetpointLoss, check_setpoint_loss, hold_steps
@@ -215,8 +217,10 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
     if delay > 0 and opts.transport == "udp":
         raise ScenarioError(f"[sim].delay_steps = {delay}: the control delay is in-process only "
                             f"(--transport inproc), not --transport udp")
-    if controller == DETECT_LAW:
-        _check_detect(sc, opts)
+    try:
+        check_law_runs(controller, sc.n, opts.transport)   # the law's own limits
+    except ValueError as e:
+        raise ScenarioError(str(e)) from None
     check_setpoint_loss(sc["sim"], opts.transport)   # cosim.loss
     if opts.transport == "udp":  # the UDP options are checked before anything is created
         from .net.options import NetOptions
@@ -235,23 +239,6 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
                  int(round(duration * rate)), rate // sc["sim"]["output_rate_hz"], delay)
 
 
-#: the law that finds the malicious agents at run time (controllers.paper_detect)
-DETECT_LAW = "paper-detect"
-
-
-def _check_detect(sc: Scenario, opts: RunOptions) -> None:
-    """What ``--controller paper-detect`` does not run: over UDP (the controller processes
-    evaluate one row each) and on the candidate-pair geometry (above 64 agents)."""
-    from controllers.neighbours import use_sparse
-
-    if opts.transport == "udp":
-        raise ScenarioError("--controller paper-detect: in process only (--transport inproc), "
-                            "not --transport udp (it evaluates the whole swarm at once)")
-    if use_sparse(sc.n):
-        raise ScenarioError(f"--controller paper-detect: all-pairs neighbours only, "
-                            f"[swarm].n_agents = {sc.n} uses the candidate pairs")
-
-
 def _with_command_limit(cfg, sc: Scenario, plant_kind: str):
     """The detector's command limit: ``[detect].command_limit_mps2``, else on an aircraft
     plant the flight computer's ``[flight].accel_limit_mps2`` (the ideal plant has none)."""
@@ -262,62 +249,6 @@ def _with_command_limit(cfg, sc: Scenario, plant_kind: str):
     lim = (sc["flight"] or {}).get("accel_limit_mps2")
     return cfg if lim is None else replace(cfg, detect=replace(cfg.detect,
                                                                command_limit_mps2=float(lim)))
-
-
-def _onsets(cfg) -> dict[int, float]:
-    """When each agent first acts maliciously, s: runs (a3) with gains other than a normal
-    agent's (1, 1, 1), through ``[malicious].schedule``'s gain steps and role moves."""
-    from controllers.malicious import acting_agent, scheduled_gains
-
-    out: dict[int, float] = {}
-    for a in cfg.malicious_agents():
-        times = sorted({0.0, *(t for t, _ in a.gains_schedule), *(t for t, _ in a.role_schedule)})
-        for t0 in times:
-            g = scheduled_gains(a.gains, a.gains_schedule, t0)
-            if tuple(g.vector()) != (1.0, 1.0, 1.0):
-                out.setdefault(acting_agent(a, t0), float(t0))
-    return out
-
-
-def _detections(ctrl, res, cfg, containment_tol_m: float):
-    """summary.json's ``detections``, ``detection_latency_s`` and ``detect`` for a law that
-    detects (``ctrl.law.events``), else (None, None, None)."""
-    law = ctrl.law
-    if not hasattr(law, "events") or law.detector is None:
-        return None, None, None
-    onsets = _onsets(cfg)
-    built = {g.agent: g for g in law.groups}
-    out = []
-    for e in law.events:
-        d = dict(e)
-        onset = onsets.get(e["agent"])
-        d["malicious"] = onset is not None and onset <= e["t_s"]
-        d["latency_s"] = e["t_s"] - onset if d["malicious"] else None
-        g = built.get(e["agent"])
-        if g is not None and res.final_adj is not None:
-            pm = per_malicious(res.final_pos_m, res.final_adj, [(g.agent, g.layer2)],
-                               cfg.cage_radius_m, containment_tol_m)[0]
-            d["containment_error_m"] = pm["containment_error_m"]
-            d["contained_at_end"] = pm["contained"]
-            d["k_hat"] = g.estimator.k_hat.tolist()
-        out.append(d)
-    first = {}
-    for d in out:
-        if d["malicious"]:
-            first.setdefault(d["agent"], d["latency_s"])
-    latency = first.get(cfg.malicious) if cfg.malicious in first else next(
-        iter(first.values()), None)
-    det = law.detector
-    never = [i for i in range(ctrl.n) if i not in onsets]
-    info = {"threshold_mps2": det.config.threshold_mps2, "hold_s": det.config.hold_s,
-            "command_limit_mps2": det.config.command_limit_mps2,
-            "hold_steps": det.hold, "onsets_s": {str(k): v for k, v in onsets.items()},
-            "false_positives": sum(1 for d in out if not d["malicious"]),
-            "missed": sorted(set(onsets) - set(first)),
-            "peak_held_residual_normal_mps2": (float(det.peak_held_mps2[never].max())
-                                               if never else None),
-            "peak_held_residual_mps2": det.peak_held_mps2.tolist()}
-    return out, latency, info
 
 
 def _identity(sc: Scenario, opts: RunOptions, p: _Plan) -> dict:
@@ -440,7 +371,8 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
                        altitude_dev_m=alt_dev, components=comps, enclosed=enclosed)
     stop = opts.stop
     init_edges = np.triu(res.initial_adj, 1)
-    detections, latency, detect = _detections(ctrl, res, cfg, sc["outcome"]["containment_tol_m"])
+    detections, latency, detect = detection_summary(ctrl, res, cfg,
+                                                    sc["outcome"]["containment_tol_m"])
     return RunSummary(
         detections=detections, detection_latency_s=latency, detect=detect,
         swarm_metrics=metrics,

@@ -80,3 +80,35 @@ def test_its_rows_evaluated_one_at_a_time_equal_the_whole_swarm(damped):
                                                                   0.002, rows=[i])
         assert np.array_equal(one.u_mps2[i], whole.u_mps2[i])
         assert not np.delete(one.u_mps2, i, axis=0).any()
+
+
+def test_a_law_that_declares_its_limits_is_refused_outside_them(tmp_path):
+    """``inproc_only`` / ``dense_only`` on the spec: the run refuses them before anything is
+    created (one line naming the law), for any law, and so does ``cosim controller``."""
+    from types import SimpleNamespace
+
+    from cosim.errors import ScenarioError
+    from cosim.net.controller_proc import ControllerNode
+    from cosim.run import RunOptions, execute
+
+    spec = register_law(LawSpec("whole-swarm", "needs every row at once", damped_law,
+                                inproc_only="it reads every row", dense_only=True))
+    try:
+        sc = load_scenario(SCENARIOS / "paper_13uav.toml")
+        with pytest.raises(ScenarioError, match=r"^--controller whole-swarm: in process only "
+                                                r".*\(it reads every row\)$"):
+            execute(sc, RunOptions(controller="whole-swarm", transport="udp",
+                                   out_dir=tmp_path / "u"))
+        assert not (tmp_path / "u").exists()
+        args = SimpleNamespace(scenario=str(SCENARIOS / "paper_13uav.toml"), id=0, seed=None,
+                               controller="whole-swarm", allow_assumption_violations=False,
+                               impair=None)
+        with pytest.raises(ScenarioError, match="whole-swarm: in process only"):
+            ControllerNode(args)
+        big = load_scenario(SCENARIOS / "swarm_100.toml")
+        with pytest.raises(ScenarioError, match="whole-swarm: all-pairs neighbours only, "
+                                                r"\[swarm\].n_agents = 100"):
+            execute(big, RunOptions(controller="whole-swarm", out_dir=tmp_path / "b"))
+        assert spec.inproc_only and get_law("paper").inproc_only is None
+    finally:
+        del LAWS["whole-swarm"]
