@@ -123,6 +123,17 @@ def _errorbar(ax, cells, shift, fmt, label, **kw):
     ax.errorbar([x + shift for x in xs], rate, yerr=err, fmt=fmt, capsize=3, label=label, **kw)
 
 
+def _style_panel(ax, plant: str, n_seeds: int, xlabel: str) -> None:
+    """One plant's panel: its title, axes labels, the rate's range, grid and legend."""
+    ax.set_title(f"flight_13uav, {PLANT_NAMES.get(plant, plant)}, 60 s: contained "
+                 f"without collision, {n_seeds} seeds", fontsize=10)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("success rate (bars: 95 % Wilson interval)")
+    ax.set_ylim(-0.03, 1.03)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+
+
 def delay_figure(rows, out: Path) -> None:
     t = {m: tally(rows, DELAY, ("plant", "controller"), m) for m in MEASURES}
     shown = sorted(_laws_shown(t["contained"]))
@@ -139,13 +150,7 @@ def delay_figure(rows, out: Path) -> None:
         n = max(c[1] for (p, _), cc in t["contained"].items() if p == plant
                 for c in cc.values())
         ax.set_xticks(range(0, dmax + 1))
-        ax.set_title(f"flight_13uav, {PLANT_NAMES.get(plant, plant)}, 60 s: contained "
-                     f"without collision, {n} seeds", fontsize=10)
-        ax.set_xlabel("control delay D (control periods of 20 ms)")
-        ax.set_ylabel("success rate (bars: 95 % Wilson interval)")
-        ax.set_ylim(-0.03, 1.03)
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
+        _style_panel(ax, plant, n, "control delay D (control periods of 20 ms)")
         top = ax.secondary_xaxis("top", functions=(lambda d: d * PERIOD_S * 1e3,
                                                    lambda ms: ms / (PERIOD_S * 1e3)))
         top.set_xlabel("delay, ms")
@@ -182,13 +187,8 @@ def loss_figure(rows, out: Path) -> None:
                       f"{k[1]}, D = {k[2]} ({k[2] * PERIOD_S * 1e3:g} ms)",
                       ls="-" if k[2] == 0 else "--")
         n = max(c[1] for k in keys for c in t[k].values())
-        ax.set_title(f"flight_13uav, {PLANT_NAMES.get(plant, plant)}, 60 s: contained "
-                     f"without collision, {n} seeds", fontsize=10)
-        ax.set_xlabel("set-point loss rate p per UAV and period (held <= 100 ms, then zero)")
-        ax.set_ylabel("success rate (bars: 95 % Wilson interval)")
-        ax.set_ylim(-0.03, 1.03)
-        ax.grid(alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
+        _style_panel(ax, plant, n,
+                     "set-point loss rate p per UAV and period (held <= 100 ms, then zero)")
     _save(fig, out)
 
 

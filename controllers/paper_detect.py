@@ -23,8 +23,9 @@ The law ignores ``[swarm].malicious`` (the plant side still makes those agents m
 of the whole swarm, so every evaluation runs the detector and the laws of every agent on
 the whole measured state (all-pairs geometry) and writes the rows asked for: one row
 evaluated alone equals the whole swarm's (tests/test_controller_rows.py), at N times the
-cost. Over UDP a controller process would need every agent's state (not only its
-neighbours'), so ``--transport udp`` is refused (cosim.run).
+cost. Over UDP each controller process receives every agent's state (as for every law),
+runs the same detector on it and applies its own row, so a lock-stepped run equals the
+in-process one (tests/test_net_lockstep.py).
 """
 from __future__ import annotations
 

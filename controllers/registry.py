@@ -133,7 +133,6 @@ for _spec in (
             cage=True),
     LawSpec("paper-detect", "no identity given: every agent on (a2) until the residual "
             "detector ([detect]) flags one, then its neighbours on (b3) with the estimator and "
-            "the rest on (u3), built at that sample", DetectingPaperLaw,
-            inproc_only="it evaluates the whole swarm at once", dense_only=True),
+            "the rest on (u3), built at that sample", DetectingPaperLaw, dense_only=True),
 ):
     register_law(_spec)

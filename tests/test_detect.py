@@ -156,14 +156,6 @@ def test_cosim_run_prints_each_flag_with_its_latency_and_layer2(tmp_path, capsys
     assert code == 0 and not [x for x in lines if x.startswith("  detect")]  # does not detect
 
 
-def test_paper_detect_refuses_the_udp_transport_before_anything(tmp_path):
-    sc = load_scenario(FLIGHT)
-    with pytest.raises(ScenarioError, match="paper-detect: in process only"):
-        execute(sc, RunOptions(controller="paper-detect", transport="udp",
-                               out_dir=tmp_path / "u"))
-    assert not (tmp_path / "u").exists()
-
-
 # ---------------------------------------------------------------- the role moves
 def _moving_text(entry: str) -> str:
     text = FLIGHT.read_text()

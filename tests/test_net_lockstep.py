@@ -153,6 +153,26 @@ def test_lockstep_udp_reproduces_inproc_on_jsbsim_in_turbulence(tmp_path):
     assert np.max(np.abs(np.array(still["final"]["positions_m"]) - p_ref)) > 1e-3
 
 
+@pytest.mark.parametrize("law", ["wmsr", "paper-detect"])
+def test_lockstep_udp_reproduces_inproc_for_the_laws_beyond_the_paper(law, tmp_path):
+    """W-MSR (its trimmed consensus), and paper-detect, whose every controller process runs
+    the swarm's detector on the states it receives: UAV 6 flagged at 0.1 s, the layers
+    built online, the same bits as in process."""
+    sc = load_scenario(SCENARIOS / "flight_13uav.toml")
+    kw = dict(plant="ideal", controller=law, duration_s=0.4, record=False, report=False)
+    ref, code_ref = execute(sc, RunOptions(out_dir=tmp_path / "inproc", **kw))
+    udp, code_udp = execute(sc, RunOptions(out_dir=tmp_path / "udp", transport="udp",
+                                           net={"base_port": free_base_port(sc.n)}, **kw))
+    assert code_ref == code_udp == 0, (ref.get("error"), udp.get("error"))
+    assert udp["final"]["positions_m"] == ref["final"]["positions_m"]
+    assert udp["final"]["velocities_mps"] == ref["final"]["velocities_mps"]
+    assert udp["counters"]["net"]["controllers_lost"] == []
+    if law == "paper-detect":
+        flags = [(d["agent"], d["t_s"], d.get("layer2")) for d in udp["detections"]]
+        assert flags == [(d["agent"], d["t_s"], d.get("layer2")) for d in ref["detections"]]
+        assert flags[0][0] == 6 and flags[0][1] == pytest.approx(0.1)
+
+
 def test_udp_refuses_a_scenario_changed_after_loading(tmp_path):
     """The processes load the scenario's file: an in-memory change would not reach them."""
     from cosim.errors import ScenarioError  # noqa: PLC0415

@@ -41,6 +41,12 @@ __all__ = ["CONNECT_TIMEOUT_S", "SweepResult", "run_study", "warm_numba_cache"]
 
 CONNECT_TIMEOUT_S = 5.0     # an unreachable --scheduler is reported after this
 ALLOWED_FAILURES = 1        # local cluster: a task whose worker died is retried once
+#: Dask's statistical profiler in the local cluster's workers (``distributed.worker.profile``:
+#: a thread that walks the running task's stack every 10 ms, taking the GIL from the run).
+#: Off: a sweep's tasks are whole runs, CPU-bound in Python, and its samples are not used
+#: (bench/bench_sweep.py measures the cost both ways). A cluster given by --scheduler keeps
+#: its own configuration.
+WORKER_PROFILER = False
 
 
 @dataclass
@@ -83,7 +89,8 @@ def connect(workers: int | None, scheduler: str | None):
             raise StudyError(f"--scheduler {scheduler}: no Dask scheduler reachable within "
                              f"{CONNECT_TIMEOUT_S:g} s ({type(exc).__name__}: {exc})") from None
     n = workers or os.cpu_count() or 1
-    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
+                          "distributed.worker.profile.enabled": WORKER_PROFILER}):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=":0", silence_logs=logging.ERROR)
         return Client(cluster), cluster
