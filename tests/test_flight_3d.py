@@ -126,3 +126,25 @@ def test_a_short_3d_flight_moves_the_heights_and_keeps_uav_6_in_the_hull(kind, t
     np.testing.assert_allclose(z0, np.asarray(summary["initial"]["positions_m"])[:, 2],
                                atol=1e-6)
     assert np.abs(z1 - z0).max() > 0.5 and np.abs(uz).max() > 0.1
+
+
+def test_a_3d_aircraft_flock_over_udp_lock_step_is_the_in_process_one(tmp_path):
+    """27 processes: the same final states to the bit, and the altitude extra rebuilt from
+    the wire's z (the scenario's frame) plus [initial].altitude_m, so the altitude rule
+    reads the same altitudes as in process."""
+    from cosim.net.common import free_base_port
+
+    sc = load_scenario(SC)
+    kw = dict(plant="pointmass", duration_s=0.4, record=False, report=False)
+    ref, code_ref = execute(sc, RunOptions(out_dir=tmp_path / "inproc", **kw))
+    udp, code_udp = execute(sc, RunOptions(out_dir=tmp_path / "udp", transport="udp",
+                                           net={"base_port": free_base_port(sc.n)}, **kw))
+    assert code_ref == code_udp == 0, (ref.get("error"), udp.get("error"))
+    assert udp["final"]["positions_m"] == ref["final"]["positions_m"]
+    assert udp["final"]["velocities_mps"] == ref["final"]["velocities_mps"]
+    dev = ref["altitude_deviation_max_m"]
+    assert dev is not None and dev > 0.0
+    assert udp["altitude_deviation_max_m"] == pytest.approx(dev, rel=1e-9)
+    tel = {k: pq.read_table(tmp_path / k / "telemetry.parquet").to_pydict()
+           for k in ("inproc", "udp")}
+    np.testing.assert_allclose(tel["udp"]["alt_m"], tel["inproc"]["alt_m"], rtol=0, atol=1e-9)

@@ -136,8 +136,12 @@ class UdpSwarm:
         self.n, self.dim, self.dt = sc.n, sc.dim, dt
         self.period_us = round(dt * 1e6)
         spec = get_plant(plant_kind)
-        # what the wire carries back for the telemetry (alt_m only in planar scenarios)
-        self.wire_extras = [x for x in spec.wire_extras if x != "alt_m" or self.dim == 2]
+        # what the wire carries back for the telemetry: in 3-D the wire's z is the
+        # scenario's (altitude - [initial].altitude_m, cosim.plants.flight.AltitudeOrigin),
+        # so alt_m is z plus that origin
+        self.wire_extras = list(spec.wire_extras)
+        self.alt_origin_m = (float(sc["initial"]["altitude_m"])
+                             if "alt_m" in self.wire_extras and self.dim == 3 else 0.0)
         self.clock = get_clock(net.clock)
         self.scenario_file = _check_setup(sc, dt)
         self.ports = Ports(int(net.base_port), self.n, net.host,
@@ -271,6 +275,8 @@ class UdpSwarm:
         if extra:
             for name in self.wire_extras:
                 ex[name] = np.array([WIRE_EXTRAS[name](d[j]) for j in range(self.n)])
+            if "alt_m" in ex:
+                ex["alt_m"] = ex["alt_m"] + self.alt_origin_m
         return PlantState(pos, vel, ex)
 
     def control(self, pos, vel, dt, want_H) -> StepInfo:
