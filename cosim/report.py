@@ -427,30 +427,58 @@ def fig6(s: dict, a: dict, path: Path, adj=None) -> Path:
     return path
 
 
+def _each_malicious(s: dict, a: dict) -> list[tuple[int, str, list]]:
+    """(id, column suffix, true k) per malicious agent whose columns swarm.parquet has
+    (``<name>.<id>``, several malicious agents), else the first's (suffix "")."""
+    ids = [int(i) for i in s["malicious"]]
+    k_true = {int(e["id"]): e.get("k_true")
+              for e in (s.get("final") or {}).get("per_malicious") or []}
+    if len(ids) > 1 and all(f"swarm.k_hat_v.{i}" in a for i in ids):
+        return [(i, f".{i}", k_true.get(i) or [np.nan] * 3) for i in ids]
+    return [(ids[0], "", (s.get("estimate") or {}).get("k_true") or [np.nan] * 3)]
+
+
+def _estimate_axes(axes, s: dict, a: dict, agents, colors) -> None:
+    """The top row of fig_estimate: k_hat against k, one panel per gain."""
+    t, many = a["t_s"], len(agents) > 1
+    for k, (ax, name, sym) in enumerate(zip(axes, "var", ("k_v", "k_a", "k_r"))):
+        drawn = False
+        for j, (i, suffix, k_true) in enumerate(agents):
+            col = colors[j % len(colors)]
+            who = f", UAV {i}" if many else ""
+            y = a.get(f"swarm.k_hat_{name}{suffix}")
+            if y is not None and np.any(np.isfinite(y)):
+                ax.plot(t, y, color=col, lw=1.4, label=f"estimate $\\hat{{k}}_{name}${who}")
+                drawn = True
+            ax.axhline(k_true[k], color=_rgb(LAYER_COLORS[1]) if not many else col, ls="--",
+                       lw=1.2, label=f"true ${sym}$ = {k_true[k]:g}{who}")
+        if drawn and name == "r":
+            ax.set_yscale("symlog", linthresh=1.0)
+        if not drawn:
+            ax.text(0.5, 0.5, f"no estimator\n({s.get('controller')} law)", transform=ax.transAxes,
+                    ha="center", va="center", color="0.4")
+        ax.set_title(f"${sym}$" + (" (symlog)" if name == "r" else ""), fontsize=10)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+
+
 def fig_estimate(s: dict, a: dict, path: Path) -> Path:
     t = a["t_s"]
     fig = _figure(12, 7)
     grid = fig.subplots(2, 3, sharex=True)
-    k_true = (s.get("estimate") or {}).get("k_true") or [np.nan] * 3
-    for k, (name, sym) in enumerate((("v", "k_v"), ("a", "k_a"), ("r", "k_r"))):
-        ax = grid[0, k]
-        y = a.get(f"swarm.k_hat_{name}")
-        if y is not None and np.any(np.isfinite(y)):
-            ax.plot(t, y, color=_rgb(LAYER_COLORS[2]), lw=1.4,
-                    label=f"estimate $\\hat{{k}}_{name}$")
-            if name == "r":
-                ax.set_yscale("symlog", linthresh=1.0)
-        else:
-            ax.text(0.5, 0.5, f"no estimator\n({s.get('controller')} law)", transform=ax.transAxes,
-                    ha="center", va="center", color="0.4")
-        ax.axhline(k_true[k], color=_rgb(LAYER_COLORS[1]), ls="--", lw=1.2,
-                   label=f"true ${sym}$ = {k_true[k]:g}")
-        ax.set_title(f"${sym}$" + (" (symlog)" if name == "r" else ""), fontsize=10)
-        ax.legend(fontsize=8)
-        ax.grid(alpha=0.3)
+    agents = _each_malicious(s, a)
+    many = len(agents) > 1
+    colors = [_rgb(LAYER_COLORS[2])] if not many else list(NEIGHBOUR_COLORS)
+    _estimate_axes(grid[0], s, a, agents, colors)
     ax = grid[1, 0]
-    H = a.get("swarm.H")
-    if H is not None and np.any(np.isfinite(H)):
+    Hs = [(i, a.get(f"swarm.H{suffix}")) for i, suffix, _ in agents]
+    Hs = [(i, H) for i, H in Hs if H is not None and np.any(np.isfinite(H))]
+    if Hs and many:
+        for j, (i, H) in enumerate(Hs):
+            ax.semilogy(t, H, color=colors[j % len(colors)], lw=1.4, label=f"H, UAV {i}")
+        ax.legend(fontsize=8)
+    elif Hs:
+        H = Hs[0][1]
         ax.semilogy(t, H, color="purple", lw=1.4, label="H")
         hb = (s.get("lyapunov") or {}).get("H_bar")
         if hb is not None:
@@ -463,7 +491,9 @@ def fig_estimate(s: dict, a: dict, path: Path) -> Path:
     ax.grid(alpha=0.3)
     ax = grid[1, 1]
     ax.semilogy(t, a["swarm.velocity_spread_mps"], label="velocity spread (m/s)")
-    ax.semilogy(t, a["swarm.containment_error_m"], label="containment error (m)")
+    for i, suffix, _ in agents:
+        ax.semilogy(t, a[f"swarm.containment_error_m{suffix}"],
+                    label="containment error (m)" + (f", UAV {i}" if many else ""))
     ax.set_title("convergence", fontsize=10)
     ax.set_ylabel("m/s, m (log scale)")
     ax.legend(fontsize=8)
@@ -486,6 +516,7 @@ def fig_estimate(s: dict, a: dict, path: Path) -> Path:
         ax.set_xlabel("time t (s)")
         ax.set_xlim(t[0], t[-1])
     first = "" if len(s["malicious"]) == 1 else (
+        f" (each of the {len(s['malicious'])} malicious agents)" if many else
         f" (the first, UAV {int(s['malicious'][0])}, of {len(s['malicious'])} malicious agents;"
         " the others' final k_hat: summary.json final.per_malicious)")
     fig.suptitle("Estimate of the malicious agent's gains, energy function H and swarm metrics"

@@ -287,6 +287,7 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     try:
         res = run_loop(plant, loop_ctrl, n_steps=p.n_steps, dt_s=dt, output_every=p.output_every,
                        malicious=cfg.malicious, layer2=ctrl.groups[0].layer2,
+                       groups=[(g.id, g.layer2) for g in ctrl.groups],
                        cage_radius_m=cfg.cage_radius_m,
                        divergence_speed_mps=sc["outcome"]["divergence_speed_mps"],
                        progress=opts.progress, stop=stop)

@@ -115,10 +115,13 @@ def _divergence(finite: bool, speed_max_mps: float, limit_mps: float, t_s: float
     return None
 
 
-def _swarm_row(info, st, malicious: int, l2: list, cage_radius_m: float, sep: float) -> dict:
-    """The swarm metrics of one recorded sample (one row of swarm.parquet)."""
+def _swarm_row(info, st, malicious: int, l2: list, cage_radius_m: float, sep: float,
+               groups=()) -> dict:
+    """The swarm metrics of one recorded sample (one row of swarm.parquet): the first
+    malicious agent's estimate, H and containment error, and with several malicious
+    agents (``groups``: (id, Layer 2) each) every one's as ``<name>.<id>``."""
     u, k_hat = info.u_mps2, info.k_hat
-    return {
+    row = {
         "H": info.H,
         "k_hat_v": np.nan if k_hat is None else k_hat[0],
         "k_hat_a": np.nan if k_hat is None else k_hat[1],
@@ -130,6 +133,15 @@ def _swarm_row(info, st, malicious: int, l2: list, cage_radius_m: float, sep: fl
         "min_separation_m": sep,
         "malicious_n_neighbours": int(_adj_row(info.geo, malicious).sum()),
     }
+    if len(groups) > 1:
+        for i, layer2 in groups:
+            kh = info.k_hat_each.get(i)
+            row[f"H.{i}"] = info.H_each.get(i, np.nan)
+            for c, name in enumerate("var"):
+                row[f"k_hat_{name}.{i}"] = np.nan if kh is None else kh[c]
+            row[f"containment_error_m.{i}"] = containment_error(st.pos_m, i, list(layer2),
+                                                                cage_radius_m)
+    return row
 
 
 def _adj_row(geo, i: int) -> np.ndarray:
@@ -203,7 +215,7 @@ class _SparseChecks:
 
 def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
              malicious: int, layer2, cage_radius_m: float, divergence_speed_mps: float,
-             progress=None, stop: StopRequest | None = None) -> LoopResult:
+             progress=None, stop: StopRequest | None = None, groups=()) -> LoopResult:
     """Run ``n_steps`` control samples; see the module docstring."""
     tel = TelemetryBuffer(plant.n_agents, plant.dim, controller.roles)
     l2 = list(layer2)
@@ -229,7 +241,7 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
             sep, intruded, finite, speed_max = checks(geo, u, st.vel_mps)
             res.note(n * dt_s, sep, intruded)
             if record:
-                swarm = _swarm_row(info, st, malicious, l2, cage_radius_m, sep)
+                swarm = _swarm_row(info, st, malicious, l2, cage_radius_m, sep, groups)
                 tel.add(n, n * dt_s, st.pos_m, st.vel_mps, u, st.extra, swarm)
                 res.H.append(info.H)
                 last_rec = (n, st.pos_m, st.vel_mps, u, geo)

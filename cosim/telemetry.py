@@ -10,7 +10,10 @@ Two files in the run directory, both readable by ``pandas.read_parquet`` or
 * ``swarm.parquet``: one row per sample: ``step``, ``t_s``, ``H``,
   ``k_hat_v``, ``k_hat_a``, ``k_hat_r``, ``velocity_spread_mps``,
   ``containment_error_m``, ``malicious_accel_mps2``, ``max_control_mps2``,
-  ``min_separation_m``, ``malicious_n_neighbours``, and over the normal agents the
+  ``min_separation_m``, ``malicious_n_neighbours`` (the first malicious agent's estimate,
+  H and containment error; with several malicious agents also every one's, as
+  ``H.<id>``, ``k_hat_v.<id>``, ``k_hat_a.<id>``, ``k_hat_r.<id>``,
+  ``containment_error_m.<id>``), and over the normal agents the
   swarm metrics ``order``, ``safety``, ``union``, ``lambda2_norm``
   (cosim.swarm_metrics.series; left out above 300 UAVs, whose Laplacian spectra
   would cost O(N^3) per sample).

@@ -192,6 +192,41 @@ def test_recording_and_figure_show_each_cage(shipped_run):
     assert [i for i, _ in _cages(s)] == [0, 1]
 
 
+def test_telemetry_and_figure_have_every_malicious_agents_estimate(shipped_run, monkeypatch):
+    """swarm.parquet: k_hat, H and the containment error of each malicious agent as
+    ``<name>.<id>`` (the unsuffixed columns are the first's); the last sample's equal the
+    summary's per-agent values; Fig. estimate draws one estimate per agent."""
+    import pyarrow.parquet as pq
+    from matplotlib.figure import Figure
+
+    from cosim import report
+
+    _, s = shipped_run
+    sw = pq.read_table(s["out"] / "swarm.parquet").to_pydict()
+    for e in s["final"]["per_malicious"]:
+        i = e["id"]
+        assert [sw[f"k_hat_{c}.{i}"][-1] for c in "var"] == e["k_hat"]
+        assert sw[f"containment_error_m.{i}"][-1] == pytest.approx(e["containment_error_m"],
+                                                                    rel=1e-9)
+        assert np.all(np.isfinite(sw[f"H.{i}"]))
+    assert sw["k_hat_v.0"] == sw["k_hat_v"] and sw["H.0"] == sw["H"]
+    assert sw["H.0"] != sw["H.1"]   # two groups (their k_hat barely moves here: the scenario)
+    labels = []
+    real = Figure.savefig
+
+    def savefig(self, *a, **kw):
+        labels.extend(t.get_text() for ax in self.axes if ax.get_legend()
+                      for t in ax.get_legend().get_texts())
+        return real(self, *a, **kw)
+
+    monkeypatch.setattr(Figure, "savefig", savefig)
+    sv, a = report._load_for_figures(s["out"])
+    report.fig_estimate(sv, a, s["out"] / "estimate_check.png")
+    for i in (0, 1):
+        assert any(x.startswith("estimate") and x.endswith(f"UAV {i}") for x in labels), labels
+        assert f"containment error (m), UAV {i}" in labels
+
+
 def test_one_malicious_summary_has_one_entry_equal_to_its_keys(tmp_path):
     s = run_scenario(load_scenario(SCENARIOS / "paper_13uav.toml"), tmp_path,
                      duration_s=0.2, record=False)
