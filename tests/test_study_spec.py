@@ -86,6 +86,12 @@ def test_shipped_studies_validate():
     assert {t.duration_s for t in smoke.tasks} == {10.0}
 
 
+@pytest.mark.parametrize("path", sorted((ROOT / "studies").glob("*.toml")), ids=lambda p: p.stem)
+def test_every_shipped_study_loads_with_distinct_runs(path):
+    st = load_study(path)
+    assert st.tasks and len({t.run_id for t in st.tasks}) == len(st.tasks)
+
+
 @pytest.mark.parametrize("body, names", [
     ("[vary]\nseed = [1]\n", "[vary].seed: unknown key"),
     ("[vary]\nseeds = [1, 2.5]\n", "[vary].seeds: expected an integer"),
