@@ -94,15 +94,29 @@ def _laws_shown(t_cont) -> dict:
     return shown
 
 
+def held_at_zero(rows, key: tuple, measure: str) -> dict:
+    """The tally of ``key`` = (plant, law) over the seeds that succeed at D = 0 only (a seed
+    the law loses without any delay says nothing about the delay)."""
+    mine = [r for r in rows if r.get("outcome") is not None
+            and (r["plant"], r["controller"]) == key]
+    seeds = {r["seed"] for r in mine if (r.get(DELAY) or 0) == 0 and scored(r, measure)}
+    return tally([r for r in mine if r["seed"] in seeds], DELAY, ("plant", "controller"),
+                 measure).get(key, {})
+
+
 def delay_table(rows) -> str:
     t = {m: tally(rows, DELAY, ("plant", "controller"), m) for m in MEASURES}
     delays = sorted({d for c in t["contained"].values() for d in c})
-    lines = ["| plant | law | success | margin (periods, ms) | " +
-             " | ".join(f"D={d}" for d in delays) + " |",
-             "|" + "---|" * (4 + len(delays))]
+    lines = ["| plant | law | success | margin (periods, ms) | margin over the seeds held "
+             "at D = 0 | " + " | ".join(f"D={d}" for d in delays) + " |",
+             "|" + "---|" * (5 + len(delays))]
+    unit = lambda m: f"{m} ({m * PERIOD_S * 1e3:g} ms)"  # noqa: E731
     for (k, measure) in sorted(_laws_shown(t["contained"])):
         cells = t[measure][k]
-        mtxt = _margin_text(cells, lambda m: f"{m} ({m * PERIOD_S * 1e3:g} ms)")
+        mtxt = _margin_text(cells, unit)
+        held = held_at_zero(rows, k, measure)
+        n0 = held.get(0, (0, 0))[1]
+        htxt = f"{_margin_text(held, unit)} ({n0} seeds)" if n0 else "-"
         m = margin(cells)
         above = [d for d in cells if m is not None and d > m]
         top = min(above) if above else (m or 0)
@@ -110,7 +124,8 @@ def delay_table(rows) -> str:
         if gaps:   # delays below the margin, or between it and the first failure, not run
             mtxt += f"; D = {', '.join(map(str, gaps))} not run"
         counts = [f"{cells[d][0]}/{cells[d][1]}" if d in cells else "" for d in delays]
-        lines.append(f"| {k[0]} | {k[1]} | {measure} | {mtxt} | " + " | ".join(counts) + " |")
+        lines.append(f"| {k[0]} | {k[1]} | {measure} | {mtxt} | {htxt} | "
+                     + " | ".join(counts) + " |")
     return "\n".join(lines)
 
 
@@ -131,7 +146,7 @@ def _style_panel(ax, plant: str, n_seeds: int, xlabel: str) -> None:
     ax.set_ylabel("success rate (bars: 95 % Wilson interval)")
     ax.set_ylim(-0.03, 1.03)
     ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(loc="center left", fontsize=8)   # the rates are near 0 or 1 there
 
 
 def delay_figure(rows, out: Path) -> None:
@@ -157,27 +172,39 @@ def delay_figure(rows, out: Path) -> None:
     _save(fig, out)
 
 
+def _loss_key(r) -> tuple:
+    return r["plant"], r["controller"], r.get(DELAY) or 0
+
+
 def _loss_rows(rows):
-    """The rows at the delays the loss sweep ran (a row with a loss marks its delay)."""
-    delays = {r.get(DELAY) or 0 for r in rows if r.get(LOSS)}
-    return [r for r in rows if (r.get(DELAY) or 0) in delays]
+    """The rows of the (plant, law, delay) a loss sweep ran (a row with a loss marks them):
+    its runs and the lossless runs (p = 0) of the same plant, law and delay."""
+    keys = {_loss_key(r) for r in rows if r.get(LOSS)}
+    return [r for r in rows if _loss_key(r) in keys]
 
 
 def loss_table(rows) -> str:
-    t = tally(_loss_rows(rows), LOSS, ("plant", "controller", DELAY), "contained")
+    rows = _loss_rows(rows)
+    t = tally(rows, LOSS, ("plant", "controller", DELAY), "contained")
     ps = sorted({p for c in t.values() for p in c})
-    lines = ["| plant | law | D | margin (loss rate) | " + " | ".join(f"p={p:g}" for p in ps)
-             + " |", "|" + "---|" * (4 + len(ps))]
+    lines = ["| plant | law | D | margin (loss rate) | margin over the seeds held at p = 0 | "
+             + " | ".join(f"p={p:g}" for p in ps) + " |", "|" + "---|" * (5 + len(ps))]
     for k, cells in sorted(t.items()):
+        mine = [r for r in rows if _loss_key(r) == k and r.get("outcome") is not None]
+        seeds = {r["seed"] for r in mine if not r.get(LOSS) and scored(r, "contained")}
+        held = tally([r for r in mine if r["seed"] in seeds], LOSS,
+                     ("plant", "controller", DELAY), "contained").get(k, {})
+        n0 = held.get(0, (0, 0))[1]
+        htxt = f"{_margin_text(held, lambda m: f'{m:g}')} ({n0} seeds)" if n0 else "-"
         counts = [f"{cells[p][0]}/{cells[p][1]}" if p in cells else "" for p in ps]
         lines.append(f"| {k[0]} | {k[1]} | {k[2]} | {_margin_text(cells, lambda m: f'{m:g}')} | "
-                     + " | ".join(counts) + " |")
+                     f"{htxt} | " + " | ".join(counts) + " |")
     return "\n".join(lines)
 
 
 def loss_figure(rows, out: Path) -> None:
     t = tally(_loss_rows(rows), LOSS, ("plant", "controller", DELAY), "contained")
-    plants = sorted({k[0] for k in t})
+    plants = sorted({k[0] for k in t}, key=lambda p: (p != "pointmass", p))
     fig, axes = plt.subplots(1, len(plants), figsize=(6.4 * len(plants), 4.4), squeeze=False)
     for ax, plant in zip(axes[0], plants):
         keys = sorted(k for k in t if k[0] == plant)
