@@ -17,8 +17,9 @@ DURATION s each), one phase after the other in this run:
    time there less the plain run loop's (summary.json ``wall_time_s``, both), and the
    rest is the hand-over (scheduling, the task's arguments, the worker's results row,
    collecting it). Medians over seeds 2..RUNS (the first task of each process also
-   imports the project). Measured with Dask's statistical profiler on (Dask's default)
-   and off (the engine's setting, ``engine.WORKER_PROFILER``).
+   imports the project). Measured with Dask's default worker settings and with the
+   engine's (``engine.WORKER_SETTINGS``: no statistical profiler, slower periodic
+   callbacks).
 
 The per-sweep cost (once, whatever RUNS is: the cluster's start-up, the numba warm-up
 before the fan-out, the first task's imports, results.parquet, study.md, study.png,
@@ -82,7 +83,7 @@ def _plain_run(task, sc, out_dir: str) -> tuple[float, float]:
     return time.perf_counter() - t, summary["wall_time_s"]
 
 
-def paired(st, tmp: Path, profiler: bool) -> list[dict]:
+def paired(st, tmp: Path, engine_settings: bool) -> list[dict]:
     """Phase 3 (module docstring): per task, the plain run in a bare child process, then
     the same task on a 1-worker LocalCluster; times in s."""
     import multiprocessing
@@ -90,11 +91,12 @@ def paired(st, tmp: Path, profiler: bool) -> list[dict]:
 
     from cosim.study.task import run_task
 
-    engine.WORKER_PROFILER, setting = profiler, engine.WORKER_PROFILER
+    setting = engine.WORKER_SETTINGS
+    engine.WORKER_SETTINGS = setting if engine_settings else {}
     try:
         client, cluster = connect(1, None)
     finally:
-        engine.WORKER_PROFILER = setting
+        engine.WORKER_SETTINGS = setting
     out = []
     try:
         with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as bare:
@@ -156,30 +158,29 @@ def main() -> int:
         start1 = cluster_start(1)
         wall1, _ = sweep(st, tmp / "w1", 1)
         wall2, _ = sweep(st, tmp / "w2", 2)
-        costs = {prof: per_run_cost(paired(st, tmp / f"pairs-{prof}", prof))
-                 for prof in (True, False)}
+        costs = {mine: per_run_cost(paired(st, tmp / f"pairs-{mine}", mine))
+                 for mine in (False, True)}
     n = args.runs
     per_plain = statistics.median(plain.values())
-    setting = engine.WORKER_PROFILER
     print(f"study: {n} runs of paper_13uav, ideal plant, paper controller, {args.duration:g} s; "
-          f"the engine's setting: Dask's profiler {'on' if setting else 'off'}")
+          f"the engine's worker settings: {engine.WORKER_SETTINGS}")
     print(f"plain in-process loop : {plain_wall:7.1f} s  {n / plain_wall:.3f} runs/s "
           f"(median run {per_plain:.2f} s)")
     print(f"sweep, 1 worker       : {wall1:7.1f} s  {n / wall1:.3f} runs/s")
     print(f"sweep, 2 workers      : {wall2:7.1f} s  {n / wall2:.3f} runs/s")
     print(f"throughput 2 / 1 workers: {wall1 / wall2:.2f}x (target >= 1.7x)")
-    for prof in (True, False):
-        c = costs[prof]
+    for mine in (False, True):
+        c = costs[mine]
         run75 = c["plain"] * 75.0 / args.duration
-        print(f"engine cost per run, Dask's profiler {'on ' if prof else 'off'} (pairs 2-{n}): "
-              f"median {c['cost']:.3f} s = {c['cost'] / c['plain'] * 100:.1f} % of a plain "
-              f"run ({c['plain']:.2f} s)"
+        print(f"engine cost per run, {'the engine' if mine else 'Dask'}'s worker settings "
+              f"(pairs 2-{n}): median {c['cost']:.3f} s = {c['cost'] / c['plain'] * 100:.1f} % "
+              f"of a plain run ({c['plain']:.2f} s)"
               + (f", {c['cost'] / run75 * 100:.1f} % of a 75 s run ({run75:.1f} s: scaled by "
                  f"75 / {args.duration:g})" if args.duration != 75.0 else "")
               + " (target < 5 % of a 75 s run)")
         print(f"    hand-over median {c['handover']:.3f} s; the run's slow-down in the worker "
-              f"median {c['slowdown']:.3f} s")
-    c = costs[setting]
+              f"median {c['slowdown']:.3f} s = {c['slowdown'] / c['plain'] * 100:.1f} % of the run")
+    c = costs[True]
     print(f"engine cost per sweep (1 worker): {wall1 - n * per_plain - n * c['cost']:.1f} s, of "
           f"it the cluster's start-up {start1:.1f} s")
     print(f"load average after: {os.getloadavg()}")

@@ -41,12 +41,18 @@ __all__ = ["CONNECT_TIMEOUT_S", "SweepResult", "run_study", "warm_numba_cache"]
 
 CONNECT_TIMEOUT_S = 5.0     # an unreachable --scheduler is reported after this
 ALLOWED_FAILURES = 1        # local cluster: a task whose worker died is retried once
-#: Dask's statistical profiler in the local cluster's workers (``distributed.worker.profile``:
-#: a thread that walks the running task's stack every 10 ms, taking the GIL from the run).
-#: Off: a sweep's tasks are whole runs, CPU-bound in Python, and its samples are not used
-#: (bench/bench_sweep.py measures the cost both ways). A cluster given by --scheduler keeps
-#: its own configuration.
-WORKER_PROFILER = False
+#: The local cluster's worker settings. A sweep's tasks are whole runs, CPU-bound in Python
+#: and holding the GIL; every periodic thread or callback of the worker process takes it
+#: from the run. Dask's defaults (a statistical profiler walking the task's stack every
+#: 10 ms, the event loop's 20 ms tick, a 100 ms memory monitor, a 500 ms system monitor)
+#: made a run 14-23 % slower in a worker than in a bare process, these 0-5 %
+#: (bench/bench_sweep.py measures both). A cluster given by --scheduler keeps its own.
+WORKER_SETTINGS = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+}
 
 
 @dataclass
@@ -90,7 +96,7 @@ def connect(workers: int | None, scheduler: str | None):
                              f"{CONNECT_TIMEOUT_S:g} s ({type(exc).__name__}: {exc})") from None
     n = workers or os.cpu_count() or 1
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES,
-                          "distributed.worker.profile.enabled": WORKER_PROFILER}):
+                          **WORKER_SETTINGS}):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=":0", silence_logs=logging.ERROR)
         return Client(cluster), cluster
