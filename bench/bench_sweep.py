@@ -28,7 +28,7 @@ closing the cluster) is the 1-worker sweep less RUNS plain runs and RUNS per-run
 The load average is printed before and after: the machine may be shared, and a figure
 measured on a loaded machine says little.
 
-    python bench/bench_sweep.py [--runs 20] [--duration 75]
+    python bench/bench_sweep.py [--runs 20] [--duration 75] [--no-pairs]
 
 With a shorter ``--duration`` the per-run cost is also given against a 75 s run whose
 wall time is the plain runs' scaled by 75 / duration.
@@ -147,6 +147,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--duration", type=float, default=75.0)
+    ap.add_argument("--no-pairs", action="store_true",
+                    help="phases 1-2 only (throughput), not the per-run cost's pairs")
     args = ap.parse_args()
     if args.runs < 3:
         ap.error("--runs: at least 3 (the per-run cost is taken over tasks 2..RUNS)")
@@ -158,8 +160,8 @@ def main() -> int:
         start1 = cluster_start(1)
         wall1, _ = sweep(st, tmp / "w1", 1)
         wall2, _ = sweep(st, tmp / "w2", 2)
-        costs = {mine: per_run_cost(paired(st, tmp / f"pairs-{mine}", mine))
-                 for mine in (False, True)}
+        costs = {} if args.no_pairs else {
+            mine: per_run_cost(paired(st, tmp / f"pairs-{mine}", mine)) for mine in (False, True)}
     n = args.runs
     per_plain = statistics.median(plain.values())
     print(f"study: {n} runs of paper_13uav, ideal plant, paper controller, {args.duration:g} s; "
@@ -169,7 +171,7 @@ def main() -> int:
     print(f"sweep, 1 worker       : {wall1:7.1f} s  {n / wall1:.3f} runs/s")
     print(f"sweep, 2 workers      : {wall2:7.1f} s  {n / wall2:.3f} runs/s")
     print(f"throughput 2 / 1 workers: {wall1 / wall2:.2f}x (target >= 1.7x)")
-    for mine in (False, True):
+    for mine in costs:
         c = costs[mine]
         run75 = c["plain"] * 75.0 / args.duration
         print(f"engine cost per run, {'the engine' if mine else 'Dask'}'s worker settings "
@@ -180,9 +182,10 @@ def main() -> int:
               + " (target < 5 % of a 75 s run)")
         print(f"    hand-over median {c['handover']:.3f} s; the run's slow-down in the worker "
               f"median {c['slowdown']:.3f} s = {c['slowdown'] / c['plain'] * 100:.1f} % of the run")
-    c = costs[True]
-    print(f"engine cost per sweep (1 worker): {wall1 - n * per_plain - n * c['cost']:.1f} s, of "
-          f"it the cluster's start-up {start1:.1f} s")
+    per_run = costs[True]["cost"] if costs else 0.0
+    print(f"engine cost per sweep (1 worker): {wall1 - n * per_plain - n * per_run:.1f} s, of "
+          f"it the cluster's start-up {start1:.1f} s"
+          + ("" if costs else " (the per-run cost not measured: --no-pairs)"))
     print(f"load average after: {os.getloadavg()}")
     return 0
 

@@ -43,10 +43,11 @@ CONNECT_TIMEOUT_S = 5.0     # an unreachable --scheduler is reported after this
 ALLOWED_FAILURES = 1        # local cluster: a task whose worker died is retried once
 #: The local cluster's worker settings. A sweep's tasks are whole runs, CPU-bound in Python
 #: and holding the GIL; every periodic thread or callback of the worker process takes it
-#: from the run. Dask's defaults (a statistical profiler walking the task's stack every
-#: 10 ms, the event loop's 20 ms tick, a 100 ms memory monitor, a 500 ms system monitor)
-#: made a run 14-23 % slower in a worker than in a bare process, these 0-5 %
-#: (bench/bench_sweep.py measures both). A cluster given by --scheduler keeps its own.
+#: from the run. With Dask's defaults (a statistical profiler walking the task's stack
+#: every 10 ms, the event loop's 20 ms tick, a 100 ms memory monitor, a 500 ms system
+#: monitor) a run was 24 % slower in a worker than in a bare process, with these not
+#: measurably (bench/bench_sweep.py measures both; docs/performance.md). A cluster given
+#: by --scheduler keeps its own.
 WORKER_SETTINGS = {
     "distributed.worker.profile.enabled": False,
     "distributed.admin.tick.interval": "1s",
