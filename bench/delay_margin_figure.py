@@ -94,14 +94,13 @@ def _laws_shown(t_cont) -> dict:
     return shown
 
 
-def held_at_zero(rows, key: tuple, measure: str) -> dict:
-    """The tally of ``key`` = (plant, law) over the seeds that succeed at D = 0 only (a seed
-    the law loses without any delay says nothing about the delay)."""
-    mine = [r for r in rows if r.get("outcome") is not None
-            and (r["plant"], r["controller"]) == key]
-    seeds = {r["seed"] for r in mine if (r.get(DELAY) or 0) == 0 and scored(r, measure)}
-    return tally([r for r in mine if r["seed"] in seeds], DELAY, ("plant", "controller"),
-                 measure).get(key, {})
+def held_at_base(rows, x: str, by: tuple[str, ...], key: tuple, measure: str) -> dict:
+    """The tally of ``key`` (values of ``by``) against ``x`` over the seeds that succeed at
+    x = 0 only (a seed the law loses without any delay or loss says nothing about them)."""
+    mine = [r for r in rows if tuple(r.get(b) or 0 for b in by) == key]
+    seeds = {r["seed"] for r in mine if r.get("outcome") is not None and not r.get(x)
+             and scored(r, measure)}
+    return tally([r for r in mine if r["seed"] in seeds], x, by, measure).get(key, {})
 
 
 def delay_table(rows) -> str:
@@ -114,7 +113,7 @@ def delay_table(rows) -> str:
     for (k, measure) in sorted(_laws_shown(t["contained"])):
         cells = t[measure][k]
         mtxt = _margin_text(cells, unit)
-        held = held_at_zero(rows, k, measure)
+        held = held_at_base(rows, DELAY, ("plant", "controller"), k, measure)
         n0 = held.get(0, (0, 0))[1]
         htxt = f"{_margin_text(held, unit)} ({n0} seeds)" if n0 else "-"
         m = margin(cells)
@@ -190,10 +189,7 @@ def loss_table(rows) -> str:
     lines = ["| plant | law | D | margin (loss rate) | margin over the seeds held at p = 0 | "
              + " | ".join(f"p={p:g}" for p in ps) + " |", "|" + "---|" * (5 + len(ps))]
     for k, cells in sorted(t.items()):
-        mine = [r for r in rows if _loss_key(r) == k and r.get("outcome") is not None]
-        seeds = {r["seed"] for r in mine if not r.get(LOSS) and scored(r, "contained")}
-        held = tally([r for r in mine if r["seed"] in seeds], LOSS,
-                     ("plant", "controller", DELAY), "contained").get(k, {})
+        held = held_at_base(rows, LOSS, ("plant", "controller", DELAY), k, "contained")
         n0 = held.get(0, (0, 0))[1]
         htxt = f"{_margin_text(held, lambda m: f'{m:g}')} ({n0} seeds)" if n0 else "-"
         counts = [f"{cells[p][0]}/{cells[p][1]}" if p in cells else "" for p in ps]

@@ -51,6 +51,18 @@ def run_scenario(sc, tmp: Path, **opts) -> dict:
     return summary
 
 
+def inproc_and_udp(sc, tmp: Path, **opts) -> tuple[dict, dict]:
+    """``sc`` in process (into ``tmp/inproc``), then over UDP lock step on a free block of
+    ports (``tmp/udp``), the same options; both must exit 0. Returns their summaries."""
+    from cosim.net.common import free_base_port
+
+    ref, code_ref = execute(sc, RunOptions(out_dir=tmp / "inproc", **opts))
+    udp, code_udp = execute(sc, RunOptions(out_dir=tmp / "udp", transport="udp",
+                                           net={"base_port": free_base_port(sc.n)}, **opts))
+    assert code_ref == code_udp == 0, (ref.get("error"), udp.get("error"))
+    return ref, udp
+
+
 @pytest.fixture(scope="session")
 def paper_runs(tmp_path_factory):
     """paper_13uav at its own step (500 Hz) and at half of it (1000 Hz), run once."""

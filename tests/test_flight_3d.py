@@ -30,7 +30,7 @@ from cosim.plants.registry import make_plant
 from cosim.run import RunOptions, execute
 from cosim.scenario import load_scenario
 
-from .conftest import SCENARIOS, edited
+from .conftest import SCENARIOS, edited, inproc_and_udp
 
 SC = SCENARIOS / "flight_13uav_3d.toml"
 DT = 0.02            # the scenario's 50 Hz
@@ -132,14 +132,8 @@ def test_a_3d_aircraft_flock_over_udp_lock_step_is_the_in_process_one(tmp_path):
     """27 processes: the same final states to the bit, and the altitude extra rebuilt from
     the wire's z (the scenario's frame) plus [initial].altitude_m, so the altitude rule
     reads the same altitudes as in process."""
-    from cosim.net.common import free_base_port
-
-    sc = load_scenario(SC)
-    kw = dict(plant="pointmass", duration_s=0.4, record=False, report=False)
-    ref, code_ref = execute(sc, RunOptions(out_dir=tmp_path / "inproc", **kw))
-    udp, code_udp = execute(sc, RunOptions(out_dir=tmp_path / "udp", transport="udp",
-                                           net={"base_port": free_base_port(sc.n)}, **kw))
-    assert code_ref == code_udp == 0, (ref.get("error"), udp.get("error"))
+    ref, udp = inproc_and_udp(load_scenario(SC), tmp_path, plant="pointmass", duration_s=0.4,
+                              record=False, report=False)
     assert udp["final"]["positions_m"] == ref["final"]["positions_m"]
     assert udp["final"]["velocities_mps"] == ref["final"]["velocities_mps"]
     dev = ref["altitude_deviation_max_m"]

@@ -22,7 +22,7 @@ from cosim.net.common import free_base_port, processes_mentioning
 from cosim.run import RunOptions, execute
 from cosim.scenario import load_scenario
 
-from .conftest import SCENARIOS
+from .conftest import SCENARIOS, inproc_and_udp
 
 DURATION_S = 2.0
 
@@ -128,10 +128,7 @@ def test_lockstep_udp_reproduces_inproc_on_jsbsim_in_turbulence(tmp_path):
     gusty.write_text(text.replace('turbulence = "none"', 'turbulence = "light"'))
     sc = load_scenario(gusty)
     kw = dict(plant="jsbsim", duration_s=1.0, seed=3, record=False, report=False)
-    ref, code_ref = execute(sc, RunOptions(out_dir=tmp_path / "inproc", **kw))
-    udp, code_udp = execute(sc, RunOptions(out_dir=tmp_path / "udp", transport="udp",
-                                           net={"base_port": free_base_port(sc.n)}, **kw))
-    assert code_ref == code_udp == 0, (ref.get("error"), udp.get("error"))
+    ref, udp = inproc_and_udp(sc, tmp_path, **kw)
     p_ref = np.array(ref["final"]["positions_m"])
     p_udp = np.array(udp["final"]["positions_m"])
     assert np.max(np.abs(p_udp - p_ref)) <= 1e-6
@@ -158,12 +155,9 @@ def test_lockstep_udp_reproduces_inproc_for_the_laws_beyond_the_paper(law, tmp_p
     """W-MSR (its trimmed consensus), and paper-detect, whose every controller process runs
     the swarm's detector on the states it receives: UAV 6 flagged at 0.1 s, the layers
     built online, the same bits as in process."""
-    sc = load_scenario(SCENARIOS / "flight_13uav.toml")
-    kw = dict(plant="ideal", controller=law, duration_s=0.4, record=False, report=False)
-    ref, code_ref = execute(sc, RunOptions(out_dir=tmp_path / "inproc", **kw))
-    udp, code_udp = execute(sc, RunOptions(out_dir=tmp_path / "udp", transport="udp",
-                                           net={"base_port": free_base_port(sc.n)}, **kw))
-    assert code_ref == code_udp == 0, (ref.get("error"), udp.get("error"))
+    ref, udp = inproc_and_udp(load_scenario(SCENARIOS / "flight_13uav.toml"), tmp_path,
+                              plant="ideal", controller=law, duration_s=0.4, record=False,
+                              report=False)
     assert udp["final"]["positions_m"] == ref["final"]["positions_m"]
     assert udp["final"]["velocities_mps"] == ref["final"]["velocities_mps"]
     assert udp["counters"]["net"]["controllers_lost"] == []
