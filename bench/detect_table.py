@@ -147,6 +147,9 @@ if __name__ == "__main__":
     ap.add_argument("dirs", nargs="+", type=Path, help="sweep output directories")
     ap.add_argument("--figure", type=Path, default=None, help="also draw the figure here")
     args = ap.parse_args()
+    empty = [str(d) for d in args.dirs if not any(Path(d).glob("runs/*/summary.json"))]
+    if empty:
+        ap.error(f"no runs/*/summary.json under {', '.join(empty)} (a cosim sweep --out DIR)")
     print("\n".join(rows(args.dirs)))
     if args.figure is not None:
         figure(args.dirs, args.figure)
