@@ -58,7 +58,12 @@ viewer loads a recording chunk by chunk, so few entities load fast)::
     /plots/distance_to_malicious/target    delta_bar (12 m in the paper)
     /plots/estimate/{k_v,k_a,k_r}/{k_hat,k_true}
     /plots/lyapunov/{H,H_bar}
-    /plots/metrics/<name>                  the swarm metrics of swarm.parquet
+                                           with several malicious agents each of these
+                                           three per agent, under .../uav<id>/ (e.g.
+                                           /plots/estimate/uav5/k_r/k_hat)
+    /plots/metrics/<name>                  the swarm metrics of swarm.parquet (with
+                                           several malicious agents also each one's
+                                           containment_error_m.<id>)
     /plots/metrics_log10/<name>            log10 of those that span > LOG_DECADES decades
     /plots/plant/<name>                    per-agent plant extras (JSBSim/point-mass:
                                            attitude, airspeed, ...)
@@ -273,7 +278,7 @@ def _info_text(meta: dict) -> str:
             f"outcome **{meta.get('outcome', '?')}** after {meta.get('duration_s')} s simulated "
             f"(transport {meta.get('transport', 'inproc')}"
             + (f", run {run_id}" if run_id else "") + "). "
-            f"Malicious UAV {meta['malicious']} (red), Layer 2 {list(meta['layer2'])} (blue), "
+            + _malicious_text(meta) + f", Layer 2 {list(meta['layer2'])} (blue), "
             f"Layer 3 green; sensing radius R = {meta['R_m']:.4g} m; desired cage "
             f"(orange) of radius {meta['cage_radius_m']:.4g} m. "
             + ("Map: 3-D, x east, y north, z up, metres; the Altitude tab plots z. "
@@ -282,6 +287,14 @@ def _info_text(meta: dict) -> str:
             "Fig. 4's legend lists them.",
             ]
     return "\n\n".join(rows)
+
+
+def _malicious_text(meta: dict) -> str:
+    ids = [a["id"] for a in meta.get("agents") or [{"id": meta["malicious"]}]]
+    if len(ids) == 1:
+        return f"Malicious UAV {ids[0]} (red)"
+    return (f"Malicious UAVs {', '.join(map(str, ids))} (red; each has its own Layer 2, cage "
+            f"and plots; the view around a malicious agent follows UAV {ids[0]})")
 
 
 def roles_of(summary: dict) -> np.ndarray:
@@ -310,7 +323,25 @@ def _meta(summary: dict) -> dict:
         # the cages of the malicious agents after the first: [(id, offsets_m), ...]
         "other_cages": [(int(e["id"]), (e.get("cage") or {}).get("offsets_m"))
                         for e in ((summary.get("final") or {}).get("per_malicious") or [])[1:]],
+        "agents": _agents(summary),
     }
+
+
+def _agents(summary: dict) -> list[dict]:
+    """What the per-malicious-agent plots need, one dict per malicious agent: ``id``, the
+    swarm.parquet column ``suffix`` ("" for a single agent, ``.<id>`` for several), the
+    entity path segment ``seg`` ("" or ``/uav<id>``), a title prefix ``who``, its
+    ``layer2``, ``k_true`` and ``H_bar``."""
+    ids = [int(i) for i in summary["malicious"]]
+    each = {int(e["id"]): e for e in (summary.get("final") or {}).get("per_malicious") or []}
+    if len(ids) == 1 or not all(i in each for i in ids):
+        return [{"id": ids[0], "suffix": "", "seg": "", "who": "",
+                 "layer2": list(summary["layer2"]),
+                 "k_true": (summary.get("estimate") or {}).get("k_true"),
+                 "H_bar": (summary.get("lyapunov") or {}).get("H_bar")}]
+    return [{"id": i, "suffix": f".{i}", "seg": f"/uav{i}", "who": f"UAV {i}: ",
+             "layer2": list(each[i].get("layer2") or []), "k_true": each[i].get("k_true"),
+             "H_bar": each[i].get("H_bar")} for i in ids]
 
 
 def write_recording(path: Path, data: dict, summary: dict) -> Path:
@@ -353,7 +384,7 @@ def write_recording(path: Path, data: dict, summary: dict) -> Path:
     if adj is not None:
         _log_fig5(w, data["pos_m"], adj, meta, layout)
     _log_estimate(w, data, meta, layout)
-    _log_metrics(w, data, layout)
+    _log_metrics(w, data, meta, layout)
     _log_plant(w, data, meta, layout)
 
     t_end = float(t[-1]) if w.S else 1.0
@@ -610,19 +641,20 @@ def _log_altitude(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
 
 def _log_fig5(w: _Writer, pos: np.ndarray, adj: np.ndarray, meta: dict,
               layout: _Layout) -> None:
-    """Fig. 5: distances between the malicious agent and its (ever-)neighbours."""
-    i_f = int(meta["malicious"])
+    """Fig. 5: distances between each malicious agent and its (ever-)neighbours."""
     colors = agent_colors(meta["roles"])
-    d = np.linalg.norm(pos - pos[:, i_f][:, None, :], axis=-1)          # (S, N)
-    ever = np.flatnonzero(adj[:, i_f, :].any(axis=0))
-    shown = sorted({int(j) for j in meta["layer2"]} | {int(j) for j in ever})
-    w.series("/plots/distance_to_malicious/uav", d[:, shown], colors[shown],
-             [f"UAV {j}" for j in shown])
     delta = float(meta["cage_radius_m"])
-    w.series("/plots/distance_to_malicious/target", np.full(w.S, delta), (0, 0, 0),
-             f"target {delta:g} m", width=1.0)
-    layout.add("Distance", _Plot(f"Fig. 5: distance from UAV {i_f} (m)",
-                                 "/plots/distance_to_malicious", legend=True))
+    for agent in meta["agents"]:
+        i_f = agent["id"]
+        root = "/plots/distance_to_malicious" + agent["seg"]
+        d = np.linalg.norm(pos - pos[:, i_f][:, None, :], axis=-1)          # (S, N)
+        ever = np.flatnonzero(adj[:, i_f, :].any(axis=0))
+        shown = sorted({int(j) for j in agent["layer2"]} | {int(j) for j in ever} - {i_f})
+        w.series(f"{root}/uav", d[:, shown], colors[shown], [f"UAV {j}" for j in shown])
+        w.series(f"{root}/target", np.full(w.S, delta), (0, 0, 0), f"target {delta:g} m",
+                 width=1.0)
+        layout.add("Distance", _Plot(f"Fig. 5: distance from UAV {i_f} (m)", root,
+                                     legend=True))
 
 
 def _same_scale(values: np.ndarray, ref: float) -> bool:
@@ -636,38 +668,44 @@ def _same_scale(values: np.ndarray, ref: float) -> bool:
 
 
 def _log_estimate(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
-    """k_hat against k (each gain its own plot) and H (against H_bar if on its scale)."""
-    k_true = meta.get("k_true")
-    for k, name in enumerate(("k_v", "k_a", "k_r")):
-        key = f"swarm.k_hat_{name[-1]}"
-        if key not in data or not np.any(np.isfinite(data[key])):
-            continue
-        v = np.asarray(data[key], float)
-        w.series(f"/plots/estimate/{name}/k_hat", v, PALETTE[0], f"{name} estimate")
-        title = f"{name}: estimate of the malicious gain"
-        legend = False
-        if k_true is not None:
-            true = float(k_true[k])
-            if _same_scale(v, true):
-                w.series(f"/plots/estimate/{name}/k_true", np.full(w.S, true), PALETTE[3],
-                         f"{name} true", width=1.0)
-                legend = True
-            else:
-                title += f" (true {true:.4g}, off this scale)"
-        layout.add("Estimate, H", _Plot(title, f"/plots/estimate/{name}", legend=legend))
-    if "swarm.H" in data and np.any(np.isfinite(data["swarm.H"])):
-        H = np.asarray(data["swarm.H"], float)
-        w.series("/plots/lyapunov/H", H, PALETTE[4], "H")
-        title, legend = "energy function H of (H)", False
-        H_bar = meta.get("H_bar")
-        if H_bar is not None:
-            if _same_scale(H, float(H_bar)):
-                w.series("/plots/lyapunov/H_bar", np.full(w.S, float(H_bar)), (0, 0, 0),
-                         "H_bar", width=1.0)
-                legend = True
-            else:
-                title += f" (bound H_bar = {float(H_bar):.4g}, off this scale)"
-        layout.add("Estimate, H", _Plot(title, "/plots/lyapunov", legend=legend))
+    """k_hat against k (each gain its own plot) and H (against H_bar if on its scale), for
+    each malicious agent (several: the titles name the agent)."""
+    for agent in meta["agents"]:
+        seg, suffix, who = agent["seg"], agent["suffix"], agent["who"]
+        k_true = agent.get("k_true")
+        for k, name in enumerate(("k_v", "k_a", "k_r")):
+            key = f"swarm.k_hat_{name[-1]}{suffix}"
+            if key not in data or not np.any(np.isfinite(data[key])):
+                continue
+            v = np.asarray(data[key], float)
+            root = f"/plots/estimate{seg}/{name}"
+            w.series(f"{root}/k_hat", v, PALETTE[0], f"{name} estimate")
+            title = f"{who}{name}: estimate of the malicious gain"
+            legend = False
+            if k_true is not None:
+                true = float(k_true[k])
+                if _same_scale(v, true):
+                    w.series(f"{root}/k_true", np.full(w.S, true), PALETTE[3],
+                             f"{name} true", width=1.0)
+                    legend = True
+                else:
+                    title += f" (true {true:.4g}, off this scale)"
+            layout.add("Estimate, H", _Plot(title, root, legend=legend))
+        key = f"swarm.H{suffix}"
+        if key in data and np.any(np.isfinite(data[key])):
+            H = np.asarray(data[key], float)
+            root = f"/plots/lyapunov{seg}"
+            w.series(f"{root}/H", H, PALETTE[4], "H")
+            title, legend = f"{who}energy function H of (H)", False
+            H_bar = agent.get("H_bar")
+            if H_bar is not None:
+                if _same_scale(H, float(H_bar)):
+                    w.series(f"{root}/H_bar", np.full(w.S, float(H_bar)), (0, 0, 0),
+                             "H_bar", width=1.0)
+                    legend = True
+                else:
+                    title += f" (bound H_bar = {float(H_bar):.4g}, off this scale)"
+            layout.add("Estimate, H", _Plot(title, root, legend=legend))
 
 
 def _unit(name: str) -> str:
@@ -685,21 +723,31 @@ def _label(name: str) -> str:
     return base.replace("_", " ") + (f" ({unit})" if unit else "")
 
 
-def _log_metrics(w: _Writer, data: dict, layout: _Layout) -> None:
-    """The swarm metrics, one plot each in its own colour; log10 where they span decades."""
+def _log_metrics(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
+    """The swarm metrics, one plot each in its own colour; log10 where they span decades.
+    With several malicious agents each one's containment error has a plot of its own (the
+    unsuffixed column, the first agent's, is not drawn twice) and the first agent's other
+    metrics say whose they are."""
+    many = len(meta["agents"]) > 1
+    first = meta["agents"][0]["id"]
     names = [k[len("swarm."):] for k in data
              if k.startswith("swarm.") and not k.startswith(("swarm.k_hat", "swarm.H"))]
+    if many:
+        names = [n for n in names if n != "containment_error_m"]
     for n, name in enumerate(names):
         v = np.asarray(data["swarm." + name], float)
         color = PALETTE[n % len(PALETTE)]
-        w.series(f"/plots/metrics/{name}", v, color, _label(name))
+        base, _, who = name.partition(".")
+        label = _label(base) + (f", UAV {who}" if who else "")
+        if many and not who and base.startswith("malicious_"):
+            label += f", UAV {first}"
+        w.series(f"/plots/metrics/{name}", v, color, label)
         fin = v[np.isfinite(v)]
         if len(fin) and fin.min() > 0 and np.log10(fin.max() / fin.min()) > LOG_DECADES:
-            w.series(f"/plots/metrics_log10/{name}", np.log10(v), color, "log10 " + _label(name))
-            layout.add("Metrics", _Plot(f"log10 of {_label(name)}",
-                                        f"/plots/metrics_log10/{name}"))
+            w.series(f"/plots/metrics_log10/{name}", np.log10(v), color, "log10 " + label)
+            layout.add("Metrics", _Plot(f"log10 of {label}", f"/plots/metrics_log10/{name}"))
         else:
-            layout.add("Metrics", _Plot(_label(name), f"/plots/metrics/{name}"))
+            layout.add("Metrics", _Plot(label, f"/plots/metrics/{name}"))
 
 
 def _log_plant(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:

@@ -335,13 +335,15 @@ def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop) -
 
 def _per_malicious(ctrl, res, cfg, containment_tol_m: float) -> list[dict]:
     """:func:`cosim.metrics.per_malicious` at the end of the run, with each malicious agent's
-    k_hat, k_true, acceleration (m/s^2) and cage (members, offsets_m)."""
+    k_hat, k_true, H_bar (None without an estimator), acceleration (m/s^2) and cage (members,
+    offsets_m)."""
     groups = [(g.id, g.layer2) for g in ctrl.groups]
     each = per_malicious(res.final_pos_m, res.final_adj, groups, cfg.cage_radius_m,
                          containment_tol_m)
     for e, g in zip(each, ctrl.groups):
         e["k_hat"] = None if g.estimator is None else g.estimator.k_hat.tolist()
         e["k_true"] = g.k_true.tolist()
+        e["H_bar"] = None if g.H_bar is None else float(g.H_bar)
         e["malicious_accel_mps2"] = float(np.linalg.norm(res.final_u_mps2[g.id]))
         e["cage"] = {"members": [int(j) for j in g.cage.members],
                      "offsets_m": np.asarray(g.cage.offsets_m).tolist()}

@@ -60,7 +60,7 @@ class FinalState:
     #: (cosim.metrics.malicious_in_hull); None in 2-D
     malicious_in_hull: bool | None = None
     #: one entry per malicious agent (cosim.metrics.per_malicious, plus its k_hat, k_true,
-    #: accel and cage); with several, the keys above are the worst agent's
+    #: H_bar, accel and cage); with several, the keys above are the worst agent's
     #: (cosim.metrics.worst_malicious; malicious_accel_mps2 the largest, malicious_in_hull
     #: all of them)
     per_malicious: list[dict] | None = None

@@ -192,6 +192,42 @@ def test_recording_and_figure_show_each_cage(shipped_run):
     assert [i for i, _ in _cages(s)] == [0, 1]
 
 
+def test_recording_has_each_malicious_agents_plots(shipped_run):
+    """The recording's Distance and Estimate, H tabs have Fig. 5, k_hat and H of each
+    malicious agent, titled with its id, their values those of swarm.parquet's
+    ``<name>.<id>`` columns; each agent's containment error is a metric of its own."""
+    import pyarrow.parquet as pq
+
+    from .test_recording import _blueprint_views, _contents, _logged, _series_names
+
+    _, s = shipped_run
+    path = s["out"] / "recording.rrd"
+    entities = _contents(path)[0]
+    views, containers = _blueprint_views(path)
+    by_origin = {v["origin"]: v for v in views.values() if v["class"] == "TimeSeries"}
+    sw = pq.read_table(s["out"] / "swarm.parquet").to_pydict()
+    for e in s["final"]["per_malicious"]:
+        i = e["id"]
+        fig5 = by_origin[f"/plots/distance_to_malicious/uav{i}"]
+        assert fig5["name"] == f"Fig. 5: distance from UAV {i} (m)"
+        names = _series_names(path, entities, fig5["origin"])
+        assert {f"UAV {j}" for j in e["layer2"]} <= set(names) and f"UAV {i}" not in names
+        for c, gain in zip("var", ("k_v", "k_a", "k_r")):
+            view = by_origin[f"/plots/estimate/uav{i}/{gain}"]
+            assert view["name"].startswith(f"UAV {i}: {gain}")
+            got = _logged(path, f"/plots/estimate/uav{i}/{gain}/k_hat", "Scalars:scalars")
+            assert [v[0] for _, v in sorted(got.items())] == sw[f"k_hat_{c}.{i}"]
+        H = _logged(path, f"/plots/lyapunov/uav{i}/H", "Scalars:scalars")
+        assert [v[0] for _, v in sorted(H.items())] == sw[f"H.{i}"]
+        assert by_origin[f"/plots/lyapunov/uav{i}"]["name"].startswith(f"UAV {i}: ")
+        cont = by_origin[f"/plots/metrics/containment_error_m.{i}"]
+        assert cont["name"] == f"containment error (m), UAV {i}"
+    # the first agent's unsuffixed copies are not drawn a second time
+    assert "/plots/estimate/k_v" not in by_origin and "/plots/lyapunov" not in by_origin
+    assert "/plots/metrics/containment_error_m" not in by_origin
+    assert {"Distance", "Estimate, H", "Metrics"} <= set(containers)
+
+
 def test_telemetry_and_figure_have_every_malicious_agents_estimate(shipped_run, monkeypatch):
     """swarm.parquet: k_hat, H and the containment error of each malicious agent as
     ``<name>.<id>`` (the unsuffixed columns are the first's); the last sample's equal the
