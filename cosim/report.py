@@ -23,6 +23,8 @@ Figures are drawn with matplotlib's Agg canvas (no display needed).
 """
 from __future__ import annotations
 
+import math
+
 from pathlib import Path
 
 import numpy as np
@@ -54,8 +56,12 @@ def _rgb(c) -> tuple:
 
 
 def _title(s: dict) -> str:
-    return (f"{s['scenario']}: {s['controller']} controller, {s['plant']} plant, "
-            f"seed {s['seed']}  (outcome: {s['outcome']})  run {s.get('run_id') or '?'}")
+    """The run's line under a figure's title; the run id on a line of its own when the whole
+    would not fit a 10-inch figure (a long scenario name)."""
+    what = (f"{s['scenario']}: {s['controller']} controller, {s['plant']} plant, "
+            f"seed {s['seed']}  (outcome: {s['outcome']})")
+    run = f"run {s.get('run_id') or '?'}"
+    return f"{what}  {run}" if len(what) + len(run) <= 110 else f"{what}\n{run}"
 
 
 def _finite_lim(lo, hi, pad_frac=0.0):
@@ -89,14 +95,16 @@ def _layer_legend(ax, loc="best", extra=()):
 
 
 def _agents_legend(fig, ax, roles, colors):
-    """One legend entry per UAV, grouped by layer, beside the axes."""
+    """One legend entry per UAV, grouped by layer, to the right of the figure's axes (a
+    figure legend: the constrained layout gives it a column of its own instead of
+    stretching the row of ``ax`` to its height; up to 30 entries a column)."""
     from matplotlib.lines import Line2D
 
     order = sorted(range(len(roles)), key=lambda i: (roles[i], i))
     handles = [Line2D([], [], color=_rgb(colors[i]), lw=2,
                       label=f"UAV {i} ({LAYER_NAMES[int(roles[i])]})") for i in order]
-    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8,
-              frameon=False, title="UAV (layer)", title_fontsize=8)
+    fig.legend(handles=handles, loc="outside right upper", fontsize=8, frameon=False,
+               title="UAV (layer)", title_fontsize=8, ncols=max(1, math.ceil(len(order) / 30)))
 
 
 def _plot_agents(ax, t, y, roles, colors, i_f):
@@ -168,9 +176,19 @@ def _neighbour_pairs(s: dict, a: dict):
     return adj, d
 
 
+def _layer2_of(s: dict) -> list[tuple[int, list[int]]]:
+    """(malicious id, its Layer 2) of every malicious agent (one: the summary's layer2)."""
+    each = (s.get("final") or {}).get("per_malicious") or []
+    if len(each) > 1:
+        return [(int(e["id"]), [int(j) for j in e["layer2"]]) for e in each]
+    return [(int(s["malicious"][0]), [int(j) for j in s["layer2"]])]
+
+
 def _distances_axes(ax, s, a, adj, d, title=True, legend=True):
     t = a["t_s"]
-    roles, i_f = roles_of(s), int(s["malicious"][0])
+    roles = roles_of(s)
+    groups = _layer2_of(s)
+    ids = {i for i, _ in groups}
     N = len(roles)
     delta, R = float(s["cage"]["radius_m"]), float(s["sensing_radius_m"])
     iu, ju = np.triu_indices(N, 1)
@@ -178,24 +196,29 @@ def _distances_axes(ax, s, a, adj, d, title=True, legend=True):
     others = 0
     for p in np.flatnonzero(ever):
         i, j = iu[p], ju[p]
-        if i_f in (i, j):
+        if i in ids or j in ids:
             continue
         # drawn only while they are neighbours (NaN elsewhere), as in a neighbour plot
         y = np.where(adj[:, i, j], d[:, i, j], np.nan)
         ax.plot(t, y, color="0.72", lw=0.7, zorder=1)
         others += 1
-    nbrs = sorted(set(int(j) for j in s["layer2"])
-                  | set(int(j) for j in np.flatnonzero(adj[:, i_f, :].any(axis=0))))
     from matplotlib.lines import Line2D
 
     handles = []
-    for n, j in enumerate(nbrs):
-        y = np.where(adj[:, i_f, j], d[:, i_f, j], np.nan)
-        lay = LAYER_NAMES[int(roles[j])]
-        col = NEIGHBOUR_COLORS[n % len(NEIGHBOUR_COLORS)]
-        ls = "-" if roles[j] == 2 else "--"
-        ax.plot(t, y, color=col, lw=1.8, ls=ls, zorder=3)
-        handles.append(Line2D([], [], color=col, lw=1.8, ls=ls, label=f"UAV {i_f}-{j} ({lay})"))
+    drawn = set()
+    for i_f, layer2 in groups:   # each malicious agent's neighbours in colour
+        nbrs = sorted(set(layer2) | set(int(j) for j in np.flatnonzero(adj[:, i_f, :].any(axis=0))))
+        for j in nbrs:
+            if (min(i_f, j), max(i_f, j)) in drawn:
+                continue
+            drawn.add((min(i_f, j), max(i_f, j)))
+            y = np.where(adj[:, i_f, j], d[:, i_f, j], np.nan)
+            lay = LAYER_NAMES[int(roles[j])]
+            col = NEIGHBOUR_COLORS[(len(drawn) - 1) % len(NEIGHBOUR_COLORS)]
+            ls = "-" if roles[j] == 2 else "--"
+            ax.plot(t, y, color=col, lw=1.8, ls=ls, zorder=3)
+            handles.append(Line2D([], [], color=col, lw=1.8, ls=ls,
+                                  label=f"UAV {i_f}-{j} ({lay})"))
     ax.axhline(delta, color="k", ls=(0, (4, 3)), lw=1.3, zorder=5)
     ax.axhline(R, color="k", ls=":", lw=1.0, zorder=2)
     handles += [Line2D([], [], color="k", ls=(0, (4, 3)), lw=1.3,
@@ -209,7 +232,10 @@ def _distances_axes(ax, s, a, adj, d, title=True, legend=True):
     ax.grid(alpha=0.3)
     if legend:
         ax.legend(handles=handles, fontsize=7, loc="lower center", ncol=3, framealpha=0.9,
-                  title=f"distances to the malicious UAV {i_f} (coloured) and the others",
+                  title=(f"distances to the malicious UAV {groups[0][0]}" if len(groups) == 1
+                         else "distances to the malicious UAVs "
+                         + ", ".join(str(i) for i, _ in groups))
+                  + " (coloured) and the others",
                   title_fontsize=7)
     return handles
 

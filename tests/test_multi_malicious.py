@@ -261,6 +261,12 @@ def test_telemetry_and_figure_have_every_malicious_agents_estimate(shipped_run, 
     for i in (0, 1):
         assert any(x.startswith("estimate") and x.endswith(f"UAV {i}") for x in labels), labels
         assert f"containment error (m), UAV {i}" in labels
+    # Fig. 5: each malicious agent's distances to its own Layer 2 in colour
+    labels.clear()
+    report.fig5(sv, a, s["out"] / "fig5_check.png")
+    for e in s["final"]["per_malicious"]:
+        for j in e["layer2"]:
+            assert f"UAV {e['id']}-{j} (Layer 2)" in labels, labels
 
 
 def test_one_malicious_summary_has_one_entry_equal_to_its_keys(tmp_path):
