@@ -1,7 +1,7 @@
 """Real-time factor against the number of UAVs, for generated swarms (cosim.generate).
 
 Usage: python bench/bench_scale.py [--sizes 13,50,100,200,500,1000] [--duration 10]
-                                   [--jsbsim-sizes 13,50,100] [--jsbsim-duration 10]
+                                   [--jsbsim-sizes 13,50,100] [--jsbsim-duration 10] [--pairs 5]
                                    [--max-steps N] [--neighbours auto|dense|sparse]
 
 Cases, each on a generated lattice (``cosim generate --n N --layout lattice``), in
@@ -12,7 +12,10 @@ process, no recording and no figures, one run each:
 * ideal plant at 500 Hz with the paper's gains (``--from scenarios/paper_13uav.toml``);
 * JSBSim (``--from scenarios/flight_13uav.toml --plant jsbsim``) beside the same N JSBSim
   models stepped bare at the same physics rate for the same simulated time
-  (bench/bench_jsbsim_bare.py's swarm), in the same run.
+  (bench/bench_jsbsim_bare.py's swarm), in the same run: ``--pairs`` times each, in
+  process then bare, so that each ratio is of two runs adjacent in time (this machine's
+  speed drifts 10-30 % over minutes); the table shows the median run of each, the ratio
+  line the median of the per-pair ratios with their range.
 
 For large N a case may be shortened so that it runs at most ``--max-steps`` control steps
 times 100 UAVs of work (the duration actually run is printed). Prints one table
@@ -28,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import statistics
 import sys
 import tempfile
 import time
@@ -126,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--jsbsim-sizes", default="13,50,100")
     ap.add_argument("--jsbsim-duration", type=float, default=10.0)
+    ap.add_argument("--pairs", type=int, default=5,
+                    help="JSBSim: in-process and bare runs, alternated, this many times each")
     ap.add_argument("--max-steps", type=int, default=5000,
                     help="shorten a case above this many control steps x 100 UAVs")
     ap.add_argument("--neighbours", choices=neighbours.MODES, default="auto")
@@ -148,13 +154,26 @@ def main(argv: list[str] | None = None) -> int:
                   f"({r['cpu_s']:.1f} CPU s), {r['rtf']:.2f}x, run loop "
                   f"{r['loop_cpu_per_s']:.4f} CPU s per sim s ({r['outcome']})", flush=True)
     phys = _scenario(13, FLIGHT)["flight"]["physics_rate_hz"]
+    pairs: dict[int, list[tuple[float, float]]] = {}
     for n in jsizes:
-        r = run_case(n, FLIGHT, "jsbsim", a.jsbsim_duration)
-        b = run_bare(n, phys, a.jsbsim_duration)
+        rs, bs = [], []
+        for _ in range(a.pairs):   # in process, then bare, adjacent in time
+            r = run_case(n, FLIGHT, "jsbsim", a.jsbsim_duration)
+            b = run_bare(n, phys, a.jsbsim_duration)
+            rs.append(r)
+            bs.append(b)
+            pairs.setdefault(n, []).append((r["rtf"] / b["rtf"],
+                                            b["cpu_s"] / b["sim_s"] / r["loop_cpu_per_s"]))
+        r = min(rs, key=lambda x: abs(x["rtf"] - statistics.median(y["rtf"] for y in rs)))
+        b = min(bs, key=lambda x: abs(x["rtf"] - statistics.median(y["rtf"] for y in bs)))
         table.setdefault("jsbsim in process", []).append((n, r))
         table.setdefault(f"jsbsim bare, {phys} Hz", []).append((n, b))
-        print(f"jsbsim: N = {n}: in process {r['rtf']:.2f}x, bare {b['rtf']:.2f}x, "
-              f"ratio {r['rtf'] / b['rtf']:.2f}", flush=True)
+        wall = [w for w, _ in pairs[n]]
+        cpu = [c for _, c in pairs[n]]
+        print(f"jsbsim: N = {n}: in process {r['rtf']:.2f}x, bare {b['rtf']:.2f}x (medians of "
+              f"{a.pairs}); ratio per pair by the wall clock {statistics.median(wall):.2f} "
+              f"({min(wall):.2f}-{max(wall):.2f}), by CPU time {statistics.median(cpu):.2f} "
+              f"({min(cpu):.2f}-{max(cpu):.2f})", flush=True)
     print()
     print("| case | N | simulated s | wall s | real-time factor | CPU s (whole run) "
           "| run-loop CPU s per sim s | sim s per run-loop CPU s |")
@@ -171,11 +190,13 @@ def main(argv: list[str] | None = None) -> int:
                   f"N^{growth_exponent(rows, key='cpu_s'):.2f}, run-loop CPU time ~ "
                   f"N^{growth_exponent(rows, key='loop_cpu_per_s', per_sim=False):.2f} "
                   "(N = 100..1000)")
-    for (n, r), (_, b) in zip(table.get("jsbsim in process", []),
-                              table.get(f"jsbsim bare, {phys} Hz", []), strict=True):
-        print(f"jsbsim N = {n}: in process / bare = {r['rtf'] / b['rtf']:.2f} by the wall "
-              f"clock, {b['cpu_s'] / b['sim_s'] / r['loop_cpu_per_s']:.2f} by CPU time "
-              "(run loop against the bare stepping)")
+    for n, ratios in pairs.items():
+        wall = [w for w, _ in ratios]
+        cpu = [c for _, c in ratios]
+        print(f"jsbsim N = {n}: in process / bare, median of {len(ratios)} pairs = "
+              f"{statistics.median(wall):.2f} by the wall clock ({min(wall):.2f}-{max(wall):.2f}), "
+              f"{statistics.median(cpu):.2f} by CPU time ({min(cpu):.2f}-{max(cpu):.2f}; the "
+              "run loop against the bare stepping)")
     print(f"bench total {time.perf_counter() - t0:.0f} s")
     return 0
 

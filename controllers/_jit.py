@@ -23,7 +23,9 @@ evaluated with it, to the last bit. One controller process per UAV
 
 Kernels: :func:`controllers.graph.pair_geometry`, :func:`controllers.cage.cage_rows`,
 :func:`controllers.cage.cage_energy`, :func:`controllers.adaptive.adaptive_rows`,
-:func:`controllers.malicious.regressor_rows`, :func:`controllers.estimator.estimator_step`;
+:func:`controllers.malicious.regressor_sums`, :func:`controllers.malicious.regressor_times`,
+:func:`controllers.estimator.estimator_step`; the paper's law for the whole swarm in one call,
+:func:`controllers.paper_fused.paper_step`, built of those (tests/test_paper_fused.py);
 over the candidate pairs of :mod:`controllers.neighbours` (above 64 agents):
 :func:`controllers.neighbours.sparse_pair_geometry` and
 :func:`controllers.adaptive.adaptive_rows_sparse`, each checked against its all-pairs

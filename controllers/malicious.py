@@ -140,7 +140,24 @@ def regressor_reference(geo: Geometry, i_f: int, nbr: np.ndarray, R_m: float,
 
 def malicious_accel(C: np.ndarray, k: np.ndarray) -> np.ndarray:
     """(a3)-(aa3) in regressor form: :math:`u_{i_f} = -C_{i_f} k`, (m,) m/s^2."""
-    return -C @ k
+    return -regressor_times(np.ascontiguousarray(C, dtype=float),
+                            np.ascontiguousarray(k, dtype=float))
+
+
+@jit
+def regressor_times(C, k):
+    """C k for a regressor C (m, 3) and gains k (3,): (m,), each row summed in the order
+    k_v, k_a, k_r. A compiled loop rather than numpy's ``C @ k`` (which may hand the
+    product to BLAS, whose fused multiply-adds round differently), so that
+    :mod:`controllers.paper_fused` gets the same bits."""
+    m = C.shape[0]
+    out = np.empty(m)
+    for c in range(m):
+        acc = 0.0
+        for q in range(3):
+            acc += C[c, q] * k[q]
+        out[c] = acc
+    return out
 
 
 def balance_point(pos_m: np.ndarray, i_f: int, nbrs, R_m: float, E: float,

@@ -39,7 +39,7 @@ from .detect import Detection, ResidualDetector
 from .estimator import ParameterEstimator
 from .law import LawSample, LawSetup
 from .layers import Layers, neighbour_assumptions, online_group_refusals
-from .malicious import regressor
+from .malicious import regressor, regressor_times
 from .paper import PaperLaw
 
 __all__ = ["DetectingPaperLaw", "OnlineGroup"]
@@ -106,7 +106,7 @@ class DetectingPaperLaw:
         pred = np.zeros_like(a2)
         c_hats = [regressor(geo, g.agent, geo.adj_row(g.agent) & g.l2_mask, cfg.R_m, cfg.E)
                   for g in self.groups]
-        ffs = [c @ g.estimator.k_hat for g, c in zip(self.groups, c_hats)]
+        ffs = [regressor_times(c, g.estimator.k_hat) for g, c in zip(self.groups, c_hats)]
         self._paper(LawSample(geo, s.vel_mps, s.dt_s, None, self._all, ffs[0],
                               ffs if len(ffs) > 1 else None), pred)
         pred[self._flagged] = a2[self._flagged]

@@ -20,6 +20,7 @@ from .conventional import conventional_law
 from .law import LawBuilder
 from .paper import PaperLaw
 from .paper_detect import DetectingPaperLaw
+from .paper_fused import fused_paper_step
 from .predict import PredictivePaperLaw
 from .wmsr import wmsr_law
 
@@ -51,6 +52,9 @@ class LawSpec:
         (``--transport udp`` is then refused with this reason, as is ``cosim controller``).
     dense_only : the law needs the all-pairs neighbour geometry (refused for swarms
         large enough to use the candidate pairs, :func:`controllers.neighbours.use_sparse`).
+    fused : None, or ``fused(controller) -> step or None``: the whole swarm's sample in one
+        compiled call, the same to the bit as the general evaluation, where it covers the
+        controller's case (None where it does not); :mod:`controllers.paper_fused`.
     """
 
     name: str
@@ -61,6 +65,7 @@ class LawSpec:
     cage: bool = False
     inproc_only: str | None = None
     dense_only: bool = False
+    fused: Callable | None = None
 
 
 #: every law by name, in the order they were registered
@@ -119,10 +124,10 @@ def _literal(cfg: FlockingConfig) -> FlockingConfig:
 for _spec in (
     LawSpec("paper", "the paper's laws, (b3) with the estimator and (u3); the scenario's "
             "settings (proof-consistent by default)", PaperLaw, estimator=True,
-            cage=True),
+            cage=True, fused=fused_paper_step),
     LawSpec("paper-literal", "the paper's laws exactly as printed: (estimate) with its "
             "printed sign, (b3) over V_l, sgn in (u3) with unbounded gains, no guard",
-            PaperLaw, _literal, estimator=True, cage=True),
+            PaperLaw, _literal, estimator=True, cage=True, fused=fused_paper_step),
     LawSpec("conventional", "every normal agent on the conventional law (a2)",
             conventional_law),
     LawSpec("wmsr", "every normal agent on (a2) with its velocity consensus W-MSR-trimmed "

@@ -24,7 +24,7 @@ from .law import LawSample, LawSetup
 from .layers import Layers, assign_layers
 from .conventional import conventional_accel
 from .malicious import (MaliciousAgent, acting_agent, malicious_accel, regressor,
-                        scheduled_gains)
+                        regressor_times, scheduled_gains)
 from .neighbours import NeighbourSearch, group_view, local_cage, row_view, use_sparse
 from .registry import get_law, law_names, preset
 from .vertical import damp_climb
@@ -104,10 +104,13 @@ class SwarmController:
         (the candidate pairs of :class:`controllers.neighbours.NeighbourSearch`, O(N k)
         per evaluation, the same results to the bit) or None/"auto": by N
         (:func:`controllers.neighbours.use_sparse`).
+    fused : use the law's fused step (:attr:`controllers.registry.LawSpec.fused`) where
+        it covers this case, for the samples of every agent (``rows`` None); False: the
+        general evaluation always (the same results to the bit, tests/test_paper_fused.py).
     """
 
     def __init__(self, cfg: FlockingConfig, pos0_m: np.ndarray, vel0_mps: np.ndarray,
-                 neighbours: str | None = None):
+                 neighbours: str | None = None, fused: bool = True):
         self.spec = get_law(cfg.law)
         self.cfg = cfg
         n, m = pos0_m.shape
@@ -133,6 +136,8 @@ class SwarmController:
             cages=tuple(g.cage for g in self.groups), H_bars=tuple(g.H_bar for g in self.groups)))
         self._adj = None
         self._search = NeighbourSearch(cfg.R_m) if use_sparse(n, neighbours) else None
+        # the whole sample in one compiled call where the law has one for this case
+        self._fused = self.spec.fused(self) if fused and self.spec.fused else None
 
     @property
     def k_true(self) -> np.ndarray:
@@ -205,6 +210,8 @@ class SwarmController:
             process per UAV (cosim.net) reproduce the in-process run. H and
             k_hat are reported only when the estimator was advanced.
         """
+        if rows is None and self._fused is not None:
+            return self._fused(pos_m, vel_mps, dt_s, want_H)
         cfg = self.cfg
         t_s = self._steps * dt_s + 0.5 * dt_s  # half a period early: the sample nearest a change
         self._follow_schedules(t_s)
@@ -220,7 +227,8 @@ class SwarmController:
         c_hats = [self._group_sample(g, geo, u, sel) for g in self.groups]
         if self._moves:
             moved = self._moved_rows(geo, u, sel)
-        ffs = [None if c is None else c @ g.estimator.k_hat for g, c in zip(self.groups, c_hats)]
+        ffs = [None if c is None else regressor_times(c, g.estimator.k_hat)
+               for g, c in zip(self.groups, c_hats)]
         sample = LawSample(geo, vel_mps, dt_s, sel, normal, ffs[0],
                            ffs if len(ffs) > 1 else None)
         self.law(sample, u)

@@ -38,7 +38,7 @@ import numpy as np
 
 from controllers.neighbours import SparseGeometry, lose_edges, min_separation
 
-from .metrics import containment_error, sample_checks, velocity_spread
+from .metrics import containment_error, sample_checks
 from .telemetry import TelemetryBuffer
 
 __all__ = ["LoopResult", "StopRequest", "run_loop", "setpoint_precision"]
@@ -121,15 +121,19 @@ def _swarm_row(info, st, malicious: int, l2: list, cage_radius_m: float, sep: fl
     malicious agent's estimate, H and containment error, and with several malicious
     agents (``groups``: (id, Layer 2) each) every one's as ``<name>.<id>``."""
     u, k_hat = info.u_mps2, info.k_hat
+    spread, contain, u_max = _sample_numbers(np.ascontiguousarray(st.pos_m),
+                                             np.ascontiguousarray(st.vel_mps),
+                                             np.ascontiguousarray(u), malicious,
+                                             np.asarray(l2, dtype=np.intp), float(cage_radius_m))
     row = {
         "H": info.H,
         "k_hat_v": np.nan if k_hat is None else k_hat[0],
         "k_hat_a": np.nan if k_hat is None else k_hat[1],
         "k_hat_r": np.nan if k_hat is None else k_hat[2],
-        "velocity_spread_mps": velocity_spread(st.vel_mps),
-        "containment_error_m": containment_error(st.pos_m, malicious, l2, cage_radius_m),
+        "velocity_spread_mps": spread,
+        "containment_error_m": contain,
         "malicious_accel_mps2": float(np.linalg.norm(u[malicious])),
-        "max_control_mps2": float(np.max(np.linalg.norm(u, axis=1))),
+        "max_control_mps2": u_max,
         "min_separation_m": sep,
         "malicious_n_neighbours": int(_adj_row(info.geo, malicious).sum()),
     }
@@ -142,6 +146,51 @@ def _swarm_row(info, st, malicious: int, l2: list, cage_radius_m: float, sep: fl
             row[f"containment_error_m.{i}"] = containment_error(st.pos_m, i, list(layer2),
                                                                 cage_radius_m)
     return row
+
+
+@numba.njit(cache=True, nogil=True)
+def _nanmax(a, b):
+    """max(a, b), NaN if either is (as numpy's max propagates it)."""
+    if math.isnan(a) or math.isnan(b):
+        return math.nan
+    return max(a, b)
+
+
+@numba.njit(cache=True, nogil=True)
+def _sample_numbers(pos_m, vel_mps, u_mps2, malicious, layer2, radius_m):
+    """(velocity_spread, containment_error, max |u_i|) of one sample in one compiled call:
+    :func:`cosim.metrics.velocity_spread`, :func:`cosim.metrics.containment_error` and
+    ``max(np.linalg.norm(u, axis=1))`` with numpy's order of operations (the mean over the
+    agents summed in id order, each row's squares in component order), to the bit.
+    Positions (N, m) m, velocities (N, m) m/s, u (N, m) m/s^2; layer2 (s,) ids."""
+    n, m = vel_mps.shape
+    mean = np.zeros(m)
+    for i in range(n):
+        for c in range(m):
+            mean[c] += vel_mps[i, c]
+    for c in range(m):
+        mean[c] = mean[c] / n
+    worst = -math.inf
+    for i in range(n):
+        s2 = 0.0
+        for c in range(m):
+            d = vel_mps[i, c] - mean[c]
+            s2 += d * d
+        worst = _nanmax(worst, s2)
+    contain = -math.inf
+    for j in layer2:
+        s2 = 0.0
+        for c in range(m):
+            d = pos_m[j, c] - pos_m[malicious, c]
+            s2 += d * d
+        contain = _nanmax(contain, abs(math.sqrt(s2) - radius_m))
+    u_max = -math.inf
+    for i in range(n):
+        s2 = 0.0
+        for c in range(m):
+            s2 += u_mps2[i, c] * u_mps2[i, c]
+        u_max = _nanmax(u_max, math.sqrt(s2))
+    return math.sqrt(worst), contain, u_max
 
 
 def _adj_row(geo, i: int) -> np.ndarray:

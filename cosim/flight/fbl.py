@@ -341,6 +341,11 @@ def _solve(params: AircraftParams, state: np.ndarray, u: np.ndarray, tau_s: floa
 
 _NO_REF = np.zeros(0)
 
+#: the compiled inverse, ``inverse_kernel(state, u, alt_ref_m, planar, constants)`` ->
+#: ((5, N) bank_rad, lift_N, thrust_N, drag_N, lift_max_N; (6, N) bits); ``alt_ref_m`` (N,)
+#: in the planar mode (``u[:, 2]`` is then overwritten), a zero-length array in the full one
+inverse_kernel = _inverse
+
 
 def warm_up() -> None:
     """Load the compiled inverse (compiling it on a cold numba cache) before it is needed
@@ -415,6 +420,14 @@ class FeedbackLinearisation:
         if count:
             self._counts += res.bits
         return res
+
+    def constants(self, planar: bool) -> np.ndarray:
+        """The constants array :func:`inverse_kernel` reads for this layer, in the planar
+        mode (with the altitude hold's gains) or the full one: what :meth:`planar` and
+        :meth:`full` pass it, for a caller that runs the kernel inside its own compiled
+        code (the JSBSim plant's flight computer, :mod:`cosim.plants.flight`)."""
+        return _constants(self.params, self.airspeed_guard_tau_s,
+                          self.altitude_hold if planar else None)
 
     def record(self, saturated: Mapping[str, np.ndarray]) -> None:
         """Add one event per aircraft for each kind whose (N,) bool array is set."""

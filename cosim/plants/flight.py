@@ -49,7 +49,7 @@ import numpy as np
 
 from cosim.errors import ScenarioError, SimulationError
 from cosim.flight import pointmass as pm
-from cosim.flight.fbl import FeedbackLinearisation
+from cosim.flight.fbl import FeedbackLinearisation, inverse_kernel
 from cosim.flight.params import G_MPS2, AircraftParams, aircraft_root
 from cosim.plants.base import PlantState
 from cosim.plants.pointmass import PointMassPlant, substeps_per_period
@@ -282,6 +282,46 @@ def _point_mass_state(pos_m, vel_mps, airspeed_mps):
     return x, ok
 
 
+@numba.njit(cache=True, nogil=True)
+def _flight_computer(a, pos_m, vel_mps, airspeed_mps, alt_ref_m, planar, k, mg_N, counts):
+    """The JSBSim plant's control period up to the JSBSim commands, compiled as one call:
+    the command's finiteness, the point-mass state of the measurement and its FBL domain
+    (:func:`_point_mass_state`), the inverse (:data:`cosim.flight.fbl.inverse_kernel`, in
+    the planar mode with ``alt_ref_m`` or the full one), the saturation counts
+    (``counts`` (6, N) += bits) and the load factor lift / ``mg_N``.
+
+    ``a``: (N, 2) planar or (N, 3) full command, m/s^2; ``k``: the layer's constants
+    (:meth:`FeedbackLinearisation.constants`). Returns (status, bank_rad, load_factor,
+    thrust_N), status 0, or 1 (a non-finite command; nothing counted) or 2 (a UAV outside
+    the FBL domain) with the arrays empty. What :meth:`FeedbackLinearisation.planar` /
+    ``full`` with ``count=True`` compute from the same numbers, to the bit.
+    """
+    n = a.shape[0]
+    none = np.empty(0)
+    for i in range(n):
+        for c in range(a.shape[1]):
+            if not math.isfinite(a[i, c]):
+                return 1, none, none, none
+    x, ok = _point_mass_state(pos_m, vel_mps, airspeed_mps)
+    if not ok:
+        return 2, none, none, none
+    u = np.empty((n, 3))
+    for i in range(n):
+        for c in range(a.shape[1]):
+            u[i, c] = a[i, c]
+    out, bits = inverse_kernel(x, u, alt_ref_m, planar, k)
+    for q in range(bits.shape[0]):
+        for i in range(n):
+            counts[q, i] += bits[q, i]
+    nz = np.empty(n)
+    for i in range(n):
+        nz[i] = out[1, i] / mg_N
+    return 0, out[0].copy(), nz, out[2].copy()
+
+
+_NO_ALT = np.zeros(0)   # the full inverse has no altitude reference
+
+
 def warm_up() -> None:
     """Load the aircraft plants' compiled code (:mod:`cosim.compiled`): the FBL inverse and
     the JSBSim plant's point-mass state."""
@@ -289,6 +329,11 @@ def warm_up() -> None:
 
     fbl_warm_up()
     _point_mass_state(np.zeros((1, 3)), np.array([[30.0, 0.0, 0.0]]), np.array([30.0]))
+    k = np.ones(16)
+    for planar, m in ((True, 2), (False, 3)):
+        _flight_computer(np.zeros((1, m)), np.zeros((1, 3)), np.array([[30.0, 0.0, 0.0]]),
+                         np.array([30.0]), np.full(1, 100.0) if planar else np.zeros(0), planar,
+                         k, 1.0, np.zeros((6, 1), dtype=np.int64))
 
 
 class JsbsimPlant:
@@ -352,7 +397,10 @@ class JsbsimPlant:
                                 f"failed ({type(exc).__name__}: {exc})") from None
         self.params = replace(params, mass_kg=float(self.uavs[0].mass_kg))
         self.fbl = FeedbackLinearisation(self.params, n)
-        self.alt_ref_m = alt.astype(float)   # held in 2-D
+        # what step()'s compiled flight computer reads (_flight_computer)
+        self._fbl_k = self.fbl.constants(planar=self.dim == 2)
+        self._mg_N = self.params.mass_kg * G_MPS2
+        self.alt_ref_m = np.array(alt, dtype=float)   # held in 2-D (a contiguous copy)
         self.tick = 0
         self._bank = np.zeros(n)
         self._nz = np.ones(n)
@@ -402,25 +450,23 @@ class JsbsimPlant:
                           extra=ex)
 
     def step(self, accel_cmd_mps2: np.ndarray) -> None:
-        a = np.asarray(accel_cmd_mps2, dtype=float)
+        a = np.ascontiguousarray(accel_cmd_mps2, dtype=float)
         if a.shape != (self.n_agents, self.dim):
             raise ValueError(f"accel_cmd_mps2 must have shape ({self.n_agents}, {self.dim}), "
                              f"got {a.shape}")
-        if not math.isfinite(a.sum()):
+        st = self._meas
+        planar = self.dim == 2
+        status, bank, nz, thrust = _flight_computer(
+            a, st.pos_m, st.vel_mps, st.airspeed_mps, self.alt_ref_m if planar else _NO_ALT,
+            planar, self._fbl_k, self._mg_N, self.fbl._counts)
+        if status == 1:
             bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1)).tolist()
             raise SimulationError(f"non-finite acceleration command for agents {bad} at "
                                   f"t = {self.time_s:.3f} s")
-        x, in_domain = self._pm_state()
-        if not in_domain:
+        if status == 2:
             raise SimulationError(f"JSBSim state outside the FBL domain at t = {self.time_s:.3f} s")
-        if self.dim == 2:
-            res = self.fbl.planar(x, a, self.alt_ref_m, count=True, achieved=False, checked=True)
-        else:
-            res = self.fbl.full(x, a, count=True, achieved=False, checked=True)
         # fresh arrays each period: state() hands them out without copying
-        self._bank = res.bank_rad
-        self._nz = res.lift_N / (self.params.mass_kg * G_MPS2)
-        self._thrust = res.thrust_N
+        self._bank, self._nz, self._thrust = bank, nz, thrust
         self._io.command_and_step(-self._bank, self._nz, self._thrust, self.n_substeps)
         self._measure()
         st = self._meas
