@@ -6,8 +6,9 @@ Alternates, ``--repeats`` times: (a) ``flight_13uav`` with ``--plant jsbsim``
 in-process (controllers at 50 Hz, the FBL layer, JSBSim at the scenario's
 physics rate; no recording, no figures), timing the run loop; (b) 13 trimmed
 JSBSim models stepped bare at the same physics rate for the same simulated
-time (bench/bench_jsbsim_bare.py's swarm). Prints both medians and their
-ratio. Targets on the 2-core machine: (a) >= 20x real time, (a)/(b) >= 0.4.
+time (bench/bench_jsbsim_bare.py's swarm). Prints both medians and the median of
+the per-pair ratios (each of two runs adjacent in time: the machine's speed drifts).
+Targets on the 2-core machine: (a) >= 20x real time, (a)/(b) >= 0.4.
 """
 from __future__ import annotations
 
@@ -53,7 +54,10 @@ def main() -> None:
           f"{f:.1f}x (runs {', '.join(f'{x:.1f}' for x in full)})")
     print(f"13 JSBSim models bare at {rate} Hz, same run: median {b:.1f}x "
           f"(runs {', '.join(f'{x:.1f}' for x in bare)})")
-    print(f"ratio full / bare: {f / b:.2f}")
+    ratios = [x / y for x, y in zip(full, bare)]
+    print(f"ratio full / bare: {statistics.median(ratios):.2f}, the median of the {a.repeats} "
+          f"pairs adjacent in time ({min(ratios):.2f}-{max(ratios):.2f}); of the medians "
+          f"{f / b:.2f}")
 
 
 if __name__ == "__main__":
