@@ -241,16 +241,11 @@ class CommandLimiter:
         return self.plant.state(extra)
 
     def step(self, accel_cmd_mps2: np.ndarray) -> None:
-        a = np.asarray(accel_cmd_mps2, dtype=float)
+        a = np.ascontiguousarray(accel_cmd_mps2, dtype=float)
         if a.shape != (self.n_agents, self.dim):
             raise ValueError(f"accel_cmd_mps2 must have shape ({self.n_agents}, {self.dim}), "
                              f"got {a.shape}")
-        norm = np.sqrt(np.einsum("ij,ij->i", a, a))
-        over = norm > self.limit_mps2
-        if over.any():
-            self._count += over
-            a = a * np.minimum(self.limit_mps2 / np.maximum(norm, 1e-300), 1.0)[:, None]
-        self.plant.step(a)
+        self.plant.step(_limit_rows(a, self.limit_mps2, self._count))
 
     def counters(self) -> dict[str, list[int]]:
         out = dict(self.plant.counters())
@@ -259,6 +254,25 @@ class CommandLimiter:
 
     def close(self) -> None:
         self.plant.close()
+
+
+@numba.njit(cache=True, nogil=True)
+def _limit_rows(a, limit_mps2, count):
+    """:class:`CommandLimiter`'s clip, compiled: a copy of ``a`` (N, m) with each row whose
+    norm (its squares summed in component order) exceeds ``limit_mps2`` scaled to that
+    norm, ``count[i] += 1`` for each such row; a row with a NaN stays NaN."""
+    out = a.copy()
+    for i in range(a.shape[0]):
+        s2 = 0.0
+        for c in range(a.shape[1]):
+            s2 += a[i, c] * a[i, c]
+        norm = math.sqrt(s2)
+        if norm > limit_mps2:
+            count[i] += 1
+            f = min(limit_mps2 / max(norm, 1e-300), 1.0)
+            for c in range(a.shape[1]):
+                out[i, c] = a[i, c] * f
+    return out
 
 
 @numba.njit(cache=True, nogil=True)
@@ -322,12 +336,24 @@ def _flight_computer(a, pos_m, vel_mps, airspeed_mps, alt_ref_m, planar, k, mg_N
 _NO_ALT = np.zeros(0)   # the full inverse has no altitude reference
 
 
+@numba.njit(cache=True, nogil=True)
+def _all_finite(pos_m, vel_mps):
+    """Whether every position (N, 3) and velocity (N, 3) component is finite."""
+    for i in range(pos_m.shape[0]):
+        for c in range(pos_m.shape[1]):
+            if not (math.isfinite(pos_m[i, c]) and math.isfinite(vel_mps[i, c])):
+                return False
+    return True
+
+
 def warm_up() -> None:
     """Load the aircraft plants' compiled code (:mod:`cosim.compiled`): the FBL inverse and
     the JSBSim plant's point-mass state."""
     from cosim.flight.fbl import warm_up as fbl_warm_up
 
     fbl_warm_up()
+    _limit_rows(np.zeros((1, 2)), 1.0, np.zeros(1, dtype=np.int64))
+    _all_finite(np.zeros((1, 3)), np.zeros((1, 3)))
     _point_mass_state(np.zeros((1, 3)), np.array([[30.0, 0.0, 0.0]]), np.array([30.0]))
     k = np.ones(16)
     for planar, m in ((True, 2), (False, 3)):
@@ -417,12 +443,6 @@ class JsbsimPlant:
     def _measure(self) -> None:
         self._meas = self._io.motion()
 
-    def _pm_state(self) -> tuple[np.ndarray, bool]:
-        """(N, 6) point-mass state of the measurement (see the class docstring), and
-        whether every UAV is inside the FBL's domain (V > 0, |gamma| < pi/2 - 1e-6)."""
-        st = self._meas
-        return _point_mass_state(st.pos_m, st.vel_mps, st.airspeed_mps)
-
     def state(self, extra: bool = True) -> PlantState:
         """Positions and ground velocities ((N, dim), ENU); with ``extra`` also the
         per-UAV extras (airspeed, bank, attitude, altitude, load factor, thrust and
@@ -470,7 +490,7 @@ class JsbsimPlant:
         self._io.command_and_step(-self._bank, self._nz, self._thrust, self.n_substeps)
         self._measure()
         st = self._meas
-        if not math.isfinite(st.pos_m.sum() + st.vel_mps.sum()):
+        if not _all_finite(st.pos_m, st.vel_mps):
             bad = np.flatnonzero(~(np.all(np.isfinite(st.pos_m), axis=1)
                                    & np.all(np.isfinite(st.vel_mps), axis=1))).tolist()
             raise SimulationError(f"JSBSim state non-finite for agents {bad} at "
