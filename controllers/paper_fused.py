@@ -4,9 +4,9 @@
 compiled kernel behind a Python function that checks and converts its arguments: the
 pair geometry, the malicious agent's regressor and (a3), the regressor its Layer 2
 knows, the feed-forward, (b3) for the cage, (u3) for Layer 3 and the estimator's step.
-On JSBSim at 13 UAVs that Python between the kernels is most of a control period's
-overhead, and the memory it walks through evicts the JSBSim models from the cache
-between their physics steps (docs/performance.md). :func:`paper_step` runs the same
+At 13 UAVs that Python between the kernels is most of the law's cost (~145 us a sample,
+~40 us as one call, on a quiet machine), and on JSBSim the memory it walks through
+evicts the models from the cache between their physics steps (docs/performance.md). :func:`paper_step` runs the same
 kernels, with the same arguments in the same order, from one compiled function, so the
 result is the same to the bit (tests/test_paper_fused.py runs both and compares every
 sample).
