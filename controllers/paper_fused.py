@@ -6,10 +6,10 @@ pair geometry, the malicious agent's regressor and (a3), the regressor its Layer
 knows, the feed-forward, (b3) for the cage, (u3) for Layer 3 and the estimator's step.
 At 13 UAVs that Python between the kernels is most of the law's cost (~145 us a sample,
 ~40 us as one call, on a quiet machine), and on JSBSim the memory it walks through
-evicts the models from the cache between their physics steps (docs/performance.md). :func:`paper_step` runs the same
-kernels, with the same arguments in the same order, from one compiled function, so the
-result is the same to the bit (tests/test_paper_fused.py runs both and compares every
-sample).
+evicts the models from the cache between their physics steps (docs/performance.md).
+:func:`paper_step` runs the same kernels, with the same arguments in the same order, from
+one compiled function, so the result is the same to the bit (tests/test_paper_fused.py
+runs both and compares every sample).
 
 It covers the common case and declines (``fused_paper_step`` returns None) everything
 else, which the general path keeps: the law of :class:`controllers.paper.PaperLaw`

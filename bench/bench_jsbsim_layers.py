@@ -1,0 +1,149 @@
+"""What each layer of a JSBSim control period costs, against the models stepped bare.
+
+Usage: python bench/bench_jsbsim_layers.py [--scenario FILE] [--periods 1500] [--repeats 3]
+
+Builds the scenario's JSBSim plant (with the flight computer's command limiter) and its
+controller as ``cosim run --plant jsbsim`` does, flies 50 control periods of the run,
+then times, in one process, ``--periods`` control periods of each of these loops, one
+after the other, ``--repeats`` times (medians printed):
+
+1. bare: each model's physics steps of a period (``FGFDMExec.run``) and nothing else;
+2. + the command writes (the inner loops' set-points, held);
+3. + the read-out of positions, velocities and airspeed every period;
+4. a run's own commands (recorded from loop 5's plant) replayed: 3 with varying commands;
+5. the plant's period with a zero command: limiter, flight computer, writes, steps,
+   read-out, plant state (the attitude at the telemetry rate);
+6. 5 with the controller evaluated every period (H at the telemetry rate): the run loop
+   less its checks and telemetry.
+
+Each line gives the microseconds per control period and bare / that loop. The aircraft
+fly on (the loops do not reset them), so each loop flies another state: 2 and 3 hold the
+last commands, 4 flies a recorded sequence, 5 holds a zero acceleration. Read the lines
+as an order of magnitude: on a shared machine two runs differ by 10-30 % per line.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from controllers.swarm import SwarmController, preset  # noqa: E402
+from cosim.initial import initial_state  # noqa: E402
+from cosim.run import RunOptions  # noqa: E402
+from cosim.runloop import setpoint_precision  # noqa: E402
+from cosim.scenario import load_scenario  # noqa: E402
+from cosim.transports import start_transport  # noqa: E402
+
+
+def _build(path: Path, out: Path):
+    sc = load_scenario(path)
+    init = initial_state(sc, sc["scenario"]["seed"])
+    cfg = preset(sc.flocking_config(), "paper")
+    ctrl = SwarmController(cfg, init.pos_m, init.vel_mps)
+    dt = 1.0 / sc["sim"]["control_rate_hz"]
+    plant, ctrl = start_transport("inproc", sc, RunOptions(plant="jsbsim"), init, ctrl,
+                                  "jsbsim", "paper", sc["scenario"]["seed"], dt, out)
+    return sc, plant, ctrl, dt
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", type=Path, default=REPO / "scenarios" / "flight_13uav.toml")
+    ap.add_argument("--periods", type=int, default=1500)
+    ap.add_argument("--repeats", type=int, default=3)
+    a = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        sc, plant, ctrl, dt = _build(a.scenario, Path(tmp))
+        try:
+            return _time(sc, plant, ctrl, dt, a.periods, a.repeats)
+        finally:
+            plant.close()
+
+
+class _Loops:
+    """The timed loops, each ``K`` control periods of the plant ``plant`` (limiter in front
+    of the JsbsimPlant) and the controller ``ctrl``."""
+
+    def __init__(self, sc, plant, ctrl, dt: float, K: int) -> None:
+        self.plant, self.ctrl, self.dt, self.K = plant, ctrl, dt, K
+        self.jp = plant.plant
+        self.io, self.k = self.jp._io, self.jp.n_substeps
+        self.every = sc["sim"]["control_rate_hz"] // sc["sim"]["output_rate_hz"]
+        self.runs = [u.fdm.run for u in self.jp.uavs]
+        self.cmds: list = []
+        st = plant.state()
+        for _ in range(50):                               # into the run's own flight
+            info = ctrl.step(st.pos_m, st.vel_mps, dt, want_H=False)
+            plant.step(setpoint_precision(info.u_mps2))
+            st = plant.state(extra=False)
+        self.zero = np.zeros_like(st.pos_m)
+
+    def bare(self):
+        for _ in range(self.K):
+            for r in self.runs:
+                for _ in range(self.k):
+                    r()
+
+    def writes(self):
+        jp = self.jp
+        for _ in range(self.K):
+            self.io.command_and_step(-jp._bank, jp._nz, jp._thrust, self.k)
+
+    def readout(self):
+        jp = self.jp
+        for _ in range(self.K):
+            self.io.command_and_step(-jp._bank, jp._nz, jp._thrust, self.k)
+            self.io.motion()
+
+    def replayed(self):
+        for c in self.cmds[:self.K]:
+            self.io.command_and_step(*c, self.k)
+            self.io.motion()
+
+    def plant_period(self):
+        jp, self.cmds = self.jp, []
+        for n in range(self.K):
+            self.plant.step(self.zero)
+            self.plant.state(extra=n % self.every == 0)
+            self.cmds.append((-jp._bank, jp._nz, jp._thrust))
+
+    def with_law(self):
+        s = self.plant.state(extra=False)
+        for n in range(self.K):
+            info = self.ctrl.step(s.pos_m, s.vel_mps, self.dt, want_H=n % self.every == 0)
+            self.plant.step(setpoint_precision(info.u_mps2))
+            s = self.plant.state(extra=n % self.every == 0)
+
+
+def _time(sc, plant, ctrl, dt: float, K: int, repeats: int) -> int:
+    lp = _Loops(sc, plant, ctrl, dt, K)
+    loops = [("bare: the models' steps", lp.bare), ("+ command writes", lp.writes),
+             ("+ read-out", lp.readout), ("a run's commands replayed, + read-out", lp.replayed),
+             ("the plant's period, zero command", lp.plant_period),
+             ("+ the controller", lp.with_law)]
+    times: dict[str, list[float]] = {name: [] for name, _ in loops}
+    lp.plant_period()                                 # commands for the first replay
+    for _ in range(repeats):
+        for name, f in loops:
+            t0 = time.perf_counter()
+            f()
+            times[name].append(time.perf_counter() - t0)
+    b = statistics.median(times[loops[0][0]])
+    print(f"{sc.name} on JSBSim, {sc.n} UAVs, {lp.k} physics steps per {dt * 1e3:g} ms "
+          f"period, {K} periods per loop, medians of {repeats}")
+    for name, _ in loops:
+        m = statistics.median(times[name])
+        print(f"  {name:40s} {m / K * 1e6:8.1f} us per period   bare / this {b / m:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
