@@ -1,6 +1,7 @@
 """What each layer of a JSBSim control period costs, against the models stepped bare.
 
 Usage: python bench/bench_jsbsim_layers.py [--scenario FILE] [--periods 1500] [--repeats 3]
+                                          [--touch-mb 2]
 
 Builds the scenario's JSBSim plant (with the flight computer's command limiter) and its
 controller as ``cosim run --plant jsbsim`` does, flies 50 control periods of the run,
@@ -11,6 +12,8 @@ after the other, ``--repeats`` times (medians printed):
 2. + the command writes (the inner loops' set-points, held);
 3. + the read-out of positions, velocities and airspeed every period;
 4. a run's own commands (recorded from loop 5's plant) replayed: 3 with varying commands;
+   then the same while touching ``--touch-mb`` MB of other memory each period (one
+   float a 64-byte cache line; 0: left out);
 5. the plant's period with a zero command: limiter, flight computer, writes, steps,
    read-out, plant state (the attitude at the telemetry rate);
 6. 5 with the controller evaluated every period (H at the telemetry rate): the run loop
@@ -59,11 +62,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", type=Path, default=REPO / "scenarios" / "flight_13uav.toml")
     ap.add_argument("--periods", type=int, default=1500)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--touch-mb", type=float, default=2.0)
     a = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         sc, plant, ctrl, dt = _build(a.scenario, Path(tmp))
         try:
-            return _time(sc, plant, ctrl, dt, a.periods, a.repeats)
+            return _time(sc, plant, ctrl, dt, a.periods, a.repeats, a.touch_mb)
         finally:
             plant.close()
 
@@ -72,8 +76,10 @@ class _Loops:
     """The timed loops, each ``K`` control periods of the plant ``plant`` (limiter in front
     of the JsbsimPlant) and the controller ``ctrl``."""
 
-    def __init__(self, sc, plant, ctrl, dt: float, K: int) -> None:
+    def __init__(self, sc, plant, ctrl, dt: float, K: int, touch_mb: float) -> None:
         self.plant, self.ctrl, self.dt, self.K = plant, ctrl, dt, K
+        # one float64 every 64 bytes: touch_mb MB of cache lines (8 floats a line)
+        self.junk = np.ones(max(1, int(touch_mb * 2**20 / 64)) * 8)
         self.jp = plant.plant
         self.io, self.k = self.jp._io, self.jp.n_substeps
         self.every = sc["sim"]["control_rate_hz"] // sc["sim"]["output_rate_hz"]
@@ -108,6 +114,12 @@ class _Loops:
             self.io.command_and_step(*c, self.k)
             self.io.motion()
 
+    def replayed_touching(self):
+        for c in self.cmds[:self.K]:
+            self.io.command_and_step(*c, self.k)
+            self.io.motion()
+            self.junk[::8].sum()
+
     def plant_period(self):
         jp, self.cmds = self.jp, []
         for n in range(self.K):
@@ -123,12 +135,14 @@ class _Loops:
             s = self.plant.state(extra=n % self.every == 0)
 
 
-def _time(sc, plant, ctrl, dt: float, K: int, repeats: int) -> int:
-    lp = _Loops(sc, plant, ctrl, dt, K)
+def _time(sc, plant, ctrl, dt: float, K: int, repeats: int, touch_mb: float) -> int:
+    lp = _Loops(sc, plant, ctrl, dt, K, touch_mb)
     loops = [("bare: the models' steps", lp.bare), ("+ command writes", lp.writes),
-             ("+ read-out", lp.readout), ("a run's commands replayed, + read-out", lp.replayed),
-             ("the plant's period, zero command", lp.plant_period),
-             ("+ the controller", lp.with_law)]
+             ("+ read-out", lp.readout), ("a run's commands replayed, + read-out", lp.replayed)]
+    if touch_mb > 0:
+        loops.append((f"the same, {touch_mb:g} MB touched a period", lp.replayed_touching))
+    loops += [("the plant's period, zero command", lp.plant_period),
+              ("+ the controller", lp.with_law)]
     times: dict[str, list[float]] = {name: [] for name, _ in loops}
     lp.plant_period()                                 # commands for the first replay
     for _ in range(repeats):
