@@ -87,8 +87,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["LAYER_COLORS", "LAYER_NAMES", "TRAIL_S", "agent_colors", "cage_edges", "recording_id",
-           "recording_name", "roles_of", "write_recording"]
+__all__ = ["LAYER_COLORS", "LAYER_NAMES", "TRAIL_S", "agent_colors", "cage_edges",
+           "malicious_agents", "recording_id", "recording_name", "roles_of", "write_recording"]
 
 # Layer colours (RGB 0-255), shared with the report's figures.
 LAYER_COLORS = {1: (214, 39, 40), 2: (31, 119, 180), 3: (44, 160, 44)}
@@ -323,11 +323,11 @@ def _meta(summary: dict) -> dict:
         # the cages of the malicious agents after the first: [(id, offsets_m), ...]
         "other_cages": [(int(e["id"]), (e.get("cage") or {}).get("offsets_m"))
                         for e in ((summary.get("final") or {}).get("per_malicious") or [])[1:]],
-        "agents": _agents(summary),
+        "agents": malicious_agents(summary),
     }
 
 
-def _agents(summary: dict) -> list[dict]:
+def malicious_agents(summary: dict) -> list[dict]:
     """What the per-malicious-agent plots need, one dict per malicious agent: ``id``, the
     swarm.parquet column ``suffix`` ("" for a single agent, ``.<id>`` for several), the
     entity path segment ``seg`` ("" or ``/uav<id>``), a title prefix ``who``, its

@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .recording import LAYER_COLORS, LAYER_NAMES, _edges, agent_colors, cage_edges, roles_of
+from .recording import (LAYER_COLORS, LAYER_NAMES, _edges, agent_colors, cage_edges,
+                        malicious_agents, roles_of)
 from .rundir import NotARunDir, load_run
 
 __all__ = ["FIGURES", "SNAPSHOT_T_S", "NotARunDir", "check_run", "uav_markers", "write_comparison",
@@ -176,18 +177,10 @@ def _neighbour_pairs(s: dict, a: dict):
     return adj, d
 
 
-def _layer2_of(s: dict) -> list[tuple[int, list[int]]]:
-    """(malicious id, its Layer 2) of every malicious agent (one: the summary's layer2)."""
-    each = (s.get("final") or {}).get("per_malicious") or []
-    if len(each) > 1:
-        return [(int(e["id"]), [int(j) for j in e["layer2"]]) for e in each]
-    return [(int(s["malicious"][0]), [int(j) for j in s["layer2"]])]
-
-
 def _distances_axes(ax, s, a, adj, d, title=True, legend=True):
     t = a["t_s"]
     roles = roles_of(s)
-    groups = _layer2_of(s)
+    groups = [(a["id"], [int(j) for j in a["layer2"]]) for a in malicious_agents(s)]
     ids = {i for i, _ in groups}
     N = len(roles)
     delta, R = float(s["cage"]["radius_m"]), float(s["sensing_radius_m"])

@@ -267,3 +267,46 @@ def test_state_without_extras_is_the_same_motion(kind):
         assert bare.extra == {} and "alt_m" in full.extra and "airspeed_mps" in full.extra
     finally:
         p.close()
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_the_jsbsim_plants_compiled_flight_computer_is_the_fbl_layer(dim):
+    """cosim.plants.flight._flight_computer (the JSBSim plant's period in one call) against
+    FeedbackLinearisation.planar / full with count=True on random states and commands,
+    saturating ones among them: the same bank, load factor, thrust and counts, to the bit;
+    a non-finite command (status 1) and a state outside the domain (status 2) refused."""
+    from cosim.flight.fbl import FeedbackLinearisation
+    from cosim.flight.params import G_MPS2
+    from cosim.plants.flight import _flight_computer, _point_mass_state
+
+    p = AircraftParams.from_toml(SCENARIOS.parent / "aircraft" / "aerosonde_uav" / "params.toml")
+    rng = np.random.default_rng(7)
+    n = 13
+    ref, fbl = FeedbackLinearisation(p, n), FeedbackLinearisation(p, n)
+    planar = dim == 2
+    k = fbl.constants(planar=planar)
+    mg = p.mass_kg * G_MPS2
+    alt_ref = np.full(n, 100.0)
+    for _ in range(50):
+        pos = np.column_stack([rng.normal(size=(n, 2)) * 100, 100 + rng.normal(size=n) * 5])
+        speed = rng.uniform(15, 40, n)
+        chi, gam = rng.uniform(-np.pi, np.pi, n), rng.normal(size=n) * 0.1
+        vel = np.column_stack([speed * np.cos(gam) * np.cos(chi),
+                               speed * np.cos(gam) * np.sin(chi), speed * np.sin(gam)])
+        vt = speed + rng.normal(size=n)
+        a = rng.normal(size=(n, dim)) * 10.0 ** rng.uniform(-1, 2, size=(n, 1))
+        x, ok = _point_mass_state(pos, vel, vt)
+        assert ok
+        want = (ref.planar(x, a, alt_ref, count=True, achieved=False, checked=True) if planar
+                else ref.full(x, a, count=True, achieved=False, checked=True))
+        status, bank, nz, thrust = _flight_computer(a, pos, vel, vt, alt_ref if planar
+                                                    else np.zeros(0), planar, k, mg, fbl._counts)
+        assert status == 0
+        assert np.array_equal(bank, want.bank_rad) and np.array_equal(thrust, want.thrust_N)
+        assert np.array_equal(nz, want.lift_N / mg)
+    assert np.array_equal(fbl._counts, ref._counts) and ref._counts.any()   # limits bit
+    bad = a.copy()
+    bad[3, 0] = np.nan
+    assert _flight_computer(bad, pos, vel, vt, alt_ref, planar, k, mg, fbl._counts)[0] == 1
+    vel[5] = [0.0, 0.0, 30.0]                                              # gamma = 90 deg
+    assert _flight_computer(a, pos, vel, vt, alt_ref, planar, k, mg, fbl._counts)[0] == 2

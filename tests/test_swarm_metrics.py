@@ -146,3 +146,25 @@ def test_union_counts_components_like_a_graph_search():
         a = np.triu(a, 1)
         a = a | a.T
         assert sm.union(one(a))[0] == pytest.approx((n - len(components(a))) / (n - 1))
+
+
+def test_the_run_loops_compiled_sample_metrics_are_the_metrics_modules():
+    """cosim.runloop._sample_numbers (the telemetry row's spread, containment and max |u|
+    in one call) against cosim.metrics.velocity_spread, containment_error and numpy's
+    max of row norms: equal to the bit on random states of 2-D and 3-D swarms of 5 to 1000
+    agents at scales from 1 to 1e5; NaN where a NaN is."""
+    from cosim.metrics import containment_error, velocity_spread
+    from cosim.runloop import _sample_numbers
+
+    rng = np.random.default_rng(11)
+    for _ in range(400):
+        n, m = int(rng.choice([5, 13, 28, 100, 1000])), int(rng.choice([2, 3]))
+        scale = float(rng.choice([1.0, 100.0, 1e5]))
+        pos, vel = rng.normal(size=(n, m)) * scale, rng.normal(size=(n, m)) * 30 + 20
+        u = rng.normal(size=(n, m)) * scale
+        l2 = rng.choice(np.arange(1, n), size=min(6, n - 1), replace=False).astype(np.intp)
+        got = _sample_numbers(pos, vel, u, 0, l2, 12.0)
+        assert got == (velocity_spread(vel), containment_error(pos, 0, list(l2), 12.0),
+                       float(np.max(np.linalg.norm(u, axis=1))))
+    vel[2, 1] = np.nan
+    assert np.isnan(_sample_numbers(pos, vel, u, 0, l2, 12.0)[0])

@@ -269,7 +269,7 @@ def _limit_rows(a, limit_mps2, count):
         norm = math.sqrt(s2)
         if norm > limit_mps2:
             count[i] += 1
-            f = min(limit_mps2 / max(norm, 1e-300), 1.0)
+            f = limit_mps2 / norm   # < 1: norm > limit_mps2 >= 0
             for c in range(a.shape[1]):
                 out[i, c] = a[i, c] * f
     return out
