@@ -34,6 +34,9 @@ def main() -> None:
     ap.add_argument("--scenario", type=Path, default=REPO / "scenarios" / "flight_13uav.toml",
                     help="scenario file (default scenarios/flight_13uav.toml)")
     a = ap.parse_args()
+    if a.repeats < 1 or not a.duration > 0:
+        ap.error(f"--repeats must be at least 1 and --duration > 0 s, got {a.repeats}, "
+                 f"{a.duration}")
     sc = load_scenario(a.scenario)
     rate = sc["flight"]["physics_rate_hz"]
     full, bare = [], []

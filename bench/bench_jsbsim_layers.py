@@ -64,6 +64,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--touch-mb", type=float, default=2.0)
     a = ap.parse_args(argv)
+    if a.periods < 1 or a.repeats < 1:
+        ap.error(f"--periods and --repeats must be at least 1, got {a.periods}, {a.repeats}")
+    if not 0.0 <= a.touch_mb <= 4096.0:   # NaN fails too
+        ap.error(f"--touch-mb must be 0 to 4096 MB, got {a.touch_mb}")
     with tempfile.TemporaryDirectory() as tmp:
         sc, plant, ctrl, dt = _build(a.scenario, Path(tmp))
         try:

@@ -124,13 +124,24 @@ def _duration(n: int, rate_hz: int, duration_s: float, max_steps: int) -> float:
     return duration_s if steps <= cap else max(1.0, round(cap / rate_hz, 1))
 
 
+def _at_least_one(text: str) -> int:
+    """argparse type: an integer >= 1 (else the one-line usage error, exit 2)."""
+    try:
+        k = int(text)
+    except ValueError:
+        k = 0
+    if k < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return k
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", default="13,50,100,200,500,1000")
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--jsbsim-sizes", default="13,50,100")
     ap.add_argument("--jsbsim-duration", type=float, default=10.0)
-    ap.add_argument("--pairs", type=int, default=5,
+    ap.add_argument("--pairs", type=_at_least_one, default=5,
                     help="JSBSim: in-process and bare runs, alternated, this many times each")
     ap.add_argument("--max-steps", type=int, default=5000,
                     help="shorten a case above this many control steps x 100 UAVs")
