@@ -1,7 +1,7 @@
 """What each layer of a JSBSim control period costs, against the models stepped bare.
 
 Usage: python bench/bench_jsbsim_layers.py [--scenario FILE] [--periods 1500] [--repeats 3]
-                                          [--touch-mb 2]
+                                          [--touch-mb 2] [--only LOOP]
 
 Builds the scenario's JSBSim plant (with the flight computer's command limiter) and its
 controller as ``cosim run --plant jsbsim`` does, flies 50 control periods of the run,
@@ -10,7 +10,8 @@ after the other, ``--repeats`` times (medians printed):
 
 1. bare: each model's physics steps of a period (``FGFDMExec.run``) and nothing else;
 2. + the command writes (the inner loops' set-points, held);
-3. + the read-out of positions, velocities and airspeed every period;
+3. + the read-out of positions, velocities and airspeed every period (each UAV's right
+   after its own steps, ``SwarmIO.step_and_motion``, as the plant reads it);
 4. a run's own commands (recorded from loop 5's plant) replayed: 3 with varying commands;
    then the same while touching ``--touch-mb`` MB of other memory each period (one
    float a 64-byte cache line; 0: left out);
@@ -23,6 +24,15 @@ Each line gives the microseconds per control period and bare / that loop. The ai
 fly on (the loops do not reset them), so each loop flies another state: 2 and 3 hold the
 last commands, 4 flies a recorded sequence, 5 holds a zero acceleration. Read the lines
 as an order of magnitude: on a shared machine two runs differ by 10-30 % per line.
+
+``--only LOOP`` (bare, writes, readout, plant, law) runs that one loop once, ``--periods``
+periods after the 50 of the run, and nothing else: for counting what a period executes
+with a tool that counts instructions rather than seconds, which a loaded machine does not
+disturb. Two counts with different ``--periods`` differ by that many periods of the loop
+(docs/performance.md has the commands):
+
+    valgrind --tool=callgrind --callgrind-out-file=law200.out \
+        python bench/bench_jsbsim_layers.py --only law --periods 200
 """
 from __future__ import annotations
 
@@ -63,6 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--periods", type=int, default=1500)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--touch-mb", type=float, default=2.0)
+    ap.add_argument("--only", choices=sorted(ONLY), help="run this one loop once, untimed")
     a = ap.parse_args(argv)
     if a.periods < 1 or a.repeats < 1:
         ap.error(f"--periods and --repeats must be at least 1, got {a.periods}, {a.repeats}")
@@ -71,9 +82,18 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         sc, plant, ctrl, dt = _build(a.scenario, Path(tmp))
         try:
+            if a.only:
+                getattr(_Loops(sc, plant, ctrl, dt, a.periods, 0.0), ONLY[a.only])()
+                print(f"{sc.name}: {a.periods} periods of the {a.only} loop")
+                return 0
             return _time(sc, plant, ctrl, dt, a.periods, a.repeats, a.touch_mb)
         finally:
             plant.close()
+
+
+#: --only's loops (the replay needs a recorded run first, so it is not among them)
+ONLY = {"bare": "bare", "writes": "writes", "readout": "readout", "plant": "plant_period",
+        "law": "with_law"}
 
 
 class _Loops:
@@ -110,18 +130,15 @@ class _Loops:
     def readout(self):
         jp = self.jp
         for _ in range(self.K):
-            self.io.command_and_step(-jp._bank, jp._nz, jp._thrust, self.k)
-            self.io.motion()
+            self.io.step_and_motion(-jp._bank, jp._nz, jp._thrust, self.k)
 
     def replayed(self):
         for c in self.cmds[:self.K]:
-            self.io.command_and_step(*c, self.k)
-            self.io.motion()
+            self.io.step_and_motion(*c, self.k)
 
     def replayed_touching(self):
         for c in self.cmds[:self.K]:
-            self.io.command_and_step(*c, self.k)
-            self.io.motion()
+            self.io.step_and_motion(*c, self.k)
             self.junk[::8].sum()
 
     def plant_period(self):

@@ -268,6 +268,28 @@ def test_swarm_io_reads_and_commands_like_each_uav():
     assert abs(att.bank_rad[0] - 0.3) < 0.1
 
 
+def test_step_and_motion_equals_stepping_then_reading_to_the_bit():
+    """SwarmIO.step_and_motion (each UAV read right after its own steps, the plant's
+    period) flies and reads exactly what command_and_step followed by motion does."""
+    from cosim.flight.jsbsim_uav import SwarmIO  # noqa: PLC0415
+
+    def make():
+        return SwarmIO([uav(pos_enu_m=(40.0 * i, -15.0 * i), chi_rad=0.4 * i,
+                            speed_mps=27.0 + 2 * i) for i in range(3)])
+
+    a, b = make(), make()
+    rng = np.random.default_rng(3)
+    for _ in range(25):
+        bank, nz = rng.uniform(-0.4, 0.4, 3), rng.uniform(0.9, 1.3, 3)
+        thrust = rng.uniform(8.0, 20.0, 3)
+        a.command_and_step(bank, nz, thrust, 2)
+        ma = a.motion()
+        mb = b.step_and_motion(bank, nz, thrust, 2)
+        for name in ("pos_m", "vel_mps", "airspeed_mps"):
+            assert np.array_equal(getattr(ma, name), getattr(mb, name)), name
+    assert not np.array_equal(ma.pos_m[0], ma.pos_m[1])   # they flew apart
+
+
 def test_aircraft_root_from_the_environment_or_a_clear_error(tmp_path, monkeypatch):
     """A non-editable install has no repository next to the package: COSIM_AIRCRAFT_ROOT
     points at the directory holding aircraft/, and a wrong one is named in the error."""

@@ -113,7 +113,9 @@ class SwarmIO:
     def __init__(self, uavs: Sequence[JsbsimUav]) -> None:
         self.uavs = list(uavs)
         self.n = len(self.uavs)
-        self._get_motion = [u.node(p).get_double_value for u in self.uavs for p in MOTION_PROPS]
+        self._get_motion_each = [[u.node(p).get_double_value for p in MOTION_PROPS]
+                                 for u in self.uavs]
+        self._get_motion = [f for each in self._get_motion_each for f in each]
         self._get_att = [u.node(p).get_double_value for u in self.uavs for p in ATTITUDE_PROPS]
         self._set = [(u.node(PROP.BANK_CMD).set_double_value,
                       u.node(PROP.NZ_CMD).set_double_value,
@@ -138,9 +140,33 @@ class SwarmIO:
             for _ in range(k):
                 run()
 
+    def step_and_motion(self, bank_rad, load_factor, thrust_N,
+                        n_physics_steps: int) -> SwarmMotion:
+        """:meth:`command_and_step`, then :meth:`motion`, with each UAV's motion read right
+        after its own physics steps: the same commands, steps and values, but read while
+        that model's memory is still in the cache (inside a control loop, whose Python
+        and the other models' steps evict it, a read-out after all the steps cost ~90 us
+        a period at 13 UAVs against ~20 us hot)."""
+        k = int(n_physics_steps)
+        raw = []
+        keep = raw.extend
+        for (sb, sn, st, run), gets, b, nz, t in zip(
+                self._set, self._get_motion_each, np.asarray(bank_rad, float).tolist(),
+                np.asarray(load_factor, float).tolist(), np.asarray(thrust_N, float).tolist()):
+            sb(b)
+            sn(nz)
+            st(t)
+            for _ in range(k):
+                run()
+            keep([f() for f in gets])
+        return self._motion(np.fromiter(raw, float, len(raw)))
+
     def motion(self) -> SwarmMotion:
         """Every UAV's position, ground velocity and airspeed."""
-        g = np.array([f() for f in self._get_motion])
+        return self._motion(np.fromiter([f() for f in self._get_motion], float,
+                                        len(self._get_motion)))
+
+    def _motion(self, g: np.ndarray) -> SwarmMotion:
         pos, vel, vt = motion_enu(g, self._lat0, self._lon0, self._r_m, self._r_p)
         return SwarmMotion(pos_m=pos, vel_mps=vel, airspeed_mps=vt)
 

@@ -487,9 +487,8 @@ class JsbsimPlant:
             raise SimulationError(f"JSBSim state outside the FBL domain at t = {self.time_s:.3f} s")
         # fresh arrays each period: state() hands them out without copying
         self._bank, self._nz, self._thrust = bank, nz, thrust
-        self._io.command_and_step(-self._bank, self._nz, self._thrust, self.n_substeps)
-        self._measure()
-        st = self._meas
+        st = self._meas = self._io.step_and_motion(-self._bank, self._nz, self._thrust,
+                                                   self.n_substeps)
         if not _all_finite(st.pos_m, st.vel_mps):
             bad = np.flatnonzero(~(np.all(np.isfinite(st.pos_m), axis=1)
                                    & np.all(np.isfinite(st.vel_mps), axis=1))).tolist()
