@@ -145,8 +145,10 @@ def agent_colors(roles) -> np.ndarray:
 
 
 def _edges(pos: np.ndarray, R_m: float, R_add_m: float | None) -> np.ndarray:
-    """(S, N, N) adjacency at the samples, with the controller's hysteresis."""
-    d = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
+    """(S, N, N) adjacency at the samples, with the controller's hysteresis (a UAV whose
+    position went non-finite has no edges from then on; no warning for it)."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        d = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
     adj = (d < R_m) & (d > 0)
     if R_add_m is not None and R_add_m < R_m:
         for k in range(1, len(adj)):

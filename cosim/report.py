@@ -173,7 +173,8 @@ def _neighbour_pairs(s: dict, a: dict):
     """(S, N, N) adjacency at the samples and the distances (S, N, N)."""
     pos = a["pos_m"]
     adj = _edges(pos, float(s["sensing_radius_m"]), s.get("edge_add_radius_m"))
-    d = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
+    with np.errstate(invalid="ignore", over="ignore"):   # a run that went non-finite
+        d = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
     return adj, d
 
 
@@ -326,7 +327,8 @@ def _pattern_axes(ax, s, a, adj, k: int, legend=True, arrows=True):
                   scale=4.0, width=0.003, color="0.3", zorder=3, alpha=0.7)
     pts = pos[:, :2] if not far else pos[normal, :2]
     if arrows:
-        pts = np.vstack([pts, pts + (vel[:, :2] if not far else vel[normal, :2]) / 4.0])
+        with np.errstate(invalid="ignore", over="ignore"):   # non-finite: dropped below
+            pts = np.vstack([pts, pts + (vel[:, :2] if not far else vel[normal, :2]) / 4.0])
     pts = pts[np.isfinite(pts).all(axis=1)]
     if not pts.size:   # nothing finite to show (a run that went non-finite)
         pts = np.zeros((1, 2))

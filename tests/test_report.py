@@ -161,6 +161,8 @@ def _poison(d, values=(float("nan"), float("inf"))):
     (d / "summary.json").write_text(json.dumps(s))
 
 
+# a diverged run is drawn without numpy's "invalid value" warnings in the user's terminal
+@pytest.mark.filterwarnings("error::RuntimeWarning")
 def test_report_draws_a_run_that_went_non_finite(two_runs, tmp_path, capsys):
     d = _copy_run(two_runs["paper"], tmp_path / "nan")
     _poison(d)
@@ -248,6 +250,8 @@ def test_a_failed_report_leaves_the_previous_figures_as_they_were(two_runs, tmp_
     assert sorted(p.name for p in d.glob("*.png")) == sorted(FIGURES)
 
 
+# a diverged run is drawn without numpy's "invalid value" warnings in the user's terminal
+@pytest.mark.filterwarnings("error::RuntimeWarning")
 def test_report_draws_a_run_non_finite_from_its_second_sample(two_runs, tmp_path, capsys):
     """Every window of every figure non-finite but the first sample (NaN, +inf and -inf in
     turn by column): no axis limit may come from them."""
