@@ -143,10 +143,10 @@ class SwarmIO:
     def step_and_motion(self, bank_rad, load_factor, thrust_N,
                         n_physics_steps: int) -> SwarmMotion:
         """:meth:`command_and_step`, then :meth:`motion`, with each UAV's motion read right
-        after its own physics steps: the same commands, steps and values, but read while
-        that model's memory is still in the cache (inside a control loop, whose Python
-        and the other models' steps evict it, a read-out after all the steps cost ~90 us
-        a period at 13 UAVs against ~20 us hot)."""
+        after its own physics steps: the same commands, steps and values to the bit, read
+        while that model's state is fresh (timed inside a run, a read-out after all the
+        steps cost ~90-110 us a period at 13 UAVs, ~20 us with nothing run between; the
+        whole loop's gain is within this machine's noise, docs/performance.md)."""
         k = int(n_physics_steps)
         raw = []
         keep = raw.extend
