@@ -5,8 +5,8 @@ compiled kernel behind a Python function that checks and converts its arguments:
 pair geometry, the malicious agent's regressor and (a3), the regressor its Layer 2
 knows, the feed-forward, (b3) for the cage, (u3) for Layer 3 and the estimator's step.
 At 13 UAVs that Python between the kernels is most of the law's cost (131 us a sample,
-54 us as one call: docs/performance.md), and on JSBSim the memory it walks through
-evicts the models from the cache between their physics steps (docs/performance.md).
+54 us as one call: docs/performance.md), and on JSBSim the Python between the models'
+physics steps also slows the steps themselves (docs/performance.md).
 :func:`paper_step` runs the same kernels, with the same arguments in the same order, from
 one compiled function, so the result is the same to the bit (tests/test_paper_fused.py
 runs both and compares every sample).

@@ -432,16 +432,12 @@ class JsbsimPlant:
         self._nz = np.ones(n)
         self._thrust = np.array([u.trim_result.thrust_N for u in self.uavs])
         self._io = SwarmIO(self.uavs)
-        self._meas = None
-        self._measure()
+        self._meas = self._io.motion()   # step() replaces it after each period's steps
 
     # ------------------------------------------------------------------ protocol
     @property
     def time_s(self) -> float:
         return self.tick * self.dt_s
-
-    def _measure(self) -> None:
-        self._meas = self._io.motion()
 
     def state(self, extra: bool = True) -> PlantState:
         """Positions and ground velocities ((N, dim), ENU); with ``extra`` also the
