@@ -11,7 +11,10 @@ installed by ``cosim run``): the first SIGINT or SIGTERM stops the loop at its
 next sample; the telemetry and summary.json (outcome ``interrupted``) are
 written, the recording and figures skipped, exit 130. A signal while the
 recording or the figures are written abandons them (:class:`RunAborted`),
-keeping what was written.
+keeping what was written. Without a StopRequest (over UDP, where a signal is a
+KeyboardInterrupt in the loop, :mod:`cosim.runloop`) the loop ends at the last
+sample it recorded whole, and a signal while the telemetry and summary.json are
+written waits for them (exit 130, no recording or figures).
 """
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ import math
 import secrets
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -295,11 +299,12 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     finally:
         plant.close()
     ids = list(ctrl.layers.malicious_ids())
-    # adds swarm.parquet columns
-    metrics = _swarm_metrics(res, sc, cfg.malicious if len(ids) == 1 else ids, cfg.R_m)
-    res.telemetry.write(out, run_id)
-    summary = _summary(sc, opts, p, res, ctrl, cfg, init, counters, run_id, metrics)
-    write_json_atomic(out / "summary.json", summary.to_dict())
+    with _signals_wait_for_the_data(stop) as stop:
+        # adds swarm.parquet columns
+        metrics = _swarm_metrics(res, sc, cfg.malicious if len(ids) == 1 else ids, cfg.R_m)
+        res.telemetry.write(out, run_id)
+        summary = _summary(sc, opts, p, res, ctrl, cfg, init, counters, run_id, metrics)
+        write_json_atomic(out / "summary.json", summary.to_dict())
     signalled = stop is not None and stop.requested
     if not signalled:
         _write_extras(out, res, summary, opts, stop)
@@ -307,6 +312,22 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     if signalled:
         code = EXIT_INTERRUPTED
     return summary.to_dict(), code
+
+
+@contextlib.contextmanager
+def _signals_wait_for_the_data(stop: StopRequest | None):
+    """From the loop's end to summary.json, a SIGINT or SIGTERM waits for the telemetry
+    and the summary to be written, then makes the exit code 130 and skips the extras.
+    With a StopRequest (``cosim run`` in process) its handler does that already; without
+    one (over UDP, where a Ctrl-C is a KeyboardInterrupt, and a second one could land in
+    the writing; an API caller) one is installed for the writing. Yields the StopRequest
+    in force: None off the main thread, where the signals are not the run's."""
+    if stop is not None or threading.current_thread() is not threading.main_thread():
+        yield stop
+        return
+    stop = StopRequest()
+    with handle_signals(stop):
+        yield stop
 
 
 def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop) -> None:

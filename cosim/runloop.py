@@ -23,9 +23,10 @@ Stopping on request (Ctrl-C, SIGTERM): a signal handler sets ``stop.requested``
 measured with its extras, controlled with H, recorded in the telemetry and
 returned as ``final_*``, and ``error`` names its time. So the summary's
 ``final.*``, ``H_final``, the last telemetry row and the message are one
-sample at one time. A ``KeyboardInterrupt`` raised inside a step (a caller
-without a StopRequest) rolls ``final_*`` back to the last recorded sample, for
-the same agreement.
+sample at one time. A ``KeyboardInterrupt`` raised anywhere in the loop (a
+caller without a StopRequest; a Ctrl-C over UDP), also half-way through
+recording a sample, rolls ``final_*``, the telemetry and H back to the last
+sample recorded whole, for the same agreement.
 """
 from __future__ import annotations
 
@@ -277,7 +278,8 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
     halt = stop is not None and stop.requested
     st = plant.state()
     n = 0
-    last_rec = None   # (n, pos, vel, u, adj) of the last recorded sample
+    last_rec = None   # (n, pos, vel, u, geo) of the last recorded sample
+    n_rec = 0         # samples recorded whole: in the telemetry and in res.H
     try:
         for n in range(n_steps + 1):
             record = n % output_every == 0 or halt or n == n_steps   # the last one too
@@ -293,7 +295,7 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
                 swarm = _swarm_row(info, st, malicious, l2, cage_radius_m, sep, groups)
                 tel.add(n, n * dt_s, st.pos_m, st.vel_mps, u, st.extra, swarm)
                 res.H.append(info.H)
-                last_rec = (n, st.pos_m, st.vel_mps, u, geo)
+                last_rec, n_rec = (n, st.pos_m, st.vel_mps, u, geo), n_rec + 1
             res.final_pos_m, res.final_vel_mps, res.final_u_mps2 = st.pos_m, st.vel_mps, u
             final_geo = geo   # its (N, N) edges are taken once, after the loop
             res.steps_done = n
@@ -312,6 +314,10 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
             halt = stop is not None and stop.requested
             st = plant.state(extra=halt or (n + 1) % output_every == 0 or n + 1 == n_steps)
     except KeyboardInterrupt:
+        # raised anywhere, also half-way through recording a sample (over UDP a Ctrl-C is
+        # a KeyboardInterrupt): the telemetry and H end at the last sample recorded whole
+        tel.truncate(n_rec)
+        del res.H[n_rec:]
         if last_rec is not None:   # the last sample recorded whole is the final one
             (res.steps_done, res.final_pos_m, res.final_vel_mps, res.final_u_mps2,
              final_geo) = last_rec

@@ -64,6 +64,17 @@ class TelemetryBuffer:
                                  f"shape {v.shape}")
             self.swarm[k] = v.tolist()
 
+    def truncate(self, n_samples: int) -> None:
+        """Keep the first ``n_samples`` samples only. An interruption inside :meth:`add`
+        (a KeyboardInterrupt between two of its appends) leaves the lists of different
+        lengths; the run loop cuts them back to the last sample added whole."""
+        for lst in (self.steps, self.t, self.pos, self.vel, self.u, *self.extra.values(),
+                    *self.swarm.values()):
+            del lst[n_samples:]
+        for columns in (self.extra, self.swarm):   # a name first met in a sample cut off
+            for k in [k for k, v in columns.items() if not v]:
+                del columns[k]
+
     def __len__(self) -> int:
         return len(self.t)
 

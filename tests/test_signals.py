@@ -134,3 +134,92 @@ def test_sigterm_to_a_cosim_run_process_keeps_the_telemetry(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["outcome"] == "interrupted" and s["interrupted_by"] == "SIGTERM"
     _check_one_final_sample(out, s)
+
+
+class _Unreadable:
+    """A plant extra whose conversion to an array raises KeyboardInterrupt."""
+
+    def __array__(self, dtype=None, copy=None):
+        raise KeyboardInterrupt
+
+
+class _CtrlCWhileRecording:
+    """The ideal plant with an ``airspeed_mps`` extra, and a Ctrl-C (KeyboardInterrupt,
+    as over UDP) landing half-way through the recording of its ``at_sample``-th recorded
+    sample: after that sample's positions, velocities and commands went into the
+    telemetry, before its extras and its swarm row."""
+
+    def __init__(self, plant, at_sample: int):
+        self.plant, self.n_agents, self.dim = plant, plant.n_agents, plant.dim
+        self.at_sample, self.extras = at_sample, 0
+
+    def state(self, extra: bool = True):
+        st = self.plant.state(extra)
+        if extra:
+            self.extras += 1
+            st.extra["airspeed_mps"] = (_Unreadable() if self.extras == self.at_sample
+                                        else np.linalg.norm(st.vel_mps, axis=1))
+        return st
+
+    def step(self, accel_cmd_mps2) -> None:
+        self.plant.step(accel_cmd_mps2)
+
+    def counters(self) -> dict:
+        return self.plant.counters()
+
+    def close(self) -> None:
+        self.plant.close()
+
+
+def test_an_interrupt_half_way_through_a_sample_keeps_the_samples_recorded_whole(tmp_path):
+    """Over UDP a Ctrl-C is a KeyboardInterrupt wherever the loop is; one that lands inside
+    the recording of a sample left the telemetry's columns of different lengths, and
+    writing them failed (the whole telemetry lost). The run keeps the samples recorded
+    whole, and final.*, H_final and the message are the last of them."""
+    from cosim.plants.registry import get_plant
+    from cosim.transports import register_transport, unregister_transport
+
+    def start(s):   # a cosim.transports.TransportSetup
+        plant = get_plant(s.plant_kind).make(s.sc, s.init, s.dt_s, s.seed, None)
+        return _CtrlCWhileRecording(plant, at_sample=6), s.controller
+
+    register_transport("ctrl-c-while-recording", start)
+    try:
+        s, code = execute(load_scenario(PAPER), RunOptions(
+            out_dir=tmp_path, duration_s=5.0, transport="ctrl-c-while-recording",
+            record=False, report=False))
+    finally:
+        unregister_transport("ctrl-c-while-recording")
+    assert code == 130 and s["outcome"] == "interrupted"
+    t_last = _check_one_final_sample(tmp_path, s)
+    _, a = load_run(tmp_path)
+    assert len(a["t_s"]) == 5 and a["airspeed_mps"].shape == (5, 13)   # the 6th was cut
+    swarm = pq.read_table(tmp_path / "swarm.parquet")
+    assert swarm.num_rows == 5 and swarm.column("t_s").to_pylist()[-1] == t_last
+
+
+def test_a_signal_while_the_data_are_written_waits_for_them(tmp_path, monkeypatch):
+    """Without a StopRequest (over UDP a Ctrl-C is a KeyboardInterrupt) a second Ctrl-C
+    could land while the telemetry is written and lose it: it now waits for the telemetry
+    and summary.json, then the run exits 130 without the recording and figures."""
+    from cosim.telemetry import TelemetryBuffer
+
+    real_write = TelemetryBuffer.write
+
+    def signal_then_write(self, *a, **kw):
+        os.kill(os.getpid(), signal.SIGINT)
+        return real_write(self, *a, **kw)
+
+    monkeypatch.setattr(TelemetryBuffer, "write", signal_then_write)
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        s, code = execute(load_scenario(PAPER), RunOptions(out_dir=tmp_path, duration_s=0.2,
+                                                           record=True, report=True))
+    except KeyboardInterrupt:
+        pytest.fail("the signal interrupted the writing of the data")
+    assert code == 130 and s["sim_time_s"] == pytest.approx(0.2)
+    assert pq.read_table(tmp_path / "telemetry.parquet").num_rows == 13 * len(
+        pq.read_table(tmp_path / "swarm.parquet"))
+    assert json.loads((tmp_path / "summary.json").read_text())["run_id"] == s["run_id"]
+    assert not (tmp_path / "recording.rrd").exists() and not list(tmp_path.glob("*.png"))
+    assert signal.getsignal(signal.SIGINT) is before   # restored
