@@ -288,6 +288,14 @@ def test_step_and_motion_equals_stepping_then_reading_to_the_bit():
         for name in ("pos_m", "vel_mps", "airspeed_mps"):
             assert np.array_equal(getattr(ma, name), getattr(mb, name)), name
     assert not np.array_equal(ma.pos_m[0], ma.pos_m[1])   # they flew apart
+    # set-points for fewer (or more) UAVs than the swarm has: refused before any is flown
+    t0 = [u.fdm.get_sim_time() for u in b.uavs]
+    for step in (b.step_and_motion, b.command_and_step):
+        with pytest.raises(ValueError, match=r"load_factor must have shape \(3,\), got \(2,\)"):
+            step(bank, nz[:2], thrust, 2)
+        with pytest.raises(ValueError, match=r"thrust_N must have shape \(3,\), got \(3, 1\)"):
+            step(bank, nz, thrust[:, None], 2)
+    assert [u.fdm.get_sim_time() for u in b.uavs] == t0
 
 
 def test_aircraft_root_from_the_environment_or_a_clear_error(tmp_path, monkeypatch):

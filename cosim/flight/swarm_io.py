@@ -126,14 +126,25 @@ class SwarmIO:
         self._r_p = np.array([u.plane.r_parallel_m for u in self.uavs])
         self._weight_N = np.array([u.weight_N for u in self.uavs])
 
+    def _commands(self, bank_rad, load_factor, thrust_N) -> tuple[list, list, list]:
+        """The three (N,) set-point arrays as lists of floats; a ValueError, before any UAV
+        is commanded, for one of another shape (zip would command fewer UAVs silently)."""
+        out = []
+        for name, v in (("bank_rad", bank_rad), ("load_factor", load_factor),
+                        ("thrust_N", thrust_N)):
+            v = np.asarray(v, float)
+            if v.shape != (self.n,):
+                raise ValueError(f"{name} must have shape ({self.n},), got {v.shape}")
+            out.append(v.tolist())
+        return out[0], out[1], out[2]
+
     def command_and_step(self, bank_rad, load_factor, thrust_N, n_physics_steps: int) -> None:
         """Write each UAV's inner-loop set-points ((N,) each, as in
         ``JsbsimUav.set_command``), then run ``n_physics_steps`` physics
         steps of each UAV in turn."""
         k = int(n_physics_steps)
-        for (sb, sn, st, run), b, nz, t in zip(self._set, np.asarray(bank_rad, float).tolist(),
-                                               np.asarray(load_factor, float).tolist(),
-                                               np.asarray(thrust_N, float).tolist()):
+        for (sb, sn, st, run), b, nz, t in zip(self._set,
+                                               *self._commands(bank_rad, load_factor, thrust_N)):
             sb(b)
             sn(nz)
             st(t)
@@ -151,8 +162,8 @@ class SwarmIO:
         raw = []
         keep = raw.extend
         for (sb, sn, st, run), gets, b, nz, t in zip(
-                self._set, self._get_motion_each, np.asarray(bank_rad, float).tolist(),
-                np.asarray(load_factor, float).tolist(), np.asarray(thrust_N, float).tolist()):
+                self._set, self._get_motion_each,
+                *self._commands(bank_rad, load_factor, thrust_N)):
             sb(b)
             sn(nz)
             st(t)
