@@ -35,7 +35,8 @@ def add_parsers(sub) -> dict:
                    help="seeds the random layout and the initial speeds/headings (default 1)")
     p.add_argument("--from", dest="base", default=DEFAULT_BASE, metavar="SCENARIO",
                    help=f"base scenario whose gains and settings are copied (default "
-                        f"{DEFAULT_BASE})")
+                        f"{DEFAULT_BASE}, in the current directory or else in the "
+                        "repository the package runs from)")
     p.add_argument("--spacing", type=float, metavar="M",
                    help="Layer-3 spacing, m (default 2/3 of the sensing radius)")
     p.add_argument("--duration", type=float, metavar="S",
@@ -74,6 +75,12 @@ def _write(out: Path, text: str) -> None:
 def cmd_generate(args, argv: list[str] | None = None) -> int:
     """Handler of ``cosim generate``; raises ScenarioError (the CLI prints it, exit 2)."""
     _check_out(args.out)
+    if args.base == DEFAULT_BASE and not Path(args.base).is_file():
+        # outside the repository: the default base is the repository's own (editable install)
+        from .flight.params import REPO_ROOT
+
+        if (REPO_ROOT / DEFAULT_BASE).is_file():
+            args.base = str(REPO_ROOT / DEFAULT_BASE)
     if not Path(args.base).is_file():
         raise ScenarioError(f"--from {args.base}: no such file")
     words = sys.argv[1:] if argv is None else argv

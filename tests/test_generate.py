@@ -124,6 +124,16 @@ def test_cli_notes_the_mavlink_limit_above_255(monkeypatch, tmp_path, capsys):
     assert "255" in capsys.readouterr().err
 
 
+def test_the_default_base_is_found_outside_the_repository(monkeypatch, tmp_path):
+    """`cosim generate --n N --out F` from another directory: the default base (the
+    paper's scenario) is the repository's, not a missing file in the current directory."""
+    monkeypatch.chdir(tmp_path)
+    assert _cli(monkeypatch, ["generate", "--n", "20", "--out", "g.toml"]) == 0
+    text = (tmp_path / "g.toml").read_text()
+    assert f"copied from {PAPER.resolve()}" in text
+    assert load_scenario(tmp_path / "g.toml").n == 20
+
+
 @pytest.mark.parametrize("extra, words", [
     (["--dim", "4"], "--dim"),
     (["--dim", "3", "--layout", "ring"], "planar"),
