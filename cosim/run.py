@@ -13,8 +13,7 @@ written, the recording and figures skipped, exit 130. A signal while the
 recording or the figures are written abandons them (:class:`RunAborted`),
 keeping what was written. Without a StopRequest (over UDP, where a signal is a
 KeyboardInterrupt in the loop, :mod:`cosim.runloop`) the loop ends at the last
-sample it recorded whole, and a signal while the telemetry and summary.json are
-written waits for them (exit 130, no recording or figures).
+sample it recorded whole, and from there on signals are handled as above.
 """
 from __future__ import annotations
 
@@ -295,19 +294,23 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
                        cage_radius_m=cfg.cage_radius_m,
                        divergence_speed_mps=sc["outcome"]["divergence_speed_mps"],
                        progress=opts.progress, stop=stop)
-        counters = plant.counters()
-    finally:
+    except BaseException:
         plant.close()
+        raise
     ids = list(ctrl.layers.malicious_ids())
-    with _signals_wait_for_the_data(stop) as stop:
+    with _signals_after_the_loop(stop) as stop:
+        try:
+            counters = plant.counters()   # over UDP: stops, reaps and reads the processes
+        finally:
+            plant.close()
         # adds swarm.parquet columns
         metrics = _swarm_metrics(res, sc, cfg.malicious if len(ids) == 1 else ids, cfg.R_m)
         res.telemetry.write(out, run_id)
         summary = _summary(sc, opts, p, res, ctrl, cfg, init, counters, run_id, metrics)
         write_json_atomic(out / "summary.json", summary.to_dict())
-    signalled = stop is not None and stop.requested
-    if not signalled:
-        _write_extras(out, res, summary, opts, stop)
+        signalled = stop is not None and stop.requested
+        if not signalled:
+            _write_extras(out, res, summary, opts, stop)
     code = 0 if res.error is None else (EXIT_INTERRUPTED if res.interrupted else 1)
     if signalled:
         code = EXIT_INTERRUPTED
@@ -315,13 +318,16 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
 
 
 @contextlib.contextmanager
-def _signals_wait_for_the_data(stop: StopRequest | None):
-    """From the loop's end to summary.json, a SIGINT or SIGTERM waits for the telemetry
-    and the summary to be written, then makes the exit code 130 and skips the extras.
-    With a StopRequest (``cosim run`` in process) its handler does that already; without
-    one (over UDP, where a Ctrl-C is a KeyboardInterrupt, and a second one could land in
-    the writing; an API caller) one is installed for the writing. Yields the StopRequest
-    in force: None off the main thread, where the signals are not the run's."""
+def _signals_after_the_loop(stop: StopRequest | None):
+    """After the loop, signals are handled as :func:`handle_signals` does: until
+    summary.json is written (over UDP: the processes stopped, at most their grace period,
+    and their reports read) a SIGINT or SIGTERM waits for the telemetry and the summary,
+    then makes the exit code 130 and skips the extras; during the extras it abandons them
+    (:class:`RunAborted`). With a StopRequest (``cosim run`` in process) its handler does
+    that already; without one (over UDP, where a Ctrl-C is a KeyboardInterrupt and a second
+    one could land in the writing; an API caller) one is installed until the run returns.
+    Yields the StopRequest in force: None off the main thread, where the signals are not
+    the run's."""
     if stop is not None or threading.current_thread() is not threading.main_thread():
         yield stop
         return

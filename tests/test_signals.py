@@ -198,25 +198,50 @@ def test_an_interrupt_half_way_through_a_sample_keeps_the_samples_recorded_whole
     assert swarm.num_rows == 5 and swarm.column("t_s").to_pylist()[-1] == t_last
 
 
-def test_a_signal_while_the_data_are_written_waits_for_them(tmp_path, monkeypatch):
-    """Without a StopRequest (over UDP a Ctrl-C is a KeyboardInterrupt) a second Ctrl-C
-    could land while the telemetry is written and lose it: it now waits for the telemetry
-    and summary.json, then the run exits 130 without the recording and figures."""
-    from cosim.telemetry import TelemetryBuffer
+class _SignalOnCounters:
+    """The ideal plant whose ``counters()`` (over UDP: the processes stopped, reaped and
+    their reports read, after the loop) receives a SIGINT."""
 
-    real_write = TelemetryBuffer.write
+    def __init__(self, plant):
+        self.plant, self.n_agents, self.dim = plant, plant.n_agents, plant.dim
+        self.state, self.step, self.close = plant.state, plant.step, plant.close
 
-    def signal_then_write(self, *a, **kw):
+    def counters(self) -> dict:
         os.kill(os.getpid(), signal.SIGINT)
-        return real_write(self, *a, **kw)
+        return self.plant.counters()
 
-    monkeypatch.setattr(TelemetryBuffer, "write", signal_then_write)
+
+@pytest.mark.parametrize("during", ["the processes' stop", "the telemetry's write"])
+def test_a_signal_after_the_loop_waits_for_the_data(tmp_path, monkeypatch, during):
+    """Without a StopRequest (over UDP a Ctrl-C is a KeyboardInterrupt) a second Ctrl-C
+    could land after the loop, while the processes are stopped or the telemetry is
+    written, and lose the whole run: it now waits for the telemetry and summary.json, then
+    the run exits 130 without the recording and figures."""
+    from cosim.plants.registry import get_plant
+    from cosim.telemetry import TelemetryBuffer
+    from cosim.transports import register_transport, unregister_transport
+
+    if during == "the telemetry's write":
+        real_write = TelemetryBuffer.write
+
+        def signal_then_write(self, *a, **kw):
+            os.kill(os.getpid(), signal.SIGINT)
+            return real_write(self, *a, **kw)
+
+        monkeypatch.setattr(TelemetryBuffer, "write", signal_then_write)
+        transport = "inproc"
+    else:
+        transport = "signal-on-counters"
+        register_transport(transport, lambda s: (_SignalOnCounters(
+            get_plant(s.plant_kind).make(s.sc, s.init, s.dt_s, s.seed, None)), s.controller))
     before = signal.getsignal(signal.SIGINT)
     try:
-        s, code = execute(load_scenario(PAPER), RunOptions(out_dir=tmp_path, duration_s=0.2,
-                                                           record=True, report=True))
+        s, code = execute(load_scenario(PAPER), RunOptions(
+            out_dir=tmp_path, duration_s=0.2, transport=transport, record=True, report=True))
     except KeyboardInterrupt:
-        pytest.fail("the signal interrupted the writing of the data")
+        pytest.fail(f"the signal during {during} interrupted the writing of the data")
+    finally:
+        unregister_transport("signal-on-counters")
     assert code == 130 and s["sim_time_s"] == pytest.approx(0.2)
     assert pq.read_table(tmp_path / "telemetry.parquet").num_rows == 13 * len(
         pq.read_table(tmp_path / "swarm.parquet"))
