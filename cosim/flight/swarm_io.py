@@ -6,6 +6,7 @@ and units as :class:`cosim.flight.jsbsim_uav.UavState`.
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -88,12 +89,30 @@ def motion_enu(g, lat0, lon0, r_m, r_p):
 def attitude_si(g: np.ndarray, weight_N: np.ndarray) -> SwarmAttitude:
     """Raw JSBSim values to SI: ``g`` (N, 10) the :data:`ATTITUDE_PROPS` of each UAV,
     ``weight_N`` (N,) each UAV's standard weight m g0."""
-    t, phi, theta, psi, alpha, beta, fwx, fwz, mu, thrust = g.T
-    lift = fwz * LBF_N
-    return SwarmAttitude(
-        t_s=t, roll_rad=phi, bank_rad=mu, pitch_rad=theta, yaw_rad=chi_from_psi(psi),
-        alpha_rad=alpha, beta_rad=beta, lift_N=lift, drag_N=fwx * LBF_N,
-        load_factor=(lift + thrust * np.sin(alpha)) / weight_N, thrust_N=thrust)
+    r = attitude_rows(np.ascontiguousarray(g, dtype=float), weight_N)
+    return SwarmAttitude(t_s=r[0], roll_rad=r[1], bank_rad=r[2], pitch_rad=r[3], yaw_rad=r[4],
+                         alpha_rad=r[5], beta_rad=r[6], lift_N=r[7], drag_N=r[8],
+                         load_factor=r[9], thrust_N=r[10])
+
+
+@numba.njit(cache=True, nogil=True)
+def attitude_rows(g, weight_N):
+    """:func:`attitude_si`'s conversion, compiled: (11, N), the rows t_s, roll, bank
+    (mu), pitch, yaw (chi), alpha, beta, lift, drag, load factor, thrust in
+    :class:`SwarmAttitude`'s units. As ~10 numpy operations on (N,) arrays it cost
+    ~20 us a telemetry sample hot and several times that inside the run loop, where the
+    models' steps leave little of numpy's code in the caches."""
+    n = g.shape[0]
+    r = np.empty((11, n))
+    for i in range(n):
+        # sim time, phi, theta, psi, alpha, beta, fwx, fwz, mu, thrust
+        lift = g[i, 7] * LBF_N
+        r[0, i], r[1, i], r[2, i], r[3, i] = g[i, 0], g[i, 1], g[i, 8], g[i, 2]
+        r[4, i], r[5, i], r[6, i], r[7, i] = chi_from_psi(g[i, 3]), g[i, 4], g[i, 5], lift
+        r[8, i] = g[i, 6] * LBF_N
+        r[9, i] = (lift + g[i, 9] * math.sin(g[i, 4])) / weight_N[i]
+        r[10, i] = g[i, 9]
+    return r
 
 
 class SwarmIO:
@@ -183,5 +202,5 @@ class SwarmIO:
 
     def attitude(self) -> SwarmAttitude:
         """Every UAV's attitude, aerodynamic angles and forces."""
-        g = np.array([f() for f in self._get_att]).reshape(self.n, len(ATTITUDE_PROPS))
-        return attitude_si(g, self._weight_N)
+        g = np.fromiter([f() for f in self._get_att], float, len(self._get_att))
+        return attitude_si(g.reshape(self.n, len(ATTITUDE_PROPS)), self._weight_N)
