@@ -100,8 +100,8 @@ def attitude_rows(g, weight_N):
     """:func:`attitude_si`'s conversion, compiled: (11, N), the rows t_s, roll, bank
     (mu), pitch, yaw (chi), alpha, beta, lift, drag, load factor, thrust in
     :class:`SwarmAttitude`'s units. As ~10 numpy operations on (N,) arrays it cost
-    ~20 us a telemetry sample hot and several times that inside the run loop, where the
-    models' steps leave little of numpy's code in the caches."""
+    ~20 us a telemetry sample timed alone and several times that inside the run loop,
+    right after the models' steps."""
     n = g.shape[0]
     r = np.empty((11, n))
     for i in range(n):
