@@ -144,11 +144,21 @@ def agent_colors(roles) -> np.ndarray:
     return np.clip(np.round(out), 0, 255).astype(np.uint8)
 
 
+def _pair_distances(pos: np.ndarray) -> np.ndarray:
+    """(S, N, N) distances between the UAVs at each sample of ``pos`` (S, N, m); NaN for a
+    UAV whose position went non-finite, without a warning for it."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        return np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
+
+
 def _edges(pos: np.ndarray, R_m: float, R_add_m: float | None) -> np.ndarray:
     """(S, N, N) adjacency at the samples, with the controller's hysteresis (a UAV whose
-    position went non-finite has no edges from then on; no warning for it)."""
-    with np.errstate(invalid="ignore", over="ignore"):
-        d = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
+    position went non-finite has no edges from then on)."""
+    return _edges_of(_pair_distances(pos), R_m, R_add_m)
+
+
+def _edges_of(d: np.ndarray, R_m: float, R_add_m: float | None) -> np.ndarray:
+    """:func:`_edges` from the distances ``d`` (S, N, N) of :func:`_pair_distances`."""
     adj = (d < R_m) & (d > 0)
     if R_add_m is not None and R_add_m < R_m:
         for k in range(1, len(adj)):

@@ -29,8 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .recording import (LAYER_COLORS, LAYER_NAMES, _edges, agent_colors, cage_edges,
-                        malicious_agents, roles_of)
+from .recording import (LAYER_COLORS, LAYER_NAMES, _edges_of, _pair_distances, agent_colors,
+                        cage_edges, malicious_agents, roles_of)
 from .rundir import NotARunDir, load_run
 
 __all__ = ["FIGURES", "SNAPSHOT_T_S", "NotARunDir", "check_run", "uav_markers", "write_comparison",
@@ -172,10 +172,8 @@ def fig4(s: dict, a: dict, path: Path) -> Path:
 def _neighbour_pairs(s: dict, a: dict):
     """(S, N, N) adjacency at the samples and the distances (S, N, N)."""
     pos = a["pos_m"]
-    adj = _edges(pos, float(s["sensing_radius_m"]), s.get("edge_add_radius_m"))
-    with np.errstate(invalid="ignore", over="ignore"):   # a run that went non-finite
-        d = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
-    return adj, d
+    d = _pair_distances(pos)
+    return _edges_of(d, float(s["sensing_radius_m"]), s.get("edge_add_radius_m")), d
 
 
 def _distances_axes(ax, s, a, adj, d, title=True, legend=True):
