@@ -165,7 +165,7 @@ def _with_impair(sc, spec: str):
 
 def _cmd_run(args) -> int:
     from .progress import make_progress
-    from .run import RunOptions, StopRequest, default_out_dir, execute, handle_signals
+    from .run import RunOptions, default_out_dir, execute
 
     sc = _scenario_of(args)
     opts = RunOptions(plant=args.plant, controller=args.controller, duration_s=args.duration,
@@ -180,18 +180,8 @@ def _cmd_run(args) -> int:
     opts.report = not args.no_report
     duration = sc["scenario"]["duration_s"] if args.duration is None else args.duration
     opts.progress = make_progress(duration, sc.name, sc["outcome"], quiet=args.quiet)
-    # in process: a signal stops the loop at its next sample (cosim.run.handle_signals);
-    # over UDP the orchestrator turns SIGTERM into KeyboardInterrupt itself
-    guard = None
-    if args.transport == "inproc":
-        opts.stop = StopRequest()
-        guard = handle_signals(opts.stop)
-    try:
-        if guard is not None:
-            with guard:
-                summary, code = execute(sc, opts)
-        else:
-            summary, code = execute(sc, opts)
+    try:   # signals: cosim.run.execute handles them (the loop stops at its next sample)
+        summary, code = execute(sc, opts)
     finally:
         if opts.progress is not None:
             opts.progress.close()

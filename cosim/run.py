@@ -7,13 +7,14 @@ figures unless turned off.
 
 Every check of the scenario, the options and the output directory happens
 before anything is created (:func:`execute`). Signals (:func:`handle_signals`,
-installed by ``cosim run``): the first SIGINT or SIGTERM stops the loop at its
-next sample; the telemetry and summary.json (outcome ``interrupted``) are
-written, the recording and figures skipped, exit 130. A signal while the
-recording or the figures are written abandons them (:class:`RunAborted`),
-keeping what was written. Without a StopRequest (over UDP, where a signal is a
-KeyboardInterrupt in the loop, :mod:`cosim.runloop`) the loop ends at the last
-sample it recorded whole, and from there on signals are handled as above.
+installed by :func:`execute` on the main thread): the first SIGINT or SIGTERM
+stops the loop at its next sample (over UDP, where a wait can be long, it is a
+KeyboardInterrupt in the start-up and the loop: the loop ends at the last
+sample it recorded whole, :mod:`cosim.runloop`); the telemetry and
+summary.json (outcome ``interrupted``) are written, the recording and figures
+skipped, exit 130. A signal after the loop waits for the telemetry and
+summary.json; one while the recording or the figures are written abandons
+them (:class:`RunAborted`), keeping what was written.
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -82,7 +83,7 @@ class RunOptions:
     record: bool = True      # DIR/recording.rrd (cosim.recording)
     report: bool = False     # PNG figures in DIR (cosim.report); `cosim run` turns it on
     overwrite: bool = False  # use a directory that holds another run (its outputs removed)
-    stop: StopRequest | None = field(default=None, repr=False)  # set by handle_signals
+    stop: StopRequest | None = field(default=None, repr=False)  # signals' (execute's own)
     run_id: str | None = None  # default: new_run_id()
 
 
@@ -112,12 +113,16 @@ def default_out_dir(sc: Scenario, opts: RunOptions) -> Path:
 def handle_signals(stop: StopRequest):
     """SIGINT and SIGTERM ask ``stop`` to stop the run (main thread only; restored after).
 
-    In ``stop.phase == "extras"`` (recording, figures) a signal raises RunAborted.
+    In ``stop.phase == "interrupt"`` (a UDP run's start-up and loop) a signal also raises
+    KeyboardInterrupt, in ``"extras"`` (recording, figures) RunAborted
+    (:class:`cosim.runloop.StopRequest`).
     """
     def _handler(signum, frame):
         stop.request(signum)
         if stop.phase == "extras":
             raise RunAborted(signum)
+        if stop.phase == "interrupt":
+            raise KeyboardInterrupt
 
     prev = {s: signal.signal(s, _handler) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -245,8 +250,6 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
 def _with_command_limit(cfg, sc: Scenario, plant_kind: str):
     """The detector's command limit: ``[detect].command_limit_mps2``, else on an aircraft
     plant the flight computer's ``[flight].accel_limit_mps2`` (the ideal plant has none)."""
-    from dataclasses import replace
-
     if cfg.detect.command_limit_mps2 is not None or plant_kind == "ideal":
         return cfg
     lim = (sc["flight"] or {}).get("accel_limit_mps2")
@@ -267,6 +270,10 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     Raises ScenarioError (nothing created) for a bad option, initial state or
     output directory; :class:`RunAborted` for a signal during the recording or
     the figures (the summary and telemetry are written by then).
+
+    On the main thread the run handles SIGINT and SIGTERM from the start of its
+    transport until it returns (:func:`handle_signals`, with ``opts.stop`` or a
+    StopRequest of its own); off it, signals are not the run's.
     """
     p = _plan(sc, opts)
     dt = 1.0 / p.rate_hz
@@ -276,8 +283,34 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     ident = _identity(sc, opts, p)
     run_id = opts.run_id or new_run_id(sc)
     out = prepare_run_dir(p.out, ident, opts.overwrite)
+    with _signals_of_the_run(opts) as opts:
+        return _run(sc, opts, p, dt, init, cfg, ctrl, run_id, out)
+
+
+@contextlib.contextmanager
+def _signals_of_the_run(opts: RunOptions):
+    """``opts`` with the StopRequest in force (None off the main thread), its handler
+    installed until the run returns."""
+    if threading.current_thread() is not threading.main_thread():
+        yield opts
+        return
+    if opts.stop is None:
+        opts = replace(opts, stop=StopRequest())
+    with handle_signals(opts.stop):
+        yield opts
+
+
+def _run(sc: Scenario, opts: RunOptions, p: _Plan, dt: float, init, cfg, ctrl, run_id: str,
+         out: Path) -> tuple[dict, int]:
+    """:func:`execute` from the start of the transport on. A signal in the loop stops it at
+    its next sample (over UDP the transport makes it a KeyboardInterrupt until the loop
+    ends: the loop ends at the last sample recorded whole, :mod:`cosim.runloop`); from
+    there until summary.json is written (over UDP: the processes stopped, at most their
+    grace period, and their reports read) it waits for the telemetry and the summary, then
+    makes the exit code 130 and skips the extras; during the extras it abandons them."""
     from .transports import start_transport
 
+    stop = opts.stop
     plant, loop_ctrl = start_transport(opts.transport, sc, opts, init, ctrl, p.plant_kind,
                                        p.controller, p.seed, dt, out)
     if p.delay_steps:   # zero acceleration until the first set-point leaves the line
@@ -286,7 +319,6 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     if sim["setpoint_loss"] > 0:   # lost before the delay line: held, then zero (cosim.loss)
         plant = SetpointLoss(plant, sim["setpoint_loss"], hold_steps(sim["setpoint_hold_ms"], dt),
                              p.seed, sim["setpoint_loss_burst_periods"])
-    stop = opts.stop
     try:
         res = run_loop(plant, loop_ctrl, n_steps=p.n_steps, dt_s=dt, output_every=p.output_every,
                        malicious=cfg.malicious, layer2=ctrl.groups[0].layer2,
@@ -297,43 +329,26 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     except BaseException:
         plant.close()
         raise
+    finally:
+        if stop is not None:
+            stop.phase = "run"   # the data first: a signal from here on waits for them
     ids = list(ctrl.layers.malicious_ids())
-    with _signals_after_the_loop(stop) as stop:
-        try:
-            counters = plant.counters()   # over UDP: stops, reaps and reads the processes
-        finally:
-            plant.close()
-        # adds swarm.parquet columns
-        metrics = _swarm_metrics(res, sc, cfg.malicious if len(ids) == 1 else ids, cfg.R_m)
-        res.telemetry.write(out, run_id)
-        summary = _summary(sc, opts, p, res, ctrl, cfg, init, counters, run_id, metrics)
-        write_json_atomic(out / "summary.json", summary.to_dict())
-        signalled = stop is not None and stop.requested
-        if not signalled:
-            _write_extras(out, res, summary, opts, stop)
+    try:
+        counters = plant.counters()   # over UDP: stops, reaps and reads the processes
+    finally:
+        plant.close()
+    # adds swarm.parquet columns
+    metrics = _swarm_metrics(res, sc, cfg.malicious if len(ids) == 1 else ids, cfg.R_m)
+    res.telemetry.write(out, run_id)
+    summary = _summary(sc, opts, p, res, ctrl, cfg, init, counters, run_id, metrics)
+    write_json_atomic(out / "summary.json", summary.to_dict())
+    signalled = stop is not None and stop.requested
+    if not signalled:
+        _write_extras(out, res, summary, opts, stop)
     code = 0 if res.error is None else (EXIT_INTERRUPTED if res.interrupted else 1)
     if signalled:
         code = EXIT_INTERRUPTED
     return summary.to_dict(), code
-
-
-@contextlib.contextmanager
-def _signals_after_the_loop(stop: StopRequest | None):
-    """After the loop, signals are handled as :func:`handle_signals` does: until
-    summary.json is written (over UDP: the processes stopped, at most their grace period,
-    and their reports read) a SIGINT or SIGTERM waits for the telemetry and the summary,
-    then makes the exit code 130 and skips the extras; during the extras it abandons them
-    (:class:`RunAborted`). With a StopRequest (``cosim run`` in process) its handler does
-    that already; without one (over UDP, where a Ctrl-C is a KeyboardInterrupt and a second
-    one could land in the writing; an API caller) one is installed until the run returns.
-    Yields the StopRequest in force: None off the main thread, where the signals are not
-    the run's."""
-    if stop is not None or threading.current_thread() is not threading.main_thread():
-        yield stop
-        return
-    stop = StopRequest()
-    with handle_signals(stop):
-        yield stop
 
 
 def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop) -> None:
@@ -445,6 +460,6 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
         initial={"positions_m": init.pos_m.tolist(), "velocities_mps": init.vel_mps.tolist()},
         run_id=run_id, overrides=list(sc.overrides),
         outcome_estimate=verdict if res.interrupted else None,
-        # None for a KeyboardInterrupt raised without a StopRequest (which signal is unknown)
+        # None for an interruption no signal asked for (a caller's KeyboardInterrupt)
         interrupted_by=(signal.Signals(stop.signum).name if res.interrupted and stop is not None
                         and stop.signum is not None else None))

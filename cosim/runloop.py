@@ -54,8 +54,11 @@ class StopRequest:
     """Asks a running loop to stop at its next sample (set from a signal handler).
 
     ``signum``: the first signal received (None: none); ``count``: how many;
-    ``phase``: what the run is doing ("run": the loop and the writing of its data;
-    "extras": the recording and the figures, which a signal abandons).
+    ``phase``: what the run is doing, which decides what a signal does besides being
+    counted (:func:`cosim.run.handle_signals`): "run" (the loop in process, and the
+    writing of the data after any loop) nothing more, the loop stops at its next sample;
+    "interrupt" (a UDP run's start-up and loop, whose waits can be long) it raises
+    KeyboardInterrupt; "extras" (the recording and the figures) it raises RunAborted.
     """
 
     def __init__(self):
@@ -71,6 +74,17 @@ class StopRequest:
         if self.signum is None:
             self.signum = signum
         self.count += 1
+
+    def interrupt_if_requested(self) -> None:
+        """Raise KeyboardInterrupt if a signal came in the "interrupt" phase.
+
+        The handler's own KeyboardInterrupt is lost when the signal lands inside a
+        finaliser (``__del__``, a weakref callback: Python prints "Exception ignored"
+        and goes on), which loading compiled code runs by the thousand; the waits of a
+        UDP run call this, so such a signal still ends it.
+        """
+        if self.count and self.phase == "interrupt":
+            raise KeyboardInterrupt
 
 
 @dataclass

@@ -29,6 +29,7 @@ no run here can end early by diverging. Nothing depends on the machine's speed:
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -218,6 +219,123 @@ def test_a_signal_during_start_up_writes_an_interrupted_summary_and_exits_130(
     _none_left(base, within_s=1.0)
 
 
+class _SignalInAFinaliser:
+    """Sends this process ``signum`` from its ``__del__``: the handler runs there, so its
+    KeyboardInterrupt is one Python prints as "Exception ignored" and drops, as happens
+    when a signal lands in one of the finalisers that loading compiled code runs."""
+
+    def __init__(self, signum: int):
+        self.signum = signum
+
+    def __del__(self):
+        os.kill(os.getpid(), self.signum)
+        for _ in range(1000):  # the handler runs at one of these bytecodes, still in here
+            pass
+
+
+def _lose_a_signal(signum: int = signal.SIGTERM) -> None:
+    _SignalInAFinaliser(signum)   # made and finalised at once
+
+
+@pytest.fixture
+def dropped(monkeypatch) -> list:
+    """The exceptions Python drops in finalisers during the test (``sys.unraisablehook``)."""
+    seen = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: seen.append(u.exc_type))
+    return seen
+
+
+def _udp_in_process(scenario: Path, out: Path, duration_s: float, progress=None):
+    return execute(load_scenario(scenario), RunOptions(
+        out_dir=out, duration_s=duration_s, transport="udp", record=False, report=False,
+        net={"base_port": free_base_port(N)}, progress=progress))
+
+
+def test_a_signal_lost_in_a_finaliser_during_start_up_still_ends_it(scenario_50hz, tmp_path,
+                                                                   monkeypatch, dropped):
+    """The CI failure of the SIGTERM-at-``net_dir`` case above: the signal's
+    KeyboardInterrupt was dropped in a finaliser while the kernels loaded, and the run
+    then waited for its external controller until the test gave up. The signal is
+    recorded as well as raised, and the start-up checks for it before it starts any
+    process."""
+    import cosim.net.orchestrator as orchestrator
+
+    real_compile = orchestrator.compile_bytecode
+
+    def compile_losing_a_signal():
+        _lose_a_signal()
+        return real_compile()
+
+    monkeypatch.setattr(orchestrator, "compile_bytecode", compile_losing_a_signal)
+    s, code = _udp_in_process(scenario_50hz, tmp_path, 2.0)
+    assert dropped == [KeyboardInterrupt]   # the handler's raise was dropped indeed
+    assert code == 130 and s["outcome"] == "interrupted" and s["sim_time_s"] == 0.0
+    assert s["interrupted_by"] == "SIGTERM"
+    assert s["counters"]["net"] == {"interrupted": "start-up", "processes": 0,
+                                    "exit_codes": {}}
+
+
+def test_a_signal_lost_in_a_finaliser_in_the_loop_still_stops_the_run(scenario_50hz,
+                                                                      tmp_path, dropped):
+    """The same in the lock step: the loop stops at its next sample, the processes exit
+    cleanly, nothing is left."""
+    lost = []
+
+    def progress(t_s, wall_s, swarm):
+        if t_s >= 0.2 and not lost:
+            lost.append(t_s)
+            _lose_a_signal()
+
+    s, code = _udp_in_process(scenario_50hz, tmp_path, 20.0, progress)
+    assert dropped == [KeyboardInterrupt]
+    assert code == 130 and s["outcome"] == "interrupted", s["error"]
+    assert s["interrupted_by"] == "SIGTERM"
+    assert lost[0] <= s["sim_time_s"] <= lost[0] + 0.2   # the next telemetry sample or so
+    net = s["counters"]["net"]
+    assert set(net["exit_codes"].values()) == {0}, _children_errors(net, tmp_path / "net")
+    _none_left(net["ports"]["router"], within_s=1.0)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_while_a_udp_run_writes_its_telemetry_waits_for_it(scenario_50hz, tmp_path,
+                                                                    monkeypatch, sig):
+    """After the loop (the processes stopped, their reports read) a signal waits for the
+    telemetry and summary.json. SIGTERM did not: the start-up's handler, put back when the
+    processes had been stopped, left SIGTERM's default there, which killed the run in the
+    middle of writing its data."""
+    from cosim.telemetry import TelemetryBuffer
+
+    real_write = TelemetryBuffer.write
+
+    def signal_then_write(self, *a, **kw):
+        os.kill(os.getpid(), sig)
+        return real_write(self, *a, **kw)
+
+    monkeypatch.setattr(TelemetryBuffer, "write", signal_then_write)
+    s, code = _udp_in_process(scenario_50hz, tmp_path, 0.5)
+    assert code == 130 and s["sim_time_s"] == pytest.approx(0.5)
+    assert s["outcome"] != "interrupted" and s["error"] is None   # it came after the run
+    import pyarrow.parquet as pq
+
+    assert pq.read_table(tmp_path / "telemetry.parquet").num_rows == N * 6   # 0 to 0.5 s
+    assert json.loads((tmp_path / "summary.json").read_text())["run_id"] == s["run_id"]
+
+
+def _children_errors(net: dict, net_dir: Path) -> dict:
+    """Each child that did not exit 0: its code, the error its report gives and the end
+    of its log (DIR/net/NAME.log), for the message of a failed assertion."""
+    procs = net["per_process"]
+    reports = {f"{role[:-1]}{r.get('uav')}": r for role in ("plants", "controllers")
+               for r in procs[role] if r}
+    out = {}
+    for name, code in net["exit_codes"].items():
+        if code != 0:
+            log = net_dir / f"{name}.log"
+            out[name] = (code, (reports.get(name) or {}).get("error"),
+                         log.read_text(errors="replace")[-800:] if log.is_file() else None)
+    return out
+
+
 def test_orchestrator_killed_children_exit_by_themselves(scenario_50hz, tmp_path):
     base = free_base_port(N)
     proc = _start(scenario_50hz, tmp_path, base, LONG_S)
@@ -293,7 +411,8 @@ def test_garbage_truncated_and_unsigned_to_every_port_counted_result_unchanged(
     s = json.loads((out / "summary.json").read_text())
     assert s["counters"]["net"]["signing"] != "off"  # unsigned, fuzz could be accepted
     _check_fuzz_counted(rep, s["counters"]["net"]["link_totals"])
-    assert set(s["counters"]["net"]["exit_codes"].values()) == {0}
+    assert set(s["counters"]["net"]["exit_codes"].values()) == {0}, \
+        _children_errors(s["counters"]["net"], out / "net")
     # every sample the UDP run recorded is the in-process run's, to the bit
     cols = ["t_s", "agent", "x_m", "y_m", "vx_mps", "vy_mps", "ux_mps2", "uy_mps2"]
     udp = np.column_stack([pq.read_table(out / "telemetry.parquet").column(c).to_numpy()

@@ -51,6 +51,7 @@ from .test_net_faults import (  # noqa: F401 - scenario_50hz is a fixture
     LONG_S,
     N,
     _child_pid,
+    _children_errors,
     _finish,
     _none_left,
     _start,
@@ -229,7 +230,7 @@ def test_a_stolen_key_a_replay_and_a_forged_timestamp_leave_the_lock_step_unchan
     s = json.loads((out / "summary.json").read_text())
     net = s["counters"]["net"]
     assert net["signing"] == "file (swarm secret)"
-    assert set(net["exit_codes"].values()) == {0}
+    assert set(net["exit_codes"].values()) == {0}, _children_errors(net, out / "net")
     plant5 = net["per_process"]["plants"][5]
     ctrl5 = net["per_process"]["controllers"][5]
     assert plant5["link"]["bad_signature"] >= sent["plant5"]

@@ -248,3 +248,21 @@ def test_a_signal_after_the_loop_waits_for_the_data(tmp_path, monkeypatch, durin
     assert json.loads((tmp_path / "summary.json").read_text())["run_id"] == s["run_id"]
     assert not (tmp_path / "recording.rrd").exists() and not list(tmp_path.glob("*.png"))
     assert signal.getsignal(signal.SIGINT) is before   # restored
+
+
+def test_a_signal_while_a_process_starts_reaches_the_runs_handler_after_it():
+    """A UDP run starts its processes with signals deferred (a Ctrl-C inside Popen would
+    leave a started child that nobody stops); the signal then goes to the run's handler,
+    which records it (summary.json's ``interrupted_by``) and, in a UDP run's start-up,
+    raises KeyboardInterrupt."""
+    from cosim.net.children import _signals_deferred
+
+    stop = StopRequest()
+    stop.phase = "interrupt"
+    with handle_signals(stop):
+        with pytest.raises(KeyboardInterrupt), _signals_deferred():
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(1000):   # the deferring handler runs at one of these bytecodes
+                pass
+            assert stop.count == 0
+    assert stop.count == 1 and stop.signum == signal.SIGTERM

@@ -14,8 +14,9 @@ __all__ = ["Children"]
 
 @contextlib.contextmanager
 def _signals_deferred():
-    """SIGINT/SIGTERM that arrive inside the block raise KeyboardInterrupt when it ends
-    (a Ctrl-C inside ``Popen`` would leave a started child that nobody stops)."""
+    """SIGINT/SIGTERM that arrive inside the block are delivered when it ends, to the
+    handler in force (a Ctrl-C inside ``Popen`` would leave a started child that nobody
+    stops)."""
     got = []
     try:
         prev = {s: signal.signal(s, lambda signum, frame: got.append(signum))
@@ -29,7 +30,7 @@ def _signals_deferred():
         for s, h in prev.items():
             signal.signal(s, signal.SIG_DFL if h is None else h)
     if got:
-        raise KeyboardInterrupt
+        signal.raise_signal(got[0])
 
 
 class Children:

@@ -76,7 +76,6 @@ temporary file, deleted at the end), the router holds all N.
 from __future__ import annotations
 
 import json
-import signal
 import time
 from pathlib import Path
 
@@ -167,7 +166,9 @@ class UdpSwarm:
                              viewer, process_impairment(self.impair_table, seed, "router",
                                                         peers_of(self.ports)))
         self.sup = Supervisor(net, self.ports, self.n, dt, self.net_dir, self.router)
-        self.on_close = None
+        stop = getattr(opts, "stop", None)
+        self.interrupt_if_requested = (stop.interrupt_if_requested if stop is not None
+                                       else lambda: None)
         self._start_args = (opts, init, spec, plant_kind, controller, seed)
 
     def start(self) -> None:
@@ -178,9 +179,10 @@ class UdpSwarm:
             # compile or load the code once here, before the 2N children load it
             compile_bytecode()
             warm_up(self.local, init, self.dt, aircraft=spec.aircraft, run_loop=True)
+            self.interrupt_if_requested()   # a signal lost in a finaliser of the loading
             self.sup.spawn_all(opts, plant_kind, controller, seed, self.runkey.paths,
                                self.scenario_file, self.impair_table)
-            self.sup.wait_ready()
+            self.sup.wait_ready(self.interrupt_if_requested)
             self.cpu0 = time.process_time()
             (self.net_dir / "ready").write_text(f"{time.time():.6f}\n")  # for supervisors, tests
             self.clock.start(self)
@@ -204,6 +206,7 @@ class UdpSwarm:
             if len(d) != have:
                 have, last_progress = len(d), time.monotonic()
             self.supervise()
+            self.interrupt_if_requested()
             self._check_plants(k, d)
             waited = time.monotonic() - last_progress
             if deadline is not None:
@@ -245,6 +248,7 @@ class UdpSwarm:
             if not missing:
                 return
             self.supervise()
+            self.interrupt_if_requested()
             if time.monotonic() - t_wait > self.net.ctrl_lost_s:
                 # what is queued first: a stall of this process is not a silent controller
                 self.router.pump(0.0)
@@ -309,8 +313,6 @@ class UdpSwarm:
             if self.router.viewer is not None:
                 self.router.viewer.close()
             self.runkey.close()
-            if self.on_close is not None:
-                self.on_close()
 
     def reports(self) -> dict:
         out = {}
@@ -378,48 +380,29 @@ class UdpSwarm:
         }
 
 
-class _SigtermAsInterrupt:
-    """SIGTERM to the orchestrator behaves like Ctrl-C (KeyboardInterrupt), from the very
-    start of the UDP set-up until :meth:`restore` (main thread only; else a no-op)."""
-
-    def __init__(self):
-        def _handler(signum, frame):
-            raise KeyboardInterrupt
-
-        try:
-            self._prev = signal.signal(signal.SIGTERM, _handler)
-        except ValueError:  # not the main thread
-            self._prev = None
-
-    def restore(self) -> None:
-        if self._prev is not None:
-            signal.signal(signal.SIGTERM, self._prev)
-            self._prev = None
-
-
 def start_swarm(sc, opts, init, local_ctrl, plant_kind: str, controller: str, seed: int,
                 dt: float, out: Path):
     """Start the 2N processes and the router; (plant, controller) for :func:`run_loop`.
 
-    A Ctrl-C or SIGTERM before the processes are ready: they are stopped and reaped, and
-    the pair returned runs step 0 in this process and then reports the interruption.
+    Signals: with ``opts.stop`` (:func:`cosim.run.execute` on the main thread) a SIGINT or
+    SIGTERM raises KeyboardInterrupt from here to the end of the loop, and the waits
+    raise it again should a finaliser have swallowed it. One before the processes are
+    ready: they are stopped and reaped, and the pair returned runs step 0 in this process
+    and then reports the interruption.
     """
     net = NetOptions.merged(sc["net"], getattr(opts, "net", None))
-    term = _SigtermAsInterrupt()
+    stop = getattr(opts, "stop", None)
+    if stop is not None:   # from here to the end of the loop a signal interrupts the waits
+        stop.phase = "interrupt"
     swarm = None
     try:
         swarm = UdpSwarm(sc, opts, net, init, local_ctrl, plant_kind, controller, seed, dt,
                          out)
-        swarm.on_close = term.restore
         swarm.start()
     except KeyboardInterrupt:  # the children are stopped and reaped (UdpSwarm.start)
         report = {"interrupted": "start-up"}
         if swarm is not None:
             report.update(processes=len(swarm.sup.children.procs),
                           exit_codes=dict(swarm.sup.children.exited))
-        term.restore()
         return InterruptedStart(init, report), local_ctrl
-    except BaseException:
-        term.restore()
-        raise
     return RemoteSwarmPlant(swarm), RemoteController(swarm)

@@ -69,10 +69,10 @@ class InterruptedStart:
     so that the run writes its telemetry and summary (outcome interrupted, exit 130).
     ``report``: the UDP run's report so far (processes stopped and reaped)."""
 
-    def __init__(self, init, report: dict, on_close=None):
+    def __init__(self, init, report: dict):
         self.pos, self.vel = np.array(init.pos_m, dtype=float), np.array(init.vel_mps, dtype=float)
         self.n_agents, self.dim = self.pos.shape
-        self.report, self._on_close = report, on_close
+        self.report = report
 
     def state(self, extra: bool = True) -> PlantState:
         return PlantState(self.pos.copy(), self.vel.copy())
@@ -84,6 +84,4 @@ class InterruptedStart:
         return {"net": self.report}
 
     def close(self) -> None:
-        if self._on_close is not None:
-            self._on_close()
-            self._on_close = None
+        pass   # the processes are stopped and reaped already (start_swarm)

@@ -93,12 +93,14 @@ class Supervisor:
                 raise ScenarioError(f"{name}: host {host} is not an address of this machine; "
                                     f"start it there and name it in --external")
 
-    def wait_ready(self) -> None:
-        """Until every plant and controller has been heard from (HEARTBEAT or state)."""
+    def wait_ready(self, check=lambda: None) -> None:
+        """Until every plant and controller has been heard from (HEARTBEAT or state);
+        ``check()`` at every turn (it may raise to end the wait)."""
         want = {(i + 1, c) for i in range(self.n) for c in (COMPID_PLANT, COMPID_CONTROLLER)}
         deadline = time.monotonic() + self.net.startup_s
         while not want <= self.router.seen:
             self.router.pump(0.05)
+            check()
             for name, code in self.children.newly_exited():
                 raise SimulationError(f"{name} exited with code {code} during start-up "
                                       f"(log: {self.net_dir / (name + '.log')})")
