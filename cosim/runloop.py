@@ -70,7 +70,8 @@ class StopRequest:
     def requested(self) -> bool:
         return self.count > 0
 
-    def request(self, signum: int) -> None:
+    def request(self, signum: int | None) -> None:
+        """Ask the run to stop; ``signum``: the signal that asks (None: no signal)."""
         if self.signum is None:
             self.signum = signum
         self.count += 1

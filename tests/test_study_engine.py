@@ -209,6 +209,12 @@ def test_interrupt_keeps_finished_runs_and_leaves_no_process(tmp_path, sig, grou
     assert json.loads((out / "progress.json").read_text())["state"] == "interrupted"
     assert "(interrupted)" in (out / "study.md").read_text()
     assert math.isfinite(df[0]["containment_error_m"])
+    # the long run was stopped, not killed with its worker: its data up to then are kept
+    # (and it has no row, so --resume runs it again)
+    (long_run,) = [d for d in (out / "runs").iterdir() if not (d / "row.json").exists()]
+    s = json.loads((long_run / "summary.json").read_text())
+    assert s["outcome"] == "interrupted" and 0 < s["sim_time_s"] < 100000.0
+    assert (long_run / "telemetry.parquet").is_file()
 
 
 def die_on_seed_2(task, sc, run_dir, record=False):

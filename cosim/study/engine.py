@@ -13,7 +13,11 @@ tasks go to that existing cluster instead, unchanged. One task is one run
   worker, local cluster) is a row with ``status`` "worker_died"; the sweep goes on.
 * Ctrl-C (or SIGTERM, see :mod:`cosim.cli_sweep`) stops the sweep: the
   running tasks are cancelled, the cluster (and its worker processes) closed,
-  and the finished rows written; :func:`run_study` returns 130.
+  and the finished rows written; :func:`run_study` returns 130. A run in flight
+  on a worker being closed stops at its next telemetry sample (an interrupted
+  run, its data kept, no row: ``resume`` runs it again) rather than holding the
+  worker until the close's timeout kills it; on an existing cluster, which the
+  sweep does not close, a cancelled run goes on to its end.
 * ``resume``: runs whose directory already holds a finished summary of the
   same task (``row.json``, see :func:`cosim.study.task.read_finished_row`)
   are not run again; their rows are reused.

@@ -127,12 +127,38 @@ def _scenario_for(task: Task, sc, run_dir: Path):
     return load_scenario(path)
 
 
+def _stop_when_the_worker_closes(stop):
+    """A progress callback that asks ``stop`` to end the run once the Dask worker running
+    it is closing (None outside a worker).
+
+    A worker asked to close waits for the run in its thread, up to 0.8 x the close's
+    timeout (distributed's Nanny.kill: 4 s by default), before it is killed; stopped at its
+    next telemetry sample instead, the run ends as interrupted (it has no row, so
+    ``--resume`` runs it again) and an interrupted sweep exits at once.
+    """
+    try:
+        from distributed import get_worker
+        from distributed.core import Status
+
+        worker = get_worker()
+    except (ImportError, ValueError):   # not in a worker
+        return None
+    closing = (Status.closing, Status.closing_gracefully, Status.closed)
+
+    def progress(t_s, wall_s, swarm):
+        if worker.status in closing and not stop.requested:
+            stop.request(None)
+
+    return progress
+
+
 def run_task(task: Task, sc, run_dir: str, record: bool = False) -> dict:
     """Run ``task`` on scenario ``sc`` (the base with the task's overrides) into ``run_dir``.
 
     Returns the results row (a dict of scalars); never raises for a failing run.
     """
     from ..run import RunOptions, execute
+    from ..runloop import StopRequest
 
     os.environ.setdefault("JSBSIM_DEBUG", "0")
     t0 = time.perf_counter()
@@ -146,10 +172,12 @@ def run_task(task: Task, sc, run_dir: str, record: bool = False) -> dict:
         net = None
         if task.transport == "udp":
             net = {"base_port": udp_base_port(task.index, run_sc.n)}
+        stop = StopRequest()
         summary, code = execute(run_sc, RunOptions(
             plant=task.plant, controller=task.controller, duration_s=task.duration_s,
             seed=task.seed, out_dir=out, transport=task.transport, net=net,
-            record=record, report=False))
+            record=record, report=False, stop=stop,
+            progress=_stop_when_the_worker_closes(stop)))
         row.update(row_from_run(task, summary, code, out, run_sc))
     except KeyboardInterrupt:
         row.update(status="interrupted", error="interrupted", exit_code=130)
