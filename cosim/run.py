@@ -115,7 +115,10 @@ def handle_signals(stop: StopRequest):
 
     In ``stop.phase == "interrupt"`` (a UDP run's start-up and loop) a signal also raises
     KeyboardInterrupt, in ``"extras"`` (recording, figures) RunAborted
-    (:class:`cosim.runloop.StopRequest`).
+    (:class:`cosim.runloop.StopRequest`). Such a KeyboardInterrupt that lands in a
+    finaliser, where Python drops it, is not printed ("Exception ignored ..." and a
+    traceback): the request is recorded and the run's waits act on it
+    (:meth:`StopRequest.interrupt_if_requested`).
     """
     def _handler(signum, frame):
         stop.request(signum)
@@ -124,10 +127,19 @@ def handle_signals(stop: StopRequest):
         if stop.phase == "interrupt":
             raise KeyboardInterrupt
 
+    prev_hook = sys.unraisablehook
+
+    def _hook(unraisable):
+        if not (unraisable.exc_type is KeyboardInterrupt and stop.requested
+                and stop.phase == "interrupt"):
+            prev_hook(unraisable)
+
     prev = {s: signal.signal(s, _handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    sys.unraisablehook = _hook
     try:
         yield stop
     finally:
+        sys.unraisablehook = prev_hook
         for s, h in prev.items():
             signal.signal(s, h)
 

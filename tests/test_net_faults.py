@@ -221,28 +221,37 @@ def test_a_signal_during_start_up_writes_an_interrupted_summary_and_exits_130(
 
 class _SignalInAFinaliser:
     """Sends this process ``signum`` from its ``__del__``: the handler runs there, so its
-    KeyboardInterrupt is one Python prints as "Exception ignored" and drops, as happens
-    when a signal lands in one of the finalisers that loading compiled code runs."""
+    KeyboardInterrupt is one Python drops, as happens when a signal lands in one of the
+    finalisers that loading compiled code runs. ``raised``: what was raised in there."""
+
+    raised: list = []
 
     def __init__(self, signum: int):
         self.signum = signum
 
     def __del__(self):
-        os.kill(os.getpid(), self.signum)
-        for _ in range(1000):  # the handler runs at one of these bytecodes, still in here
-            pass
-
-
-def _lose_a_signal(signum: int = signal.SIGTERM) -> None:
-    _SignalInAFinaliser(signum)   # made and finalised at once
+        try:
+            os.kill(os.getpid(), self.signum)
+            for _ in range(1000):  # the handler runs at one of these bytecodes, still in here
+                pass
+        except BaseException as exc:
+            self.raised.append(type(exc))
+            raise
 
 
 @pytest.fixture
-def dropped(monkeypatch) -> list:
-    """The exceptions Python drops in finalisers during the test (``sys.unraisablehook``)."""
-    seen = []
-    monkeypatch.setattr(sys, "unraisablehook", lambda u: seen.append(u.exc_type))
-    return seen
+def lose_a_signal(monkeypatch):
+    """``lose()`` sends SIGTERM from a finaliser; the fixture is the list of what was raised
+    there, and of what Python then printed as "Exception ignored" (``sys.unraisablehook``,
+    which the run's handler wraps: it need not print the interruption it acts on)."""
+    raised, printed = [], []
+    monkeypatch.setattr(_SignalInAFinaliser, "raised", raised)
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: printed.append(u.exc_type))
+
+    def lose():
+        _SignalInAFinaliser(signal.SIGTERM)   # made and finalised at once
+
+    return lose, raised, printed
 
 
 def _udp_in_process(scenario: Path, out: Path, duration_s: float, progress=None):
@@ -252,7 +261,7 @@ def _udp_in_process(scenario: Path, out: Path, duration_s: float, progress=None)
 
 
 def test_a_signal_lost_in_a_finaliser_during_start_up_still_ends_it(scenario_50hz, tmp_path,
-                                                                   monkeypatch, dropped):
+                                                                   monkeypatch, lose_a_signal):
     """The CI failure of the SIGTERM-at-``net_dir`` case above: the signal's
     KeyboardInterrupt was dropped in a finaliser while the kernels loaded, and the run
     then waited for its external controller until the test gave up. The signal is
@@ -260,15 +269,17 @@ def test_a_signal_lost_in_a_finaliser_during_start_up_still_ends_it(scenario_50h
     process."""
     import cosim.net.orchestrator as orchestrator
 
+    lose, raised, printed = lose_a_signal
     real_compile = orchestrator.compile_bytecode
 
     def compile_losing_a_signal():
-        _lose_a_signal()
+        lose()
         return real_compile()
 
     monkeypatch.setattr(orchestrator, "compile_bytecode", compile_losing_a_signal)
     s, code = _udp_in_process(scenario_50hz, tmp_path, 2.0)
-    assert dropped == [KeyboardInterrupt]   # the handler's raise was dropped indeed
+    assert raised == [KeyboardInterrupt]   # the handler's raise was in the finaliser
+    assert printed == []                   # and dropped without a traceback
     assert code == 130 and s["outcome"] == "interrupted" and s["sim_time_s"] == 0.0
     assert s["interrupted_by"] == "SIGTERM"
     assert s["counters"]["net"] == {"interrupted": "start-up", "processes": 0,
@@ -276,18 +287,19 @@ def test_a_signal_lost_in_a_finaliser_during_start_up_still_ends_it(scenario_50h
 
 
 def test_a_signal_lost_in_a_finaliser_in_the_loop_still_stops_the_run(scenario_50hz,
-                                                                      tmp_path, dropped):
+                                                                      tmp_path, lose_a_signal):
     """The same in the lock step: the loop stops at its next sample, the processes exit
     cleanly, nothing is left."""
+    lose, raised, printed = lose_a_signal
     lost = []
 
     def progress(t_s, wall_s, swarm):
         if t_s >= 0.2 and not lost:
             lost.append(t_s)
-            _lose_a_signal()
+            lose()
 
     s, code = _udp_in_process(scenario_50hz, tmp_path, 20.0, progress)
-    assert dropped == [KeyboardInterrupt]
+    assert raised == [KeyboardInterrupt] and printed == []
     assert code == 130 and s["outcome"] == "interrupted", s["error"]
     assert s["interrupted_by"] == "SIGTERM"
     assert lost[0] <= s["sim_time_s"] <= lost[0] + 0.2   # the next telemetry sample or so

@@ -266,3 +266,32 @@ def test_a_signal_while_a_process_starts_reaches_the_runs_handler_after_it():
                 pass
             assert stop.count == 0
     assert stop.count == 1 and stop.signum == signal.SIGTERM
+
+
+def test_the_runs_handler_hides_only_the_interrupt_it_acts_on(monkeypatch):
+    """A KeyboardInterrupt the handler raised into a finaliser is not printed (the run acts
+    on the request it recorded); anything else Python drops there still is."""
+    printed = []
+
+    def hook(u):
+        printed.append(u.exc_type)
+
+    monkeypatch.setattr(sys, "unraisablehook", hook)
+
+    class Raises:
+        def __init__(self, exc):
+            self.exc = exc
+
+        def __del__(self):
+            raise self.exc
+
+    stop = StopRequest()
+    stop.phase = "interrupt"
+    with handle_signals(stop):
+        Raises(ValueError("not ours"))
+        Raises(KeyboardInterrupt())   # no signal yet: not the handler's
+        stop.request(signal.SIGINT)
+        Raises(KeyboardInterrupt())   # the handler's: hidden
+        Raises(ValueError("not ours"))
+    assert printed == [ValueError, KeyboardInterrupt, ValueError]
+    assert sys.unraisablehook is hook
