@@ -17,7 +17,7 @@ from pathlib import Path
 
 from controllers.registry import law_names
 
-from .errors import EXIT_INTERRUPTED, RunAborted, ScenarioError, SimulationError
+from .errors import EXIT_INTERRUPTED, RunAborted, ScenarioError, SimulationError, interruption
 from .plants.registry import plant_names
 from .scenario import RegistryNames
 from .transports import transport_names
@@ -226,7 +226,9 @@ def main(argv=None) -> int:
         print(f"cosim: {exc}: the recording and figures were abandoned; summary.json and the "
               "telemetry are kept", file=sys.stderr)
         return EXIT_INTERRUPTED
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, SystemError) as exc:
+        if interruption(exc) is None:   # a SystemError that no signal made
+            raise
         print("cosim: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
     except BrokenPipeError:

@@ -2,7 +2,8 @@
 
 import signal
 
-__all__ = ["EXIT_INTERRUPTED", "RunAborted", "ScenarioError", "SimulationError"]
+__all__ = ["EXIT_INTERRUPTED", "RunAborted", "ScenarioError", "SimulationError",
+           "interruption"]
 
 #: exit code of a run stopped by SIGINT or SIGTERM (128 + SIGINT, for both signals)
 EXIT_INTERRUPTED = 130
@@ -29,3 +30,22 @@ class RunAborted(BaseException):
     def __init__(self, signum: int):
         super().__init__(f"{signal.Signals(signum).name} received")
         self.signum = signum
+
+
+def interruption(exc: BaseException) -> BaseException | None:
+    """The KeyboardInterrupt or SystemExit that ``exc`` is or stands for, else None.
+
+    A signal handler that raises while compiled code has called back into Python (a numba
+    dispatcher resolving or loading a function) leaves its exception set under a call
+    that then returns a result, and Python raises ``SystemError("... returned a result
+    with an exception set")`` from it instead: seen in a controller process stopped by
+    SIGTERM in the middle of a step. Such a SystemError is the interruption it wraps
+    (its ``__cause__``).
+    """
+    for _ in range(8):   # a chain of such wrappings, not a cycle
+        if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+            return exc
+        if not isinstance(exc, SystemError) or exc.__cause__ is None:
+            return None
+        exc = exc.__cause__
+    return None

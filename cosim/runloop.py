@@ -24,7 +24,8 @@ measured with its extras, controlled with H, recorded in the telemetry and
 returned as ``final_*``, and ``error`` names its time. So the summary's
 ``final.*``, ``H_final``, the last telemetry row and the message are one
 sample at one time. A ``KeyboardInterrupt`` raised anywhere in the loop (a
-caller without a StopRequest; a Ctrl-C over UDP), also half-way through
+caller's own; a Ctrl-C over UDP; also one that compiled code turned into a
+SystemError, :func:`cosim.errors.interruption`), also half-way through
 recording a sample, rolls ``final_*``, the telemetry and H back to the last
 sample recorded whole, for the same agreement.
 """
@@ -39,6 +40,7 @@ import numpy as np
 
 from controllers.neighbours import SparseGeometry, lose_edges, min_separation
 
+from .errors import interruption
 from .metrics import containment_error, sample_checks
 from .telemetry import TelemetryBuffer
 
@@ -80,9 +82,9 @@ class StopRequest:
         """Raise KeyboardInterrupt if a signal came in the "interrupt" phase.
 
         The handler's own KeyboardInterrupt is lost when the signal lands inside a
-        finaliser (``__del__``, a weakref callback: Python prints "Exception ignored"
-        and goes on), which loading compiled code runs by the thousand; the waits of a
-        UDP run call this, so such a signal still ends it.
+        finaliser (``__del__``, a weakref callback: Python drops what they raise and
+        goes on), which loading compiled code runs by the thousand; the waits of a UDP
+        run call this, so such a signal still ends it.
         """
         if self.count and self.phase == "interrupt":
             raise KeyboardInterrupt
@@ -328,19 +330,21 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
             plant.step(setpoint_precision(u))
             halt = stop is not None and stop.requested
             st = plant.state(extra=halt or (n + 1) % output_every == 0 or n + 1 == n_steps)
-    except KeyboardInterrupt:
-        # raised anywhere, also half-way through recording a sample (over UDP a Ctrl-C is
-        # a KeyboardInterrupt): the telemetry and H end at the last sample recorded whole
-        tel.truncate(n_rec)
-        del res.H[n_rec:]
-        if last_rec is not None:   # the last sample recorded whole is the final one
-            (res.steps_done, res.final_pos_m, res.final_vel_mps, res.final_u_mps2,
-             final_geo) = last_rec
-        res.interrupted = True
-        res.error = f"interrupted at t = {res.steps_done * dt_s:.3f} s"
-    except Exception as exc:  # noqa: BLE001 - reported, and everything recorded is kept
-        res.diverged = True
-        res.error = f"{type(exc).__name__} at t = {n * dt_s:.3f} s: {exc}"
+    except (KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - reported, data kept
+        if interruption(exc) is not None:
+            # raised anywhere, also half-way through recording a sample (over UDP a Ctrl-C
+            # is a KeyboardInterrupt; or the SystemError compiled code made of one): the
+            # telemetry and H end at the last sample recorded whole
+            tel.truncate(n_rec)
+            del res.H[n_rec:]
+            if last_rec is not None:   # the last sample recorded whole is the final one
+                (res.steps_done, res.final_pos_m, res.final_vel_mps, res.final_u_mps2,
+                 final_geo) = last_rec
+            res.interrupted = True
+            res.error = f"interrupted at t = {res.steps_done * dt_s:.3f} s"
+        else:
+            res.diverged = True
+            res.error = f"{type(exc).__name__} at t = {n * dt_s:.3f} s: {exc}"
     res.wall_time_s = time.perf_counter() - wall0
     res.sim_time_s = res.steps_done * dt_s
     res.final_adj = None if final_geo is None else final_geo.adj

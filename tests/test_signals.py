@@ -137,9 +137,16 @@ def test_sigterm_to_a_cosim_run_process_keeps_the_telemetry(tmp_path):
 
 
 class _Unreadable:
-    """A plant extra whose conversion to an array raises KeyboardInterrupt."""
+    """A plant extra whose conversion to an array raises ``exc`` (KeyboardInterrupt, or
+    that wrapped in a SystemError as compiled code does)."""
+
+    def __init__(self, wrapped: bool = False):
+        self.wrapped = wrapped
 
     def __array__(self, dtype=None, copy=None):
+        if self.wrapped:
+            raise SystemError("CPUDispatcher(<function pair_geometry>) returned a result "
+                              "with an exception set") from KeyboardInterrupt()
         raise KeyboardInterrupt
 
 
@@ -149,15 +156,15 @@ class _CtrlCWhileRecording:
     sample: after that sample's positions, velocities and commands went into the
     telemetry, before its extras and its swarm row."""
 
-    def __init__(self, plant, at_sample: int):
+    def __init__(self, plant, at_sample: int, wrapped: bool = False):
         self.plant, self.n_agents, self.dim = plant, plant.n_agents, plant.dim
-        self.at_sample, self.extras = at_sample, 0
+        self.at_sample, self.extras, self.wrapped = at_sample, 0, wrapped
 
     def state(self, extra: bool = True):
         st = self.plant.state(extra)
         if extra:
             self.extras += 1
-            st.extra["airspeed_mps"] = (_Unreadable() if self.extras == self.at_sample
+            st.extra["airspeed_mps"] = (_Unreadable(self.wrapped) if self.extras == self.at_sample
                                         else np.linalg.norm(st.vel_mps, axis=1))
         return st
 
@@ -171,17 +178,22 @@ class _CtrlCWhileRecording:
         self.plant.close()
 
 
-def test_an_interrupt_half_way_through_a_sample_keeps_the_samples_recorded_whole(tmp_path):
+@pytest.mark.parametrize("wrapped", [False, True], ids=["KeyboardInterrupt", "SystemError"])
+def test_an_interrupt_half_way_through_a_sample_keeps_the_samples_recorded_whole(tmp_path,
+                                                                                 wrapped):
     """Over UDP a Ctrl-C is a KeyboardInterrupt wherever the loop is; one that lands inside
     the recording of a sample left the telemetry's columns of different lengths, and
     writing them failed (the whole telemetry lost). The run keeps the samples recorded
-    whole, and final.*, H_final and the message are the last of them."""
+    whole, and final.*, H_final and the message are the last of them. The same when the
+    interrupt arrives wrapped in the SystemError Python makes of it under a call into
+    compiled code (a controller process exited 1 that way in CI; such a run ended
+    "diverged")."""
     from cosim.plants.registry import get_plant
     from cosim.transports import register_transport, unregister_transport
 
     def start(s):   # a cosim.transports.TransportSetup
         plant = get_plant(s.plant_kind).make(s.sc, s.init, s.dt_s, s.seed, None)
-        return _CtrlCWhileRecording(plant, at_sample=6), s.controller
+        return _CtrlCWhileRecording(plant, at_sample=6, wrapped=wrapped), s.controller
 
     register_transport("ctrl-c-while-recording", start)
     try:
@@ -295,3 +307,37 @@ def test_the_runs_handler_hides_only_the_interrupt_it_acts_on(monkeypatch):
         Raises(ValueError("not ours"))
     assert printed == [ValueError, KeyboardInterrupt, ValueError]
     assert sys.unraisablehook is hook
+
+
+@pytest.mark.parametrize("exc, stopped", [
+    (SystemExit(143), "stopped"), (KeyboardInterrupt(), "interrupted"),
+    ("wrapped SystemExit", "stopped"), (SystemError("a real one"), None),
+    (ValueError("bad"), None)])
+def test_a_process_stopped_in_compiled_code_exits_0_as_stopped(exc, stopped, tmp_path):
+    """A plant or controller process (cosim.net.common.run_node) stopped by SIGTERM exits 0
+    with its report, also when the SystemExit came wrapped in a SystemError (a
+    controller stopped in the middle of a numba call exited 1 in CI); any other
+    exception is an error, exit 1."""
+    from cosim.net.common import run_node
+
+    class Node:
+        report_path = tmp_path / "node.json"
+        exit, error = "running", None
+
+        def report(self):
+            return {"exit": self.exit, "error": self.error}
+
+    def run(node):
+        if exc == "wrapped SystemExit":
+            raise SystemError("CPUDispatcher(<function pair_geometry>) returned a result "
+                              "with an exception set") from SystemExit(143)
+        raise exc
+
+    closed = []
+    code = run_node("cosim controller 4", Node, run, closed.append)
+    rep = json.loads((tmp_path / "node.json").read_text())
+    assert len(closed) == 1
+    if stopped:
+        assert code == 0 and rep == {"exit": stopped, "error": None}
+    else:
+        assert code == 1 and rep["exit"] == "error" and str(exc) in rep["error"]

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.errors import ScenarioError
+from cosim.errors import ScenarioError, interruption
 from cosim.transport.dialect import cosim as mavlink
 from cosim.transport.keys import load_signing_key
 from cosim.transport.messages import AgentState, is_end_of_run
@@ -290,7 +290,8 @@ def run_node(label: str, make, run, close) -> int:
 
     ``make()`` builds the node, ``run(node)`` runs it, ``close(node)`` releases it.
     SIGTERM/SIGHUP (the orchestrator's stop) and Ctrl-C end it as "stopped" /
-    "interrupted"; any other exception as "error", printed on stderr as
+    "interrupted" (also when compiled code wrapped them in a SystemError,
+    :func:`cosim.errors.interruption`); any other exception as "error", printed on stderr as
     ``LABEL: Type: message``. Whatever happened, a node that was built writes its
     JSON report (``node.report_path``, ``node.report()``) and is closed.
     """
@@ -300,19 +301,21 @@ def run_node(label: str, make, run, close) -> int:
     try:
         node = make()
         run(node)
-    except (SystemExit, KeyboardInterrupt) as exc:
-        if node is not None:
-            node.exit = "stopped" if isinstance(exc, SystemExit) else "interrupted"
     except ScenarioError as exc:  # bad input: one line, exit 2 (as cosim run)
         code = 2
         stderr(f"{label}: {exc}")
         if node is not None:
             node.exit, node.error = "error", str(exc)
-    except Exception as exc:  # noqa: BLE001 - reported in the exit report and on stderr
-        code = 1
-        stderr(f"{label}: {type(exc).__name__}: {exc}")
-        if node is not None:
-            node.exit, node.error = "error", f"{type(exc).__name__}: {exc}"
+    except (SystemExit, KeyboardInterrupt, Exception) as exc:  # noqa: BLE001 - reported
+        stop = interruption(exc)   # also one that compiled code wrapped in a SystemError
+        if stop is not None:
+            if node is not None:
+                node.exit = "stopped" if isinstance(stop, SystemExit) else "interrupted"
+        else:
+            code = 1
+            stderr(f"{label}: {type(exc).__name__}: {exc}")
+            if node is not None:
+                node.exit, node.error = "error", f"{type(exc).__name__}: {exc}"
     finally:
         if node is not None:
             write_report(node.report_path, node.report())

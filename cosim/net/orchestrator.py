@@ -83,7 +83,7 @@ import numpy as np
 
 from controllers.swarm import StepInfo
 from cosim.compiled import compile_bytecode, warm_up
-from cosim.errors import ScenarioError, SimulationError
+from cosim.errors import ScenarioError, SimulationError, interruption
 from cosim.plants.base import PlantState
 from cosim.plants.registry import WIRE_EXTRAS, get_plant
 
@@ -399,7 +399,9 @@ def start_swarm(sc, opts, init, local_ctrl, plant_kind: str, controller: str, se
         swarm = UdpSwarm(sc, opts, net, init, local_ctrl, plant_kind, controller, seed, dt,
                          out)
         swarm.start()
-    except KeyboardInterrupt:  # the children are stopped and reaped (UdpSwarm.start)
+    except (KeyboardInterrupt, SystemError) as exc:  # stopped and reaped (UdpSwarm.start)
+        if interruption(exc) is None:   # not a signal that compiled code wrapped
+            raise
         report = {"interrupted": "start-up"}
         if swarm is not None:
             report.update(processes=len(swarm.sup.children.procs),

@@ -143,7 +143,9 @@ def _stop_when_the_worker_closes(stop):
         worker = get_worker()
     except (ImportError, ValueError):   # not in a worker
         return None
-    closing = (Status.closing, Status.closing_gracefully, Status.closed)
+    # not closing_gracefully: a worker retired that way (a cluster scaling down) lets
+    # its running tasks finish
+    closing = (Status.closing, Status.closed)
 
     def progress(t_s, wall_s, swarm):
         if worker.status in closing and not stop.requested:
