@@ -35,12 +35,12 @@ class RunAborted(BaseException):
 def interruption(exc: BaseException) -> BaseException | None:
     """The KeyboardInterrupt or SystemExit that ``exc`` is or stands for, else None.
 
-    A signal handler that raises while compiled code has called back into Python (a numba
-    dispatcher resolving or loading a function) leaves its exception set under a call
-    that then returns a result, and Python raises ``SystemError("... returned a result
-    with an exception set")`` from it instead: seen in a controller process stopped by
-    SIGTERM in the middle of a step. Such a SystemError is the interruption it wraps
-    (its ``__cause__``).
+    A signal handler that raises during a call into compiled code (a numba dispatcher)
+    can leave its exception set under a call that then returns a result, and Python
+    raises ``SystemError("... returned a result with an exception set")`` from it
+    instead: seen in a controller process stopped by SIGTERM in the middle of a step
+    (``CPUDispatcher(<function pair_geometry>) returned a result with an exception
+    set``). Such a SystemError is the interruption it wraps (its ``__cause__``).
     """
     for _ in range(8):   # a chain of such wrappings, not a cycle
         if isinstance(exc, (KeyboardInterrupt, SystemExit)):
