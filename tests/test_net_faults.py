@@ -255,9 +255,12 @@ def lose_a_signal(monkeypatch):
 
 
 def _udp_in_process(scenario: Path, out: Path, duration_s: float, progress=None):
+    """A UDP run made by this process (signals reach its handler). The liveness timers
+    are 300 s: a process a loaded machine stalls for seconds is not what these test."""
     return execute(load_scenario(scenario), RunOptions(
         out_dir=out, duration_s=duration_s, transport="udp", record=False, report=False,
-        net={"base_port": free_base_port(N)}, progress=progress))
+        net={"base_port": free_base_port(N), "ctrl_lost_s": 300.0, "plant_lost_s": 300.0,
+             "plant_fallback_ms": 300e3}, progress=progress))
 
 
 def test_a_signal_lost_in_a_finaliser_during_start_up_still_ends_it(scenario_50hz, tmp_path,
