@@ -60,6 +60,9 @@ def main() -> None:
                     help="seconds between the first row and the signal (default: 1)")
     ap.add_argument("--signal", choices=("TERM", "INT"), default="TERM")
     args = ap.parse_args()
+    if args.repeats < 1 or not 0 <= args.settle <= 600:   # also refuses NaN
+        ap.error(f"--repeats must be at least 1 and --settle 0 to 600 s, got {args.repeats}, "
+                 f"{args.settle}")
     signum = getattr(signal, f"SIG{args.signal}")
     print(f"load average before: {os.getloadavg()}")
     took = []
