@@ -10,7 +10,7 @@ distance :math:`\\rho`), so the balance point the cage makes is a saddle and the
 malicious agent leaves it along the normal (README, "Notes on the paper", note 9).
 The same holds for the start: with k_a = 0 the malicious agent begins at the balance
 point of its neighbours' repulsion, which in 3-D is a minimum only for a Layer 2 close
-to a regular polytope (:func:`balance_stiffness` says which; the octahedron tolerates
+to a regular polytope (:func:`controllers.balance.stiffness` says which; the octahedron tolerates
 far more irregularity than the tetrahedron).
 
 The configuration used here for s neighbours (unit vectors :math:`p_k`, scaled by
@@ -48,7 +48,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.transform import Rotation
 
-__all__ = ["balance_stiffness", "fit_rotation", "make_cage_3d", "max_member_distance",
+__all__ = ["fit_rotation", "make_cage_3d", "max_member_distance",
            "template_3d"]
 
 
@@ -124,41 +124,6 @@ def fit_rotation(offsets_m: np.ndarray, vertices_m: np.ndarray) -> tuple[np.ndar
         if total < best[0] - 1e-9:
             best = (total, q, perm)
     return best[1], best[2]
-
-
-def balance_stiffness(x_if_m: np.ndarray, nbrs_m: np.ndarray, R_m: float, E: float,
-                      k_a: float, k_r: float) -> np.ndarray:
-    """Eigenvalues (m,) of the malicious agent's stiffness at ``x_if_m``, 1/s^2, ascending.
-
-    The stiffness is :math:`K = -\\partial u_{i_f}/\\partial x_{i_f}` of (a3)-(aa3)'s
-    potential part, :math:`u = -\\sum_j (k_a \\varphi_a + k_r \\varphi_r)(r_j)\\, d_j`,
-    :math:`d_j = x_{i_f} - x_j`, :math:`r_j = |d_j|`:
-
-    .. math::
-        K = \\sum_j \\Big[(k_a\\varphi_a + k_r\\varphi_r) I
-            + \\big(k_a \\tfrac{\\varphi_a'}{r} + k_r \\tfrac{\\varphi_r'}{r}\\big) d_j d_j^T\\Big],
-        \\quad \\tfrac{\\varphi_r'}{r} = \\tfrac{8(R^2 + c)}{(r^2 + c)^3},\\
-        \\tfrac{\\varphi_a'}{r} = \\tfrac{8(R^2 + c)}{(R^2 - r^2 + c)^3},\\ c = R^2/E
-
-    (:func:`controllers.potentials.bounded_gradient_factors` for the factors). All
-    eigenvalues > 0: a balance point there is a minimum that holds the malicious agent
-    (its oscillation frequencies are their square roots); one < 0: a saddle it leaves
-    at the rate sqrt(-lambda), which no gain of Layer 2 can follow while k_hat is far
-    from k. ``nbrs_m`` (s, m) neighbour positions, m.
-    """
-    from .potentials import bounded_gradient_factors
-
-    d = np.asarray(x_if_m, dtype=float)[None, :] - np.asarray(nbrs_m, dtype=float)
-    r = np.linalg.norm(d, axis=1)
-    phi_r, phi_a = bounded_gradient_factors(r, R_m, E)
-    c = R_m * R_m / E
-    num = 8.0 * (R_m * R_m + c)
-    dr = num / (r * r + c) ** 3
-    da = num / (R_m * R_m - r * r + c) ** 3
-    m = d.shape[1]
-    K = np.eye(m) * float(np.sum(k_a * phi_a + k_r * phi_r))
-    K += np.einsum("j,ja,jb->ab", k_a * da + k_r * dr, d, d)
-    return np.linalg.eigvalsh(K)
 
 
 def max_member_distance(offsets_m: np.ndarray) -> float:

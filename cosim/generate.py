@@ -604,9 +604,10 @@ def _check(text: str, src: str) -> None:
 def _check_3d(sc, pos_m: np.ndarray) -> None:
     """3-D: each malicious agent strictly inside the hull of its Layer 2 (the Layer-2 UAVs
     within R of it) at its start, with a positive stiffness there in every direction (a
-    minimum of its repulsion, not a saddle: controllers.cage3d.balance_stiffness), and the
+    minimum of its repulsion, not a saddle: controllers.balance.stiffness), and the
     desired cage's members pairwise within R (hat-V of (b3) is finite only there)."""
-    from controllers.cage3d import balance_stiffness, make_cage_3d
+    from controllers.balance import stiffness
+    from controllers.cage3d import make_cage_3d
 
     from .metrics import malicious_in_hull
 
@@ -618,7 +619,7 @@ def _check_3d(sc, pos_m: np.ndarray) -> None:
         if not malicious_in_hull(pos_m, i_f, l2):
             raise ScenarioError(f"the generated layout cannot hold UAV {i_f} in 3-D: it is not "
                                 f"strictly inside the convex hull of its Layer 2 {l2}")
-        k = balance_stiffness(pos_m[i_f], pos_m[l2], sc.R_m, sc["swarm"]["potential_E"],
+        k = stiffness(pos_m[i_f], pos_m[l2], sc.R_m, sc["swarm"]["potential_E"],
                               agent.gains.k_a, agent.gains.k_r)
         if not k.min() > 0.0:
             raise ScenarioError(f"the generated layout cannot hold UAV {i_f} in 3-D: its start "

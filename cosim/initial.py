@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.layers import check_assumptions, layer_conflicts
-from controllers.malicious import balance_point
+from controllers.balance import NoBalancePoint, balance_point
 
 from .errors import ScenarioError
 from .scenario import Scenario
@@ -41,12 +41,17 @@ def initial_state(sc: Scenario, seed: int, allow_violations: bool = False) -> In
     agents = sc.malicious_agents()
     ids = [a.id for a in agents]
     R = sc.R_m
+    unbalanced = []
     if ini["malicious_position"] == "balance":
         for a in agents:
             d = np.linalg.norm(pos - pos[a.id], axis=1)
             nbrs = [j for j in range(sc.n) if j != a.id and d[j] < R]
-            if len(nbrs) >= 2:
-                pos[a.id] = balance_point(pos, a.id, nbrs, R, sw["potential_E"], a.gains)
+            if len(nbrs) >= 2:   # fewer: Assumption 3's violation says so below
+                try:
+                    pos[a.id] = balance_point(pos, a.id, nbrs, R, sw["potential_E"],
+                                              a.gains).x_m
+                except NoBalancePoint as exc:   # stays at its given position
+                    unbalanced.append(f"[initial].malicious_position = \"balance\": {exc}")
     rng = np.random.default_rng(seed)
     lo, hi = ini["speed_range_mps"]
     speed = rng.uniform(lo, hi, sc.n)
@@ -59,7 +64,7 @@ def initial_state(sc: Scenario, seed: int, allow_violations: bool = False) -> In
         conflicts = layer_conflicts(pos, ids, R)
         if conflicts:   # not an assumption to waive: the layers are undefined
             raise ScenarioError(f"{sc.path}: [swarm].malicious: " + "; ".join(conflicts))
-    violations = check_assumptions(pos, ids[0] if len(ids) == 1 else ids, R)
+    violations = unbalanced + check_assumptions(pos, ids[0] if len(ids) == 1 else ids, R)
     expected = sw["layer2"]
     if expected is not None:
         actual = set()

@@ -28,12 +28,12 @@ import cosim.cli
 from controllers.cage import make_cage
 from controllers.cage3d import (
     _kabsch,
-    balance_stiffness,
     fit_rotation,
     make_cage_3d,
     template_3d,
 )
-from controllers.malicious import MaliciousGains, balance_point
+from controllers.balance import NoBalancePoint, balance_point, stiffness
+from controllers.malicious import MaliciousGains
 from controllers.potentials import bounded_gradient_factors
 from cosim.generate import generate
 from cosim.initial import initial_state
@@ -88,7 +88,7 @@ def test_paper_13uav_3d_cage_is_regular_and_holds_uav_6():
     assert _pairwise(off).max() < sc.R_m                         # Assumption 4 in the cage
     desired = np.vstack([init.pos_m[6], init.pos_m[6] + off])
     assert malicious_in_hull(desired, 0, range(1, 7))
-    k = balance_stiffness(np.zeros(3), off, sc.R_m, 1.0e4, 0.0, 450000.0)
+    k = stiffness(np.zeros(3), off, sc.R_m, 1.0e4, 0.0, 450000.0)
     assert k.min() > 0.0 and np.ptp(k) < 1e-6 * k.max()          # isotropic minimum
     # every member is sent to the vertex nearest to it, less than 3 m away (UAV 6 starts
     # 1.1 m from the octahedron's centre, at its balance point)
@@ -161,39 +161,42 @@ def test_a_planar_cage_is_a_saddle_for_the_malicious_agent_and_a_tetrahedron_is_
     np.testing.assert_allclose(lam, lam[0], rtol=1e-4)
     for nbrs in (square, 12.0 * template_3d(4), 12.0 * template_3d(6)):
         fd = np.sort(-np.linalg.eigvalsh(_repulsion_hessian(np.zeros(3), nbrs)))
-        k = balance_stiffness(np.zeros(3), nbrs, 25.455844122715710, 1.0e4, 0.0, 450000.0)
+        k = stiffness(np.zeros(3), nbrs, 25.455844122715710, 1.0e4, 0.0, 450000.0)
         np.testing.assert_allclose(k, fd, rtol=1e-5)
 
 
 def _start(pos, nbrs):
     """UAV 6's balance point among ``nbrs`` and its stiffness there (paper gains)."""
-    gains = MaliciousGains(0.8, 0.0, 450000.0)
-    x = balance_point(pos, 6, nbrs, R_PAPER, 1.0e4, gains)
-    return x, balance_stiffness(x, pos[nbrs], R_PAPER, 1.0e4, 0.0, 450000.0)
+    b = balance_point(pos, 6, nbrs, R_PAPER, 1.0e4, MaliciousGains(0.8, 0.0, 450000.0))
+    np.testing.assert_allclose(b.stiffness_per_s2,
+                               stiffness(b.x_m, pos[nbrs], R_PAPER, 1.0e4, 0.0, 450000.0))
+    return b.x_m, b.stiffness_per_s2
 
 
-def test_paper_13uav_lifted_to_3d_starts_on_a_saddle():
-    """paper_13uav's layout with heights 1-6 m (UAV i at 1 + i mod 6 m): UAV 6's balance
-    point among its four neighbours is a saddle (it diverges within 0.04 s whichever cage
-    Layer 2 aims for); the planar layout's is a minimum."""
+def test_paper_13uav_lifted_to_3d_has_no_balance_point():
+    """paper_13uav's layout with heights 1-6 m (UAV i at 1 + i mod 6 m): UAV 6's repulsion
+    among its four neighbours has no minimum within R (the descent from their centroid
+    reaches R; an undamped Newton iteration stops on a saddle there instead, from which it
+    diverges within 0.04 s); the planar layout's balance point is a minimum."""
     pos = np.asarray(tomllib.loads(PAPER.read_text())["initial"]["positions_m"], dtype=float)
     l2 = [2, 5, 7, 10]
     _, k2 = _start(pos, l2)
     assert k2.min() > 1.0e5                                   # 2-D: a minimum
-    _, k3 = _start(np.column_stack([pos, 1.0 + np.arange(13) % 6]), l2)
-    assert k3[0] < -1.0e5 and k3[1] > 0.0                     # 3-D: one way out
+    with pytest.raises(NoBalancePoint, match="no balance point among its 4 neighbours"):
+        _start(np.column_stack([pos, 1.0 + np.arange(13) % 6]), l2)
 
 
 def test_an_octahedron_tolerates_irregularity_a_tetrahedron_does_not():
-    """Radii 10.2-10.8 m on a tetrahedron's directions leave UAV 6 no balance point inside
-    (Newton runs off to infinity); 9.9-11.1 m on an octahedron's still hold it."""
+    """Radii 10.2-10.8 m on a tetrahedron's directions leave UAV 6 no balance point within
+    R (its repulsion's descent reaches a neighbour's R: NoBalancePoint, not a point outside
+    the cage); 10.45-10.55 m still hold it, and 9.9-11.1 m on an octahedron's too."""
     def layout(s, radii):
         pos = np.zeros((7, 3))
         pos[[0, 1, 2, 3, 4, 5][:s]] = template_3d(s) * np.asarray(radii)[:, None]
         return pos, [0, 1, 2, 3, 4, 5][:s]
 
-    x, _ = _start(*layout(4, [10.2, 10.8, 10.5, 10.35]))
-    assert np.linalg.norm(x) > 100.0
+    with pytest.raises(NoBalancePoint, match="within R"):
+        _start(*layout(4, [10.2, 10.8, 10.5, 10.35]))
     x, k = _start(*layout(4, [10.45, 10.55, 10.5, 10.5]))
     assert np.linalg.norm(x) < 0.5 and k.min() > 0.0
     x, k = _start(*layout(6, [9.9, 11.1, 10.5, 10.2, 10.8, 10.5]))
@@ -263,7 +266,7 @@ def test_paper_13uav_3d_satisfies_assumptions_2_to_4():
     assert reach.all()                                                           # A2
     assert np.ptp(pos[:, 2]) >= 8.0 and malicious_in_hull(pos, 6, l2)            # 3-D
     # UAV 6 starts in a minimum of its repulsion, not a saddle (every stiffness > 0)
-    k = balance_stiffness(pos[6], pos[l2], R, raw["swarm"]["potential_E"],
+    k = stiffness(pos[6], pos[l2], R, raw["swarm"]["potential_E"],
                           raw["malicious"]["k_a"], raw["malicious"]["k_r"])
     assert k.min() > 0.0
     assert np.linalg.norm(init.pos_m[6]) < 2.0
