@@ -9,6 +9,8 @@ for (E1), which is smooth at :math:`x_{ij} = 0`, and as full vectors for hat-V.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -18,6 +20,8 @@ __all__ = [
     "cage_gradient",
     "cage_potential",
     "optimal_distance",
+    "pair_stiffness",
+    "stiff_band_start",
 ]
 
 
@@ -70,6 +74,43 @@ def bounded_gradient_factors(r_m, R_m: float, E: float):
     c = _c(R_m, E)
     num = 2.0 * (R_m**2 + c)
     return -num / (r2 + c) ** 2, num / (R_m**2 - r2 + c) ** 2
+
+
+def pair_stiffness(r_m, R_m: float, E: float):
+    """The radial curvature :math:`d^2 V_{ij}/dr^2` of (E1) at distance ``r_m``, 1/s^2.
+
+    With :math:`\\nabla V = \\varphi\\, x_{ij}` it is :math:`\\varphi + r^2 \\varphi'/r`,
+    :math:`\\varphi_r'/r = 8(R^2 + c)/(r^2 + c)^3`,
+    :math:`\\varphi_a'/r = 8(R^2 + c)/(R^2 - r^2 + c)^3`. Near R the attraction is steep:
+    two agents r apart oscillate about each other at :math:`\\omega = \\sqrt{2 V''(r)}`.
+    """
+    r = np.asarray(r_m, dtype=float)
+    r2 = r * r
+    c = _c(R_m, E)
+    phi_r, phi_a = bounded_gradient_factors(r, R_m, E)
+    num = 8.0 * (R_m**2 + c)
+    return phi_r + phi_a + r2 * (num / (r2 + c) ** 3 + num / (R_m**2 - r2 + c) ** 3)
+
+
+def stiff_band_start(R_m: float, E: float, dt_s: float, omega_dt: float) -> float:
+    """The distance below R above which a pair's :math:`\\omega\\,dt` exceeds ``omega_dt``, m.
+
+    (:func:`pair_stiffness`; it grows monotonically from delta to R.) Semi-implicit Euler
+    integrates such an oscillation stably only for :math:`\\omega\\,dt < 2`.
+    """
+    def excess(r):
+        return math.sqrt(2.0 * float(pair_stiffness(r, R_m, E))) * dt_s - omega_dt
+
+    lo, hi = optimal_distance(R_m), R_m
+    if excess(lo) >= 0.0:
+        return lo
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if excess(mid) < 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return hi
 
 
 def optimal_distance(R_m: float) -> float:

@@ -11,7 +11,8 @@ before it is returned, so a layout that cannot satisfy the assumptions is refuse
 Geometry (planar with ``dim=2``, ENU, m; R the sensing radius of the base scenario):
 
 * UAV 0, malicious, at (0, 0).
-* Layer 2: ``min(4, N - 2)`` UAVs at radius ``0.9 * cage_radius_m`` (clipped below R/2,
+* Layer 2: ``min(4, N - 2)`` UAVs (N >= 5: two would hold a repulsive agent on a saddle)
+  at radius ``0.9 * cage_radius_m`` (clipped below R/2,
   so that opposite vertices are within R: Assumption 4), bearings 0, 90, 180, 270 deg.
 * Layer 3: at least ``R + margin`` from UAV 0 (``margin`` = the Layer-3 guard width when
   the base uses the barrier guard, else 1 m), so no Layer-3 UAV is in its sensing disc.
@@ -56,7 +57,7 @@ from .errors import ScenarioError
 __all__ = ["generate", "default_command", "LAYOUTS", "MIN_N", "MAX_N", "MAVLINK_MAX_N", "toml_text"]
 
 LAYOUTS = ("lattice", "ring", "random")
-MIN_N = 4            # malicious + 2 Layer 2 (Assumption 3) + 1 Layer 3
+MIN_N = 5            # malicious + 3 Layer 2 (2 hold a repulsive agent on a saddle) + 1 Layer 3
 MIN_N_3D = 6         # --dim 3: malicious + 4 Layer 2 (a tetrahedron: a hull with an interior) + 1
 MAX_N = 2000         # in process: the (N, N, m) pair arrays of the O(N^2) search (64 MB each)
 MAVLINK_MAX_N = 255  # MAVLink 2 system ids 1..255: the limit of --transport udp only
@@ -138,9 +139,33 @@ def _ring(count: int, hole_m: float, spacing_m: float) -> np.ndarray:
     return np.array(out, dtype=float)
 
 
+def _stiff_band(sc) -> float:
+    """Where a pair of neighbours becomes too stiff for the step, m (below R):
+    :func:`cosim.initial.unresolved_pairs` refuses a pair started there on a plant that
+    integrates the command itself, so the random layouts of such a base place none there
+    (an aircraft base: no band)."""
+    from controllers.potentials import stiff_band_start
+
+    from .initial import OMEGA_DT_LIMIT
+    from .plants.registry import get_plant
+
+    if get_plant(sc["sim"]["plant"]).aircraft:
+        return math.inf
+
+    return stiff_band_start(sc.R_m, sc["swarm"]["potential_E"],
+                            1.0 / sc["sim"]["control_rate_hz"], OMEGA_DT_LIMIT)
+
+
+def _rejected(p, placed, d_min: float, band_m: float, R_m: float) -> bool:
+    """Whether candidate ``p`` is closer than ``d_min`` to a UAV placed, or in [band_m, R)."""
+    d = [math.dist(p, q) for q in placed]
+    return min(d) < d_min or any(band_m <= x < R_m for x in d)
+
+
 def _random(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray, R_m: float,
-            seed: int) -> np.ndarray:
-    """``count`` points grown from Layer 2 outwards, each within reach of one placed."""
+            seed: int, band_m: float = math.inf) -> np.ndarray:
+    """``count`` points grown from Layer 2 outwards, each within reach of one placed, none
+    closer than 0.5 spacing to another nor in [band_m, R) of one (:func:`_stiff_band`)."""
     rng = np.random.default_rng(seed)
     d_min = 0.5 * spacing_m
     placed = [tuple(p) for p in layer2]
@@ -156,7 +181,7 @@ def _random(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray, R_m
         p = anchor + dist * np.array([math.cos(bearing), math.sin(bearing)])
         if math.hypot(*p) < hole_m:
             continue
-        if min(math.dist(p, q) for q in placed) < d_min:
+        if _rejected(p, placed, d_min, band_m, R_m):
             continue
         placed.append(tuple(p))
         out.append(tuple(p))
@@ -210,8 +235,9 @@ def _refuse_unsupported(n: int, dim: int, malicious: int, layout: str) -> None:
     if malicious > 1:
         _refuse_several(n, dim, malicious, layout)
     if dim == 2 and not MIN_N <= n <= MAX_N:
-        raise ScenarioError(f"--n: must be in {MIN_N}..{MAX_N} (a malicious agent, 2 Layer-2 "
-                            f"and 1 Layer-3 at least; at most {MAX_N} in process), got {n}")
+        raise ScenarioError(f"--n: must be in {MIN_N}..{MAX_N} (a malicious agent, 3 Layer-2 "
+                            f"and 1 Layer-3 at least: between 2, a repulsive one sits on a "
+                            f"saddle; at most {MAX_N} in process), got {n}")
     if dim == 3 and not MIN_N_3D <= n <= MAX_N:
         raise ScenarioError(f"--n: must be in {MIN_N_3D}..{MAX_N} with --dim 3 (a malicious "
                             "agent, 4 Layer-2 on a tetrahedron around it and 1 Layer-3 at "
@@ -285,7 +311,7 @@ def _positions(n: int, layout: str, seed: int, sc, spacing_m: float | None, dim:
         layer2 = _layer2_3d(n, r2)
         count = n - 1 - len(layer2)
         layer3 = (_lattice_3d(count, hole, spacing, layer2, R) if layout == "lattice"
-                  else _random_3d(count, hole, spacing, layer2, R, seed))
+                  else _random_3d(count, hole, spacing, layer2, R, seed, _stiff_band(sc)))
     else:
         layer2 = _layer2(n, r2)
         count = n - 1 - len(layer2)
@@ -294,7 +320,7 @@ def _positions(n: int, layout: str, seed: int, sc, spacing_m: float | None, dim:
         elif layout == "ring":
             layer3 = _ring(count, hole, spacing)
         else:
-            layer3 = _random(count, hole, spacing, layer2, R, seed)
+            layer3 = _random(count, hole, spacing, layer2, R, seed, _stiff_band(sc))
     pos = np.vstack([np.zeros((1, dim)), layer2, layer3.reshape(-1, dim)])
     roles = ["malicious"] + ["Layer 2"] * len(layer2) + ["Layer 3"] * count
     return pos, roles, len(layer2), spacing
@@ -322,7 +348,8 @@ def _positions_several(n: int, k: int, layout: str, seed: int, sc, spacing_m: fl
     if layout == "lattice":
         layer3 = _lattice_several(count, hole, spacing, centres, groups, R)
     else:
-        layer3 = _random_several(count, hole, spacing, centres, groups, R, seed)
+        layer3 = _random_several(count, hole, spacing, centres, groups, R, seed,
+                                 _stiff_band(sc))
     pos = np.vstack([centres, *groups, layer3.reshape(-1, dim)])
     roles = (["malicious"] * k
              + [f"Layer 2 of {g}" for g in range(k) for _ in range(per)]
@@ -390,7 +417,8 @@ def _lattice_side(count: int, hole_m: float, spacing_m: float, span_m: float, di
 
 
 def _random_several(count: int, hole_m: float, spacing_m: float, centres: np.ndarray,
-                    groups: list, R_m: float, seed: int) -> np.ndarray:
+                    groups: list, R_m: float, seed: int,
+                    band_m: float = math.inf) -> np.ndarray:
     """:func:`_random` with several holes: the first Layer-3 UAV of each gap between two
     neighbouring groups sits on the axis midway (linking them), the rest are grown at
     random from any UAV placed, outside every hole."""
@@ -415,7 +443,7 @@ def _random_several(count: int, hole_m: float, spacing_m: float, centres: np.nda
             p = placed[a] + dist * u / np.linalg.norm(u)
         if not _outside(p[None, :], centres, hole_m)[0]:
             continue
-        if min(math.dist(p, q) for q in placed) < d_min:
+        if _rejected(p, placed, d_min, band_m, R_m):
             continue
         placed.append(p)
         out.append(p)
@@ -463,7 +491,7 @@ def _lattice_3d(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray,
 
 
 def _random_3d(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray, R_m: float,
-               seed: int) -> np.ndarray:
+               seed: int, band_m: float = math.inf) -> np.ndarray:
     """:func:`_random` in R^3: directions uniform on the sphere (normalised normal draws)."""
     rng = np.random.default_rng(seed)
     d_min = 0.5 * spacing_m
@@ -479,7 +507,7 @@ def _random_3d(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray, 
         p = placed[a] + dist * u / np.linalg.norm(u)
         if np.linalg.norm(p) < hole_m:
             continue
-        if min(float(np.linalg.norm(p - q)) for q in placed) < d_min:
+        if _rejected(p, placed, d_min, band_m, R_m):
             continue
         placed.append(p)
         out.append(p)

@@ -6,12 +6,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.layers import check_assumptions, layer_conflicts
+from controllers.potentials import pair_stiffness, stiff_band_start
 from controllers.balance import NoBalancePoint, balance_point
 
 from .errors import ScenarioError
 from .scenario import Scenario
 
-__all__ = ["InitialState", "initial_state"]
+__all__ = ["InitialState", "initial_state", "perturb_layer2"]
+
+#: the stream of numpy.random.default_rng([seed, _CAGE_STREAM]) that perturbs Layer 2, apart
+#: from the speeds' and headings' default_rng(seed)
+_CAGE_STREAM = 29
 
 
 @dataclass
@@ -23,6 +28,88 @@ class InitialState:
     speed_mps: np.ndarray
     heading_rad: np.ndarray
     violations: list[str]
+
+
+def perturb_layer2(pos_m: np.ndarray, i_f: int, members, fraction: float, rotate: bool,
+                   rng: np.random.Generator) -> np.ndarray:
+    """An irregular cage: ``members``' offsets from ``i_f`` turned and perturbed.
+
+    Each member's offset :math:`y_j = x_j - x_{i_f}` becomes :math:`Q y_j + f |y_j| u_j`:
+    Q a rotation drawn uniformly (the identity unless ``rotate``; a uniform angle in 2-D,
+    scipy's uniform random rotation in 3-D), :math:`u_j` a direction uniform on the circle
+    or sphere, f = ``fraction``. ``pos_m`` (N, m), m; returns a copy.
+    """
+    from scipy.spatial.transform import Rotation
+
+    pos = np.array(pos_m, dtype=float)
+    members = [int(j) for j in members]
+    y = pos[members] - pos[i_f]
+    m = pos.shape[1]
+    if rotate:
+        if m == 2:
+            a = rng.uniform(0.0, 2.0 * np.pi)
+            q = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        else:
+            q = Rotation.random(random_state=rng).as_matrix()
+        y = y @ q.T
+    u = rng.normal(size=y.shape)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    pos[members] = pos[i_f] + y + fraction * np.linalg.norm(y, axis=1, keepdims=True) * u
+    return pos
+
+
+def _irregular_cages(sc: Scenario, pos: np.ndarray, ids, seed: int) -> np.ndarray:
+    """[initial].layer2_perturb / layer2_rotate applied to each malicious agent's
+    neighbours at t = 0 (the given positions), in id order, from one seeded stream."""
+    ini = sc["initial"]
+    if not ini["layer2_perturb"] and not ini["layer2_rotate"]:
+        return pos
+    rng = np.random.default_rng([seed, _CAGE_STREAM])
+    given = pos.copy()
+    for i_f in ids:
+        d = np.linalg.norm(given - given[i_f], axis=1)
+        members = [j for j in range(sc.n) if j not in ids and d[j] < sc.R_m]
+        pos = perturb_layer2(pos, i_f, members, ini["layer2_perturb"], ini["layer2_rotate"],
+                             rng)
+    return pos
+
+
+#: the stability limit of semi-implicit Euler for an oscillation omega: omega dt < 2
+OMEGA_DT_LIMIT = 2.0
+
+
+def unresolved_pairs(pos_m: np.ndarray, malicious, R_m: float, E: float,
+                     dt_s: float) -> list[str]:
+    """Pairs of normal agents that start so close to R that the step cannot integrate them.
+
+    Near R the attraction of (E1) is steep (V = E at R): two neighbours r apart oscillate
+    about each other at :math:`\\omega = \\sqrt{2 V''(r)}`
+    (:func:`controllers.potentials.pair_stiffness`), and semi-implicit Euler at step dt
+    is unstable for :math:`\\omega\\, dt \\ge 2`: such a pair is flung together at
+    up to 1e4-1e5 m/s^2 in its first steps (continuous time would hold it: it is the
+    sampled integration that fails). One sentence for the worst such pair, or none. For a
+    plant that integrates the command itself (the ideal one; cosim.run checks it there: an
+    aircraft's flight computer limits the command).
+    ``pos_m`` (N, m), m.
+    """
+    bad = set(int(i) for i in np.atleast_1d(malicious))
+    d = np.linalg.norm(pos_m[:, None, :] - pos_m[None, :, :], axis=-1)
+    iu, ju = np.triu_indices(len(pos_m), 1)
+    keep = (d[iu, ju] < R_m) & np.array([i not in bad and j not in bad for i, j in zip(iu, ju)])
+    if not keep.any():
+        return []
+    iu, ju = iu[keep], ju[keep]
+    r = d[iu, ju]
+    omega_dt = np.sqrt(2.0 * np.maximum(pair_stiffness(r, R_m, E), 0.0)) * dt_s
+    k = int(np.argmax(omega_dt))
+    if omega_dt[k] < OMEGA_DT_LIMIT:
+        return []
+    start = stiff_band_start(R_m, E, dt_s, OMEGA_DT_LIMIT)
+    n_bad = int(np.sum(omega_dt >= OMEGA_DT_LIMIT))
+    return [f"UAVs {iu[k]} and {ju[k]} start {r[k]:.3f} m apart, {R_m - r[k]:.3g} m inside "
+            f"R = {R_m:g} m, where the attraction of (E1) is too stiff for the step: "
+            f"omega*dt = {omega_dt[k]:.3g} >= {OMEGA_DT_LIMIT:g} at {1.0 / dt_s:g} Hz "
+            f"({n_bad} such pair(s)); start every pair of neighbours below {start:.3f} m"]
 
 
 def initial_state(sc: Scenario, seed: int, allow_violations: bool = False) -> InitialState:
@@ -41,6 +128,7 @@ def initial_state(sc: Scenario, seed: int, allow_violations: bool = False) -> In
     agents = sc.malicious_agents()
     ids = [a.id for a in agents]
     R = sc.R_m
+    pos = _irregular_cages(sc, pos, ids, seed)
     unbalanced = []
     if ini["malicious_position"] == "balance":
         for a in agents:

@@ -14,6 +14,11 @@ Outcome rules (first that applies), thresholds from the scenario's [outcome]:
   agent is no longer its neighbour;
 * ``fragmented``: at the end the normal agents' sensing graph (the malicious
   agent left out) has more than one connected component;
+* ``runaway``: at the end the normal agents' group speed (:func:`group_speed_ratio`) is more
+  than ``runaway_speed_ratio`` (1.5) times their mean initial speed, or less than its
+  inverse: the swarm flocked away from the speed it started at (Theorem 1 fixes no common velocity, and an estimator's
+  feed-forward can keep a cage accelerating while its error stays small; README, Notes on
+  the paper), which a fixed-wing envelope does not allow;
 * ``contained``: at the end the containment error is below
   ``containment_tol_m`` and the velocity spread below ``velocity_spread_tol_mps``,
   and, in 3-D, the malicious agent is strictly inside the convex hull of Layer 2
@@ -36,6 +41,7 @@ __all__ = [
     "altitude_deviation",
     "classify",
     "containment_error",
+    "group_speed_ratio",
     "malicious_in_hull",
     "normal_components",
     "per_malicious",
@@ -158,7 +164,7 @@ def classify(*, diverged: bool, min_sep_m: float, malicious_nbrs_final, layer2,
              containment_m: float, spread_mps: float, thresholds: dict,
              altitude_dev_m: float | None = None,
              components: list[list[int]] | None = None,
-             enclosed: bool | None = None) -> str:
+             enclosed: bool | None = None, speed_ratio: float | None = None) -> str:
     """The run's outcome by the rules in the module docstring.
 
     ``altitude_dev_m``: the run's largest |altitude - initial altitude| over all
@@ -167,6 +173,7 @@ def classify(*, diverged: bool, min_sep_m: float, malicious_nbrs_final, layer2,
     not to check fragmentation. ``enclosed``: whether the malicious agent is strictly
     inside the convex hull of Layer 2 at the end (:func:`malicious_in_hull`; the run
     computes it in 3-D), or None not to check it (2-D: the paper's distance rule only).
+    ``speed_ratio``: :func:`group_speed_ratio` of the run, or None not to check runaway.
     """
     if diverged:
         return "diverged"
@@ -180,10 +187,27 @@ def classify(*, diverged: bool, min_sep_m: float, malicious_nbrs_final, layer2,
         return "escaped"
     if components is not None and len(components) > 1:
         return "fragmented"
+    limit = thresholds.get("runaway_speed_ratio")
+    if limit is not None and speed_ratio is not None and \
+            not 1.0 / limit <= speed_ratio <= limit:
+        return "runaway"
     if (containment_m < thresholds["containment_tol_m"]
             and spread_mps < thresholds["velocity_spread_tol_mps"] and enclosed is not False):
         return "contained"
     return "not_converged"
+
+
+def group_speed_ratio(vel0_mps: np.ndarray, vel_mps: np.ndarray, normal) -> float:
+    """The normal agents' group speed at the end over their mean initial speed.
+
+    ``vel0_mps``, ``vel_mps``: (N, m) initial and final velocities, m/s; ``normal``: ids
+    of the normal agents. The group speed is |mean velocity|, the initial one the mean of
+    |v_i(0)| (the speeds the scenario draws); NaN for a swarm that started at rest.
+    """
+    ids = list(normal)
+    v0 = float(np.mean(np.linalg.norm(vel0_mps[ids], axis=1)))
+    v1 = float(np.linalg.norm(np.mean(vel_mps[ids], axis=0)))
+    return v1 / v0 if v0 > 0.0 else math.nan
 
 
 def per_malicious(pos_m: np.ndarray, adj: np.ndarray, groups, radius_m: float,

@@ -37,11 +37,12 @@ from controllers.swarm import SwarmController, preset
 from .delay import DelayedPlant
 from .detections import detection_summary
 from .errors import EXIT_INTERRUPTED, RunAborted, ScenarioError
-from .initial import initial_state
+from .initial import initial_state, unresolved_pairs
 from .loss import SetpointLoss, check_setpoint_loss, hold_steps
 from .metrics import (
     altitude_deviation,
     classify,
+    group_speed_ratio,
     normal_components,
     per_malicious,
     velocity_spread,
@@ -259,6 +260,21 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
                  int(round(duration * rate)), rate // sc["sim"]["output_rate_hz"], delay)
 
 
+def _check_integrable(sc: Scenario, p: _Plan, init, allow_violations: bool) -> None:
+    """A plant that integrates the command as it is (not an aircraft's flight computer,
+    which limits it): no pair of neighbours may start too stiff for the step
+    (:func:`cosim.initial.unresolved_pairs`). Refused like an assumption, or recorded
+    among init.violations with --allow-assumption-violations."""
+    if get_plant(p.plant_kind).aircraft:
+        return
+    found = unresolved_pairs(init.pos_m, [a.id for a in sc.malicious_agents()], sc.R_m,
+                             sc["swarm"]["potential_E"], 1.0 / p.rate_hz)
+    if found and not allow_violations:
+        raise ScenarioError(f"{sc.path}: " + "; ".join(found)
+                            + " (pass --allow-assumption-violations to run it anyway)")
+    init.violations.extend(found)
+
+
 def _with_command_limit(cfg, sc: Scenario, plant_kind: str):
     """The detector's command limit: ``[detect].command_limit_mps2``, else on an aircraft
     plant the flight computer's ``[flight].accel_limit_mps2`` (the ideal plant has none)."""
@@ -290,6 +306,7 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     p = _plan(sc, opts)
     dt = 1.0 / p.rate_hz
     init = initial_state(sc, p.seed, opts.allow_violations)
+    _check_integrable(sc, p, init, opts.allow_violations)
     cfg = _with_command_limit(preset(sc.flocking_config(), p.controller), sc, p.plant_kind)
     ctrl = SwarmController(cfg, init.pos_m, init.vel_mps)
     ident = _identity(sc, opts, p)
@@ -421,11 +438,14 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
     accel = max(float(np.linalg.norm(res.final_u_mps2[i])) for i in ids)
     alt_samples = res.telemetry.extra.get("alt_m")
     alt_dev = altitude_deviation(np.array(alt_samples)) if alt_samples else None
+    normal = [i for i in range(sc.n) if i not in set(ids)]
+    speed_ratio = group_speed_ratio(init.vel_mps, fin_vel, normal)
     verdict = classify(diverged=res.diverged or res.error is not None and not res.interrupted,
                        min_sep_m=res.min_sep_m, malicious_nbrs_final=nb_final,
                        layer2=worst["layer2"],
                        containment_m=cont, spread_mps=spread, thresholds=sc["outcome"],
-                       altitude_dev_m=alt_dev, components=comps, enclosed=enclosed)
+                       altitude_dev_m=alt_dev, components=comps, enclosed=enclosed,
+                       speed_ratio=speed_ratio)
     stop = opts.stop
     init_edges = np.triu(res.initial_adj, 1)
     detections, latency, detect = detection_summary(ctrl, res, cfg,
@@ -450,6 +470,7 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
             max_control_mps2=float(np.max(np.linalg.norm(res.final_u_mps2, axis=1))),
             malicious_neighbours=[int(j) for j in nb_final], components=comps,
             malicious_in_hull=enclosed, per_malicious=each,
+            group_speed_ratio=_num(speed_ratio),
             positions_m=fin_pos.tolist(), velocities_mps=fin_vel.tolist()),
         min_separation_m=res.min_sep_m, min_separation_t_s=res.min_sep_t_s,
         # largest |altitude - initial altitude| over the output samples, m (aircraft plants)

@@ -152,6 +152,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "speed_range_mps": _vec((2,), lo=0.0),
         "heading_range_rad": _vec((2,)),
         "altitude_m": Key(NUM, 100.0, lo=0.0, hi=20000.0),
+        # an irregular cage for studies (cosim.initial.perturb_layer2, seeded by the run's
+        # seed): each malicious agent's initial neighbours moved by this fraction of their
+        # distance to it, in a random direction; layer2_rotate turns them about it at random
+        "layer2_perturb": Key(NUM, 0.0, lo=0.0, hi=1.0, hi_open=True),
+        "layer2_rotate": Key(bool, False),
     },
     # Assumption 1 bounds |k| only: any finite gain
     "malicious": {
@@ -236,6 +241,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         # aircraft plants: largest |altitude - initial altitude| allowed over the run, m;
         # None: not checked (the ideal plant has no altitude)
         "altitude_tol_m": _pos(None),
+        # runaway: the normal agents' group speed at the end above this many times their
+        # mean initial speed, or below its inverse (Theorem 1 fixes no common velocity; cosim.metrics)
+        "runaway_speed_ratio": Key(NUM, 1.5, lo=1.0, lo_open=True),
     },
     "flight": {
         "aircraft": Key(str, "aerosonde_uav"),
@@ -342,7 +350,7 @@ def _type_name(t) -> str:
     if isinstance(t, tuple):
         return " or ".join(_type_name(x) for x in t)
     return {str: "a string", int: "an integer", list: "a list", float: "a number",
-            dict: "a table"}[t]
+            dict: "a table", bool: "true or false"}[t]
 
 
 def _is(value, types) -> bool:

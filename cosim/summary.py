@@ -35,8 +35,8 @@ __all__ = [
 SCHEMA_VERSION = 1
 
 #: every value of ``outcome`` (the rules: cosim.metrics; ``interrupted``: Ctrl-C or SIGTERM)
-OUTCOMES = ("diverged", "collision", "altitude_lost", "escaped", "fragmented", "contained",
-            "not_converged", "interrupted")
+OUTCOMES = ("diverged", "collision", "altitude_lost", "escaped", "fragmented", "runaway",
+            "contained", "not_converged", "interrupted")
 
 
 class SummaryVersionError(ValueError):
@@ -64,6 +64,9 @@ class FinalState:
     #: (cosim.metrics.worst_malicious; malicious_accel_mps2 the largest, malicious_in_hull
     #: all of them)
     per_malicious: list[dict] | None = None
+    #: the normal agents' group speed at the end over their mean initial speed
+    #: (cosim.metrics.group_speed_ratio; above [outcome].runaway_speed_ratio: runaway)
+    group_speed_ratio: float | None = None
 
 
 @dataclass

@@ -55,7 +55,7 @@ def _check_assumptions(raw: dict) -> None:
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
-@pytest.mark.parametrize("n", [4, 13, 57])
+@pytest.mark.parametrize("n", [5, 13, 57])
 @pytest.mark.parametrize("seed", [1, 7])
 def test_every_layout_satisfies_the_assumptions_and_loads(layout, n, seed, tmp_path):
     text = generate(n, layout=layout, seed=seed, base_scenario_path=PAPER)

@@ -58,8 +58,8 @@ __all__ = ["Study", "StudyError", "Task", "load_study", "parse_study"]
 PLANTS = SCHEMA["sim"]["plant"].allowed
 CONTROLLERS = SCHEMA["sim"]["controller"].allowed
 TRANSPORTS = RegistryNames(transport_names)
-OUTCOMES = ("contained", "not_converged", "fragmented", "escaped", "collision", "altitude_lost",
-            "diverged", "interrupted")
+OUTCOMES = ("contained", "not_converged", "runaway", "fragmented", "escaped", "collision",
+            "altitude_lost", "diverged", "interrupted")
 DISTRIBUTIONS = {"uniform": ("low", "high"), "loguniform": ("low", "high"),
                  "normal": ("mean", "std"), "choice": ("values",)}
 

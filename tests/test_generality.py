@@ -1,0 +1,142 @@
+"""Layouts next to the regular ones: each flocks, or is refused at load with its true reason.
+
+Each case failed on the parent of the change that added it:
+
+* a 2-D Layer 2 of four off its square: the balance point solver (undamped Newton) left
+  the cage (to ~1e7 m) and the layout was refused for "Assumption 3: 0 neighbours";
+* a 3-D octahedron 15 % off regular: the solver stopped on a saddle, from which the
+  malicious agent leaves at ~340 1/s (its acceleration x3 every two 2-ms steps);
+* two Layer-2 UAVs (the generator's smallest swarm): the balance point between two
+  neighbours is a saddle for a repulsive agent; the layout was accepted and diverged;
+* a pair of neighbours started 1 cm inside R: flung together at ~1e4 m/s^2 in the first
+  steps (omega*dt = 9 at 500 Hz), a collision at 0.09 s;
+* a cage whose estimator feed-forward propels the swarm to 4x its initial speed was
+  reported as not_converged: it is ``runaway``.
+"""
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import pytest
+
+from controllers.balance import NoBalancePoint, balance_point, malicious_potential
+from controllers.malicious import MaliciousGains
+from cosim.errors import ScenarioError
+from cosim.generate import generate
+from cosim.initial import initial_state
+from cosim.metrics import classify, malicious_in_hull
+from cosim.run import RunOptions, execute
+from cosim.scenario import apply_overrides, parse_scenario
+
+from .conftest import SCENARIOS
+
+PAPER = SCENARIOS / "paper_13uav.toml"
+R = 25.455844122715710
+GAINS = MaliciousGains(0.8, 0.0, 450000.0)
+
+
+def _generated(n, dim=2, seed=2, **sets):
+    text = generate(n, dim=dim, layout="random", seed=seed, base_scenario_path=PAPER)
+    sc = parse_scenario(text, f"generated_{n}")
+    return apply_overrides(sc, [f"initial.{k}={v}" for k, v in sets.items()]) if sets else sc
+
+
+def test_the_balance_point_of_an_irregular_square_is_inside_it():
+    """Layer 2 of a generated 30-UAV swarm, each vertex ~2.2 m (20 %) off its 10.8-m square:
+    the undamped Newton iteration ended at (-1.4e7, 3.3e7) m; the checked solver returns a
+    strict minimum inside the quadrilateral, at rest to 1e-9 of the forces."""
+    nbrs = np.array([[10.809, 2.160], [-0.635, 8.736], [-11.700, -1.963], [0.097, -8.642]])
+    pos = np.vstack([[0.0, 0.0], nbrs])
+    b = balance_point(pos, 0, [1, 2, 3, 4], R, 1.0e4, GAINS)
+    assert malicious_in_hull(np.vstack([b.x_m, nbrs]), 0, [1, 2, 3, 4])
+    assert b.stiffness_per_s2.min() > 1.0e4 and b.residual_mps2 < 1e-6
+    _, grad, _ = malicious_potential(b.x_m, nbrs, R, 1.0e4, GAINS.k_a, GAINS.k_r)
+    assert np.linalg.norm(grad) < 1e-6                # the agent's own u = 0 there
+
+
+def test_two_neighbours_hold_a_repulsive_agent_on_a_saddle():
+    """Between two neighbours the repulsion's equilibrium is a saddle (it is pushed off the
+    line joining them): refused, not run to a divergence."""
+    pos = np.array([[0.0, 0.0], [10.0, 0.0], [-10.0, 0.0]])
+    with pytest.raises(NoBalancePoint, match="saddle"):
+        balance_point(pos, 0, [1, 2], R, 1.0e4, GAINS)
+    with pytest.raises(ScenarioError, match="saddle"):
+        _two_neighbours()
+
+
+def _two_neighbours():
+    raw = tomllib.loads(PAPER.read_text())
+    text = PAPER.read_text()
+    pos = raw["initial"]["positions_m"]
+    # UAVs 5 and 10 moved out of UAV 6's sensing disc (beyond R, still near the ring)
+    for j, p in ((5, [-6.596, 27.0]), (10, [5.0, -27.0])):
+        text = text.replace(f"[{pos[j][0]:8.3f}, {pos[j][1]:8.3f}]", f"[{p[0]:8.3f}, {p[1]:8.3f}]")
+    text = text.replace("layer2 = [2, 5, 7, 10]", "layer2 = [2, 7]")
+    initial_state(parse_scenario(text, "two_neighbours"), 1)
+
+
+def test_an_irregular_octahedron_is_held_or_refused_for_its_true_reason():
+    """A generated 3-D swarm of 20 with its octahedron 5-15 % off regular, turned at random:
+    each draw is either accepted with the malicious agent strictly inside its Layer 2 at a
+    checked minimum, or refused because no minimum exists (at 15 % none has one: a pure
+    repulsion's well in 3-D is shallow); never for a wrong neighbour count."""
+    seen = set()
+    for seed, level in zip(range(1, 7), (0.05, 0.05, 0.05, 0.15, 0.15, 0.15)):
+        sc = _generated(20, dim=3, seed=1, layer2_perturb=level, layer2_rotate="true")
+        try:
+            ini = initial_state(sc, seed)
+        except ScenarioError as exc:
+            assert "no balance point" in str(exc) and "Assumption 3" not in str(exc)
+            seen.add("refused")
+            continue
+        l2 = sc["swarm"]["layer2"]
+        assert malicious_in_hull(ini.pos_m, 0, l2)
+        b = balance_point(ini.pos_m, 0, l2, sc.R_m, 1.0e4, GAINS)
+        np.testing.assert_array_equal(b.x_m, ini.pos_m[0])
+        seen.add("accepted")
+    assert seen == {"accepted", "refused"}
+
+
+def test_a_pair_started_just_inside_R_is_refused_on_the_ideal_plant(tmp_path):
+    """UAV 0 moved to 1 cm inside R of UAV 1: at 500 Hz the pair's omega*dt is ~9 (the
+    integrator is stable below 2), and the run, allowed, flings them at ~1e4 m/s^2."""
+    raw = tomllib.loads(PAPER.read_text())
+    p1 = np.array(raw["initial"]["positions_m"][1])
+    p0 = np.array(raw["initial"]["positions_m"][0])
+    new0 = p1 + (p0 - p1) / np.linalg.norm(p0 - p1) * (R - 0.01)
+    text = PAPER.read_text().replace("[  28.559,    5.036]",
+                                     f"[{new0[0]:.6f}, {new0[1]:.6f}]")
+    sc = parse_scenario(text, "near_R")
+    with pytest.raises(ScenarioError, match=r"UAVs 0 and 1 start 25\.446 m apart.*omega\*dt"):
+        execute(sc, RunOptions(duration_s=0.1, out_dir=tmp_path / "a", record=False))
+    assert not (tmp_path / "a").exists()
+    summary, _ = execute(sc, RunOptions(duration_s=0.1, out_dir=tmp_path / "b", record=False,
+                                        allow_violations=True))
+    assert any("omega*dt" in v for v in summary["assumption_violations"])
+    assert summary["final"]["max_control_mps2"] > 1.0e3 or summary["outcome"] == "diverged"
+
+
+def test_a_swarm_propelled_by_its_cage_is_a_runaway(tmp_path):
+    """The 30-UAV layout with its Layer 2 20 % off regular (seed 2): the cage holds and the
+    velocities agree while the estimator's feed-forward drives the group from ~31 to ~4x
+    that speed: ``runaway``, with the ratio in summary.json."""
+    sc = _generated(30, layer2_perturb=0.2)
+    summary, _ = execute(sc, RunOptions(duration_s=20.0, seed=2, record=False,
+                                        out_dir=tmp_path / "run"))
+    assert summary["outcome"] == "runaway"
+    assert summary["final"]["group_speed_ratio"] > 3.0
+    assert summary["final"]["containment_error_m"] < 0.5
+
+
+def test_runaway_is_ruled_before_contained_both_ways():
+    base = dict(diverged=False, min_sep_m=5.0, malicious_nbrs_final=[1, 2], layer2=[1, 2],
+                containment_m=0.01, spread_mps=0.01,
+                thresholds={"collision_distance_m": 1.0, "containment_tol_m": 0.1,
+                            "velocity_spread_tol_mps": 0.05, "runaway_speed_ratio": 1.5})
+    assert classify(**base, speed_ratio=1.2) == "contained"
+    assert classify(**base, speed_ratio=1.6) == "runaway"
+    assert classify(**base, speed_ratio=0.6) == "runaway"
+    assert classify(**base, speed_ratio=0.7) == "contained"
+    assert classify(**base, speed_ratio=None) == "contained"
+    assert classify(**base, speed_ratio=float("nan")) == "runaway"
