@@ -31,7 +31,8 @@ import numpy as np
 
 from .potentials import bounded_gradient_factors, bounded_potential_split
 
-__all__ = ["Balance", "NoBalancePoint", "balance_point", "malicious_potential", "stiffness"]
+__all__ = ["Balance", "NoBalancePoint", "balance_point", "malicious_potential", "not_at_rest",
+           "stiffness"]
 
 
 class NoBalancePoint(ValueError):
@@ -133,12 +134,19 @@ def _failure(x, p, R_m, E, k_a, k_r, rel_tol):
     scale = float(np.max((np.abs(k_a * phi_a) + np.abs(k_r * phi_r)) * d))
     residual = float(np.linalg.norm(grad))
     if residual > rel_tol * max(scale, 1e-300):
-        return (f"the descent ends where its acceleration is still {residual:.3g} m/s^2, "
+        return (f"its acceleration there is still {residual:.3g} m/s^2, "
                 f"neighbours {d.min():.2f}-{d.max():.2f} m away")
     lam = np.linalg.eigvalsh(K)
     if lam[0] <= 0.0:
         return f"the equilibrium found is a saddle (stiffness {lam[0]:.3g} 1/s^2)"
     return None
+
+
+def not_at_rest(x_m, nbrs_m, R_m: float, E: float, gains, rel_tol: float = 1e-6) -> str | None:
+    """Why the malicious agent at ``x_m`` (m,) among ``nbrs_m`` (s, m) is not at a balance
+    point (a sentence: its acceleration, a saddle, a neighbour at R), or None when it is."""
+    return _failure(np.asarray(x_m, dtype=float), np.asarray(nbrs_m, dtype=float), R_m, E,
+                    gains.k_a, gains.k_r, rel_tol)
 
 
 def balance_point(pos_m: np.ndarray, i_f: int, nbrs, R_m: float, E: float, gains,

@@ -1,14 +1,18 @@
 """The Layer-2 geometric "cage" controller (b3), its desired configuration
 (Lemma 1: (bb1)-(b1)) and the energy function H of (H).
 
-The desired cage is a regular s-gon of radius delta_bar centred on the
-malicious agent, in the horizontal plane, with its vertices assigned to the
-neighbours in order of their initial bearing and rotated to fit those
-bearings in the least-squares sense. In R^3 (positions (N, 3)) it is the
-configuration of :mod:`controllers.cage3d` instead (a tetrahedron, an
-octahedron or a balanced set on the sphere around the malicious agent, fitted
-to the initial offsets by a rotation and an assignment); the 2-D construction
-and the kernels below are the same for every dimension.
+The desired cage (``shape="regular"``, the paper's) is a regular s-gon of radius
+delta_bar centred on the malicious agent, in the horizontal plane, with its vertices
+assigned to the neighbours in order of their initial bearing and rotated to fit those
+bearings in the least-squares sense. ``shape="start"`` holds the cage where it starts
+instead: the desired offsets are the members' offsets from the malicious agent at t = 0
+(docs/generality.md: from a balance point among an irregular Layer 2, the regular cage
+moves the malicious agent relative to Layer 2's centroid, and the non-reciprocal terms of
+(b3) turn that into a common velocity change of the whole swarm).
+In R^3 (positions (N, 3)) the regular shape is the configuration of
+:mod:`controllers.cage3d` instead (a tetrahedron, an octahedron or a balanced set on the
+sphere around the malicious agent, fitted to the initial offsets by a rotation and an
+assignment); the 2-D construction and the kernels below are the same for every dimension.
 """
 from __future__ import annotations
 
@@ -31,7 +35,11 @@ __all__ = [
     "lyapunov_H",
     "lyapunov_H_reference",
     "make_cage",
+    "SHAPES",
 ]
+
+#: the desired configurations :func:`make_cage` builds
+SHAPES = ("regular", "start")
 
 
 @dataclass(frozen=True)
@@ -43,13 +51,24 @@ class Cage:
     malicious : id of the malicious agent i_f.
     members : (s,) ids of its neighbours (Layer 2), in vertex order.
     offsets_m : (s, m) desired :math:`x^*_{j i_f} = x_j - x_{i_f}`, m (ENU).
-    radius_m : delta_bar, m.
+    radius_m : delta_bar, m (``shape="start"``: the members' mean desired distance).
+    shape : "regular" (Lemma 1's (bb1)-(b1)) or "start" (the offsets at t = 0).
     """
 
     malicious: int
     members: tuple[int, ...]
     offsets_m: np.ndarray
     radius_m: float
+    shape: str = "regular"
+
+    def desired_distances(self, ids) -> float | np.ndarray:
+        """|x*_{j i_f}| of the members ``ids`` in that order, m: delta_bar itself for the
+        regular shape (every member's, the float the containment error has always used),
+        else an (len(ids),) array."""
+        if self.shape == "regular":
+            return float(self.radius_m)
+        d = dict(zip(self.members, np.sqrt(np.sum(self.offsets_m ** 2, axis=1))))
+        return np.array([d[int(j)] for j in ids])
 
     @property
     def group(self) -> list[int]:
@@ -85,8 +104,13 @@ class Cage:
         return off[:, None, :] - off[None, :, :]
 
 
-def make_cage(pos_m: np.ndarray, malicious: int, members, radius_m: float) -> Cage:
+def make_cage(pos_m: np.ndarray, malicious: int, members, radius_m: float,
+              shape: str = "regular") -> Cage:
     """Regular polygon of radius ``radius_m`` around ``malicious`` fitted to bearings.
+
+    ``shape="start"``: the members' offsets in ``pos_m`` instead (any m; members in
+    ascending id order; ``radius_m`` unused); the malicious agent must be at rest there
+    for it to be a configuration that contains it (cosim checks it at load).
 
     Satisfies (bb1) :math:`|x^*_{i_fj}| = \\bar\\delta` and (b1)
     :math:`\\sum_j x^*_{i_fj} = 0` by construction. Vertex k of the sorted
@@ -100,6 +124,15 @@ def make_cage(pos_m: np.ndarray, malicious: int, members, radius_m: float) -> Ca
         :func:`controllers.cage3d.make_cage_3d` instead.
     members : ids of N(i_f) at t = 0 (at least 2, Assumption 3).
     """
+    if shape not in SHAPES:
+        raise ValueError(f"cage shape must be one of {SHAPES}, got {shape!r}")
+    if shape == "start":
+        ids = sorted(int(j) for j in members)
+        if len(ids) < 2:
+            raise ValueError("a cage needs at least two neighbours (Assumption 3)")
+        off = np.array(pos_m[ids] - pos_m[malicious], dtype=float)
+        return Cage(int(malicious), tuple(ids), off,
+                    float(np.mean(np.sqrt(np.sum(off * off, axis=1)))), "start")
     if pos_m.shape[1] == 3:
         from .cage3d import make_cage_3d
 

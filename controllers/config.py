@@ -40,6 +40,8 @@ class FlockingConfig:
     kappa_v: float = 6.0
     kappa_x: float = 2.0
     cage_radius_m: float = 12.0
+    # the desired configuration (controllers.cage.SHAPES): "regular" is Lemma 1's
+    cage_shape: str = "regular"
     H_bar: float | None = None          # None: computed from (barH) at t = 0
     imath: float = 1.0
     layer2_include_malicious: bool = True   # False: (b3) as printed (V_l)

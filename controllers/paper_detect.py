@@ -128,7 +128,7 @@ class DetectingPaperLaw:
         self._flagged[i_f] = True
         layer2 = tuple(int(j) for j in np.flatnonzero(geo.adj_row(i_f)))
         rel_m = geo.x_ij[:, i_f, :]          # positions relative to i_f: what the cage uses
-        cage = make_cage(rel_m, i_f, layer2, cfg.cage_radius_m)
+        cage = make_cage(rel_m, i_f, layer2, cfg.cage_radius_m)   # regular: not at rest here
         H_bar = cfg.H_bar
         if H_bar is None:
             lam = float(np.max(np.linalg.eigvalsh(np.linalg.inv(cfg.estimator.gamma))))

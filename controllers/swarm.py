@@ -154,7 +154,7 @@ class SwarmController:
 
     def _make_group(self, agent: MaliciousAgent, layer2, pos0_m, vel0_mps) -> MaliciousGroup:
         cfg, n = self.cfg, self.n
-        cage = make_cage(pos0_m, agent.id, layer2, cfg.cage_radius_m)
+        cage = make_cage(pos0_m, agent.id, layer2, cfg.cage_radius_m, cfg.cage_shape)
         l2 = np.zeros(n, dtype=bool)
         l2[list(layer2)] = True
         g = MaliciousGroup(agent, tuple(layer2), cage, local_cage(cage),

@@ -58,7 +58,7 @@ def warm_up(ctrl=None, init=None, dt_s: float = 0.02, rows=None, *, aircraft: bo
         sample_checks(z, e, e, e.copy(), 0, np.ones(2, dtype=bool), z, z)
         from cosim.runloop import _sample_numbers
 
-        _sample_numbers(z, z, z, 0, np.array([1], dtype=np.intp), 1.0)
+        _sample_numbers(z, z, z, 0, np.array([1], dtype=np.intp), np.ones(1))
 
 
 #: the project's packages whose bytecode :func:`compile_bytecode` writes

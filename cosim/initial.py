@@ -7,7 +7,7 @@ import numpy as np
 
 from controllers.layers import check_assumptions, layer_conflicts
 from controllers.potentials import pair_stiffness, stiff_band_start
-from controllers.balance import NoBalancePoint, balance_point
+from controllers.balance import NoBalancePoint, balance_point, not_at_rest
 
 from .errors import ScenarioError
 from .scenario import Scenario
@@ -112,6 +112,23 @@ def unresolved_pairs(pos_m: np.ndarray, malicious, R_m: float, E: float,
             f"({n_bad} such pair(s)); start every pair of neighbours below {start:.3f} m"]
 
 
+def _start_cage_at_rest(sc: Scenario, pos: np.ndarray, agents) -> list[str]:
+    """[layer2].shape = "start" holds each cage at its start, which contains a malicious
+    agent only if it is at rest there (a balance point among its neighbours)."""
+    if sc["layer2"] is None or sc["layer2"]["shape"] != "start":
+        return []
+    out = []
+    for a in agents:
+        d = np.linalg.norm(pos - pos[a.id], axis=1)
+        nbrs = [j for j in range(sc.n) if j != a.id and d[j] < sc.R_m]
+        why = not_at_rest(pos[a.id], pos[nbrs], sc.R_m, sc["swarm"]["potential_E"], a.gains)
+        if why is not None:
+            out.append(f"[layer2].shape = \"start\": malicious agent {a.id} is not at rest at "
+                       f"its start ({why}); start it at its balance point "
+                       "([initial].malicious_position = \"balance\")")
+    return out
+
+
 def initial_state(sc: Scenario, seed: int, allow_violations: bool = False) -> InitialState:
     """Build the initial state and check Assumptions 2-4.
 
@@ -152,6 +169,7 @@ def initial_state(sc: Scenario, seed: int, allow_violations: bool = False) -> In
         conflicts = layer_conflicts(pos, ids, R)
         if conflicts:   # not an assumption to waive: the layers are undefined
             raise ScenarioError(f"{sc.path}: [swarm].malicious: " + "; ".join(conflicts))
+    unbalanced += _start_cage_at_rest(sc, pos, agents)
     violations = unbalanced + check_assumptions(pos, ids[0] if len(ids) == 1 else ids, R)
     expected = sw["layer2"]
     if expected is not None:

@@ -16,9 +16,9 @@ Outcome rules (first that applies), thresholds from the scenario's [outcome]:
   agent left out) has more than one connected component;
 * ``runaway``: at the end the normal agents' group speed (:func:`group_speed_ratio`) is more
   than ``runaway_speed_ratio`` (1.5) times their mean initial speed, or less than its
-  inverse: the swarm flocked away from the speed it started at (Theorem 1 fixes no common velocity, and an estimator's
-  feed-forward can keep a cage accelerating while its error stays small; README, Notes on
-  the paper), which a fixed-wing envelope does not allow;
+  inverse: the swarm flocked away from the speed it started at (Theorem 1 fixes no common
+  velocity, and the cage's transient can set it anywhere from 0.2x to 5x while the cage
+  error stays small: docs/generality.md), which a fixed-wing envelope does not allow;
 * ``contained``: at the end the containment error is below
   ``containment_tol_m`` and the velocity spread below ``velocity_spread_tol_mps``,
   and, in 3-D, the malicious agent is strictly inside the convex hull of Layer 2
@@ -41,6 +41,7 @@ __all__ = [
     "altitude_deviation",
     "classify",
     "containment_error",
+    "desired_distance",
     "group_speed_ratio",
     "malicious_in_hull",
     "normal_components",
@@ -67,8 +68,18 @@ def velocity_spread(vel_mps: np.ndarray) -> float:
     return float(np.sqrt(np.max(np.sum(dv * dv, axis=1))))
 
 
-def containment_error(pos_m: np.ndarray, malicious: int, layer2, radius_m: float) -> float:
-    """max over Layer 2 of | |x_j - x_m| - delta_bar |, m."""
+def desired_distance(radius_m, malicious: int):
+    """The desired distances of one malicious agent's Layer 2 from ``radius_m``: a float
+    (delta_bar, every agent's) or a mapping {malicious id: float or (s,) array in its
+    Layer 2's order} (a cage held at its start, controllers.cage.Cage.desired_distances)."""
+    return radius_m[int(malicious)] if isinstance(radius_m, dict) else radius_m
+
+
+def containment_error(pos_m: np.ndarray, malicious: int, layer2, radius_m) -> float:
+    """max over Layer 2 of | |x_j - x_m| - d*_j |, m: d*_j = delta_bar (a float) for the
+    regular cage, else ``radius_m`` (len(layer2),) in Layer 2's order or a mapping
+    (:func:`desired_distance`)."""
+    radius_m = desired_distance(radius_m, malicious)
     d = np.linalg.norm(pos_m[list(layer2)] - pos_m[malicious], axis=1)
     return float(np.max(np.abs(d - radius_m)))
 
@@ -210,7 +221,7 @@ def group_speed_ratio(vel0_mps: np.ndarray, vel_mps: np.ndarray, normal) -> floa
     return v1 / v0 if v0 > 0.0 else math.nan
 
 
-def per_malicious(pos_m: np.ndarray, adj: np.ndarray, groups, radius_m: float,
+def per_malicious(pos_m: np.ndarray, adj: np.ndarray, groups, radius_m,
                   containment_tol_m: float) -> list[dict]:
     """Each malicious agent's cage at the end, one dict per ``(i_f, layer2)`` of ``groups``.
 

@@ -352,7 +352,7 @@ def _run(sc: Scenario, opts: RunOptions, p: _Plan, dt: float, init, cfg, ctrl, r
         res = run_loop(plant, loop_ctrl, n_steps=p.n_steps, dt_s=dt, output_every=p.output_every,
                        malicious=cfg.malicious, layer2=ctrl.groups[0].layer2,
                        groups=[(g.id, g.layer2) for g in ctrl.groups],
-                       cage_radius_m=cfg.cage_radius_m,
+                       cage_radius_m=_desired_distances(ctrl, cfg),
                        divergence_speed_mps=sc["outcome"]["divergence_speed_mps"],
                        progress=opts.progress, stop=stop)
     except BaseException:
@@ -404,12 +404,20 @@ def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop) -
             print(f"cosim: figures not written: {type(exc).__name__}: {exc}", file=sys.stderr)
 
 
+def _desired_distances(ctrl, cfg):
+    """delta_bar for regular cages (the float every containment error has used), else
+    {malicious id: its Layer 2's desired distances} (controllers.cage.Cage.desired_distances)."""
+    if all(g.cage.shape == "regular" for g in ctrl.groups):
+        return cfg.cage_radius_m
+    return {g.id: g.cage.desired_distances(g.layer2) for g in ctrl.groups}
+
+
 def _per_malicious(ctrl, res, cfg, containment_tol_m: float) -> list[dict]:
     """:func:`cosim.metrics.per_malicious` at the end of the run, with each malicious agent's
     k_hat, k_true, H_bar (None without an estimator), acceleration (m/s^2) and cage (members,
     offsets_m)."""
     groups = [(g.id, g.layer2) for g in ctrl.groups]
-    each = per_malicious(res.final_pos_m, res.final_adj, groups, cfg.cage_radius_m,
+    each = per_malicious(res.final_pos_m, res.final_adj, groups, _desired_distances(ctrl, cfg),
                          containment_tol_m)
     for e, g in zip(each, ctrl.groups):
         e["k_hat"] = None if g.estimator is None else g.estimator.k_hat.tolist()

@@ -41,7 +41,7 @@ import numpy as np
 from controllers.neighbours import SparseGeometry, lose_edges, min_separation
 
 from .errors import interruption
-from .metrics import containment_error, sample_checks
+from .metrics import containment_error, desired_distance, sample_checks
 from .telemetry import TelemetryBuffer
 
 __all__ = ["LoopResult", "StopRequest", "run_loop", "setpoint_precision"]
@@ -133,7 +133,13 @@ def _divergence(finite: bool, speed_max_mps: float, limit_mps: float, t_s: float
     return None
 
 
-def _swarm_row(info, st, malicious: int, l2: list, cage_radius_m: float, sep: float,
+def _distances(cage_radius_m, malicious: int, s: int) -> np.ndarray:
+    """(s,) desired distances of ``malicious``'s Layer 2 (cosim.metrics.desired_distance)."""
+    d = desired_distance(cage_radius_m, malicious)
+    return np.full(s, float(d)) if np.ndim(d) == 0 else np.ascontiguousarray(d, dtype=float)
+
+
+def _swarm_row(info, st, malicious: int, l2: list, cage_radius_m, sep: float,
                groups=()) -> dict:
     """The swarm metrics of one recorded sample (one row of swarm.parquet): the first
     malicious agent's estimate, H and containment error, and with several malicious
@@ -142,7 +148,8 @@ def _swarm_row(info, st, malicious: int, l2: list, cage_radius_m: float, sep: fl
     spread, contain, u_max = _sample_numbers(np.ascontiguousarray(st.pos_m),
                                              np.ascontiguousarray(st.vel_mps),
                                              np.ascontiguousarray(u), malicious,
-                                             np.asarray(l2, dtype=np.intp), float(cage_radius_m))
+                                             np.asarray(l2, dtype=np.intp),
+                                             _distances(cage_radius_m, malicious, len(l2)))
     row = {
         "H": info.H,
         "k_hat_v": np.nan if k_hat is None else k_hat[0],
@@ -180,7 +187,8 @@ def _sample_numbers(pos_m, vel_mps, u_mps2, malicious, layer2, radius_m):
     :func:`cosim.metrics.velocity_spread`, :func:`cosim.metrics.containment_error` and
     ``max(np.linalg.norm(u, axis=1))`` with numpy's order of operations (the mean over the
     agents summed in id order, each row's squares in component order), to the bit.
-    Positions (N, m) m, velocities (N, m) m/s, u (N, m) m/s^2; layer2 (s,) ids."""
+    Positions (N, m) m, velocities (N, m) m/s, u (N, m) m/s^2; layer2 (s,) ids and
+    radius_m (s,) their desired distances, m."""
     n, m = vel_mps.shape
     mean = np.zeros(m)
     for i in range(n):
@@ -196,12 +204,13 @@ def _sample_numbers(pos_m, vel_mps, u_mps2, malicious, layer2, radius_m):
             s2 += d * d
         worst = _nanmax(worst, s2)
     contain = -math.inf
-    for j in layer2:
+    for a in range(layer2.shape[0]):
+        j = layer2[a]
         s2 = 0.0
         for c in range(m):
             d = pos_m[j, c] - pos_m[malicious, c]
             s2 += d * d
-        contain = _nanmax(contain, abs(math.sqrt(s2) - radius_m))
+        contain = _nanmax(contain, abs(math.sqrt(s2) - radius_m[a]))
     u_max = -math.inf
     for i in range(n):
         s2 = 0.0
@@ -281,7 +290,7 @@ class _SparseChecks:
 
 
 def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
-             malicious: int, layer2, cage_radius_m: float, divergence_speed_mps: float,
+             malicious: int, layer2, cage_radius_m, divergence_speed_mps: float,
              progress=None, stop: StopRequest | None = None, groups=()) -> LoopResult:
     """Run ``n_steps`` control samples; see the module docstring."""
     tel = TelemetryBuffer(plant.n_agents, plant.dim, controller.roles)

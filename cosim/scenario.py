@@ -177,6 +177,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "H_bar": Key((str, int, float), "auto", lo=0.0, lo_open=True),   # "auto" or > 0
         "imath": _pos(1.0),
         "sum_over": Key(str, "V_g", ("V_g", "V_l")),
+        # the desired cage: "regular" (Lemma 1, the paper's) or "start" (the members'
+        # offsets at t = 0, the malicious agent at rest there: docs/generality.md)
+        "shape": Key(str, "regular", ("regular", "start")),
     },
     "estimator": {
         "filter_gain_a": _pos(),
@@ -242,7 +245,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         # None: not checked (the ideal plant has no altitude)
         "altitude_tol_m": _pos(None),
         # runaway: the normal agents' group speed at the end above this many times their
-        # mean initial speed, or below its inverse (Theorem 1 fixes no common velocity; cosim.metrics)
+        # mean initial speed, or below its inverse (Theorem 1 fixes no common velocity;
+        # cosim.metrics)
         "runaway_speed_ratio": Key(NUM, 1.5, lo=1.0, lo_open=True),
     },
     "flight": {
@@ -667,7 +671,8 @@ class Scenario:
             law="conventional" if self["sim"]["controller"] == "conventional" else "paper",
             R_add_m=sw["edge_add_radius_m"], climb_damping_per_s=_climb_damping(self),
             kappa_v=l2["kappa_v"], kappa_x=l2["kappa_x"], cage_radius_m=l2["cage_radius_m"],
-            H_bar=h_bar, imath=l2["imath"], layer2_include_malicious=l2["sum_over"] == "V_g",
+            cage_shape=l2["shape"], H_bar=h_bar, imath=l2["imath"],
+            layer2_include_malicious=l2["sum_over"] == "V_g",
             estimator=est_cfg,
             k_bound=tuple(_vector(self.path, "estimator", "k_bound", est["k_bound"], 3)),
             gamma_kp=l3["gamma_kp"], alpha0=l3["alpha0"], switch=l3["switch"],

@@ -140,3 +140,31 @@ def test_runaway_is_ruled_before_contained_both_ways():
     assert classify(**base, speed_ratio=0.7) == "contained"
     assert classify(**base, speed_ratio=None) == "contained"
     assert classify(**base, speed_ratio=float("nan")) == "runaway"
+
+
+def test_a_cage_held_at_its_start_does_not_propel_the_swarm(tmp_path):
+    """The runaway layout above with [layer2].shape = "start" (the desired offsets are the
+    members' offsets from the malicious agent's balance point at t = 0): no relative motion
+    of the malicious agent and Layer 2's centroid to turn into a common velocity; contained
+    at its initial speed, the cage error measured against each member's own distance."""
+    sc = _generated(30, layer2_perturb=0.2)
+    sc = apply_overrides(sc, ['layer2.shape="start"'])
+    summary, _ = execute(sc, RunOptions(duration_s=40.0, seed=2, record=False,
+                                        out_dir=tmp_path / "run"))
+    assert summary["outcome"] == "contained"
+    assert 0.8 < summary["final"]["group_speed_ratio"] < 1.25
+    off = np.array(summary["cage"]["offsets_m"])
+    start = np.array(summary["initial"]["positions_m"])
+    members = summary["cage"]["members"]
+    np.testing.assert_array_equal(off, start[members] - start[0])   # the start, held
+
+
+def test_a_cage_held_at_its_start_needs_the_malicious_agent_at_rest():
+    """From its given position (not its balance point) the malicious agent accelerates at
+    its start, so holding the cage there contains nothing: refused with its acceleration."""
+    sc = apply_overrides(parse_scenario(PAPER.read_text(), "paper_given"),
+                         ['layer2.shape="start"', 'initial.malicious_position="given"'])
+    with pytest.raises(ScenarioError, match=r'shape = "start": malicious agent 6 is not at '
+                                            r'rest at its start \(its acceleration there'):
+        initial_state(sc, 1)
+    initial_state(apply_overrides(sc, ['initial.malicious_position="balance"']), 1)

@@ -163,8 +163,11 @@ def test_the_run_loops_compiled_sample_metrics_are_the_metrics_modules():
         pos, vel = rng.normal(size=(n, m)) * scale, rng.normal(size=(n, m)) * 30 + 20
         u = rng.normal(size=(n, m)) * scale
         l2 = rng.choice(np.arange(1, n), size=min(6, n - 1), replace=False).astype(np.intp)
-        got = _sample_numbers(pos, vel, u, 0, l2, 12.0)
+        got = _sample_numbers(pos, vel, u, 0, l2, np.full(len(l2), 12.0))
         assert got == (velocity_spread(vel), containment_error(pos, 0, list(l2), 12.0),
                        float(np.max(np.linalg.norm(u, axis=1))))
+        each = rng.uniform(5.0, 15.0, len(l2))   # a cage held at its start: one distance each
+        assert _sample_numbers(pos, vel, u, 0, l2, each)[1] == \
+            containment_error(pos, 0, list(l2), {0: each})
     vel[2, 1] = np.nan
-    assert np.isnan(_sample_numbers(pos, vel, u, 0, l2, 12.0)[0])
+    assert np.isnan(_sample_numbers(pos, vel, u, 0, l2, np.full(len(l2), 12.0))[0])

@@ -2,7 +2,8 @@
 
 * ``results.parquet``: one row per run (see :func:`cosim.study.task.run_task`):
   the task (index, run_id, controller, plant, transport, seed, one column per
-  override ``section.key``), ``status`` (ok / failed / worker_died), the
+  override ``section.key``), ``status`` (ok / refused / failed / worker_died; refused: the
+  layout or settings were refused at load, ``error`` naming the condition), the
   ``outcome``, ``success``, the final metrics, min separation, the swarm
   metrics of :mod:`cosim.swarm_metrics`, run and task times, ``error``.
   Written atomically (a reader never sees half a file), after every finished
@@ -16,6 +17,7 @@
 from __future__ import annotations
 
 import math
+import re
 import os
 from pathlib import Path
 
@@ -119,7 +121,8 @@ def group_table(df: list[dict], grid_keys) -> list[dict]:
     """One dict per group: the group's values, its rows, n, k, rate, Wilson (lo, hi), medians.
 
     Counted: runs that reached an outcome (status ok, which includes a run that
-    diverged); runs without one are counted as ``failed``.
+    diverged); runs refused at load as ``refused`` (with their conditions in ``refusals``,
+    :func:`refusal_condition`), any other without an outcome as ``failed``.
     """
     cols = group_columns(df, grid_keys)
     groups: dict[tuple, list[dict]] = {}
@@ -136,9 +139,37 @@ def group_table(df: list[dict], grid_keys) -> list[dict]:
             outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
         rec = {"group": dict(zip(cols, values)), "rows": has, "n": n, "k": k,
                "rate": k / n if n else math.nan, "lo": lo, "hi": hi,
-               "failed": len(g) - n, "outcomes": outcomes}
+               "refused": sum(r.get("status") == "refused" for r in g),
+               "refusals": _count(refusal_condition(r.get("error")) for r in g
+                                  if r.get("status") == "refused"),
+               "outcomes": outcomes}
+        rec["failed"] = len(g) - n - rec["refused"]
         rec.update({col: _median(has, col) for col, _, _ in MEDIAN_COLUMNS})
         out.append(rec)
+    return out
+
+
+#: the conditions a refusal names, by the words of its message (cosim.initial, cosim.run)
+_CONDITIONS = (("no balance point", "no balance point"), ("saddle", "no balance point"),
+               ("omega*dt", "pair too stiff for the step"))
+
+
+def refusal_condition(error: str | None) -> str:
+    """The condition a refusal's message names, in a few words ("Assumption 4", ...)."""
+    text = error or ""
+    for words, name in _CONDITIONS:
+        if words in text:
+            return name
+    m = re.search(r"Assumption (\d)", text)
+    if m:
+        return f"Assumption {m.group(1)}"
+    return text.split(": ")[-1][:60] or "unknown"
+
+
+def _count(items) -> dict[str, int]:
+    out: dict[str, int] = {}
+    for x in items:
+        out[x] = out.get(x, 0) + 1
     return out
 
 
@@ -167,7 +198,7 @@ def write_markdown(df, study, out_dir: Path, interrupted: bool = False,
     table = group_table(df, study.grid_keys)
     cols = list(table[0]["group"])
     head = cols + ["runs", "success", "95 % CI"] + [h for _, h, _ in MEDIAN_COLUMNS] + \
-        ["failed", "outcomes"]
+        ["refused", "failed", "outcomes"]
     lines.append("| " + " | ".join(head) + " |")
     lines.append("|" + "---|" * len(head))
     for rec in table:
@@ -176,7 +207,11 @@ def write_markdown(df, study, out_dir: Path, interrupted: bool = False,
                   if rec["n"] else "-",
                   f"{_fmt(rec['lo'] * 100, '{:.0f}')}-{_fmt(rec['hi'] * 100, '{:.0f}')} %"]
         cells += [_fmt(rec[c], f) for c, _, f in MEDIAN_COLUMNS]
-        cells += [str(rec["failed"]),
+        refused = str(rec["refused"])
+        if rec["refusals"]:
+            why = sorted(rec["refusals"].items())
+            refused += " (" + ", ".join(f"{k} {v}" for k, v in why) + ")"
+        cells += [refused, str(rec["failed"]),
                   ", ".join(f"{k} {v}" for k, v in sorted(rec["outcomes"].items()))]
         lines.append("| " + " | ".join(cells) + " |")
     path.write_text("\n".join(lines) + "\n")

@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import ScenarioError
 from .. import swarm_metrics
 from .spec import Task
 
@@ -95,6 +96,7 @@ def row_from_run(task: Task, summary: dict, code: int, run_dir: Path, sc) -> dic
         "intrusion_steps": (summary.get("malicious_intrusion") or {}).get("steps"),
         "sim_time_s": _finite(summary.get("sim_time_s")),
         "run_wall_time_s": _finite(summary.get("wall_time_s")),
+        "group_speed_ratio": _finite(final.get("group_speed_ratio")),
     }
     try:
         # summary.json's own swarm metrics when the run loop computes them, else post hoc
@@ -183,6 +185,8 @@ def run_task(task: Task, sc, run_dir: str, record: bool = False) -> dict:
         row.update(row_from_run(task, summary, code, out, run_sc))
     except KeyboardInterrupt:
         row.update(status="interrupted", error="interrupted", exit_code=130)
+    except ScenarioError as exc:   # refused at load (cosim run's exit 2): the condition named
+        row.update(status="refused", error=str(exc), exit_code=2)
     except Exception as exc:  # noqa: BLE001 - recorded in the row; the sweep goes on
         last = traceback.extract_tb(exc.__traceback__)[-1:]
         where = f" ({last[0].filename.rsplit('/', 1)[-1]}:{last[0].lineno})" if last else ""
