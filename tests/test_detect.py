@@ -80,13 +80,19 @@ def test_the_first_prediction_is_the_conventional_law_for_every_agent():
     assert not np.allclose(u[6], a2[6])
 
 
-def _run(tmp_path, name, sets, duration=3.0, **kw):
+def _run(tmp_path, name, sets, duration=3.0, controller="paper-detect", **kw):
     sc = apply_overrides(load_scenario(FLIGHT), sets) if sets else load_scenario(FLIGHT)
-    summary, code = execute(sc, RunOptions(controller="paper-detect", duration_s=duration,
+    summary, code = execute(sc, RunOptions(controller=controller, duration_s=duration,
                                            plant="ideal",
                                            out_dir=tmp_path / name, record=False, **kw))
     assert code == 0
     return summary
+
+
+@pytest.fixture(scope="module")
+def attack_3s(tmp_path_factory):
+    """The scenario's repulsive UAV 6 under paper-detect, 3 s on the ideal plant."""
+    return _run(tmp_path_factory.mktemp("attack"), "a", [])
 
 
 def test_no_flag_without_a_malicious_agent(tmp_path):
@@ -97,8 +103,8 @@ def test_no_flag_without_a_malicious_agent(tmp_path):
     assert s["detect"]["peak_held_residual_normal_mps2"] < 1e-2 * s["detect"]["threshold_mps2"]
 
 
-def test_the_malicious_agent_is_flagged_and_the_layers_built_around_it(tmp_path):
-    s = _run(tmp_path, "a", [])
+def test_the_malicious_agent_is_flagged_and_the_layers_built_around_it(attack_3s, tmp_path):
+    s = attack_3s
     dt = 1.0 / 50
     d = s["detections"]
     assert [e["agent"] for e in d] == [6], d
@@ -110,6 +116,24 @@ def test_the_malicious_agent_is_flagged_and_the_layers_built_around_it(tmp_path)
     again = _run(tmp_path, "b", [])
     assert again["final"]["positions_m"] == s["final"]["positions_m"]
     assert again["detections"] == d
+
+
+def test_after_the_flag_the_swarm_flies_the_paper_law_not_the_conventional_one(attack_3s,
+                                                                              tmp_path):
+    """What the re-layering gives a user: UAV 6 flagged at 0.1 s, its Layer 2 on (b3) and the
+    rest on (u3) from then on, so at 3 s the cage is as closed as under the known-identity
+    ``paper`` law (which had 0.1 s more), not as open as under the conventional law (a2),
+    which every UAV flies until a flag. A flag that rebuilt nothing would end at (a2)'s
+    containment error and outcome."""
+    pd = attack_3s
+    paper = _run(tmp_path, "paper", [], controller="paper")
+    a2 = _run(tmp_path, "a2", [], controller="conventional")
+    e_pd, e_paper, e_a2 = (s["final"]["containment_error_m"] for s in (pd, paper, a2))
+    assert e_paper < e_a2                         # the cage needs the paper's law at all
+    assert abs(e_pd - e_paper) < abs(e_pd - e_a2) / 4, (e_pd, e_paper, e_a2)
+    assert pd["outcome"] == paper["outcome"] == "contained" != a2["outcome"]
+    assert pd["detections"][0]["contained_at_end"]
+    assert pd["detections"][0]["containment_error_m"] == pytest.approx(e_pd)
 
 
 def test_detections_with_a_threshold_too_low_are_counted_as_false(tmp_path):
