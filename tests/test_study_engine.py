@@ -77,19 +77,72 @@ def test_smoke_runs_every_run_on_two_workers(smoke):
         assert not (out / "runs" / run_id / "recording.rrd").exists()
 
 
-def test_a_sweep_run_equals_the_same_run_made_directly(smoke, tmp_path):
+def _swept_summary(out: Path, row: dict) -> dict:
+    return json.loads((out / "runs" / row["run_id"] / "summary.json").read_text())
+
+
+def test_each_row_ran_its_own_controller(smoke):
+    """The run behind each row is the row's controller, as its own summary.json says (the
+    base scenario's law is paper: a task that lost its controller would run that)."""
     out, _ = smoke
     df = read_results(out / "results.parquet")
-    row = next(r for r in df if r["controller"] == "paper" and r["seed"] == 2)
+    assert {r["controller"] for r in df} == {"paper", "conventional"}
+    for r in df:
+        s = _swept_summary(out, r)
+        assert (s["controller"], s["seed"]) == (r["controller"], r["seed"]), r["run_id"]
+
+
+@pytest.mark.parametrize("controller, seed", [("paper", 2), ("conventional", 1)])
+def test_a_sweep_run_equals_the_same_run_made_directly(smoke, tmp_path, controller, seed):
+    """A row and its run directory are the run ``cosim run`` makes with that row's controller
+    and seed: outcome, metrics and final positions to the bit (the conventional row is not
+    the base scenario's law)."""
+    out, _ = smoke
+    df = read_results(out / "results.parquet")
+    row = next(r for r in df if r["controller"] == controller and r["seed"] == seed)
     summary, code = execute(load_scenario(BASE), RunOptions(
-        controller="paper", seed=2, duration_s=10.0, out_dir=tmp_path, record=False))
+        controller=controller, seed=seed, duration_s=10.0, out_dir=tmp_path, record=False))
     assert code == 0 and row["exit_code"] == 0
     assert row["outcome"] == summary["outcome"]
     assert row["containment_error_m"] == summary["final"]["containment_error_m"]
     assert row["velocity_spread_mps"] == summary["final"]["velocity_spread_mps"]
     assert row["min_separation_m"] == summary["min_separation_m"]
-    swept = json.loads((out / "runs" / row["run_id"] / "summary.json").read_text())
+    swept = _swept_summary(out, row)
+    assert swept["controller"] == summary["controller"] == controller
     assert swept["final"]["positions_m"] == summary["final"]["positions_m"]
+
+
+def _md_rows(md: str) -> dict[str, list[str]]:
+    """study.md's table: {first cell: the row's cells}."""
+    lines = [x for x in md.splitlines() if x.startswith("| ")]
+    return {c[0]: c for c in ([x.strip() for x in ln.strip().strip("|").split("|")]
+                              for ln in lines)}
+
+
+def test_study_md_counts_as_success_only_the_studys_outcomes(smoke):
+    """Each controller's line of study.md: runs n, success k/n and the outcomes, with k
+    counted here from each run's own summary.json against [study].success (contained).
+    At 10 s the smoke runs are not contained (not_converged: paper_13uav's cage needs
+    longer, the conventional law forms none), so a rule that counted another outcome as a
+    success would show."""
+    out, _ = smoke
+    study = load_study(SMOKE)
+    assert study.success == ("contained",)
+    df = read_results(out / "results.parquet")
+    outcomes = {r["run_id"]: _swept_summary(out, r)["outcome"] for r in df}
+    assert not all(o in study.success for o in outcomes.values()), outcomes
+    for r in df:
+        assert r["outcome"] == outcomes[r["run_id"]]
+        assert r["success"] == (outcomes[r["run_id"]] in study.success)
+    table = _md_rows((out / "study.md").read_text())
+    assert table["controller"][:3] == ["controller", "runs", "success"]
+    for controller in ("paper", "conventional"):
+        mine = [outcomes[r["run_id"]] for r in df if r["controller"] == controller]
+        n, k = len(mine), sum(o in study.success for o in mine)
+        cells = table[controller]
+        assert cells[1:3] == [str(n), f"{k}/{n} ({100 * k / n:.0f} %)"], cells
+        counts = {o: mine.count(o) for o in set(mine)}
+        assert cells[-1] == ", ".join(f"{o} {c}" for o, c in sorted(counts.items()))
 
 
 def test_resume_skips_finished_runs_and_redoes_the_rest(smoke, tmp_path):
