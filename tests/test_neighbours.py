@@ -3,6 +3,8 @@
 * On random point sets (pairs exactly at R, duplicated points, moves that force the list to
   be rebuilt) the sparse edges, distances and (E1) factors equal the all-pairs ones, with the
   edge hysteresis, and the run loop's checks (min separation, edges lost) agree.
+* Between rebuilds (small moves): a pair listed in the skin (R to R + skin) at the build that
+  closes within R gets its edge, as in the all-pairs graph.
 * Forced on paper_13uav and flight_13uav and on a generated 200-UAV lattice, the sparse path
   drives the ideal plant through exactly the states, commands, gains and estimates of the
   all-pairs path (``np.array_equal`` at every step).
@@ -91,6 +93,48 @@ def test_sparse_edges_equal_all_pairs_with_hysteresis_and_rebuilds(seed):
         pos = pos + rng.normal(scale=0.6, size=pos.shape) + [3.0, -1.0]   # drift + jitter
     assert search.builds > 3                  # the list was rebuilt and the edges carried over
     assert checks.broken_count() > 0
+
+
+def test_a_pair_in_the_skin_that_closes_to_R_before_a_rebuild_gets_its_edge():
+    """Two agents R + 1 m apart (in the skin of 2 m, not within R), then each 0.75 m closer
+    (R - 0.5 m): each moved 0.75 m from the mean displacement, under the rebuild limit
+    (0.45 of the skin, 0.9 m), so the list is not rebuilt and the edge must come from the
+    candidates listed within R + skin at the build, as the all-pairs graph has it."""
+    pos = np.array([[0.0, 0.0], [R + 1.0, 0.0], [-60.0, 0.0]])   # agent 2: far from both
+    vel = np.zeros_like(pos)
+    search = NeighbourSearch(R, skin_m=2.0)
+    sg = search.geometry(pos, vel, None, 1.5)
+    assert not sg.adj[0, 1]
+    pos = pos + [[0.75, 0.0], [-0.75, 0.0], [0.0, 0.0]]
+    sg = search.geometry(pos, vel, None, 1.5)
+    assert search.builds == 1                                   # no rebuild: the skin's case
+    dense = geometry(pos, vel, R, None, None, 1.5)
+    assert dense.adj[0, 1] and dense.dist_m[0, 1] == R - 0.5
+    assert sg.adj[0, 1] and sg.adj[1, 0]
+    _assert_same(sg, dense)
+
+
+def test_sparse_edges_equal_all_pairs_between_rebuilds():
+    """As above on random point sets with small moves: the list is rebuilt far less often
+    than every step, and pairs that were beyond R at the last build become edges before the
+    next one, as in the all-pairs graph (no edge hysteresis here: with it a pair entering R
+    gets its edge only below R_add, 5 m further than a skin of 2 m lets it move)."""
+    rng = np.random.default_rng(5)
+    n = 120
+    pos = rng.uniform(0.0, 150.0, size=(n, 2))
+    vel = np.zeros_like(pos)
+    search = NeighbourSearch(R, skin_m=2.0)
+    entered, steps = 0, 60
+    for _ in range(steps):
+        builds = search.builds
+        sg = search.geometry(pos, vel, None, 1.5)
+        dense = geometry(pos, vel, R, None, None, 1.5)
+        _assert_same(sg, dense)
+        if search.builds == builds:                  # edges of pairs beyond R at the build
+            at_build = geometry(search._ref, vel, R, None, None, 1.5).dist_m
+            entered += int(np.sum(np.triu(dense.adj & (at_build >= R), 1)))
+        pos = pos + rng.normal(scale=0.1, size=pos.shape)
+    assert search.builds < steps / 4 and entered > 0, (search.builds, entered)
 
 
 def test_min_separation_beyond_R_falls_back_to_all_pairs():
