@@ -11,12 +11,14 @@ Key hierarchy (:mod:`cosim.transport.keys`, :mod:`cosim.net.runkey`)::
     controller i ──(k_i)──► plant i           router ──(k_i, re-signed)──► controller i
     plant i, controller i ──(k_i)──► router (checked with the key of the frame's sysid)
 
-The unit tests use codecs only. The UDP test runs ONE swarm of the 6-UAV scenario of
-tests/test_net_faults.py and, during its lock step, attacks UAV 5 with UAV 3's key (set-points
-to plant 5 under controller 3's and controller 5's ids, one with a signing timestamp a day
-ahead; states to controller 5 and the router), replays a set-point signed with UAV 5's
-key, then interrupts the run: everything is counted where it was dropped and every
-telemetry sample is the in-process run's, to the bit.
+The unit tests use codecs only, but one: a real Router on loopback, sent a state signed
+correctly with UAV 3's key that claims to be UAV 5's, keeps and relays plant 5's. The UDP
+test runs ONE swarm of the 6-UAV scenario of tests/test_net_faults.py and, during its lock
+step, attacks UAV 5 with UAV 3's key (set-points to plant 5 under controller 3's and
+controller 5's ids, one with a signing timestamp a day ahead; states to controller 5 and
+the router), replays a set-point signed with UAV 5's key, then interrupts the run:
+everything is counted where it was dropped and every telemetry sample is the in-process
+run's, to the bit.
 """
 from __future__ import annotations
 
@@ -69,6 +71,7 @@ def _setpoint(uav: int, step: int = 0):
 
 
 def _state(uav: int, step: int = 10**6):
+    """UAV ``uav``'s state at ``step``, 1 km out on every axis."""
     return encode_state(AgentState(uav, step, 0, np.full(3, 1e3), np.zeros(3), np.zeros(3)))
 
 
@@ -105,6 +108,53 @@ def test_router_checks_each_sender_with_its_own_uav_key():
     got = router.decode_datagram(own + spoofed + stranger)
     assert [(d.sysid, d.authenticated) for d in got] == [(sysid_for_uav(3), True)]
     assert router.counters.bad_signature == 2
+
+
+@pytest.mark.parametrize("forged_first", [True, False])
+def test_the_router_keeps_and_relays_a_state_only_as_the_uav_that_signed_it(forged_first):
+    """A state that claims to be UAV 5's, signed correctly with UAV 3's key under UAV 3's
+    ids: the codec accepts it (it checks a frame's signature against the key of the sysid
+    it carries, and this one is UAV 3's), so only the router's check that ``uav_id`` is the
+    sender's keeps it from being UAV 5's state. A real Router on loopback gets step 0's
+    states of the N plants and the forgery in one datagram, the forgery first or last (the
+    first state of a step is the one kept, the last frame of it the one relayed): UAV 5's
+    state kept and the frame relayed to controller 5 as UAV 5's are plant 5's, and the
+    forgery is counted as a message for nobody, not as a re-sent state."""
+    from cosim.net.clock import Lockstep
+    from cosim.net.common import Ports
+    from cosim.net.router import Router
+
+    keys = derive_uav_keys(SECRET, N)
+    genuine = [Mavlink2Codec(sysid_for_uav(j), COMPID_PLANT, keys[j]).pack(_state(j, 0))
+               for j in range(N)]
+    fake = AgentState(5, 0, 0, np.full(3, -7e3), np.zeros(3), np.zeros(3))
+    # on a signing link of its own, so its timestamp and plant 3's do not meet (a replay)
+    forged = Mavlink2Codec(sysid_for_uav(3), COMPID_PLANT, keys[3], link_id=7).pack(
+        encode_state(fake))
+    data = b"".join([forged, *genuine] if forged_first else [*genuine, forged])
+    base = free_base_port(N)
+    router = Router(Ports(base, N), N, 2, 0.02, keys, Lockstep())
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.sendto(data, ("127.0.0.1", base))
+        deadline = time.monotonic() + 60.0        # a liveness bound: loopback takes us
+        while router.link.counters.rx_datagrams < 1:
+            assert time.monotonic() < deadline, "the datagram did not arrive"
+            router.pump(0.5)
+        router.pump(0.0)
+        c = router.link.counters
+        assert (c.accepted, c.bad_signature) == (N + 1, 0)       # the codec let it through
+        assert router.stats["states"] == N and router.stats["duplicate_states"] == 0
+        assert router.stats["other_messages"] == 1
+        assert router.states[0][5].pos_enu_m[0] == 1e3            # plant 5's, not -7e3
+        batch = router.pack_batch(0, router.states[0])
+    finally:
+        router.close()
+    ctrl5 = Mavlink2Codec(sysid_for_uav(5), COMPID_CONTROLLER, keys[5])
+    got = [d for chunk in (ctrl5.decode_datagram(x) for x in batch[5]) for d in chunk]
+    assert [(d.sysid, d.msg.uav_id, d.authenticated) for d in got] == \
+        [(sysid_for_uav(j), j, True) for j in range(N)]
+    assert got[5].frame[:-13] == genuine[5][:-13]                  # plant 5's bits
 
 
 def test_a_replayed_frame_is_counted_and_a_new_one_accepted():
