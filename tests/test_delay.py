@@ -10,6 +10,7 @@
 * With D = 3 the set-point the plant gets at step n is the one computed at step n - 3
   (a recording plant behind the delay line, against the telemetry's computed set-points);
   zero acceleration over the first 3 periods.
+* One seed where the paper's law loses a delay (D = 8) that paper-predict holds.
 * The predictor against values worked out by hand; rows evaluated one at a time equal
   the whole swarm's evaluation (what one controller process per UAV relies on).
 * Bad values refused with one line, exit 2, nothing created.
@@ -66,6 +67,29 @@ def test_predictive_law_without_delay_is_the_paper_law(tmp_path):
     assert pred["controller"] == "paper-predict"
     assert pred["final"] == paper["final"] and pred["estimate"] == paper["estimate"]
     _same_run(tmp_path / "paper", tmp_path / "pred")
+
+
+def test_paper_predict_holds_a_delay_the_paper_law_does_not(tmp_path):
+    """README's delay-margin table in small: flight_13uav on the point mass, seed 2, 10 s.
+    At D = 5 (100 ms, within both laws' margin) the paper's law is contained; at D = 8
+    (160 ms) it is not converged (the Layer-3 UAVs oscillate about the mean velocity: the
+    switching term of (u3) on 160 ms old velocities; the spread is above its tolerance with
+    no collision), while paper-predict, the same law on the predicted states, is contained.
+    (At the scenario's full 60 s the outcomes are the same, spreads 1.22 and 0.0018 m/s.)"""
+    sc = load_scenario(FLIGHT)
+    tol = sc["outcome"]["velocity_spread_tol_mps"]
+    run = {}
+    for law, d in (("paper", 5), ("paper", 8), ("paper-predict", 8)):
+        run[law, d] = run_scenario(apply_overrides(sc, [f"sim.delay_steps={d}"]),
+                                   tmp_path / f"{law}{d}", controller=law, seed=2,
+                                   duration_s=10.0, record=False, plant="pointmass")
+        assert run[law, d]["delay_steps"] == d
+        assert run[law, d]["min_separation_m"] > sc["outcome"]["collision_distance_m"]
+    assert run["paper", 5]["outcome"] == "contained"
+    late = run["paper", 8]
+    assert late["outcome"] == "not_converged" and late["final"]["velocity_spread_mps"] > tol
+    assert late["final"]["containment_error_m"] < sc["outcome"]["containment_tol_m"]
+    assert run["paper-predict", 8]["outcome"] == "contained"
 
 
 @pytest.mark.parametrize("controller", ["paper", "paper-predict"])
