@@ -361,8 +361,11 @@ def test_orchestrator_killed_children_exit_by_themselves(scenario_50hz, tmp_path
     _none_left(base, within_s=15.0)
 
 
-#: hostile datagrams sent to a running swarm (bench/fuzz_link.py sends 100000)
-FUZZ_COUNT = 2000
+#: hostile datagrams sent to a running swarm: 2000, or the environment's COSIM_FUZZ_COUNT
+#: (``COSIM_FUZZ_COUNT=100000 python -m pytest -n 0 tests/test_net_faults.py -k garbage``,
+#: bench/fuzz_link.py's count: 22 s on 2 quiet cores; tests/test_transport_codec.py passes
+#: 10^5 through the codecs in CI, socket-free)
+FUZZ_COUNT = int(os.environ.get("COSIM_FUZZ_COUNT", "2000"))
 #: counters no clean lock-step run on a loopback touches, so a fuzz run's are the fuzz's
 #: (not: stale, duplicate and replayed, which a re-send of a step's frames after a time-out
 #: gives, and socket errors; the fuzz reaches none of them, as it holds no key)

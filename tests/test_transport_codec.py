@@ -77,3 +77,38 @@ def test_stamp_filter_verdicts():
     assert f.judge("b", 0) is Verdict.FRESH and f.last("a") == 5 and len(f) == 2
     f.reset("a")
     assert f.judge("a", 0) is Verdict.FRESH
+
+
+#: hostile datagrams of the socket-free fuzz below: bench/fuzz_link.py's count (about 3 s
+#: here; the UDP test of tests/test_net_faults.py sends COSIM_FUZZ_COUNT, 2000 by default)
+CODEC_FUZZ_COUNT = 100_000
+
+
+def test_1e5_fuzz_datagrams_none_accepted_by_a_plant_or_the_router():
+    """The 10^5 datagrams of ``bench/fuzz_link.py`` (:mod:`cosim.transport.fuzz`, 6 UAVs,
+    seed 1) through the codec of plant 0 (its own key) and the router's (a key per
+    sender), without sockets: not one message is accepted, each datagram is counted by
+    the reason :func:`~cosim.transport.fuzz.predict` gives, and every kind is drawn."""
+    import itertools
+
+    from cosim.transport.codec import LinkCounters
+    from cosim.transport.fuzz import KINDS, FuzzFrames, predict
+    from cosim.transport.keys import derive_uav_keys
+
+    n = 6
+    keys = derive_uav_keys(bytes(range(32)), n)
+    plant = Mavlink2Codec(1, COMPID_PLANT, keys[0])
+    router = Mavlink2Codec(255, 190, bytes(32), rx_keys={j + 1: k for j, k in enumerate(keys)})
+    kinds, dropped = dict.fromkeys(KINDS, 0), 0
+    for kind, data in itertools.islice(FuzzFrames(n, 1), CODEC_FUZZ_COUNT):
+        kinds[kind] += 1
+        want, accepted = predict(data)
+        assert accepted == 0, kind
+        for codec in (plant, router):
+            codec.counters = LinkCounters()
+            assert codec.decode_datagram(data) == [], kind
+            got = {k: v for k in LinkCounters.RX_DROPS if (v := getattr(codec.counters, k))}
+            assert got == dict(want), (kind, data.hex())
+        dropped += sum(want.values()) > 0
+    assert sum(kinds.values()) == CODEC_FUZZ_COUNT and min(kinds.values()) > 0, kinds
+    assert dropped == CODEC_FUZZ_COUNT      # every datagram lands in some drop counter
