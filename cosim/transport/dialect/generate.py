@@ -12,7 +12,9 @@ ship with the installed pymavlink (``pymavlink/dialects/v20``), mavgen writes
 the module there, and a provenance header (pymavlink version, SHA-256 of each
 XML file) is prepended. ``--check`` regenerates and compares without writing
 (exit status 1 on a difference); ``tests/test_transport_dialect.py`` does the
-same when the installed pymavlink is the version named in the header.
+same when the installed pymavlink is the version named in the header, and with any
+installed version checks the wire format (CRC extras, payload layouts, frames parsed both
+ways) against that pymavlink's common dialect and its mavgen's COSIM_STATE.
 
 Usage::
 
