@@ -28,30 +28,45 @@ BOARD = textwrap.dedent('''
     from pymavlink import mavutil
 
     port, key_hex, steps = int(sys.argv[1]), sys.argv[2], int(sys.argv[3])
+    # optional: re-sent copies of step 0's state to see before the first answer; after the
+    # last answer, listen on until the state of step `steps + linger` (the plant's fallbacks)
+    wait_resends = int(sys.argv[4]) if len(sys.argv) > 4 else 0
+    linger = int(sys.argv[5]) if len(sys.argv) > 5 else 0
     m = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=200,
                                    source_component=191, dialect="common")
     m.setup_signing(bytes.fromhex(key_hex), sign_outgoing=True)
-    m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
-                         mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    def hello():
+        m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                             mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+
+    hello()
     first = last = None
-    n_hb = 0
-    t_end = time.time() + 120
+    n_hb, n_hello, copies, unanswered = 0, 1, 0, []
+    t_end = time.time() + 240   # a liveness bound only
     while time.time() < t_end:
         msg = m.recv_match(type=["LOCAL_POSITION_NED", "HEARTBEAT"], blocking=True, timeout=1)
         if msg is None:   # nothing yet: say hello again
-            m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
-                                 mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            hello()
+            n_hello += 1
             continue
         if msg.get_type() == "HEARTBEAT":
             n_hb += 1
+            continue
+        if last is None and copies - n_hello - 1 < wait_resends:
+            copies += 1   # step 0's state (each hello is answered, and the first send)
+            if msg.time_boot_ms != 0:
+                unanswered.append(msg.time_boot_ms)   # stepped with no set-point
             continue
         if last is not None and msg.time_boot_ms <= last.time_boot_ms:
             continue      # a re-sent copy of a state already answered
         if first is None:
             first = msg
         last = msg
-        if msg.time_boot_ms >= steps * 20:
+        if msg.time_boot_ms >= (steps + linger) * 20:
             break
+        if msg.time_boot_ms >= steps * 20:
+            continue      # no longer answering: the plant must fall back
         tn, te = first.x + 60.0, first.y + 40.0      # NED target, m
         an = 0.5 * (tn - msg.x) - 1.2 * msg.vx
         ae = 0.5 * (te - msg.y) - 1.2 * msg.vy
@@ -59,7 +74,8 @@ BOARD = textwrap.dedent('''
             msg.time_boot_ms, 1, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, 0x0C3F,
             0, 0, 0, 0, 0, 0, an, ae, 0, 0, 0)
     print(json.dumps({"first": [first.x, first.y], "last": [last.x, last.y, last.vx, last.vy],
-                      "t_ms": last.time_boot_ms, "heartbeats": n_hb}))
+                      "t_ms": last.time_boot_ms, "heartbeats": n_hb, "hellos": n_hello,
+                      "step0_copies": copies, "unanswered_steps_ms": unanswered}))
 ''')
 
 
@@ -155,24 +171,32 @@ def test_an_external_controller_started_by_hand_joins_the_lock_step(scenario_50h
 
 def test_a_lock_stepped_plant_waits_for_step_0_and_falls_back_only_once_started(
         scenario_50hz, tmp_path):
-    """With nobody talking to it, a lock-stepped plant waits at step 0 however long that takes
+    """With no set-point, a lock-stepped plant waits at step 0 however long that takes
     (start-up of a swarm, a board plugged in late): falling back there would make the run
     differ from the in-process one. Once its set-points stop, it falls back after
-    ``--fallback-ms``."""
-    import time
+    ``--fallback-ms``.
 
+    No wall-clock wait: the board says hello and does not answer until it has seen 60
+    re-sends of step 0's state. The plant re-sends a state after ``--resend-ms`` (50 ms)
+    without a set-point, on its own clock, so it has then waited at least 3 s, 10 x
+    ``--fallback-ms`` (300 ms), at step 0, on any machine. The board then answers steps
+    0-2 and listens until the state of step 5: two steps the plant made by itself."""
     plant, port, key, report, board_py = _plant_and_board(scenario_50hz, tmp_path, 300)
+    resends = 60
     try:
-        time.sleep(4.0)      # > 10 x --fallback-ms with the plant up and no board
-        board = subprocess.run([sys.executable, str(board_py), str(port), key, "3"],
-                               capture_output=True, text=True, timeout=120)
-        time.sleep(1.5)      # the board has stopped answering
+        board = subprocess.run([sys.executable, str(board_py), str(port), key, "3",
+                                str(resends), "2"], capture_output=True, text=True, timeout=300)
     finally:
         plant.terminate()
         _, err = plant.communicate(timeout=30)
     assert board.returncode == 0, board.stderr
+    got = json.loads(board.stdout.strip().splitlines()[-1])
+    assert got["step0_copies"] - got["hellos"] - 1 >= resends, got
+    assert got["unanswered_steps_ms"] == [], got       # no step before the first answer
+    assert got["t_ms"] == 5 * 20, got
     rep = json.loads(report.read_text())
     assert rep["exit"] == "stopped", err
+    assert rep["resends"] >= resends
     assert rep["setpoints_applied"] == 3 and rep["late_setpoints"] == 0
     assert rep["first_fallback"]["step"] == 3, rep["first_fallback"]
     assert rep["fallback_steps"] >= 2
