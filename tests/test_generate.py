@@ -178,6 +178,19 @@ def test_unwritable_out_is_refused(monkeypatch, tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_an_out_in_a_file_is_refused_even_as_root(monkeypatch, tmp_path, capsys):
+    """A file where --out's directory should be: nobody can create a file in it, root
+    included (as CI runs, where the read-only directory below is writable): one line that
+    says what is wrong, exit 2, the file untouched and nothing else created."""
+    blocker = tmp_path / "runs"
+    blocker.write_text("keep\n")
+    out = blocker / "x.toml"
+    assert _cli(monkeypatch, ["generate", "--n", "20", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"{blocker} is not a directory" in err, err
+    assert blocker.read_text() == "keep\n" and list(tmp_path.iterdir()) == [blocker]
+
+
 def test_read_only_out_is_refused(monkeypatch, tmp_path, capsys):
     ro = tmp_path / "ro"
     ro.mkdir()
