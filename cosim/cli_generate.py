@@ -51,7 +51,9 @@ def _check_out(out: Path) -> None:
     if out.is_dir():
         raise ScenarioError(f"--out {out}: is a directory")
     if not parent.is_dir():
-        raise ScenarioError(f"--out {out}: directory {parent} does not exist")
+        why = f"{parent} is not a directory" if parent.exists() else \
+            f"directory {parent} does not exist"
+        raise ScenarioError(f"--out {out}: {why}")
     if not os.access(parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
         raise ScenarioError(f"--out {out}: not writable")
 
