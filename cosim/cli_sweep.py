@@ -4,7 +4,8 @@ Runs a study (:mod:`cosim.study`) on Dask and writes ``results.parquet``,
 ``study.md``, ``study.png``, ``progress.json`` and one directory per run
 (``runs/<run_id>/``) into DIR (default ``runs/sweep-<study name>``).
 
-Exit codes: 0 every run reached an outcome; 1 some runs failed or lost their
+Exit codes: 0 every run reached an outcome or was refused at load (the condition in its
+row); 1 some runs failed or lost their
 worker (recorded in results.parquet); 2 bad input (the study file, a bad
 override, an unreachable --scheduler): one line naming the key, nothing
 started; 130 interrupted (Ctrl-C or SIGTERM): the finished runs are kept.
@@ -86,9 +87,11 @@ def main(args) -> int:
     if not args.quiet:
         rows = result.rows
         ok = sum(r.get("status") == "ok" for r in rows)
+        refused = sum(r.get("status") == "refused" for r in rows)
         state = "interrupted" if result.interrupted else "finished"
         print(f"{study.name}: {state}, {len(rows)} of {len(study.tasks)} runs "
-              f"({ok} with an outcome, {len(rows) - ok} failed); outputs in {out}/")
+              f"({ok} with an outcome, {refused} refused at load, "
+              f"{len(rows) - ok - refused} failed); outputs in {out}/")
         md = Path(out) / "study.md"
         if md.is_file():
             print(md.read_text().rstrip())

@@ -142,3 +142,21 @@ def test_a_3d_aircraft_flock_over_udp_lock_step_is_the_in_process_one(tmp_path):
     tel = {k: pq.read_table(tmp_path / k / "telemetry.parquet").to_pydict()
            for k in ("inproc", "udp")}
     np.testing.assert_allclose(tel["udp"]["alt_m"], tel["inproc"]["alt_m"], rtol=0, atol=1e-9)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
+def test_flight_13uav_3d_on_jsbsim_is_contained_for_60_s(seed, tmp_path):
+    """The 3-D aircraft flock on JSBSim (altitude the third flocking axis), seeds 1-5, the
+    scenario's 60 s: contained in 3-D (UAV 6 strictly inside the hull of Layer 2), every UAV
+    within the scenario's altitude band, nobody closer than 5 m, and the flock at its
+    initial speed (not a runaway)."""
+    sc = load_scenario(SC)
+    summary, code = execute(sc, RunOptions(plant="jsbsim", seed=seed, out_dir=tmp_path / "r",
+                                           record=False, report=False))
+    assert code == 0 and summary["outcome"] == "contained", (summary["outcome"],
+                                                             summary.get("error"))
+    assert summary["final"]["malicious_in_hull"] is True
+    assert summary["final"]["velocity_spread_mps"] < 0.05
+    assert summary["min_separation_m"] > 5.0
+    assert 0.8 < summary["final"]["group_speed_ratio"] < 1.25

@@ -168,3 +168,50 @@ def test_a_cage_held_at_its_start_needs_the_malicious_agent_at_rest():
                                             r'rest at its start \(its acceleration there'):
         initial_state(sc, 1)
     initial_state(apply_overrides(sc, ['initial.malicious_position="balance"']), 1)
+
+
+def test_the_generality_study_in_a_reduced_form(tmp_path):
+    """studies/generality_2d.toml through the sweep engine, reduced to two layouts (seeds
+    18 and 29) at two levels (10 and 30 %) for 20 s: at 10 % the regular cage ends runaway
+    at 3-5x and the cage held at its start contained; at 30 % rows the checks refuse name
+    their condition in results and in study.md; nothing else fails."""
+    import argparse
+    import tomllib
+
+    from cosim import cli_sweep
+    from cosim.study.results import read_results
+
+    from .conftest import ROOT
+
+    raw = tomllib.loads((ROOT / "studies" / "generality_2d.toml").read_text())
+    text = (ROOT / "studies" / "generality_2d.toml").read_text()
+    text = text.replace('base = "../scenarios/', f'base = "{ROOT}/scenarios/')
+    text = text.replace("seeds = 50", "seeds = [18, 29]")
+    levels = raw["grid"]["initial.layer2_perturb"]
+    text = text.replace(f'"initial.layer2_perturb" = {levels}'.replace("'", '"'),
+                        '"initial.layer2_perturb" = [0.1, 0.3]')
+    text = text.replace('success = "contained"', 'success = "contained"\nduration_s = 20.0')
+    study = tmp_path / "generality_2d.toml"
+    study.write_text(text)
+    parser = argparse.ArgumentParser()
+    cli_sweep.add_parser(parser.add_subparsers())
+    out = tmp_path / "out"
+    args = parser.parse_args(["sweep", str(study), "--workers", "2", "--out", str(out),
+                              "--quiet"])
+    assert cli_sweep.main(args) == 0
+    rows = read_results(out / "results.parquet")
+    assert len(rows) == 8 and {r["status"] for r in rows} <= {"ok", "refused"}
+    by = {(r["layer2.shape"], r["initial.layer2_perturb"], r["seed"]): r for r in rows}
+    for seed in (18, 29):
+        assert by[("regular", 0.1, seed)]["outcome"] == "runaway"
+        assert by[("regular", 0.1, seed)]["group_speed_ratio"] > 3.0
+        assert by[("start", 0.1, seed)]["outcome"] == "contained"
+    refused = [r for r in rows if r["status"] == "refused"]
+    assert refused and all("no balance point" in r["error"] or "Assumption" in r["error"]
+                           or "omega*dt" in r["error"] for r in refused)
+    md = (out / "study.md").read_text()
+    row = {tuple(c.strip() for c in line.split("|")[1:3]): line for line in md.splitlines()
+           if line.startswith("| regular") or line.startswith("| start")}
+    assert "runaway 2" in row[("regular", "0.1")] and "contained 2" in row[("start", "0.1")]
+    n_refused = sum(r["initial.layer2_perturb"] == 0.3 for r in refused)
+    assert n_refused == 4 and "(no balance point 2)" in row[("regular", "0.3")]

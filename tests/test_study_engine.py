@@ -169,18 +169,20 @@ def test_resume_skips_finished_runs_and_redoes_the_rest(smoke, tmp_path):
     assert (progress["skipped"], progress["done"]) == (3, 1)
 
 
-def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path):
+def test_a_refused_run_is_recorded_with_its_condition_and_the_sweep_goes_on(tmp_path):
     # [swarm].layer2 = [2, 5, 7] passes the schema, but the initial graph gives UAV 6
-    # four neighbours: the run is refused in the worker (Assumption check)
+    # four neighbours: the run is refused in the worker (Assumption check), a result of the
+    # study like an outcome (exit 0), its condition in the row and in study.md
     st = parse_study(f'[study]\nname = "f"\nbase = "{BASE}"\nduration_s = 0.5\n'
                      '[grid]\n"swarm.layer2" = [[2, 5, 7], [2, 5, 7, 10]]\n', "f.toml")
     res = run_study(st, tmp_path, workers=1, quiet=True)
-    assert res.code == 1
+    assert res.code == 0
     df = read_results(tmp_path / "results.parquet")
-    assert col(df, "status") == ["failed", "ok"]
-    assert "[swarm].layer2" in df[0]["error"]
+    assert col(df, "status") == ["refused", "ok"]
+    assert "[swarm].layer2" in df[0]["error"] and df[0]["exit_code"] == 2
     assert col(df, "swarm.layer2") == ["[2, 5, 7]", "[2, 5, 7, 10]"]
-    assert "failed" in (tmp_path / "study.md").read_text()
+    md = (tmp_path / "study.md").read_text()
+    assert "| [2, 5, 7] | 0 | - | - |" in md and "| 1 (" in md
 
 
 def test_unreachable_scheduler_is_a_clear_error(tmp_path, capsys):

@@ -8,6 +8,8 @@ tasks go to that existing cluster instead, unchanged. One task is one run
 * The numba cache is loaded (compiled on a cold cache) once in this process
   before any task starts, so workers load cached code instead of several of
   them compiling into the same cache at once (numba#4807).
+* A run refused at load (its layout or settings break a condition: cosim run's exit 2) is a
+  row with ``status`` "refused" and the condition in ``error``, a result like an outcome.
 * A run that fails is a row with ``status`` "failed" and its error; a worker
   that dies under a task (after ``ALLOWED_FAILURES`` retries on another
   worker, local cluster) is a row with ``status`` "worker_died"; the sweep goes on.
@@ -175,7 +177,7 @@ def _collect(futures: dict, rows: dict[int, dict], progress: SweepProgress, stud
         task = futures.pop(fut)
         row = _row_of(fut, task)
         rows[task.index] = row
-        progress.add(failed=row.get("status") != "ok")
+        progress.add(failed=row.get("status") not in ("ok", "refused"))
         write_results(list(rows.values()), out, study.success)
 
 
@@ -218,6 +220,7 @@ def run_study(study: Study, out_dir: str | Path, *, workers: int | None = None,
         return SweepResult(rows=[], interrupted=True, code=130)
     finished = [r for r in rows.values() if r.get("status") != "interrupted"]
     _write_outputs(finished, study, out, interrupted, command)
-    bad = sum(r.get("status") not in ("ok",) for r in finished)
+    # a layout refused at load is a result of the study (its condition is in the row)
+    bad = sum(r.get("status") not in ("ok", "refused") for r in finished)
     return SweepResult(rows=sorted(finished, key=lambda r: r["index"]), interrupted=interrupted,
                        code=130 if interrupted else (1 if bad else 0))

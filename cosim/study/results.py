@@ -40,7 +40,8 @@ MEDIAN_COLUMNS = (("containment_error_m", "containment m", "{:.3g}"),
                   ("order_final", "order", "{:.4f}"),
                   ("union_min", "union min", "{:.2f}"),
                   ("lambda2_norm_final", "lambda2/N", "{:.3f}"),
-                  ("t_containment_s", "t contain s", "{:.1f}"))
+                  ("t_containment_s", "t contain s", "{:.1f}"),
+                  ("group_speed_ratio", "speed ratio", "{:.2f}"))
 
 
 def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, float]:
@@ -205,7 +206,8 @@ def write_markdown(df, study, out_dir: Path, interrupted: bool = False,
         cells = [str(rec["group"][c]) for c in cols]
         cells += [str(rec["n"]), f"{rec['k']}/{rec['n']} ({_fmt(rec['rate'] * 100, '{:.0f}')} %)"
                   if rec["n"] else "-",
-                  f"{_fmt(rec['lo'] * 100, '{:.0f}')}-{_fmt(rec['hi'] * 100, '{:.0f}')} %"]
+                  f"{_fmt(rec['lo'] * 100, '{:.0f}')}-{_fmt(rec['hi'] * 100, '{:.0f}')} %"
+                  if rec["n"] else "-"]
         cells += [_fmt(rec[c], f) for c, _, f in MEDIAN_COLUMNS]
         refused = str(rec["refused"])
         if rec["refusals"]:
