@@ -6,7 +6,7 @@
     \\qquad \\dot\\alpha_{kp} = \\gamma_{kp} |v_k - v_p|_1
 
 ``sgn`` acts element-wise. Two implementation options, both documented in
-README:
+docs/paper_notes.md:
 
 * ``switch="sign"`` is the literal discontinuous law; sampled at any finite
   rate it chatters, and since :math:`|v_k - v_p|_1` never reaches zero the

@@ -18,7 +18,7 @@ class FlockingConfig:
     :data:`controllers.registry.LAWS`; :func:`controllers.registry.preset` sets it
     together with that law's settings. The three ``*_literal``-style switches
     select the paper's printed equations where they differ from its proof (see
-    README, "Notes on the paper").
+    docs/paper_notes.md).
     """
 
     R_m: float

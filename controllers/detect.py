@@ -24,7 +24,7 @@ On the ideal plant (a zero-order hold of the float32 set-point, symplectic Euler
 agent's residual is the set-point's rounding only. On an aircraft the flight computer clips
 each command to a norm (``command_limit_mps2``, which the prediction applies too) and the
 flight-control layer's other limits and lags remain in the residual, which the threshold
-and hold time must cover (README, "Detection and re-layering"). No I/O.
+and hold time must cover (docs/results.md, "Detection and re-layering"). No I/O.
 """
 from __future__ import annotations
 

@@ -20,7 +20,7 @@ Differentiating H of (H) along (b3) gives the cross term
 the printed first term adds a second copy of it instead of cancelling it, so
 (b7) does not follow. ``sign="proof"`` (the default) uses
 :math:`+\\Gamma_k C_{i_f}^T \\sum_j (v_j - v_{i_f})`, which cancels it and gives
-(b7); ``sign="printed"`` keeps the literal law. See README, "Notes on the paper".
+(b7); ``sign="printed"`` keeps the literal law. See docs/paper_notes.md.
 
 ``leakage_per_s`` (sigma > 0, opt-in; 0 is the law above, bit for bit) adds the
 sigma-modification of robust adaptive control (Ioannou and Sun, *Robust Adaptive

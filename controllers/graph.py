@@ -8,8 +8,8 @@ previous evaluation is created only once ``|x_ij| < R_add``, and an existing
 edge is kept while ``|x_ij| < R``. Without it (``R_add = R``, the paper's
 literal sensing model) a new edge appears at ``|x_ij|`` just below R, where
 the bounded potential (E1) equals E and its gradient is at its steepest: the
-new neighbour is pulled in with an acceleration of order E/R (see README,
-"Notes on the paper").
+new neighbour is pulled in with an acceleration of order E/R (see
+docs/paper_notes.md).
 
 This module computes every pair, O(N^2) per evaluation; above 64 agents the
 controllers use the candidate pairs of :mod:`controllers.neighbours` instead

@@ -1,7 +1,7 @@
 r"""An opt-in vertical-speed reference for the normal agents in 3-D: climb-rate damping.
 
-Theorem 1 makes the velocities agree; it does not fix the value they agree on (README,
-"Notes on the paper", note 7). In the plane that is a speed and a course the envelope
+Theorem 1 makes the velocities agree; it does not fix the value they agree on (docs/paper_notes.md,
+note 7). In the plane that is a speed and a course the envelope
 has to allow; in 3-D it includes the common climb rate, and an aircraft flock whose
 common velocity has a vertical component loses (or gains) altitude without bound.
 
@@ -24,7 +24,7 @@ the malicious agent, whose (a3) follows its neighbours' velocities, is carried t
 :math:`v_z = 0` with them. The term is dissipative for the normal agents' own kinetic
 energy in z (:math:`\dot E = -k_h \sum v_{i,z}^2` from it alone) but it is not in the
 paper's H, so Theorem 1 does not cover it: the runs that use it measure the outcome
-(README, "3-D").
+(docs/results.md, "3-D").
 
 Off (``None``, the default) the laws are unchanged to the bit.
 """

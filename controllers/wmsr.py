@@ -41,7 +41,7 @@ tolerates among each agent's neighbours on each side (F-local model); the potent
 and E are the scenario's. The network conditions under which W-MSR is proved to reach
 consensus ((2F+1)-robustness) are not checked: the 13-UAV swarm is far from them (at
 t = 0 each Layer-3 UAV of paper_13uav has 3 neighbours, a Layer-2 UAV 6), which is part
-of what the comparison (README) shows.
+of what the comparison (docs/results.md) shows.
 """
 from __future__ import annotations
 

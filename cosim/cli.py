@@ -197,7 +197,7 @@ def _cmd_run(args) -> int:
 # Further subcommands live in their own modules, each with
 # ``add_parsers(sub) -> {name: handler}``; list them here.
 SUBCOMMAND_MODULES: tuple[str, ...] = ("cosim.cli_net", "cosim.cli_report", "cosim.cli_sweep",
-                                        "cosim.cli_generate")
+                                        "cosim.cli_generate", "cosim.cli_keys")
 
 
 def main(argv=None) -> int:

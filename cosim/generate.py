@@ -26,7 +26,7 @@ Geometry (planar with ``dim=2``, ENU, m; R the sensing radius of the base scenar
     ``0.5 * spacing_m`` from every other UAV; connected by construction.
 
 In 3-D (``dim=3``, N >= 6; an ideal-plant base, or an aircraft base with the climb damping
-``[swarm].climb_damping_per_s`` without which a 3-D aircraft flock drifts in height, README
+``[swarm].climb_damping_per_s`` without which a 3-D aircraft flock drifts in height, docs/results.md
 "3-D") UAV 0 is at the origin,
 Layer 2 on a regular octahedron (6 UAVs, N >= 8; that of
 :func:`controllers.cage3d.template_3d`) or a regular tetrahedron (4 UAVs, a vertex on +x)
@@ -246,7 +246,7 @@ def _load_base(base_scenario_path, dim: int = 2) -> tuple[dict, object]:
     if dim == 3 and sc["sim"]["plant"] != "ideal" and sc["swarm"]["climb_damping_per_s"] is None:
         raise ScenarioError(f"--dim 3 --from {p}: [sim].plant = {sc['sim']['plant']!r} without "
                             "[swarm].climb_damping_per_s: a 3-D aircraft flock drifts in height "
-                            "without it (README 3-D); use a 3-D aircraft base such as "
+                            "without it (docs/results.md, 3-D); use a 3-D aircraft base such as "
                             "scenarios/flight_13uav_3d.toml, or an ideal-plant base")
     if sc["layer2"] is None:
         raise ScenarioError(f"--from {p}: needs a [layer2] section (the cage radius)")

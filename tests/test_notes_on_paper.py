@@ -1,4 +1,4 @@
-"""Where the paper's printed equations and its proof disagree (README, Notes on the paper)."""
+"""Where the paper's printed equations and its proof disagree (docs/paper_notes.md)."""
 import numpy as np
 import pyarrow.parquet as pq
 

@@ -66,7 +66,7 @@ inside beyond them; far from the limits the bounds are far beyond anything
 the drag or the thrust can give), then the thrust (computed with the drag of
 the *saturated* lift) is clipped to :math:`[0, T_{max}]`. The maximum-airspeed
 guard is the flight computer's overspeed protection: the flocking laws may
-drive the swarm's common velocity up (README, "Notes on the paper"), and with
+drive the swarm's common velocity up (docs/paper_notes.md), and with
 50 N of thrust the model would otherwise fly far beyond the envelope's
 :math:`V_{max}` (flight_13uav on JSBSim, seed 7, without it: 59 m/s).
 
