@@ -203,7 +203,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     # the residual detector of --controller paper-detect (controllers/detect.py): an agent is
     # flagged when |its measured acceleration - the law's prediction| stays above
-    # threshold_mps2 for hold_s; the defaults are measured (docs/results.md, "Detection and re-layering")
+    # threshold_mps2 for hold_s; the defaults are measured (docs/results.md, "Detection...")
     "detect": {
         "threshold_mps2": _pos(DetectConfig.threshold_mps2),
         "hold_s": _pos(DetectConfig.hold_s, hi=1.0e5),

@@ -40,7 +40,7 @@ def _fleet(scenario: str, controller: str, n_steps: int):
     return sc, full, per_agent, np.array(u_full), np.array(u_rows)
 
 
-#: steps of the paper scenario (500 Hz) per law; paper-literal diverges at 0.18 s (docs/paper_notes.md)
+#: steps of the paper scenario (500 Hz) per law; paper-literal diverges at 0.18 s (paper notes)
 STEPS = {"paper": 400, "paper-literal": 60}
 
 
