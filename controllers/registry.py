@@ -7,8 +7,9 @@ law-specific from the spec: the per-agent acceleration of the normal agents, and
 whether Layer 2's estimator of the malicious gains (with the bound H_bar and the
 energy function H) runs. Every law shares the sensing graph, the layers, the cage
 (the desired configuration the run's metrics measure against) and the malicious
-agent's (a3). Outside this package a law is added with :func:`register_law`
-(README, "Extending").
+agent's (a3). The table is a :class:`controllers.table.Registry` (:data:`LAWS`);
+outside this package a law is added with ``LAWS.register`` (:func:`register_law`,
+README, "Extending").
 """
 from __future__ import annotations
 
@@ -18,13 +19,16 @@ from dataclasses import dataclass, replace
 from .config import FlockingConfig
 from .conventional import conventional_law
 from .law import LawBuilder
+from .neighbours import use_sparse
 from .paper import PaperLaw
 from .paper_detect import DetectingPaperLaw
 from .paper_fused import fused_paper_step
 from .predict import PredictivePaperLaw
+from .table import Registry, ScenarioError
 from .wmsr import wmsr_law
 
-__all__ = ["LAWS", "LawSpec", "check_law_runs", "get_law", "law_names", "preset", "register_law"]
+__all__ = ["LAWS", "LawSpec", "check_law_runs", "get_law", "law_names", "preset", "register_law",
+           "unregister_law"]
 
 
 def _unchanged(cfg: FlockingConfig) -> FlockingConfig:
@@ -69,45 +73,24 @@ class LawSpec:
 
 
 #: every law by name, in the order they were registered
-LAWS: dict[str, LawSpec] = {}
+LAWS: Registry[LawSpec] = Registry("controller")
+register_law = LAWS.register
+unregister_law = LAWS.unregister
+law_names = LAWS.names
+get_law = LAWS.get
 
 
-def register_law(spec: LawSpec, *, replace_existing: bool = False) -> LawSpec:
-    """Add ``spec`` to :data:`LAWS` (refused if the name is taken, unless ``replace_existing``)."""
-    if not spec.name or not isinstance(spec.name, str):
-        raise ValueError(f"a law needs a non-empty name, got {spec.name!r}")
-    if spec.name in LAWS and not replace_existing:
-        raise ValueError(f"a law named {spec.name!r} is already registered")
-    LAWS[spec.name] = spec
-    return spec
-
-
-def law_names() -> tuple[str, ...]:
-    """The registered names, in registration order."""
-    return tuple(LAWS)
-
-
-def get_law(name: str) -> LawSpec:
-    """The spec of ``name``; ValueError naming the registered laws when there is none."""
-    try:
-        return LAWS[name]
-    except KeyError:
-        raise ValueError(f"unknown controller {name!r}; choose one of "
-                         f"{', '.join(LAWS)}") from None
-
-
-def check_law_runs(name: str, n_agents: int, transport: str) -> None:
-    """ValueError (one line) if the law ``name`` cannot fly ``n_agents`` over ``transport``
-    (its spec's ``inproc_only`` and ``dense_only``)."""
-    from .neighbours import use_sparse
-
+def check_law_runs(name: str, n_agents: int, transport: str, in_process: bool) -> None:
+    """ScenarioError (one line) if the law ``name`` cannot fly ``n_agents`` over
+    ``transport`` (its spec's ``inproc_only`` and ``dense_only``; ``in_process``: the
+    transport evaluates the whole swarm in this process)."""
     spec = get_law(name)
-    if spec.inproc_only and transport != "inproc":
-        raise ValueError(f"--controller {name}: in process only (--transport inproc), not "
-                         f"--transport {transport} ({spec.inproc_only})")
+    if spec.inproc_only and not in_process:
+        raise ScenarioError(f"--controller {name}: in process only (--transport inproc), not "
+                            f"--transport {transport} ({spec.inproc_only})")
     if spec.dense_only and use_sparse(n_agents):
-        raise ValueError(f"--controller {name}: all-pairs neighbours only, "
-                         f"[swarm].n_agents = {n_agents} uses the candidate pairs")
+        raise ScenarioError(f"--controller {name}: all-pairs neighbours only, "
+                            f"[swarm].n_agents = {n_agents} uses the candidate pairs")
 
 
 def preset(cfg: FlockingConfig, name: str) -> FlockingConfig:

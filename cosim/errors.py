@@ -1,20 +1,18 @@
-"""The two error kinds of the project (set-up versus run time)."""
+"""The two error kinds of the project (set-up versus run time).
+
+:class:`ScenarioError` is defined beside the registries (:mod:`controllers.table`), which
+raise it too, so that a bad name and a bad key are one kind of error.
+"""
 
 import signal
+
+from controllers.table import ScenarioError
 
 __all__ = ["EXIT_INTERRUPTED", "RunAborted", "ScenarioError", "SimulationError",
            "interruption"]
 
 #: exit code of a run stopped by SIGINT or SIGTERM (128 + SIGINT, for both signals)
 EXIT_INTERRUPTED = 130
-
-
-class ScenarioError(ValueError):
-    """A scenario or command line that cannot be run as given.
-
-    The message names the offending key (or assumption and agents) and says
-    what to change.
-    """
 
 
 class SimulationError(RuntimeError):

@@ -52,6 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ScenarioError
+from .plants.registry import get_plant
 
 __all__ = ["generate", "default_command", "LAYOUTS", "MIN_N", "MAX_N", "MAVLINK_MAX_N", "toml_text"]
 
@@ -243,7 +244,8 @@ def _load_base(base_scenario_path, dim: int = 2) -> tuple[dict, object]:
     raw = tomllib.loads(p.read_text())
     if dim == 2 and sc.dim != 2:
         raise ScenarioError(f"--from {p}: [scenario].dim = {sc.dim}; only planar bases")
-    if dim == 3 and sc["sim"]["plant"] != "ideal" and sc["swarm"]["climb_damping_per_s"] is None:
+    if dim == 3 and get_plant(sc["sim"]["plant"]).aircraft and \
+            sc["swarm"]["climb_damping_per_s"] is None:
         raise ScenarioError(f"--dim 3 --from {p}: [sim].plant = {sc['sim']['plant']!r} without "
                             "[swarm].climb_damping_per_s: a 3-D aircraft flock drifts in height "
                             "without it (docs/results.md, 3-D); use a 3-D aircraft base such as "

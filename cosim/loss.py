@@ -76,14 +76,16 @@ def hold_steps(hold_ms: float, dt_s: float) -> int:
     return int(hold_ms / 1e3 / dt_s + 1e-9)
 
 
-def check_setpoint_loss(sim: dict, transport: str) -> None:
-    """Refuse (ScenarioError, one line) a loss the run cannot have: over UDP, or a burst
-    length whose Gilbert-Elliott chain does not exist (p_gb > 1). The ranges of the keys
-    themselves are the schema's (:mod:`cosim.scenario`)."""
+def check_setpoint_loss(sim: dict, transport: str, in_process: bool) -> None:
+    """Refuse (ScenarioError, one line) a loss the run cannot have: over a transport that is
+    not in process (``in_process``), or a burst length whose Gilbert-Elliott chain does not
+    exist (p_gb > 1). The ranges of the keys themselves are the schema's
+    (:mod:`cosim.scenario`)."""
     p, burst = sim["setpoint_loss"], sim["setpoint_loss_burst_periods"]
-    if p > 0 and transport == "udp":
+    if p > 0 and not in_process:
         raise ScenarioError(f"[sim].setpoint_loss = {p:g}: the set-point loss is in-process "
-                            "only (--transport inproc); over udp use [net.impair] / --impair")
+                            f"only (--transport inproc); over {transport} use [net.impair] / "
+                            "--impair")
     if p > 0 and burst is not None and burst < p / (1.0 - p):
         raise ScenarioError(f"[sim].setpoint_loss_burst_periods must be >= p / (1 - p) = "
                             f"{p / (1.0 - p):.4g} for [sim].setpoint_loss = {p:g}, got {burst:g}")

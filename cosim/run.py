@@ -47,12 +47,12 @@ from .metrics import (
     velocity_spread,
     worst_malicious,
 )
-from .plants.registry import make_plant as _registry_make_plant
-from .plants.registry import get_plant, plant_names
+from .plants.registry import get_plant
 from .rundir import prepare_run_dir, run_identity
 from .runloop import StopRequest, run_loop
 from . import swarm_metrics
 from .scenario import Scenario, check_run_values
+from .transports import get_transport, start_transport
 from .summary import Estimate, FinalState, Lyapunov, RunSummary, write_json_atomic
 
 __all__ = [
@@ -102,7 +102,7 @@ def default_out_dir(sc: Scenario, opts: RunOptions) -> Path:
     name = f"{sc.name}-{ctrl}-{plant}-seed{seed}"
     if opts.duration_s is not None and opts.duration_s != sc["scenario"]["duration_s"]:
         name += f"-{opts.duration_s:g}s"
-    if opts.transport != "inproc":
+    if get_transport(opts.transport).marks_run_dir:
         name += f"-{opts.transport}"
     if sc.overrides:
         name += "-set" + hashlib.sha1("\n".join(sc.overrides).encode()).hexdigest()[:6]
@@ -158,11 +158,6 @@ def energy_bound_Q(pos_m, vel_mps, R_m: float) -> float:
     r = d[iu][(d[iu] > 0) & (d[iu] < R_m)]
     vbar = (R_m**2 - r**2) / r**2 + r**2 / (R_m**2 - r**2)
     return float(0.5 * np.sum(vel_mps**2) + n * (n - 1) / 2 * (vbar.max() if r.size else 0.0))
-
-
-def _make_plant(kind: str, sc: Scenario, init, dt_s: float, seed: int | None = None,
-                uav_ids=None):
-    return _registry_make_plant(kind, sc, init, dt_s, seed, uav_ids)
 
 
 #: the override that --impair makes (cosim.cli): the only one --transport udp takes
@@ -221,9 +216,6 @@ class _Plan:
 def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
     plant_kind = opts.plant or sc["sim"]["plant"]
     controller = opts.controller or sc["sim"]["controller"]
-    if plant_kind not in plant_names():
-        raise ScenarioError(f"unknown plant {plant_kind!r}; "
-                            f"choose one of {', '.join(plant_names())}")
     dims = get_plant(plant_kind).dims
     if sc.dim not in dims:   # before anything is created
         raise ScenarioError(f"{sc.path}: [scenario].dim: {sc.dim} is not flown by the "
@@ -234,23 +226,21 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
     duration = sc["scenario"]["duration_s"] if opts.duration_s is None else float(opts.duration_s)
     rate = sc["sim"]["control_rate_hz"]
     delay = sc["sim"]["delay_steps"]
-    if delay > 0 and opts.transport == "udp":
+    transport = get_transport(opts.transport)
+    if delay > 0 and not transport.in_process:
         raise ScenarioError(f"[sim].delay_steps = {delay}: the control delay is in-process only "
-                            f"(--transport inproc), not --transport udp")
-    try:
-        check_law_runs(controller, sc.n, opts.transport)   # the law's own limits
-    except ValueError as e:
-        raise ScenarioError(str(e)) from None
-    check_setpoint_loss(sc["sim"], opts.transport)   # cosim.loss
-    if opts.transport == "udp":  # the UDP options are checked before anything is created
+                            f"(--transport inproc), not --transport {opts.transport}")
+    check_law_runs(controller, sc.n, opts.transport, transport.in_process)  # the law's limits
+    check_setpoint_loss(sc["sim"], opts.transport, transport.in_process)   # cosim.loss
+    if transport.networked:  # the network options are checked before anything is created
         from .net.options import NetOptions
 
         NetOptions.merged(sc["net"], opts.net)
     impair = [o for o in sc.overrides if o.startswith(IMPAIR_OVERRIDE)]
-    if impair and opts.transport != "udp":
+    if impair and not transport.networked:
         raise ScenarioError("--impair / --set net.impair: the network impairment is for "
                             "--transport udp only")
-    if opts.transport == "udp" and len(impair) < len(sc.overrides):
+    if transport.networked and len(impair) < len(sc.overrides):
         # [net.impair] reaches the processes on their command line (cosim.net.supervisor)
         raise ScenarioError("--set with --transport udp: the plant and controller processes "
                             "load the scenario file; write the changed scenario to a file")
@@ -262,7 +252,7 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
 def _with_command_limit(cfg, sc: Scenario, plant_kind: str):
     """The detector's command limit: ``[detect].command_limit_mps2``, else on an aircraft
     plant the flight computer's ``[flight].accel_limit_mps2`` (the ideal plant has none)."""
-    if cfg.detect.command_limit_mps2 is not None or plant_kind == "ideal":
+    if cfg.detect.command_limit_mps2 is not None or not get_plant(plant_kind).aircraft:
         return cfg
     lim = (sc["flight"] or {}).get("accel_limit_mps2")
     return cfg if lim is None else replace(cfg, detect=replace(cfg.detect,
@@ -320,8 +310,6 @@ def _run(sc: Scenario, opts: RunOptions, p: _Plan, dt: float, init, cfg, ctrl, r
     there until summary.json is written (over UDP: the processes stopped, at most their
     grace period, and their reports read) it waits for the telemetry and the summary, then
     makes the exit code 130 and skips the extras; during the extras it abandons them."""
-    from .transports import start_transport
-
     stop = opts.stop
     plant, loop_ctrl = start_transport(opts.transport, sc, opts, init, ctrl, p.plant_kind,
                                        p.controller, p.seed, dt, out)

@@ -5,15 +5,24 @@ pair (:func:`cosim.runloop.run_loop` sees only that pair, never the transport).
 ``inproc`` builds the plant in this process; ``udp`` starts a plant and a
 controller process per UAV behind a MAVLink router (:mod:`cosim.net`).
 
-A new transport is one :func:`register_transport` call and its module::
+The table is a :class:`controllers.table.Registry` (:data:`TRANSPORTS`) of
+:class:`TransportSpec`; a new transport is one ``TRANSPORTS.register`` call (or
+:func:`register_transport`) and its module::
 
-    from cosim.transports import register_transport
+    from cosim.transports import TransportSpec, TRANSPORTS
 
     def start_loopback(setup):          # a TransportSetup
         plant = make_plant(setup.plant_kind, setup.sc, setup.init, setup.dt_s, setup.seed)
         return MyPlantWrapper(plant), setup.controller
 
-    register_transport("loopback", start_loopback)
+    TRANSPORTS.register(TransportSpec("loopback", start_loopback))
+
+What a run allows depends on the spec's fields, never on its name: ``in_process`` (the
+plant and the whole swarm's controller are in this process: the control delay, the
+set-point loss and the laws that are ``inproc_only``), ``networked`` (processes talk over
+a network: ``[net]``, ``[net.impair]`` and the UDP options apply, the processes load the
+scenario from a file and a sweep gives each run its own block of ports) and
+``marks_run_dir`` (the default run directory's name carries ``-<name>``).
 
 The start function gets a :class:`TransportSetup` and returns an object with
 the :class:`cosim.plants.base.Plant` interface and one with the controller's
@@ -25,12 +34,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from cosim.errors import ScenarioError
+from controllers.table import Registry
 
 __all__ = [
+    "TRANSPORTS",
     "TransportSetup",
+    "TransportSpec",
     "register_transport",
     "start_transport",
+    "get_transport",
     "transport_names",
     "unregister_transport",
 ]
@@ -58,33 +70,35 @@ class TransportSetup:
     out: Path
 
 
-_TRANSPORTS: dict[str, Callable] = {}
+@dataclass(frozen=True)
+class TransportSpec:
+    """One transport of the table: ``start(TransportSetup) -> (plant, controller)`` and
+    what it allows (the module docstring)."""
+
+    name: str
+    start: Callable
+    in_process: bool = True
+    networked: bool = False
+    marks_run_dir: bool = True
 
 
-def register_transport(name: str, start: Callable, *, replace: bool = False) -> None:
-    """Add transport ``name``: ``start(TransportSetup) -> (plant, controller)``."""
-    if name in _TRANSPORTS and not replace:
-        raise ValueError(f"transport {name!r} is already registered")
-    _TRANSPORTS[name] = start
+#: every transport by name, in the order they were registered
+TRANSPORTS: Registry[TransportSpec] = Registry("transport")
+unregister_transport = TRANSPORTS.unregister
+transport_names = TRANSPORTS.names
+get_transport = TRANSPORTS.get
 
 
-def unregister_transport(name: str) -> None:
-    """Remove transport ``name`` (tests that register a toy transport clean up with this)."""
-    _TRANSPORTS.pop(name, None)
-
-
-def transport_names() -> tuple[str, ...]:
-    return tuple(_TRANSPORTS)
+def register_transport(name: str, start: Callable, *, replace: bool = False,
+                       **capabilities) -> TransportSpec:
+    """``TRANSPORTS.register(TransportSpec(name, start, **capabilities))``."""
+    return TRANSPORTS.register(TransportSpec(name, start, **capabilities), replace=replace)
 
 
 def start_transport(name: str, sc, opts, init, controller, plant_kind: str,
                     controller_name: str, seed: int, dt_s: float, out: Path):
     """Start transport ``name``; the run loop's ``(plant, controller)``."""
-    try:
-        start = _TRANSPORTS[name]
-    except KeyError:
-        raise ScenarioError(f"unknown transport {name!r}; choose one of "
-                            f"{', '.join(transport_names())}") from None
+    start = get_transport(name).start
     return start(TransportSetup(sc, opts, init, controller, plant_kind, controller_name,
                                 int(seed), float(dt_s), Path(out)))
 
@@ -107,5 +121,5 @@ def _start_udp(s: TransportSetup):
                        s.seed, s.dt_s, s.out)
 
 
-register_transport("inproc", _start_inproc)
-register_transport("udp", _start_udp)
+TRANSPORTS.register(TransportSpec("inproc", _start_inproc, marks_run_dir=False))
+TRANSPORTS.register(TransportSpec("udp", _start_udp, in_process=False, networked=True))

@@ -31,7 +31,7 @@ def damped_law(setup):
 def damped():
     spec = register_law(LawSpec("damped", "velocity consensus only", damped_law))
     yield spec
-    del LAWS["damped"]
+    LAWS.unregister("damped")
 
 
 def _spread(vel_mps):
@@ -111,4 +111,4 @@ def test_a_law_that_declares_its_limits_is_refused_outside_them(tmp_path):
             execute(big, RunOptions(controller="whole-swarm", out_dir=tmp_path / "b"))
         assert spec.inproc_only and get_law("paper").inproc_only is None
     finally:
-        del LAWS["whole-swarm"]
+        LAWS.unregister("whole-swarm")

@@ -33,7 +33,6 @@ import numpy as np
 
 from controllers.registry import check_law_runs
 from controllers.swarm import SwarmController, preset
-from cosim.errors import ScenarioError
 from cosim.compiled import warm_up
 from cosim.transport import MavlinkUdpLink
 from cosim.transport.messages import (
@@ -68,10 +67,7 @@ class ControllerNode:
         u = uav_setup(args)
         sc, init, self.i, self.dt, self.period_us = u.sc, u.init, u.i, u.dt, u.period_us
         controller = args.controller or sc["sim"]["controller"]
-        try:
-            check_law_runs(controller, sc.n, "udp")   # one row per process
-        except ValueError as e:
-            raise ScenarioError(str(e)) from None
+        check_law_runs(controller, sc.n, "udp", in_process=False)   # one row per process
         self.n, self.dim = sc.n, sc.dim
         self.ctrl = SwarmController(preset(sc.flocking_config(), controller), init.pos_m,
                                     init.vel_mps)

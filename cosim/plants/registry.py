@@ -2,7 +2,8 @@
 
 Each entry says how to build the plant for a scenario and what it puts on the
 wire of a UDP run (:mod:`cosim.net`), so that neither the run nor the
-transports test plant names. A new plant is one :func:`register_plant` call::
+transports test plant names. The table is a :class:`controllers.table.Registry`
+(:data:`PLANTS`); a new plant is one :func:`register_plant` (``PLANTS.register``) call::
 
     from cosim.plants.registry import PlantSpec, register_plant
 
@@ -26,10 +27,11 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from cosim.errors import ScenarioError
+from controllers.table import Registry, ScenarioError
 
 __all__ = [
     "WIRE_EXTRAS",
+    "PLANTS",
     "PlantSpec",
     "get_plant",
     "make_plant",
@@ -63,38 +65,16 @@ class PlantSpec:
     def __post_init__(self):
         bad = [x for x in self.wire_extras if x not in WIRE_EXTRAS]
         if bad:
-            raise ValueError(f"plant {self.name!r}: wire_extras {bad} not among "
+            raise ScenarioError(f"plant {self.name!r}: wire_extras {bad} not among "
                              f"{sorted(WIRE_EXTRAS)}")
 
 
-_PLANTS: dict[str, PlantSpec] = {}
-
-
-def register_plant(spec: PlantSpec, *, replace: bool = False) -> PlantSpec:
-    """Add ``spec`` to the table (``replace=True`` to overwrite an entry of that name)."""
-    if spec.name in _PLANTS and not replace:
-        raise ValueError(f"plant {spec.name!r} is already registered")
-    _PLANTS[spec.name] = spec
-    return spec
-
-
-def unregister_plant(name: str) -> None:
-    """Remove entry ``name`` (tests that register a toy plant clean up with this)."""
-    _PLANTS.pop(name, None)
-
-
-def plant_names() -> tuple[str, ...]:
-    """The registered plants' names, in registration order."""
-    return tuple(_PLANTS)
-
-
-def get_plant(name: str) -> PlantSpec:
-    """The entry ``name``; a :class:`ScenarioError` listing the names if there is none."""
-    try:
-        return _PLANTS[name]
-    except KeyError:
-        raise ScenarioError(f"unknown plant {name!r}; choose one of "
-                            f"{', '.join(plant_names())}") from None
+#: every plant by name, in the order they were registered
+PLANTS: Registry[PlantSpec] = Registry("plant")
+register_plant = PLANTS.register
+unregister_plant = PLANTS.unregister
+plant_names = PLANTS.names
+get_plant = PLANTS.get
 
 
 def make_plant(name: str, sc, init, dt_s: float, seed: int | None = None, uav_ids=None):

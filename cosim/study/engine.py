@@ -36,6 +36,7 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..plants.registry import get_plant
 from .progress import SweepProgress
 from .results import _frame, write_figure, write_markdown, write_results
 from .spec import Study, StudyError, Task
@@ -78,7 +79,7 @@ def warm_numba_cache(study: Study) -> None:
     from ..initial import initial_state
 
     compile_bytecode()
-    kinds = {(t.controller, t.plant != "ideal") for t in study.tasks}
+    kinds = {(t.controller, get_plant(t.plant).aircraft) for t in study.tasks}
     sc = study.scenarios[0]
     init = initial_state(sc, study.tasks[0].seed, True)
     dt = 1.0 / sc["sim"]["control_rate_hz"]

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from .. import swarm_metrics
+from ..transports import get_transport
 from .spec import Task
 
 __all__ = ["UDP_PORT_BLOCKS", "read_finished_row", "row_from_run", "run_task", "udp_base_port"]
@@ -117,7 +118,7 @@ def _base_row(task: Task) -> dict[str, Any]:
 
 def _scenario_for(task: Task, sc, run_dir: Path):
     """The scenario object to run; udp runs load it from a file in the run directory."""
-    if task.transport != "udp":
+    if not get_transport(task.transport).networked:
         return sc
     from ..scenario import load_scenario
     from .overrides import scenario_toml
@@ -172,7 +173,7 @@ def run_task(task: Task, sc, run_dir: str, record: bool = False) -> dict:
     try:
         run_sc = _scenario_for(task, sc, out)
         net = None
-        if task.transport == "udp":
+        if get_transport(task.transport).networked:
             net = {"base_port": udp_base_port(task.index, run_sc.n)}
         stop = StopRequest()
         summary, code = execute(run_sc, RunOptions(
