@@ -369,8 +369,8 @@ def _law_flag(s: dict, flag: str) -> bool:
     process (a figure then claims nothing about it)."""
     from controllers.registry import LAWS
 
-    spec = LAWS.get(s.get("controller"))
-    return True if spec is None else bool(getattr(spec, flag))
+    name = s.get("controller")
+    return True if name not in LAWS else bool(getattr(LAWS.get(name), flag))
 
 
 def uav_markers(roles, far: bool = False) -> list[tuple[int, int, str, int]]:
