@@ -32,7 +32,7 @@ from bench_jsbsim_bare import check_airborne, make_swarm, time_swarm  # noqa: E4
 
 from cosim.flight import swarm_io  # noqa: E402
 from cosim.run import RunOptions, execute  # noqa: E402
-from cosim.scenario import load_scenario  # noqa: E402
+from cosim.config.scenario import load_scenario  # noqa: E402
 
 
 class _StepClock:

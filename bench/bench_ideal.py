@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from cosim.run import RunOptions, execute
-from cosim.scenario import parse_scenario
+from cosim.config.scenario import parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 

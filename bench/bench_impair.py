@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cosim.net.common import free_base_port  # noqa: E402
 from cosim.net.impair import parse_impair_spec  # noqa: E402
 from cosim.run import RunOptions, execute  # noqa: E402
-from cosim.scenario import apply_overrides, check_impair_table, load_scenario  # noqa: E402
+from cosim.config.scenario import apply_overrides, check_impair_table, load_scenario  # noqa: E402
 
 DEFAULT_IMPAIR = "loss=0.2,dup=0.05,reorder=0.1"
 

@@ -49,11 +49,11 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from controllers.swarm import SwarmController, preset  # noqa: E402
-from cosim.initial import initial_state  # noqa: E402
+from cosim.config.initial import initial_state  # noqa: E402
 from cosim.run import RunOptions  # noqa: E402
-from cosim.runloop import setpoint_precision  # noqa: E402
-from cosim.scenario import load_scenario  # noqa: E402
-from cosim.transports import start_transport  # noqa: E402
+from cosim.loop.runloop import setpoint_precision  # noqa: E402
+from cosim.config.scenario import load_scenario  # noqa: E402
+from cosim.run.transports import start_transport  # noqa: E402
 
 
 def _build(path: Path, out: Path):

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from cosim.run import RunOptions, execute
-from cosim.scenario import load_scenario
+from cosim.config.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -33,8 +33,8 @@ def one(sc, duration_s: float, record: bool, keep: Path | None = None) -> tuple[
 
 
 def write_only(run_dir: Path, repeats: int) -> list[float]:
-    from cosim.recording import write_recording
-    from cosim.rundir import load_run
+    from cosim.output.recording import write_recording
+    from cosim.output.rundir import load_run
 
     summary, data = load_run(run_dir)
     out = []

@@ -1,4 +1,4 @@
-"""Real-time factor against the number of UAVs, for generated swarms (cosim.generate).
+"""Real-time factor against the number of UAVs, for generated swarms (cosim.config.generate).
 
 Usage: python bench/bench_scale.py [--sizes 13,50,100,200,500,1000] [--duration 10]
                                    [--jsbsim-sizes 13,50,100] [--jsbsim-duration 10] [--pairs 5]
@@ -42,9 +42,9 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))
 
 from controllers import neighbours  # noqa: E402
-from cosim.generate import generate  # noqa: E402
+from cosim.config.generate import generate  # noqa: E402
 from cosim.run import RunOptions, execute  # noqa: E402
-from cosim.scenario import parse_scenario  # noqa: E402
+from cosim.config.scenario import parse_scenario  # noqa: E402
 
 FLIGHT = REPO / "scenarios" / "flight_13uav.toml"
 PAPER = REPO / "scenarios" / "paper_13uav.toml"

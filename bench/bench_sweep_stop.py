@@ -32,7 +32,7 @@ def one_stop(tmp: Path, settle_s: float, signum: int) -> tuple[float, int]:
                      '[set]\n"sim.output_rate_hz" = 10\n'
                      '[grid]\n"scenario.duration_s" = [1.0, 100000.0]\n')
     out = tmp / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli_sweep", str(study), "--workers",
+    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli.sweep", str(study), "--workers",
                              "2", "--out", str(out), "--quiet"], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)

@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cosim.net.common import free_base_port  # noqa: E402
 from cosim.run import RunOptions, execute  # noqa: E402
-from cosim.scenario import load_scenario  # noqa: E402
+from cosim.config.scenario import load_scenario  # noqa: E402
 
 
 def _opts(**kw) -> RunOptions:

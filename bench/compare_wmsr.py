@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from cosim.run import RunOptions, execute
-from cosim.scenario import apply_overrides, load_scenario
+from cosim.config.scenario import apply_overrides, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 #: scenario file -> the plant it is compared on

@@ -19,11 +19,11 @@ import numpy as np
 
 from controllers.registry import preset
 from controllers.swarm import SwarmController
-from cosim.initial import initial_state
+from cosim.config.initial import initial_state
 from cosim.plants.registry import make_plant
 from cosim.run import _with_command_limit
-from cosim.runloop import setpoint_precision
-from cosim.scenario import apply_overrides, load_scenario
+from cosim.loop.runloop import setpoint_precision
+from cosim.config.scenario import apply_overrides, load_scenario
 
 CASES = {"free": ["malicious.k_v=1.0", "malicious.k_a=1.0", "malicious.k_r=1.0"],
          "repulsive": [], "collide": ["malicious.k_a=40.0", "malicious.k_r=0.0"]}

@@ -30,11 +30,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from cosim.generate import generate  # noqa: E402
+from cosim.config.generate import generate  # noqa: E402
 from cosim.net.common import free_base_port  # noqa: E402
 from cosim.net.fuzzing import send_fuzz  # noqa: E402
 from cosim.run import RunOptions, execute  # noqa: E402
-from cosim.scenario import load_scenario  # noqa: E402
+from cosim.config.scenario import load_scenario  # noqa: E402
 from cosim.transport.codec import LinkCounters  # noqa: E402
 
 N = 6

@@ -9,7 +9,7 @@ when the law's spec asks for it, Layer 2's estimator of the malicious gains and 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -84,3 +84,21 @@ class Law(Protocol):
 
 class LawBuilder(Protocol):
     def __call__(self, setup: LawSetup) -> Law: ...
+
+
+@dataclass
+class StepInfo:
+    """What one evaluation computed, for metrics and telemetry (no copies made).
+
+    ``H``, ``k_hat`` and ``malicious_nbrs`` are the first malicious agent's;
+    ``H_each`` and ``k_hat_each`` map every malicious id whose estimator was advanced
+    to its H and k_hat.
+    """
+
+    geo: Geometry
+    u_mps2: np.ndarray
+    H: float = float("nan")
+    k_hat: np.ndarray | None = None
+    malicious_nbrs: np.ndarray | None = None
+    H_each: dict = field(default_factory=dict)
+    k_hat_each: dict = field(default_factory=dict)

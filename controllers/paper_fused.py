@@ -28,6 +28,7 @@ from .adaptive import adaptive_rows
 from .cage import cage_energy, cage_rows
 from .estimator import estimator_step
 from .graph import Geometry, pair_geometry
+from .law import StepInfo
 from .malicious import regressor_sums, regressor_times
 
 __all__ = ["FusedPaperStep", "fused_paper_step", "paper_step"]
@@ -108,8 +109,6 @@ class FusedPaperStep:
     advanced, so the general path can take over at any sample."""
 
     def __init__(self, ctrl) -> None:
-        from .swarm import StepInfo   # (controllers.swarm imports the registry, which imports this)
-
         self._StepInfo = StepInfo
         cfg, law, g = ctrl.cfg, ctrl.law, ctrl.groups[0]
         self.ctrl, self.law, self.group, self.est = ctrl, law, g, g.estimator

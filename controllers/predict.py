@@ -1,7 +1,7 @@
 """The paper's law on states predicted over a known control delay (``paper-predict``).
 
 When the set-point computed from the state sampled at step n reaches the plant D control
-periods later (``[sim].delay_steps``, :mod:`cosim.delay`), the law of
+periods later (``[sim].delay_steps``, :mod:`cosim.loop.delay`), the law of
 :mod:`controllers.paper` acts on a state D periods old. This variant evaluates it on the
 state predicted for the time its set-point will start to be applied, :math:`t_n + D T`
 (T the control period): a state predictor over a known delay, the standard remedy.
@@ -23,7 +23,7 @@ Each normal agent i makes its own prediction (local ENU; positions m, velocities
 
   (:func:`predict_states`). The pipe starts with zero accelerations, as the delay line
   does, and holds the set-points as the link carries them (rounded to float32, as
-  :func:`cosim.runloop.setpoint_precision` does).
+  :func:`cosim.loop.runloop.setpoint_precision` does).
 
 The paper's law, (b3) for Layer 2 and (u3) for Layer 3, is then evaluated for agent i's
 row on agent i's predicted state: the pair geometry of the predicted positions and

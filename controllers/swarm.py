@@ -12,7 +12,7 @@ the sample period. It never touches files, sockets or clocks.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -20,7 +20,7 @@ from .cage import Cage, cage_bound_H_bar, lyapunov_H, make_cage
 from .config import FlockingConfig
 from .estimator import ParameterEstimator
 from .graph import Geometry, geometry
-from .law import LawSample, LawSetup
+from .law import LawSample, LawSetup, StepInfo
 from .layers import Layers, assign_layers
 from .conventional import conventional_accel
 from .malicious import (MaliciousAgent, acting_agent, malicious_accel, regressor,
@@ -34,24 +34,6 @@ __all__ = ["CONTROLLERS", "FlockingConfig", "MaliciousGroup", "StepInfo", "Swarm
 
 #: the registered laws' names (:func:`controllers.registry.law_names` at import)
 CONTROLLERS = law_names()
-
-
-@dataclass
-class StepInfo:
-    """What one evaluation computed, for metrics and telemetry (no copies made).
-
-    ``H``, ``k_hat`` and ``malicious_nbrs`` are the first malicious agent's;
-    ``H_each`` and ``k_hat_each`` map every malicious id whose estimator was advanced
-    to its H and k_hat.
-    """
-
-    geo: Geometry
-    u_mps2: np.ndarray
-    H: float = float("nan")
-    k_hat: np.ndarray | None = None
-    malicious_nbrs: np.ndarray | None = None
-    H_each: dict = field(default_factory=dict)
-    k_hat_each: dict = field(default_factory=dict)
 
 
 @dataclass

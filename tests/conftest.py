@@ -9,10 +9,10 @@ import pytest
 
 import numpy as np
 
-from cosim.compiled import compile_bytecode
+from cosim.loop.compiled import compile_bytecode
 from cosim.plants.registry import PlantSpec, get_plant, register_plant, unregister_plant
 from cosim.run import RunOptions, execute
-from cosim.scenario import load_scenario, parse_scenario
+from cosim.config.scenario import load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"

@@ -1,4 +1,5 @@
-"""The project's bytecode is written once before a fan-out (cosim.compiled.compile_bytecode)."""
+"""The project's bytecode is written once before a fan-out
+(cosim.loop.compiled.compile_bytecode)."""
 from __future__ import annotations
 
 import importlib.util
@@ -7,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from cosim.compiled import compile_bytecode
+from cosim.loop.compiled import compile_bytecode
 
 ROOT = Path(__file__).resolve().parents[1]
 DIALECT = ROOT / "cosim" / "transport" / "dialect" / "cosim.py"

@@ -8,9 +8,9 @@ import pytest
 
 from controllers.registry import get_law, law_names
 from controllers.swarm import SwarmController, preset
-from cosim.initial import initial_state
+from cosim.config.initial import initial_state
 from cosim.plants.ideal import IdealPlant
-from cosim.scenario import load_scenario
+from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS
 
@@ -88,8 +88,8 @@ def test_rows_subset_and_reporting():
 def test_two_malicious_rows_equal_the_whole_swarm():
     """Two malicious agents (each its own Layer 2, cage and estimator; generated, 11 UAVs,
     the second with its own gains): one row equals the whole swarm too."""
-    from cosim.generate import generate
-    from cosim.scenario import parse_scenario
+    from cosim.config.generate import generate
+    from cosim.config.scenario import parse_scenario
 
     text11 = generate(11, malicious=2, base_scenario_path=SCENARIOS / "paper_13uav.toml")
     sc = parse_scenario(text11 + "\n[malicious.1]\nk_v = 0.0\nk_a = 40.0\nk_r = 0.0\n")

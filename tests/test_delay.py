@@ -1,4 +1,4 @@
-"""The control delay ([sim].delay_steps, cosim.delay) and the delay-compensated law
+"""The control delay ([sim].delay_steps, cosim.loop.delay) and the delay-compensated law
 (paper-predict, controllers.predict), in process.
 
 ::
@@ -25,8 +25,8 @@ import pytest
 from controllers.predict import predict_states
 from controllers.swarm import SwarmController, preset
 from cosim.cli import main
-from cosim.initial import initial_state
-from cosim.scenario import apply_overrides, load_scenario
+from cosim.config.initial import initial_state
+from cosim.config.scenario import apply_overrides, load_scenario
 
 from .conftest import SCENARIOS, run_scenario
 

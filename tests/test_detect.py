@@ -29,9 +29,9 @@ from controllers.malicious import MaliciousGains, malicious_accel, regressor
 from controllers.registry import preset
 from controllers.swarm import SwarmController
 from cosim.errors import ScenarioError
-from cosim.initial import initial_state
+from cosim.config.initial import initial_state
 from cosim.run import RunOptions, execute
-from cosim.scenario import apply_overrides, load_scenario, parse_scenario
+from cosim.config.scenario import apply_overrides, load_scenario, parse_scenario
 
 from .conftest import ROOT, SCENARIOS
 

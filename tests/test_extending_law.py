@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from controllers.registry import LAWS, LawSpec, get_law, law_names, register_law
-from cosim.initial import initial_state
-from cosim.scenario import load_scenario
+from cosim.config.initial import initial_state
+from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS, run_scenario
 

@@ -17,7 +17,7 @@ import pytest
 
 from cosim.plants.base import PlantState
 from cosim.plants.registry import PlantSpec, get_plant, register_plant, unregister_plant
-from cosim.scenario import load_scenario
+from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS, run_scenario
 

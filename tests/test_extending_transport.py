@@ -1,4 +1,4 @@
-"""Extending: a new transport is one registry entry (cosim.transports).
+"""Extending: a new transport is one registry entry (cosim.run.transports).
 
 A toy transport, ``tap``: the in-process plant behind a wire that counts every command
 and state crossing it (what a transport's counters would report), registered in a few
@@ -10,8 +10,8 @@ from __future__ import annotations
 import pytest
 
 from cosim.plants.registry import get_plant
-from cosim.scenario import load_scenario
-from cosim.transports import register_transport, start_transport, unregister_transport
+from cosim.config.scenario import load_scenario
+from cosim.run.transports import register_transport, start_transport, unregister_transport
 
 from .conftest import SCENARIOS, run_scenario
 
@@ -38,7 +38,7 @@ class TapPlant:
         self.plant.close()
 
 
-def start_tap(s):  # a cosim.transports.TransportSetup
+def start_tap(s):  # a cosim.run.transports.TransportSetup
     plant = get_plant(s.plant_kind).make(s.sc, s.init, s.dt_s, s.seed, None)
     return TapPlant(plant), s.controller
 

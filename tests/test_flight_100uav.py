@@ -22,10 +22,10 @@ import numpy as np
 import pytest
 
 from controllers.swarm import SwarmController, preset
-from cosim.initial import InitialState, initial_state
+from cosim.config.initial import InitialState, initial_state
 from cosim.plants.registry import make_plant
-from cosim.runloop import setpoint_precision
-from cosim.scenario import apply_overrides, load_scenario
+from cosim.loop.runloop import setpoint_precision
+from cosim.config.scenario import apply_overrides, load_scenario
 
 from .conftest import SCENARIOS
 

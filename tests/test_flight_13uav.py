@@ -13,7 +13,7 @@ import pytest
 
 from cosim.flight.params import AircraftParams
 from cosim.plants.flight import CommandLimiter, params_path
-from cosim.scenario import load_scenario
+from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS, run_scenario
 
@@ -202,7 +202,7 @@ def test_altitude_rule_turns_a_planar_success_into_altitude_lost(tmp_path):
 
 
 def test_altitude_deviation_and_classify():
-    from cosim.metrics import altitude_deviation, classify  # noqa: PLC0415
+    from cosim.measure.metrics import altitude_deviation, classify  # noqa: PLC0415
 
     alt = np.array([[100.0, 120.0], [100.5, 108.0], [97.0, 121.0]])
     assert altitude_deviation(alt) == pytest.approx(12.0)
@@ -221,7 +221,7 @@ def test_turbulence_follows_the_run_seed_and_the_uav_id():
     """--seed sets the JSBSim gusts (same seed, same gusts; another seed, others), and a
     plant of one UAV k (what a plant process builds) gets UAV k's gusts of the swarm."""
     pytest.importorskip("jsbsim")
-    from cosim.initial import InitialState, initial_state  # noqa: PLC0415
+    from cosim.config.initial import InitialState, initial_state  # noqa: PLC0415
     from cosim.plants.flight import make_plant  # noqa: PLC0415
 
     sc = load_scenario(SCENARIOS / "flight_13uav.toml")
@@ -253,7 +253,7 @@ def test_state_without_extras_is_the_same_motion(kind):
     positions and velocities as state() and no extras."""
     if kind == "jsbsim":
         pytest.importorskip("jsbsim")
-    from cosim.initial import initial_state  # noqa: PLC0415
+    from cosim.config.initial import initial_state  # noqa: PLC0415
     from cosim.plants.flight import make_plant  # noqa: PLC0415
 
     sc = load_scenario(SCENARIOS / "flight_13uav.toml")

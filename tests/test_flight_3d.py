@@ -25,10 +25,10 @@ import pytest
 
 from controllers.registry import preset
 from controllers.swarm import SwarmController
-from cosim.initial import initial_state
+from cosim.config.initial import initial_state
 from cosim.plants.registry import make_plant
 from cosim.run import RunOptions, execute
-from cosim.scenario import load_scenario
+from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS, edited, inproc_and_udp
 

@@ -1,8 +1,8 @@
-"""Generated scenarios (cosim.generate, ``cosim generate``).
+"""Generated scenarios (cosim.config.generate, ``cosim generate``).
 
 Each layout, for several N and seeds, is checked against Assumptions 2-4 with the
 distances and the graph recomputed here (not with the project's checks), then loaded
-with cosim.scenario.load_scenario; a generated 20-UAV swarm is run for 2 s.
+with cosim.config.scenario.load_scenario; a generated 20-UAV swarm is run for 2 s.
 """
 from __future__ import annotations
 
@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 import cosim.cli
-from cosim.generate import LAYOUTS, MAX_N, generate
+from cosim.config.generate import LAYOUTS, MAX_N, generate
 from cosim.run import RunOptions, execute
-from cosim.initial import initial_state
-from cosim.scenario import load_scenario, parse_scenario
+from cosim.config.initial import initial_state
+from cosim.config.scenario import load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "scenarios" / "paper_13uav.toml"
@@ -98,9 +98,9 @@ def test_lattice_interior_agents_have_eight_neighbours():
 
 
 def _cli(monkeypatch, argv):
-    if "cosim.cli_generate" not in cosim.cli.SUBCOMMAND_MODULES:
+    if "cosim.cli.generate" not in cosim.cli.SUBCOMMAND_MODULES:
         monkeypatch.setattr(cosim.cli, "SUBCOMMAND_MODULES",
-                            cosim.cli.SUBCOMMAND_MODULES + ("cosim.cli_generate",))
+                            cosim.cli.SUBCOMMAND_MODULES + ("cosim.cli.generate",))
     return cosim.cli.main(argv)
 
 

@@ -131,8 +131,8 @@ def test_degree_weighted_adaptive_controller_equals_the_numpy_formulation(guard)
 def test_degree_weighted_sparse_path_is_bit_equal():
     """The weight on a generated 100-UAV lattice: all-pairs and candidate-pairs kernels
     agree to the bit at every step (as tests/test_neighbours.py checks unweighted)."""
-    from cosim.generate import generate
-    from cosim.scenario import parse_scenario
+    from cosim.config.generate import generate
+    from cosim.config.scenario import parse_scenario
 
     from .conftest import SCENARIOS
     from .test_neighbours import _lockstep
@@ -200,9 +200,9 @@ def test_regressor_estimator_and_H_equal_the_numpy_formulation(sign):
 
 
 def test_sample_checks_equal_the_numpy_bookkeeping():
-    """The run loop's compiled per-sample pass (cosim.metrics.sample_checks) against the
+    """The run loop's compiled per-sample pass (cosim.measure.metrics.sample_checks) against the
     numpy expressions it replaces, and its non-finite detection."""
-    from cosim.metrics import sample_checks
+    from cosim.measure.metrics import sample_checks
 
     rng = np.random.default_rng(8)
     initial = None

@@ -7,9 +7,9 @@ import pytest
 
 from controllers.swarm import SwarmController, preset
 from cosim.errors import ScenarioError
-from cosim.initial import initial_state
+from cosim.config.initial import initial_state
 from cosim.plants.ideal import IdealPlant
-from cosim.scenario import load_scenario, parse_scenario
+from cosim.config.scenario import load_scenario, parse_scenario
 
 from .conftest import SCENARIOS
 

@@ -17,8 +17,8 @@ import pytest
 from controllers.malicious import MaliciousGains, scheduled_gains
 from controllers.swarm import SwarmController
 from cosim.errors import ScenarioError
-from cosim.initial import initial_state
-from cosim.scenario import apply_overrides, load_scenario
+from cosim.config.initial import initial_state
+from cosim.config.scenario import apply_overrides, load_scenario
 
 from .conftest import SCENARIOS
 

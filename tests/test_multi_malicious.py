@@ -23,10 +23,10 @@ import pytest
 
 from controllers.layers import AssumptionViolation, assign_layers, layer_conflicts
 from cosim.errors import ScenarioError
-from cosim.generate import generate
-from cosim.initial import initial_state
-from cosim.metrics import malicious_in_hull
-from cosim.scenario import load_scenario, parse_scenario
+from cosim.config.generate import generate
+from cosim.config.initial import initial_state
+from cosim.measure.metrics import malicious_in_hull
+from cosim.config.scenario import load_scenario, parse_scenario
 
 from .conftest import ROOT, SCENARIOS, run_scenario
 
@@ -182,7 +182,7 @@ def test_shipped_scenario_closes_both_cages(shipped_run):
 
 
 def test_recording_and_figure_show_each_cage(shipped_run):
-    from cosim.report import _cages
+    from cosim.output.report import _cages
 
     from .test_recording import _contents
 
@@ -235,7 +235,7 @@ def test_telemetry_and_figure_have_every_malicious_agents_estimate(shipped_run, 
     import pyarrow.parquet as pq
     from matplotlib.figure import Figure
 
-    from cosim import report
+    from cosim.output import report
 
     _, s = shipped_run
     sw = pq.read_table(s["out"] / "swarm.parquet").to_pydict()

@@ -21,13 +21,13 @@ from controllers import neighbours
 from controllers.graph import geometry
 from controllers.neighbours import NeighbourSearch, SparseGeometry, use_sparse
 from controllers.swarm import SwarmController, preset
-from cosim.generate import generate
-from cosim.initial import initial_state
-from cosim.metrics import sample_checks
+from cosim.config.generate import generate
+from cosim.config.initial import initial_state
+from cosim.measure.metrics import sample_checks
 from cosim.plants.ideal import IdealPlant
 from cosim.run import RunOptions, execute
-from cosim.runloop import _SparseChecks, setpoint_precision
-from cosim.scenario import load_scenario, parse_scenario
+from cosim.loop.runloop import _SparseChecks, setpoint_precision
+from cosim.config.scenario import load_scenario, parse_scenario
 
 from .conftest import SCENARIOS
 

@@ -34,7 +34,7 @@ from cosim.net.common import free_base_port
 from cosim.net.common import agent_state
 from cosim.transport.messages import encode_viewer_messages
 from cosim.run import RunOptions, execute
-from cosim.scenario import load_scenario
+from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS
 

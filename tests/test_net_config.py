@@ -17,7 +17,7 @@ from cosim.errors import ScenarioError
 from cosim.net.common import free_base_port, processes_mentioning
 from cosim.net.orchestrator import NetOptions
 from cosim.run import RunOptions, execute
-from cosim.scenario import load_scenario, parse_scenario
+from cosim.config.scenario import load_scenario, parse_scenario
 
 from .conftest import SCENARIOS
 
@@ -66,7 +66,8 @@ def test_parse_errors_name_the_key(body, message):
 
 
 def _run_parser():
-    from cosim import cli, cli_net
+    from cosim import cli
+    from cosim.cli import net as cli_net
 
     ap = argparse.ArgumentParser(prog="cosim")
     sub = ap.add_subparsers(dest="command", required=True)
@@ -184,7 +185,7 @@ def test_one_default_per_setting_for_cosim_run_cosim_plant_and_the_schema():
     back after as long as one started by ``cosim run``, and the scenario schema's [net]
     defaults are NetOptions'."""
     from cosim.net.options import SCENARIO_KEYS, net_default
-    from cosim.scenario import SCHEMA
+    from cosim.config.scenario import SCHEMA
 
     ap = _run_parser()
     plant = ap.parse_args(["plant", "x.toml", "--id", "0"])

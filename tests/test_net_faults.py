@@ -39,10 +39,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cosim.generate import generate
+from cosim.config.generate import generate
 from cosim.net.common import free_base_port, processes_mentioning
 from cosim.run import RunOptions, execute
-from cosim.scenario import load_scenario, parse_scenario
+from cosim.config.scenario import load_scenario, parse_scenario
 from cosim.net.fuzzing import send_fuzz
 from cosim.transport.codec import LinkCounters, Mavlink2Codec
 
@@ -318,7 +318,7 @@ def test_a_signal_while_a_udp_run_writes_its_telemetry_waits_for_it(scenario_50h
     telemetry and summary.json. SIGTERM did not: the start-up's handler, put back when the
     processes had been stopped, left SIGTERM's default there, which killed the run in the
     middle of writing its data."""
-    from cosim.telemetry import TelemetryBuffer
+    from cosim.output.telemetry import TelemetryBuffer
 
     real_write = TelemetryBuffer.write
 

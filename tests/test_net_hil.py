@@ -106,7 +106,7 @@ def test_an_external_controller_started_by_hand_joins_the_lock_step(scenario_50h
     """``--external controller0``: the orchestrator prints the command line and waits; we
     start it ourselves (as on another board). The run still reproduces the in-process one."""
     from cosim.run import RunOptions, execute
-    from cosim.scenario import load_scenario
+    from cosim.config.scenario import load_scenario
 
     from .test_net_faults import _QUIET_OUTPUTS, N, _none_left
 

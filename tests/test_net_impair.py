@@ -34,7 +34,7 @@ from cosim.net.impair import (
     parse_impair_spec,
     summarise_links,
 )
-from cosim.scenario import apply_overrides, check_impair_table, load_scenario, parse_scenario
+from cosim.config.scenario import apply_overrides, check_impair_table, load_scenario, parse_scenario
 from cosim.transport.codec import Mavlink2Codec
 from cosim.transport.messages import AgentState, encode_state
 from cosim.transport.outbox import Outbox
@@ -305,7 +305,7 @@ def test_impair_replaces_the_scenarios_keys_one_by_one_and_is_recorded_as_an_ove
 def cli_args(argv):
     import argparse
 
-    from cosim import cli_net
+    from cosim.cli import net as cli_net
 
     ap = argparse.ArgumentParser(prog="cosim")
     sub = ap.add_subparsers(dest="command", required=True)

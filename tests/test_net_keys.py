@@ -35,7 +35,7 @@ from cosim.errors import ScenarioError
 from cosim.net.common import free_base_port
 from cosim.net.runkey import RunKey
 from cosim.run import RunOptions, execute
-from cosim.scenario import load_scenario
+from cosim.config.scenario import load_scenario
 from cosim.transport.codec import Mavlink2Codec, resign_frame, signing_time_now
 from cosim.transport.keys import derive_uav_key, derive_uav_keys, key_from_file
 from cosim.transport.messages import (

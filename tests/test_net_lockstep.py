@@ -20,7 +20,7 @@ import pytest
 
 from cosim.net.common import free_base_port, processes_mentioning
 from cosim.run import RunOptions, execute
-from cosim.scenario import load_scenario
+from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS, inproc_and_udp
 

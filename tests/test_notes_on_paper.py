@@ -2,7 +2,7 @@
 import numpy as np
 import pyarrow.parquet as pq
 
-from cosim.scenario import load_scenario
+from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS, edited, run_scenario
 

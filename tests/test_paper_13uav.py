@@ -9,7 +9,7 @@
 """
 import numpy as np
 
-from cosim.scenario import load_scenario
+from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS, run_scenario
 

@@ -13,9 +13,9 @@ import pytest
 
 from controllers.paper_fused import FusedPaperStep
 from controllers.swarm import SwarmController, preset
-from cosim.initial import initial_state
+from cosim.config.initial import initial_state
 from cosim.plants.ideal import IdealPlant
-from cosim.scenario import apply_overrides, load_scenario
+from cosim.config.scenario import apply_overrides, load_scenario
 
 from .conftest import SCENARIOS
 

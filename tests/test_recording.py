@@ -19,8 +19,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from cosim.recording import FOLLOW_HALF_M, TRAIL_S, recording_id, recording_name
-from cosim.scenario import load_scenario
+from cosim.output.recording import FOLLOW_HALF_M, TRAIL_S, recording_id, recording_name
+from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS, run_scenario
 
@@ -326,7 +326,7 @@ def test_no_record(tmp_path):
 
 
 def test_replay_says_how_to_install_a_missing_viewer(recorded, monkeypatch, capsys):
-    from cosim import cli_report
+    from cosim.cli import report as cli_report
     from cosim.cli import main
 
     out, _ = recorded
@@ -337,7 +337,7 @@ def test_replay_says_how_to_install_a_missing_viewer(recorded, monkeypatch, caps
 
 
 def test_replay_starts_the_viewer_on_the_recording(recorded, monkeypatch):
-    from cosim import cli_report
+    from cosim.cli import report as cli_report
     from cosim.cli import main
 
     out, _ = recorded
@@ -390,7 +390,7 @@ def _alive(pid: int) -> bool:
 def test_replay_web_serves_the_viewer_and_stops_on_ctrl_c(recorded):
     """``cosim replay DIR --web`` prints the URL, serves rerun's web viewer page on it,
     and on SIGINT stops the viewer, exits 130 without a traceback, leaves no process."""
-    from cosim.cli_report import find_viewer
+    from cosim.cli.report import find_viewer
 
     if find_viewer() is None:
         pytest.skip("no rerun viewer")

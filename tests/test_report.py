@@ -7,8 +7,8 @@ import json
 import pytest
 
 from cosim.cli import main
-from cosim.report import FIGURES
-from cosim.scenario import load_scenario
+from cosim.output.report import FIGURES
+from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS, run_scenario
 
@@ -84,7 +84,7 @@ def test_run_writes_the_report_unless_no_report(tmp_path):
     assert not list((tmp_path / "b").glob("*.png"))
 
 
-# --- progress bar (cosim.progress): on a terminal only, silent otherwise
+# --- progress bar (cosim.output.progress): on a terminal only, silent otherwise
 
 class _Tty(io.StringIO):
     def isatty(self):
@@ -92,7 +92,7 @@ class _Tty(io.StringIO):
 
 
 def test_progress_only_on_a_terminal_and_not_quiet():
-    from cosim.progress import ProgressBar, make_progress
+    from cosim.output.progress import ProgressBar, make_progress
 
     assert make_progress(75.0, "x", {}, stream=io.StringIO()) is None
     assert make_progress(75.0, "x", {}, quiet=True, stream=_Tty()) is None
@@ -100,7 +100,7 @@ def test_progress_only_on_a_terminal_and_not_quiet():
 
 
 def test_progress_line_shows_time_rtf_and_outcome(monkeypatch):
-    from cosim.progress import make_progress
+    from cosim.output.progress import make_progress
 
     monkeypatch.setenv("COLUMNS", "200")       # the line is cut to the terminal's width
 
@@ -171,7 +171,7 @@ def test_report_draws_a_run_that_went_non_finite(two_runs, tmp_path, capsys):
 
 
 def test_report_writes_all_figures_or_none(two_runs, tmp_path, capsys, monkeypatch):
-    from cosim import report
+    from cosim.output import report
 
     d = _copy_run(two_runs["paper"], tmp_path / "r")
 
@@ -233,7 +233,7 @@ def test_figure_titles_carry_the_run_id(two_runs, tmp_path, monkeypatch):
 def test_a_failed_report_leaves_the_previous_figures_as_they_were(two_runs, tmp_path, capsys,
                                                                    monkeypatch):
     """Nothing lost on failure: figures are drawn beside the old ones, then swapped in."""
-    from cosim import report
+    from cosim.output import report
 
     d = _copy_run(two_runs["paper"], tmp_path / "r")
     before = {f: f"the previous {f}".encode() for f in FIGURES}
@@ -271,13 +271,13 @@ def test_report_draws_a_run_non_finite_from_its_second_sample(two_runs, tmp_path
         pq.write_table(pa.table(cols), d / name)
     assert main(["report", str(d)]) == 0, capsys.readouterr().err
     assert all(_is_png(d / f) for f in FIGURES)
-    from cosim.report import write_comparison
+    from cosim.output.report import write_comparison
 
     assert _is_png(write_comparison(d, two_runs["paper"]))
 
 
 def test_axis_limits_are_none_unless_both_ends_are_finite():
-    from cosim.report import _finite_lim
+    from cosim.output.report import _finite_lim
 
     for lo, hi in [(float("nan"), 1.0), (0.0, float("inf")), (float("-inf"), float("nan"))]:
         assert _finite_lim(lo, hi, 0.1) is None
@@ -291,7 +291,7 @@ def test_the_cage_legend_asks_the_law_registry():
     wmsr), and claims nothing about a law this process does not know."""
     from controllers.registry import law_names
 
-    from cosim.report import _law_flag
+    from cosim.output.report import _law_flag
 
     flies = {name: _law_flag({"controller": name}, "cage") for name in law_names()}
     # paper-detect builds its cages online around the UAVs it flags, so the desired cage of

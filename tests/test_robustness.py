@@ -12,7 +12,7 @@ import pytest
 from cosim.cli import main
 from cosim.errors import ScenarioError
 from cosim.run import RunOptions, default_out_dir
-from cosim.scenario import apply_overrides, load_scenario, parse_scenario
+from cosim.config.scenario import apply_overrides, load_scenario, parse_scenario
 
 from .conftest import SCENARIOS
 

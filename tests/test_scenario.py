@@ -5,8 +5,8 @@ import sys
 import pytest
 
 from cosim.errors import ScenarioError
-from cosim.initial import initial_state
-from cosim.scenario import load_scenario, parse_scenario
+from cosim.config.initial import initial_state
+from cosim.config.scenario import load_scenario, parse_scenario
 
 from .conftest import SCENARIOS, edited
 

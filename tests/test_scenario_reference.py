@@ -2,7 +2,7 @@
 from pathlib import Path
 
 from cosim.cli import main
-from cosim.scenario_reference import missing_meanings, reference_text
+from cosim.config.reference import missing_meanings, reference_text
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "scenario.md"
 

@@ -22,8 +22,8 @@ import pytest
 
 from cosim.cli import main
 from cosim.errors import ScenarioError
-from cosim.scenario import SCHEMA, _toml_value, apply_overrides, load_scenario
-from cosim.summary import OUTCOMES
+from cosim.config.scenario import SCHEMA, _toml_value, apply_overrides, load_scenario
+from cosim.output.summary import OUTCOMES
 
 from .conftest import SCENARIOS
 

@@ -1,4 +1,4 @@
-"""The in-process set-point loss ([sim].setpoint_loss, cosim.loss).
+"""The in-process set-point loss ([sim].setpoint_loss, cosim.loop.loss).
 
 ::
 
@@ -21,9 +21,9 @@ import pyarrow.parquet as pq
 import pytest
 
 from cosim.cli import main
-from cosim.delay import DelayedPlant
-from cosim.loss import SetpointLoss, hold_steps, loss_rng
-from cosim.scenario import apply_overrides, load_scenario
+from cosim.loop.delay import DelayedPlant
+from cosim.loop.loss import SetpointLoss, hold_steps, loss_rng
+from cosim.config.scenario import apply_overrides, load_scenario
 
 from .conftest import SCENARIOS, run_scenario
 

@@ -20,9 +20,9 @@ import pytest
 
 from cosim.errors import RunAborted
 from cosim.run import RunOptions, StopRequest, execute, handle_signals
-from cosim.rundir import load_run
-from cosim.scenario import load_scenario
-from cosim.summary import OUTCOMES
+from cosim.output.rundir import load_run
+from cosim.config.scenario import load_scenario
+from cosim.output.summary import OUTCOMES
 
 from .conftest import ROOT, SCENARIOS
 
@@ -89,7 +89,7 @@ def test_a_second_signal_changes_nothing_written_and_no_traceback(tmp_path):
 
 def test_a_signal_while_the_figures_are_drawn_abandons_them(tmp_path, monkeypatch):
     """The run ended; a signal during the figures leaves the data and no figure at all."""
-    from cosim import report
+    from cosim.output import report
 
     real_fig6 = report.fig6
 
@@ -189,9 +189,9 @@ def test_an_interrupt_half_way_through_a_sample_keeps_the_samples_recorded_whole
     compiled code (a controller process exited 1 that way in CI; such a run ended
     "diverged")."""
     from cosim.plants.registry import get_plant
-    from cosim.transports import register_transport, unregister_transport
+    from cosim.run.transports import register_transport, unregister_transport
 
-    def start(s):   # a cosim.transports.TransportSetup
+    def start(s):   # a cosim.run.transports.TransportSetup
         plant = get_plant(s.plant_kind).make(s.sc, s.init, s.dt_s, s.seed, None)
         return _CtrlCWhileRecording(plant, at_sample=6, wrapped=wrapped), s.controller
 
@@ -230,8 +230,8 @@ def test_a_signal_after_the_loop_waits_for_the_data(tmp_path, monkeypatch, durin
     written, and lose the whole run: it now waits for the telemetry and summary.json, then
     the run exits 130 without the recording and figures."""
     from cosim.plants.registry import get_plant
-    from cosim.telemetry import TelemetryBuffer
-    from cosim.transports import register_transport, unregister_transport
+    from cosim.output.telemetry import TelemetryBuffer
+    from cosim.run.transports import register_transport, unregister_transport
 
     if during == "the telemetry's write":
         real_write = TelemetryBuffer.write

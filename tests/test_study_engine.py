@@ -21,9 +21,9 @@ from pathlib import Path
 
 import pytest
 
-from cosim import cli_sweep
+from cosim.cli import sweep as cli_sweep
 from cosim.run import RunOptions, execute
-from cosim.scenario import load_scenario
+from cosim.config.scenario import load_scenario
 from cosim.study import load_study, parse_study
 from cosim.study.engine import run_study
 from cosim.study.results import read_results
@@ -185,7 +185,7 @@ def test_interrupt_keeps_finished_runs_and_leaves_no_process(tmp_path, sig, grou
                      '[set]\n"sim.output_rate_hz" = 10\n'
                      '[grid]\n"scenario.duration_s" = [1.0, 100000.0]\n')
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli_sweep", str(study), "--workers",
+    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli.sweep", str(study), "--workers",
                              "2", "--out", str(out), "--quiet"], cwd=ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)

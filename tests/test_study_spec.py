@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from cosim import cli_sweep
+from cosim.cli import sweep as cli_sweep
 from cosim.errors import ScenarioError
-from cosim.scenario import load_scenario
+from cosim.config.scenario import load_scenario
 from cosim.study import StudyError, load_study, parse_study
 from cosim.study.overrides import apply_overrides, scenario_toml
 from cosim.study.results import wilson_interval

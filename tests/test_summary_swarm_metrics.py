@@ -5,8 +5,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from cosim import swarm_metrics
-from cosim.scenario import load_scenario
+from cosim.measure import swarm_metrics
+from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS, run_scenario
 

@@ -1,4 +1,4 @@
-"""The swarm metrics (cosim.swarm_metrics) against examples worked by hand."""
+"""The swarm metrics (cosim.measure.swarm_metrics) against examples worked by hand."""
 from __future__ import annotations
 
 import math
@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim import swarm_metrics as sm
+from cosim.measure import swarm_metrics as sm
 
 
 def one(x):
@@ -149,12 +149,12 @@ def test_union_counts_components_like_a_graph_search():
 
 
 def test_the_run_loops_compiled_sample_metrics_are_the_metrics_modules():
-    """cosim.runloop._sample_numbers (the telemetry row's spread, containment and max |u|
-    in one call) against cosim.metrics.velocity_spread, containment_error and numpy's
+    """cosim.loop.runloop._sample_numbers (the telemetry row's spread, containment and max |u|
+    in one call) against cosim.measure.metrics.velocity_spread, containment_error and numpy's
     max of row norms: equal to the bit on random states of 2-D and 3-D swarms of 5 to 1000
     agents at scales from 1 to 1e5; NaN where a NaN is."""
-    from cosim.metrics import containment_error, velocity_spread
-    from cosim.runloop import _sample_numbers
+    from cosim.measure.metrics import containment_error, velocity_spread
+    from cosim.loop.runloop import _sample_numbers
 
     rng = np.random.default_rng(11)
     for _ in range(400):

@@ -35,11 +35,11 @@ from controllers.cage3d import (
 )
 from controllers.malicious import MaliciousGains, balance_point
 from controllers.potentials import bounded_gradient_factors
-from cosim.generate import generate
-from cosim.initial import initial_state
-from cosim.metrics import classify, malicious_in_hull
+from cosim.config.generate import generate
+from cosim.config.initial import initial_state
+from cosim.measure.metrics import classify, malicious_in_hull
 from cosim.run import RunOptions, execute
-from cosim.scenario import load_scenario
+from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS
 
@@ -300,9 +300,9 @@ def test_a_short_run_of_paper_13uav_3d_closes_the_cage(tmp_path):
 
 # ---------------------------------------------------------------- bad input
 def _cli(monkeypatch, argv):
-    if "cosim.cli_generate" not in cosim.cli.SUBCOMMAND_MODULES:
+    if "cosim.cli.generate" not in cosim.cli.SUBCOMMAND_MODULES:
         monkeypatch.setattr(cosim.cli, "SUBCOMMAND_MODULES",
-                            cosim.cli.SUBCOMMAND_MODULES + ("cosim.cli_generate",))
+                            cosim.cli.SUBCOMMAND_MODULES + ("cosim.cli.generate",))
     return cosim.cli.main(argv)
 
 
@@ -364,7 +364,7 @@ def test_the_point_mass_flies_3d_on_the_full_inverse(tmp_path):
     frame (z = altitude - [initial].altitude_m); the extra alt_m is the altitude."""
     import pyarrow.parquet as pq
 
-    from cosim.scenario import parse_scenario
+    from cosim.config.scenario import parse_scenario
 
     sc = parse_scenario(_flight_3d_text(), "flight_13uav_3d")
     summary, code = execute(sc, RunOptions(plant="pointmass", duration_s=3.0,

@@ -185,7 +185,7 @@ def test_heartbeats_and_timesync():
 
 def test_run_loop_rounds_commands_like_the_wire():
     """In-process runs hold the same float32-rounded command a set-point carries."""
-    from cosim.runloop import setpoint_precision
+    from cosim.loop.runloop import setpoint_precision
 
     rng = np.random.default_rng(5)
     a = rng.normal(scale=300.0, size=(13, 3))

@@ -18,8 +18,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cosim.recording import cage_edges
-from cosim.scenario import load_scenario
+from cosim.output.recording import cage_edges
+from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS, run_scenario
 
@@ -130,7 +130,7 @@ def _figures(monkeypatch, run_dir) -> dict:
     """{file name: Figure} of the report, drawn but not rendered (savefig captured)."""
     from matplotlib.figure import Figure
 
-    from cosim.report import write_report
+    from cosim.output.report import write_report
 
     figs = {}
     monkeypatch.setattr(Figure, "savefig",
@@ -148,7 +148,7 @@ def test_report_of_a_3d_run_draws_its_height(run3d, monkeypatch):
     """Fig. 6 gets a 3-D panel with each UAV at its (x, y, z) at the snapshot, the
     octahedron's 12 edges; Fig. 4 an altitude row with every UAV's z over time."""
     pytest.importorskip("matplotlib")
-    from cosim.rundir import load_run
+    from cosim.output.rundir import load_run
 
     out, s = run3d
     _, a = load_run(out)

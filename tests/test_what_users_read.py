@@ -1,6 +1,6 @@
 """The numbers and marks a user reads, each against a value worked out by hand.
 
-Headline metrics (cosim.metrics), the outcome rules, Fig. 6's malicious marker,
+Headline metrics (cosim.measure.metrics), the outcome rules, Fig. 6's malicious marker,
 the point-mass plant's saturation counter per control period and the run
 loop's float32 set-point rounding.
 """
@@ -13,7 +13,7 @@ import math
 import numpy as np
 import pytest
 
-from cosim.metrics import (
+from cosim.measure.metrics import (
     altitude_deviation,
     classify,
     containment_error,
@@ -21,7 +21,7 @@ from cosim.metrics import (
     sample_checks,
     velocity_spread,
 )
-from cosim.runloop import run_loop
+from cosim.loop.runloop import run_loop
 
 from .conftest import SCENARIOS, run_scenario
 
@@ -107,7 +107,7 @@ def test_outcome_rules_in_order():
 
 def test_summary_components_name_uav_ids_and_a_split_swarm_is_fragmented(tmp_path):
     """Before: indices of the graph without UAV 6 (0..11, so UAV 12 seemed gone)."""
-    from cosim.scenario import load_scenario, parse_scenario
+    from cosim.config.scenario import load_scenario, parse_scenario
 
     s = run_scenario(load_scenario(SCENARIOS / "paper_13uav.toml"), tmp_path / "a",
                      duration_s=0.1, record=False)
@@ -129,10 +129,10 @@ def test_fig6_draws_the_malicious_marker_at_the_malicious_uav(tmp_path):
     pytest.importorskip("matplotlib")
     from matplotlib.figure import Figure
 
-    from cosim.recording import LAYER_COLORS
-    from cosim.report import SNAPSHOT_T_S, _neighbour_pairs, _pattern_axes
-    from cosim.rundir import load_run
-    from cosim.scenario import load_scenario
+    from cosim.output.recording import LAYER_COLORS
+    from cosim.output.report import SNAPSHOT_T_S, _neighbour_pairs, _pattern_axes
+    from cosim.output.rundir import load_run
+    from cosim.config.scenario import load_scenario
 
     run_scenario(load_scenario(SCENARIOS / "paper_13uav.toml"), tmp_path, duration_s=0.1,
                  record=False)
@@ -165,7 +165,7 @@ def test_pointmass_counts_a_saturation_that_bit_at_an_earlier_substep():
     from cosim.flight.fbl import SATURATION_KINDS
     from cosim.plants.flight import params_path
     from cosim.plants.pointmass import PointMassPlant
-    from cosim.scenario import load_scenario
+    from cosim.config.scenario import load_scenario
 
     sc = load_scenario(SCENARIOS / "flight_13uav.toml")
     plant = PointMassPlant(params_path(sc), pos_m=[[0.0, 0.0], [100.0, 0.0]],

@@ -23,7 +23,7 @@ from controllers.conventional import conventional_accel
 from controllers.graph import geometry
 from controllers.wmsr import kept_mask, trimmed_consensus, wmsr_accel
 from cosim.errors import ScenarioError
-from cosim.scenario import apply_overrides, load_scenario
+from cosim.config.scenario import apply_overrides, load_scenario
 
 from .conftest import SCENARIOS, run_scenario
 

@@ -349,7 +349,7 @@ inverse_kernel = _inverse
 
 def warm_up() -> None:
     """Load the compiled inverse (compiling it on a cold numba cache) before it is needed
-    (:mod:`cosim.compiled`)."""
+    (:mod:`cosim.loop.compiled`)."""
     state = np.array([[0.0, 0.0, 100.0, 30.0, 0.0, 0.0]])
     _inverse(state, np.zeros((1, 3)), np.full(1, 100.0), True, np.ones(16))
 

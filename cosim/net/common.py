@@ -9,7 +9,7 @@ Port layout (loopback by default), for N UAVs and a base port B::
 The router is on ``host``; plant i and controller i may each be on a host of
 their own (``plant_hosts`` / ``controller_hosts``: the address the process
 binds and the others send to). They come from the scenario's ``[net]``
-section (:mod:`cosim.scenario`), overridden key by key by the command line;
+section (:mod:`cosim.config.scenario`), overridden key by key by the command line;
 everything defaults to 127.0.0.1 and B = 14600.
 
 MAVLink identities: UAV i is system ``i + 1`` (plant component 1, controller
@@ -170,8 +170,8 @@ class UavSetup:
 def uav_setup(args) -> UavSetup:
     """Load ``args.scenario``, check ``args.id``, and build the seeded initial state."""
     from cosim.errors import ScenarioError
-    from cosim.initial import initial_state
-    from cosim.scenario import load_scenario
+    from cosim.config.initial import initial_state
+    from cosim.config.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
     i = int(args.id)
@@ -182,7 +182,7 @@ def uav_setup(args) -> UavSetup:
     init = initial_state(sc, seed, args.allow_assumption_violations)
     impair = (sc["net"] or {}).get("impair")
     if getattr(args, "impair", None) is not None:  # the orchestrator's table, complete
-        from cosim.scenario import check_impair_table
+        from cosim.config.scenario import check_impair_table
 
         from .impair import parse_impair_spec
 

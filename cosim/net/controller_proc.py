@@ -33,7 +33,7 @@ import numpy as np
 
 from controllers.registry import check_law_runs
 from controllers.swarm import SwarmController, preset
-from cosim.compiled import warm_up
+from cosim.loop.compiled import warm_up
 from cosim.transport import MavlinkUdpLink
 from cosim.transport.messages import (
     COMPID_CONTROLLER,
@@ -72,7 +72,7 @@ class ControllerNode:
         self.ctrl = SwarmController(preset(sc.flocking_config(), controller), init.pos_m,
                                     init.vel_mps)
         self.rows = (self.i,)  # this UAV's row only (controllers.swarm.SwarmController.step)
-        warm_up(self.ctrl, init, self.dt, self.rows)   # before the clock (cosim.compiled)
+        warm_up(self.ctrl, init, self.dt, self.rows)   # before the clock (cosim.loop.compiled)
         self.sysid = sysid_for_uav(self.i)
         key = load_key_arg(args.key_file, args.no_signing)
         # The command line, else the scenario's [net] (loopback defaults without one; the

@@ -88,7 +88,7 @@ class ImpairParams:
     """The impairment of one link (probabilities per datagram; times in ms).
 
     The defaults are no impairment. Ranges (checked by the scenario schema,
-    :mod:`cosim.scenario`): probabilities in [0, 1), ``ge_p_bg`` in (0, 1] and
+    :mod:`cosim.config.scenario`): probabilities in [0, 1), ``ge_p_bg`` in (0, 1] and
     ``ge_loss_bad`` in [0, 1]; times >= 0.
     """
 
@@ -285,7 +285,7 @@ def summarise_links(links: Mapping[str, Mapping], n: int) -> dict:
 def parse_impair_spec(text: str, what: str = "--impair") -> dict:
     """``"loss=0.2,dup=0.05,states.delay_ms=20"`` -> ``{"loss": 0.2, "dup": 0.05,
     "states": {"delay_ms": 20.0}}`` (names and numbers only: the ranges are the
-    schema's, :func:`cosim.scenario.check_impair_table`)."""
+    schema's, :func:`cosim.config.scenario.check_impair_table`)."""
     out: dict = {}
     for item in (x.strip() for x in text.split(",")):
         if not item:

@@ -3,7 +3,7 @@
 :class:`NetOptions` is the single source of the ``[net]`` defaults: the scenario
 schema's ``[net]`` entries (:data:`SCENARIO_KEYS`, :func:`net_default`), the
 command line of ``cosim run --transport udp``, ``cosim plant`` and ``cosim
-controller`` (:mod:`cosim.cli_net`), and the plant and controller processes
+controller`` (:mod:`cosim.cli.net`), and the plant and controller processes
 all read their defaults here.
 """
 from __future__ import annotations

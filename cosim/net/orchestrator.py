@@ -31,7 +31,7 @@ the router has all N it relays the batch to every controller at once (before
 the run loop evaluates the orchestrator's own law for the metrics); each
 controller computes u_n and sends its set-point to its own plant (and a copy
 to the router, which is what the telemetry records as u); each plant steps
-on set-point n and sends state n + 1. The run loop (:mod:`cosim.runloop`)
+on set-point n and sends state n + 1. The run loop (:mod:`cosim.loop.runloop`)
 is unchanged: the orchestrator gives it a :class:`RemoteSwarmPlant` and a
 :class:`RemoteController`.
 
@@ -82,7 +82,7 @@ from pathlib import Path
 import numpy as np
 
 from controllers.swarm import StepInfo
-from cosim.compiled import compile_bytecode, warm_up
+from cosim.loop.compiled import compile_bytecode, warm_up
 from cosim.errors import ScenarioError, SimulationError, interruption
 from cosim.plants.base import PlantState
 from cosim.plants.registry import WIRE_EXTRAS, get_plant
@@ -110,7 +110,7 @@ def _check_setup(sc, dt: float) -> str:
     if not Path(sc.path).is_file():
         raise ScenarioError(f"--transport udp: the scenario must be a file the processes "
                             f"can load, got {sc.path!r}")
-    from cosim.scenario import apply_overrides, load_scenario
+    from cosim.config.scenario import apply_overrides, load_scenario
 
     path = str(Path(sc.path).resolve())
     on_file = load_scenario(path)

@@ -51,8 +51,8 @@ import time
 
 import numpy as np
 
-from cosim.compiled import warm_up
-from cosim.initial import InitialState
+from cosim.loop.compiled import warm_up
+from cosim.config.initial import InitialState
 from cosim.plants.registry import get_plant
 from cosim.transport import MavlinkUdpLink
 from cosim.transport.messages import (
@@ -102,7 +102,7 @@ class PlantServer:
         # seeded as UAV i of the in-process swarm (the same turbulence, cosim.plants.flight)
         spec = get_plant(kind)  # the same construction as inproc (cosim.plants.registry)
         self.plant = spec.make(sc, _one_uav(init, self.i), self.dt, u.seed, [self.i])
-        warm_up(aircraft=spec.aircraft)   # before the clock (cosim.compiled)
+        warm_up(aircraft=spec.aircraft)   # before the clock (cosim.loop.compiled)
         self.sysid = sysid_for_uav(self.i)
         key = load_key_arg(args.key_file, args.no_signing)
         # The command line, else the scenario's [net] (port and router only if it has one:

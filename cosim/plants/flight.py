@@ -19,7 +19,7 @@ What is taken from the scenario
   the control rate);
 * the altitude ``[initial].altitude_m`` (held by the altitude loop in 2-D);
 * initial horizontal positions, ground speeds and headings from ``init``
-  (:class:`cosim.initial.InitialState`), flight-path angle 0 (paper);
+  (:class:`cosim.config.initial.InitialState`), flight-path angle 0 (paper);
 * in 3-D (``[scenario].dim = 3``) each UAV starts at ``[initial].altitude_m`` + its z
   and the altitude channel is a flocking coordinate: both plants invert the full
   (N, 3) desired acceleration with the flight-path angle
@@ -91,12 +91,7 @@ def _load_params(sc) -> AircraftParams:
 
 
 def _flight(sc) -> dict:
-    fl = sc["flight"]
-    if fl is None:
-        from cosim.scenario import SCHEMA
-
-        fl = {k: d for k, (_, d, _) in SCHEMA["flight"].items()}
-    return fl
+    return sc.section("flight")
 
 
 def _wind_ne(sc, fl) -> tuple[float, float]:
@@ -347,7 +342,7 @@ def _all_finite(pos_m, vel_mps):
 
 
 def warm_up() -> None:
-    """Load the aircraft plants' compiled code (:mod:`cosim.compiled`): the FBL inverse and
+    """Load the aircraft plants' compiled code (:mod:`cosim.loop.compiled`): the FBL inverse and
     the JSBSim plant's point-mass state."""
     from cosim.flight.fbl import warm_up as fbl_warm_up
 

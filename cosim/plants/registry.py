@@ -12,7 +12,7 @@ transports test plant names. The table is a :class:`controllers.table.Registry`
         make=lambda sc, init, dt_s, seed, uav_ids: LagPlant(init.pos_m, init.vel_mps, dt_s)))
 
 ``make(sc, init, dt_s, seed, uav_ids)`` returns a :class:`cosim.plants.base.Plant`
-of the agents in ``init`` (:class:`cosim.initial.InitialState`); ``seed`` is the
+of the agents in ``init`` (:class:`cosim.config.initial.InitialState`); ``seed`` is the
 run's seed (None: the scenario's), ``uav_ids`` the swarm indices of those agents
 (None: 0..N-1; a UDP plant process builds one UAV and passes its id).
 
@@ -20,7 +20,7 @@ run's seed (None: the scenario's), ``uav_ids`` the swarm indices of those agents
 the recorder of a UDP run, by name, from :data:`WIRE_EXTRAS` (``alt_m``: the
 state's z in a planar scenario; ``roll_rad``/``pitch_rad``/``yaw_rad``: its
 attitude). ``aircraft``: the plant uses the aircraft kernels (FBL, point-mass
-state), loaded before the clock starts (:mod:`cosim.compiled`).
+state), loaded before the clock starts (:mod:`cosim.loop.compiled`).
 """
 from __future__ import annotations
 

@@ -7,7 +7,7 @@
 * :mod:`cosim.study.results`: results.parquet, study.md, study.png;
 * :mod:`cosim.study.progress`: progress.json and the terminal bar.
 
-``cosim sweep STUDY.toml`` (:mod:`cosim.cli_sweep`) is the command.
+``cosim sweep STUDY.toml`` (:mod:`cosim.cli.sweep`) is the command.
 """
 from .spec import Study, StudyError, Task, load_study, parse_study
 

@@ -11,7 +11,7 @@ tasks go to that existing cluster instead, unchanged. One task is one run
 * A run that fails is a row with ``status`` "failed" and its error; a worker
   that dies under a task (after ``ALLOWED_FAILURES`` retries on another
   worker, local cluster) is a row with ``status`` "worker_died"; the sweep goes on.
-* Ctrl-C (or SIGTERM, see :mod:`cosim.cli_sweep`) stops the sweep: the
+* Ctrl-C (or SIGTERM, see :mod:`cosim.cli.sweep`) stops the sweep: the
   running tasks are cancelled, the cluster (and its worker processes) closed,
   and the finished rows written; :func:`run_study` returns 130. A run in flight
   on a worker being closed stops at its next telemetry sample (an interrupted
@@ -36,7 +36,7 @@ import uuid
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..plants.registry import get_plant
+from cosim.plants.registry import get_plant
 from .progress import SweepProgress
 from .results import _frame, write_figure, write_markdown, write_results
 from .spec import Study, StudyError, Task
@@ -75,8 +75,8 @@ def warm_numba_cache(study: Study) -> None:
 
     from controllers.swarm import SwarmController, preset
 
-    from ..compiled import compile_bytecode, warm_up
-    from ..initial import initial_state
+    from cosim.loop.compiled import compile_bytecode, warm_up
+    from cosim.config.initial import initial_state
 
     compile_bytecode()
     kinds = {(t.controller, get_plant(t.plant).aircraft) for t in study.tasks}

@@ -1,7 +1,7 @@
 """Scenario overrides ``section.key=VALUE`` and a scenario's TOML text.
 
 :func:`apply_overrides` is the one function the sweep uses to change a
-scenario: ``cosim.scenario.apply_overrides``, the same as ``cosim run --set``
+scenario: ``cosim.config.scenario.apply_overrides``, the same as ``cosim run --set``
 (each VALUE in TOML value syntax, validated by the schema with the same
 ``[section].key`` errors as a scenario file).
 
@@ -15,8 +15,8 @@ import math
 import tomllib
 from typing import Any
 
-from ..errors import ScenarioError
-from ..scenario import Scenario, apply_overrides
+from cosim.errors import ScenarioError
+from cosim.config.scenario import Scenario, apply_overrides
 
 __all__ = ["apply_overrides", "parse_override", "scenario_toml", "toml_value"]
 

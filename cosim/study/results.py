@@ -4,7 +4,7 @@
   the task (index, run_id, controller, plant, transport, seed, one column per
   override ``section.key``), ``status`` (ok / failed / worker_died), the
   ``outcome``, ``success``, the final metrics, min separation, the swarm
-  metrics of :mod:`cosim.swarm_metrics`, run and task times, ``error``.
+  metrics of :mod:`cosim.measure.swarm_metrics`, run and task times, ``error``.
   Written atomically (a reader never sees half a file), after every finished
   run and at the end, in task order.
 * ``study.md``: per group (plant, controller, transport, each grid value) the

@@ -48,9 +48,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ScenarioError
-from ..scenario import SCHEMA, RegistryNames, Scenario, load_scenario
-from ..transports import transport_names
+from cosim.errors import ScenarioError
+from cosim.config.scenario import SCHEMA, RegistryNames, Scenario, load_scenario
+from cosim.run.transports import transport_names
 from .overrides import apply_overrides, toml_value
 
 __all__ = ["Study", "StudyError", "Task", "load_study", "parse_study"]

@@ -9,7 +9,7 @@ Everything a run can raise is caught and recorded in the row (``status``
 written to ``DIR/row.json`` beside the run's ``summary.json``, which is how
 ``--resume`` recognises a finished run.
 
-The swarm metrics (:mod:`cosim.swarm_metrics`) are computed here, after the
+The swarm metrics (:mod:`cosim.measure.swarm_metrics`) are computed here, after the
 run, from the run directory's ``telemetry.parquet`` and ``swarm.parquet``.
 """
 from __future__ import annotations
@@ -24,8 +24,8 @@ from typing import Any
 
 import numpy as np
 
-from .. import swarm_metrics
-from ..transports import get_transport
+from cosim.measure import swarm_metrics
+from cosim.run.transports import get_transport
 from .spec import Task
 
 __all__ = ["UDP_PORT_BLOCKS", "read_finished_row", "row_from_run", "run_task", "udp_base_port"]
@@ -120,7 +120,7 @@ def _scenario_for(task: Task, sc, run_dir: Path):
     """The scenario object to run; udp runs load it from a file in the run directory."""
     if not get_transport(task.transport).networked:
         return sc
-    from ..scenario import load_scenario
+    from cosim.config.scenario import load_scenario
     from .overrides import scenario_toml
 
     path = run_dir / "scenario.toml"
@@ -160,8 +160,8 @@ def run_task(task: Task, sc, run_dir: str, record: bool = False) -> dict:
 
     Returns the results row (a dict of scalars); never raises for a failing run.
     """
-    from ..run import RunOptions, execute
-    from ..runloop import StopRequest
+    from cosim.run import RunOptions, execute
+    from cosim.loop.runloop import StopRequest
 
     os.environ.setdefault("JSBSIM_DEBUG", "0")
     t0 = time.perf_counter()

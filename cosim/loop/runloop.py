@@ -13,7 +13,7 @@ an in-process run and a lock-stepped UDP run apply the very same command
 
 The loop knows nothing of what is behind ``plant`` or ``controller`` (in
 process, or processes over UDP): only these calls. It tracks the run's
-metrics at every sample (:func:`cosim.metrics.sample_checks`, one compiled
+metrics at every sample (:func:`cosim.measure.metrics.sample_checks`, one compiled
 pass), records telemetry every ``output_every`` samples and at the last one (and asks the plant
 for its extras, ``plant.state(extra=True)``, only for those samples) and
 stops early on a non-finite or runaway state (outcome "diverged").
@@ -40,9 +40,9 @@ import numpy as np
 
 from controllers.neighbours import SparseGeometry, lose_edges, min_separation
 
-from .errors import interruption
-from .metrics import containment_error, sample_checks
-from .telemetry import TelemetryBuffer
+from cosim.errors import interruption
+from cosim.measure.metrics import containment_error, sample_checks
+from cosim.output.telemetry import TelemetryBuffer
 
 __all__ = ["LoopResult", "StopRequest", "run_loop", "setpoint_precision"]
 
@@ -177,7 +177,8 @@ def _nanmax(a, b):
 @numba.njit(cache=True, nogil=True)
 def _sample_numbers(pos_m, vel_mps, u_mps2, malicious, layer2, radius_m):
     """(velocity_spread, containment_error, max |u_i|) of one sample in one compiled call:
-    :func:`cosim.metrics.velocity_spread`, :func:`cosim.metrics.containment_error` and
+    :func:`cosim.measure.metrics.velocity_spread`,
+    :func:`cosim.measure.metrics.containment_error` and
     ``max(np.linalg.norm(u, axis=1))`` with numpy's order of operations (the mean over the
     agents summed in id order, each row's squares in component order), to the bit.
     Positions (N, m) m, velocities (N, m) m/s, u (N, m) m/s^2; layer2 (s,) ids."""
@@ -217,7 +218,7 @@ def _adj_row(geo, i: int) -> np.ndarray:
 
 @numba.njit(cache=True, nogil=True)
 def _finite_speed(u_mps2, vel_mps):
-    """(finite, speed_max_mps) as :func:`cosim.metrics.sample_checks` computes them."""
+    """(finite, speed_max_mps) as :func:`cosim.measure.metrics.sample_checks` computes them."""
     total = 0.0
     v2max = 0.0
     for i in range(vel_mps.shape[0]):
@@ -231,7 +232,7 @@ def _finite_speed(u_mps2, vel_mps):
 
 class _Checks:
     """The run loop's per-sample bookkeeping from the first sample's geometry on:
-    :func:`cosim.metrics.sample_checks` on an all-pairs geometry, :class:`_SparseChecks`
+    :func:`cosim.measure.metrics.sample_checks` on an all-pairs geometry, :class:`_SparseChecks`
     on a :class:`controllers.neighbours.SparseGeometry`."""
 
     def __init__(self, geo0, malicious: int, not_l2: np.ndarray):
@@ -256,7 +257,8 @@ class _Checks:
 
 
 class _SparseChecks:
-    """:func:`cosim.metrics.sample_checks` on a :class:`controllers.neighbours.SparseGeometry`:
+    """:func:`cosim.measure.metrics.sample_checks` on a
+    :class:`controllers.neighbours.SparseGeometry`:
     the same results, in O(N k) (the initial edges kept as a CSR, each with a broken flag)."""
 
     def __init__(self, geo0: SparseGeometry):

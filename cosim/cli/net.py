@@ -13,9 +13,9 @@ from typing import NoReturn
 
 from controllers.registry import law_names
 
-from .net.options import CLOCK_NAMES, net_default
-from .plants.registry import plant_names
-from .scenario import RegistryNames
+from cosim.net.options import CLOCK_NAMES, net_default
+from cosim.plants.registry import plant_names
+from cosim.config.scenario import RegistryNames
 
 __all__ = ["add_parsers"]
 
@@ -138,13 +138,13 @@ def _exit_process(code: int) -> NoReturn:
 
 
 def _cmd_plant(args) -> NoReturn:
-    from .net.plant_proc import run_plant
+    from cosim.net.plant_proc import run_plant
 
     _exit_process(run_plant(args))
 
 
 def _cmd_controller(args) -> NoReturn:
-    from .net.controller_proc import run_controller
+    from cosim.net.controller_proc import run_controller
 
     _exit_process(run_controller(args))
 

@@ -17,10 +17,10 @@ from pathlib import Path
 
 from controllers.registry import law_names
 
-from .errors import EXIT_INTERRUPTED, RunAborted, ScenarioError, SimulationError, interruption
-from .plants.registry import plant_names
-from .scenario import RegistryNames
-from .transports import transport_names
+from cosim.errors import EXIT_INTERRUPTED, RunAborted, ScenarioError, SimulationError, interruption
+from cosim.plants.registry import plant_names
+from cosim.config.scenario import RegistryNames
+from cosim.run.transports import transport_names
 
 __all__ = ["main"]
 
@@ -60,7 +60,7 @@ def _add_run(sub) -> None:
                    help="lose each UAV's set-point of a control period with probability P "
                         "(0 <= P < 1; in process only; the same as --set sim.setpoint_loss=P; "
                         "seeded by the run's seed; the last one held for [sim].setpoint_hold_ms, "
-                        "then zero acceleration; cosim.loss)")
+                        "then zero acceleration; cosim.loop.loss)")
     p.add_argument("--impair", metavar="KEY=V[,...]",
                    help="udp: impair every link, seeded by the run's seed, e.g. loss=0.2,"
                         "dup=0.05,reorder=0.1,delay_ms=20,jitter_ms=5,corrupt=0.01 (keys of "
@@ -138,7 +138,7 @@ def _print_summary(s: dict, out: Path) -> None:
 
 
 def _scenario_of(args):
-    from .scenario import apply_overrides, load_scenario
+    from cosim.config.scenario import apply_overrides, load_scenario
 
     sc = load_scenario(args.scenario)
     overrides = list(args.overrides)
@@ -155,8 +155,8 @@ def _scenario_of(args):
 def _with_impair(sc, spec: str):
     """``--impair SPEC``: the scenario's ``[net.impair]`` with SPEC's keys replacing its own,
     as the override ``net.impair={...}`` (checked first, errors starting ``--impair: ``)."""
-    from .net.impair import merge_impair, parse_impair_spec
-    from .scenario import apply_overrides, check_impair_table
+    from cosim.net.impair import merge_impair, parse_impair_spec
+    from cosim.config.scenario import apply_overrides, check_impair_table
 
     merged = merge_impair((sc.raw.get("net") or {}).get("impair"), parse_impair_spec(spec))
     check_impair_table("--impair: ", merged)
@@ -164,8 +164,8 @@ def _with_impair(sc, spec: str):
 
 
 def _cmd_run(args) -> int:
-    from .progress import make_progress
-    from .run import RunOptions, default_out_dir, execute
+    from cosim.output.progress import make_progress
+    from cosim.run import RunOptions, default_out_dir, execute
 
     sc = _scenario_of(args)
     opts = RunOptions(plant=args.plant, controller=args.controller, duration_s=args.duration,
@@ -196,8 +196,8 @@ def _cmd_run(args) -> int:
 
 # Further subcommands live in their own modules, each with
 # ``add_parsers(sub) -> {name: handler}``; list them here.
-SUBCOMMAND_MODULES: tuple[str, ...] = ("cosim.cli_net", "cosim.cli_report", "cosim.cli_sweep",
-                                        "cosim.cli_generate", "cosim.cli_keys")
+SUBCOMMAND_MODULES: tuple[str, ...] = ("cosim.cli.net", "cosim.cli.report", "cosim.cli.sweep",
+                                        "cosim.cli.generate", "cosim.cli.keys")
 
 
 def main(argv=None) -> int:

@@ -361,7 +361,7 @@ def write_recording(path: Path, data: dict, summary: dict) -> Path:
 
     Parameters
     ----------
-    data : the telemetry as :meth:`cosim.telemetry.TelemetryBuffer.arrays` gives it:
+    data : the telemetry as :meth:`cosim.output.telemetry.TelemetryBuffer.arrays` gives it:
         ``step`` (S,), ``t_s`` (S,), ``pos_m``/``vel_mps``/``u_mps2`` (S, N, m), plant
         extras (S, N) or (S, N, k), ``swarm.<name>`` (S,).
     summary : the run's summary (summary.json): scenario, controller, plant, seed,

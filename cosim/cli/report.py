@@ -1,6 +1,6 @@
 """``cosim report DIR [--compare DIR2]`` and ``cosim replay DIR``.
 
-``report`` writes the PNG figures of a finished run into DIR (cosim.report);
+``report`` writes the PNG figures of a finished run into DIR (cosim.output.report);
 with ``--compare DIR2`` also one page comparing DIR with DIR2 (e.g. the paper
 controller and the conventional baseline). ``replay`` opens DIR/recording.rrd
 in the rerun viewer.
@@ -46,8 +46,8 @@ def add_parsers(sub) -> dict:
 
 def cmd_report(args) -> int:
     """Both runs are checked before anything is written; each run's figures are written
-    all or none (cosim.report.write_report)."""
-    from .report import NotARunDir, check_run, write_comparison, write_report
+    all or none (cosim.output.report.write_report)."""
+    from cosim.output.report import NotARunDir, check_run, write_comparison, write_report
 
     try:
         check_run(args.run_dir)

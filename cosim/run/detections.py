@@ -9,7 +9,7 @@ is malicious from the first time it runs (a3) with gains other than a normal age
 """
 from __future__ import annotations
 
-from .metrics import per_malicious
+from cosim.measure.metrics import per_malicious
 
 __all__ = ["detection_summary", "onsets"]
 

@@ -1,7 +1,7 @@
 """The table of transports by name: how a run's plant and controllers are connected.
 
 A transport turns a run's set-up into the run loop's ``(plant, controller)``
-pair (:func:`cosim.runloop.run_loop` sees only that pair, never the transport).
+pair (:func:`cosim.loop.runloop.run_loop` sees only that pair, never the transport).
 ``inproc`` builds the plant in this process; ``udp`` starts a plant and a
 controller process per UAV behind a MAVLink router (:mod:`cosim.net`).
 
@@ -9,7 +9,7 @@ The table is a :class:`controllers.table.Registry` (:data:`TRANSPORTS`) of
 :class:`TransportSpec`; a new transport is one ``TRANSPORTS.register`` call (or
 :func:`register_transport`) and its module::
 
-    from cosim.transports import TransportSpec, TRANSPORTS
+    from cosim.run.transports import TransportSpec, TRANSPORTS
 
     def start_loopback(setup):          # a TransportSetup
         plant = make_plant(setup.plant_kind, setup.sc, setup.init, setup.dt_s, setup.seed)
@@ -104,12 +104,12 @@ def start_transport(name: str, sc, opts, init, controller, plant_kind: str,
 
 
 def _start_inproc(s: TransportSetup):
-    from cosim.compiled import warm_up
+    from cosim.loop.compiled import warm_up
     from cosim.plants.registry import get_plant
 
     spec = get_plant(s.plant_kind)
     plant = spec.make(s.sc, s.init, s.dt_s, s.seed, None)
-    # compile or load the kernels now, not in the timed loop (cosim.compiled)
+    # compile or load the kernels now, not in the timed loop (cosim.loop.compiled)
     warm_up(s.controller, s.init, s.dt_s, aircraft=spec.aircraft, run_loop=True)
     return plant, s.controller
 

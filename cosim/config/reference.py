@@ -3,12 +3,13 @@
 ``cosim keys`` prints it, ``cosim keys --out docs/scenario.md`` writes it and
 ``cosim keys --check docs/scenario.md`` exits 1 when the file is not what the schema
 gives (tests/test_scenario_reference.py runs that check). Each key's type, default,
-allowed values and range come from its :class:`~cosim.scenario.Key`; its meaning from
+allowed values and range come from its :class:`~cosim.config.scenario.Key`; its meaning from
 :data:`MEANING` below, which must name every key of the schema.
 """
 from __future__ import annotations
 
-from .scenario import IMPAIR_SCHEMA, NUM, OPTIONAL_SECTIONS, REQ, SCHEMA, Key, RegistryNames
+from cosim.config.scenario import (IMPAIR_SCHEMA, NUM, OPTIONAL_SECTIONS, REQ, SCHEMA, Key,
+                                   RegistryNames)
 
 __all__ = ["MEANING", "reference_text"]
 
@@ -27,7 +28,7 @@ SECTIONS = {
     "wmsr": "the W-MSR baseline (`--controller wmsr`, controllers/wmsr.py)",
     "detect": "the residual detector of `--controller paper-detect` (controllers/detect.py)",
     "sim": "rates, the law, the plant, control delay and set-point loss",
-    "outcome": "the thresholds of the outcome rules (cosim/metrics.py)",
+    "outcome": "the thresholds of the outcome rules (cosim/measure/metrics.py)",
     "flight": "the aircraft plants (`pointmass`, `jsbsim`)",
     "net": "`--transport udp`: where the processes are and how they are clocked "
            "(docs/udp.md); the command line overrides each key",

@@ -8,8 +8,8 @@ import numpy as np
 from controllers.layers import check_assumptions, layer_conflicts
 from controllers.malicious import balance_point
 
-from .errors import ScenarioError
-from .scenario import Scenario
+from cosim.errors import ScenarioError
+from cosim.config.scenario import Scenario
 
 __all__ = ["InitialState", "initial_state"]
 

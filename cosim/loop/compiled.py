@@ -51,12 +51,12 @@ def warm_up(ctrl=None, init=None, dt_s: float = 0.02, rows=None, *, aircraft: bo
 
         aircraft_warm_up()
     if run_loop:
-        from cosim.metrics import sample_checks
+        from cosim.measure.metrics import sample_checks
 
         z = np.zeros((2, 2))
         e = np.zeros((2, 2), dtype=bool)
         sample_checks(z, e, e, e.copy(), 0, np.ones(2, dtype=bool), z, z)
-        from cosim.runloop import _sample_numbers
+        from cosim.loop.runloop import _sample_numbers
 
         _sample_numbers(z, z, z, 0, np.array([1], dtype=np.intp), 1.0)
 
@@ -72,7 +72,7 @@ def compile_bytecode() -> bool:
     raised, where a directory is not writable: the processes then compile on import,
     as they would without this call).
     """
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     ok = True
     for name in _PACKAGES:
         try:

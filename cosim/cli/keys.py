@@ -9,7 +9,7 @@ __all__ = ["add_parsers"]
 
 
 def _cmd_keys(args: argparse.Namespace) -> int:
-    from .scenario_reference import reference_text
+    from cosim.config.reference import reference_text
 
     text = reference_text()
     if args.check is not None:

@@ -16,7 +16,7 @@ period is missing::
 
 ``hold_steps`` = floor([sim].setpoint_hold_ms / control period), as the UDP plant
 computes it from ``--hold-ms`` / ``[net].hold_ms`` (the same default, 100 ms: 5
-periods at 50 Hz). With a control delay (``[sim].delay_steps`` = D, :mod:`cosim.delay`)
+periods at 50 Hz). With a control delay (``[sim].delay_steps`` = D, :mod:`cosim.loop.delay`)
 the loss acts before the delay line: a set-point is lost or delivered when it is
 computed and what the plant gets is that decision D periods later, so the age of a held
 set-point is counted from the period it was due, as the UDP plant counts it from its
@@ -52,8 +52,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ScenarioError
-from .plants.base import PlantWrapper
+from cosim.errors import ScenarioError
+from cosim.plants.base import PlantWrapper
 
 __all__ = ["LOSS_KEYS", "SetpointLoss", "check_setpoint_loss", "hold_steps", "loss_rng"]
 
@@ -80,7 +80,7 @@ def check_setpoint_loss(sim: dict, transport: str, in_process: bool) -> None:
     """Refuse (ScenarioError, one line) a loss the run cannot have: over a transport that is
     not in process (``in_process``), or a burst length whose Gilbert-Elliott chain does not
     exist (p_gb > 1). The ranges of the keys themselves are the schema's
-    (:mod:`cosim.scenario`)."""
+    (:mod:`cosim.config.scenario`)."""
     p, burst = sim["setpoint_loss"], sim["setpoint_loss_burst_periods"]
     if p > 0 and not in_process:
         raise ScenarioError(f"[sim].setpoint_loss = {p:g}: the set-point loss is in-process "
@@ -96,7 +96,7 @@ class SetpointLoss(PlantWrapper):
 
     Parameters
     ----------
-    plant : any :class:`cosim.plants.base.Plant` (or a :class:`cosim.delay.DelayedPlant`),
+    plant : any :class:`cosim.plants.base.Plant` (or a :class:`cosim.loop.delay.DelayedPlant`),
         local ENU, (N, m) arrays.
     loss : p in (0, 1), the probability (stationary rate) that a UAV's set-point of a
         period is lost.

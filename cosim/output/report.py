@@ -29,9 +29,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .recording import (LAYER_COLORS, LAYER_NAMES, _edges_of, _pair_distances, agent_colors,
+from cosim.output.recording import (LAYER_COLORS, LAYER_NAMES, _edges_of, _pair_distances,
+                                    agent_colors,
                         cage_edges, malicious_agents, roles_of)
-from .rundir import NotARunDir, load_run
+from cosim.output.rundir import NotARunDir, load_run
 
 __all__ = ["FIGURES", "SNAPSHOT_T_S", "NotARunDir", "check_run", "uav_markers", "write_comparison",
            "write_report"]

@@ -166,7 +166,7 @@ def time_to_containment(t_s: np.ndarray, containment_error_m: np.ndarray,
     """First time the containment error stays below ``tol_m`` to the end of the run, s.
 
     ``containment_error_m`` (S,): max over Layer 2 of ||x_j - x_m| - delta_bar|
-    (:func:`cosim.metrics.containment_error`) at each sample; a NaN sample
+    (:func:`cosim.measure.metrics.containment_error`) at each sample; a NaN sample
     (UAV 6 gone) counts as not contained. NaN if never settled.
     """
     e = np.asarray(containment_error_m, dtype=float)

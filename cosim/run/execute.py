@@ -1,8 +1,8 @@
 """One run of a scenario: build plant and controllers, run the loop, write outputs.
 
 Outputs in the run directory: ``summary.json`` (always, also after a failure or
-an interruption; :class:`cosim.summary.RunSummary`), ``telemetry.parquet`` and
-``swarm.parquet`` (see :mod:`cosim.telemetry`), then ``recording.rrd`` and the
+an interruption; :class:`cosim.output.summary.RunSummary`), ``telemetry.parquet`` and
+``swarm.parquet`` (see :mod:`cosim.output.telemetry`), then ``recording.rrd`` and the
 figures unless turned off.
 
 Every check of the scenario, the options and the output directory happens
@@ -10,7 +10,7 @@ before anything is created (:func:`execute`). Signals (:func:`handle_signals`,
 installed by :func:`execute` on the main thread): the first SIGINT or SIGTERM
 stops the loop at its next sample (over UDP, where a wait can be long, it is a
 KeyboardInterrupt in the start-up and the loop: the loop ends at the last
-sample it recorded whole, :mod:`cosim.runloop`); the telemetry and
+sample it recorded whole, :mod:`cosim.loop.runloop`); the telemetry and
 summary.json (outcome ``interrupted``) are written, the recording and figures
 skipped, exit 130. A signal after the loop waits for the telemetry and
 summary.json; one while the recording or the figures are written abandons
@@ -34,12 +34,12 @@ import numpy as np
 from controllers.registry import check_law_runs
 from controllers.swarm import SwarmController, preset
 
-from .delay import DelayedPlant
-from .detections import detection_summary
-from .errors import EXIT_INTERRUPTED, RunAborted, ScenarioError
-from .initial import initial_state
-from .loss import SetpointLoss, check_setpoint_loss, hold_steps
-from .metrics import (
+from cosim.loop.delay import DelayedPlant
+from cosim.run.detections import detection_summary
+from cosim.errors import EXIT_INTERRUPTED, RunAborted, ScenarioError
+from cosim.config.initial import initial_state
+from cosim.loop.loss import SetpointLoss, check_setpoint_loss, hold_steps
+from cosim.measure.metrics import (
     altitude_deviation,
     classify,
     normal_components,
@@ -47,13 +47,13 @@ from .metrics import (
     velocity_spread,
     worst_malicious,
 )
-from .plants.registry import get_plant
-from .rundir import prepare_run_dir, run_identity
-from .runloop import StopRequest, run_loop
-from . import swarm_metrics
-from .scenario import Scenario, check_run_values
-from .transports import get_transport, start_transport
-from .summary import Estimate, FinalState, Lyapunov, RunSummary, write_json_atomic
+from cosim.plants.registry import get_plant
+from cosim.output.rundir import prepare_run_dir, run_identity
+from cosim.loop.runloop import StopRequest, run_loop
+from cosim.measure import swarm_metrics
+from cosim.config.scenario import Scenario, check_run_values
+from cosim.run.transports import get_transport, start_transport
+from cosim.output.summary import Estimate, FinalState, Lyapunov, RunSummary, write_json_atomic
 
 __all__ = [
     "EXIT_INTERRUPTED",
@@ -80,8 +80,8 @@ class RunOptions:
     allow_violations: bool = False
     progress: object = None
     net: dict | None = None  # --transport udp settings (cosim.net.orchestrator.NetOptions)
-    record: bool = True      # DIR/recording.rrd (cosim.recording)
-    report: bool = False     # PNG figures in DIR (cosim.report); `cosim run` turns it on
+    record: bool = True      # DIR/recording.rrd (cosim.output.recording)
+    report: bool = False     # PNG figures in DIR (cosim.output.report); `cosim run` turns it on
     overwrite: bool = False  # use a directory that holds another run (its outputs removed)
     stop: StopRequest | None = field(default=None, repr=False)  # signals' (execute's own)
     run_id: str | None = None  # default: new_run_id()
@@ -115,7 +115,7 @@ def handle_signals(stop: StopRequest):
 
     In ``stop.phase == "interrupt"`` (a UDP run's start-up and loop) a signal also raises
     KeyboardInterrupt, in ``"extras"`` (recording, figures) RunAborted
-    (:class:`cosim.runloop.StopRequest`). Such a KeyboardInterrupt that lands in a
+    (:class:`cosim.loop.runloop.StopRequest`). Such a KeyboardInterrupt that lands in a
     finaliser, where Python drops it, is not printed ("Exception ignored ..." and a
     traceback): the request is recorded and the run's waits act on it
     (:meth:`StopRequest.interrupt_if_requested`).
@@ -170,7 +170,7 @@ SWARM_METRICS_MAX_N = 300
 
 def _swarm_metrics(res, sc: Scenario, i_f: int, R_m: float) -> dict | None:
     """order, safety, union, lambda_2/N and the times to containment and to order over the
-    telemetry samples (:func:`cosim.swarm_metrics.summarise`); None above
+    telemetry samples (:func:`cosim.measure.swarm_metrics.summarise`); None above
     :data:`SWARM_METRICS_MAX_N` agents or without samples. The per-sample series become
     columns of the run's swarm telemetry (swarm.parquet), so call it before writing that."""
     a = res.telemetry.arrays()
@@ -231,9 +231,9 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
         raise ScenarioError(f"[sim].delay_steps = {delay}: the control delay is in-process only "
                             f"(--transport inproc), not --transport {opts.transport}")
     check_law_runs(controller, sc.n, opts.transport, transport.in_process)  # the law's limits
-    check_setpoint_loss(sc["sim"], opts.transport, transport.in_process)   # cosim.loss
+    check_setpoint_loss(sc["sim"], opts.transport, transport.in_process)   # cosim.loop.loss
     if transport.networked:  # the network options are checked before anything is created
-        from .net.options import NetOptions
+        from cosim.net.options import NetOptions
 
         NetOptions.merged(sc["net"], opts.net)
     impair = [o for o in sc.overrides if o.startswith(IMPAIR_OVERRIDE)]
@@ -306,7 +306,7 @@ def _run(sc: Scenario, opts: RunOptions, p: _Plan, dt: float, init, cfg, ctrl, r
          out: Path) -> tuple[dict, int]:
     """:func:`execute` from the start of the transport on. A signal in the loop stops it at
     its next sample (over UDP the transport makes it a KeyboardInterrupt until the loop
-    ends: the loop ends at the last sample recorded whole, :mod:`cosim.runloop`); from
+    ends: the loop ends at the last sample recorded whole, :mod:`cosim.loop.runloop`); from
     there until summary.json is written (over UDP: the processes stopped, at most their
     grace period, and their reports read) it waits for the telemetry and the summary, then
     makes the exit code 130 and skips the extras; during the extras it abandons them."""
@@ -316,7 +316,7 @@ def _run(sc: Scenario, opts: RunOptions, p: _Plan, dt: float, init, cfg, ctrl, r
     if p.delay_steps:   # zero acceleration until the first set-point leaves the line
         plant = DelayedPlant(plant, p.delay_steps)
     sim = sc["sim"]
-    if sim["setpoint_loss"] > 0:   # lost before the delay line: held, then zero (cosim.loss)
+    if sim["setpoint_loss"] > 0:   # lost before the delay line: held, then zero (cosim.loop.loss)
         plant = SetpointLoss(plant, sim["setpoint_loss"], hold_steps(sim["setpoint_hold_ms"], dt),
                              p.seed, sim["setpoint_loss_burst_periods"])
     try:
@@ -356,7 +356,7 @@ def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop) -
     if stop is not None:
         stop.phase = "extras"
     if opts.record:
-        from .recording import write_recording
+        from cosim.output.recording import write_recording
 
         partial = out / "recording.partial.rrd"
         try:
@@ -367,7 +367,7 @@ def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop) -
         finally:
             partial.unlink(missing_ok=True)
     if opts.report:
-        from .report import write_report
+        from cosim.output.report import write_report
 
         try:
             write_report(out)
@@ -376,9 +376,9 @@ def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop) -
 
 
 def _per_malicious(ctrl, res, cfg, containment_tol_m: float) -> list[dict]:
-    """:func:`cosim.metrics.per_malicious` at the end of the run, with each malicious agent's
-    k_hat, k_true, H_bar (None without an estimator), acceleration (m/s^2) and cage (members,
-    offsets_m)."""
+    """:func:`cosim.measure.metrics.per_malicious` at the end of the run, with each malicious
+    agent's k_hat, k_true, H_bar (None without an estimator), acceleration (m/s^2) and cage
+    (members, offsets_m)."""
     groups = [(g.id, g.layer2) for g in ctrl.groups]
     each = per_malicious(res.final_pos_m, res.final_adj, groups, cfg.cage_radius_m,
                          containment_tol_m)
@@ -404,7 +404,7 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
     cont = worst["containment_error_m"]
     nb_final = np.array(worst["malicious_neighbours"], dtype=np.intp)
     comps = normal_components(res.final_adj, i_f if len(ids) == 1 else ids)
-    # 3-D: the malicious agent strictly inside the hull of Layer 2 (cosim.metrics)
+    # 3-D: the malicious agent strictly inside the hull of Layer 2 (cosim.measure.metrics)
     enclosed = None if fin_pos.shape[1] != 3 else all(e["in_hull"] for e in each)
     accel = max(float(np.linalg.norm(res.final_u_mps2[i])) for i in ids)
     alt_samples = res.telemetry.extra.get("alt_m")

@@ -34,7 +34,7 @@ __all__ = [
 #: version of the JSON layout; bump it when a key changes meaning or goes away
 SCHEMA_VERSION = 1
 
-#: every value of ``outcome`` (the rules: cosim.metrics; ``interrupted``: Ctrl-C or SIGTERM)
+#: every value of ``outcome`` (the rules: cosim.measure.metrics; ``interrupted``: Ctrl-C or SIGTERM)
 OUTCOMES = ("diverged", "collision", "altitude_lost", "escaped", "fragmented", "contained",
             "not_converged", "interrupted")
 
@@ -57,11 +57,11 @@ class FinalState:
     positions_m: list
     velocities_mps: list
     #: 3-D: the malicious agent strictly inside the convex hull of Layer 2 at the end
-    #: (cosim.metrics.malicious_in_hull); None in 2-D
+    #: (cosim.measure.metrics.malicious_in_hull); None in 2-D
     malicious_in_hull: bool | None = None
-    #: one entry per malicious agent (cosim.metrics.per_malicious, plus its k_hat, k_true,
+    #: one entry per malicious agent (cosim.measure.metrics.per_malicious, plus its k_hat, k_true,
     #: H_bar, accel and cage); with several, the keys above are the worst agent's
-    #: (cosim.metrics.worst_malicious; malicious_accel_mps2 the largest, malicious_in_hull
+    #: (cosim.measure.metrics.worst_malicious; malicious_accel_mps2 the largest, malicious_in_hull
     #: all of them)
     per_malicious: list[dict] | None = None
 
@@ -127,9 +127,9 @@ class RunSummary:
     outcome_estimate: str | None = None
     #: "SIGINT" or "SIGTERM" for an interrupted run
     interrupted_by: str | None = None
-    # the swarm metrics researchers report, over the normal agents (cosim.swarm_metrics)
+    # the swarm metrics researchers report, over the normal agents (cosim.measure.swarm_metrics)
     swarm_metrics: dict | None = None
-    #: [sim].delay_steps: set-points applied this many control periods late (cosim.delay)
+    #: [sim].delay_steps: set-points applied this many control periods late (cosim.loop.delay)
     delay_steps: int = 0
     #: --controller paper-detect (controllers.paper_detect): one entry per flag (agent, t_s,
     #: residual_mps2, layer2 or the refusal, whether the agent was malicious then, latency_s

@@ -9,7 +9,7 @@ worker (recorded in results.parquet); 2 bad input (the study file, a bad
 override, an unreachable --scheduler): one line naming the key, nothing
 started; 130 interrupted (Ctrl-C or SIGTERM): the finished runs are kept.
 
-Also runnable as ``python -m cosim.cli_sweep STUDY.toml ...``.
+Also runnable as ``python -m cosim.cli.sweep STUDY.toml ...``.
 """
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ import signal
 import sys
 from pathlib import Path
 
-from .errors import ScenarioError
+from cosim.errors import ScenarioError
 
 __all__ = ["add_parser", "add_parsers", "main"]
 
@@ -61,8 +61,8 @@ def _sigterm(signum, frame):
 
 def main(args) -> int:
     """Run ``cosim sweep`` with parsed ``args``; returns the exit code."""
-    from .study import load_study
-    from .study.engine import run_study
+    from cosim.study import load_study
+    from cosim.study.engine import run_study
 
     os.environ.setdefault("JSBSIM_DEBUG", "0")
     try:

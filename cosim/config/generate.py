@@ -4,7 +4,7 @@
 regular polygon around it and Layer 3 outside its sensing disc, copies every other
 section (gains, rates, plant, outcome rules) from a base scenario, and returns TOML
 text in the format of ``scenarios/paper_13uav.toml``. The text is parsed back and its
-initial state checked with the project's own checks (:func:`cosim.initial.initial_state`,
+initial state checked with the project's own checks (:func:`cosim.config.initial.initial_state`,
 which runs :func:`controllers.layers.check_assumptions` and the ``[swarm].layer2`` list)
 before it is returned, so a layout that cannot satisfy the assumptions is refused.
 
@@ -51,8 +51,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ScenarioError
-from .plants.registry import get_plant
+from cosim.errors import ScenarioError
+from cosim.plants.registry import get_plant
 
 __all__ = ["generate", "default_command", "LAYOUTS", "MIN_N", "MAX_N", "MAVLINK_MAX_N", "toml_text"]
 
@@ -237,7 +237,7 @@ def _refuse_several(n: int, dim: int, k: int, layout: str) -> None:
 
 
 def _load_base(base_scenario_path, dim: int = 2) -> tuple[dict, object]:
-    from .scenario import load_scenario
+    from cosim.config.scenario import load_scenario
 
     p = Path(base_scenario_path)
     sc = load_scenario(p)  # validates (and names) the file
@@ -589,8 +589,8 @@ def _header(command, n, dim, layout, spacing, n_l2, base_scenario_path) -> str:
 
 def _check(text: str, src: str) -> None:
     """Parse ``text`` back and check its initial state (Assumptions 2-4, Layer 2 list)."""
-    from .initial import initial_state
-    from .scenario import parse_scenario
+    from cosim.config.initial import initial_state
+    from cosim.config.scenario import parse_scenario
 
     sc = parse_scenario(text, src)
     try:
@@ -610,7 +610,7 @@ def _check_3d(sc, pos_m: np.ndarray) -> None:
     desired cage's members pairwise within R (hat-V of (b3) is finite only there)."""
     from controllers.cage3d import balance_stiffness, make_cage_3d
 
-    from .metrics import malicious_in_hull
+    from cosim.measure.metrics import malicious_in_hull
 
     every_l2 = np.asarray(sc["swarm"]["layer2"])
     for agent in sc.malicious_agents():

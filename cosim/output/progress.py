@@ -21,7 +21,7 @@ REDRAW_S = 0.2
 
 
 def estimate_outcome(swarm: dict, thresholds: dict) -> str:
-    """The outcome if the run ended at this sample (a cheap version of cosim.metrics)."""
+    """The outcome if the run ended at this sample (a cheap version of cosim.measure.metrics)."""
     def get(key, default=float("nan")):
         v = swarm.get(key, default)
         return default if v is None else float(v)

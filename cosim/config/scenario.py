@@ -22,10 +22,10 @@ from controllers.malicious import MaliciousAgent, MaliciousGains
 from controllers.registry import law_names
 from controllers.swarm import FlockingConfig
 
-from .errors import ScenarioError
-from .net.impair import LINK_CLASSES, impair_default
-from .net.options import CLOCK_NAMES, net_default
-from .plants.registry import plant_names
+from cosim.errors import ScenarioError
+from cosim.net.impair import LINK_CLASSES, impair_default
+from cosim.net.options import CLOCK_NAMES, net_default
+from cosim.plants.registry import plant_names
 
 __all__ = [
     "SCHEMA",
@@ -217,9 +217,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "controller": Key(str, "paper", RegistryNames(law_names)),
         "plant": Key(str, "ideal", RegistryNames(plant_names)),
         # control delay, in control periods: the set-point computed from the state sampled
-        # at step n is applied from step n + delay_steps (in process only; cosim.delay)
+        # at step n is applied from step n + delay_steps (in process only; cosim.loop.delay)
         "delay_steps": Key(int, 0, lo=0, hi=1000),
-        # set-point loss, in process (cosim.loss): each UAV's set-point of a period lost with
+        # set-point loss, in process (cosim.loop.loss): each UAV's set-point of a period lost with
         # probability setpoint_loss; Gilbert-Elliott bursts of this mean length (periods;
         # unset: Bernoulli); the last one held while at most setpoint_hold_ms old (as the UDP
         # plant's [net].hold_ms), then zero acceleration
@@ -501,6 +501,11 @@ class Scenario:
 
     def __getitem__(self, section: str) -> dict[str, Any]:
         return self.sections[section]
+
+    def section(self, name: str) -> dict[str, Any]:
+        """``[name]`` with its defaults, also where the file has no such section."""
+        table = self.sections[name]
+        return defaults(name) if table is None else table
 
     @property
     def name(self) -> str:

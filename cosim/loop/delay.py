@@ -15,7 +15,7 @@ i.e. straight and level at the current airspeed). D = 0 is no wrapper at all (th
 is the undelayed one to the bit).
 
 The line holds the set-points exactly as the run loop hands them over (already rounded
-to float32, :func:`cosim.runloop.setpoint_precision`). The telemetry's ``ux_mps2``,
+to float32, :func:`cosim.loop.runloop.setpoint_precision`). The telemetry's ``ux_mps2``,
 ``uy_mps2`` are the computed set-points u_n (the applied one at step n is the row of
 step n - D); :attr:`DelayedPlant.applied_mps2` is the one applied last. In process
 only: the UDP transport refuses D > 0 (:func:`cosim.run.execute`).
@@ -26,7 +26,7 @@ from collections import deque
 
 import numpy as np
 
-from .plants.base import PlantWrapper
+from cosim.plants.base import PlantWrapper
 
 __all__ = ["DelayedPlant"]
 

@@ -15,7 +15,7 @@ Two files in the run directory, both readable by ``pandas.read_parquet`` or
   ``H.<id>``, ``k_hat_v.<id>``, ``k_hat_a.<id>``, ``k_hat_r.<id>``,
   ``containment_error_m.<id>``), and over the normal agents the
   swarm metrics ``order``, ``safety``, ``union``, ``lambda2_norm``
-  (cosim.swarm_metrics.series; left out above 300 UAVs, whose Laplacian spectra
+  (cosim.measure.swarm_metrics.series; left out above 300 UAVs, whose Laplacian spectra
   would cost O(N^3) per sample).
 """
 from __future__ import annotations

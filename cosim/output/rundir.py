@@ -4,7 +4,7 @@ Each run owns its directory. :func:`prepare_run_dir` refuses a non-empty
 directory unless it holds a finished run of the same command (then its outputs
 are replaced) or ``overwrite`` is given; either way it removes what belonged to
 the old run (:data:`RUN_OUTPUTS`, the figures, ``net/``) and nothing else.
-:func:`load_run` reads summary.json (checked by :class:`cosim.summary.RunSummary`)
+:func:`load_run` reads summary.json (checked by :class:`cosim.output.summary.RunSummary`)
 and the telemetry as arrays.
 """
 from __future__ import annotations
@@ -16,8 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ScenarioError
-from .summary import RunSummary, SummaryVersionError
+from cosim.errors import ScenarioError
+from cosim.output.summary import RunSummary, SummaryVersionError
 
 __all__ = ["RUN_OUTPUTS", "NotARunDir", "load_run", "prepare_run_dir", "run_identity"]
 

@@ -1,4 +1,4 @@
-"""``cosim generate --n N ... --out FILE.toml``: write a generated scenario (cosim.generate).
+"""``cosim generate --n N ... --out FILE.toml``: write a generated scenario (cosim.config.generate).
 
 Nothing is written unless the scenario passes its checks; a bad argument is one line on
 stderr and exit 2.
@@ -11,8 +11,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .errors import ScenarioError
-from .generate import DEFAULT_BASE, LAYOUTS, MAVLINK_MAX_N, default_command, generate
+from cosim.errors import ScenarioError
+from cosim.config.generate import DEFAULT_BASE, LAYOUTS, MAVLINK_MAX_N, default_command, generate
 
 __all__ = ["add_parsers", "cmd_generate"]
 
@@ -77,7 +77,7 @@ def cmd_generate(args, argv: list[str] | None = None) -> int:
     _check_out(args.out)
     if args.base == DEFAULT_BASE and not Path(args.base).is_file():
         # outside the repository: the default base is the repository's own (editable install)
-        from .flight.params import REPO_ROOT
+        from cosim.flight.params import REPO_ROOT
 
         if (REPO_ROOT / DEFAULT_BASE).is_file():
             args.base = str(REPO_ROOT / DEFAULT_BASE)

@@ -1,0 +1,3 @@
+"""Scenarios: the schema and its checks, loading, --set, the key reference, the initial
+state, the generator.
+"""

@@ -1,0 +1,1 @@
+"""What the runs measure: the outcome rules and metrics, the swarm metrics."""
