@@ -59,6 +59,10 @@ MEANING = {
     "initial.speed_range_mps": "[low, high] of the initial speeds, m/s",
     "initial.heading_range_rad": "[low, high] of the initial headings, rad",
     "initial.altitude_m": "aircraft plants: the altitude of z = 0, m",
+    "initial.layer2_perturb": "an irregular cage for studies: each malicious agent's initial "
+                              "neighbours moved by this fraction of their distance to it, in "
+                              "a random direction seeded by the run's seed",
+    "initial.layer2_rotate": "... and turned about it at random",
     "malicious.k_v": "velocity gain (Assumption 1 bounds |k| only)",
     "malicious.k_a": "attraction gain",
     "malicious.k_r": "repulsion gain",
@@ -112,6 +116,9 @@ MEANING = {
     "outcome.velocity_spread_tol_mps": "... and a velocity spread below this, m/s",
     "outcome.collision_distance_m": "`collision` below this separation, m",
     "outcome.divergence_speed_mps": "`diverged` above this speed, m/s",
+    "outcome.runaway_speed_ratio": "`runaway` when the normal agents' group speed at the end "
+                                   "is above this many times their mean initial speed, or "
+                                   "below its inverse",
     "outcome.altitude_tol_m": "aircraft: `altitude_lost` when a UAV leaves its initial "
                               "altitude by more, m; unset: not checked",
     "flight.aircraft": "the model directory under aircraft/",
