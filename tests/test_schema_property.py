@@ -22,7 +22,8 @@ import pytest
 
 from cosim.cli import main
 from cosim.errors import ScenarioError
-from cosim.config.scenario import SCHEMA, _toml_value, apply_overrides, load_scenario
+from cosim.config.scenario import SCHEMA, apply_overrides, load_scenario
+from cosim.config.toml import toml_value
 from cosim.output.summary import OUTCOMES
 
 from .conftest import SCENARIOS
@@ -90,7 +91,7 @@ def test_set_any_value_is_one_line_or_a_run_that_completes(tmp_path, path, key, 
     out = tmp_path / "run"
     argv = ["run", str(path), "--plant", "ideal", "--quiet", "--no-record", "--no-report",
             "--overwrite", "--out", str(out), "--duration", repr(2.0 / rate),
-            "--set", f"{section}.{name}={_toml_value(value)}"]
+            "--set", f"{section}.{name}={toml_value(value)}"]
     code, err = _run(argv)
     assert "Traceback" not in err
     if code == 2:

@@ -11,7 +11,8 @@ from cosim.cli import sweep as cli_sweep
 from cosim.errors import ScenarioError
 from cosim.config.scenario import load_scenario
 from cosim.study import StudyError, load_study, parse_study
-from cosim.study.overrides import apply_overrides, scenario_toml
+from cosim.config.scenario import apply_overrides
+from cosim.config.toml import scenario_toml
 from cosim.study.results import wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -161,9 +162,27 @@ def test_overrides_validate_like_a_scenario_file():
                            .replace("]", r"\]").replace(".", r"\.")):
             apply_overrides(base, [item])
     # the TOML text of a validated scenario reads back to the same scenario
-    path_text = scenario_toml(base)
+    path_text = scenario_toml(base.sections)
     again = apply_overrides(path_text, [])
     assert again.sections == base.sections
+
+
+def test_a_udp_run_of_a_sweep_writes_a_scenario_with_net_impair(tmp_path):
+    """A UDP run's processes load the scenario from the file a sweep writes
+    (cosim.study.task): with [net.impair] (a table, and a link class's subtable) it must
+    be written and read back whole; the writer used to refuse a table."""
+    from cosim.study import Task
+    from cosim.study.task import scenario_for
+
+    base = load_scenario(ROOT / "scenarios" / "paper_13uav.toml")
+    sc = apply_overrides(base, {"net.impair": {"loss": 0.2, "states": {"dup": 0.05}}})
+    task = Task(index=0, run_id="0000-paper-ideal-v0-seed1", variant=0, overrides=(),
+                controller="paper", plant="ideal", transport="udp", seed=1, duration_s=None)
+    again = scenario_for(task, sc, tmp_path)
+    assert again.path == str(tmp_path / "scenario.toml")
+    assert again["net"]["impair"]["loss"] == 0.2
+    assert again["net"]["impair"]["states"] == {"dup": 0.05}
+    assert again.sections == sc.sections
 
 
 def test_wilson_interval_matches_published_values():

@@ -22,6 +22,7 @@ from controllers.malicious import MaliciousAgent, MaliciousGains
 from controllers.registry import law_names
 from controllers.swarm import FlockingConfig
 
+from cosim.config.toml import toml_value
 from cosim.errors import ScenarioError
 from cosim.net.impair import LINK_CLASSES, impair_default
 from cosim.net.options import CLOCK_NAMES, net_default
@@ -867,23 +868,6 @@ def parse_override(item: str) -> tuple[str, str, Any]:
     return section, key, value
 
 
-def _toml_value(v: Any) -> str:
-    """A Python value read from TOML, written back in TOML value syntax."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else ("inf" if v == math.inf else
-                                     "-inf" if v == -math.inf else repr(v))
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):   # an inline table (bare keys: the schema's names; None: absent)
-        return "{" + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()
-                               if x is not None) + "}"
-    return repr(v)
-
-
 def apply_overrides(sc_or_text: Scenario | str, overrides: Iterable[str] | Mapping[str, Any],
                     src: str | None = None) -> Scenario:
     """A scenario with some keys changed, validated like a file.
@@ -919,7 +903,7 @@ def apply_overrides(sc_or_text: Scenario | str, overrides: Iterable[str] | Mappi
         items = []
         for name, value in overrides.items():
             section, _, key = str(name).partition(".")
-            items.append((f"{name}={_toml_value(value)}", section, key, value))
+            items.append((f"{name}={toml_value(value)}", section, key, value))
     else:
         items = [(o, *parse_override(o)) for o in overrides]
     for text, section, key, value in items:
@@ -933,7 +917,7 @@ def apply_overrides(sc_or_text: Scenario | str, overrides: Iterable[str] | Mappi
         if not isinstance(table, dict):
             raise ScenarioError(f"{src}: [{section}] must be a table")
         table[key] = value
-        done.append(f"{section}.{key}={_toml_value(value)}")
+        done.append(f"{section}.{key}={toml_value(value)}")
     names = ", ".join(d.partition("=")[0] for d in done[len(done) - len(items):])
     try:
         return _build(raw, src, done)

@@ -1,7 +1,6 @@
 """Studies: parameter sweeps and Monte Carlo runs of a scenario on Dask.
 
 * :mod:`cosim.study.spec`: the study file (what varies), validated;
-* :mod:`cosim.study.overrides`: ``section.key=VALUE`` on a scenario;
 * :mod:`cosim.study.task`: one run in a worker, reduced to one results row;
 * :mod:`cosim.study.engine`: the tasks on a Dask cluster (local or remote);
 * :mod:`cosim.study.results`: results.parquet, study.md, study.png;

@@ -49,9 +49,9 @@ from typing import Any
 import numpy as np
 
 from cosim.errors import ScenarioError
-from cosim.config.scenario import SCHEMA, RegistryNames, Scenario, load_scenario
+from cosim.config.scenario import SCHEMA, RegistryNames, Scenario, apply_overrides, load_scenario
+from cosim.config.toml import toml_value
 from cosim.run.transports import transport_names
-from .overrides import apply_overrides, toml_value
 
 __all__ = ["Study", "StudyError", "Task", "load_study", "parse_study"]
 

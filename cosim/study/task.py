@@ -116,15 +116,15 @@ def _base_row(task: Task) -> dict[str, Any]:
     return row
 
 
-def _scenario_for(task: Task, sc, run_dir: Path):
+def scenario_for(task: Task, sc, run_dir: Path):
     """The scenario object to run; udp runs load it from a file in the run directory."""
     if not get_transport(task.transport).networked:
         return sc
     from cosim.config.scenario import load_scenario
-    from .overrides import scenario_toml
+    from cosim.config.toml import scenario_toml
 
     path = run_dir / "scenario.toml"
-    path.write_text(scenario_toml(sc))
+    path.write_text(scenario_toml(sc.sections))
     return load_scenario(path)
 
 
@@ -171,7 +171,7 @@ def run_task(task: Task, sc, run_dir: str, record: bool = False) -> dict:
     row = _base_row(task)
     row.update(worker_pid=os.getpid(), host=os.uname().nodename)
     try:
-        run_sc = _scenario_for(task, sc, out)
+        run_sc = scenario_for(task, sc, out)
         net = None
         if get_transport(task.transport).networked:
             net = {"base_port": udp_base_port(task.index, run_sc.n)}
