@@ -76,6 +76,8 @@ MEANING = {
     "layer2.imath": "the constant i of (b3)",
     "layer2.sum_over": "`V_g` (the proof's sum, with the malicious agent) or `V_l` (as "
                        "printed)",
+    "layer2.shape": "the desired cage: `regular` (Lemma 1, the paper's) or `start` (the "
+                    "members' offsets at t = 0, the malicious agent at rest there)",
     "estimator.filter_gain_a": "a of the filters (filter1-2)",
     "estimator.gamma_diag": "Gamma_k as its diagonal (give this or gamma_matrix)",
     "estimator.gamma_matrix": "Gamma_k as 3 rows of 3 (positive definite)",
