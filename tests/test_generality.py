@@ -23,11 +23,11 @@ import pytest
 from controllers.balance import NoBalancePoint, balance_point, malicious_potential
 from controllers.malicious import MaliciousGains
 from cosim.errors import ScenarioError
-from cosim.generate import generate
-from cosim.initial import initial_state
-from cosim.metrics import classify, malicious_in_hull
+from cosim.config.generate import generate
+from cosim.config.initial import initial_state
+from cosim.measure.metrics import classify, malicious_in_hull
 from cosim.run import RunOptions, execute
-from cosim.scenario import apply_overrides, parse_scenario
+from cosim.config.scenario import apply_overrides, parse_scenario
 
 from .conftest import SCENARIOS
 

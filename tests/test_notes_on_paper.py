@@ -1,8 +1,8 @@
-"""Where the paper's printed equations and its proof disagree (README, Notes on the paper)."""
+"""Where the paper's printed equations and its proof disagree (docs/paper_notes.md)."""
 import numpy as np
 import pyarrow.parquet as pq
 
-from cosim.scenario import load_scenario
+from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS, edited, run_scenario
 

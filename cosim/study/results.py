@@ -5,7 +5,7 @@
   override ``section.key``), ``status`` (ok / refused / failed / worker_died; refused: the
   layout or settings were refused at load, ``error`` naming the condition), the
   ``outcome``, ``success``, the final metrics, min separation, the swarm
-  metrics of :mod:`cosim.swarm_metrics`, run and task times, ``error``.
+  metrics of :mod:`cosim.measure.swarm_metrics`, run and task times, ``error``.
   Written atomically (a reader never sees half a file), after every finished
   run and at the end, in task order.
 * ``study.md``: per group (plant, controller, transport, each grid value) the
@@ -150,7 +150,7 @@ def group_table(df: list[dict], grid_keys) -> list[dict]:
     return out
 
 
-#: the conditions a refusal names, by the words of its message (cosim.initial, cosim.run)
+#: the conditions a refusal names, by the words of its message (cosim.config.initial, cosim.run)
 _CONDITIONS = (("no balance point", "no balance point"), ("saddle", "no balance point"),
                ("omega*dt", "pair too stiff for the step"))
 

@@ -48,10 +48,10 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ScenarioError
-from ..scenario import SCHEMA, RegistryNames, Scenario, load_scenario
-from ..transports import transport_names
-from .overrides import apply_overrides, toml_value
+from cosim.errors import ScenarioError
+from cosim.config.scenario import SCHEMA, RegistryNames, Scenario, apply_overrides, load_scenario
+from cosim.config.toml import toml_value
+from cosim.run.transports import transport_names
 
 __all__ = ["Study", "StudyError", "Task", "load_study", "parse_study"]
 

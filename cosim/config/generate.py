@@ -1,0 +1,660 @@
+"""Generated scenarios: N agents whose initial positions satisfy Assumptions 2-4.
+
+:func:`generate` places the malicious agent (id 0) at the origin, its Layer 2 on a
+regular polygon around it and Layer 3 outside its sensing disc, copies every other
+section (gains, rates, plant, outcome rules) from a base scenario, and returns TOML
+text in the format of ``scenarios/paper_13uav.toml``. The text is parsed back and its
+initial state checked with the project's own checks (:func:`cosim.config.initial.initial_state`,
+which runs :func:`controllers.layers.check_assumptions` and the ``[swarm].layer2`` list)
+before it is returned, so a layout that cannot satisfy the assumptions is refused.
+
+Geometry (planar with ``dim=2``, ENU, m; R the sensing radius of the base scenario):
+
+* UAV 0, malicious, at (0, 0).
+* Layer 2: ``min(4, N - 2)`` UAVs (N >= 5: two would hold a repulsive agent on a saddle)
+  at radius ``0.9 * cage_radius_m`` (clipped below R/2,
+  so that opposite vertices are within R: Assumption 4), bearings 0, 90, 180, 270 deg.
+* Layer 3: at least ``R + margin`` from UAV 0 (``margin`` = the Layer-3 guard width when
+  the base uses the barrier guard, else 1 m), so no Layer-3 UAV is in its sensing disc.
+
+  - ``lattice``: points of a square lattice of ``spacing_m`` outside that radius, nearest
+    the origin first among those within R of a UAV already placed (spacing < R / sqrt 2
+    gives 8 neighbours to an interior UAV).
+  - ``ring``: concentric rings ``spacing_m`` apart from that radius outwards, each filled
+    with points ``spacing_m`` apart along it (the last ring may be partial).
+  - ``random``: each new UAV placed at a random bearing and distance from a randomly
+    chosen UAV already placed (``numpy.random.default_rng(seed)``), at least
+    ``0.5 * spacing_m`` from every other UAV; connected by construction.
+
+In 3-D (``dim=3``, N >= 6; an ideal-plant base, or an aircraft base with the climb damping
+``[swarm].climb_damping_per_s`` without which a 3-D aircraft flock drifts in height, docs/results.md
+"3-D") UAV 0 is at the origin,
+Layer 2 on a regular octahedron (6 UAVs, N >= 8; that of
+:func:`controllers.cage3d.template_3d`) or a regular tetrahedron (4 UAVs, a vertex on +x)
+of the same radius, so that UAV 0 is strictly inside their hull
+(in 3-D a planar Layer 2 makes its balance point a saddle: see controllers.cage3d);
+the octahedron's opposite vertices are 2 x radius < 0.9 R apart (Assumption 4). Layer 3
+on a cubic ``lattice`` (grown from Layer 2 as in 2-D; spacing 2/3 R has face and edge
+diagonals within R) or ``random`` (directions uniform on the sphere); ``ring`` is planar
+and refused. The check on write adds, in 3-D, UAV 0 strictly inside the hull of Layer 2
+at its start and the desired cage's members pairwise within R.
+
+Several malicious agents (``malicious=K`` > 1, ids 0..K-1): each with its own Layer 2 (the
+square of 4 in 2-D, the octahedron of 6 in 3-D), the malicious agents 2 (R + margin)
+apart on the x axis, a Layer-3 UAV midway between each two; the checks above are made
+for each malicious agent with its own Layer 2.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from cosim.errors import ScenarioError
+from cosim.plants.registry import get_plant
+
+__all__ = ["generate", "default_command", "LAYOUTS", "MIN_N", "MAX_N", "MAVLINK_MAX_N", "toml_text"]
+
+LAYOUTS = ("lattice", "ring", "random")
+MIN_N = 5            # malicious + 3 Layer 2 (2 hold a repulsive agent on a saddle) + 1 Layer 3
+MIN_N_3D = 6         # --dim 3: malicious + 4 Layer 2 (a tetrahedron: a hull with an interior) + 1
+MAX_N = 2000         # in process: the (N, N, m) pair arrays of the O(N^2) search (64 MB each)
+MAVLINK_MAX_N = 255  # MAVLink 2 system ids 1..255: the limit of --transport udp only
+MALICIOUS_ID = 0
+DEFAULT_BASE = "scenarios/paper_13uav.toml"
+
+_L2_PER_GROUP = 4    # --malicious K > 1: the square of Layer 2 around each malicious agent
+_L2_PER_GROUP_3D = 6  # ... and in 3-D the regular octahedron
+
+
+def _l2_per_group(dim: int) -> int:
+    return _L2_PER_GROUP if dim == 2 else _L2_PER_GROUP_3D
+_LAYER2_SHAPE = {(3, 4): " on a regular tetrahedron", (3, 6): " on a regular octahedron"}
+_SECTION_ORDER = ("scenario", "swarm", "initial", "malicious", "layer2", "estimator",
+                  "layer3", "sim", "flight", "outcome", "net")
+
+
+def _layer2(n: int, radius_m: float) -> np.ndarray:
+    """(min(4, N - 2), 2) Layer-2 positions on a regular polygon, first vertex at bearing 0."""
+    k = min(4, n - 2)
+    ang = 2.0 * math.pi * np.arange(k) / k
+    return radius_m * np.column_stack([np.cos(ang), np.sin(ang)])
+
+
+def _grow_connected(pts: np.ndarray, layer2: np.ndarray, count: int, R_m: float,
+                    spacing_m: float, dist) -> np.ndarray:
+    """``count`` of the candidate points ``pts`` (K, m), in their order, each within R of
+    Layer 2 or of a point already taken, so the graph without UAV 0 is connected
+    (Assumption 2); ``dist`` maps offsets (K, m) to distances (K,), m. (count, m)."""
+    reach = np.zeros(len(pts), dtype=bool)
+    for q in layer2:
+        reach |= dist(pts - q) < R_m
+    taken = np.zeros(len(pts), dtype=bool)
+    out = []
+    for _ in range(count):
+        free = np.flatnonzero(reach & ~taken)
+        if free.size == 0:
+            break
+        k = free[0]
+        taken[k] = True
+        out.append(pts[k])
+        reach |= dist(pts - pts[k]) < R_m
+    if len(out) < count:
+        raise ScenarioError(f"--layout lattice cannot satisfy Assumption 2 (graph without "
+                            f"UAV 0 connected): only {len(out)} of {count} Layer-3 agents are "
+                            f"within R of the swarm at spacing {spacing_m:g} m; try a smaller "
+                            "--spacing")
+    return np.array(out, dtype=float).reshape(-1, pts.shape[1])
+
+
+def _lattice(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray,
+             R_m: float) -> np.ndarray:
+    """``count`` square-lattice points with |p| >= hole_m, (count, 2).
+
+    Grown from Layer 2: each step takes, of the lattice points within R of a UAV already
+    placed, the one nearest the origin (ties by bearing), so the graph is connected.
+    """
+    side = int(math.ceil(math.sqrt(count + math.pi * (hole_m / spacing_m + 2) ** 2))) + 2
+    ij = np.arange(-side, side + 1)
+    pts = spacing_m * np.array([(i, j) for i in ij for j in ij], dtype=float)
+    r = np.hypot(pts[:, 0], pts[:, 1])
+    keep = r >= hole_m
+    pts, r = pts[keep], r[keep]
+    order = np.lexsort((np.arctan2(pts[:, 1], pts[:, 0]), np.round(r, 9)))
+    return _grow_connected(pts[order], layer2, count, R_m, spacing_m,
+                           lambda d: np.hypot(*d.T))
+
+
+def _ring(count: int, hole_m: float, spacing_m: float) -> np.ndarray:
+    """``count`` points on rings of radius hole_m + k spacing_m, spacing_m apart, (count, 2)."""
+    out: list[tuple[float, float]] = []
+    radius = hole_m
+    while len(out) < count:
+        m = max(3, int(math.floor(2.0 * math.pi * radius / spacing_m)))
+        step = 2.0 * math.pi / m
+        for a in range(min(m, count - len(out))):
+            out.append((radius * math.cos(a * step), radius * math.sin(a * step)))
+        radius += spacing_m
+    return np.array(out, dtype=float)
+
+
+def _stiff_band(sc) -> float:
+    """Where a pair of neighbours becomes too stiff for the step, m (below R):
+    :func:`cosim.config.initial.unresolved_pairs` refuses a pair started there on a plant that
+    integrates the command itself, so the random layouts of such a base place none there
+    (an aircraft base: no band)."""
+    from controllers.potentials import stiff_band_start
+
+    from cosim.config.initial import OMEGA_DT_LIMIT
+
+    if get_plant(sc["sim"]["plant"]).aircraft:
+        return math.inf
+
+    return stiff_band_start(sc.R_m, sc["swarm"]["potential_E"],
+                            1.0 / sc["sim"]["control_rate_hz"], OMEGA_DT_LIMIT)
+
+
+def _rejected(p, placed, d_min: float, band_m: float, R_m: float) -> bool:
+    """Whether candidate ``p`` is closer than ``d_min`` to a UAV placed, or in [band_m, R)."""
+    d = [math.dist(p, q) for q in placed]
+    return min(d) < d_min or any(band_m <= x < R_m for x in d)
+
+
+def _random(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray, R_m: float,
+            seed: int, band_m: float = math.inf) -> np.ndarray:
+    """``count`` points grown from Layer 2 outwards, each within reach of one placed, none
+    closer than 0.5 spacing to another nor in [band_m, R) of one (:func:`_stiff_band`)."""
+    rng = np.random.default_rng(seed)
+    d_min = 0.5 * spacing_m
+    placed = [tuple(p) for p in layer2]
+    out: list[tuple[float, float]] = []
+    for _ in range(200 * count + 1000):
+        if len(out) == count:
+            break
+        a = int(rng.integers(len(placed)))
+        anchor = np.asarray(placed[a])
+        reach_hi = 0.95 * R_m if a < len(layer2) else spacing_m
+        dist = rng.uniform(d_min, reach_hi)
+        bearing = rng.uniform(0.0, 2.0 * math.pi)
+        p = anchor + dist * np.array([math.cos(bearing), math.sin(bearing)])
+        if math.hypot(*p) < hole_m:
+            continue
+        if _rejected(p, placed, d_min, band_m, R_m):
+            continue
+        placed.append(tuple(p))
+        out.append(tuple(p))
+    if len(out) < count:
+        raise ScenarioError(f"--layout random cannot satisfy Assumption 2 (graph without "
+                            f"UAV 0 connected): placed {len(out)} of {count} Layer-3 agents "
+                            f"(spacing {spacing_m:g} m); try another --seed or --spacing")
+    return np.array(out, dtype=float)
+
+
+def _fmt(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def toml_text(data: dict, header: str, positions_m: np.ndarray, roles: list[str]) -> str:
+    """TOML text of ``data`` (section -> key -> value); positions written one row a line."""
+    lines = [header.rstrip("\n"), ""]
+    for section in _SECTION_ORDER:
+        table = data.get(section)
+        if table is None:
+            continue
+        lines.append(f"[{section}]")
+        for key, value in table.items():
+            if section == "initial" and key == "positions_m":
+                lines.append("positions_m = [")
+                for i, (p, role) in enumerate(zip(positions_m, roles, strict=True)):
+                    row = ", ".join(f"{round(float(c), 3) + 0.0:10.3f}" for c in p)
+                    lines.append(f"  [{row}],  # {i:<4d} {role}")
+                lines.append("]")
+            else:
+                lines.append(f"{key} = {_fmt(value)}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def _refuse_unsupported(n: int, dim: int, malicious: int, layout: str) -> None:
+    if dim not in (2, 3):
+        raise ScenarioError(f"--dim: must be 2 or 3, got {dim}")
+    if malicious < 1:
+        raise ScenarioError(f"--malicious: must be >= 1, got {malicious}")
+    if malicious > 1:
+        _refuse_several(n, dim, malicious, layout)
+    if dim == 2 and not MIN_N <= n <= MAX_N:
+        raise ScenarioError(f"--n: must be in {MIN_N}..{MAX_N} (a malicious agent, 3 Layer-2 "
+                            f"and 1 Layer-3 at least: between 2, a repulsive one sits on a "
+                            f"saddle; at most {MAX_N} in process), got {n}")
+    if dim == 3 and not MIN_N_3D <= n <= MAX_N:
+        raise ScenarioError(f"--n: must be in {MIN_N_3D}..{MAX_N} with --dim 3 (a malicious "
+                            "agent, 4 Layer-2 on a tetrahedron around it and 1 Layer-3 at "
+                            f"least; at most {MAX_N} in process), got {n}")
+    if layout not in LAYOUTS:
+        raise ScenarioError(f"--layout: must be one of {', '.join(LAYOUTS)}, got {layout!r}")
+    if dim == 3 and layout == "ring":
+        raise ScenarioError("--layout ring: the rings are planar; with --dim 3 use lattice "
+                            "or random")
+
+
+def _refuse_several(n: int, dim: int, k: int, layout: str) -> None:
+    """--malicious K > 1: lattice or random, room for K groups (1 + Layer 2 each) and one more."""
+    if layout == "ring":
+        raise ScenarioError(f"--malicious {k}: --layout ring circles one malicious agent; "
+                            "use lattice or random")
+    per = _l2_per_group(dim)
+    if not k * (1 + per) + 1 <= n <= MAX_N:
+        raise ScenarioError(f"--n: --malicious {k} needs {k * (1 + per) + 1}.."
+                            f"{MAX_N} UAVs ({per} Layer-2 around each malicious "
+                            f"agent and 1 Layer-3 at least), got {n}")
+
+
+def _load_base(base_scenario_path, dim: int = 2) -> tuple[dict, object]:
+    from cosim.config.scenario import load_scenario
+
+    p = Path(base_scenario_path)
+    sc = load_scenario(p)  # validates (and names) the file
+    raw = tomllib.loads(p.read_text())
+    if dim == 2 and sc.dim != 2:
+        raise ScenarioError(f"--from {p}: [scenario].dim = {sc.dim}; only planar bases")
+    if dim == 3 and get_plant(sc["sim"]["plant"]).aircraft and \
+            sc["swarm"]["climb_damping_per_s"] is None:
+        raise ScenarioError(f"--dim 3 --from {p}: [sim].plant = {sc['sim']['plant']!r} without "
+                            "[swarm].climb_damping_per_s: a 3-D aircraft flock drifts in height "
+                            "without it (docs/results.md, 3-D); use a 3-D aircraft base such as "
+                            "scenarios/flight_13uav_3d.toml, or an ideal-plant base")
+    if sc["layer2"] is None:
+        raise ScenarioError(f"--from {p}: needs a [layer2] section (the cage radius)")
+    return raw, sc
+
+
+def _check_spacing(sc, layout: str, spacing_m: float | None) -> float:
+    """The Layer-3 spacing (default 2/3 R), refused when it cannot connect or collides."""
+    R = sc.R_m
+    spacing = (2.0 / 3.0) * R if spacing_m is None else float(spacing_m)
+    if not 0 < spacing < R:
+        raise ScenarioError(f"--spacing: must be in (0, R = {R:g} m) for a connected "
+                            f"layout, got {spacing:g}")
+    d_min = spacing if layout != "random" else 0.5 * spacing
+    if not d_min > sc["outcome"]["collision_distance_m"]:
+        raise ScenarioError(f"--spacing {spacing:g}: the {layout} layout would place UAVs "
+                            f"{d_min:g} m apart, not above [outcome].collision_distance_m "
+                            f"({sc['outcome']['collision_distance_m']:g} m)")
+    return spacing
+
+
+def _radii(sc, layout: str, spacing_m: float | None) -> tuple[float, float, float, float]:
+    """R (m); the hole around a malicious agent that Layer 3 keeps out of (R plus the
+    barrier guard's width, else 1 m); the Layer-3 spacing (m); the Layer-2 radius (m)."""
+    R = sc.R_m
+    l3 = sc["layer3"]
+    margin = l3["guard_width_m"] if l3 is not None and l3["guard"] == "barrier" else 1.0
+    spacing = _check_spacing(sc, layout, spacing_m)
+    return R, R + margin, spacing, min(0.9 * sc["layer2"]["cage_radius_m"], 0.45 * R)
+
+
+def _positions(n: int, layout: str, seed: int, sc, spacing_m: float | None, dim: int = 2):
+    """(N, dim) positions (malicious first, then Layer 2, then Layer 3) and the role names."""
+    R, hole, spacing, r2 = _radii(sc, layout, spacing_m)
+    if dim == 3:
+        layer2 = _layer2_3d(n, r2)
+        count = n - 1 - len(layer2)
+        layer3 = (_lattice_3d(count, hole, spacing, layer2, R) if layout == "lattice"
+                  else _random_3d(count, hole, spacing, layer2, R, seed, _stiff_band(sc)))
+    else:
+        layer2 = _layer2(n, r2)
+        count = n - 1 - len(layer2)
+        if layout == "lattice":
+            layer3 = _lattice(count, hole, spacing, layer2, R)
+        elif layout == "ring":
+            layer3 = _ring(count, hole, spacing)
+        else:
+            layer3 = _random(count, hole, spacing, layer2, R, seed, _stiff_band(sc))
+    pos = np.vstack([np.zeros((1, dim)), layer2, layer3.reshape(-1, dim)])
+    roles = ["malicious"] + ["Layer 2"] * len(layer2) + ["Layer 3"] * count
+    return pos, roles, len(layer2), spacing
+
+
+# ---------------------------------------------------------------- several malicious agents
+def _positions_several(n: int, k: int, layout: str, seed: int, sc, spacing_m: float | None,
+                       dim: int = 2):
+    """(N, dim) positions for ``k`` > 1 malicious agents (ids 0..k-1), their Layer 2 (4 each in
+    2-D, the square of the single case around each; 6 in 3-D, the octahedron), then Layer 3;
+    and the role names.
+
+    The malicious agents sit on the x axis ``2 (R + margin)`` apart: every Layer-3 UAV is
+    at least R + margin from each of them, a Layer-2 UAV is within r2 < R/2 of its own one
+    and farther than R from the others, so no normal UAV senses two malicious agents and
+    none senses another; one Layer-3 UAV fits between two neighbouring groups on the axis,
+    within R of both their Layer 2, so Layer 3 links them (Assumption 2).
+    """
+    R, hole, spacing, r2 = _radii(sc, layout, spacing_m)
+    per = _l2_per_group(dim)
+    centres = np.column_stack([2.0 * hole * np.arange(k), np.zeros((k, dim - 1))])
+    shape = _layer2(per + 2, r2) if dim == 2 else _layer2_3d(per + 2, r2)
+    groups = [c + shape for c in centres]
+    count = n - k * (1 + per)
+    if layout == "lattice":
+        layer3 = _lattice_several(count, hole, spacing, centres, groups, R)
+    else:
+        layer3 = _random_several(count, hole, spacing, centres, groups, R, seed,
+                                 _stiff_band(sc))
+    pos = np.vstack([centres, *groups, layer3.reshape(-1, dim)])
+    roles = (["malicious"] * k
+             + [f"Layer 2 of {g}" for g in range(k) for _ in range(per)]
+             + ["Layer 3"] * count)
+    return pos, roles, k * per, spacing
+
+
+def _outside(pts: np.ndarray, centres: np.ndarray, hole_m: float) -> np.ndarray:
+    """(K,) bool: the points (K, m) at least ``hole_m`` from every centre (C, m)."""
+    d = np.linalg.norm(pts[:, None, :] - centres[None, :, :], axis=-1)
+    return d.min(axis=1) >= hole_m
+
+
+def _midpoints(centres: np.ndarray, count: int, layout: str) -> list[np.ndarray]:
+    """The first Layer-3 UAVs: one midway between each two neighbouring malicious agents, at
+    R + margin from both and within R of both their Layer 2 (it links the groups)."""
+    mids = [0.5 * (centres[g] + centres[g + 1]) for g in range(len(centres) - 1)]
+    if count < len(mids):
+        raise ScenarioError(f"--layout {layout}: {len(mids)} Layer-3 agents needed to link "
+                            f"the groups, {count} given; try a larger --n")
+    return mids
+
+
+def _lattice_several(count: int, hole_m: float, spacing_m: float, centres: np.ndarray,
+                     groups: list, R_m: float) -> np.ndarray:
+    """``count`` Layer-3 points, (count, m): the midpoints (:func:`_midpoints`), then points
+    of a square (2-D) or cubic (3-D) lattice through the first midpoint, outside every
+    malicious agent's hole, grown as :func:`_lattice` does (each within R of a UAV placed;
+    nearest the axis segment through the malicious agents first; ties by y, then x, then
+    z)."""
+    mids = _midpoints(centres, count, "lattice")
+    dim = centres.shape[1]
+    span = float(centres[-1, 0])
+    ij = np.arange(-(side := _lattice_side(count, hole_m, spacing_m, span, dim)), side + 1)
+    if dim == 2:
+        grid = np.array([(i, j) for i in ij for j in ij], dtype=float)
+    else:
+        grid = np.stack(np.meshgrid(ij, ij, ij, indexing="ij"), axis=-1).reshape(-1, 3)
+    pts = mids[0] + spacing_m * grid.astype(float)
+    pts = pts[_outside(pts, centres, hole_m)]
+    near_mid = np.linalg.norm(pts[:, None] - np.array(mids)[None], axis=-1).min(axis=1)
+    pts = pts[near_mid >= 0.5 * spacing_m]
+    dx = np.clip(pts[:, 0], 0.0, span) - pts[:, 0]
+    if dim == 2:
+        seg = np.hypot(dx, pts[:, 1])
+        order = np.lexsort((pts[:, 1], pts[:, 0], np.round(seg, 9)))
+        dist = lambda d: np.hypot(*d.T)  # noqa: E731 - as in 2-D before 3-D was added
+    else:
+        seg = np.sqrt(dx ** 2 + pts[:, 1] ** 2 + pts[:, 2] ** 2)
+        order = np.lexsort((pts[:, 2], pts[:, 0], pts[:, 1], np.round(seg, 9)))
+        dist = lambda d: np.linalg.norm(d, axis=1)  # noqa: E731
+    seed = np.vstack([np.vstack(groups), np.array(mids)])
+    rest = _grow_connected(pts[order], seed, count - len(mids), R_m, spacing_m, dist)
+    return np.vstack([np.array(mids), rest.reshape(-1, dim)])
+
+
+def _lattice_side(count: int, hole_m: float, spacing_m: float, span_m: float, dim: int) -> int:
+    """Half the side, in lattice steps, of a grid holding ``count`` points outside the holes."""
+    if dim == 2:
+        side = int(math.ceil(math.sqrt(count + math.pi * (hole_m / spacing_m + 2) ** 2))) + 2
+    else:
+        shell = (4.0 / 3.0) * math.pi * (hole_m / spacing_m + 2) ** 3
+        side = int(math.ceil((count + shell) ** (1.0 / 3.0))) + 2
+    return side + int(math.ceil(span_m / spacing_m))
+
+
+def _random_several(count: int, hole_m: float, spacing_m: float, centres: np.ndarray,
+                    groups: list, R_m: float, seed: int,
+                    band_m: float = math.inf) -> np.ndarray:
+    """:func:`_random` with several holes: the first Layer-3 UAV of each gap between two
+    neighbouring groups sits on the axis midway (linking them), the rest are grown at
+    random from any UAV placed, outside every hole."""
+    rng = np.random.default_rng(seed)
+    d_min = 0.5 * spacing_m
+    mids = _midpoints(centres, count, "random")
+    placed = [np.asarray(p) for grp in groups for p in grp]
+    n_l2 = len(placed)
+    out = [np.asarray(m) for m in mids]
+    placed += out
+    for _ in range(200 * count + 1000):
+        if len(out) == count:
+            break
+        a = int(rng.integers(len(placed)))
+        reach_hi = 0.95 * R_m if a < n_l2 else spacing_m
+        dist = rng.uniform(d_min, reach_hi)
+        if centres.shape[1] == 2:
+            bearing = rng.uniform(0.0, 2.0 * math.pi)
+            p = placed[a] + dist * np.array([math.cos(bearing), math.sin(bearing)])
+        else:   # a direction uniform on the sphere, as _random_3d
+            u = rng.normal(size=3)
+            p = placed[a] + dist * u / np.linalg.norm(u)
+        if not _outside(p[None, :], centres, hole_m)[0]:
+            continue
+        if _rejected(p, placed, d_min, band_m, R_m):
+            continue
+        placed.append(p)
+        out.append(p)
+    if len(out) < count:
+        raise ScenarioError(f"--layout random: placed {len(out)} of {count} Layer-3 agents "
+                            f"(spacing {spacing_m:g} m); try another --seed or --spacing")
+    return np.array(out, dtype=float)
+
+
+# ---------------------------------------------------------------- 3-D (--dim 3)
+def _layer2_3d(n: int, radius_m: float) -> np.ndarray:
+    """Layer 2 in R^3: a regular octahedron (6 UAVs) for N >= 8, else a regular tetrahedron
+    (4), radius ``radius_m``, so the malicious agent is strictly inside their hull and the
+    desired cage (controllers.cage3d) fits them exactly. The octahedron is
+    :func:`controllers.cage3d.template_3d`'s (vertices on the axes); the tetrahedron is
+    turned to have a vertex on +x, next to the lattice's axis points (its vertices on the
+    cube diagonals would be farther than R from every lattice point outside the hole)."""
+    from controllers.cage3d import template_3d
+
+    if n >= 8:
+        return radius_m * template_3d(6)
+    a = 2.0 * math.pi * np.arange(3) / 3.0 + 0.5 * math.pi
+    ring = (2.0 * math.sqrt(2.0) / 3.0) * np.column_stack([np.cos(a), np.sin(a)])
+    rest = np.column_stack([np.full(3, -1.0 / 3.0), ring])
+    return radius_m * np.vstack([[1.0, 0.0, 0.0], rest])
+
+
+def _lattice_3d(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray,
+                R_m: float) -> np.ndarray:
+    """``count`` cubic-lattice points with |p| >= hole_m, (count, 3), grown from Layer 2 as
+    :func:`_lattice` does (nearest the origin first among those within R of a UAV placed;
+    ties by height, then bearing)."""
+    shell = (4.0 / 3.0) * math.pi * (hole_m / spacing_m + 2) ** 3
+    side = int(math.ceil((count + shell) ** (1.0 / 3.0))) + 2
+    ij = np.arange(-side, side + 1)
+    g = np.stack(np.meshgrid(ij, ij, ij, indexing="ij"), axis=-1).reshape(-1, 3)
+    pts = spacing_m * g.astype(float)
+    r = np.linalg.norm(pts, axis=1)
+    keep = r >= hole_m
+    pts, r = pts[keep], r[keep]
+    order = np.lexsort((np.arctan2(pts[:, 1], pts[:, 0]), np.round(pts[:, 2], 9),
+                        np.round(r, 9)))
+    return _grow_connected(pts[order], layer2, count, R_m, spacing_m,
+                           lambda d: np.linalg.norm(d, axis=1))
+
+
+def _random_3d(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray, R_m: float,
+               seed: int, band_m: float = math.inf) -> np.ndarray:
+    """:func:`_random` in R^3: directions uniform on the sphere (normalised normal draws)."""
+    rng = np.random.default_rng(seed)
+    d_min = 0.5 * spacing_m
+    placed = [np.asarray(p, dtype=float) for p in layer2]
+    out: list[np.ndarray] = []
+    for _ in range(200 * count + 1000):
+        if len(out) == count:
+            break
+        a = int(rng.integers(len(placed)))
+        reach_hi = 0.95 * R_m if a < len(layer2) else spacing_m
+        dist = rng.uniform(d_min, reach_hi)
+        u = rng.normal(size=3)
+        p = placed[a] + dist * u / np.linalg.norm(u)
+        if np.linalg.norm(p) < hole_m:
+            continue
+        if _rejected(p, placed, d_min, band_m, R_m):
+            continue
+        placed.append(p)
+        out.append(p)
+    if len(out) < count:
+        raise ScenarioError(f"--layout random cannot satisfy Assumption 2 (graph without "
+                            f"UAV 0 connected): placed {len(out)} of {count} Layer-3 agents "
+                            f"(spacing {spacing_m:g} m); try another --seed or --spacing")
+    return np.array(out, dtype=float).reshape(-1, 3)
+
+
+def default_command(n, dim, malicious, layout, seed, base_scenario_path, spacing_m,
+                    duration_s, out) -> str:
+    """The ``cosim generate`` command line that reproduces these arguments."""
+    cmd = f"cosim generate --n {n} --dim {dim} --malicious {malicious} --layout {layout}"
+    cmd += f" --seed {seed} --from {base_scenario_path}"
+    if spacing_m is not None:
+        cmd += f" --spacing {spacing_m:g}"
+    if duration_s is not None:
+        cmd += f" --duration {duration_s:g}"
+    return cmd + (f" --out {out}" if out else "")
+
+
+def generate(n: int, dim: int = 2, malicious: int = 1, layout: str = "lattice",
+             seed: int = 1, base_scenario_path: str | Path = DEFAULT_BASE, *,
+             spacing_m: float | None = None, duration_s: float | None = None,
+             name: str | None = None, command: str | None = None) -> str:
+    """TOML text of an N-agent scenario with the gains of ``base_scenario_path``.
+
+    ``seed`` seeds the random layout and becomes ``[scenario].seed`` (the initial speeds
+    and headings). ``spacing_m`` is the Layer-3 spacing (default 2/3 R); ``duration_s``
+    overrides the base's duration. ``command`` is written in the header (default: the
+    equivalent ``cosim generate`` command line).
+
+    Raises
+    ------
+    ScenarioError (one line) for an unsupported or bad argument, a base that does not
+    load, or a layout whose initial state violates Assumptions 2-4 (naming which).
+    """
+    _refuse_unsupported(n, dim, malicious, layout)
+    raw, sc = _load_base(base_scenario_path, dim)
+    if malicious > 1:
+        pos, roles, n_l2, spacing = _positions_several(n, malicious, layout, seed, sc,
+                                                       spacing_m, dim)
+    else:
+        pos, roles, n_l2, spacing = _positions(n, layout, seed, sc, spacing_m, dim)
+    data = {k: dict(v) for k, v in raw.items()}
+    name = name or f"generated_{layout}_{n}"
+    data["scenario"].update(
+        name=name, dim=int(dim), seed=int(seed),
+        description=f"{n} UAVs on a generated {layout}{' in 3-D' if dim == 3 else ''} "
+                    "(UAV 0 malicious), gains of "
+                    f"{Path(base_scenario_path).name}")
+    if duration_s is not None:
+        if not duration_s > 0:
+            raise ScenarioError(f"--duration: must be > 0, got {duration_s:g}")
+        data["scenario"]["duration_s"] = float(duration_s)
+    ids = MALICIOUS_ID if malicious == 1 else list(range(malicious))
+    first_l2 = 1 if malicious == 1 else malicious
+    data["swarm"].update(n_agents=n, malicious=ids,
+                         layer2=list(range(first_l2, first_l2 + n_l2)))
+    data["initial"]["positions_m"] = None  # written row by row by toml_text
+    command = command or default_command(n, dim, malicious, layout, seed,
+                                         base_scenario_path, spacing_m, duration_s, None)
+    if malicious > 1:
+        data["scenario"]["description"] = (
+            f"{n} UAVs on a generated {layout}{' in 3-D' if dim == 3 else ''} (UAVs "
+            f"0-{malicious - 1} malicious), gains of "
+            f"{Path(base_scenario_path).name}")
+        header = _header_several(command, n, dim, malicious, layout, spacing,
+                                 base_scenario_path)
+    else:
+        header = _header(command, n, dim, layout, spacing, n_l2, base_scenario_path)
+    text = toml_text(data, header, pos, roles)
+    _check(text, name)
+    return text
+
+
+def _header_several(command, n, dim, k, layout, spacing, base) -> str:
+    per = _l2_per_group(dim)
+    shape = " on a regular octahedron" if dim == 3 else ""
+    return (f"# Generated: {command}\n"
+            f"# {n} UAVs, {layout} layout{' in 3-D' if dim == 3 else ''}, Layer-3 spacing "
+            f"{spacing:.3f} m; UAVs 0-{k - 1} "
+            f"malicious, each with its own Layer 2\n# of {per}{shape} (UAVs {k}-"
+            f"{k + per - 1} around UAV 0, the next {per} around UAV 1, "
+            "...), 2 (R + margin) apart on the x axis.\n"
+            f"# Every other value is copied from {base} (see its comments for the reasons);"
+            "\n# [malicious] holds for every malicious agent unless a [malicious.<id>] table "
+            "is added.\n# Initial positions checked against Assumptions 2-4 when written, and "
+            "no normal UAV within R\n# of two malicious agents, no malicious agent within R "
+            "of another.")
+
+
+def _header(command, n, dim, layout, spacing, n_l2, base_scenario_path) -> str:
+    return (f"# Generated: {command}\n"
+              f"# {n} UAVs, {layout} layout, Layer-3 spacing {spacing:.3f} m; UAV 0 malicious,"
+              f" Layer 2 = UAVs 1-{n_l2}{_LAYER2_SHAPE.get((dim, n_l2), '')}.\n"
+              f"# Every other value is copied from {base_scenario_path} (see its comments"
+              " for the reasons).\n"
+              "# Initial positions checked against Assumptions 2-4 when written"
+              + (";\n# in 3-D also UAV 0 strictly inside the hull of Layer 2 with a positive "
+                 "stiffness there,\n# and the desired cage's members pairwise within R."
+                 if dim == 3 else "."))
+
+
+def _check(text: str, src: str) -> None:
+    """Parse ``text`` back and check its initial state (Assumptions 2-4, Layer 2 list)."""
+    from cosim.config.initial import initial_state
+    from cosim.config.scenario import parse_scenario
+
+    sc = parse_scenario(text, src)
+    try:
+        init = initial_state(sc, sc["scenario"]["seed"])
+    except ScenarioError as exc:
+        msg = str(exc).split(" (pass --allow")[0]
+        raise ScenarioError(f"the generated layout cannot satisfy the assumptions: {msg}; "
+                            "try another --spacing or --layout") from None
+    if sc.dim == 3:
+        _check_3d(sc, init.pos_m)
+
+
+def _check_3d(sc, pos_m: np.ndarray) -> None:
+    """3-D: each malicious agent strictly inside the hull of its Layer 2 (the Layer-2 UAVs
+    within R of it) at its start, with a positive stiffness there in every direction (a
+    minimum of its repulsion, not a saddle: controllers.balance.stiffness), and the
+    desired cage's members pairwise within R (hat-V of (b3) is finite only there)."""
+    from controllers.balance import stiffness
+    from controllers.cage3d import make_cage_3d
+
+    from cosim.measure.metrics import malicious_in_hull
+
+    every_l2 = np.asarray(sc["swarm"]["layer2"])
+    for agent in sc.malicious_agents():
+        i_f = agent.id
+        near = np.linalg.norm(pos_m[every_l2] - pos_m[i_f], axis=1) < sc.R_m
+        l2 = [int(j) for j in every_l2[near]]
+        if not malicious_in_hull(pos_m, i_f, l2):
+            raise ScenarioError(f"the generated layout cannot hold UAV {i_f} in 3-D: it is not "
+                                f"strictly inside the convex hull of its Layer 2 {l2}")
+        k = stiffness(pos_m[i_f], pos_m[l2], sc.R_m, sc["swarm"]["potential_E"],
+                              agent.gains.k_a, agent.gains.k_r)
+        if not k.min() > 0.0:
+            raise ScenarioError(f"the generated layout cannot hold UAV {i_f} in 3-D: its start "
+                                f"is a saddle of its repulsion (stiffness {k.min():.3g} "
+                                "1/s^2)")
+        try:
+            make_cage_3d(pos_m, i_f, l2, sc["layer2"]["cage_radius_m"], R_m=sc.R_m)
+        except ValueError as exc:
+            raise ScenarioError(f"--from: [layer2].cage_radius_m: {exc}") from None
