@@ -178,7 +178,7 @@ def test_the_generality_study_in_a_reduced_form(tmp_path):
     import argparse
     import tomllib
 
-    from cosim import cli_sweep
+    from cosim.cli import sweep as cli_sweep
     from cosim.study.results import read_results
 
     from .conftest import ROOT
