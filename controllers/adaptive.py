@@ -14,6 +14,15 @@ docs/paper_notes.md:
 * ``switch="sat"`` replaces sgn(z) by sat(z / w) with a boundary layer of
   width w (m/s), the standard continuous approximation of sliding-mode
   control; outside the layer it equals the literal law.
+* ``switch="sat-sampled"`` widens agent k's boundary layer with its gains,
+  :math:`w_k = \\max(w, 2\\,dt \\sum_p \\alpha_{kp})`: inside the layer (u3) is the linear
+  consensus :math:`-\\sum_p (\\alpha_{kp}/w_k)(v_k - v_p)`, and sampled at dt it is stable
+  only while :math:`dt \\sum_p \\alpha_{kp}/w_k < 1` (Gershgorin; with the factor 2 each
+  row of :math:`I - dt L` is nonnegative with its diagonal >= 1/2). With ``"sat"`` the
+  gains grow (:math:`|v_k - v_p|_1` never reaches zero) until that fails, and the flock
+  chatters apart: alpha 16 -> 58 m/s^2 and the velocity spread 0.08 -> 0.28 m/s over
+  150 s on paper_13uav's Layer 2 turned and 10 % off regular (docs/generality.md). It
+  needs only agent k's own gains. Outside the layer it is the literal law.
 
 ``guard`` (radius rho > R, m, or None) keeps the proof's assumption that the
 malicious agent's neighbour set stays Layer 2: Layer-3 agents then leave the
@@ -47,10 +56,18 @@ from .graph import Geometry
 from .neighbours import SparseGeometry
 
 __all__ = ["SWITCHES", "adaptive_rows", "adaptive_rows_sparse", "guard_force", "layer3_accel",
-           "layer3_accel_reference"]
+           "layer3_accel_reference", "switch_code"]
 
-#: the switch options of (u3)
-SWITCHES = ("sign", "sat")
+#: the switch options of (u3), and their codes in the kernels
+SWITCHES = ("sign", "sat", "sat-sampled")
+_SWITCH_CODE = {"sat": 0, "sign": 1, "sat-sampled": 2}
+
+
+def switch_code(switch: str) -> int:
+    """The kernels' code of a switch option (:data:`SWITCHES`)."""
+    if switch not in _SWITCH_CODE:
+        raise ValueError(f"unknown switch {switch!r}; choose one of {', '.join(SWITCHES)}")
+    return _SWITCH_CODE[switch]
 
 
 def layer3_accel(geo: Geometry, rows: np.ndarray, cols: np.ndarray, alpha: np.ndarray,
@@ -69,7 +86,8 @@ def layer3_accel(geo: Geometry, rows: np.ndarray, cols: np.ndarray, alpha: np.nd
         forward-Euler step of :math:`\dot\alpha_{kp} = \gamma |v_k - v_p|_1`
         over ``dt_s`` (neighbours only), then projected onto
         :math:`\alpha_{kp} \le` ``alpha_max_mps2`` when it is set.
-    switch : "sign" or "sat" (module docstring), ``width_mps`` the boundary layer.
+    switch : "sign", "sat" or "sat-sampled" (module docstring), ``width_mps`` the
+        boundary layer (sat-sampled: its least width).
     guard : None, or (i_f, rho_m, weight) for the barrier W (module docstring);
         inside the sensing disc (d <= R, reachable only by a step that jumps the
         barrier) its force is that at d = R + 1e-3 m, pointing outwards.
@@ -87,8 +105,7 @@ def layer3_accel(geo: Geometry, rows: np.ndarray, cols: np.ndarray, alpha: np.nd
     (n3, m) accelerations, m/s^2, computed by the kernel :func:`adaptive_rows`
     with the gains before this step's update.
     """
-    if switch not in SWITCHES:
-        raise ValueError(f"unknown switch {switch!r}; choose one of {', '.join(SWITCHES)}")
+    mode = switch_code(switch)
     n = geo.n if isinstance(geo, SparseGeometry) else geo.adj.shape[0]
     rows = np.asarray(rows, dtype=np.intp)
     # the kernel does not check its indices, nor alpha's writes
@@ -112,13 +129,13 @@ def layer3_accel(geo: Geometry, rows: np.ndarray, cols: np.ndarray, alpha: np.nd
         return adaptive_rows_sparse(geo.pos_m, geo.indptr, geo.indices, geo.x, geo.v,
                                     geo.edge, np.ascontiguousarray(cols, dtype=bool),
                                     geo.phi_r, geo.phi_a, alpha, clamped, rows, float(gamma),
-                                    switch == "sign", 1.0 / width_mps, float(dt_s), a_max,
+                                    mode, 1.0 / width_mps, float(dt_s), a_max,
                                     guard is not None, int(i_f), float(R_m), float(rho_m),
                                     float(weight), float(s_ref), deg0)
     phi_r, phi_a = geo.factors(R_m, E)
     return adaptive_rows(geo.x_ij, geo.v_ij, geo.dist_m, geo.adj,
                          np.ascontiguousarray(cols, dtype=bool), phi_r, phi_a, alpha,
-                         rows, float(gamma), switch == "sign",
+                         rows, float(gamma), mode,
                          1.0 / width_mps, float(dt_s), a_max, guard is not None, int(i_f),
                          float(R_m), float(rho_m), float(weight), float(s_ref), deg0)
 
@@ -132,12 +149,37 @@ def _pair_weight(s_ref, deg_k, deg_p):
 
 
 @jit
-def adaptive_rows(x_ij, v_ij, dist, adj, cols, phi_r, phi_a, alpha, rows, gamma, sign,
+def _sampled_inv_width(k, adj, cols, alpha, inv_width, dt_s, s_ref, deg0):
+    """1 / w_k of ``switch="sat-sampled"``: w_k = max(w, 2 dt sum_p w_kp alpha_kp) over row
+    k's neighbours, with its gains before the step (module docstring)."""
+    gain = 0.0
+    for p in range(adj.shape[0]):
+        if adj[k, p] and cols[p]:
+            gain += _pair_weight(s_ref, deg0[k], deg0[p]) * alpha[k, p]
+    return 1.0 / max(1.0 / inv_width, 2.0 * dt_s * gain)
+
+
+@jit
+def _sampled_inv_width_sparse(k, q, qe, indices, edge, cols, alpha, inv_width, dt_s, s_ref,
+                              deg0):
+    """:func:`_sampled_inv_width` over row k's candidate pairs q .. qe - 1 (CSR)."""
+    gain = 0.0
+    for qq in range(q, qe):
+        p = indices[qq]
+        if edge[qq] and cols[p]:
+            gain += _pair_weight(s_ref, deg0[k], deg0[p]) * alpha[k, p]
+    return 1.0 / max(1.0 / inv_width, 2.0 * dt_s * gain)
+
+
+@jit
+def adaptive_rows(x_ij, v_ij, dist, adj, cols, phi_r, phi_a, alpha, rows, gamma, mode,
                   inv_width, dt_s, alpha_max, guard, i_f, R_m, rho_m, weight, s_ref, deg0):
     """Kernel of :func:`layer3_accel`: (u3) for the agents ``rows``; advances their gains.
 
-    A row k sums over p with ``adj[k, p] and cols[p]``. The switch is sgn
-    (``sign``) or sat(z * inv_width). The gains ``alpha`` (N, N) are advanced
+    A row k sums over p with ``adj[k, p] and cols[p]``. The switch (``mode``, the code of
+    :func:`switch_code`) is sat(z * inv_width) (0), sgn (1), or sat(z / w_k) with
+    w_k = max(1 / inv_width, 2 dt sum_p w_kp alpha_kp) over the gains before the step
+    (2). The gains ``alpha`` (N, N) are advanced
     in place by forward Euler over ``dt_s`` (alpha_kp += dt gamma |v_k - v_p|_1
     for its neighbours), then projected onto alpha <= ``alpha_max`` (pass inf
     for none). With ``guard`` the force of the barrier W (module docstring) is
@@ -149,6 +191,8 @@ def adaptive_rows(x_ij, v_ij, dist, adj, cols, phi_r, phi_a, alpha, rows, gamma,
     out = np.zeros((rows.shape[0], m))
     for a in range(rows.shape[0]):
         k = rows[a]
+        iw = inv_width if mode != 2 else _sampled_inv_width(k, adj, cols, alpha, inv_width,
+                                                            dt_s, s_ref, deg0)
         for p in range(n):
             al = alpha[k, p]
             if adj[k, p] and cols[p]:
@@ -157,10 +201,10 @@ def adaptive_rows(x_ij, v_ij, dist, adj, cols, phi_r, phi_a, alpha, rows, gamma,
                 l1 = 0.0
                 for c in range(m):
                     z = v_ij[k, p, c]
-                    if sign:
+                    if mode == 1:
                         sw = np.sign(z)
                     else:
-                        sw = min(max(z * inv_width, -1.0), 1.0)
+                        sw = min(max(z * iw, -1.0), 1.0)
                     out[a, c] -= w * (al * sw + ph * x_ij[k, p, c])
                     l1 += abs(z)
                 al = al + dt_s * (gamma * l1)
@@ -177,7 +221,7 @@ def adaptive_rows(x_ij, v_ij, dist, adj, cols, phi_r, phi_a, alpha, rows, gamma,
 
 @jit
 def adaptive_rows_sparse(pos_m, indptr, indices, x, v, edge, cols, phi_r, phi_a, alpha,
-                         clamped, rows, gamma, sign, inv_width, dt_s, alpha_max, guard, i_f,
+                         clamped, rows, gamma, mode, inv_width, dt_s, alpha_max, guard, i_f,
                          R_m, rho_m, weight, s_ref, deg0):
     """:func:`adaptive_rows` over the candidate pairs (CSR ``indptr``, ``indices``; per
     pair x, v (nnz, m), ``edge``, phi_r, phi_a (nnz,)); the same result to the bit.
@@ -194,6 +238,8 @@ def adaptive_rows_sparse(pos_m, indptr, indices, x, v, edge, cols, phi_r, phi_a,
         full = not clamped[k]
         q = indptr[k]
         qe = indptr[k + 1]
+        iw = inv_width if mode != 2 else _sampled_inv_width_sparse(
+            k, q, qe, indices, edge, cols, alpha, inv_width, dt_s, s_ref, deg0)
         for t in range(n if full else qe - q):
             if full:                      # every p, the candidates met on the way
                 p = t
@@ -209,10 +255,10 @@ def adaptive_rows_sparse(pos_m, indptr, indices, x, v, edge, cols, phi_r, phi_a,
                     l1 = 0.0
                     for c in range(m):
                         z = v[q, c]
-                        if sign:
+                        if mode == 1:
                             sw = np.sign(z)
                         else:
-                            sw = min(max(z * inv_width, -1.0), 1.0)
+                            sw = min(max(z * iw, -1.0), 1.0)
                         out[a, c] -= w * (al * sw + ph * x[q, c])
                         l1 += abs(z)
                     al = al + dt_s * (gamma * l1)
@@ -248,10 +294,14 @@ def guard_force(geo, rows: np.ndarray, i_f: int, R_m: float, rho_m: float,
     return (dW / np.maximum(d, 1e-9))[:, None] * x
 
 
-def _switch_reference(v_ij, switch, width_mps):
+def _switch_reference(v_ij, switch, width_mps, dt_s=None, gains=None):
+    """sgn or sat of v_ij (n3, N, m); sat-sampled: each row's width from ``gains`` (n3,)."""
     if switch == "sign":
         return np.sign(v_ij)
-    return np.minimum(np.maximum(v_ij * (1.0 / width_mps), -1.0), 1.0)
+    inv = 1.0 / width_mps
+    if switch == "sat-sampled":
+        inv = (1.0 / np.maximum(width_mps, 2.0 * dt_s * gains))[:, None, None]
+    return np.minimum(np.maximum(v_ij * inv, -1.0), 1.0)
 
 
 def _guard_force_reference(geo, rows, i_f, R_m, rho_m, weight):
@@ -271,7 +321,14 @@ def layer3_accel_reference(geo: Geometry, rows, cols, alpha, gamma, R_m, E, swit
     phi_r, phi_a = geo.factors(R_m, E)
     m = (geo.adj & cols)[rows]
     v = geo.v_ij[rows]
-    w_sw = (alpha[rows] * m)[:, :, None] * _switch_reference(v, switch, width_mps)
+    if pair_weight is None:
+        wp = np.ones_like(alpha[rows])
+    else:
+        s_ref, deg0 = pair_weight
+        deg0 = np.asarray(deg0, dtype=np.float64)
+        wp = 2.0 * s_ref / (deg0[rows][:, None] + deg0[None, :])
+    gains = (wp * alpha[rows] * m).sum(axis=1)
+    w_sw = (alpha[rows] * m)[:, :, None] * _switch_reference(v, switch, width_mps, dt_s, gains)
     w_x = ((phi_r[rows] + phi_a[rows]) * m)[:, :, None] * geo.x_ij[rows]
     if pair_weight is None:
         u = -(w_sw + w_x).sum(axis=1)

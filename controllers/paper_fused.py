@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from ._jit import jit
-from .adaptive import adaptive_rows
+from .adaptive import adaptive_rows, switch_code
 from .cage import cage_energy, cage_rows
 from .estimator import estimator_step
 from .graph import Geometry, pair_geometry
@@ -51,7 +51,7 @@ def paper_step(pos_m, vel_mps, R_m, E, prev_adj, R_add_m, hysteresis,
                i_f, k_true, not_l2, l2,
                J, P, xs, d_star, to_malicious, members_pos, members, s, kappa_v, kappa_x,
                scale, include_malicious, k_hat,
-               l3, cols, alpha, gamma_kp, sign, inv_width, dt_s, alpha_max, guard, guard_i,
+               l3, cols, alpha, gamma_kp, mode, inv_width, dt_s, alpha_max, guard, guard_i,
                rho_m, weight, s_ref, deg0,
                v_F, C_F, a, gamma, printed, want_H):
     """One sample of the paper's law for every agent, in place of SwarmController.step.
@@ -85,7 +85,7 @@ def paper_step(pos_m, vel_mps, R_m, E, prev_adj, R_add_m, hysteresis,
         for c in range(m):
             u[members[q], c] = out2[q, c]
     if l3.shape[0] > 0:
-        out3 = adaptive_rows(x, v, dist, adj, cols, phi_r, phi_a, alpha, l3, gamma_kp, sign,
+        out3 = adaptive_rows(x, v, dist, adj, cols, phi_r, phi_a, alpha, l3, gamma_kp, mode,
                              inv_width, dt_s, alpha_max, guard, guard_i, R_m, rho_m, weight,
                              s_ref, deg0)
         for q in range(l3.shape[0]):
@@ -126,7 +126,7 @@ class FusedPaperStep:
         s_ref, deg0 = (0.0, np.zeros(n)) if law._pair_weight is None else law._pair_weight
         self._l3 = (np.ascontiguousarray(law._l3, dtype=np.intp),
                     np.ascontiguousarray(law._l3_cols, dtype=bool), float(cfg.gamma_kp),
-                    cfg.switch == "sign", 1.0 / cfg.switch_width_mps,
+                    switch_code(cfg.switch), 1.0 / cfg.switch_width_mps,
                     math.inf if cfg.alpha_max_mps2 is None else float(cfg.alpha_max_mps2),
                     law._guard is not None, int(i_g), float(rho), float(weight), float(s_ref),
                     np.ascontiguousarray(deg0, dtype=np.float64))

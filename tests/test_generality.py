@@ -172,9 +172,9 @@ def test_a_cage_held_at_its_start_needs_the_malicious_agent_at_rest():
 
 def test_the_generality_study_in_a_reduced_form(tmp_path):
     """studies/generality_2d.toml through the sweep engine, reduced to two layouts (seeds
-    18 and 29) at two levels (10 and 30 %) for 20 s: at 10 % the regular cage ends runaway
-    at 3-5x and the cage held at its start contained; at 30 % rows the checks refuse name
-    their condition in results and in study.md; nothing else fails."""
+    18 and 29) at two levels (10 and 30 %) with "sat" for 20 s: at 10 % the regular cage
+    ends runaway at 3-5x and the cage held at its start contained; at 30 % rows the checks
+    refuse name their condition in results and in study.md; nothing else fails."""
     import argparse
     import tomllib
 
@@ -191,6 +191,7 @@ def test_the_generality_study_in_a_reduced_form(tmp_path):
     text = text.replace(f'"initial.layer2_perturb" = {levels}'.replace("'", '"'),
                         '"initial.layer2_perturb" = [0.1, 0.3]')
     text = text.replace('success = "contained"', 'success = "contained"\nduration_s = 20.0')
+    text = text.replace('"layer3.switch" = ["sat", "sat-sampled"]', '"layer3.switch" = ["sat"]')
     study = tmp_path / "generality_2d.toml"
     study.write_text(text)
     parser = argparse.ArgumentParser()
@@ -210,8 +211,31 @@ def test_the_generality_study_in_a_reduced_form(tmp_path):
     assert refused and all("no balance point" in r["error"] or "Assumption" in r["error"]
                            or "omega*dt" in r["error"] for r in refused)
     md = (out / "study.md").read_text()
-    row = {tuple(c.strip() for c in line.split("|")[1:3]): line for line in md.splitlines()
-           if line.startswith("| regular") or line.startswith("| start")}
+    lines = md.splitlines()
+    head = [c.strip() for c in next(ln for ln in lines if "| runs |" in ln).split("|")]
+    shape, level = head.index("layer2.shape"), head.index("initial.layer2_perturb")
+    row = {}
+    for line in lines:
+        cells = [c.strip() for c in line.split("|")]
+        if len(cells) == len(head) and cells[shape] in ("regular", "start"):
+            row[(cells[shape], cells[level])] = line
     assert "runaway 2" in row[("regular", "0.1")] and "contained 2" in row[("start", "0.1")]
     n_refused = sum(r["initial.layer2_perturb"] == 0.3 for r in refused)
     assert n_refused == 4 and "(no balance point 2)" in row[("regular", "0.3")]
+
+
+@pytest.mark.parametrize("switch, outcome", [("sat", "not_converged"),
+                                             ("sat-sampled", "contained")])
+def test_layer3_sampled_with_a_boundary_layer_its_gains_can_keep(switch, outcome, tmp_path):
+    """paper_13uav's Layer 2 turned and 10 % off regular (seed 6), its cage held at its
+    start: with "sat" Layer 3's gains grow (alpha 16 -> 28 m/s^2 over 75 s) until the sampled
+    boundary layer of 0.05 m/s is too thin for them, and the flock chatters apart (velocity
+    spread 0.08 -> 0.15 m/s); "sat-sampled" widens it with the gains and the flock agrees."""
+    sc = apply_overrides(parse_scenario(PAPER.read_text(), "paper_irregular"),
+                         ["initial.layer2_perturb=0.1", "initial.layer2_rotate=true",
+                          'layer2.shape="start"', f'layer3.switch="{switch}"'])
+    summary, _ = execute(sc, RunOptions(seed=6, record=False, out_dir=tmp_path / "run"))
+    assert summary["outcome"] == outcome
+    assert summary["final"]["containment_error_m"] < 1e-3
+    spread = summary["final"]["velocity_spread_mps"]
+    assert (spread > 0.1) if switch == "sat" else (spread < 0.02)

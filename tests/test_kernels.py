@@ -70,7 +70,7 @@ def test_cage_controller_equals_the_numpy_formulation(include_malicious):
     assert seen_masked > 0, "the states include cage pairs that are not edges"
 
 
-@pytest.mark.parametrize("switch", ["sat", "sign"])
+@pytest.mark.parametrize("switch", ["sat", "sign", "sat-sampled"])
 @pytest.mark.parametrize("guard", [None, (0, 45.0, 1.5)])
 @pytest.mark.parametrize("alpha_max", [None, 0.8])
 def test_adaptive_controller_equals_the_numpy_formulation(switch, guard, alpha_max):
@@ -95,6 +95,37 @@ def test_adaptive_controller_equals_the_numpy_formulation(switch, guard, alpha_m
         if alpha_max is not None:
             clipped += int(np.sum(alpha[rows] == alpha_max))
     assert (clipped > 0) == (alpha_max is not None)
+
+
+def test_a_sampled_boundary_layer_keeps_each_row_stable():
+    """switch="sat-sampled": agent k's boundary layer is w_k = max(w, 2 dt sum_p alpha_kp),
+    so that its linear gain sum_p alpha_kp / w_k stays at most 1 / (2 dt) whatever the gains
+    (with "sat" it is sum alpha / w); with small gains it is "sat" to the bit; with the
+    degree weight the weighted gains count."""
+    pos, vel = next(iter(_states(1)))
+    vel = 30.0 + 0.1 * np.random.default_rng(8).normal(size=vel.shape)   # near consensus
+    geo = geometry(pos, vel, R, E=E)
+    rows, cols, dt = np.array([3, 5, 6, 9, 12]), np.ones(13, dtype=bool), 0.002
+    m = geo.adj & cols
+    small = np.full((13, 13), 1e-3)
+    assert np.array_equal(layer3_accel(geo, rows, cols, small.copy(), 0.7, R, E, "sat-sampled",
+                                       0.05, dt), layer3_accel(geo, rows, cols, small.copy(), 0.7,
+                                                               R, E, "sat", 0.05, dt))
+    big = np.full((13, 13), 60.0)
+    a = layer3_accel(geo, rows, cols, big.copy(), 0.0, R, E, "sat-sampled", 0.05, dt)
+    b = layer3_accel(geo, rows, cols, big.copy(), 0.0, R, E, "sat", 0.05, dt)
+    pot = layer3_accel(geo, rows, cols, np.zeros((13, 13)), 0.0, R, E, "sat", 0.05, dt)
+    inside = 0
+    for q, k in enumerate(rows):    # the switch part alone, against v_ij linearly
+        width = max(0.05, 2.0 * dt * 60.0 * m[k].sum())
+        assert width > 0.05 and m[k].sum() > 0
+        if np.all(np.abs(geo.v_ij[k][m[k]]) < width):
+            inside += 1
+            lin = -(60.0 / width) * (geo.v_ij[k] * m[k][:, None]).sum(axis=0)
+            assert _close(a[q] - pot[q], lin)
+            assert np.sum(60.0 * m[k]) / width * dt <= 0.5 + 1e-12   # the row's gain x dt
+        assert np.abs(a[q] - pot[q]).max() <= np.abs(b[q] - pot[q]).max() + 1e-12
+    assert inside == len(rows)
 
 
 @pytest.mark.parametrize("guard", [None, (0, 45.0, 1.5)])

@@ -210,6 +210,12 @@ def test_sparse_path_is_bit_equal_on_a_200_uav_lattice():
     assert ctrl._search.builds >= 1
 
 
+def test_sparse_path_is_bit_equal_with_the_sampled_boundary_layer():
+    """[layer3].switch = "sat-sampled": each row's width from its gains over its edges, the
+    same sum in the same order on both paths."""
+    _lockstep(load_scenario(SCENARIOS / "paper_13uav.toml"), 2.0, switch="sat-sampled")
+
+
 @pytest.mark.parametrize("controller, changes", [("conventional", {}), ("wmsr", {}),
                                                 ("paper-predict", {"delay_steps": 3})])
 def test_laws_without_a_sparse_kernel_get_the_same_values(controller, changes):

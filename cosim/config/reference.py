@@ -88,7 +88,9 @@ MEANING = {
                                "0: none",
     "layer3.gamma_kp": "adaptation gain of (u3)",
     "layer3.alpha0": "initial adaptive gain alpha(0)",
-    "layer3.switch": "`sat` (boundary layer) or `sign` (as printed)",
+    "layer3.switch": "`sat` (boundary layer), `sign` (as printed) or `sat-sampled` (the "
+                     "boundary layer widened to 2 dt x the agent's summed gains: stable "
+                     "when sampled)",
     "layer3.switch_width_mps": "the boundary layer's width, m/s",
     "layer3.alpha_max_mps2": "projection of the adaptive gains onto alpha <= this "
                              "(>= alpha0); unset: unbounded",

@@ -195,7 +195,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "layer3": {
         "gamma_kp": Key(NUM, REQ, lo=0.0),
         "alpha0": Key(NUM, 0.0, lo=0.0),
-        "switch": Key(str, "sat", ("sat", "sign")),
+        "switch": Key(str, "sat", ("sat", "sign", "sat-sampled")),
         "switch_width_mps": _pos(0.05),
         # projection of the adaptive gains of (u3): alpha_kp <= alpha_max_mps2; unset: unbounded
         "alpha_max_mps2": Key(NUM, None),                 # >= alpha0 (_cross_checks)
