@@ -61,6 +61,29 @@ class Cage:
     radius_m: float
     shape: str = "regular"
 
+    def regressor_at_rest(self, R_m: float, E: float) -> np.ndarray | None:
+        """C* (m, 3): the regressor (dyif) of the malicious agent at the desired configuration
+        with equal velocities, None for the regular shape (there every column vanishes,
+        Lemma 1: C_v = 0 and C_a, C_r are multiples of sum_j x*_j = 0).
+
+        For ``shape="start"`` only the true combination C* k vanishes (the malicious agent is
+        at rest there); its Layer 2 then uses C - C* in place of C (controllers.swarm), the
+        same malicious dynamics v_if' = -(C - C*) k, whose columns all vanish at the desired
+        configuration, so that the feed-forward -(C - C*) k_hat is no force on the cage there
+        whatever k_hat is.
+        """
+        if self.shape == "regular":
+            return None
+        from .potentials import bounded_gradient_factors
+
+        d = -np.asarray(self.offsets_m, dtype=float)        # x_if - x_j at the desired place
+        r = np.sqrt(np.sum(d * d, axis=1))
+        phi_r, phi_a = bounded_gradient_factors(r, R_m, E)
+        out = np.zeros((d.shape[1], 3))
+        out[:, 1] = (phi_a[:, None] * d).sum(axis=0)
+        out[:, 2] = (phi_r[:, None] * d).sum(axis=0)
+        return out
+
     def desired_distances(self, ids) -> float | np.ndarray:
         """|x*_{j i_f}| of the members ``ids`` in that order, m: delta_bar itself for the
         regular shape (every member's, the float the containment error has always used),

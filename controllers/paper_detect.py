@@ -59,6 +59,7 @@ class OnlineGroup:
 
     def __post_init__(self):
         self.l2_mask = None
+        self.C_star = None   # the cage's regressor at rest (Cage.regressor_at_rest)
 
 
 class DetectingPaperLaw:
@@ -106,6 +107,8 @@ class DetectingPaperLaw:
         pred = np.zeros_like(a2)
         c_hats = [regressor(geo, g.agent, geo.adj_row(g.agent) & g.l2_mask, cfg.R_m, cfg.E)
                   for g in self.groups]
+        # a cage held where it was flagged: its regressor there taken out (SwarmController)
+        c_hats = [c if g.C_star is None else c - g.C_star for g, c in zip(self.groups, c_hats)]
         ffs = [regressor_times(c, g.estimator.k_hat) for g, c in zip(self.groups, c_hats)]
         self._paper(LawSample(geo, s.vel_mps, s.dt_s, None, self._all, ffs[0],
                               ffs if len(ffs) > 1 else None), pred)
@@ -128,7 +131,7 @@ class DetectingPaperLaw:
         self._flagged[i_f] = True
         layer2 = tuple(int(j) for j in np.flatnonzero(geo.adj_row(i_f)))
         rel_m = geo.x_ij[:, i_f, :]          # positions relative to i_f: what the cage uses
-        cage = make_cage(rel_m, i_f, layer2, cfg.cage_radius_m)   # regular: not at rest here
+        cage = make_cage(rel_m, i_f, layer2, cfg.cage_radius_m, cfg.cage_shape)
         H_bar = cfg.H_bar
         if H_bar is None:
             lam = float(np.max(np.linalg.eigvalsh(np.linalg.inv(cfg.estimator.gamma))))
@@ -138,6 +141,7 @@ class DetectingPaperLaw:
                         ParameterEstimator(cfg.estimator, s.vel_mps[i_f]), t_s)
         g.l2_mask = np.zeros(self.n, dtype=bool)
         g.l2_mask[list(layer2)] = True
+        g.C_star = cage.regressor_at_rest(cfg.R_m, cfg.E)
         self.groups.append(g)
         event["layer2"] = list(layer2)
         self._build_paper(rel_m)

@@ -14,7 +14,8 @@ runs both and compares every sample).
 It covers the common case and declines (``fused_paper_step`` returns None) everything
 else, which the general path keeps: the law of :class:`controllers.paper.PaperLaw`
 itself (not a subclass), one malicious agent without schedules, the all-pairs geometry
-(:mod:`controllers.neighbours` chooses it up to 64 agents), no climb damping. A call
+(:mod:`controllers.neighbours` chooses it up to 64 agents), no climb damping, a regular
+cage (one held at its start subtracts its regressor at rest, C*). A call
 with ``rows`` (one controller process per UAV) takes the general path too.
 """
 from __future__ import annotations
@@ -178,6 +179,7 @@ def fused_paper_step(ctrl) -> FusedPaperStep | None:
     if (type(ctrl.law) is not PaperLaw or len(ctrl.groups) != 1 or ctrl._search is not None
             or ctrl._moves or ctrl.cfg.climb_damping_per_s is not None
             or ctrl.groups[0].estimator is None or len(ctrl.law._cages) != 1
-            or ctrl.law._other_guards or ctrl.groups[0].agent.gains_schedule):
+            or ctrl.law._other_guards or ctrl.groups[0].agent.gains_schedule
+            or ctrl.groups[0].C_star is not None):
         return None
     return FusedPaperStep(ctrl)

@@ -56,6 +56,9 @@ class MaliciousGroup:
     estimator: ParameterEstimator | None = None
     H_bar: float | None = None
     acting: int = -1
+    #: the regressor at the desired configuration, subtracted from the one Layer 2 uses
+    #: (controllers.cage.Cage.regressor_at_rest); None for a regular cage
+    C_star: np.ndarray | None = None
 
     def __post_init__(self):
         if self.acting < 0:
@@ -141,7 +144,8 @@ class SwarmController:
         l2[list(layer2)] = True
         g = MaliciousGroup(agent, tuple(layer2), cage, local_cage(cage),
                            np.array(cage.members, dtype=np.intp), l2, ~l2,
-                           agent.gains.vector(), H_bar=cfg.H_bar)
+                           agent.gains.vector(), H_bar=cfg.H_bar,
+                           C_star=cage.regressor_at_rest(cfg.R_m, cfg.E))
         if self.spec.estimator:
             g.estimator = ParameterEstimator(cfg.estimator, vel0_mps[agent.id])
             if g.H_bar is None:
@@ -261,8 +265,10 @@ class SwarmController:
         if not run_estimator:
             return None
         if g.acting != g.id:   # the role has moved: Layer 2 still estimates its Layer 1
-            return self._regressor(geo, g.id, geo.adj_row(g.id) & g.l2)
-        return self._regressor_known(geo, g, C_true)
+            C_hat = self._regressor(geo, g.id, geo.adj_row(g.id) & g.l2)
+        else:
+            C_hat = self._regressor_known(geo, g, C_true)
+        return C_hat if g.C_star is None else C_hat - g.C_star
 
     def _moved_rows(self, geo: Geometry, u: np.ndarray, sel) -> list:
         """After a role move: the (a2) row of each Layer-1 agent that is normal again (a law

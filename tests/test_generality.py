@@ -27,7 +27,7 @@ from cosim.config.generate import generate
 from cosim.config.initial import initial_state
 from cosim.measure.metrics import classify, malicious_in_hull
 from cosim.run import RunOptions, execute
-from cosim.config.scenario import apply_overrides, parse_scenario
+from cosim.config.scenario import apply_overrides, load_scenario, parse_scenario
 
 from .conftest import SCENARIOS
 
@@ -239,3 +239,26 @@ def test_layer3_sampled_with_a_boundary_layer_its_gains_can_keep(switch, outcome
     assert summary["final"]["containment_error_m"] < 1e-3
     spread = summary["final"]["velocity_spread_mps"]
     assert (spread > 0.1) if switch == "sat" else (spread < 0.02)
+
+
+THREE_D_TWO = SCENARIOS / "two_malicious_30uav_3d.toml"
+
+
+def test_two_malicious_agents_in_irregular_octahedra_are_held_in_3d(tmp_path):
+    """scenarios/two_malicious_30uav_3d.toml (a repulsive and a collide agent, each in an
+    octahedron turned and 5 % off regular, the cages held at their start): 20 s contained,
+    both cages to 1e-6 m, both malicious agents inside their hulls, the swarm at its speed;
+    with the paper's regular cage the two groups are kicked apart and it diverges."""
+    sc = load_scenario(THREE_D_TWO)
+    summary, _ = execute(sc, RunOptions(duration_s=20.0, record=False, out_dir=tmp_path / "a"))
+    assert summary["outcome"] == "contained"
+    each = summary["final"]["per_malicious"]
+    assert [e["id"] for e in each] == [0, 1] and all(e["in_hull"] for e in each)
+    assert all(e["containment_error_m"] < 1e-6 for e in each)
+    assert [e["k_true"] for e in each] == [[0.8, 0.0, 450000.0], [0.8, 40.0, 0.0]]
+    assert 0.95 < summary["final"]["group_speed_ratio"] < 1.05
+    assert summary["min_separation_m"] > 5.0
+    regular = apply_overrides(sc, ['layer2.shape="regular"'])
+    summary, _ = execute(regular, RunOptions(duration_s=8.0, record=False,
+                                             out_dir=tmp_path / "b"))
+    assert summary["outcome"] == "diverged"
