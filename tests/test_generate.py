@@ -145,6 +145,13 @@ def test_the_default_base_is_found_outside_the_repository(monkeypatch, tmp_path)
     (["--spacing", "25"], "Assumption 2"),
     (["--layout", "random", "--spacing", "1.5"], "collision_distance_m"),
     (["--from", "scenarios/no_such.toml"], "no_such"),
+    (["--layer2", "2"], "--layer2: must be in 3..8"),
+    (["--layer2", "9"], "--layer2: must be in 3..8"),
+    (["--dim", "3", "--layer2", "3"], "--layer2: must be in 4..8 with --dim 3"),
+    (["--malicious", "2", "--layer2", "5"], "each Layer 2 has its own"),
+    (["--perturb", "1.0"], "--perturb: must be in [0, 1)"),
+    (["--perturb", "nan"], "--perturb"),
+    (["--dim", "3", "--layer2", "5", "--layout", "random"], "no balance point"),
 ])
 def test_bad_input_is_one_line_exit_2_and_nothing_written(monkeypatch, tmp_path, capsys,
                                                           extra, words):
@@ -155,6 +162,53 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(monkeypatch, tmp_path,
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and words in err, err
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("dim, sizes", [(2, range(3, 9)), (3, (4, 6, 7, 8))])
+def test_layer2_of_any_size_on_a_regular_shape(dim, sizes):
+    """--layer2 S: S Layer-2 UAVs at one radius around UAV 0, their offsets summing to zero
+    (Lemma 1's (b1)); in 2-D the vertices S equal angles apart; the file loads and its
+    initial state passes the checks (5 on the sphere in 3-D has no balance point: refused,
+    in test_bad_input_...)."""
+    base = PAPER if dim == 2 else ROOT / "scenarios" / "paper_13uav_3d.toml"
+    for s in sizes:
+        sc = parse_scenario(generate(20, dim, layout="random", seed=2, base_scenario_path=base,
+                                     n_layer2=s), f"l2_{s}")
+        assert sc["swarm"]["layer2"] == list(range(1, s + 1))
+        off = sc.positions_m()[1:s + 1] - sc.positions_m()[0]
+        r = np.linalg.norm(off, axis=1)
+        np.testing.assert_allclose(r, r[0], rtol=1e-4)
+        np.testing.assert_allclose(off.sum(axis=0), 0.0, atol=1e-3 * s)   # mm in the file
+        if dim == 2:
+            ang = np.sort(np.mod(np.arctan2(off[:, 1], off[:, 0]), 2 * np.pi))
+            np.testing.assert_allclose(np.diff(ang), 2 * np.pi / s, atol=1e-3)
+        initial_state(sc, 2)
+
+
+def test_perturb_and_rotate_are_the_scenarios_keys_applied_at_load(tmp_path):
+    """--perturb F --rotate write [initial].layer2_perturb / layer2_rotate: the file keeps the
+    regular positions; its initial state has Layer 2 moved by F x its radius (each member's
+    distance to the layout's own Layer-2 vertex, before the malicious agent's balance), the
+    same for the same seed and different for another."""
+    text = generate(30, layout="random", seed=2, base_scenario_path=PAPER, perturb=0.2,
+                    rotate=True)
+    raw = tomllib.loads(text)
+    assert raw["initial"]["layer2_perturb"] == 0.2 and raw["initial"]["layer2_rotate"] is True
+    assert "--perturb 0.2 --rotate" in text.splitlines()[0]
+    sc = parse_scenario(text, "p")
+    given = sc.positions_m()
+    a, b = initial_state(sc, 2).pos_m, initial_state(sc, 2).pos_m
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a[1:5], given[1:5])
+    np.testing.assert_array_equal(a[5:], given[5:])      # Layer 3 untouched
+    other = None
+    for seed in range(3, 12):
+        try:
+            other = initial_state(sc, seed).pos_m
+            break
+        except Exception:   # noqa: BLE001 - a draw the checks refuse: try the next seed
+            continue
+    assert other is not None and not np.array_equal(other[1:5], a[1:5])
 
 
 def test_a_3d_aircraft_base_with_climb_damping_generates_3d_aircraft_swarms():

@@ -41,6 +41,17 @@ def add_parsers(sub) -> dict:
                    help="Layer-3 spacing, m (default 2/3 of the sensing radius)")
     p.add_argument("--duration", type=float, metavar="S",
                    help="[scenario].duration_s (default: the base's)")
+    p.add_argument("--layer2", type=int, metavar="S", dest="n_layer2",
+                   help="Layer-2 size: 3-8 in 2-D (a regular S-gon), 4-8 in 3-D (4: a "
+                        "tetrahedron, 6: an octahedron, else a balanced set on the sphere); "
+                        "default 4 in 2-D, 6 in 3-D (4 for N < 8)")
+    p.add_argument("--perturb", type=float, default=0.0, metavar="F",
+                   help="irregular cage: each Layer-2 UAV moved by F x its distance to the "
+                        "malicious agent in a random direction ([initial].layer2_perturb, "
+                        "seeded by the run's seed; 0 <= F < 1)")
+    p.add_argument("--rotate", action="store_true",
+                   help="turn Layer 2 about the malicious agent at random "
+                        "([initial].layer2_rotate, seeded by the run's seed)")
     p.add_argument("--out", type=Path, required=True, metavar="FILE.toml",
                    help="the scenario file to write")
     return {"generate": cmd_generate}
@@ -90,10 +101,12 @@ def cmd_generate(args, argv: list[str] | None = None) -> int:
         command = "cosim " + shlex.join(words)
     else:
         command = default_command(args.n, args.dim, args.malicious, args.layout, args.seed,
-                                  args.base, args.spacing, args.duration, args.out)
+                                  args.base, args.spacing, args.duration, args.out,
+                                  args.n_layer2, args.perturb, args.rotate)
     text = generate(args.n, args.dim, args.malicious, args.layout, args.seed, args.base,
                     spacing_m=args.spacing, duration_s=args.duration, name=args.out.stem,
-                    command=command)
+                    command=command, n_layer2=args.n_layer2, perturb=args.perturb,
+                    rotate=args.rotate)
     _write(args.out, text)
     if args.n > MAVLINK_MAX_N:
         print(f"cosim generate: note: {args.n} UAVs run in process only; --transport udp "

@@ -76,9 +76,10 @@ _SECTION_ORDER = ("scenario", "swarm", "initial", "malicious", "layer2", "estima
                   "layer3", "sim", "flight", "outcome", "net")
 
 
-def _layer2(n: int, radius_m: float) -> np.ndarray:
-    """(min(4, N - 2), 2) Layer-2 positions on a regular polygon, first vertex at bearing 0."""
-    k = min(4, n - 2)
+def _layer2(n: int, radius_m: float, count: int | None = None) -> np.ndarray:
+    """(k, 2) Layer-2 positions on a regular polygon, first vertex at bearing 0; k =
+    ``count`` (``--layer2``) or min(4, N - 2)."""
+    k = min(4, n - 2) if count is None else int(count)
     ang = 2.0 * math.pi * np.arange(k) / k
     return radius_m * np.column_stack([np.cos(ang), np.sin(ang)])
 
@@ -227,6 +228,29 @@ def toml_text(data: dict, header: str, positions_m: np.ndarray, roles: list[str]
     return "\n".join(lines)
 
 
+#: --layer2 S: the Layer-2 sizes the generator makes (3-D: a hull with an interior needs 4)
+LAYER2_SIZES = {2: range(3, 9), 3: range(4, 9)}
+
+
+def _refuse_cage(n: int, dim: int, malicious: int, n_layer2, perturb: float,
+                 rotate: bool) -> None:
+    """--layer2, --perturb and --rotate: one line each for a value out of range."""
+    if n_layer2 is not None:
+        sizes = LAYER2_SIZES.get(dim, range(0))
+        if malicious > 1:
+            raise ScenarioError("--layer2: with --malicious K > 1 each Layer 2 has its own "
+                                "fixed size (4 in 2-D, 6 in 3-D)")
+        if n_layer2 not in sizes:
+            raise ScenarioError(f"--layer2: must be in {sizes.start}..{sizes.stop - 1} with "
+                                f"--dim {dim}, got {n_layer2}")
+        if n < n_layer2 + 2:
+            raise ScenarioError(f"--layer2 {n_layer2}: needs --n >= {n_layer2 + 2} (the "
+                                f"malicious agent, its Layer 2 and one Layer-3 UAV), got {n}")
+    if not (0.0 <= perturb < 1.0):   # also NaN
+        raise ScenarioError(f"--perturb: must be in [0, 1) (a fraction of the Layer-2 "
+                            f"radius), got {perturb:g}")
+
+
 def _refuse_unsupported(n: int, dim: int, malicious: int, layout: str) -> None:
     if dim not in (2, 3):
         raise ScenarioError(f"--dim: must be 2 or 3, got {dim}")
@@ -305,16 +329,17 @@ def _radii(sc, layout: str, spacing_m: float | None) -> tuple[float, float, floa
     return R, R + margin, spacing, min(0.9 * sc["layer2"]["cage_radius_m"], 0.45 * R)
 
 
-def _positions(n: int, layout: str, seed: int, sc, spacing_m: float | None, dim: int = 2):
+def _positions(n: int, layout: str, seed: int, sc, spacing_m: float | None, dim: int = 2,
+               n_layer2: int | None = None):
     """(N, dim) positions (malicious first, then Layer 2, then Layer 3) and the role names."""
     R, hole, spacing, r2 = _radii(sc, layout, spacing_m)
     if dim == 3:
-        layer2 = _layer2_3d(n, r2)
+        layer2 = _layer2_3d(n, r2, n_layer2)
         count = n - 1 - len(layer2)
         layer3 = (_lattice_3d(count, hole, spacing, layer2, R) if layout == "lattice"
                   else _random_3d(count, hole, spacing, layer2, R, seed, _stiff_band(sc)))
     else:
-        layer2 = _layer2(n, r2)
+        layer2 = _layer2(n, r2, n_layer2)
         count = n - 1 - len(layer2)
         if layout == "lattice":
             layer3 = _lattice(count, hole, spacing, layer2, R)
@@ -455,16 +480,19 @@ def _random_several(count: int, hole_m: float, spacing_m: float, centres: np.nda
 
 
 # ---------------------------------------------------------------- 3-D (--dim 3)
-def _layer2_3d(n: int, radius_m: float) -> np.ndarray:
+def _layer2_3d(n: int, radius_m: float, count: int | None = None) -> np.ndarray:
     """Layer 2 in R^3: a regular octahedron (6 UAVs) for N >= 8, else a regular tetrahedron
-    (4), radius ``radius_m``, so the malicious agent is strictly inside their hull and the
-    desired cage (controllers.cage3d) fits them exactly. The octahedron is
+    (4), radius ``radius_m`` (``count`` (``--layer2``) other than 4 or 6: the balanced set on
+    the sphere of :func:`controllers.cage3d.template_3d`), so the malicious agent is strictly
+    inside their hull and the desired cage (controllers.cage3d) fits them exactly. The octahedron is
     :func:`controllers.cage3d.template_3d`'s (vertices on the axes); the tetrahedron is
     turned to have a vertex on +x, next to the lattice's axis points (its vertices on the
     cube diagonals would be farther than R from every lattice point outside the hole)."""
     from controllers.cage3d import template_3d
 
-    if n >= 8:
+    if count is not None and count != 4:
+        return radius_m * template_3d(int(count))
+    if n >= 8 and count is None:
         return radius_m * template_3d(6)
     a = 2.0 * math.pi * np.arange(3) / 3.0 + 0.5 * math.pi
     ring = (2.0 * math.sqrt(2.0) / 3.0) * np.column_stack([np.cos(a), np.sin(a)])
@@ -520,7 +548,7 @@ def _random_3d(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray, 
 
 
 def default_command(n, dim, malicious, layout, seed, base_scenario_path, spacing_m,
-                    duration_s, out) -> str:
+                    duration_s, out, n_layer2=None, perturb=0.0, rotate=False) -> str:
     """The ``cosim generate`` command line that reproduces these arguments."""
     cmd = f"cosim generate --n {n} --dim {dim} --malicious {malicious} --layout {layout}"
     cmd += f" --seed {seed} --from {base_scenario_path}"
@@ -528,19 +556,30 @@ def default_command(n, dim, malicious, layout, seed, base_scenario_path, spacing
         cmd += f" --spacing {spacing_m:g}"
     if duration_s is not None:
         cmd += f" --duration {duration_s:g}"
+    if n_layer2 is not None:
+        cmd += f" --layer2 {n_layer2}"
+    if perturb:
+        cmd += f" --perturb {perturb:g}"
+    if rotate:
+        cmd += " --rotate"
     return cmd + (f" --out {out}" if out else "")
 
 
 def generate(n: int, dim: int = 2, malicious: int = 1, layout: str = "lattice",
              seed: int = 1, base_scenario_path: str | Path = DEFAULT_BASE, *,
              spacing_m: float | None = None, duration_s: float | None = None,
-             name: str | None = None, command: str | None = None) -> str:
+             name: str | None = None, command: str | None = None,
+             n_layer2: int | None = None, perturb: float = 0.0, rotate: bool = False) -> str:
     """TOML text of an N-agent scenario with the gains of ``base_scenario_path``.
 
     ``seed`` seeds the random layout and becomes ``[scenario].seed`` (the initial speeds
     and headings). ``spacing_m`` is the Layer-3 spacing (default 2/3 R); ``duration_s``
     overrides the base's duration. ``command`` is written in the header (default: the
-    equivalent ``cosim generate`` command line).
+    equivalent ``cosim generate`` command line). Irregular cages: ``n_layer2`` Layer-2 UAVs
+    (:data:`LAYER2_SIZES`; default 4 in 2-D, 6 or 4 in 3-D) on a regular polygon or set on
+    the sphere, and ``perturb`` / ``rotate`` written as ``[initial].layer2_perturb`` /
+    ``layer2_rotate`` (applied when the scenario loads, seeded by its seed, and checked
+    here like the rest).
 
     Raises
     ------
@@ -548,12 +587,13 @@ def generate(n: int, dim: int = 2, malicious: int = 1, layout: str = "lattice",
     load, or a layout whose initial state violates Assumptions 2-4 (naming which).
     """
     _refuse_unsupported(n, dim, malicious, layout)
+    _refuse_cage(n, dim, malicious, n_layer2, perturb, rotate)
     raw, sc = _load_base(base_scenario_path, dim)
     if malicious > 1:
         pos, roles, n_l2, spacing = _positions_several(n, malicious, layout, seed, sc,
                                                        spacing_m, dim)
     else:
-        pos, roles, n_l2, spacing = _positions(n, layout, seed, sc, spacing_m, dim)
+        pos, roles, n_l2, spacing = _positions(n, layout, seed, sc, spacing_m, dim, n_layer2)
     data = {k: dict(v) for k, v in raw.items()}
     name = name or f"generated_{layout}_{n}"
     data["scenario"].update(
@@ -570,8 +610,11 @@ def generate(n: int, dim: int = 2, malicious: int = 1, layout: str = "lattice",
     data["swarm"].update(n_agents=n, malicious=ids,
                          layer2=list(range(first_l2, first_l2 + n_l2)))
     data["initial"]["positions_m"] = None  # written row by row by toml_text
+    if perturb or rotate:
+        data["initial"].update(layer2_perturb=float(perturb), layer2_rotate=bool(rotate))
     command = command or default_command(n, dim, malicious, layout, seed,
-                                         base_scenario_path, spacing_m, duration_s, None)
+                                         base_scenario_path, spacing_m, duration_s, None,
+                                         n_layer2, perturb, rotate)
     if malicious > 1:
         data["scenario"]["description"] = (
             f"{n} UAVs on a generated {layout}{' in 3-D' if dim == 3 else ''} (UAVs "
