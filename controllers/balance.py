@@ -123,8 +123,11 @@ def _newton_root(p, R_m, E, k_a, k_r, iters=50):
 
 
 def _failure(x, p, R_m, E, k_a, k_r, rel_tol):
-    """Why ``x`` is not a balance point (a sentence), or None when it is one."""
+    """Why ``x`` is not a balance point (a sentence), or None when it is one (anywhere
+    within R when k_a = k_r = 0: no potential, at rest wherever the velocities agree)."""
     value, grad, K = malicious_potential(x, p, R_m, E, k_a, k_r)
+    if k_a == 0.0 and k_r == 0.0 and np.isfinite(value):
+        return None
     if not np.all(np.isfinite(x)):
         return "the iteration did not stay finite"
     d = np.linalg.norm(x[None, :] - p, axis=1)
@@ -176,6 +179,10 @@ def balance_point(pos_m: np.ndarray, i_f: int, nbrs, R_m: float, E: float, gains
         raise NoBalancePoint(f"malicious agent {i_f} has {len(p)} neighbour(s); a balance "
                              "point needs at least 2 (Assumption 3)")
     k_a, k_r = gains.k_a, gains.k_r
+    if k_a == 0.0 and k_r == 0.0:   # no potential: the given position is as good as any
+        x = np.asarray(pos_m, dtype=float)[i_f]
+        return Balance(x.copy(), 0.0, np.zeros(len(x)),
+                       float(np.max(np.linalg.norm(x[None, :] - p, axis=1))))
     x = _newton_root(p, R_m, E, k_a, k_r)
     if _failure(x, p, R_m, E, k_a, k_r, rel_tol) is not None:
         x = _newton(p.mean(axis=0), p, R_m, E, k_a, k_r, iters)

@@ -262,3 +262,14 @@ def test_two_malicious_agents_in_irregular_octahedra_are_held_in_3d(tmp_path):
     summary, _ = execute(regular, RunOptions(duration_s=8.0, record=False,
                                              out_dir=tmp_path / "b"))
     assert summary["outcome"] == "diverged"
+
+
+def test_a_malicious_agent_without_a_potential_is_at_rest_anywhere():
+    """k_a = k_r = 0 (only its velocity gain falsified): no position is preferred, so the
+    balance point is its given position and a cage held at its start accepts it."""
+    pos = np.array([[0.5, -0.3], [10.0, 0.0], [-9.0, 4.0], [1.0, -11.0]])
+    b = balance_point(pos, 0, [1, 2, 3], R, 1.0e4, MaliciousGains(-0.5, 0.0, 0.0))
+    np.testing.assert_array_equal(b.x_m, pos[0])
+    sc = apply_overrides(parse_scenario(PAPER.read_text(), "k_v_only"),
+                         ["malicious.k_a=0.0", "malicious.k_r=0.0", 'layer2.shape="start"'])
+    initial_state(sc, 1)
