@@ -20,7 +20,7 @@ docs/paper_notes.md:
   only while :math:`dt \\sum_p \\alpha_{kp}/w_k < 1` (Gershgorin; with the factor 2 each
   row of :math:`I - dt L` is nonnegative with its diagonal >= 1/2). With ``"sat"`` the
   gains grow (:math:`|v_k - v_p|_1` never reaches zero) until that fails, and the flock
-  chatters apart: alpha 16 -> 58 m/s^2 and the velocity spread 0.08 -> 0.28 m/s over
+  chatters apart: alpha 16 -> 58 m/s^2 and the velocity spread 0.07 -> 0.31 m/s over
   150 s on paper_13uav's Layer 2 turned and 10 % off regular (docs/generality.md). It
   needs only agent k's own gains. Outside the layer it is the literal law.
 

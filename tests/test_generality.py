@@ -230,7 +230,7 @@ def test_layer3_sampled_with_a_boundary_layer_its_gains_can_keep(switch, outcome
     """paper_13uav's Layer 2 turned and 10 % off regular (seed 6), its cage held at its
     start: with "sat" Layer 3's gains grow (alpha 16 -> 28 m/s^2 over 75 s) until the sampled
     boundary layer of 0.05 m/s is too thin for them, and the flock chatters apart (velocity
-    spread 0.08 -> 0.15 m/s); "sat-sampled" widens it with the gains and the flock agrees."""
+    spread 0.07 -> 0.16 m/s); "sat-sampled" widens it with the gains and the flock agrees."""
     sc = apply_overrides(parse_scenario(PAPER.read_text(), "paper_irregular"),
                          ["initial.layer2_perturb=0.1", "initial.layer2_rotate=true",
                           'layer2.shape="start"', f'layer3.switch="{switch}"'])
