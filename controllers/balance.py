@@ -137,6 +137,10 @@ def _failure(x, p, R_m, E, k_a, k_r, rel_tol):
     scale = float(np.max((np.abs(k_a * phi_a) + np.abs(k_r * phi_r)) * d))
     residual = float(np.linalg.norm(grad))
     if residual > rel_tol * max(scale, 1e-300):
+        if d.max() > 0.999 * R_m:
+            return (f"its potential falls all the way to a neighbour's sensing radius: "
+                    f"{d.max():.2f} m of R = {R_m:.2f} m, still accelerating at "
+                    f"{residual:.3g} m/s^2")
         return (f"its acceleration there is still {residual:.3g} m/s^2, "
                 f"neighbours {d.min():.2f}-{d.max():.2f} m away")
     lam = np.linalg.eigvalsh(K)

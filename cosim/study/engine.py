@@ -81,14 +81,22 @@ def warm_numba_cache(study: Study) -> None:
     from cosim.config.initial import initial_state
 
     compile_bytecode()
-    kinds = {(t.controller, get_plant(t.plant).aircraft) for t in study.tasks}
-    sc = study.scenarios[0]
-    init = initial_state(sc, study.tasks[0].seed, True)
-    dt = 1.0 / sc["sim"]["control_rate_hz"]
-    for controller, aircraft in sorted(kinds):
-        cfg = preset(copy.deepcopy(sc.flocking_config()), controller)
-        warm_up(SwarmController(cfg, init.pos_m, init.vel_mps), init, dt, aircraft=aircraft,
-                run_loop=True)
+    # one warm-up per way through the kernels (law, plant kind, and the scenario's choices
+    # that select another kernel or path: the cage's shape, the Layer-3 switch), so that no
+    # two workers compile one at once (numba's cache is not safe against that)
+    seen = set()
+    for t in study.tasks:
+        sc = study.scenarios[t.variant]
+        l2, l3 = sc["layer2"] or {}, sc["layer3"] or {}
+        kind = (t.controller, get_plant(t.plant).aircraft, sc.dim, l2.get("shape"),
+                l3.get("switch"))
+        if kind in seen:
+            continue
+        seen.add(kind)
+        init = initial_state(sc, t.seed, True)
+        cfg = preset(copy.deepcopy(sc.flocking_config()), t.controller)
+        warm_up(SwarmController(cfg, init.pos_m, init.vel_mps), init,
+                1.0 / sc["sim"]["control_rate_hz"], aircraft=kind[1], run_loop=True)
 
 
 def connect(workers: int | None, scheduler: str | None):
