@@ -87,19 +87,22 @@ def unresolved_pairs(pos_m: np.ndarray, malicious, R_m: float, E: float,
     (:func:`controllers.potentials.pair_stiffness`), and semi-implicit Euler at step dt
     is unstable for :math:`\\omega\\, dt \\ge 2`: such a pair is flung together at
     up to 1e4-1e5 m/s^2 in its first steps (continuous time would hold it: it is the
-    sampled integration that fails). One sentence for the worst such pair, or none. For a
-    plant that integrates the command itself (the ideal one; cosim.run checks it there: an
-    aircraft's flight computer limits the command).
+    sampled integration that fails). One sentence for the worst such pair, or none.
+    It holds for a plant that integrates the command itself (the ideal one, which
+    cosim.run checks with it); an aircraft's flight computer limits the command.
     ``pos_m`` (N, m), m.
     """
-    bad = set(int(i) for i in np.atleast_1d(malicious))
-    d = np.linalg.norm(pos_m[:, None, :] - pos_m[None, :, :], axis=-1)
-    iu, ju = np.triu_indices(len(pos_m), 1)
-    keep = (d[iu, ju] < R_m) & np.array([i not in bad and j not in bad for i, j in zip(iu, ju)])
+    from scipy.spatial import cKDTree
+
+    normal = np.ones(len(pos_m), dtype=bool)
+    normal[np.atleast_1d(np.asarray(malicious, dtype=np.intp))] = False
+    pairs = cKDTree(pos_m).query_pairs(R_m, output_type="ndarray")   # O(N k), not O(N^2)
+    iu, ju = pairs[:, 0], pairs[:, 1]
+    r = np.linalg.norm(pos_m[iu] - pos_m[ju], axis=1)
+    keep = (r < R_m) & normal[iu] & normal[ju]
     if not keep.any():
         return []
-    iu, ju = iu[keep], ju[keep]
-    r = d[iu, ju]
+    iu, ju, r = iu[keep], ju[keep], r[keep]
     omega_dt = np.sqrt(2.0 * np.maximum(pair_stiffness(r, R_m, E), 0.0)) * dt_s
     k = int(np.argmax(omega_dt))
     if omega_dt[k] < OMEGA_DT_LIMIT:
