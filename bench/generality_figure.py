@@ -92,7 +92,7 @@ def figure(studies, out: Path) -> None:
                 acc.append(n / c["runs"] if c["runs"] else float("nan"))
             x = [100 * v for v in levels]
             ax.plot(x, rate, marker=MARKERS[i % len(MARKERS)], label=variant)
-            ax.fill_between(x, lo, hi, alpha=0.15)
+            ax.fill_between(x, lo, hi, alpha=0.08)
             if not accepted_drawn:   # the same layouts for every variant
                 ax.plot(x, acc, color="0.5", ls=":", marker=".", label="accepted at load")
                 accepted_drawn = True
