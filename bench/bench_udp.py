@@ -2,6 +2,7 @@
 
     python bench/bench_udp.py                                   # paper_13uav, ideal, 2 s
     python bench/bench_udp.py scenarios/flight_13uav.toml --plant jsbsim --duration 10
+    python bench/bench_udp.py scenarios/flight_13uav.toml --plant jsbsim --spawn exec  # as before
 
 Both runs use the same scenario, plant, seed and duration, one after the
 other in this process. The RTF is simulated time over the run loop's wall
@@ -41,6 +42,9 @@ def main(argv=None) -> int:
     ap.add_argument("scenario", nargs="?", default="scenarios/paper_13uav.toml")
     ap.add_argument("--plant", default=None)
     ap.add_argument("--duration", type=float, default=2.0)
+    ap.add_argument("--spawn", choices=("fork", "exec"), default=None,
+                    help="how the processes are started ([net].spawn; default fork: from a "
+                         "fork server that loaded the stack once; exec: each a fresh python)")
     args = ap.parse_args(argv)
     os.environ.setdefault("JSBSIM_DEBUG", "0")
     sc = load_scenario(args.scenario)
@@ -50,7 +54,8 @@ def main(argv=None) -> int:
         t = time.perf_counter()
         udp, code_udp = execute(sc, _opts(plant=args.plant, duration_s=args.duration,
                                           out_dir=Path(tmp) / "udp", transport="udp",
-                                          net={"base_port": free_base_port(sc.n)}))
+                                          net={"base_port": free_base_port(sc.n),
+                                               "spawn": args.spawn}))
         total = time.perf_counter() - t
     if code or code_udp:
         print(f"run failed: inproc {ref['error']!r}, udp {udp['error']!r}")

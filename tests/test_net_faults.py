@@ -33,6 +33,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -168,12 +169,91 @@ def test_plant_killed_mid_run_ends_diverged_with_outputs_written(scenario_50hz, 
     _none_left(base)
 
 
+def _stop_controller_at(out: Path, t_stop: float, resume_after_s: float | None):
+    """A progress callback that SIGSTOPs controller 3 (alive, bound, silent) when the run
+    reaches ``t_stop`` and, ``resume_after_s`` later, SIGCONTs it (None: never)."""
+    done = []
+
+    def progress(t_s, wall_s, swarm):
+        if t_s >= t_stop and not done:
+            pid = json.loads((out / "net" / "pids.json").read_text())["controller3"]
+            os.kill(pid, signal.SIGSTOP)
+            done.append(pid)
+            if resume_after_s is not None:
+                threading.Timer(resume_after_s, os.kill, (pid, signal.SIGCONT)).start()
+
+    return progress, done
+
+
+def test_a_live_silent_controller_is_waited_for_and_the_result_is_unchanged(scenario_50hz,
+                                                                           tmp_path):
+    """Lock step does not depend on the machine's speed: a controller stopped for 6 s (a
+    machine stalling it; longer than the 5 s after which it used to be lost) is waited for,
+    and the run equals the in-process one to the bit."""
+    progress, done = _stop_controller_at(tmp_path / "udp", 0.2, 6.0)
+    s, code = _udp_in_process(scenario_50hz, tmp_path / "udp", 0.6, progress)
+    assert code == 0 and done, s.get("error")
+    net = s["counters"]["net"]
+    assert net["hung"] == [] and net["controllers_lost"] == [] and net["plant_fallbacks"] == []
+    assert s["wall_time_s"] >= 6.0   # the stop did happen inside the loop
+    ref, _ = execute(load_scenario(scenario_50hz), RunOptions(
+        out_dir=tmp_path / "inproc", duration_s=0.6, record=False, report=False))
+    assert s["final"]["positions_m"] == ref["final"]["positions_m"]
+
+
+def test_a_controller_silent_past_the_hang_limit_is_reported_hung(scenario_50hz, tmp_path):
+    """... up to the hang limit (here 1 s): then it is ``hung``, lost, and its plant falls
+    back on the router's clock; the run finishes."""
+    progress, done = _stop_controller_at(tmp_path, 0.2, None)
+    s, code = execute(load_scenario(scenario_50hz), RunOptions(
+        out_dir=tmp_path, duration_s=0.6, transport="udp", record=False, report=False,
+        net={"base_port": free_base_port(N), "hang_s": 1.0}, progress=progress))
+    assert code == 0 and done, s.get("error")
+    net = s["counters"]["net"]
+    (hung,) = net["hung"]
+    assert hung["name"] == "controller3" and hung["uav"] == 3 and hung["waited_s"] >= 1.0
+    (lost,) = net["controllers_lost"]
+    assert lost["uav"] == 3 and lost["reason"].startswith("hung") and lost["step"] == hung["step"]
+    (fb,) = net["plant_fallbacks"]
+    assert fb["uav"] == 3 and "controller lost" in fb["reason"] and fb["step"] == lost["step"]
+    assert s["sim_time_s"] == pytest.approx(0.6)
+
+
+@pytest.mark.parametrize("spawn", ["fork", "exec"])
+def test_forked_or_started_children_give_the_same_run(scenario_50hz, tmp_path, spawn):
+    """The children forked by the fork server (the default) or each started with
+    ``python -m cosim`` (``[net].spawn = "exec"``): the same command line, the same run,
+    equal to the in-process one. A forked child's process title is its command line."""
+    titles = {}
+
+    def progress(t_s, wall_s, swarm):
+        if not titles:
+            pids = json.loads((tmp_path / "udp" / "net" / "pids.json").read_text())
+            for name in ("plant2", "controller4"):
+                titles[name] = Path(f"/proc/{pids[name]}/cmdline").read_bytes()
+
+    s, code = execute(load_scenario(scenario_50hz), RunOptions(
+        out_dir=tmp_path / "udp", duration_s=0.4, transport="udp", record=False,
+        report=False, net={"base_port": free_base_port(N), "spawn": spawn},
+        progress=progress))
+    assert code == 0, s.get("error")
+    for name, title in titles.items():
+        argv = title.replace(b"\0", b" ").split()
+        role, uav = name.rstrip("0123456789"), name[-1]
+        assert argv[1:4] == [b"-m", b"cosim", role.encode()], argv
+        assert argv[argv.index(b"--id") + 1] == uav.encode()
+    assert (tmp_path / "udp" / "net" / "forkserver.log").is_file() == (spawn == "fork")
+    ref, _ = execute(load_scenario(scenario_50hz), RunOptions(
+        out_dir=tmp_path / "inproc", duration_s=0.4, record=False, report=False))
+    assert s["final"]["positions_m"] == ref["final"]["positions_m"]
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_ctrl_c_or_sigterm_stops_and_reaps_every_process(scenario_50hz, tmp_path, sig):
     base = free_base_port(N)
     proc = _start(scenario_50hz, tmp_path, base, LONG_S)
     _wait_ready(proc, tmp_path, "running")
-    assert len(processes_mentioning(f"127.0.0.1:{base}")) == 2 * N
+    assert len(processes_mentioning(f"127.0.0.1:{base}")) == 2 * N + 1  # + fork server
     proc.send_signal(sig)
     code, err = _finish(proc, timeout=60.0)
     assert code == 130, err
@@ -255,12 +335,10 @@ def lose_a_signal(monkeypatch):
 
 
 def _udp_in_process(scenario: Path, out: Path, duration_s: float, progress=None):
-    """A UDP run made by this process (signals reach its handler). The liveness timers
-    are 300 s: a process a loaded machine stalls for seconds is not what these test."""
+    """A UDP run made by this process (signals reach its handler)."""
     return execute(load_scenario(scenario), RunOptions(
         out_dir=out, duration_s=duration_s, transport="udp", record=False, report=False,
-        net={"base_port": free_base_port(N), "ctrl_lost_s": 300.0, "plant_lost_s": 300.0,
-             "plant_fallback_ms": 300e3}, progress=progress))
+        net={"base_port": free_base_port(N)}, progress=progress))
 
 
 def test_a_signal_lost_in_a_finaliser_during_start_up_still_ends_it(scenario_50hz, tmp_path,
@@ -355,7 +433,7 @@ def test_orchestrator_killed_children_exit_by_themselves(scenario_50hz, tmp_path
     base = free_base_port(N)
     proc = _start(scenario_50hz, tmp_path, base, LONG_S)
     _wait_ready(proc, tmp_path)
-    assert len(processes_mentioning(f"127.0.0.1:{base}")) == 2 * N
+    assert len(processes_mentioning(f"127.0.0.1:{base}")) == 2 * N + 1  # + fork server
     proc.kill()
     proc.communicate()
     _none_left(base, within_s=15.0)

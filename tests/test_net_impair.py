@@ -339,11 +339,8 @@ def test_lockstep_over_an_impaired_network_reproduces_inproc_on_jsbsim(tmp_path)
     udp, code_udp = execute(impaired, RunOptions(
         out_dir=tmp_path / "udp", transport="udp",
         # re-sends every 20 ms instead of 50: the same result (stamps decide, not timers), a
-        # shorter stall per lost datagram. The liveness timeouts (a controller silent for
-        # ctrl_lost_s is lost, a plant falls back after plant_fallback_ms) are timers: on a
-        # loaded machine a process can stall for seconds, which is not what this tests.
-        net={"base_port": _free_port_block(sc.n), "resend_ms": 20.0, "ctrl_lost_s": 300.0,
-             "plant_fallback_ms": 300e3},
+        # shorter stall per lost datagram
+        net={"base_port": _free_port_block(sc.n), "resend_ms": 20.0},
         **kw))
     assert code_ref == code_udp == 0, (ref.get("error"), udp.get("error"))
     # why a run would differ, before whether it does

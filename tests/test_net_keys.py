@@ -222,7 +222,8 @@ def test_a_key_directory_gives_the_uav_keys_as_they_are(tmp_path):
 # --- one UDP swarm under attack -------------------------------------------------------------
 
 def _key_file_of(pid: int) -> str:
-    argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    # NUL-separated (exec), or one line (a forked child's title: cosim.cli.forkserver)
+    argv = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").split()
     return argv[argv.index(b"--key-file") + 1].decode()
 
 

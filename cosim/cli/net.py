@@ -53,6 +53,10 @@ def _add_run_options(run) -> None:
                    help="udp: fault injection: SIGKILL these processes when the run reaches "
                         "S simulated seconds (e.g. controller3@2.0): the same fault at the same "
                         "step on any machine")
+    g.add_argument("--hang-s", dest="net_hang_s", type=float, metavar="S",
+                   help="udp lockstep: a live process silent this long is reported hung and "
+                        "treated as lost (an exited one, or one whose socket is gone, is "
+                        f"lost at once; default {net_default('hang_s'):g})")
     g.add_argument("--hold-ms", dest="net_hold_ms", type=float, metavar="MS",
                    help="udp realtime: hold a late set-point at most MS, then fall back "
                         f"(default: [net].hold_ms, else {net_default('hold_ms'):g})")
@@ -95,7 +99,8 @@ def _add_plant(sub) -> None:
                         "(default: %(default)g)")
     p.add_argument("--fallback-ms", type=float, default=net_default("plant_fallback_ms"),
                    help="lockstep: fall back after this long without a set-point once "
-                        "started (default: %(default)g, as in cosim run)")
+                        "started (default: %(default)g; cosim run gives its plants twice "
+                        "its hang limit: there the router's clock decides)")
     p.add_argument("--hold-ms", type=float,
                    help="realtime: hold a late set-point at most this long, then fall back "
                         f"(default: [net].hold_ms, else {net_default('hold_ms'):g})")

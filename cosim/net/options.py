@@ -17,10 +17,12 @@ __all__ = ["CLOCK_NAMES", "SCENARIO_KEYS", "NetOptions", "net_default", "parse_k
 
 #: The clock policies (:mod:`cosim.net.clock`).
 CLOCK_NAMES = ("lockstep", "realtime")
+#: How the processes are started (:mod:`cosim.net.children`).
+SPAWN_MODES = ("fork", "exec")
 
 
 #: the times that must be finite and > 0 (the command line reaches them unchecked otherwise)
-_POSITIVE = ("resend_ms", "ctrl_lost_s", "plant_fallback_ms", "plant_lost_s", "hold_ms",
+_POSITIVE = ("resend_ms", "hang_s", "plant_fallback_ms", "plant_lost_s", "hold_ms",
              "startup_s")
 
 
@@ -40,13 +42,20 @@ class NetOptions:
     key_file: str | None = None
     signing: bool = True
     resend_ms: float = 50.0
-    # A process that exits is noticed at once (poll); these only catch hung or silent ones,
-    # and are generous because a loaded 2-core machine can stall a process for seconds.
-    ctrl_lost_s: float = 5.0
+    # Lock step: a process is lost when it has exited (polled) or its socket is gone; one that
+    # is alive, bound and silent is waited for, up to this hang limit (then reported as
+    # ``hung``), so a machine that stalls a process for seconds never changes the result.
+    hang_s: float = 120.0
+    # ``cosim plant`` without a router (a foreign controller board, lock step): fall back
+    # after this long without a set-point. Under a router the router clocks the plant.
     plant_fallback_ms: float = 10000.0
+    # Real time: a plant never heard from for this long ends the run.
     plant_lost_s: float = 30.0
     hold_ms: float = 100.0
     startup_s: float = 300.0
+    # how the 2N processes are started: "fork" (from one fork server that loaded the stack
+    # once, cosim.cli.forkserver) or "exec" (each a fresh `python -m cosim`)
+    spawn: str = "fork"
     telemetry_out: str | None = None   # HOST:PORT for third-party viewers (common messages)
     external: str | None = None        # e.g. "controller3,plant5": started by someone else
     kill: str | None = None            # fault injection, e.g. "controller3@2.0": SIGKILL at t
@@ -60,6 +69,9 @@ class NetOptions:
         bad = set(d) - set(known)
         if bad:
             raise ScenarioError(f"unknown UDP option(s): {', '.join(sorted(bad))}")
+        if d.get("spawn", "fork") not in SPAWN_MODES:
+            raise ScenarioError(f"[net].spawn: choose one of {', '.join(SPAWN_MODES)}, "
+                                f"got {d['spawn']!r}")
         for key in _POSITIVE:
             if key in d and not (isinstance(d[key], (int, float)) and math.isfinite(d[key])
                                  and d[key] > 0):

@@ -38,13 +38,15 @@ is unchanged: the orchestrator gives it a :class:`RemoteSwarmPlant` and a
 Recovery (lock step): a waiting side re-sends (plant: state n; controller:
 its last set-point), and the router answers a re-sent state n by re-sending
 batch n to that UAV's controller (the batch was lost). Duplicates and stale
-stamps are dropped. A controller that exits, or sends no set-point for
-``ctrl_lost_s``, is *lost*: the router's clock then sends its plant a
-TIMESYNC request stamped n each step ("step now"), on which the plant falls
-back (zero acceleration: wings level, holding altitude, for the aircraft
-plants). A plant that exits or sends nothing for ``plant_lost_s`` ends the
-run: the run loop records outcome "diverged" with the reason, and the
-telemetry and summary up to that step are written.
+stamps are dropped. A controller whose process exits or whose socket is gone
+is *lost*: the router's clock then sends its plant a TIMESYNC request stamped
+n each step ("step now"), on which the plant falls back (zero acceleration:
+wings level, holding altitude, for the aircraft plants). A plant that exits
+or whose socket is gone ends the run: the run loop records outcome "diverged"
+with the reason, and the telemetry and summary up to that step are written.
+No wall-clock timer decides either: a live, bound process that is silent is
+waited for, up to the hang limit ``hang_s`` (default 120 s), after which it is
+reported ``hung`` (``counters.net.hung``) and treated as lost.
 
 Real time: the router sends each plant the start epoch (TIMESYNC request,
 ts1 = Unix ns of step 0); the plants pace themselves; the router relays
@@ -181,9 +183,12 @@ class UdpSwarm:
             warm_up(self.local, init, self.dt, aircraft=spec.aircraft, run_loop=True)
             self.interrupt_if_requested()   # a signal lost in a finaliser of the loading
             self.sup.spawn_all(opts, plant_kind, controller, seed, self.runkey.paths,
-                               self.scenario_file, self.impair_table)
+                               self.scenario_file, self.impair_table,
+                               self.interrupt_if_requested)
             self.sup.wait_ready(self.interrupt_if_requested)
             self.cpu0 = time.process_time()
+            pids = {name: p.pid for name, p in self.sup.children.procs.items()}
+            (self.net_dir / "pids.json").write_text(json.dumps(pids) + "\n")
             (self.net_dir / "ready").write_text(f"{time.time():.6f}\n")  # for supervisors, tests
             self.clock.start(self)
         except BaseException:
@@ -196,7 +201,11 @@ class UdpSwarm:
 
     def wait_states(self, k: int, deadline: float | None = None) -> dict:
         """The states of step ``k`` (see the module docstring); ``deadline`` (real time,
-        Unix s): then the missing UAVs' last states, held, unless one was never heard of."""
+        Unix s): then the missing UAVs' last states, held, unless one was never heard of.
+
+        Lock step (no deadline): a plant is lost when its process has exited or its socket
+        is gone; a live one that is silent is waited for up to ``hang_s`` (then ``hung``),
+        so how fast the machine is never decides what happens."""
         last_progress = time.monotonic()
         have = -1
         while True:
@@ -218,8 +227,17 @@ class UdpSwarm:
                     self.router.pump(0.01 if never else
                                      min(0.01, max(0.0, deadline - time.time())))
                     continue
-            if waited > self.net.plant_lost_s:
-                self._plants_silent(k, d)
+                if waited > self.net.plant_lost_s:
+                    self._plants_silent(k, d, self.net.plant_lost_s, "no state")
+            else:
+                missing = [j for j in range(self.n) if j not in d]
+                self.sup.check_sockets([f"plant{j}" for j in missing], waited, k)
+                if waited > self.net.hang_s:
+                    self.router.pump(0.0)   # what is queued first: a stall of this process
+                    if len(self.router.states.get(k, {})) == len(d):
+                        self.sup.note_hung([f"plant{j}" for j in missing], k, waited)
+                        self._plants_silent(k, d, self.net.hang_s, "hung")
+                    continue
             self.router.pump(0.02)
 
     def _check_plants(self, k: int, d: dict) -> None:
@@ -229,17 +247,19 @@ class UdpSwarm:
             raise SimulationError(f"plant of UAV {dead[0]} lost ({info['reason']}) "
                                   f"waiting for step {k}")
 
-    def _plants_silent(self, k: int, d: dict) -> None:
+    def _plants_silent(self, k: int, d: dict, limit_s: float, reason: str) -> None:
         missing = [j for j in range(self.n) if j not in d]
         for j in missing:
             self.sup.lost_plant.setdefault(j, {"uav": j, "step": k, "t_s": k * self.dt,
-                                               "reason": "no state"})
+                                               "reason": reason})
         raise SimulationError(f"no state from the plants of UAVs {missing} for step {k} "
-                              f"within {self.net.plant_lost_s:g} s")
+                              f"within {limit_s:g} s ({reason})")
 
     def wait_setpoints(self, k: int) -> None:
-        """Until every live controller's set-point copy of step ``k`` is in (a controller
-        silent for ``ctrl_lost_s`` is lost)."""
+        """Until every live controller's set-point copy of step ``k`` is in (lock step).
+
+        A controller is lost when its process has exited or its socket is gone; a live one
+        that is silent is waited for up to ``hang_s``, then lost as ``hung``."""
         t_wait = time.monotonic()
         while True:
             got = self.router.sp.get(k, {})
@@ -249,14 +269,17 @@ class UdpSwarm:
                 return
             self.supervise()
             self.interrupt_if_requested()
-            if time.monotonic() - t_wait > self.net.ctrl_lost_s:
+            waited = time.monotonic() - t_wait
+            self.sup.check_sockets([f"controller{j}" for j in missing], waited, k)
+            if waited > self.net.hang_s:
                 # what is queued first: a stall of this process is not a silent controller
                 self.router.pump(0.0)
                 got = self.router.sp.get(k, {})
-                missing = [j for j in missing if j not in got]
+                missing = [j for j in missing if j not in got and j not in self.router.lost_ctrl]
+                self.sup.note_hung([f"controller{j}" for j in missing], k, waited)
                 for j in missing:
-                    self.sup.lose_controller(j, f"no set-point for {self.net.ctrl_lost_s:g} s",
-                                             self.k)
+                    self.sup.lose_controller(j, f"hung: no set-point for {self.net.hang_s:g} s",
+                                             k)
                 continue
             self.router.pump(0.02)
 
@@ -367,6 +390,8 @@ class UdpSwarm:
             "processes": len(sup.children.procs),
             "external": sorted(sup.children.external_cmds),
             "exit_codes": dict(sup.children.exited),
+            "hang_s": self.net.hang_s,
+            "hung": list(sup.hung),
             "controllers_lost": sorted(r.lost_ctrl.values(), key=lambda x: x["uav"]),
             "plants_lost": sorted(sup.lost_plant.values(), key=lambda x: x["uav"]),
             "plant_fallbacks": fallbacks,

@@ -10,7 +10,7 @@ from cosim.errors import ScenarioError, SimulationError
 from cosim.transport.keys import DEFAULT_KEY_ENV
 from cosim.transport.messages import COMPID_CONTROLLER, COMPID_PLANT
 
-from .children import Children
+from .children import Children, ForkServer
 from .impair import format_impair_spec
 from .options import parse_kills
 
@@ -36,16 +36,22 @@ class Supervisor:
         self.kills = parse_kills(net.kill, names - set(external), dt)
         self.lost_ctrl = router.lost_ctrl
         self.lost_plant: dict[int, dict] = {}
+        self.hung: list[dict] = []   # lock step: live processes silent past the hang limit
         self._polled = 0.0  # when supervise last polled the children
+        self._sockets_checked = 0.0  # when check_sockets last read the kernel's table
+        self._local: dict[str, bool] = {}  # host -> an address of this machine
         self.wall0 = time.monotonic()
 
     # --- start --------------------------------------------------------------------
     def spawn_all(self, opts, plant_kind, controller, seed, key_paths, scenario_file,
-                  impair_table=None) -> None:
+                  impair_table=None, check=lambda: None) -> None:
         """Start the 2N processes; ``key_paths``: UAV i's key file for plant i and controller
         i (None: signing off); ``impair_table``: the run's checked ``[net.impair]`` (with
         ``--impair``), given to each on its command line (None: the file's, which is none).
-        The swarm secret stays here: COSIM_MAVLINK_KEY is not passed on."""
+        The swarm secret stays here: COSIM_MAVLINK_KEY is not passed on. With ``[net].spawn``
+        "fork" the children are forked by a fork server (:mod:`cosim.cli.forkserver`, a
+        fresh interpreter that holds no key) once it has loaded the stack; ``check()`` is
+        called while it loads (it may raise to end the wait)."""
         env = dict(os.environ)
         env.pop(DEFAULT_KEY_ENV, None)
         env.setdefault("JSBSIM_DEBUG", "0")
@@ -59,6 +65,13 @@ class Supervisor:
             common.append("--no-signing")
         router = f"{net.host}:{self.ports.base}"
         self.check_local_hosts()
+        if net.spawn == "fork" and len(self.children.external) < 2 * self.n:
+            argv = ["--scenario", scenario_file, "--plant", plant_kind, "--controller",
+                    controller, "--seed", str(seed), "--tag", router]
+            if opts.allow_violations:
+                argv.append("--allow-assumption-violations")
+            self.children.server = ForkServer(argv, env, self.net_dir / "forkserver.log")
+            self.children.server.wait_ready(self.net.startup_s, check)
 
         def key(i: int) -> list[str]:
             return [] if key_paths is None else ["--key-file", str(key_paths[i])]
@@ -68,7 +81,7 @@ class Supervisor:
                 "plant", *common, *key(i), "--id", str(i), "--plant", plant_kind,
                 "--host", self.ports.plant(i)[0],
                 "--port", str(self.ports.plant(i)[1]), "--router", router,
-                "--clock", net.clock, "--fallback-ms", str(net.plant_fallback_ms),
+                "--clock", net.clock, "--fallback-ms", str(self.plant_fallback_ms()),
                 "--hold-ms", str(net.hold_ms),
                 "--report", str(self.net_dir / f"plant{i}.json")], env)
         for i in range(self.n):
@@ -78,6 +91,13 @@ class Supervisor:
                 "--host", self.ports.controller(i)[0],
                 "--port", str(self.ports.controller(i)[1]), "--plant-addr", f"{host}:{port}",
                 "--router", router, "--report", str(self.net_dir / f"controller{i}.json")], env)
+
+    def plant_fallback_ms(self) -> float:
+        """A plant under the router falls back when the router's clock says so (its
+        controller exited, its socket is gone, or it hung); by itself only after twice the
+        hang limit (the router itself hung), so that no timer of its own decides a
+        lock-stepped result."""
+        return 2e3 * self.net.hang_s
 
     def check_local_hosts(self) -> None:
         """Every process started here must be able to bind its host on this machine."""
@@ -131,6 +151,50 @@ class Supervisor:
                 self.lost_plant.setdefault(j, {"uav": j, "step": k, "t_s": k * self.dt,
                                                "reason": why})
 
+    def check_sockets(self, names: list[str], waited_s: float, k: int) -> None:
+        """Lock step: of the processes ``names`` the run is waiting for, mark those whose
+        UDP socket is gone (not bound on this machine any more: an external process that
+        exited) as lost. Looked at once a wait has lasted a second, then at most once a
+        second (a read of ``/proc/net/udp``); processes on other machines are left to
+        their exit or the hang limit. ``k``: the step waited for (a plant's loss is
+        recorded in ``lost_plant`` and ends the run at the caller's next check)."""
+        now = time.monotonic()
+        if waited_s < 1.0 or now - self._sockets_checked < 1.0:
+            return
+        self._sockets_checked = now
+        by_host: dict[str, list[tuple[str, int]]] = {}
+        for name in names:
+            host, port = self._addr(name)
+            if host not in self._local:
+                self._local[host] = _bindable(host)
+            if self._local[host]:
+                by_host.setdefault(host, []).append((name, port))
+        for host, items in by_host.items():
+            bound = _bound_udp_ports(host, [p for _, p in items])
+            if bound is None:  # no /proc/net/udp here: nothing to tell
+                continue
+            for name, port in items:
+                if port in bound:
+                    continue
+                if name.startswith("controller"):
+                    self.lose_controller(int(name[10:]), "socket gone", k)
+                else:
+                    j = int(name[5:])
+                    self.lost_plant.setdefault(j, {"uav": j, "step": k, "t_s": k * self.dt,
+                                                   "reason": "socket gone"})
+
+    def _addr(self, name: str) -> tuple[str, int]:
+        return (self.ports.controller(int(name[10:])) if name.startswith("controller")
+                else self.ports.plant(int(name[5:])))
+
+    def note_hung(self, names: list[str], k: int, waited_s: float) -> None:
+        """Lock step: these live processes sent nothing for the hang limit (summary.json
+        ``counters.net.hung``)."""
+        for name in names:
+            uav = int(name[10:]) if name.startswith("controller") else int(name[5:])
+            self.hung.append({"name": name, "uav": uav, "step": k, "t_s": k * self.dt,
+                              "waited_s": round(waited_s, 3)})
+
     def lose_controller(self, j: int, why: str, k: int) -> None:
         if j in self.lost_ctrl:
             return
@@ -150,6 +214,21 @@ class Supervisor:
                 self.router.send_end(addrs)
         finally:
             self.children.stop()
+
+
+def _bound_udp_ports(host: str, ports: list[int]) -> set[int] | None:
+    """Which of ``ports`` have a UDP socket bound on ``host`` (or on any address) on this
+    machine (Linux ``/proc/net/udp``); None where that table cannot be read."""
+    try:
+        lines = open("/proc/net/udp").read().splitlines()[1:]  # noqa: SIM115 - read at once
+    except OSError:
+        return None
+    try:
+        hexhost = "".join(f"{int(b):02X}" for b in reversed(host.split(".")))
+    except ValueError:
+        return None
+    want = {f"{h}:{p:04X}": p for p in ports for h in (hexhost, "00000000")}
+    return {want[f[1]] for f in (line.split() for line in lines) if len(f) > 1 and f[1] in want}
 
 
 def _bindable(host: str) -> bool:
