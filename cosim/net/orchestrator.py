@@ -66,12 +66,14 @@ COMMAND_LONG (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, param1 = param2 = 2) and exit;
 a Ctrl-C or SIGTERM during the start-up stops and reaps the children and
 the run ends at step 0 as interrupted (summary written, exit 130).
 
-Supervision: the children are started with ``sys.executable -m cosim`` in
-their own sessions (so a Ctrl-C reaches the orchestrator only, which then
-stops them), stopped with SIGTERM (they write their JSON reports), killed
-after a grace period, and always reaped; a child also exits by itself when
-its parent is gone. Signing is on by default, with a key per UAV derived from
-the swarm secret (``--key-file``, else COSIM_MAVLINK_KEY, else a fresh one;
+Supervision: the children are forked by a fork server that has loaded the
+stack once (:mod:`cosim.cli.forkserver`; ``[net].spawn = "exec"``: each started
+with ``sys.executable -m cosim``), each with the command line of ``cosim plant``
+/ ``cosim controller`` and in its own session (so a Ctrl-C reaches the
+orchestrator only, which then stops them), stopped with SIGTERM (they write
+their JSON reports), killed after a grace period, and always reaped; a child
+also exits by itself when its parent is gone. Signing is on by default, with a
+key per UAV derived from the swarm secret (``--key-file``, else COSIM_MAVLINK_KEY, else a fresh one;
 :mod:`.runkey`): plant i and controller i get UAV i's key only (a private
 temporary file, deleted at the end), the router holds all N.
 """
