@@ -359,13 +359,14 @@ def test_lockstep_over_an_impaired_network_reproduces_inproc_on_jsbsim(tmp_path)
     assert imp["config"]["loss"] == 0.2
     for cls, counts in imp["by_class"].items():
         sent = counts["sent"]
-        assert sent > 13 * n_steps * (2 if cls == "setpoints" else 1) * 0.99, (cls, counts)
+        assert sent > 13 * n_steps * 0.99, (cls, counts)
         assert within_binomial(counts["dropped"], sent, 0.2), (cls, counts)
         assert counts["duplicated"] > 0 and counts["reordered"] > 0, (cls, counts)
         assert counts["corrupted"] > 0, (cls, counts)
     assert all(u[cls]["sent"] > 0 for u in imp["by_uav"] for cls in u)
-    # plant>router, controller>plant, controller>router, router>controller (no ticks: no
-    # controller was lost)
+    # plant>router (its state and the set-point it applied), controller>plant,
+    # controller>router (its hellos only), router>controller (no ticks: no controller was
+    # lost)
     assert len(imp["links"]) == 13 * 4
     # what the network lost or spoiled the receivers dropped, and the lock step recovered
     tot = net["link_totals"]

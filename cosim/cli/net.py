@@ -125,6 +125,9 @@ def _add_controller(sub) -> None:
     p.add_argument("--resend-ms", type=float, default=net_default("resend_ms"),
                    help="re-send the last set-point after this long without a new batch "
                         "(default: %(default)g)")
+    p.add_argument("--no-router-copy", action="store_true",
+                   help="lockstep: send the set-point to the plant only (the plant hands it "
+                        "to the router with its next state; cosim run gives this)")
 
 
 def _exit_process(code: int) -> NoReturn:

@@ -13,7 +13,9 @@ only *uses* its neighbours' (and, for Layer 2, the malicious agent's).
 Per step n: the router's batch of the N COSIM_STATE messages of step n in,
 SET_POSITION_TARGET_LOCAL_NED (acceleration only, ``time_boot_ms`` = n
 periods) out to the plant (``--plant-addr``), and the same set-point to the
-router (target system 0) for telemetry. While waiting for the next batch it
+router (target system 0) for telemetry, unless ``--no-router-copy`` (what
+``cosim run`` gives in lock step: there the plant hands the router the
+set-point frame it applied, with its next state). While waiting for the next batch it
 re-sends its last set-point every ``--resend-ms`` (a lost set-point would
 otherwise deadlock the lock step); the plant drops the copies as duplicates.
 Before its first batch it sends HEARTBEATs to the router (readiness).
@@ -88,6 +90,9 @@ class ControllerNode:
         self.link = MavlinkUdpLink((host, port), plant, self.sysid, COMPID_CONTROLLER, key,
                                    rcvbuf_bytes=1 << 21, impairment=self.impairment)
         self.resend_s = args.resend_ms / 1e3
+        # lock step: the plant hands the router each set-point with its next state
+        # (cosim.net.plant_proc), so no copy is sent (cosim run passes --no-router-copy)
+        self.copy_to_router = not getattr(args, "no_router_copy", False)
         self.watch = ParentWatch()
         self.report_path = args.report
         self.k = 0
@@ -111,13 +116,14 @@ class ControllerNode:
         t_ms = step_to_time_ms(self.k, self.period_us)
         try:
             sp = encode_setpoint(pad3(u), t_ms, self.sysid, COMPID_PLANT)
-            copy = encode_setpoint(pad3(u), t_ms, 0, 0)
+            copy = encode_setpoint(pad3(u), t_ms, 0, 0) if self.copy_to_router else None
         except ValueError:  # non-finite or beyond float32: the run is diverging
             self.stats["unsendable"] += 1
             sp = copy = None
         if sp is not None:
             self.link.send(sp)
-            self.link.send(copy, self.router)
+            if self.copy_to_router:
+                self.link.send(copy, self.router)
             self.last = (sp, copy)
         self.stats["steps"] += 1
         self.stats["compute_s"] += time.perf_counter() - t
@@ -142,7 +148,8 @@ class ControllerNode:
                     else:
                         self.stats["resends"] += 1
                         self.link.send(self.last[0])
-                        self.link.send(self.last[1], self.router)
+                        if self.last[1] is not None:
+                            self.link.send(self.last[1], self.router)
                     t_sent = now
                 continue
             m = rx.msg

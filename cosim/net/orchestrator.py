@@ -18,7 +18,7 @@ loop's calls.
         │ router link  127.0.0.1:B   (sysid 255, comp 190)                 │
         └───────▲──────────────────────────┬───────────────────▲───────────┘
      COSIM_STATE n (plant i)     batch of N COSIM_STATE n     set-point copy n
-                │                 (as the plants signed them) (target 0)
+     + set-point n-1 applied     (as the plants signed them) (real time only)
                 │                          ▼                   │
         ┌───────┴────────┐  SET_POSITION_TARGET_LOCAL_NED ┌────┴──────────────┐
         │ cosim plant i  │◄───────────────────────────────│ cosim controller i│
@@ -29,9 +29,11 @@ loop's calls.
 Per step n (lock step): every plant sends its state n to the router; when
 the router has all N it relays the batch to every controller at once (before
 the run loop evaluates the orchestrator's own law for the metrics); each
-controller computes u_n and sends its set-point to its own plant (and a copy
-to the router, which is what the telemetry records as u); each plant steps
-on set-point n and sends state n + 1. The run loop (:mod:`cosim.loop.runloop`)
+controller computes u_n and sends its set-point to its own plant; each plant
+steps on set-point n and sends state n + 1 with the set-point frame it applied
+(controller i's, as signed) in one datagram to the router, which is what the
+telemetry records as u (real time: the controllers also send the router a
+copy). The run loop (:mod:`cosim.loop.runloop`)
 is unchanged: the orchestrator gives it a :class:`RemoteSwarmPlant` and a
 :class:`RemoteController`.
 

@@ -17,7 +17,10 @@ Input: SET_POSITION_TARGET_LOCAL_NED, acceleration only (type_mask 0x0C3F),
 wrongly signed frames are dropped and counted by the link.
 
 Clock ``lockstep`` (deterministic): the plant holds state n until the
-set-point stamped n arrives, then steps and sends state n + 1. Waiting, it
+set-point stamped n arrives, then steps and sends state n + 1; under a router,
+in the same datagram, the set-point frame it stepped on (its controller's
+frame as received: the router checks its signature with the UAV's key and
+records it as the step's u, so controllers send the router no copy). Waiting, it
 re-sends state n every ``--resend-ms``. It falls back (zero acceleration:
 for the ideal plant, straight-line flight; for the aircraft plants, through
 the flight computer, wings level at constant speed, holding altitude) when
@@ -117,6 +120,12 @@ class PlantServer:
                                    impairment=self.impairment)
         self.output = args.output
         self.clock = args.clock or (u.net["clock"] if u.net else net_default("clock"))
+        # lock step under a router: the set-point frame applied rides with the next state
+        # (its controller's frame as received, signature and all), so the router has each
+        # set-point without a copy from the controller: one datagram per direction a step
+        self.bundle = (router is not None and self.clock == "lockstep"
+                       and self.output in ("cosim", "both"))
+        self.sp_frame: bytes | None = None  # the set-point frame of the last step taken
         self.resend_s = args.resend_ms / 1e3
         self.fallback_s = args.fallback_ms / 1e3
         hold_ms = args.hold_ms if args.hold_ms is not None else \
@@ -148,7 +157,10 @@ class PlantServer:
             msgs.append(encode_state(a))
         if self.output in ("common", "both"):
             msgs.extend(encode_viewer_messages(a))
-        self.link.send_many(msgs)
+        if self.bundle and self.sp_frame is not None:
+            self.link.send_many(msgs, frames_after=(self.sp_frame,))
+        else:
+            self.link.send_many(msgs)
 
     def _setpoint(self, rx):
         """(accel (dim,), step) of a set-point message, or None (counted) if unusable."""
@@ -194,6 +206,7 @@ class PlantServer:
             now = time.monotonic()
             if rx is None:
                 if self.applied_any and now - t_wait0 >= self.fallback_s:
+                    self.sp_frame = None
                     self._apply(None, "no set-point within --fallback-ms")
                     t_wait0 = t_sent = now
                 elif now - t_sent >= self.resend_s:
@@ -217,12 +230,14 @@ class PlantServer:
                 return False
             accel, step = sp
             if step == self.k:
+                self.sp_frame = rx.frame
                 self._apply(accel)
                 return True
             self.stats["late_setpoints" if step < self.k else "future_setpoints"] += 1
         elif is_tick(rx):
             self.stats["ticks"] += 1
             if rx.msg.ts1 // (self.period_us * 1000) == self.k:
+                self.sp_frame = None
                 self._apply(None, "controller lost (router's clock)")
                 return True
         elif typ == "HEARTBEAT" and self.k == 0 and not self.applied_any:

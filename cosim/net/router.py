@@ -83,7 +83,8 @@ class Router:
                        **{ports.controller(j): k for j, k in enumerate(self._keys)}}
         self.link = MavlinkUdpLink(ports.router, None, ROUTER_SYSID, ROUTER_COMPID, own,
                                    stamp_rules={}, rcvbuf_bytes=1 << 22,
-                                   impairment=impairment, rx_keys=rx_keys, tx_keys=tx_keys)
+                                   impairment=impairment, rx_keys=rx_keys, tx_keys=tx_keys,
+                                   any_target=True)  # set-points to plant j, via plant j
         self._relay_codec = Mavlink2Codec(ROUTER_SYSID, ROUTER_COMPID, own,
                                           link_id=RELAY_LINK_ID)
         self._relay_ts = 0  # the newest signing timestamp of a relayed frame

@@ -90,7 +90,8 @@ class Supervisor:
                 "controller", *common, *key(i), "--id", str(i), "--controller", controller,
                 "--host", self.ports.controller(i)[0],
                 "--port", str(self.ports.controller(i)[1]), "--plant-addr", f"{host}:{port}",
-                "--router", router, "--report", str(self.net_dir / f"controller{i}.json")], env)
+                "--router", router, "--report", str(self.net_dir / f"controller{i}.json"),
+                *(["--no-router-copy"] if net.clock == "lockstep" else [])], env)
 
     def plant_fallback_ms(self) -> float:
         """A plant under the router falls back when the router's clock says so (its

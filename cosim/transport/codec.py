@@ -289,13 +289,15 @@ class Mavlink2Codec:
     def __init__(self, sysid: int, compid: int, signing_key: bytes | None,
                  accept_unsigned: bool = False, *, link_id: int = 0,
                  counters: LinkCounters | None = None,
-                 rx_keys: Mapping[int, bytes] | None = None) -> None:
+                 rx_keys: Mapping[int, bytes] | None = None,
+                 any_target: bool = False) -> None:
         if not 1 <= sysid <= 255 or not 0 <= compid <= 255 or not 0 <= link_id <= 255:
             raise ScenarioError(f"MAVLink ids out of range: sysid {sysid} (1..255), "
                                 f"compid {compid} (0..255), link_id {link_id} (0..255)")
         self.sysid = sysid
         self.compid = compid
         self.accept_unsigned = bool(accept_unsigned)
+        self.any_target = bool(any_target)  # a relay: frames addressed to others are ours too
         self.counters = counters if counters is not None else LinkCounters()
         self._key = None if signing_key is None else check_key(signing_key)
         if rx_keys is not None and self._key is None:
@@ -467,6 +469,8 @@ class Mavlink2Codec:
         return True
 
     def _for_us(self, msg: mavlink.MAVLink_message) -> bool:
+        if self.any_target:
+            return True
         ts = getattr(msg, "target_system", 0)
         tc = getattr(msg, "target_component", 0)
         return ts in (0, self.sysid) and tc in (0, self.compid)

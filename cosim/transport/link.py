@@ -118,10 +118,12 @@ class MavlinkUdpLink:
                  stamp_rules: Mapping[str, StampRule] | None = None,
                  max_datagram_bytes: int = 1400, rcvbuf_bytes: int | None = None,
                  impairment=None, rx_keys: Mapping[int, bytes] | None = None,
-                 tx_keys: Mapping[Address, bytes] | None = None) -> None:
+                 tx_keys: Mapping[Address, bytes] | None = None,
+                 any_target: bool = False) -> None:
         self.counters = LinkCounters()
         self._codec = Mavlink2Codec(sysid, compid, signing_key, accept_unsigned,
-                                    link_id=link_id, counters=self.counters, rx_keys=rx_keys)
+                                    link_id=link_id, counters=self.counters, rx_keys=rx_keys,
+                                    any_target=any_target)
         self._tx_keys = dict(tx_keys or {})
         self._rules = self._rules_by_id(DEFAULT_STAMP_RULES if stamp_rules is None else stamp_rules)
         self.stamps = StampFilter()
@@ -233,13 +235,16 @@ class MavlinkUdpLink:
         return self._send_datagram(self._codec.pack(msg, self._tx_key(addr)), 1, addr)
 
     def send_many(self, msgs: Iterable[mavlink.MAVLink_message],
-                  addr: Address | None = None) -> bool:
+                  addr: Address | None = None, frames_after: Iterable[bytes] = ()) -> bool:
         """Send several messages, concatenated into as few datagrams as fit
         ``max_datagram_bytes`` (e.g. a swarm's 13 COSIM_STATE frames, 114 bytes each
         signed). True if every datagram was sent. All messages are packed before
-        anything is sent, so a field out of range sends nothing."""
+        anything is sent, so a field out of range sends nothing. ``frames_after``:
+        frames sent as they are after the packed ones (a frame relayed unchanged,
+        its sender's signature and all)."""
         key = self._tx_key(addr)
         frames = [self._codec.pack(m, key) for m in msgs]
+        frames.extend(frames_after)
         ok = True
         chunk: list[bytes] = []
         size = 0
