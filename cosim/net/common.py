@@ -298,8 +298,11 @@ def run_node(label: str, make, run, close) -> int:
     sigterm_exits()
     node = None
     code = 0
+    prof = _profiler(label)
     try:
         node = make()
+        if prof is not None:
+            prof.enable()
         run(node)
     except ScenarioError as exc:  # bad input: one line, exit 2 (as cosim run)
         code = 2
@@ -317,10 +320,31 @@ def run_node(label: str, make, run, close) -> int:
             if node is not None:
                 node.exit, node.error = "error", f"{type(exc).__name__}: {exc}"
     finally:
+        if prof is not None:
+            prof.disable()
+            prof.dump_stats(prof.path)
         if node is not None:
             write_report(node.report_path, node.report())
             close(node)
     return code
+
+
+#: a directory: each plant and controller process profiles its loop with cProfile, in CPU
+#: time (``time.process_time``: what a wait in ``select`` does not cost), into
+#: ``DIR/plant-<i>.prof`` / ``DIR/controller-<i>.prof`` (``python -m pstats FILE``)
+PROFILE_ENV = "COSIM_PROFILE_DIR"
+
+
+def _profiler(label: str):
+    out = os.environ.get(PROFILE_ENV)
+    if not out:
+        return None
+    import cProfile
+    import time
+
+    prof = cProfile.Profile(time.process_time)
+    prof.path = str(Path(out) / (label.replace("cosim ", "").replace(" ", "-") + ".prof"))
+    return prof
 
 
 def free_base_port(n: int, lo: int = 20000, hi: int = 60000, tries: int = 50) -> int:
