@@ -11,6 +11,8 @@ Cases (all signed with a 32-byte key, as in a run):
 - one-way, one thread: encode + pack + sendto + recvfrom + parse + decode of one
   COSIM_STATE between two links in the same process (no scheduler wake-up);
 - batch: 13 COSIM_STATE frames in 2 datagrams (``send_many``), per message;
+- relayed batch: a controller's decode of the router's datagram of 13 states, with
+  pymavlink message objects and as plain fields (``light_states``, the controllers');
 - lock-step round trip, one thread: plant sends state k, controller decodes it
   and answers set-point k, plant decodes it (the protocol's critical path
   without process switches);
@@ -35,7 +37,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cosim.transport.codec import Mavlink2Codec  # noqa: E402
+from cosim.transport.codec import Mavlink2Codec, resign_frames, signing_time_now  # noqa: E402
 from cosim.transport.link import MavlinkUdpLink  # noqa: E402
 from cosim.transport.messages import (COMPID_CONTROLLER, COMPID_PLANT, AgentState,  # noqa: E402
                                       decode_setpoint, decode_state, encode_setpoint,
@@ -95,6 +97,22 @@ def bench_codec(n: int) -> dict[str, tuple[float, float]]:
         "decode_datagram + decode_setpoint": _timeit(
             lambda i: decode_setpoint(sp_rx.decode_datagram(sp_frames[i])[0].msg), n),
     }
+
+
+def bench_relayed_batch(n: int) -> dict[str, tuple[float, float]]:
+    """A controller's decode of the router's batch (13 COSIM_STATE frames re-signed with
+    its key, one datagram), with pymavlink message objects and as plain fields
+    (``light_states``, what the controllers use)."""
+    plants = [Mavlink2Codec(j + 1, COMPID_PLANT, KEY) for j in range(13)]
+    frames = [plants[j].pack(encode_state(_make_state(5, j))) for j in range(13)]
+    t0 = signing_time_now()
+    data = [b"".join(resign_frames(frames, [KEY], 1, t0 + 20 * i)[0]) for i in range(n)]
+    out = {}
+    for light in (False, True):
+        rx = Mavlink2Codec(4, COMPID_CONTROLLER, KEY, light_states=light)
+        name = "relayed batch of 13 states, decoded" + (" as plain fields" if light else "")
+        out[name] = _timeit(lambda i, rx=rx: rx.decode_datagram(data[i]), n)
+    return out
 
 
 def bench_one_way(n: int) -> tuple[float, float]:
@@ -180,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     _state(n + 2)
     print(f"python {sys.version.split()[0]}, {os.cpu_count()} CPUs, n = {n}, signed, loopback")
     print(f"{'case':58s} {'median us':>10s} {'p99 us':>9s}")
-    rows = list(bench_codec(n).items())
+    rows = list(bench_codec(n).items()) + list(bench_relayed_batch(n).items())
     rows.append(("one-way state: encode+pack+send+recv+parse+decode", bench_one_way(n)))
     rows.append(("batch of 13 states (2 datagrams), per message", bench_batch(n)))
     rt1 = bench_round_trip(n, two_processes=False)

@@ -95,3 +95,31 @@ def test_resign_frames_is_resign_frame_per_frame_and_key():
     unsigned = Mavlink2Codec(1, 1, None).pack(encode_state(_state(0, 7)))
     with np.testing.assert_raises(ValueError):
         resign_frames([unsigned], KEYS[:1], RELAY_LINK_ID, ts)
+
+
+def test_a_controller_reads_a_batch_as_plain_fields_with_the_same_values_and_counts():
+    """``light_states`` (the controllers' links): each COSIM_STATE of a batch as a
+    :class:`~cosim.transport.codec.StateFields`, with the values of pymavlink's message to
+    the bit, and every other frame, and every drop, as the full decoder has them."""
+    from cosim.transport.codec import StateFields
+    from cosim.transport.fuzz import FuzzFrames
+
+    plants = [Mavlink2Codec(j + 1, 1, KEYS[j]) for j in range(N)]
+    r = _router(65000)
+    r.raw[7] = {j: plants[j].pack(encode_state(_state(j, 7))) for j in range(N)}
+    (batch,) = r.pack_batch(7, {j: _state(j, 7) for j in range(N)})[3]
+    full = Mavlink2Codec(4, COMPID_CONTROLLER, KEYS[3])
+    light = Mavlink2Codec(4, COMPID_CONTROLLER, KEYS[3], light_states=True)
+    a, b = full.decode_datagram(batch), light.decode_datagram(batch)
+    assert len(a) == len(b) == N
+    for x, y in zip(a, b):
+        assert isinstance(y.msg, StateFields) and y.msg.get_type() == x.msg.get_type()
+        assert y.msg.id == x.msg.id and (y.sysid, y.compid, y.frame) == (x.sysid, x.compid,
+                                                                          x.frame)
+        for name in x.msg.get_fieldnames():
+            assert getattr(y.msg, name) == getattr(x.msg, name), name
+    fuzz = FuzzFrames(N, seed=3)
+    for _ in range(300):
+        data = next(fuzz)[1]
+        assert len(full.decode_datagram(data)) == len(light.decode_datagram(data))
+    assert full.counters.as_dict() == light.counters.as_dict()

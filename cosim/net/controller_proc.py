@@ -87,8 +87,11 @@ class ControllerNode:
         peers = {plant: (f"plant{self.i}", self.i), self.router: ("router", None)}
         self.impairment = process_impairment(u.impair, u.seed, f"controller{self.i}", peers,
                                              self.i)
+        # the batches' states as plain fields (cosim.transport.codec.StateFields): the same
+        # values, without a pymavlink message object for each of the N a step
         self.link = MavlinkUdpLink((host, port), plant, self.sysid, COMPID_CONTROLLER, key,
-                                   rcvbuf_bytes=1 << 21, impairment=self.impairment)
+                                   rcvbuf_bytes=1 << 21, impairment=self.impairment,
+                                   light_states=True)
         self.resend_s = args.resend_ms / 1e3
         # lock step: the plant hands the router each set-point with its next state
         # (cosim.net.plant_proc), so no copy is sent (cosim run passes --no-router-copy)

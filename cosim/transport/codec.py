@@ -57,8 +57,8 @@ from cosim.errors import ScenarioError
 from cosim.transport.dialect import cosim as mavlink
 from cosim.transport.keys import check_key
 
-__all__ = ["Decoded", "LinkCounters", "Mavlink2Codec", "crc16_mcrf4xx", "resign_frame",
-           "resign_frames", "signing_time_now"]
+__all__ = ["Decoded", "LinkCounters", "Mavlink2Codec", "StateFields", "crc16_mcrf4xx",
+           "resign_frame", "resign_frames", "signing_time_now"]
 
 _MAGIC_V2 = 0xFD
 _MAGIC_V1 = 0xFE
@@ -290,7 +290,7 @@ class Mavlink2Codec:
                  accept_unsigned: bool = False, *, link_id: int = 0,
                  counters: LinkCounters | None = None,
                  rx_keys: Mapping[int, bytes] | None = None,
-                 any_target: bool = False) -> None:
+                 any_target: bool = False, light_states: bool = False) -> None:
         if not 1 <= sysid <= 255 or not 0 <= compid <= 255 or not 0 <= link_id <= 255:
             raise ScenarioError(f"MAVLink ids out of range: sysid {sysid} (1..255), "
                                 f"compid {compid} (0..255), link_id {link_id} (0..255)")
@@ -298,6 +298,8 @@ class Mavlink2Codec:
         self.compid = compid
         self.accept_unsigned = bool(accept_unsigned)
         self.any_target = bool(any_target)  # a relay: frames addressed to others are ours too
+        # a receiver of relayed batches: COSIM_STATE as a StateFields, not a pymavlink object
+        self._light_states = bool(light_states)
         self.counters = counters if counters is not None else LinkCounters()
         self._key = None if signing_key is None else check_key(signing_key)
         if rx_keys is not None and self._key is None:
@@ -432,10 +434,8 @@ class Mavlink2Codec:
             elif not self.accept_unsigned:
                 c.unsigned += 1
                 return
-        plan = _PLANS.get(msgid)
         try:
-            msg = self._rx.decode(bytearray(frame)) if plan is None else \
-                _decode_fast(frame, plan, iflags, crc_end, crc)
+            msg = self._decode(frame, msgid, iflags, crc_end, crc)
         except Exception:  # noqa: BLE001 - any decoding failure is a counted drop
             c.decode_error += 1
             return
@@ -443,6 +443,17 @@ class Mavlink2Codec:
             c.wrong_target += 1
             return
         out.append(Decoded(msg, frame[5], frame[6], authenticated, frame))
+
+    def _decode(self, frame: bytes, msgid: int, iflags: int, crc_end: int, crc: int):
+        """The message of a checked frame (``light_states``: a COSIM_STATE as StateFields)."""
+        if msgid == _STATE_ID and self._light_states:
+            payload = frame[_HEADER_V2:crc_end]
+            if len(payload) < _STATE_SIZE:
+                payload += bytes(_STATE_SIZE - len(payload))  # MAVLink 2 trims trailing zeros
+            return StateFields(*_STATE_UNPACK(payload))
+        plan = _PLANS.get(msgid)
+        return self._rx.decode(bytearray(frame)) if plan is None else \
+            _decode_fast(frame, plan, iflags, crc_end, crc)
 
     def _signature_ok(self, frame: bytes) -> bool:
         """Verify the signature (with the sender's key: ``rx_keys``), then the stream's
@@ -474,6 +485,33 @@ class Mavlink2Codec:
         ts = getattr(msg, "target_system", 0)
         tc = getattr(msg, "target_component", 0)
         return ts in (0, self.sysid) and tc in (0, self.compid)
+
+
+_STATE_ID = mavlink.MAVLINK_MSG_ID_COSIM_STATE
+_STATE_UNPACK = mavlink.MAVLink_cosim_state_message.unpacker.unpack_from
+_STATE_SIZE = mavlink.MAVLink_cosim_state_message.unpacker.size
+
+
+class StateFields:
+    """A checked COSIM_STATE's fields, for a receiver of many (a controller reading the
+    router's batches, ``light_states``): the same values as the pymavlink message's
+    attributes (one ``struct`` call over the same payload bytes), without building that
+    object, its header and its buffers for each of them. ``id`` and ``get_type()`` as
+    pymavlink's."""
+
+    __slots__ = ("step", "time_usec", "x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw",
+                 "uav_id")
+    id = _STATE_ID
+
+    def __init__(self, step, time_usec, x, y, z, vx, vy, vz, roll, pitch, yaw, uav_id):
+        # the wire order (uint64 first, uint8 last: MAVLink 2 sorts fields by size)
+        self.step, self.time_usec, self.uav_id = step, time_usec, uav_id
+        self.x, self.y, self.z, self.vx, self.vy, self.vz = x, y, z, vx, vy, vz
+        self.roll, self.pitch, self.yaw = roll, pitch, yaw
+
+    @staticmethod
+    def get_type() -> str:
+        return "COSIM_STATE"
 
 
 def _decode_fast(frame: bytes, plan: _Plan, iflags: int, crc_end: int, crc: int):

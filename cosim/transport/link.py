@@ -119,11 +119,11 @@ class MavlinkUdpLink:
                  max_datagram_bytes: int = 1400, rcvbuf_bytes: int | None = None,
                  impairment=None, rx_keys: Mapping[int, bytes] | None = None,
                  tx_keys: Mapping[Address, bytes] | None = None,
-                 any_target: bool = False) -> None:
+                 any_target: bool = False, light_states: bool = False) -> None:
         self.counters = LinkCounters()
         self._codec = Mavlink2Codec(sysid, compid, signing_key, accept_unsigned,
                                     link_id=link_id, counters=self.counters, rx_keys=rx_keys,
-                                    any_target=any_target)
+                                    any_target=any_target, light_states=light_states)
         self._tx_keys = dict(tx_keys or {})
         self._rules = self._rules_by_id(DEFAULT_STAMP_RULES if stamp_rules is None else stamp_rules)
         self.stamps = StampFilter()
