@@ -76,6 +76,8 @@ def _irregular_cages(sc: Scenario, pos: np.ndarray, ids, seed: int) -> np.ndarra
 
 #: the stability limit of semi-implicit Euler for an oscillation omega: omega dt < 2
 OMEGA_DT_LIMIT = 2.0
+#: up to this many agents :func:`unresolved_pairs` looks at every pair
+_DENSE_PAIRS_UP_TO = 300
 
 
 def unresolved_pairs(pos_m: np.ndarray, malicious, R_m: float, E: float,
@@ -92,12 +94,15 @@ def unresolved_pairs(pos_m: np.ndarray, malicious, R_m: float, E: float,
     cosim.run checks with it); an aircraft's flight computer limits the command.
     ``pos_m`` (N, m), m.
     """
-    from scipy.spatial import cKDTree
-
     normal = np.ones(len(pos_m), dtype=bool)
     normal[np.atleast_1d(np.asarray(malicious, dtype=np.intp))] = False
-    pairs = cKDTree(pos_m).query_pairs(R_m, output_type="ndarray")   # O(N k), not O(N^2)
-    iu, ju = pairs[:, 0], pairs[:, 1]
+    if len(pos_m) > _DENSE_PAIRS_UP_TO:   # O(N k) from a k-d tree, not an (N, N) matrix
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(pos_m).query_pairs(R_m, output_type="ndarray")
+        iu, ju = pairs[:, 0], pairs[:, 1]
+    else:                                 # (importing scipy.spatial costs ~0.1-0.2 s)
+        iu, ju = np.triu_indices(len(pos_m), 1)
     r = np.linalg.norm(pos_m[iu] - pos_m[ju], axis=1)
     keep = (r < R_m) & normal[iu] & normal[ju]
     if not keep.any():
