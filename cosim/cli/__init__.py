@@ -2,7 +2,8 @@
 
 ``cosim run SCENARIO [--plant P] [--controller C] [--duration S] [--seed N] [--out DIR]
 [--set section.key=VALUE ...] [--overwrite]`` runs a scenario headless and writes
-summary.json, telemetry.parquet and swarm.parquet into DIR. Exit codes: 0 a run
+summary.json, telemetry.parquet and swarm.parquet into DIR; ``cosim rerun DIR [--out
+DIR2]`` runs it again from DIR/summary.json alone (cosim.run.rerun). Exit codes: 0 a run
 that ended (whatever its outcome), 1 a run that failed while running (the data is
 kept), 2 a bad scenario, option or output directory (one line naming the key,
 nothing created), 130 a run stopped by Ctrl-C (SIGINT) or SIGTERM (the data is kept).
@@ -163,9 +164,35 @@ def _with_impair(sc, spec: str):
     return apply_overrides(sc, {"net.impair": merged})
 
 
+def _add_rerun(sub) -> None:
+    p = sub.add_parser("rerun", help="run a run again from its summary.json alone",
+                       description="Run the run of DIR again from DIR/summary.json alone: "
+                                   "its scenario_text (the scenario as it ran, overrides "
+                                   "applied) with the options it recorded (plant, controller, "
+                                   "seed, duration, overrides). The scenario file is not "
+                                   "read; in process the telemetry is the same to the bit.")
+    p.add_argument("run_dir", type=Path, metavar="DIR", help="a run directory (cosim run --out)")
+    p.add_argument("--out", type=Path, metavar="DIR2",
+                   help="output directory (default DIR-rerun, next to DIR)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    p.add_argument("--no-record", action="store_true",
+                   help="do not write DIR2/recording.rrd (the rerun recording)")
+    p.add_argument("--no-report", action="store_true",
+                   help="do not write the PNG figures (cosim report) into DIR2")
+    p.add_argument("--overwrite", action="store_true",
+                   help="use DIR2 even if it holds another run (its outputs are removed)")
+
+
+def _cmd_rerun(args) -> int:
+    from cosim.run.rerun import rerun_plan
+
+    sc, opts = rerun_plan(args.run_dir, args.out)
+    opts.overwrite = args.overwrite
+    return _execute_and_print(sc, opts, args)
+
+
 def _cmd_run(args) -> int:
-    from cosim.output.progress import make_progress
-    from cosim.run import RunOptions, default_out_dir, execute
+    from cosim.run import RunOptions, default_out_dir
 
     sc = _scenario_of(args)
     opts = RunOptions(plant=args.plant, controller=args.controller, duration_s=args.duration,
@@ -174,11 +201,20 @@ def _cmd_run(args) -> int:
                       net={k[4:]: v for k, v in vars(args).items()
                            if k.startswith("net_") and v is not None},
                       overwrite=args.overwrite)
-    out = Path(opts.out_dir or default_out_dir(sc, opts))
-    opts.out_dir = out
+    opts.out_dir = Path(opts.out_dir or default_out_dir(sc, opts))
+    return _execute_and_print(sc, opts, args)
+
+
+def _execute_and_print(sc, opts, args) -> int:
+    """Run ``sc`` with ``opts`` (out_dir set) and the common flags of ``args`` (record,
+    report, quiet); print the summary; the exit code."""
+    from cosim.output.progress import make_progress
+    from cosim.run import execute
+
+    out = opts.out_dir
     opts.record = not args.no_record
     opts.report = not args.no_report
-    duration = sc["scenario"]["duration_s"] if args.duration is None else args.duration
+    duration = sc["scenario"]["duration_s"] if opts.duration_s is None else opts.duration_s
     opts.progress = make_progress(duration, sc.name, sc["outcome"], quiet=args.quiet)
     try:   # signals: cosim.run.execute handles them (the loop stops at its next sample)
         summary, code = execute(sc, opts)
@@ -200,6 +236,19 @@ SUBCOMMAND_MODULES: tuple[str, ...] = ("cosim.cli.net", "cosim.cli.report", "cos
                                         "cosim.cli.generate", "cosim.cli.keys")
 
 
+class _Version(argparse.Action):
+    """``cosim --version``: ``cosim 0.1.0`` (plus ``, commit <hash>[, modified]`` when run
+    from a git checkout); git is asked only when the option is given."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from cosim.output.provenance import cosim_version, git_state
+
+        commit, dirty = git_state()
+        extra = "" if commit is None else f" (commit {commit[:12]}{', modified' if dirty else ''})"
+        print(f"cosim {cosim_version()}{extra}")
+        parser.exit()
+
+
 def main(argv=None) -> int:
     os.environ.setdefault("JSBSIM_DEBUG", "0")
     # a process started in the background inherits SIGINT ignored: Ctrl-C must still work
@@ -209,9 +258,12 @@ def main(argv=None) -> int:
         pass
     parser = argparse.ArgumentParser(
         prog="cosim", description="Flocking against a malicious agent: co-simulation.")
+    parser.add_argument("--version", action=_Version, nargs=0,
+                        help="print the version of cosim (and the checkout's commit) and exit")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_run(sub)
-    handlers = {"run": _cmd_run}
+    _add_rerun(sub)
+    handlers = {"run": _cmd_run, "rerun": _cmd_rerun}
     import importlib
 
     for name in SUBCOMMAND_MODULES:

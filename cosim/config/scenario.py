@@ -22,7 +22,7 @@ from controllers.malicious import MaliciousAgent, MaliciousGains
 from controllers.registry import law_names
 from controllers.swarm import FlockingConfig
 
-from cosim.config.toml import toml_value
+from cosim.config.toml import scenario_toml, toml_value
 from cosim.errors import ScenarioError
 from cosim.net.impair import LINK_CLASSES, impair_default
 from cosim.net.options import CLOCK_NAMES, net_default
@@ -523,6 +523,14 @@ class Scenario:
     @property
     def name(self) -> str:
         return self["scenario"]["name"]
+
+    def resolved_toml(self) -> str:
+        """The scenario as it runs, as TOML: every section with its defaults filled in
+        (the overrides applied), then the ``[malicious.<id>]`` tables, each key resolved.
+        :func:`parse_scenario` of it gives the same sections and malicious agents (what
+        summary.json keeps as ``scenario_text``, and ``cosim rerun`` runs)."""
+        subs = {f"malicious.{i}": t for i, t in sorted(self.malicious_tables().items())}
+        return scenario_toml({**self.sections, **subs})
 
     @property
     def dim(self) -> int:

@@ -4,7 +4,9 @@
 report`` reads and what the recorder is given (as ``to_dict()``). Its JSON form
 keeps every key of the summaries written before it had a version, plus
 ``schema_version``, ``run_id``, ``overrides``, ``outcome_estimate`` and
-``interrupted_by``.
+``interrupted_by``; keys added since version 1 (the swarm metrics, the detections, the
+provenance: ``cosim_version``, ``git_commit``, ``git_dirty``, ``versions``,
+``scenario_text``) have defaults, so a version-1 summary without them still reads.
 
 ``RunSummary.from_dict`` refuses a summary of another version with a one-line
 :class:`SummaryVersionError` naming the version found and the one read here.
@@ -145,6 +147,22 @@ class RunSummary:
     #: the detector's settings and margins: threshold_mps2, hold_s, false_positives, missed,
     #: the largest held residual of the agents that are never malicious
     detect: dict | None = None
+    # provenance (cosim.output.provenance): what made the run, and what to run it again from
+    #: the package's version (``cosim --version``)
+    cosim_version: str | None = None
+    #: the commit of the checkout cosim ran from; None for an installed cosim
+    git_commit: str | None = None
+    #: the checkout differed from git_commit (tracked files changed, or new files in the
+    #: code's directories); None without a commit
+    git_dirty: bool | None = None
+    #: versions of python, numpy, jsbsim, pymavlink, rerun (None: not installed)
+    versions: dict | None = None
+    #: the scenario as it ran, as TOML (defaults filled in, overrides applied;
+    #: cosim.config.scenario.Scenario.resolved_toml): ``cosim rerun`` runs it
+    scenario_text: str | None = None
+    #: the run was allowed to start from an initial state that violates Assumptions 2-4
+    #: (``--allow-assumption-violations``)
+    allow_assumption_violations: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -54,6 +54,7 @@ from cosim.loop.runloop import StopRequest, run_loop
 from cosim.measure import swarm_metrics
 from cosim.config.scenario import Scenario, check_run_values
 from cosim.run.transports import get_transport, start_transport
+from cosim.output.provenance import provenance
 from cosim.output.summary import Estimate, FinalState, Lyapunov, RunSummary, write_json_atomic
 
 __all__ = [
@@ -488,6 +489,8 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
         assumption_violations=init.violations, counters=counters,
         initial={"positions_m": init.pos_m.tolist(), "velocities_mps": init.vel_mps.tolist()},
         run_id=run_id, overrides=list(sc.overrides),
+        scenario_text=sc.resolved_toml(), allow_assumption_violations=opts.allow_violations,
+        **provenance(),
         outcome_estimate=verdict if res.interrupted else None,
         # None for an interruption no signal asked for (a caller's KeyboardInterrupt)
         interrupted_by=(signal.Signals(stop.signum).name if res.interrupted and stop is not None
