@@ -19,6 +19,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from cosim.cli import main
 from cosim.output.recording import FOLLOW_HALF_M, TRAIL_S, recording_id, recording_name
 from cosim.config.scenario import load_scenario
 
@@ -31,12 +32,58 @@ DURATION_S = 1.0
 
 
 @pytest.fixture(scope="module")
-def recorded(tmp_path_factory):
+def recorded_by_run(tmp_path_factory):
+    """A short run that writes its own recording."""
     sc = load_scenario(SCENARIOS / "paper_13uav.toml")
     out = tmp_path_factory.mktemp("rec")
     summary = run_scenario(sc, out, duration_s=DURATION_S, report=False)
     assert summary["exit_code"] == 0
     return out, summary
+
+
+@pytest.fixture(scope="module")
+def recorded_from_disk(tmp_path_factory):
+    """The same run with --no-record, then ``cosim record DIR`` from its files."""
+    sc = load_scenario(SCENARIOS / "paper_13uav.toml")
+    out = tmp_path_factory.mktemp("rec_disk")
+    summary = run_scenario(sc, out, duration_s=DURATION_S, report=False, record=False)
+    assert summary["exit_code"] == 0 and not (out / "recording.rrd").exists()
+    assert main(["record", str(out), "--quiet"]) == 0
+    return out, summary
+
+
+@pytest.fixture(scope="module", params=["run", "record"])
+def recorded(request):
+    """Every test of the recording's content, on the run's and on cosim record's."""
+    return request.getfixturevalue("recorded_by_run" if request.param == "run"
+                                   else "recorded_from_disk")
+
+
+def _canonical(path):
+    """Every logged value of a recording as sorted text rows (entity, static, index values,
+    component, value): what a viewer shows, without the row and chunk ids that are new in
+    every recording, or how the rows fall into chunks."""
+    out = []
+    for ch in RrdReader(path).store().stream():
+        rb = ch.to_record_batch()
+        kinds = [(rb.schema.field(i).metadata or {}).get(b"rerun:kind", b"").decode()
+                 for i in range(rb.num_columns)]
+        index = [i for i, k in enumerate(kinds) if k == "index"]
+        cols = {i: rb.column(i).to_pylist() for i, k in enumerate(kinds)
+                if k in ("index", "data")}
+        for row in range(rb.num_rows):
+            key = tuple((rb.schema.names[i], cols[i][row]) for i in index)
+            out += [repr((ch.entity_path, ch.is_static, key, rb.schema.names[i], v))
+                    for i, k in enumerate(kinds) if k == "data"
+                    for v in (cols[i][row],) if v is not None]
+    return sorted(out)
+
+
+def _canonical_blueprint(path):
+    """The blueprint's views and containers (:func:`_blueprint_views`) without their ids,
+    which are new in every recording."""
+    views, containers = _blueprint_views(path)
+    return sorted(repr(sorted(v.items())) for v in views.values()), sorted(map(repr, containers))
 
 
 def _contents(path):
@@ -318,6 +365,31 @@ def test_axes_are_not_set_by_the_start_up_transient(recorded):
     assert "4.5e+05" in kr["name"]
 
 
+def test_cosim_record_writes_the_recording_the_run_wrote(recorded_by_run, tmp_path):
+    """The run's own recording and cosim record's from its files: the same recording id,
+    the same logged values and the same blueprint."""
+    import shutil
+
+    out, s = recorded_by_run
+    d = tmp_path / "run"
+    shutil.copytree(out, d)
+    (d / "recording.rrd").unlink()
+    assert main(["record", str(d), "--quiet"]) == 0
+    a, b = RrdReader(out / "recording.rrd"), RrdReader(d / "recording.rrd")
+    assert a.recordings()[0].recording_id == b.recordings()[0].recording_id == s["run_id"]
+    assert _canonical(out / "recording.rrd") == _canonical(d / "recording.rrd")
+    assert _canonical_blueprint(out / "recording.rrd") == \
+        _canonical_blueprint(d / "recording.rrd")
+    assert not list(d.glob("*.partial.rrd")) and not list(d.glob("*.part"))
+
+
+def test_cosim_record_refuses_a_directory_that_is_not_a_run(tmp_path, capsys):
+    assert main(["record", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "not a run directory" in err
+    assert not (tmp_path / "recording.rrd").exists()
+
+
 def test_no_record(tmp_path):
     sc = load_scenario(SCENARIOS / "paper_13uav.toml")
     run_scenario(sc, tmp_path, duration_s=0.1, record=False)
@@ -325,22 +397,22 @@ def test_no_record(tmp_path):
     assert not (tmp_path / "recording.rrd").exists()
 
 
-def test_replay_says_how_to_install_a_missing_viewer(recorded, monkeypatch, capsys):
+def test_replay_says_how_to_install_a_missing_viewer(recorded_by_run, monkeypatch, capsys):
     from cosim.cli import report as cli_report
     from cosim.cli import main
 
-    out, _ = recorded
+    out, _ = recorded_by_run
     monkeypatch.setattr(cli_report, "find_viewer", lambda: None)
     assert main(["replay", str(out)]) != 0
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "pip install rerun-sdk" in err
 
 
-def test_replay_starts_the_viewer_on_the_recording(recorded, monkeypatch):
+def test_replay_starts_the_viewer_on_the_recording(recorded_by_run, monkeypatch):
     from cosim.cli import report as cli_report
     from cosim.cli import main
 
-    out, _ = recorded
+    out, _ = recorded_by_run
     calls = []
     monkeypatch.setattr(cli_report, "find_viewer", lambda: "/usr/bin/rerun-viewer")
     monkeypatch.setattr(cli_report.subprocess, "call", lambda argv: calls.append(argv) or 0)
@@ -355,10 +427,10 @@ def test_replay_of_a_dir_without_recording(tmp_path, capsys):
     assert "no recording.rrd" in capsys.readouterr().err
 
 
-def test_replay_web_refuses_a_bad_port(recorded, capsys):
+def test_replay_web_refuses_a_bad_port(recorded_by_run, capsys):
     from cosim.cli import main
 
-    out, _ = recorded
+    out, _ = recorded_by_run
     assert main(["replay", str(out), "--web", "--port", "70000"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--port" in err
@@ -387,14 +459,14 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-def test_replay_web_serves_the_viewer_and_stops_on_ctrl_c(recorded):
+def test_replay_web_serves_the_viewer_and_stops_on_ctrl_c(recorded_by_run):
     """``cosim replay DIR --web`` prints the URL, serves rerun's web viewer page on it,
     and on SIGINT stops the viewer, exits 130 without a traceback, leaves no process."""
     from cosim.cli.report import find_viewer
 
     if find_viewer() is None:
         pytest.skip("no rerun viewer")
-    out, _ = recorded
+    out, _ = recorded_by_run
     port, data_port = _free_port(), _free_port()
     proc = subprocess.Popen(
         [sys.executable, "-m", "cosim", "replay", str(out), "--web", "--bind", "127.0.0.1",
@@ -454,3 +526,8 @@ def test_jsbsim_recording_shows_attitude(tmp_path):
     plant = [v for v in views.values() if v["origin"].startswith("/plots/plant/")]
     assert len(plant) >= 8
     assert all(v["name"] for v in plant)
+    # cosim record from the files: the plant's extras come back from telemetry.parquet
+    (tmp_path / "recording.rrd").rename(tmp_path / "by_run.rrd")
+    assert main(["record", str(tmp_path), "--quiet"]) == 0
+    for same in (_canonical, _canonical_blueprint):
+        assert same(tmp_path / "by_run.rrd") == same(tmp_path / "recording.rrd")

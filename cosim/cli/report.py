@@ -1,5 +1,6 @@
-"""``cosim report DIR [--compare DIR2]`` and ``cosim replay DIR``.
+"""``cosim report DIR [--compare DIR2]``, ``cosim replay DIR`` and ``cosim record DIR``.
 
+``record`` writes DIR/recording.rrd from the run's files (cosim.output.recording).
 ``report`` writes the PNG figures of a finished run into DIR (cosim.output.report);
 with ``--compare DIR2`` also one page comparing DIR with DIR2 (e.g. the paper
 controller and the conventional baseline). ``replay`` opens DIR/recording.rrd
@@ -13,7 +14,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-__all__ = ["add_parsers", "cmd_report", "cmd_replay", "find_viewer"]
+__all__ = ["add_parsers", "cmd_record", "cmd_report", "cmd_replay", "find_viewer"]
 
 INSTALL_HINT = ("the rerun viewer is not installed: pip install rerun-sdk==0.41.* (it ships "
                 "the `rerun` viewer), or see https://rerun.io/docs/getting-started/installing-viewer")
@@ -41,7 +42,33 @@ def add_parsers(sub) -> dict:
     p.add_argument("--bind", default="0.0.0.0",
                    help="--web: address to listen on (default all interfaces; 127.0.0.1 keeps "
                         "it to this machine, e.g. behind an ssh tunnel)")
-    return {"report": cmd_report, "replay": cmd_replay}
+    p = sub.add_parser("record", help="write a run's recording.rrd from its files",
+                       description="Write DIR/recording.rrd from DIR's summary.json and "
+                                   "Parquet files (a --no-record or interrupted run, or one "
+                                   "whose recording was lost): the recording the run itself "
+                                   "writes. An existing recording.rrd is replaced.")
+    p.add_argument("run_dir", type=Path, metavar="DIR", help="a run directory (cosim run --out)")
+    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
+    return {"report": cmd_report, "replay": cmd_replay, "record": cmd_record}
+
+
+def cmd_record(args) -> int:
+    """``cosim record DIR``: exit 2 (one line) for a directory that is not a run's."""
+    from cosim.output.recording import record_run_dir
+    from cosim.output.rundir import NotARunDir
+
+    try:
+        path = record_run_dir(args.run_dir)
+    except NotARunDir as exc:
+        print(f"cosim record: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:
+        print(f"cosim record: the rerun SDK is not installed ({exc}): pip install "
+              "rerun-sdk==0.41.*", file=sys.stderr)
+        return 2
+    if not args.quiet:
+        print(path)
+    return 0
 
 
 def cmd_report(args) -> int:

@@ -88,7 +88,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["LAYER_COLORS", "LAYER_NAMES", "TRAIL_S", "agent_colors", "cage_edges",
-           "malicious_agents", "recording_id", "recording_name", "roles_of", "write_recording"]
+           "malicious_agents", "record_run_dir", "recording_id", "recording_name", "roles_of",
+           "write_recording", "write_run_recording"]
 
 # Layer colours (RGB 0-255), shared with the report's figures.
 LAYER_COLORS = {1: (214, 39, 40), 2: (31, 119, 180), 3: (44, 160, 44)}
@@ -354,6 +355,29 @@ def malicious_agents(summary: dict) -> list[dict]:
     return [{"id": i, "suffix": f".{i}", "seg": f"/uav{i}", "who": f"UAV {i}: ",
              "layer2": list(each[i].get("layer2") or []), "k_true": each[i].get("k_true"),
              "H_bar": each[i].get("H_bar")} for i in ids]
+
+
+def write_run_recording(run_dir: Path, data: dict, summary: dict) -> Path:
+    """``run_dir/recording.rrd`` of the run (:func:`write_recording`), through
+    ``recording.partial.rrd``: a recording cut short never takes the name of a whole one."""
+    run_dir = Path(run_dir)
+    partial = run_dir / "recording.partial.rrd"
+    try:
+        write_recording(partial, data, summary)
+        return partial.replace(run_dir / "recording.rrd")
+    finally:
+        partial.unlink(missing_ok=True)
+
+
+def record_run_dir(run_dir: Path) -> Path:
+    """``cosim record DIR``: the recording of a run directory from its files alone
+    (summary.json, telemetry.parquet, swarm.parquet; :func:`cosim.output.rundir.load_run`),
+    the same one the run writes from memory (a ``--no-record``, interrupted or failed run,
+    or one whose recording was lost). Raises :class:`cosim.output.rundir.NotARunDir`."""
+    from cosim.output.rundir import load_run
+
+    summary, data = load_run(run_dir)
+    return write_run_recording(run_dir, data, summary)
 
 
 def write_recording(path: Path, data: dict, summary: dict) -> Path:

@@ -374,16 +374,12 @@ def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop) -
     if stop is not None:
         stop.phase = "extras"
     if opts.record:
-        from cosim.output.recording import write_recording
+        from cosim.output.recording import write_run_recording
 
-        partial = out / "recording.partial.rrd"
         try:
-            write_recording(partial, res.telemetry.arrays(), summary.to_dict())
-            partial.replace(out / "recording.rrd")
+            write_run_recording(out, res.telemetry.arrays(), summary.to_dict())
         except Exception as exc:  # noqa: BLE001 - the run's own outputs are kept
             print(f"cosim: recording not written: {type(exc).__name__}: {exc}", file=sys.stderr)
-        finally:
-            partial.unlink(missing_ok=True)
     if opts.report:
         from cosim.output.report import write_report
 
