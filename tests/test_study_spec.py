@@ -185,6 +185,21 @@ def test_a_udp_run_of_a_sweep_writes_a_scenario_with_net_impair(tmp_path):
     assert again.sections == sc.sections
 
 
+def test_the_scenario_file_of_a_udp_run_keeps_each_malicious_agents_table(tmp_path):
+    """[malicious.<id>] tables are not among Scenario.sections: the file a sweep writes for
+    a UDP run used to leave them out (every malicious agent then had [malicious]'s gains)."""
+    from cosim.study import Task
+    from cosim.study.task import scenario_for
+
+    sc = load_scenario(ROOT / "scenarios" / "two_malicious_28uav.toml")
+    assert sc.malicious_tables()
+    task = Task(index=0, run_id="0000-paper-ideal-v0-seed1", variant=0, overrides=(),
+                controller="paper", plant="ideal", transport="udp", seed=1, duration_s=None)
+    again = scenario_for(task, sc, tmp_path)
+    assert again.malicious_agents() == sc.malicious_agents()
+    assert again.sections == sc.sections
+
+
 def test_wilson_interval_matches_published_values():
     # Wilson (1927) 95 % intervals, as tabulated e.g. by Newcombe, Stat. Med. 17 (1998)
     lo, hi = wilson_interval(0, 10)

@@ -123,10 +123,9 @@ def scenario_for(task: Task, sc, run_dir: Path):
     if not get_transport(task.transport).networked:
         return sc
     from cosim.config.scenario import load_scenario
-    from cosim.config.toml import scenario_toml
 
-    path = run_dir / "scenario.toml"
-    path.write_text(scenario_toml(sc.sections))
+    path = run_dir / "scenario.toml"   # with the [malicious.<id>] tables (Scenario.sections
+    path.write_text(sc.resolved_toml())   # has none)
     return load_scenario(path)
 
 
