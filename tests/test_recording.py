@@ -383,6 +383,26 @@ def test_cosim_record_writes_the_recording_the_run_wrote(recorded_by_run, tmp_pa
     assert not list(d.glob("*.partial.rrd")) and not list(d.glob("*.part"))
 
 
+def test_cosim_record_writes_an_interrupted_runs_recording(tmp_path):
+    """A run stopped at a sample (as by Ctrl-C) writes no recording; cosim record writes
+    it from what the run kept, up to the sample it stopped at."""
+    from cosim.loop.runloop import StopRequest
+
+    stop = StopRequest()
+
+    def progress(t_s, wall_s, swarm):
+        if t_s >= 0.5:
+            stop.request(None)
+
+    sc = load_scenario(SCENARIOS / "paper_13uav.toml")
+    s = run_scenario(sc, tmp_path, duration_s=2.0, report=False, stop=stop, progress=progress)
+    assert s["outcome"] == "interrupted" and not (tmp_path / "recording.rrd").exists()
+    assert 0.5 <= s["sim_time_s"] < 2.0
+    assert main(["record", str(tmp_path), "--quiet"]) == 0
+    _, _, (t0, t1) = _contents(tmp_path / "recording.rrd")
+    assert t0 == 0.0 and t1 == pytest.approx(s["sim_time_s"], abs=1e-9)
+
+
 def test_cosim_record_refuses_a_directory_that_is_not_a_run(tmp_path, capsys):
     assert main(["record", str(tmp_path)]) == 2
     err = capsys.readouterr().err
