@@ -135,3 +135,18 @@ def test_rerun_refuses_in_one_line(original, tmp_path, capsys, edit, says):
 def test_rerun_of_a_directory_without_a_summary(tmp_path, capsys):
     assert main(["rerun", str(tmp_path)]) == 2
     assert "no summary.json" in capsys.readouterr().err
+
+
+def test_a_jsbsim_run_reruns_to_the_bit(tmp_path):
+    """The aircraft plant too (JSBSim, the flight computer): the same options, the same
+    telemetry, plant extras included."""
+    pytest.importorskip("jsbsim")
+    run, again = tmp_path / "run", tmp_path / "again"
+    assert main(["run", str(SCENARIOS / "flight_13uav.toml"), "--plant", "jsbsim",
+                 "--duration", "0.5", "--out", str(run), "--no-record", "--no-report",
+                 "--quiet"]) == 0
+    assert main(["rerun", str(run), "--out", str(again), "--no-record", "--no-report",
+                 "--quiet"]) == 0
+    a, b = _table(run / "telemetry.parquet"), _table(again / "telemetry.parquet")
+    assert "roll_rad" in a.column_names and _same_bits(a, b)
+    assert _same_bits(_table(run / "swarm.parquet"), _table(again / "swarm.parquet"))
