@@ -13,7 +13,7 @@ import pytest
 
 from cosim.cli import main
 from cosim.config.scenario import apply_overrides, load_scenario, parse_scenario
-from cosim.output.provenance import DISTRIBUTION, git_state
+from cosim.output.provenance import DISTRIBUTION, checkout_state, git_state
 
 from .conftest import ROOT, SCENARIOS
 
@@ -72,6 +72,37 @@ def test_git_commit_is_the_checkouts():
     head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True,
                           text=True, check=True).stdout.strip()
     assert git_state()[0] == head and isinstance(git_state()[1], bool)
+
+
+def test_a_commit_only_for_a_checkouts_top_and_what_makes_it_dirty(tmp_path):
+    if shutil.which("git") is None:
+        pytest.skip("git is not installed")
+
+    def git(*args):
+        subprocess.run(["git", "-C", str(tmp_path), "-c", "user.name=t", "-c",
+                        "user.email=t@example.org", *args], check=True, capture_output=True)
+
+    assert checkout_state(tmp_path) == (None, None)          # not a checkout
+    (tmp_path / "pyproject.toml").write_text("[project]\n")
+    (tmp_path / "cosim").mkdir()
+    (tmp_path / "cosim" / "a.py").write_text("x = 1\n")
+    assert checkout_state(tmp_path) == (None, None)          # not a git work tree
+    git("init", "-q")
+    git("add", ".")
+    git("commit", "-q", "-m", "one")
+    commit, dirty = checkout_state(tmp_path)
+    assert len(commit) == 40 and dirty is False
+    (tmp_path / "notes.txt").write_text("scratch\n")         # untracked, not code: clean
+    assert checkout_state(tmp_path) == (commit, False)
+    (tmp_path / "cosim" / "b.py").write_text("y = 2\n")      # new code: dirty
+    assert checkout_state(tmp_path) == (commit, True)
+    (tmp_path / "cosim" / "b.py").unlink()
+    (tmp_path / "cosim" / "a.py").write_text("x = 2\n")      # a tracked file changed
+    assert checkout_state(tmp_path) == (commit, True)
+    sub = tmp_path / "inner"                                  # below the top: not cosim's
+    sub.mkdir()
+    (sub / "pyproject.toml").write_text("[project]\n")
+    assert checkout_state(sub) == (None, None)
 
 
 def test_version_option(capsys):

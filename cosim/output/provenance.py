@@ -16,7 +16,8 @@ import subprocess
 from importlib import metadata
 from pathlib import Path
 
-__all__ = ["DISTRIBUTION", "cosim_version", "git_state", "provenance", "versions"]
+__all__ = ["DISTRIBUTION", "checkout_state", "cosim_version", "git_state", "provenance",
+           "versions"]
 
 #: the name cosim is installed under (pyproject.toml [project].name)
 DISTRIBUTION = "flocking-cosim"
@@ -63,7 +64,13 @@ def git_state() -> tuple[str | None, bool | None]:
 
     Asked once per process: the code a process runs is the code it imported.
     """
-    root = Path(__file__).resolve().parents[2]
+    return checkout_state(Path(__file__).resolve().parents[2])
+
+
+def checkout_state(root: Path) -> tuple[str | None, bool | None]:
+    """(commit, dirty) of ``root`` if it holds pyproject.toml and is the top of a git
+    work tree, else (None, None)."""
+    root = Path(root).resolve()
     if not (root / "pyproject.toml").is_file():
         return None, None
     top = _git(root, "rev-parse", "--show-toplevel")
