@@ -444,7 +444,8 @@ def test_replay_of_a_dir_without_recording(tmp_path, capsys):
     from cosim.cli import main
 
     assert main(["replay", str(tmp_path)]) != 0
-    assert "no recording.rrd" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "no recording.rrd" in err and f"cosim record {tmp_path}" in err
 
 
 def test_replay_web_refuses_a_bad_port(recorded_by_run, capsys):

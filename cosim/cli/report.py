@@ -109,7 +109,8 @@ def cmd_replay(args) -> int:
     rrd = Path(args.run_dir) / "recording.rrd"
     if not rrd.is_file():
         why = ("not a directory" if not Path(args.run_dir).is_dir() else
-               "no recording.rrd (was it run with --no-record?)")
+               f"no recording.rrd (was it run with --no-record, or interrupted? `cosim "
+               f"record {args.run_dir}` writes it from the run's files)")
         print(f"cosim replay: {args.run_dir}: {why}", file=sys.stderr)
         return 2
     if getattr(args, "web", False):
