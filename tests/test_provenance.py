@@ -163,6 +163,13 @@ def test_rerun_refuses_in_one_line(original, tmp_path, capsys, edit, says):
     assert not (tmp_path / "run-rerun").exists()
 
 
+def test_rerun_never_replaces_the_run_it_repeats(original, capsys):
+    before = (original / "telemetry.parquet").read_bytes()
+    assert main(["rerun", str(original), "--out", str(original / "."), "--quiet"]) == 2
+    assert "is the run being repeated" in capsys.readouterr().err
+    assert (original / "telemetry.parquet").read_bytes() == before
+
+
 def test_rerun_of_a_directory_without_a_summary(tmp_path, capsys):
     assert main(["rerun", str(tmp_path)]) == 2
     assert "no summary.json" in capsys.readouterr().err

@@ -39,8 +39,13 @@ def _summary_of(run_dir: Path) -> RunSummary:
 def rerun_plan(run_dir: Path, out_dir: Path | None = None) -> tuple[Scenario, RunOptions]:
     """(scenario, options) that run the run of ``run_dir`` again into ``out_dir`` (default
     :func:`default_rerun_dir`). ScenarioError, one line: no readable summary of this
-    version, one without ``scenario_text`` (written before it was recorded), or a run
-    over a networked transport (its network options are not in the summary)."""
+    version, one without ``scenario_text`` (written before it was recorded), a run over a
+    networked transport (its network options are not in the summary), or ``out_dir``
+    being ``run_dir`` (the run would replace the one it repeats)."""
+    out = Path(out_dir) if out_dir is not None else default_rerun_dir(run_dir)
+    if out.resolve() == Path(run_dir).resolve():
+        raise ScenarioError(f"--out {out}: is the run being repeated, which it would replace; "
+                            "choose another --out")
     s = _summary_of(run_dir)
     where = f"{Path(run_dir) / 'summary.json'}"
     if s.scenario_text is None:
@@ -55,5 +60,5 @@ def rerun_plan(run_dir: Path, out_dir: Path | None = None) -> tuple[Scenario, Ru
                       seed=s.seed, transport=s.transport,
                       allow_violations=s.allow_assumption_violations
                       or bool(s.assumption_violations),
-                      out_dir=Path(out_dir) if out_dir is not None else default_rerun_dir(run_dir))
+                      out_dir=out)
     return sc, opts
