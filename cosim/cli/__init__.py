@@ -71,6 +71,10 @@ def _add_run(sub) -> None:
     p.add_argument("--overwrite", action="store_true",
                    help="use DIR even if it holds another run (its outputs are removed); "
                         "without it only a finished run of the same command is replaced")
+    p.add_argument("--flush-s", type=float, default=None, metavar="S",
+                   help="write the samples to DIR's journal at least every S seconds of wall "
+                        "time (default 5; 0: every sample), so a killed run keeps them "
+                        "(cosim recover DIR)")
     p.epilog = ("Ctrl-C or SIGTERM: the run stops at its next control sample; telemetry and "
                 "summary.json (outcome 'interrupted', the current verdict in "
                 "'outcome_estimate') are written, the recording and figures skipped; exit "
@@ -201,6 +205,10 @@ def _cmd_run(args) -> int:
                       net={k[4:]: v for k, v in vars(args).items()
                            if k.startswith("net_") and v is not None},
                       overwrite=args.overwrite)
+    if args.flush_s is not None:
+        if not args.flush_s >= 0:
+            raise ScenarioError(f"--flush-s {args.flush_s:g}: must be >= 0")
+        opts.flush_s = args.flush_s
     opts.out_dir = Path(opts.out_dir or default_out_dir(sc, opts))
     return _execute_and_print(sc, opts, args)
 
@@ -233,7 +241,8 @@ def _execute_and_print(sc, opts, args) -> int:
 # Further subcommands live in their own modules, each with
 # ``add_parsers(sub) -> {name: handler}``; list them here.
 SUBCOMMAND_MODULES: tuple[str, ...] = ("cosim.cli.net", "cosim.cli.report", "cosim.cli.sweep",
-                                        "cosim.cli.generate", "cosim.cli.keys")
+                                        "cosim.cli.generate", "cosim.cli.keys",
+                                        "cosim.cli.recover")
 
 
 class _Version(argparse.Action):

@@ -19,7 +19,8 @@ import numpy as np
 from cosim.errors import ScenarioError
 from cosim.output.summary import RunSummary, SummaryVersionError
 
-__all__ = ["RUN_OUTPUTS", "NotARunDir", "load_run", "prepare_run_dir", "run_identity"]
+__all__ = ["RUN_OUTPUTS", "NotARunDir", "load_run", "prepare_run_dir", "run_identity",
+           "table_arrays"]
 
 #: the files a run writes into its directory (besides the figures, *.png, and net/)
 RUN_OUTPUTS = ("summary.json", "telemetry.parquet", "swarm.parquet", "recording.rrd")
@@ -43,7 +44,36 @@ def _describe(ident: dict) -> str:
 def _ours(p: Path) -> bool:
     """A file or directory that a run (or cosim report) writes."""
     return (p.name in RUN_OUTPUTS or p.suffix == ".png" or p.name == "net"
-            or p.name.endswith((".tmp", ".partial.rrd")))
+            or p.name.endswith((".tmp", ".partial.rrd", ".partial.arrows"))
+            or p.name == "run.partial.json")   # the journal (cosim.output.journal)
+
+
+def _refuse_unless_the_same_run(d: Path, identity: dict) -> None:
+    """ScenarioError unless the non-empty ``d`` holds a finished run of ``identity``, or the
+    journal of one that did not end (cosim.output.journal)."""
+    old = None
+    try:
+        old = RunSummary.from_dict(json.loads((d / "summary.json").read_text())).to_dict()
+    except (OSError, ValueError, SummaryVersionError):
+        pass
+    if old is None and (d / "run.partial.json").is_file():
+        killed = None
+        try:
+            killed = json.loads((d / "run.partial.json").read_text())
+        except (OSError, ValueError):
+            pass
+        if isinstance(killed, dict) and run_identity(killed) == identity:
+            return   # the same command again (a sweep's retry): its journal is replaced
+        raise ScenarioError(f"--out {d}: holds the journal of another run that did not end "
+                            f"(killed): `cosim recover {d}` makes its outputs; pass "
+                            "--overwrite to replace it, or choose another --out")
+    if old is None:
+        raise ScenarioError(f"--out {d}: not empty and not a run of this command (no "
+                            "readable summary.json); pass --overwrite to use it anyway, "
+                            "or choose another --out")
+    if run_identity(old) != identity:
+        raise ScenarioError(f"--out {d}: holds another run ({_describe(run_identity(old))}"
+                            "); pass --overwrite to replace it, or choose another --out")
 
 
 def prepare_run_dir(out, identity: dict, overwrite: bool = False) -> Path:
@@ -51,25 +81,14 @@ def prepare_run_dir(out, identity: dict, overwrite: bool = False) -> Path:
 
     Refuses (ScenarioError, one line, nothing changed) a path that is a file, a
     directory that cannot be created or written, and a non-empty directory
-    that is not a finished run of the same command, unless ``overwrite``. Then
-    removes the old run's outputs. Returns the directory.
+    that is not a finished run of the same command (or the journal of a killed one),
+    unless ``overwrite``. Then removes the old run's outputs. Returns the directory.
     """
     d = Path(out)
     if d.exists() and not d.is_dir():
         raise ScenarioError(f"--out {d}: is a file, not a directory")
     if d.is_dir() and any(d.iterdir()) and not overwrite:
-        old = None
-        try:
-            old = RunSummary.from_dict(json.loads((d / "summary.json").read_text())).to_dict()
-        except (OSError, ValueError, SummaryVersionError):
-            pass
-        if old is None:
-            raise ScenarioError(f"--out {d}: not empty and not a run of this command (no "
-                                "readable summary.json); pass --overwrite to use it anyway, "
-                                "or choose another --out")
-        if run_identity(old) != identity:
-            raise ScenarioError(f"--out {d}: holds another run ({_describe(run_identity(old))}"
-                                "); pass --overwrite to replace it, or choose another --out")
+        _refuse_unless_the_same_run(d, identity)
     try:
         d.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -142,6 +161,11 @@ def _check_one_run(d: Path, summary: dict, tel, sw) -> None:
         if rid is not None and rid.decode() != summary.get("run_id"):
             raise NotARunDir(f"{d}: {name} is from run {rid.decode()}, summary.json from run "
                              f"{summary.get('run_id')}: the directory mixes two runs")
+
+
+def table_arrays(d: Path, n: int, tel, sw) -> dict:
+    """The arrays of :func:`load_run` from the two tables (``d`` names them in errors)."""
+    return _run_arrays(d, n, tel, sw)
 
 
 def _run_arrays(d: Path, n: int, tel, sw) -> dict:

@@ -37,9 +37,10 @@ __all__ = [
 SCHEMA_VERSION = 1
 
 #: every value of ``outcome`` (the rules: cosim.measure.metrics; ``interrupted``: Ctrl-C or
-#: SIGTERM)
+#: SIGTERM; ``killed``: a run that ended without writing its summary, recovered from its
+#: journal by ``cosim recover``, cosim.run.recover)
 OUTCOMES = ("diverged", "collision", "altitude_lost", "escaped", "fragmented", "runaway",
-            "contained", "not_converged", "interrupted")
+            "contained", "not_converged", "interrupted", "killed")
 
 
 class SummaryVersionError(ValueError):

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["TelemetryBuffer"]
+__all__ = ["TelemetryBuffer", "write_tables"]
 
 AXES = ("x", "y", "z")
 
@@ -42,6 +42,8 @@ class TelemetryBuffer:
         self.u: list[np.ndarray] = []
         self.extra: dict[str, list[np.ndarray]] = {}
         self.swarm: dict[str, list[float]] = {}
+        #: the run's journal (cosim.output.journal.Journal): told of every sample added
+        self.journal = None
 
     def add(self, step: int, t_s: float, pos, vel, u, extra: dict, swarm: dict) -> None:
         self.steps.append(step)
@@ -53,6 +55,8 @@ class TelemetryBuffer:
             self.extra.setdefault(k, []).append(np.asarray(v, dtype=float))
         for k, v in swarm.items():
             self.swarm.setdefault(k, []).append(float(v))
+        if self.journal is not None:
+            self.journal.added(self)
 
     def add_series(self, columns: dict) -> None:
         """Whole-run swarm columns computed after the run, one value per sample each
@@ -91,37 +95,48 @@ class TelemetryBuffer:
             out["swarm." + k] = np.array(v)
         return out
 
+    def columns(self, lo: int = 0, hi: int | None = None) -> tuple[dict, dict]:
+        """(telemetry.parquet's columns, swarm.parquet's) of samples ``lo:hi``, as arrays."""
+        hi = len(self) if hi is None else hi
+        S, N = hi - lo, self.n
+        step = np.array(self.steps[lo:hi], dtype=np.int64)
+        t = np.array(self.t[lo:hi], dtype=float)
+        cols = {
+            "step": np.repeat(step, N),
+            "t_s": np.repeat(t, N),
+            "agent": np.tile(np.arange(N, dtype=np.int16), S),
+            "layer": np.tile(self.roles, S),
+        }
+        for key, pre, unit in (("pos", "", "m"), ("vel", "v", "mps"), ("u", "u", "mps2")):
+            v = np.array(getattr(self, key)[lo:hi]).reshape(S, N, self.dim)
+            for k, ax in enumerate(AXES[: self.dim]):
+                cols[f"{pre}{ax}_{unit}"] = v[:, :, k].reshape(-1)
+        for k, values in self.extra.items():
+            v = np.array(values[lo:hi])
+            if v.ndim == 2:
+                cols[k] = v.reshape(-1)
+        swarm = {"step": step, "t_s": t}
+        swarm.update({k: np.array(v[lo:hi], dtype=float) for k, v in self.swarm.items()})
+        return cols, swarm
+
     def write(self, run_dir: Path, run_id: str | None = None) -> list[Path]:
         """Write telemetry.parquet and swarm.parquet; returns the paths written.
 
         ``run_id`` is stored in both files' schema metadata (key ``run_id``), so a
         reader can tell that they belong to the run of summary.json.
         """
-        import pyarrow as pa
-        import pyarrow.parquet as pq
-
-        a = self.arrays()
-        S, N = len(self.t), self.n
-        cols = {
-            "step": np.repeat(a["step"], N),
-            "t_s": np.repeat(a["t_s"], N),
-            "agent": np.tile(np.arange(N, dtype=np.int16), S),
-            "layer": np.tile(self.roles, S),
-        }
-        for k, ax in enumerate(AXES[: self.dim]):
-            cols[f"{ax}_m"] = a["pos_m"][:, :, k].reshape(-1)
-        for k, ax in enumerate(AXES[: self.dim]):
-            cols[f"v{ax}_mps"] = a["vel_mps"][:, :, k].reshape(-1)
-        for k, ax in enumerate(AXES[: self.dim]):
-            cols[f"u{ax}_mps2"] = a["u_mps2"][:, :, k].reshape(-1)
-        for k in self.extra:
-            v = a[k]
-            if v.ndim == 2:
-                cols[k] = v.reshape(-1)
+        cols, swarm = self.columns()
         paths = [run_dir / "telemetry.parquet", run_dir / "swarm.parquet"]
-        meta = None if run_id is None else {"run_id": run_id}
-        pq.write_table(pa.table(cols, metadata=meta), paths[0])
-        swarm = {"step": a["step"], "t_s": a["t_s"]}
-        swarm.update({k: np.array(v) for k, v in self.swarm.items()})
-        pq.write_table(pa.table(swarm, metadata=meta), paths[1])
+        write_tables(paths, cols, swarm, run_id)
         return paths
+
+
+def write_tables(paths, cols: dict, swarm: dict, run_id: str | None) -> None:
+    """telemetry.parquet and swarm.parquet (``paths``) from their columns, with the run's
+    id in the schema metadata."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    meta = None if run_id is None else {"run_id": run_id}
+    pq.write_table(pa.table(cols, metadata=meta), paths[0])
+    pq.write_table(pa.table(swarm, metadata=meta), paths[1])

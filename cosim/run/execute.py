@@ -54,6 +54,7 @@ from cosim.loop.runloop import StopRequest, run_loop
 from cosim.measure import swarm_metrics
 from cosim.config.scenario import Scenario, check_run_values
 from cosim.run.transports import get_transport, start_transport
+from cosim.output.journal import FLUSH_S, Journal
 from cosim.output.provenance import provenance
 from cosim.output.summary import Estimate, FinalState, Lyapunov, RunSummary, write_json_atomic
 
@@ -87,6 +88,8 @@ class RunOptions:
     overwrite: bool = False  # use a directory that holds another run (its outputs removed)
     stop: StopRequest | None = field(default=None, repr=False)  # signals' (execute's own)
     run_id: str | None = None  # default: new_run_id()
+    #: the longest wall time between two writes of the journal, s (cosim.output.journal)
+    flush_s: float = FLUSH_S
 
 
 def new_run_id(sc: Scenario) -> str:
@@ -337,14 +340,16 @@ def _run(sc: Scenario, opts: RunOptions, p: _Plan, dt: float, init, cfg, ctrl, r
     if sim["setpoint_loss"] > 0:   # lost before the delay line: held, then zero (cosim.loop.loss)
         plant = SetpointLoss(plant, sim["setpoint_loss"], hold_steps(sim["setpoint_hold_ms"], dt),
                              p.seed, sim["setpoint_loss_burst_periods"])
+    journal = Journal(out, _start_record(sc, opts, p, ctrl, cfg, init, run_id), opts.flush_s)
     try:
         res = run_loop(plant, loop_ctrl, n_steps=p.n_steps, dt_s=dt, output_every=p.output_every,
                        malicious=cfg.malicious, layer2=ctrl.groups[0].layer2,
                        groups=[(g.id, g.layer2) for g in ctrl.groups],
                        cage_radius_m=_desired_distances(ctrl, cfg),
                        divergence_speed_mps=sc["outcome"]["divergence_speed_mps"],
-                       progress=opts.progress, stop=stop)
+                       progress=opts.progress, stop=stop, journal=journal)
     except BaseException:
+        journal.close(remove=False)   # what it holds is recoverable (cosim recover)
         plant.close()
         raise
     finally:
@@ -360,6 +365,7 @@ def _run(sc: Scenario, opts: RunOptions, p: _Plan, dt: float, init, cfg, ctrl, r
     res.telemetry.write(out, run_id)
     summary = _summary(sc, opts, p, res, ctrl, cfg, init, counters, run_id, metrics)
     write_json_atomic(out / "summary.json", summary.to_dict())
+    journal.close(remove=True)   # the run's own files hold it all now
     signalled = stop is not None and stop.requested
     if not signalled:
         _write_extras(out, res, summary, opts, stop)
@@ -397,6 +403,52 @@ def _desired_distances(ctrl, cfg):
     return {g.id: g.cage.desired_distances(g.layer2) for g in ctrl.groups}
 
 
+def _fixed_fields(sc: Scenario, opts: RunOptions, p: _Plan, cfg, init, run_id: str) -> dict:
+    """The summary's keys that the run does not change: what ran and how, the initial
+    state, the provenance."""
+    return dict(
+        scenario=sc.name, scenario_file=sc.path, plant=p.plant_kind, controller=p.controller,
+        transport=opts.transport, seed=p.seed, duration_s=p.duration_s,
+        control_rate_hz=p.rate_hz, delay_steps=p.delay_steps, n_agents=sc.n,
+        sensing_radius_m=cfg.R_m, edge_add_radius_m=cfg.R_add_m,
+        energy_bound={"E": cfg.E, "Q_bar": energy_bound_Q(init.pos_m, init.vel_mps, cfg.R_m)},
+        assumption_violations=init.violations,
+        initial={"positions_m": init.pos_m.tolist(), "velocities_mps": init.vel_mps.tolist()},
+        run_id=run_id, overrides=list(sc.overrides), scenario_text=sc.resolved_toml(),
+        allow_assumption_violations=opts.allow_violations, **provenance())
+
+
+def _layer_fields(ctrl, cfg) -> dict:
+    """The summary's layers and cage (a detecting law's are the ones it has built)."""
+    return dict(cage={"radius_m": cfg.cage_radius_m,
+                      "members": [int(j) for j in ctrl.cage.members],
+                      "offsets_m": np.asarray(ctrl.cage.offsets_m).tolist()},
+                malicious=list(ctrl.layers.malicious_ids()), layer2=list(ctrl.layers.layer2),
+                layer3=list(ctrl.layers.layer3))
+
+
+def _start_record(sc: Scenario, opts: RunOptions, p: _Plan, ctrl, cfg, init,
+                  run_id: str) -> dict:
+    """The journal's start record (cosim.output.journal): the summary's keys known before
+    the loop, and under ``recovery`` what cosim recover needs besides the samples."""
+    start = {**_fixed_fields(sc, opts, p, cfg, init, run_id), **_layer_fields(ctrl, cfg)}
+    desired = _desired_distances(ctrl, cfg)
+    start["recovery"] = {
+        "groups": [[int(g.id), [int(j) for j in g.layer2]] for g in ctrl.groups],
+        "desired_distances_m": (float(desired) if not isinstance(desired, dict) else
+                                {str(k): np.asarray(v).tolist() for k, v in desired.items()}),
+        "k_true": [g.k_true.tolist() for g in ctrl.groups],
+        "H_bar": [_num(g.H_bar) if g.H_bar is not None else None for g in ctrl.groups],
+        "estimator": ctrl.estimator is not None,
+        "output_every": p.output_every, "dt_s": 1.0 / p.rate_hz,
+        "outcome": dict(sc["outcome"]),
+        "cage_entries": [{"members": [int(j) for j in g.cage.members],
+                          "offsets_m": np.asarray(g.cage.offsets_m).tolist()}
+                         for g in ctrl.groups],
+    }
+    return start
+
+
 def _per_malicious(ctrl, res, cfg, containment_tol_m: float) -> list[dict]:
     """:func:`cosim.measure.metrics.per_malicious` at the end of the run, with each malicious
     agent's k_hat, k_true, H_bar (None without an estimator), acceleration (m/s^2) and cage
@@ -416,7 +468,6 @@ def _per_malicious(ctrl, res, cfg, containment_tol_m: float) -> list[dict]:
 
 def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
              metrics: dict | None) -> RunSummary:
-    l2 = list(ctrl.layers.layer2)
     i_f = cfg.malicious
     fin_pos, fin_vel = res.final_pos_m, res.final_vel_mps
     spread = velocity_spread(fin_vel)
@@ -446,15 +497,9 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
     return RunSummary(
         detections=detections, detection_latency_s=latency, detect=detect,
         swarm_metrics=metrics,
-        scenario=sc.name, scenario_file=sc.path, plant=p.plant_kind, controller=p.controller,
-        transport=opts.transport, seed=p.seed, duration_s=p.duration_s,
-        control_rate_hz=p.rate_hz, delay_steps=p.delay_steps,
+        **_fixed_fields(sc, opts, p, cfg, init, run_id), **_layer_fields(ctrl, cfg),
         sim_time_s=res.sim_time_s, wall_time_s=res.wall_time_s,
         real_time_factor=res.sim_time_s / res.wall_time_s if res.wall_time_s > 0 else None,
-        n_agents=sc.n, sensing_radius_m=cfg.R_m, edge_add_radius_m=cfg.R_add_m,
-        cage={"radius_m": cfg.cage_radius_m, "members": [int(j) for j in ctrl.cage.members],
-              "offsets_m": np.asarray(ctrl.cage.offsets_m).tolist()},
-        malicious=ids, layer2=l2, layer3=list(ctrl.layers.layer3),
         outcome="interrupted" if res.interrupted else verdict,
         error=res.error,
         final=FinalState(
@@ -481,12 +526,7 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
         estimate=Estimate(
             k_hat=None if ctrl.estimator is None else ctrl.estimator.k_hat.tolist(),
             k_true=ctrl.k_true.tolist()),
-        energy_bound={"E": cfg.E, "Q_bar": energy_bound_Q(init.pos_m, init.vel_mps, cfg.R_m)},
-        assumption_violations=init.violations, counters=counters,
-        initial={"positions_m": init.pos_m.tolist(), "velocities_mps": init.vel_mps.tolist()},
-        run_id=run_id, overrides=list(sc.overrides),
-        scenario_text=sc.resolved_toml(), allow_assumption_violations=opts.allow_violations,
-        **provenance(),
+        counters=counters,
         outcome_estimate=verdict if res.interrupted else None,
         # None for an interruption no signal asked for (a caller's KeyboardInterrupt)
         interrupted_by=(signal.Signals(stop.signum).name if res.interrupted and stop is not None

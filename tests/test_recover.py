@@ -1,0 +1,166 @@
+"""A run killed by SIGKILL keeps every sample up to its last flush (its journal), and
+``cosim recover`` turns the journal into a run directory that report, record and replay
+read. The test waits on events (samples on disk), never on time: WAIT_S bounds a
+failure only."""
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from cosim.cli import main
+from cosim.config.scenario import load_scenario
+from cosim.output.journal import START, STREAMS, Journal, read_journal
+from cosim.output.rundir import load_run
+from cosim.output.telemetry import TelemetryBuffer
+
+from .conftest import ROOT, SCENARIOS, run_scenario
+
+WAIT_S = 300.0      # a bound on a failure, never on the order of events
+N = 13              # paper_13uav
+OUTPUT_EVERY = 10   # 500 Hz control, 50 Hz output
+
+
+def _samples(d) -> int:
+    """Whole samples in the journal of ``d`` now (0 before its first flush)."""
+    if not (d / START).is_file():
+        return 0
+    _, tel, sw = read_journal(d)
+    return 0 if sw is None else sw.num_rows
+
+
+@pytest.fixture
+def killed(tmp_path):
+    """paper_13uav, flushed at every sample, killed by SIGKILL once a random number of
+    samples is on disk; (run directory, samples on disk before the kill)."""
+    out = tmp_path / "run"
+    want = random.Random(os.getpid()).randint(2, 60)
+    proc = subprocess.Popen([sys.executable, "-m", "cosim", "run",
+                             str(SCENARIOS / "paper_13uav.toml"), "--duration", "600",
+                             "--flush-s", "0", "--out", str(out), "--no-record", "--no-report",
+                             "--quiet"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + WAIT_S
+        while (seen := _samples(out)) < want:
+            assert proc.poll() is None, proc.communicate()[0]
+            assert time.monotonic() < deadline, "the run never flushed its samples"
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=WAIT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    assert not (out / "summary.json").exists() and not (out / "telemetry.parquet").exists()
+    return out, seen
+
+
+def test_a_killed_run_keeps_every_flushed_sample(killed):
+    out, seen = killed
+    on_disk = _samples(out)             # the journal, read after the kill
+    assert on_disk >= seen
+    assert main(["recover", str(out), "--quiet"]) == 0
+    tel = pq.read_table(out / "telemetry.parquet")
+    sw = pq.read_table(out / "swarm.parquet")
+    # the sample counter: every output sample from t = 0, none missing, none doubled
+    steps = sw.column("step").to_numpy()
+    assert len(steps) == on_disk
+    assert np.array_equal(steps, np.arange(on_disk) * OUTPUT_EVERY)
+    assert np.array_equal(tel.column("step").to_numpy(), np.repeat(steps, N))
+    assert np.array_equal(tel.column("agent").to_numpy(), np.tile(np.arange(N), on_disk))
+    s = json.loads((out / "summary.json").read_text())
+    assert s["outcome"] == "killed" and s["error"].startswith("killed")
+    assert s["sim_time_s"] == pytest.approx(steps[-1] / 500.0)
+    assert s["outcome_estimate"] in ("contained", "not_converged", "escaped")
+    assert not list(out.glob("*.arrows")) and not (out / START).exists()
+    summary, arrays = load_run(out)       # a run directory like any other
+    assert arrays["pos_m"].shape == (on_disk, N, 2)
+    assert np.array_equal(arrays["pos_m"][-1], np.asarray(summary["final"]["positions_m"]))
+    assert main(["record", str(out), "--quiet"]) == 0
+    assert (out / "recording.rrd").is_file()
+
+
+def test_a_killed_runs_directory_is_not_taken_for_another_run(killed, capsys):
+    """Another command is refused (the journal is kept for cosim recover); the same
+    command again (a sweep's retry of its task) replaces it."""
+    out, _ = killed
+    code = main(["run", str(SCENARIOS / "paper_13uav.toml"), "--out", str(out), "--quiet",
+                 "--duration", "0.2", "--no-record", "--no-report"])
+    assert code == 2 and f"cosim recover {out}" in capsys.readouterr().err
+    assert (out / START).is_file()
+    same = json.loads((out / START).read_text())
+    s = run_scenario(load_scenario(SCENARIOS / "paper_13uav.toml"), out, duration_s=600.0,
+                     record=False, flush_s=0.0, stop=_stopped_at_once())
+    assert s["exit_code"] == 130 or s["outcome"] == "interrupted"
+    assert json.loads((out / "summary.json").read_text())["run_id"] != same["run_id"]
+    assert not (out / START).exists()
+
+
+def _stopped_at_once():
+    """A stop request already made: the run ends at its first sample (no wall time)."""
+    from cosim.loop.runloop import StopRequest
+
+    stop = StopRequest()
+    stop.request(None)
+    return stop
+
+
+def _start():
+    return {"n_agents": 2, "run_id": "r"}
+
+
+def test_a_batch_cut_short_leaves_the_journal_readable(tmp_path):
+    tel = TelemetryBuffer(2, 2, np.array([1, 2]))
+    j = Journal(tmp_path, _start(), flush_s=0.0)
+    tel.journal = j
+    for k in range(3):                   # three samples, one batch each
+        tel.add(k, 0.1 * k, np.full((2, 2), k), np.ones((2, 2)), np.zeros((2, 2)), {},
+                {"H": float(k)})
+    j.close(remove=False)
+    assert j.batches == 3
+    path = tmp_path / STREAMS[0]
+    whole = path.read_bytes()
+    path.write_bytes(whole[:-40])        # the last batch half written (and no end marker)
+    _, t, sw = read_journal(tmp_path)
+    assert t.column("step").to_pylist() == [0, 0, 1, 1]
+    assert sw.column("step").to_pylist() == [0, 1]   # the shorter stream decides
+    path.write_bytes(whole[:7])          # not even the schema
+    assert read_journal(tmp_path)[1] is None
+
+
+def test_the_journal_is_written_at_most_flush_s_apart(tmp_path, monkeypatch):
+    """The first sample at once, then the first one flush_s after the last flush (a
+    clock of its own: no wall time in the test)."""
+    import cosim.output.journal as journal
+
+    now = [0.0]
+    monkeypatch.setattr(journal.time, "monotonic", lambda: now[0])
+    tel = TelemetryBuffer(2, 2, np.array([1, 2]))
+    j = Journal(tmp_path, _start(), flush_s=5.0)
+    tel.journal = j
+    written = []
+    for k in range(12):
+        tel.add(k, 0.1 * k, np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((2, 2)), {}, {})
+        written.append(j.done)
+        now[0] += 1.0
+    j.close(remove=False)
+    assert written == [1, 1, 1, 1, 1, 6, 6, 6, 6, 6, 11, 11]
+
+
+def test_a_run_that_ends_leaves_no_journal_and_nothing_to_recover(tmp_path, capsys):
+    s = run_scenario(load_scenario(SCENARIOS / "paper_13uav.toml"), tmp_path, duration_s=0.2,
+                     record=False)
+    assert s["exit_code"] == 0
+    assert not list(tmp_path.glob("*.arrows")) and not (tmp_path / START).exists()
+    assert main(["recover", str(tmp_path)]) == 2
+    assert "nothing to recover" in capsys.readouterr().err
