@@ -94,6 +94,8 @@ def test_a_killed_runs_directory_is_not_taken_for_another_run(killed, capsys):
     """Another command is refused (the journal is kept for cosim recover); the same
     command again (a sweep's retry of its task) replaces it."""
     out, _ = killed
+    assert main(["report", str(out), "--quiet"]) == 2
+    assert f"cosim recover {out}" in capsys.readouterr().err
     code = main(["run", str(SCENARIOS / "paper_13uav.toml"), "--out", str(out), "--quiet",
                  "--duration", "0.2", "--no-record", "--no-report"])
     assert code == 2 and f"cosim recover {out}" in capsys.readouterr().err

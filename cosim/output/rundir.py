@@ -142,6 +142,9 @@ def _read_run_files(d: Path) -> tuple:
         raise NotARunDir(f"{d} is not a directory")
     missing = [f for f in ("summary.json", "telemetry.parquet", "swarm.parquet")
                if not (d / f).is_file()]
+    if missing and (d / "run.partial.json").is_file():
+        raise NotARunDir(f"{d} holds the journal of a run that did not end (killed): "
+                         f"`cosim recover {d}` makes its outputs")
     if missing:
         raise NotARunDir(f"{d} is not a run directory (no {', '.join(missing)}; "
                          "make one with `cosim run SCENARIO --out DIR`)")
