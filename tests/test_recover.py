@@ -166,3 +166,45 @@ def test_a_run_that_ends_leaves_no_journal_and_nothing_to_recover(tmp_path, caps
     assert not list(tmp_path.glob("*.arrows")) and not (tmp_path / START).exists()
     assert main(["recover", str(tmp_path)]) == 2
     assert "nothing to recover" in capsys.readouterr().err
+
+
+def test_a_sweep_killed_with_its_workers_keeps_the_runs_samples(tmp_path):
+    """A sweep's process group killed by SIGKILL (a node pre-empted) while a worker runs:
+    that run's journal holds its samples up to the last flush, and recover makes them its
+    outputs."""
+    import psutil
+
+    study = tmp_path / "s.toml"
+    base = SCENARIOS / "paper_13uav.toml"
+    study.write_text(f'[study]\nname = "k"\nbase = "{base}"\n'
+                     '[set]\n"sim.output_rate_hz" = 10\n'
+                     '[grid]\n"scenario.duration_s" = [100000.0]\n')
+    out = tmp_path / "out"
+    want = random.Random(os.getpid()).randint(1, 2)   # the first flush, or the next one
+    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli.sweep", str(study), "--workers",
+                             "1", "--out", str(out), "--quiet"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + WAIT_S
+        while not [d for d in (out / "runs").glob("*") if _samples(d) >= want]:
+            assert proc.poll() is None, proc.communicate()[0]
+            assert time.monotonic() < deadline, "the sweep's run never flushed its samples"
+            time.sleep(0.05)
+        kids = psutil.Process(proc.pid).children(recursive=True)
+        assert kids                      # the worker (and its nanny) at least
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=WAIT_S)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    _, alive = psutil.wait_procs(kids, timeout=WAIT_S)    # none left running the run
+    assert not [p for p in alive if p.status() != psutil.STATUS_ZOMBIE], alive
+    (run,) = [d for d in (out / "runs").iterdir() if (d / START).is_file()]
+    on_disk = _samples(run)
+    assert on_disk >= want and not (run / "summary.json").exists()
+    assert main(["recover", str(run), "--quiet"]) == 0
+    steps = pq.read_table(run / "swarm.parquet").column("step").to_numpy()
+    assert np.array_equal(steps, np.arange(on_disk) * 50)     # 500 Hz control, 10 Hz output
+    assert json.loads((run / "summary.json").read_text())["outcome"] == "killed"
