@@ -105,7 +105,7 @@ def recover(run_dir: Path) -> dict:
     return summary.to_dict()
 
 
-def _per_malicious(start: dict, rec: dict, a: dict, pos, adj, u) -> list[dict]:
+def _per_malicious(rec: dict, a: dict, pos, adj, u) -> list[dict]:
     desired = rec["desired_distances_m"]
     if isinstance(desired, dict):
         desired = {int(k): np.asarray(v) for k, v in desired.items()}
@@ -129,7 +129,7 @@ def _summary(start: dict, rec: dict, a: dict) -> RunSummary:
     t_end = float(a["t_s"][-1])
     ids = [int(i) for i in start["malicious"]]
     adj = _adjacency(pos, R)
-    each = _per_malicious(start, rec, a, pos, adj, u)
+    each = _per_malicious(rec, a, pos, adj, u)
     worst = worst_malicious(each)
     comps = normal_components(adj, ids[0] if len(ids) == 1 else ids)
     enclosed = None if pos.shape[1] != 3 else all(e["in_hull"] for e in each)
@@ -151,7 +151,7 @@ def _summary(start: dict, rec: dict, a: dict) -> RunSummary:
     H = list(np.asarray(a.get("swarm.H", []), dtype=float))
     k_hat = each[0]["k_hat"]
     return RunSummary(
-        **{k: v for k, v in start.items()},
+        **start,
         sim_time_s=t_end, wall_time_s=None, real_time_factor=None, outcome="killed",
         error=(f"killed: the run ended without writing its outputs; recovered from its "
                f"journal up to t = {t_end:.3f} s, the last sample it flushed"),
