@@ -42,6 +42,7 @@ __all__ = [
     "classify",
     "containment_error",
     "desired_distance",
+    "final_verdict",
     "group_speed_ratio",
     "malicious_in_hull",
     "normal_components",
@@ -243,6 +244,35 @@ def per_malicious(pos_m: np.ndarray, adj: np.ndarray, groups, radius_m,
                     "contained": bool(not escaped and cont < containment_tol_m
                                       and enclosed is not False)})
     return out
+
+
+def final_verdict(each: list[dict], pos_m: np.ndarray, vel_mps: np.ndarray, adj: np.ndarray,
+                  malicious_ids, vel0_mps: np.ndarray, *, diverged: bool, min_sep_m: float,
+                  altitude_dev_m: float | None, thresholds: dict) -> dict:
+    """The outcome of a run's last sample and the figures it is ruled on.
+
+    ``each``: :func:`per_malicious` at that sample; ``pos_m``, ``vel_mps`` (N, m) the last
+    sample, ``adj`` (N, N) its sensing graph, ``vel0_mps`` (N, m) the initial velocities.
+    Returns ``worst`` (:func:`worst_malicious`), ``velocity_spread``, ``components``,
+    ``enclosed`` (3-D: every malicious agent inside its hull; None in 2-D),
+    ``group_speed_ratio`` and ``outcome`` (:func:`classify`).
+    """
+    ids = [int(i) for i in malicious_ids]
+    worst = worst_malicious(each)
+    spread = velocity_spread(vel_mps)
+    comps = normal_components(adj, ids[0] if len(ids) == 1 else ids)
+    enclosed = None if pos_m.shape[1] != 3 else all(e["in_hull"] for e in each)
+    normal = [i for i in range(len(pos_m)) if i not in set(ids)]
+    ratio = group_speed_ratio(vel0_mps, vel_mps, normal)
+    outcome = classify(diverged=diverged, min_sep_m=min_sep_m,
+                       malicious_nbrs_final=np.array(worst["malicious_neighbours"],
+                                                     dtype=np.intp),
+                       layer2=worst["layer2"], containment_m=worst["containment_error_m"],
+                       spread_mps=spread, thresholds=thresholds,
+                       altitude_dev_m=altitude_dev_m, components=comps, enclosed=enclosed,
+                       speed_ratio=ratio)
+    return {"worst": worst, "velocity_spread": spread, "components": comps,
+            "enclosed": enclosed, "group_speed_ratio": ratio, "outcome": outcome}
 
 
 def worst_malicious(entries: list[dict]) -> dict:

@@ -39,15 +39,7 @@ from cosim.run.detections import detection_summary
 from cosim.errors import EXIT_INTERRUPTED, RunAborted, ScenarioError
 from cosim.config.initial import initial_state, unresolved_pairs
 from cosim.loop.loss import SetpointLoss, check_setpoint_loss, hold_steps
-from cosim.measure.metrics import (
-    altitude_deviation,
-    classify,
-    group_speed_ratio,
-    normal_components,
-    per_malicious,
-    velocity_spread,
-    worst_malicious,
-)
+from cosim.measure.metrics import altitude_deviation, final_verdict, per_malicious
 from cosim.plants.registry import get_plant
 from cosim.output.rundir import prepare_run_dir, run_identity
 from cosim.loop.runloop import StopRequest, run_loop
@@ -468,28 +460,17 @@ def _per_malicious(ctrl, res, cfg, containment_tol_m: float) -> list[dict]:
 
 def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
              metrics: dict | None) -> RunSummary:
-    i_f = cfg.malicious
     fin_pos, fin_vel = res.final_pos_m, res.final_vel_mps
-    spread = velocity_spread(fin_vel)
     ids = list(ctrl.layers.malicious_ids())
     each = _per_malicious(ctrl, res, cfg, sc["outcome"]["containment_tol_m"])
-    worst = worst_malicious(each)
-    cont = worst["containment_error_m"]
-    nb_final = np.array(worst["malicious_neighbours"], dtype=np.intp)
-    comps = normal_components(res.final_adj, i_f if len(ids) == 1 else ids)
-    # 3-D: the malicious agent strictly inside the hull of Layer 2 (cosim.measure.metrics)
-    enclosed = None if fin_pos.shape[1] != 3 else all(e["in_hull"] for e in each)
     accel = max(float(np.linalg.norm(res.final_u_mps2[i])) for i in ids)
     alt_samples = res.telemetry.extra.get("alt_m")
     alt_dev = altitude_deviation(np.array(alt_samples)) if alt_samples else None
-    normal = [i for i in range(sc.n) if i not in set(ids)]
-    speed_ratio = group_speed_ratio(init.vel_mps, fin_vel, normal)
-    verdict = classify(diverged=res.diverged or res.error is not None and not res.interrupted,
-                       min_sep_m=res.min_sep_m, malicious_nbrs_final=nb_final,
-                       layer2=worst["layer2"],
-                       containment_m=cont, spread_mps=spread, thresholds=sc["outcome"],
-                       altitude_dev_m=alt_dev, components=comps, enclosed=enclosed,
-                       speed_ratio=speed_ratio)
+    v = final_verdict(each, fin_pos, fin_vel, res.final_adj, ids, init.vel_mps,
+                      diverged=res.diverged or res.error is not None and not res.interrupted,
+                      min_sep_m=res.min_sep_m, altitude_dev_m=alt_dev,
+                      thresholds=sc["outcome"])
+    verdict, worst = v["outcome"], v["worst"]
     stop = opts.stop
     init_edges = np.triu(res.initial_adj, 1)
     detections, latency, detect = detection_summary(ctrl, res, cfg,
@@ -503,12 +484,12 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
         outcome="interrupted" if res.interrupted else verdict,
         error=res.error,
         final=FinalState(
-            velocity_spread_mps=spread, containment_error_m=cont,
-            malicious_accel_mps2=accel,
+            velocity_spread_mps=v["velocity_spread"],
+            containment_error_m=worst["containment_error_m"], malicious_accel_mps2=accel,
             max_control_mps2=float(np.max(np.linalg.norm(res.final_u_mps2, axis=1))),
-            malicious_neighbours=[int(j) for j in nb_final], components=comps,
-            malicious_in_hull=enclosed, per_malicious=each,
-            group_speed_ratio=_num(speed_ratio),
+            malicious_neighbours=[int(j) for j in worst["malicious_neighbours"]],
+            components=v["components"], malicious_in_hull=v["enclosed"], per_malicious=each,
+            group_speed_ratio=_num(v["group_speed_ratio"]),
             positions_m=fin_pos.tolist(), velocities_mps=fin_vel.tolist()),
         min_separation_m=res.min_sep_m, min_separation_t_s=res.min_sep_t_s,
         # largest |altitude - initial altitude| over the output samples, m (aircraft plants)

@@ -23,15 +23,7 @@ import numpy as np
 
 from cosim.errors import ScenarioError
 from cosim.measure import swarm_metrics
-from cosim.measure.metrics import (
-    altitude_deviation,
-    classify,
-    group_speed_ratio,
-    normal_components,
-    per_malicious,
-    velocity_spread,
-    worst_malicious,
-)
+from cosim.measure.metrics import altitude_deviation, final_verdict, per_malicious
 from cosim.output.journal import START, journal_files, read_journal
 from cosim.output.rundir import table_arrays
 from cosim.output.summary import (
@@ -130,23 +122,16 @@ def _summary(start: dict, rec: dict, a: dict) -> RunSummary:
     ids = [int(i) for i in start["malicious"]]
     adj = _adjacency(pos, R)
     each = _per_malicious(rec, a, pos, adj, u)
-    worst = worst_malicious(each)
-    comps = normal_components(adj, ids[0] if len(ids) == 1 else ids)
-    enclosed = None if pos.shape[1] != 3 else all(e["in_hull"] for e in each)
     alt_dev = altitude_deviation(a["alt_m"]) if "alt_m" in a else None
-    normal = [i for i in range(len(pos)) if i not in set(ids)]
-    init_vel = np.asarray(start["initial"]["velocities_mps"], dtype=float)
-    speed_ratio = group_speed_ratio(init_vel, vel, normal)
-    spread = velocity_spread(vel)
     sep = np.asarray(a.get("swarm.min_separation_m", []), dtype=float)
     k_min = int(np.nanargmin(sep)) if sep.size and np.isfinite(sep).any() else None
     min_sep = float(sep[k_min]) if k_min is not None else float("inf")
     finite = all(np.isfinite(x).all() for x in (pos, vel, u))
-    verdict = classify(diverged=not finite, min_sep_m=min_sep,
-                       malicious_nbrs_final=np.array(worst["malicious_neighbours"], dtype=np.intp),
-                       layer2=worst["layer2"], containment_m=worst["containment_error_m"],
-                       spread_mps=spread, thresholds=rec["outcome"], altitude_dev_m=alt_dev,
-                       components=comps, enclosed=enclosed, speed_ratio=speed_ratio)
+    v = final_verdict(each, pos, vel, adj, ids,
+                      np.asarray(start["initial"]["velocities_mps"], dtype=float),
+                      diverged=not finite, min_sep_m=min_sep, altitude_dev_m=alt_dev,
+                      thresholds=rec["outcome"])
+    worst = v["worst"]
     init_adj = np.triu(_adjacency(np.asarray(start["initial"]["positions_m"], float), R), 1)
     H = list(np.asarray(a.get("swarm.H", []), dtype=float))
     k_hat = each[0]["k_hat"]
@@ -155,14 +140,15 @@ def _summary(start: dict, rec: dict, a: dict) -> RunSummary:
         sim_time_s=t_end, wall_time_s=None, real_time_factor=None, outcome="killed",
         error=(f"killed: the run ended without writing its outputs; recovered from its "
                f"journal up to t = {t_end:.3f} s, the last sample it flushed"),
-        outcome_estimate=verdict,
+        outcome_estimate=v["outcome"],
         final=FinalState(
-            velocity_spread_mps=spread, containment_error_m=worst["containment_error_m"],
+            velocity_spread_mps=v["velocity_spread"],
+            containment_error_m=worst["containment_error_m"],
             malicious_accel_mps2=max(e["malicious_accel_mps2"] for e in each),
             max_control_mps2=float(np.max(np.linalg.norm(u, axis=1))),
             malicious_neighbours=[int(j) for j in worst["malicious_neighbours"]],
-            components=comps, malicious_in_hull=enclosed, per_malicious=each,
-            group_speed_ratio=_num(speed_ratio), positions_m=pos.tolist(),
+            components=v["components"], malicious_in_hull=v["enclosed"], per_malicious=each,
+            group_speed_ratio=_num(v["group_speed_ratio"]), positions_m=pos.tolist(),
             velocities_mps=vel.tolist()),
         min_separation_m=min_sep,
         min_separation_t_s=float(a["t_s"][k_min]) if k_min is not None else 0.0,
