@@ -140,17 +140,17 @@ def _distances(cage_radius_m, malicious: int, s: int) -> np.ndarray:
     return np.full(s, float(d)) if np.ndim(d) == 0 else np.ascontiguousarray(d, dtype=float)
 
 
-def _swarm_row(info, st, malicious: int, l2: list, cage_radius_m, sep: float,
+def _swarm_row(info, st, malicious: int, l2: tuple, cage_radius_m, sep: float,
                groups=()) -> dict:
     """The swarm metrics of one recorded sample (one row of swarm.parquet): the first
     malicious agent's estimate, H and containment error, and with several malicious
-    agents (``groups``: (id, Layer 2) each) every one's as ``<name>.<id>``."""
+    agents (``groups``: (id, Layer 2) each) every one's as ``<name>.<id>``. ``l2``: the
+    first malicious agent's Layer-2 ids (s,) intp and their desired distances (s,), m
+    (:func:`_distances`), made once a run."""
     u, k_hat = info.u_mps2, info.k_hat
     spread, contain, u_max = _sample_numbers(np.ascontiguousarray(st.pos_m),
                                              np.ascontiguousarray(st.vel_mps),
-                                             np.ascontiguousarray(u), malicious,
-                                             np.asarray(l2, dtype=np.intp),
-                                             _distances(cage_radius_m, malicious, len(l2)))
+                                             np.ascontiguousarray(u), malicious, *l2)
     row = {
         "H": info.H,
         "k_hat_v": np.nan if k_hat is None else k_hat[0],
@@ -303,6 +303,7 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
     l2 = list(layer2)
     not_l2 = np.ones(plant.n_agents, dtype=bool)
     not_l2[l2] = False
+    l2_row = (np.asarray(l2, dtype=np.intp), _distances(cage_radius_m, malicious, len(l2)))
     res = LoopResult(0, 0.0, 0.0, tel, np.inf, 0.0)
     checks = None
     final_geo = None
@@ -324,7 +325,7 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
             sep, intruded, finite, speed_max = checks(geo, u, st.vel_mps)
             res.note(n * dt_s, sep, intruded)
             if record:
-                swarm = _swarm_row(info, st, malicious, l2, cage_radius_m, sep, groups)
+                swarm = _swarm_row(info, st, malicious, l2_row, cage_radius_m, sep, groups)
                 tel.add(n, n * dt_s, st.pos_m, st.vel_mps, u, st.extra, swarm)
                 res.H.append(info.H)
                 last_rec, n_rec = (n, st.pos_m, st.vel_mps, u, geo), n_rec + 1
