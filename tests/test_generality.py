@@ -273,3 +273,42 @@ def test_a_malicious_agent_without_a_potential_is_at_rest_anywhere():
     sc = apply_overrides(parse_scenario(PAPER.read_text(), "k_v_only"),
                          ["malicious.k_a=0.0", "malicious.k_r=0.0", 'layer2.shape="start"'])
     initial_state(sc, 1)
+
+
+IDENTIFY = SCENARIOS / "two_malicious_28uav_identify.toml"
+
+
+def test_two_estimators_identify_their_agents_off_the_balance_point(tmp_path):
+    """scenarios/two_malicious_28uav_identify.toml: both agents start 1.8 m off their
+    squares' centres, so the regressor is not zero; each estimate moves from k_hat0 toward
+    its own k (k_v and k_r; k_a = 0 is not excited), both cages close and the swarm flocks.
+    From the balance point (two_malicious_28uav) the estimates stay at k_hat0."""
+    sc = load_scenario(IDENTIFY)
+    summary, _ = execute(sc, RunOptions(record=False, out_dir=tmp_path / "a"))
+    assert summary["outcome"] == "contained"
+    assert summary["final"]["velocity_spread_mps"] < 0.05
+    k0 = np.array(sc["estimator"]["k_hat0"])
+    for each in summary["final"]["per_malicious"]:
+        k, k_hat = np.array(each["k_true"]), np.array(each["k_hat"])
+        assert each["containment_error_m"] < 1e-6
+        assert np.linalg.norm(k_hat - k) < 0.5 * np.linalg.norm(k0 - k)
+        assert abs(k_hat[0] - k[0]) < abs(k0[0] - k[0])     # k_v toward 0.8
+        assert abs(k_hat[2] - k[2]) < 0.5 * abs(k0[2] - k[2])   # k_r halfway to 10, at least
+    at_rest = apply_overrides(sc, ['initial.malicious_position="balance"'])
+    summary, _ = execute(at_rest, RunOptions(duration_s=10.0, record=False,
+                                             out_dir=tmp_path / "b"))
+    for each in summary["final"]["per_malicious"]:
+        np.testing.assert_allclose(each["k_hat"], k0, atol=1e-3)
+
+
+def test_detection_flags_both_agents_of_the_identifying_scenario(tmp_path):
+    """paper-detect flags both malicious agents at 0.1 s with no false positive. (What
+    follows is documented, not hidden: the two groups, each a leader of its own, close in
+    and the swarm diverges at ~1.5 s; docs/generality.md.)"""
+    sc = load_scenario(IDENTIFY)
+    summary, _ = execute(sc, RunOptions(duration_s=1.0, controller="paper-detect",
+                                        record=False, out_dir=tmp_path / "a"))
+    flags = {d["agent"]: d for d in summary["detections"]}
+    assert sorted(flags) == [0, 1] and all(d["malicious"] for d in flags.values())
+    assert all(d["t_s"] <= 0.2 and d["layer2"] for d in flags.values())
+    assert summary["detect"]["false_positives"] == 0
