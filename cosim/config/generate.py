@@ -163,34 +163,47 @@ def _rejected(p, placed, d_min: float, band_m: float, R_m: float) -> bool:
     return min(d) < d_min or any(band_m <= x < R_m for x in d)
 
 
-def _random(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray, R_m: float,
-            seed: int, band_m: float = math.inf) -> np.ndarray:
-    """``count`` points grown from Layer 2 outwards, each within reach of one placed, none
-    closer than 0.5 spacing to another nor in [band_m, R) of one (:func:`_stiff_band`)."""
+def _random(count: int, hole_m: float, spacing_m: float, centres: np.ndarray,
+            anchors: list, R_m: float, seed: int, band_m: float = math.inf,
+            first: list = ()) -> np.ndarray:
+    """``count`` Layer-3 points, (count, m), grown at random outwards from the ``anchors``
+    (every Layer-2 UAV, (m,) each) and the points placed: each step draws a UAV placed, a
+    distance (up to 0.95 R from a Layer-2 UAV, up to the spacing from a Layer-3 one) and a
+    direction (a bearing in 2-D, uniform on the sphere in 3-D), and keeps the point if it is
+    at least ``hole_m`` from every malicious agent (``centres``, (C, m)), no closer than 0.5
+    spacing to a UAV placed, nor in [band_m, R) of one (:func:`_stiff_band`). ``first``: the
+    points placed before any draw (the links between groups, :func:`_midpoints`)."""
     rng = np.random.default_rng(seed)
     d_min = 0.5 * spacing_m
-    placed = [tuple(p) for p in layer2]
-    out: list[tuple[float, float]] = []
+    dim = centres.shape[1]
+    placed = [np.asarray(p, dtype=float) for p in anchors]
+    n_anchors = len(placed)
+    out = [np.asarray(p, dtype=float) for p in first]
+    placed += out
     for _ in range(200 * count + 1000):
         if len(out) == count:
             break
         a = int(rng.integers(len(placed)))
-        anchor = np.asarray(placed[a])
-        reach_hi = 0.95 * R_m if a < len(layer2) else spacing_m
+        reach_hi = 0.95 * R_m if a < n_anchors else spacing_m
         dist = rng.uniform(d_min, reach_hi)
-        bearing = rng.uniform(0.0, 2.0 * math.pi)
-        p = anchor + dist * np.array([math.cos(bearing), math.sin(bearing)])
-        if math.hypot(*p) < hole_m:
+        if dim == 2:
+            bearing = rng.uniform(0.0, 2.0 * math.pi)
+            p = placed[a] + dist * np.array([math.cos(bearing), math.sin(bearing)])
+        else:   # normalised normal draws
+            u = rng.normal(size=3)
+            p = placed[a] + dist * u / np.linalg.norm(u)
+        if not _outside(p[None, :], centres, hole_m)[0]:
             continue
         if _rejected(p, placed, d_min, band_m, R_m):
             continue
-        placed.append(tuple(p))
-        out.append(tuple(p))
+        placed.append(p)
+        out.append(p)
     if len(out) < count:
         raise ScenarioError(f"--layout random cannot satisfy Assumption 2 (graph without "
-                            f"UAV 0 connected): placed {len(out)} of {count} Layer-3 agents "
-                            f"(spacing {spacing_m:g} m); try another --seed or --spacing")
-    return np.array(out, dtype=float)
+                            f"the malicious agents connected): placed {len(out)} of {count} "
+                            f"Layer-3 agents (spacing {spacing_m:g} m); try another --seed or "
+                            "--spacing")
+    return np.array(out, dtype=float).reshape(-1, dim)
 
 
 def _fmt(value) -> str:
@@ -337,7 +350,8 @@ def _positions(n: int, layout: str, seed: int, sc, spacing_m: float | None, dim:
         layer2 = _layer2_3d(n, r2, n_layer2)
         count = n - 1 - len(layer2)
         layer3 = (_lattice_3d(count, hole, spacing, layer2, R) if layout == "lattice"
-                  else _random_3d(count, hole, spacing, layer2, R, seed, _stiff_band(sc)))
+                  else _random(count, hole, spacing, np.zeros((1, 3)), list(layer2), R, seed,
+                               _stiff_band(sc)))
     else:
         layer2 = _layer2(n, r2, n_layer2)
         count = n - 1 - len(layer2)
@@ -346,7 +360,8 @@ def _positions(n: int, layout: str, seed: int, sc, spacing_m: float | None, dim:
         elif layout == "ring":
             layer3 = _ring(count, hole, spacing)
         else:
-            layer3 = _random(count, hole, spacing, layer2, R, seed, _stiff_band(sc))
+            layer3 = _random(count, hole, spacing, np.zeros((1, 2)), list(layer2), R, seed,
+                             _stiff_band(sc))
     pos = np.vstack([np.zeros((1, dim)), layer2, layer3.reshape(-1, dim)])
     roles = ["malicious"] + ["Layer 2"] * len(layer2) + ["Layer 3"] * count
     return pos, roles, len(layer2), spacing
@@ -374,8 +389,8 @@ def _positions_several(n: int, k: int, layout: str, seed: int, sc, spacing_m: fl
     if layout == "lattice":
         layer3 = _lattice_several(count, hole, spacing, centres, groups, R)
     else:
-        layer3 = _random_several(count, hole, spacing, centres, groups, R, seed,
-                                 _stiff_band(sc))
+        layer3 = _random(count, hole, spacing, centres, [p for grp in groups for p in grp],
+                         R, seed, _stiff_band(sc), first=_midpoints(centres, count, "random"))
     pos = np.vstack([centres, *groups, layer3.reshape(-1, dim)])
     roles = (["malicious"] * k
              + [f"Layer 2 of {g}" for g in range(k) for _ in range(per)]
@@ -442,43 +457,6 @@ def _lattice_side(count: int, hole_m: float, spacing_m: float, span_m: float, di
     return side + int(math.ceil(span_m / spacing_m))
 
 
-def _random_several(count: int, hole_m: float, spacing_m: float, centres: np.ndarray,
-                    groups: list, R_m: float, seed: int,
-                    band_m: float = math.inf) -> np.ndarray:
-    """:func:`_random` with several holes: the first Layer-3 UAV of each gap between two
-    neighbouring groups sits on the axis midway (linking them), the rest are grown at
-    random from any UAV placed, outside every hole."""
-    rng = np.random.default_rng(seed)
-    d_min = 0.5 * spacing_m
-    mids = _midpoints(centres, count, "random")
-    placed = [np.asarray(p) for grp in groups for p in grp]
-    n_l2 = len(placed)
-    out = [np.asarray(m) for m in mids]
-    placed += out
-    for _ in range(200 * count + 1000):
-        if len(out) == count:
-            break
-        a = int(rng.integers(len(placed)))
-        reach_hi = 0.95 * R_m if a < n_l2 else spacing_m
-        dist = rng.uniform(d_min, reach_hi)
-        if centres.shape[1] == 2:
-            bearing = rng.uniform(0.0, 2.0 * math.pi)
-            p = placed[a] + dist * np.array([math.cos(bearing), math.sin(bearing)])
-        else:   # a direction uniform on the sphere, as _random_3d
-            u = rng.normal(size=3)
-            p = placed[a] + dist * u / np.linalg.norm(u)
-        if not _outside(p[None, :], centres, hole_m)[0]:
-            continue
-        if _rejected(p, placed, d_min, band_m, R_m):
-            continue
-        placed.append(p)
-        out.append(p)
-    if len(out) < count:
-        raise ScenarioError(f"--layout random: placed {len(out)} of {count} Layer-3 agents "
-                            f"(spacing {spacing_m:g} m); try another --seed or --spacing")
-    return np.array(out, dtype=float)
-
-
 # ---------------------------------------------------------------- 3-D (--dim 3)
 def _layer2_3d(n: int, radius_m: float, count: int | None = None) -> np.ndarray:
     """Layer 2 in R^3: a regular octahedron (6 UAVs) for N >= 8, else a regular tetrahedron
@@ -517,34 +495,6 @@ def _lattice_3d(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray,
                         np.round(r, 9)))
     return _grow_connected(pts[order], layer2, count, R_m, spacing_m,
                            lambda d: np.linalg.norm(d, axis=1))
-
-
-def _random_3d(count: int, hole_m: float, spacing_m: float, layer2: np.ndarray, R_m: float,
-               seed: int, band_m: float = math.inf) -> np.ndarray:
-    """:func:`_random` in R^3: directions uniform on the sphere (normalised normal draws)."""
-    rng = np.random.default_rng(seed)
-    d_min = 0.5 * spacing_m
-    placed = [np.asarray(p, dtype=float) for p in layer2]
-    out: list[np.ndarray] = []
-    for _ in range(200 * count + 1000):
-        if len(out) == count:
-            break
-        a = int(rng.integers(len(placed)))
-        reach_hi = 0.95 * R_m if a < len(layer2) else spacing_m
-        dist = rng.uniform(d_min, reach_hi)
-        u = rng.normal(size=3)
-        p = placed[a] + dist * u / np.linalg.norm(u)
-        if np.linalg.norm(p) < hole_m:
-            continue
-        if _rejected(p, placed, d_min, band_m, R_m):
-            continue
-        placed.append(p)
-        out.append(p)
-    if len(out) < count:
-        raise ScenarioError(f"--layout random cannot satisfy Assumption 2 (graph without "
-                            f"UAV 0 connected): placed {len(out)} of {count} Layer-3 agents "
-                            f"(spacing {spacing_m:g} m); try another --seed or --spacing")
-    return np.array(out, dtype=float).reshape(-1, 3)
 
 
 def default_command(n, dim, malicious, layout, seed, base_scenario_path, spacing_m,
