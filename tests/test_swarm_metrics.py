@@ -149,12 +149,12 @@ def test_union_counts_components_like_a_graph_search():
 
 
 def test_the_run_loops_compiled_sample_metrics_are_the_metrics_modules():
-    """cosim.loop.runloop._sample_numbers (the telemetry row's spread, containment and max |u|
+    """cosim.loop.runloop.sample_numbers (the telemetry row's spread, containment and max |u|
     in one call) against cosim.measure.metrics.velocity_spread, containment_error and numpy's
     max of row norms: equal to the bit on random states of 2-D and 3-D swarms of 5 to 1000
     agents at scales from 1 to 1e5; NaN where a NaN is."""
     from cosim.measure.metrics import containment_error, velocity_spread
-    from cosim.loop.runloop import _sample_numbers
+    from cosim.loop.runloop import sample_numbers
 
     rng = np.random.default_rng(11)
     for _ in range(400):
@@ -163,11 +163,11 @@ def test_the_run_loops_compiled_sample_metrics_are_the_metrics_modules():
         pos, vel = rng.normal(size=(n, m)) * scale, rng.normal(size=(n, m)) * 30 + 20
         u = rng.normal(size=(n, m)) * scale
         l2 = rng.choice(np.arange(1, n), size=min(6, n - 1), replace=False).astype(np.intp)
-        got = _sample_numbers(pos, vel, u, 0, l2, np.full(len(l2), 12.0))
+        got = sample_numbers(pos, vel, u, 0, l2, np.full(len(l2), 12.0))
         assert got == (velocity_spread(vel), containment_error(pos, 0, list(l2), 12.0),
                        float(np.max(np.linalg.norm(u, axis=1))))
         each = rng.uniform(5.0, 15.0, len(l2))   # a cage held at its start: one distance each
-        assert _sample_numbers(pos, vel, u, 0, l2, each)[1] == \
+        assert sample_numbers(pos, vel, u, 0, l2, each)[1] == \
             containment_error(pos, 0, list(l2), {0: each})
     vel[2, 1] = np.nan
-    assert np.isnan(_sample_numbers(pos, vel, u, 0, l2, np.full(len(l2), 12.0))[0])
+    assert np.isnan(sample_numbers(pos, vel, u, 0, l2, np.full(len(l2), 12.0))[0])

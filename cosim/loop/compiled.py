@@ -56,9 +56,9 @@ def warm_up(ctrl=None, init=None, dt_s: float = 0.02, rows=None, *, aircraft: bo
         z = np.zeros((2, 2))
         e = np.zeros((2, 2), dtype=bool)
         sample_checks(z, e, e, e.copy(), 0, np.ones(2, dtype=bool), z, z)
-        from cosim.loop.runloop import _sample_numbers
+        from cosim.loop.runloop import sample_numbers
 
-        _sample_numbers(z, z, z, 0, np.array([1], dtype=np.intp), np.ones(1))
+        sample_numbers(z, z, z, 0, np.array([1], dtype=np.intp), np.ones(1))
 
 
 #: the project's packages whose bytecode :func:`compile_bytecode` writes

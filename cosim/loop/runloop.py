@@ -44,7 +44,7 @@ from cosim.errors import interruption
 from cosim.measure.metrics import containment_error, desired_distance, sample_checks
 from cosim.output.telemetry import TelemetryBuffer
 
-__all__ = ["LoopResult", "StopRequest", "run_loop", "setpoint_precision"]
+__all__ = ["LoopResult", "StopRequest", "run_loop", "sample_numbers", "setpoint_precision"]
 
 
 def setpoint_precision(u_mps2: np.ndarray) -> np.ndarray:
@@ -148,7 +148,7 @@ def _swarm_row(info, st, malicious: int, l2: tuple, cage_radius_m, sep: float,
     first malicious agent's Layer-2 ids (s,) intp and their desired distances (s,), m
     (:func:`_distances`), made once a run."""
     u, k_hat = info.u_mps2, info.k_hat
-    spread, contain, u_max = _sample_numbers(np.ascontiguousarray(st.pos_m),
+    spread, contain, u_max = sample_numbers(np.ascontiguousarray(st.pos_m),
                                              np.ascontiguousarray(st.vel_mps),
                                              np.ascontiguousarray(u), malicious, *l2)
     row = {
@@ -183,7 +183,7 @@ def _nanmax(a, b):
 
 
 @numba.njit(cache=True, nogil=True)
-def _sample_numbers(pos_m, vel_mps, u_mps2, malicious, layer2, radius_m):
+def sample_numbers(pos_m, vel_mps, u_mps2, malicious, layer2, radius_m):
     """(velocity_spread, containment_error, max |u_i|) of one sample in one compiled call:
     :func:`cosim.measure.metrics.velocity_spread`,
     :func:`cosim.measure.metrics.containment_error` and

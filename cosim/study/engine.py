@@ -40,9 +40,9 @@ from pathlib import Path
 
 from cosim.plants.registry import get_plant
 from .progress import SweepProgress
-from .results import _frame, write_figure, write_markdown, write_results
+from .results import results_frame, write_figure, write_markdown, write_results
 from .spec import Study, StudyError, Task
-from .task import _base_row, read_finished_row, run_task
+from .task import base_row, read_finished_row, run_task
 
 __all__ = ["CONNECT_TIMEOUT_S", "SweepResult", "run_study", "warm_numba_cache"]
 
@@ -122,7 +122,7 @@ def _row_of(future, task: Task) -> dict:
     """The row a finished future holds, or a row saying why it has none."""
     if future.status == "finished":
         return future.result()
-    row = _base_row(task)
+    row = base_row(task)
     exc = future.exception() if future.status == "error" else None
     died = type(exc).__name__ == "KilledWorker"
     row.update(status="worker_died" if died else "failed", exit_code=None,
@@ -146,7 +146,7 @@ def _close(client, cluster, futures) -> None:
 
 def _write_outputs(rows, study, out: Path, interrupted: bool, command: str | None) -> None:
     write_results(rows, out, study.success)
-    df = _frame(rows, study.success)
+    df = results_frame(rows, study.success)
     write_markdown(df, study, out, interrupted=interrupted, command=command)
     try:
         write_figure(df, study, out)

@@ -27,6 +27,7 @@ __all__ = [
     "MEDIAN_COLUMNS",
     "group_table",
     "read_results",
+    "results_frame",
     "wilson_interval",
     "write_figure",
     "write_markdown",
@@ -61,7 +62,7 @@ def wilson_interval(successes: int, n: int, z: float = Z95) -> tuple[float, floa
     return (max(0.0, centre - half), min(1.0, centre + half))
 
 
-def _frame(rows: list[dict], success: tuple[str, ...]) -> list[dict]:
+def results_frame(rows: list[dict], success: tuple[str, ...]) -> list[dict]:
     """The rows in task order, each with ``success`` (its outcome is one of ``success``)."""
     out = sorted((dict(r) for r in rows), key=lambda r: r["index"])
     for r in out:
@@ -83,7 +84,7 @@ def write_results(rows: list[dict], out_dir: Path, success: tuple[str, ...]) -> 
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    df = _frame(rows, success)
+    df = results_frame(rows, success)
     keys = list(dict.fromkeys(k for r in df for k in r))
     table = pa.table({k: _column([r.get(k) for r in df]) for k in keys})
     path = Path(out_dir) / "results.parquet"

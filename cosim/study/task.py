@@ -29,7 +29,8 @@ from cosim.measure import swarm_metrics
 from cosim.run.transports import get_transport
 from .spec import Task
 
-__all__ = ["UDP_PORT_BLOCKS", "read_finished_row", "row_from_run", "run_task", "udp_base_port"]
+__all__ = ["UDP_PORT_BLOCKS", "base_row", "read_finished_row", "row_from_run", "run_task",
+           "udp_base_port"]
 
 UDP_FIRST_PORT = 20000
 UDP_PORT_BLOCKS = 1000     # distinct blocks; task i uses block i mod UDP_PORT_BLOCKS
@@ -108,7 +109,7 @@ def row_from_run(task: Task, summary: dict, code: int, run_dir: Path, sc) -> dic
     return row
 
 
-def _base_row(task: Task) -> dict[str, Any]:
+def base_row(task: Task) -> dict[str, Any]:
     row: dict[str, Any] = {"index": task.index, "run_id": task.run_id, "task_key": task.key(),
                            "controller": task.controller, "plant": task.plant,
                            "transport": task.transport, "seed": task.seed,
@@ -169,7 +170,7 @@ def run_task(task: Task, sc, run_dir: str, record: bool = False) -> dict:
     started_unix_s = time.time()
     out = Path(run_dir)
     out.mkdir(parents=True, exist_ok=True)
-    row = _base_row(task)
+    row = base_row(task)
     row.update(worker_pid=os.getpid(), host=os.uname().nodename)
     try:
         run_sc = scenario_for(task, sc, out)
