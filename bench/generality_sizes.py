@@ -8,6 +8,7 @@ and "sat-sampled" (docs/generality.md), and prints one markdown table: layouts r
 load (by condition) and the outcomes of the accepted ones.
 
     python bench/generality_sizes.py [--seeds 10] [--levels 0,0.1,0.2] [--duration 75]
+        [--dims 2,3] [--variant NAME ...]
 """
 from __future__ import annotations
 
@@ -25,8 +26,14 @@ from cosim.study.results import refusal_condition, wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
 BASES = {2: ROOT / "scenarios" / "paper_13uav.toml", 3: ROOT / "scenarios" / "paper_13uav_3d.toml"}
+#: the estimator's gains divided by 100 (paper_13uav and paper_13uav_3d: diag(0.1, 0.1, 1e5))
+SLOW_GAMMA = "estimator.gamma_diag=[0.001, 0.001, 1000.0]"
 VARIANTS = {"regular, sat": ['layer2.shape="regular"', 'layer3.switch="sat"'],
-            "start, sat-sampled": ['layer2.shape="start"', 'layer3.switch="sat-sampled"']}
+            "start, sat-sampled": ['layer2.shape="start"', 'layer3.switch="sat-sampled"'],
+            "regular, sat-sampled, Gamma/100": ['layer2.shape="regular"',
+                                                'layer3.switch="sat-sampled"', SLOW_GAMMA],
+            "start, sat-sampled, Gamma/100": ['layer2.shape="start"',
+                                              'layer3.switch="sat-sampled"', SLOW_GAMMA]}
 
 
 def _levels(text: str) -> list[float]:
@@ -63,6 +70,10 @@ def main(argv=None) -> int:
                     help="perturbation levels, comma-separated (default 0,0.1,0.2)")
     ap.add_argument("--duration", type=float, default=75.0, help="simulated s a run")
     ap.add_argument("--n", type=_positive, default=20, help="UAVs a scenario (default 20)")
+    ap.add_argument("--dims", default="2,3", choices=["2", "3", "2,3"],
+                    help="dimensions to run (default 2,3)")
+    ap.add_argument("--variant", action="append", choices=list(VARIANTS), default=None,
+                    help="a variant to run (repeatable; default: all)")
     args = ap.parse_args(argv)
     if not args.duration > 0:
         ap.error(f"--duration must be > 0, got {args.duration}")
@@ -70,7 +81,7 @@ def main(argv=None) -> int:
           "(95 % Wilson) | outcomes of the accepted |")
     print("|---|---|---|---|---|---|---|---|")
     with tempfile.TemporaryDirectory() as tmp:
-        for dim in (2, 3):
+        for dim in [int(d) for d in args.dims.split(",")]:
             for size in LAYER2_SIZES[dim]:
                 try:
                     text = generate(args.n, dim, 1, "random", 1, BASES[dim], n_layer2=size)
@@ -80,7 +91,8 @@ def main(argv=None) -> int:
                     continue
                 base = parse_scenario(text, f"layer2_{size}")
                 for level in args.levels:
-                    for name, sets in VARIANTS.items():
+                    for name in args.variant or VARIANTS:
+                        sets = VARIANTS[name]
                         sc = apply_overrides(base, [*sets, "initial.layer2_rotate=true",
                                                     f"initial.layer2_perturb={level}"])
                         refused, outcomes = defaultdict(int), defaultdict(int)

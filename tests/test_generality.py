@@ -312,3 +312,37 @@ def test_detection_flags_both_agents_of_the_identifying_scenario(tmp_path):
     assert sorted(flags) == [0, 1] and all(d["malicious"] for d in flags.values())
     assert all(d["t_s"] <= 0.2 and d["layer2"] for d in flags.values())
     assert summary["detect"]["false_positives"] == 0
+
+
+SLOW_GAMMA = "estimator.gamma_diag=[0.001, 0.001, 1000.0]"
+
+
+def test_the_estimators_gain_sets_how_far_the_cage_propels_the_swarm(tmp_path):
+    """The runaway layout above with Gamma_k / 100: the estimator's first term no longer
+    drives k_hat_v to about -10 within a fraction of a second, (b3)'s feed-forward does not
+    make Layer 2 track the malicious agent's velocity many times over, and the swarm keeps
+    its speed with the paper's regular cage (no other remedy)."""
+    sc = apply_overrides(_generated(30, layer2_perturb=0.2), [SLOW_GAMMA])
+    summary, _ = execute(sc, RunOptions(duration_s=20.0, seed=2, record=False,
+                                        out_dir=tmp_path / "run"))
+    assert 0.9 < summary["final"]["group_speed_ratio"] < 1.1
+    assert summary["final"]["containment_error_m"] < 0.5
+    assert summary["estimate"]["k_hat"][0] > -2.0
+
+
+def test_a_3d_layer2_of_seven_holds_with_the_slower_estimator(tmp_path):
+    """A 20-UAV 3-D swarm, Layer 2 the balanced set of 7 turned and 10 % off (seed 2), the
+    cage held at its start and sat-sampled: with paper_13uav_3d's Gamma_k it diverges within
+    0.2 s (k_hat_v -> -31), with Gamma_k / 100 it is contained at the swarm's speed."""
+    text = generate(20, dim=3, layout="random", seed=1,
+                    base_scenario_path=SCENARIOS / "paper_13uav_3d.toml", n_layer2=7)
+    sc = apply_overrides(parse_scenario(text, "layer2_7"),
+                         ['layer2.shape="start"', 'layer3.switch="sat-sampled"',
+                          "initial.layer2_rotate=true", "initial.layer2_perturb=0.1"])
+    fast, _ = execute(sc, RunOptions(duration_s=1.0, seed=2, record=False,
+                                     out_dir=tmp_path / "a"))
+    assert fast["outcome"] == "diverged"
+    slow, _ = execute(apply_overrides(sc, [SLOW_GAMMA]),
+                      RunOptions(duration_s=30.0, seed=2, record=False, out_dir=tmp_path / "b"))
+    assert slow["outcome"] == "contained"
+    assert 0.9 < slow["final"]["group_speed_ratio"] < 1.1
