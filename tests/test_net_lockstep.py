@@ -176,3 +176,33 @@ def test_udp_refuses_a_scenario_changed_after_loading(tmp_path):
     with pytest.raises(ScenarioError, match="differs from its file"):
         execute(sc, RunOptions(out_dir=tmp_path, duration_s=0.1, transport="udp",
                                net={"base_port": free_base_port(sc.n)}, record=False))
+
+
+def test_udp_with_set_runs_the_changed_scenario_and_equals_inproc(tmp_path):
+    """``cosim run SCENARIO --transport udp --set ...``: the processes load the scenario as it
+    runs (DIR/net/scenario.toml, overrides applied) and the lock-stepped run equals the
+    in-process run with the same --set to the bit; without the --set it ends elsewhere."""
+    import tomllib  # noqa: PLC0415
+
+    from cosim.cli import main  # noqa: PLC0415
+
+    scenario = str(SCENARIOS / "paper_13uav.toml")
+    common = ["run", scenario, "--duration", "0.4", "--no-record", "--no-report", "--quiet"]
+    override = ["--set", "layer2.kappa_v=1.5"]
+    base = free_base_port(13)
+    assert main([*common, *override, "--out", str(tmp_path / "inproc")]) == 0
+    assert main([*common, *override, "--out", str(tmp_path / "udp"), "--transport", "udp",
+                 "--base-port", str(base)]) == 0
+    assert main([*common, "--out", str(tmp_path / "plain")]) == 0
+    ref, udp, plain = (json.loads((tmp_path / d / "summary.json").read_text())
+                       for d in ("inproc", "udp", "plain"))
+    assert udp["transport"] == "udp" and udp["overrides"] == ref["overrides"] == \
+        ["layer2.kappa_v=1.5"]
+    loaded = tomllib.loads((tmp_path / "udp" / "net" / "scenario.toml").read_text())
+    assert loaded["layer2"]["kappa_v"] == 1.5
+    assert set(udp["counters"]["net"]["exit_codes"].values()) == {0}
+    assert udp["final"]["positions_m"] == ref["final"]["positions_m"]
+    assert udp["final"]["velocities_mps"] == ref["final"]["velocities_mps"]
+    assert udp["estimate"]["k_hat"] == ref["estimate"]["k_hat"]
+    # the override took effect: kappa_v 6 -> 1.5 moves Layer 2 elsewhere
+    assert plain["final"]["positions_m"] != ref["final"]["positions_m"]

@@ -82,6 +82,7 @@ temporary file, deleted at the end), the router holds all N.
 from __future__ import annotations
 
 import json
+import logging
 import time
 from pathlib import Path
 
@@ -105,10 +106,14 @@ from .viewer import ViewerOut
 
 __all__ = ["NetOptions", "RemoteController", "RemoteSwarmPlant", "UdpSwarm", "start_swarm"]
 
+log = logging.getLogger(__name__)
 
-def _check_setup(sc, dt: float) -> str:
-    """The scenario file the processes load (refused: a period not of whole ms, a scenario
-    that is not its file)."""
+
+def _check_setup(sc, dt: float, net_dir: Path) -> str:
+    """The scenario file the processes load: the scenario's own, or with ``--set`` overrides
+    ``net_dir/scenario.toml`` (the scenario as it runs, :meth:`Scenario.resolved_toml`).
+    Refused: a period not of whole ms, a scenario that is not its file with its overrides
+    (changed in memory after loading), a written file that does not load back the same."""
     period_us = round(dt * 1e6)
     if abs(period_us - dt * 1e6) > 1e-6 or period_us % 1000:
         raise ScenarioError(f"--transport udp needs a control period of whole ms "
@@ -118,15 +123,25 @@ def _check_setup(sc, dt: float) -> str:
                             f"can load, got {sc.path!r}")
     from cosim.config.scenario import apply_overrides, load_scenario
 
-    path = str(Path(sc.path).resolve())
+    path = Path(sc.path).resolve()
     on_file = load_scenario(path)
-    if sc.overrides:  # [net.impair] only (cosim.run): given to the processes with --impair
+    if sc.overrides:
         on_file = apply_overrides(on_file, sc.overrides)
     if on_file.sections != sc.sections:
         raise ScenarioError(f"--transport udp: the scenario differs from its file "
                             f"{sc.path} (changed after loading?); the processes load the "
                             f"file, so write the changed scenario to a file first")
-    return path
+    if not sc.overrides:
+        return str(path)
+    net_dir.mkdir(parents=True, exist_ok=True)
+    resolved = net_dir / "scenario.toml"   # what the processes load (as a sweep's runs do)
+    resolved.write_text(sc.resolved_toml())
+    if load_scenario(resolved).sections != sc.sections:   # the TOML writer's round trip
+        raise ScenarioError(f"--transport udp: {resolved} does not load back as the scenario "
+                            "with its overrides")
+    log.info("udp: the processes load %s (%s with %s)", resolved, sc.path,
+             " ".join(sc.overrides))
+    return str(resolved.resolve())
 
 
 class UdpSwarm:
@@ -148,12 +163,12 @@ class UdpSwarm:
         self.alt_origin_m = (float(sc["initial"]["altitude_m"])
                              if "alt_m" in self.wire_extras and self.dim == 3 else 0.0)
         self.clock = get_clock(net.clock)
-        self.scenario_file = _check_setup(sc, dt)
+        self.out, self.net_dir = out, out / "net"
+        self.scenario_file = _check_setup(sc, dt, self.net_dir)
         self.ports = Ports(int(net.base_port), self.n, net.host,
                            hosts_tuple(net.plant_hosts, self.n, "plant hosts"),
                            hosts_tuple(net.controller_hosts, self.n, "controller hosts"))
         self.ports.check()
-        self.out, self.net_dir = out, out / "net"
         self.net_dir.mkdir(parents=True, exist_ok=True)
         self.k = 0
         self.cur = None

@@ -237,10 +237,6 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
     if impair and not transport.networked:
         raise ScenarioError("--impair / --set net.impair: the network impairment is for "
                             "--transport udp only")
-    if transport.networked and len(impair) < len(sc.overrides):
-        # [net.impair] reaches the processes on their command line (cosim.net.supervisor)
-        raise ScenarioError("--set with --transport udp: the plant and controller processes "
-                            "load the scenario file; write the changed scenario to a file")
     return _Plan(plant_kind, controller, seed, duration,
                  Path(opts.out_dir or default_out_dir(sc, opts)), rate,
                  int(round(duration * rate)), rate // sc["sim"]["output_rate_hz"], delay)
