@@ -107,7 +107,7 @@ def _cli(monkeypatch, argv):
 def test_cli_writes_the_file_with_the_command_in_its_header(monkeypatch, tmp_path):
     out = tmp_path / "swarm_30.toml"
     argv = ["generate", "--n", "30", "--layout", "ring", "--seed", "2", "--from", str(PAPER),
-            "--out", str(out)]
+            "--write", str(out)]
     assert _cli(monkeypatch, argv) == 0
     text = out.read_text()
     first = text.splitlines()[0]
@@ -119,16 +119,16 @@ def test_cli_writes_the_file_with_the_command_in_its_header(monkeypatch, tmp_pat
 
 def test_cli_notes_the_mavlink_limit_above_255(monkeypatch, tmp_path, capsys):
     out = tmp_path / "big.toml"
-    assert _cli(monkeypatch, ["generate", "--n", "300", "--out", str(out)]) == 0
+    assert _cli(monkeypatch, ["generate", "--n", "300", "--write", str(out)]) == 0
     assert load_scenario(out).n == 300
     assert "255" in capsys.readouterr().err
 
 
 def test_the_default_base_is_found_outside_the_repository(monkeypatch, tmp_path):
-    """`cosim generate --n N --out F` from another directory: the default base (the
+    """`cosim generate --n N --write F` from another directory: the default base (the
     paper's scenario) is the repository's, not a missing file in the current directory."""
     monkeypatch.chdir(tmp_path)
-    assert _cli(monkeypatch, ["generate", "--n", "20", "--out", "g.toml"]) == 0
+    assert _cli(monkeypatch, ["generate", "--n", "20", "--write", "g.toml"]) == 0
     text = (tmp_path / "g.toml").read_text()
     assert f"copied from {PAPER.resolve()}" in text
     assert load_scenario(tmp_path / "g.toml").n == 20
@@ -156,8 +156,8 @@ def test_the_default_base_is_found_outside_the_repository(monkeypatch, tmp_path)
 def test_bad_input_is_one_line_exit_2_and_nothing_written(monkeypatch, tmp_path, capsys,
                                                           extra, words):
     out = tmp_path / "x.toml"
-    argv = ["generate", "--n", "20", "--out", str(out)]
-    argv = argv + extra if extra[0] != "--n" else ["generate", *extra, "--out", str(out)]
+    argv = ["generate", "--n", "20", "--write", str(out)]
+    argv = argv + extra if extra[0] != "--n" else ["generate", *extra, "--write", str(out)]
     assert _cli(monkeypatch, argv) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and words in err, err
@@ -225,21 +225,21 @@ def test_a_3d_aircraft_base_with_climb_damping_generates_3d_aircraft_swarms():
 
 def test_unwritable_out_is_refused(monkeypatch, tmp_path, capsys):
     missing = tmp_path / "no_dir" / "x.toml"
-    assert _cli(monkeypatch, ["generate", "--n", "20", "--out", str(missing)]) == 2
+    assert _cli(monkeypatch, ["generate", "--n", "20", "--write", str(missing)]) == 2
     assert "does not exist" in capsys.readouterr().err
-    assert _cli(monkeypatch, ["generate", "--n", "20", "--out", str(tmp_path)]) == 2
+    assert _cli(monkeypatch, ["generate", "--n", "20", "--write", str(tmp_path)]) == 2
     assert "is a directory" in capsys.readouterr().err
     assert list(tmp_path.iterdir()) == []
 
 
 def test_an_out_in_a_file_is_refused_even_as_root(monkeypatch, tmp_path, capsys):
-    """A file where --out's directory should be: nobody can create a file in it, root
+    """A file where --write's directory should be: nobody can create a file in it, root
     included (as CI runs, where the read-only directory below is writable): one line that
     says what is wrong, exit 2, the file untouched and nothing else created."""
     blocker = tmp_path / "runs"
     blocker.write_text("keep\n")
     out = blocker / "x.toml"
-    assert _cli(monkeypatch, ["generate", "--n", "20", "--out", str(out)]) == 2
+    assert _cli(monkeypatch, ["generate", "--n", "20", "--write", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and f"{blocker} is not a directory" in err, err
     assert blocker.read_text() == "keep\n" and list(tmp_path.iterdir()) == [blocker]
@@ -252,7 +252,7 @@ def test_read_only_out_is_refused(monkeypatch, tmp_path, capsys):
     try:
         if os.access(ro, os.W_OK):  # root writes anywhere
             pytest.skip("running as root: a read-only directory is writable")
-        assert _cli(monkeypatch, ["generate", "--n", "20", "--out", str(ro / "x.toml")]) == 2
+        assert _cli(monkeypatch, ["generate", "--n", "20", "--write", str(ro / "x.toml")]) == 2
         assert "not writable" in capsys.readouterr().err
     finally:
         ro.chmod(0o700)

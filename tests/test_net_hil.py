@@ -89,8 +89,9 @@ def _plant_and_board(scenario, tmp_path, fallback_ms: int):
     report = tmp_path / "plant0.json"
     plant = subprocess.Popen(
         [sys.executable, "-m", "cosim", "plant", str(scenario), "--id", "0", "--port",
-         str(port), "--output", "common", "--key-file", str(key_file), "--report", str(report),
-         "--fallback-ms", str(fallback_ms)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+         str(port), "--output", "common", "--key-file", str(key_file), "--summary-json",
+         str(report), "--fallback-ms", str(fallback_ms)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     board_py = tmp_path / "board.py"
     board_py.write_text(BOARD)
     return plant, port, key, report, board_py
@@ -150,7 +151,7 @@ def test_an_external_controller_started_by_hand_joins_the_lock_step(scenario_50h
         assert run.returncode == 0, err
         # the end of the run reaches the external process too (a signed COMMAND_LONG)
         assert board.wait(timeout=60) == 0
-        rep = json.loads(Path(cmd[cmd.index("--report") + 1]).read_text())
+        rep = json.loads(Path(cmd[cmd.index("--summary-json") + 1]).read_text())
         assert rep["exit"] == "ended", rep
     finally:
         if board is not None:

@@ -1,4 +1,4 @@
-"""docs/scenario.md is what the schema gives (`cosim keys --out docs/scenario.md`)."""
+"""docs/scenario.md is what the schema gives (`cosim keys --write docs/scenario.md`)."""
 from pathlib import Path
 
 from cosim.cli import main
@@ -13,7 +13,7 @@ def test_every_scenario_key_has_a_meaning():
 
 def test_docs_scenario_md_is_not_stale():
     assert DOC.read_text() == reference_text(), \
-        "docs/scenario.md is stale: run `cosim keys --out docs/scenario.md`"
+        "docs/scenario.md is stale: run `cosim keys --write docs/scenario.md`"
 
 
 def test_cosim_keys_check_exits_1_on_a_stale_file(tmp_path, capsys):

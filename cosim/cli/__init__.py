@@ -18,7 +18,9 @@ from pathlib import Path
 
 from controllers.registry import law_names
 
-from cosim.errors import EXIT_INTERRUPTED, RunAborted, ScenarioError, SimulationError, interruption
+from cosim.cli.common import (EXIT_BAD_INPUT, EXIT_CODES, EXIT_FAILED, EXIT_INTERRUPTED,
+                              add_verbosity, configure_logging, verbosity_level)
+from cosim.errors import RunAborted, ScenarioError, SimulationError, interruption
 from cosim.plants.registry import plant_names
 from cosim.config.scenario import RegistryNames
 from cosim.run.transports import transport_names
@@ -43,7 +45,6 @@ def _add_run(sub) -> None:
                         "UAV over MAVLink 2 (options below, cosim.net)")
     p.add_argument("--allow-assumption-violations", action="store_true",
                    help="run an initial state that violates Assumptions 2-4 (for studies)")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.add_argument("--no-record", action="store_true",
                    help="do not write DIR/recording.rrd (the rerun recording)")
     p.add_argument("--no-report", action="store_true",
@@ -178,7 +179,6 @@ def _add_rerun(sub) -> None:
     p.add_argument("run_dir", type=Path, metavar="DIR", help="a run directory (cosim run --out)")
     p.add_argument("--out", type=Path, metavar="DIR2",
                    help="output directory (default DIR-rerun, next to DIR)")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p.add_argument("--no-record", action="store_true",
                    help="do not write DIR2/recording.rrd (the rerun recording)")
     p.add_argument("--no-report", action="store_true",
@@ -223,7 +223,8 @@ def _execute_and_print(sc, opts, args) -> int:
     opts.record = not args.no_record
     opts.report = not args.no_report
     duration = sc["scenario"]["duration_s"] if opts.duration_s is None else opts.duration_s
-    opts.progress = make_progress(duration, sc.name, sc["outcome"], quiet=args.quiet)
+    opts.progress = make_progress(duration, sc.name, sc["outcome"], quiet=args.quiet,
+                                  stream=sys.stderr)
     try:   # signals: cosim.run.execute handles them (the loop stops at its next sample)
         summary, code = execute(sc, opts)
     finally:
@@ -258,31 +259,58 @@ class _Version(argparse.Action):
         parser.exit()
 
 
-def main(argv=None) -> int:
-    os.environ.setdefault("JSBSIM_DEBUG", "0")
-    # a process started in the background inherits SIGINT ignored: Ctrl-C must still work
-    try:
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-    except ValueError:  # not the main thread (main() called from a worker)
-        pass
+#: commands that handle SIGTERM themselves as their normal stop (cosim.net.common.run_node)
+OWN_SIGTERM = ("plant", "controller")
+
+
+def _parser() -> tuple[argparse.ArgumentParser, dict]:
+    """The ``cosim`` parser (every command with ``-v``/``-q``) and {command: handler}."""
+    import importlib
+
     parser = argparse.ArgumentParser(
-        prog="cosim", description="Flocking against a malicious agent: co-simulation.")
+        prog="cosim", description="Flocking against a malicious agent: co-simulation.",
+        epilog="Exit codes (every command): " + "; ".join(
+            f"{code} {what.split(':')[0]}" for code, what in EXIT_CODES.items()))
     parser.add_argument("--version", action=_Version, nargs=0,
                         help="print the version of cosim (and the checkout's commit) and exit")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_run(sub)
     _add_rerun(sub)
     handlers = {"run": _cmd_run, "rerun": _cmd_rerun}
-    import importlib
-
     for name in SUBCOMMAND_MODULES:
         handlers.update(importlib.import_module(name).add_parsers(sub))
+    for p in sub.choices.values():
+        add_verbosity(p)
+    return parser, handlers
+
+
+def _sigterm(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+def main(argv=None) -> int:
+    """``cosim``: parse ``argv``, set up logging, run the command; its exit code
+    (:data:`cosim.cli.common.EXIT_CODES`)."""
+    os.environ.setdefault("JSBSIM_DEBUG", "0")
+    # a process started in the background inherits SIGINT ignored: Ctrl-C must still work
+    try:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    except ValueError:  # not the main thread (main() called from a worker)
+        pass
+    parser, handlers = _parser()
     args = parser.parse_args(argv)
+    configure_logging(verbosity_level(args))
+    old_term = None
+    if args.command not in OWN_SIGTERM:   # SIGTERM ends a command as Ctrl-C does: 130
+        try:
+            old_term = signal.signal(signal.SIGTERM, _sigterm)
+        except ValueError:
+            pass
     try:
         return handlers[args.command](args)
     except (ScenarioError, SimulationError) as exc:
         print(f"cosim: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     except RunAborted as exc:
         print(f"cosim: {exc}: the recording and figures were abandoned; summary.json and the "
               "telemetry are kept", file=sys.stderr)
@@ -296,7 +324,10 @@ def main(argv=None) -> int:
         # the reader of stdout went away (`cosim run ... | head`): what the run wrote is
         # kept; no traceback, and none from the flush at exit either
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 1
+        return EXIT_FAILED
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":

@@ -1,20 +1,24 @@
-"""``cosim generate --n N ... --out FILE.toml``: write a generated scenario (cosim.config.generate).
+"""``cosim generate --n N ... --write FILE.toml``: a generated scenario (cosim.config.generate).
 
 Nothing is written unless the scenario passes its checks; a bad argument is one line on
 stderr and exit 2.
 """
 from __future__ import annotations
 
+import logging
 import os
 import shlex
 import sys
 import tempfile
 from pathlib import Path
 
+from cosim.cli.common import add_renamed
 from cosim.errors import ScenarioError
 from cosim.config.generate import DEFAULT_BASE, LAYOUTS, MAVLINK_MAX_N, default_command, generate
 
 __all__ = ["add_parsers", "cmd_generate"]
+
+log = logging.getLogger(__name__)
 
 
 def add_parsers(sub) -> dict:
@@ -52,21 +56,22 @@ def add_parsers(sub) -> dict:
     p.add_argument("--rotate", action="store_true",
                    help="turn Layer 2 about the malicious agent at random "
                         "([initial].layer2_rotate, seeded by the run's seed)")
-    p.add_argument("--out", type=Path, required=True, metavar="FILE.toml",
-                   help="the scenario file to write")
+    p.add_argument("--write", dest="out", type=Path, metavar="FILE.toml",
+                   help="the scenario file to write (required)")
+    add_renamed(p, "--out", "--write", "out", type=Path)
     return {"generate": cmd_generate}
 
 
 def _check_out(out: Path) -> None:
     parent = out.parent if str(out.parent) else Path(".")
     if out.is_dir():
-        raise ScenarioError(f"--out {out}: is a directory")
+        raise ScenarioError(f"--write {out}: is a directory")
     if not parent.is_dir():
         why = f"{parent} is not a directory" if parent.exists() else \
             f"directory {parent} does not exist"
-        raise ScenarioError(f"--out {out}: {why}")
+        raise ScenarioError(f"--write {out}: {why}")
     if not os.access(parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
-        raise ScenarioError(f"--out {out}: not writable")
+        raise ScenarioError(f"--write {out}: not writable")
 
 
 def _write(out: Path, text: str) -> None:
@@ -75,18 +80,20 @@ def _write(out: Path, text: str) -> None:
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=parent)
     except OSError as exc:
-        raise ScenarioError(f"--out {out}: cannot write: {exc.strerror}") from None
+        raise ScenarioError(f"--write {out}: cannot write: {exc.strerror}") from None
     try:
         with os.fdopen(fd, "w") as f:
             f.write(text)
         os.replace(tmp, out)
     except OSError as exc:
         Path(tmp).unlink(missing_ok=True)
-        raise ScenarioError(f"--out {out}: cannot write: {exc.strerror}") from None
+        raise ScenarioError(f"--write {out}: cannot write: {exc.strerror}") from None
 
 
 def cmd_generate(args, argv: list[str] | None = None) -> int:
     """Handler of ``cosim generate``; raises ScenarioError (the CLI prints it, exit 2)."""
+    if args.out is None:
+        raise ScenarioError("--write FILE.toml: the scenario file to write is required")
     _check_out(args.out)
     if args.base == DEFAULT_BASE and not Path(args.base).is_file():
         # outside the repository: the default base is the repository's own (editable install)
@@ -109,6 +116,6 @@ def cmd_generate(args, argv: list[str] | None = None) -> int:
                     rotate=args.rotate)
     _write(args.out, text)
     if args.n > MAVLINK_MAX_N:
-        print(f"cosim generate: note: {args.n} UAVs run in process only; --transport udp "
-              f"needs N <= {MAVLINK_MAX_N} (MAVLink system ids)", file=sys.stderr)
+        log.warning(f"cosim generate: note: {args.n} UAVs run in process only; --transport "
+                    f"udp needs N <= {MAVLINK_MAX_N} (MAVLink system ids)")
     return 0

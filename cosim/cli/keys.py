@@ -1,9 +1,11 @@
-"""``cosim keys [--out FILE | --check FILE]``: the reference of every scenario key."""
+"""``cosim keys [--write FILE | --check FILE]``: the reference of every scenario key."""
 from __future__ import annotations
 
 import argparse
 import sys
 from pathlib import Path
+
+from cosim.cli.common import add_renamed
 
 __all__ = ["add_parsers"]
 
@@ -19,7 +21,7 @@ def _cmd_keys(args: argparse.Namespace) -> int:
             print(f"cosim: cannot read {args.check}: {exc.strerror}", file=sys.stderr)
             return 2
         if have != text:
-            print(f"cosim: {args.check} is stale: run `cosim keys --out {args.check}`",
+            print(f"cosim: {args.check} is stale: run `cosim keys --write {args.check}`",
                   file=sys.stderr)
             return 1
         return 0
@@ -35,7 +37,8 @@ def add_parsers(sub) -> dict:
                        description="Print the reference of every scenario key, written "
                                    "from the schema (docs/scenario.md).")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--out", type=Path, metavar="FILE", help="write it to FILE")
+    g.add_argument("--write", dest="out", type=Path, metavar="FILE", help="write it to FILE")
+    add_renamed(p, "--out", "--write", "out", type=Path)
     g.add_argument("--check", type=Path, metavar="FILE",
                    help="exit 1 when FILE is not what the schema gives")
     return {"keys": _cmd_keys}

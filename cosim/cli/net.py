@@ -13,6 +13,7 @@ from typing import NoReturn
 
 from controllers.registry import law_names
 
+from cosim.cli.common import add_renamed
 from cosim.net.options import CLOCK_NAMES, net_default
 from cosim.plants.registry import plant_names
 from cosim.config.scenario import RegistryNames
@@ -67,11 +68,14 @@ def _add_uav_args(p) -> None:
     p.add_argument("scenario", help="scenario TOML file")
     p.add_argument("--id", type=int, required=True, metavar="I", help="UAV index (0-based)")
     p.add_argument("--seed", type=int, help="seed of the initial state (default: scenario's)")
-    p.add_argument("--host", help="address to bind (default: the scenario's [net], else "
-                                  "127.0.0.1)")
+    p.add_argument("--bind", metavar="ADDR", help="address to listen on (default: the "
+                                                  "scenario's [net], else 127.0.0.1)")
+    add_renamed(p, "--host", "--bind", "bind")
     p.add_argument("--key-file", help="this UAV's signing key file (default: $COSIM_MAVLINK_KEY)")
     p.add_argument("--no-signing", action="store_true", help="sign nothing, check nothing")
-    p.add_argument("--report", help="write a JSON report here on exit")
+    p.add_argument("--summary-json", metavar="FILE",
+                   help="write this process's JSON report (its counters) to FILE on exit")
+    add_renamed(p, "--report", "--summary-json", "summary_json")
     p.add_argument("--allow-assumption-violations", action="store_true")
     p.add_argument("--impair", metavar="KEY=V[,...]",
                    help="impair what this process sends (the run's whole [net.impair] as "

@@ -15,7 +15,6 @@ def add_parsers(sub) -> dict:
                                    "the last sample the run flushed). Then cosim report, "
                                    "record and replay read DIR like any run.")
     p.add_argument("run_dir", type=Path, metavar="DIR", help="the run directory of a killed run")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     return {"recover": cmd_recover}
 
 

@@ -14,6 +14,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from cosim.cli.common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_MISSING, EXIT_OK
+
 __all__ = ["add_parsers", "cmd_record", "cmd_report", "cmd_replay", "find_viewer"]
 
 INSTALL_HINT = ("the rerun viewer is not installed: pip install rerun-sdk==0.41.* (it ships "
@@ -27,7 +29,6 @@ def add_parsers(sub) -> dict:
     p.add_argument("--compare", type=Path, metavar="DIR2",
                    help="a second run (e.g. the conventional baseline): also write "
                         "DIR/comparison_<DIR2 name>.png")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     p = sub.add_parser("replay", help="open a run's recording.rrd in the rerun viewer",
                        description="Open DIR/recording.rrd in the rerun viewer; with --web, "
                                    "serve rerun's web viewer with it to a browser (a host "
@@ -48,7 +49,6 @@ def add_parsers(sub) -> dict:
                                    "whose recording was lost): the recording the run itself "
                                    "writes. An existing recording.rrd is replaced.")
     p.add_argument("run_dir", type=Path, metavar="DIR", help="a run directory (cosim run --out)")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
     return {"report": cmd_report, "replay": cmd_replay, "record": cmd_record}
 
 
@@ -65,7 +65,7 @@ def cmd_record(args) -> int:
     except ImportError as exc:
         print(f"cosim record: the rerun SDK is not installed ({exc}): pip install "
               "rerun-sdk==0.41.*", file=sys.stderr)
-        return 2
+        return EXIT_MISSING
     if not args.quiet:
         print(path)
     return 0
@@ -122,19 +122,22 @@ def cmd_replay(args) -> int:
     viewer = find_viewer()
     if viewer is None:
         print(f"cosim replay: {INSTALL_HINT}", file=sys.stderr)
-        return 3
+        return EXIT_MISSING
     if getattr(args, "web", False):
         return _serve_web(viewer, rrd, args)
     try:
         code = subprocess.call([viewer, str(rrd)])
     except OSError as exc:
         print(f"cosim replay: could not start {viewer}: {exc}; {INSTALL_HINT}", file=sys.stderr)
-        return 3
+        return EXIT_MISSING
     if code and sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
                                                           or os.environ.get("WAYLAND_DISPLAY")):
-        print(f"cosim replay: no display here (DISPLAY is not set); serve it to a browser "
-              f"instead: cosim replay {args.run_dir} --web", file=sys.stderr)
-    return code
+        print(f"cosim replay: the viewer exited with code {code}: no display here (DISPLAY "
+              f"is not set); serve it to a browser instead: cosim replay {args.run_dir} --web",
+              file=sys.stderr)
+    elif code:
+        print(f"cosim replay: the viewer exited with code {code}", file=sys.stderr)
+    return EXIT_FAILED if code else EXIT_OK
 
 
 class _Stop(Exception):
@@ -154,7 +157,7 @@ def _serve_web(viewer: str, rrd: Path, args) -> int:
 
     The viewer runs in its own session (a terminal's Ctrl-C reaches this process
     only), and is stopped here: SIGINT, then SIGTERM, then SIGKILL, each given a
-    few seconds. Exit 130 after Ctrl-C, 143 after SIGTERM, else the viewer's code.
+    few seconds. Exit 130 after Ctrl-C or SIGTERM, 1 if the viewer failed, else 0.
     """
     import signal
     import socket
@@ -167,7 +170,7 @@ def _serve_web(viewer: str, rrd: Path, args) -> int:
         proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, start_new_session=True)
     except OSError as exc:
         print(f"cosim replay: could not start {viewer}: {exc}; {INSTALL_HINT}", file=sys.stderr)
-        return 3
+        return EXIT_MISSING
     url = web_url(host, args.port, args.data_port)
     print(f"cosim replay: serving {rrd} in rerun's web viewer at\n  {url}\n  (ports "
           f"{args.port} and {args.data_port} on {args.bind}; Ctrl-C stops it)", flush=True)
@@ -178,8 +181,8 @@ def _serve_web(viewer: str, rrd: Path, args) -> int:
     old_int, old_term = signal.getsignal(signal.SIGINT), signal.signal(signal.SIGTERM, on_term)
     try:
         code = proc.wait()
-    except (KeyboardInterrupt, _Stop) as exc:
-        code = 143 if isinstance(exc, _Stop) else 130
+    except (KeyboardInterrupt, _Stop):
+        code = EXIT_INTERRUPTED
         for sig in (signal.SIGINT, signal.SIGTERM):       # a second signal: still stop cleanly
             signal.signal(sig, signal.SIG_IGN)
         for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
@@ -197,4 +200,4 @@ def _serve_web(viewer: str, rrd: Path, args) -> int:
     if code:
         print(f"cosim replay: the web viewer exited with code {code} (is port {args.port} or "
               f"{args.data_port} in use? try --port/--data-port)", file=sys.stderr)
-    return code
+    return EXIT_FAILED if code else EXIT_OK

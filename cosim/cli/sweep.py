@@ -21,6 +21,7 @@ import signal
 import sys
 from pathlib import Path
 
+from cosim.cli.common import add_verbosity, configure_logging, verbosity_level
 from cosim.errors import ScenarioError
 
 __all__ = ["add_parser", "add_parsers", "main"]
@@ -33,6 +34,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         description="Run every run of a study file on a Dask cluster (local by default) "
                     "and write results.parquet, study.md and study.png.")
     _arguments(p)
+    add_verbosity(p)
     p.set_defaults(handler=main)
     return p
 
@@ -53,7 +55,6 @@ def _arguments(p: argparse.ArgumentParser) -> None:
                    help="submit to an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
     p.add_argument("--resume", action="store_true",
                    help="skip the runs whose summary in DIR is already complete")
-    p.add_argument("--quiet", action="store_true", help="print nothing but errors")
 
 
 def _sigterm(signum, frame):
@@ -112,7 +113,10 @@ def _argv(args) -> list[str]:
 def _standalone(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="cosim sweep", description=__doc__.split("\n")[0])
     _arguments(parser)
-    return main(parser.parse_args(argv))
+    add_verbosity(parser)
+    args = parser.parse_args(argv)
+    configure_logging(verbosity_level(args))
+    return main(args)
 
 
 if __name__ == "__main__":

@@ -562,7 +562,7 @@ def default_command(n, dim, malicious, layout, seed, base_scenario_path, spacing
         cmd += f" --perturb {perturb:g}"
     if rotate:
         cmd += " --rotate"
-    return cmd + (f" --out {out}" if out else "")
+    return cmd + (f" --write {out}" if out else "")
 
 
 def generate(n: int, dim: int = 2, malicious: int = 1, layout: str = "lattice",

@@ -1,6 +1,6 @@
 """docs/scenario.md, the reference of every scenario key, written from the schema.
 
-``cosim keys`` prints it, ``cosim keys --out docs/scenario.md`` writes it and
+``cosim keys`` prints it, ``cosim keys --write docs/scenario.md`` writes it and
 ``cosim keys --check docs/scenario.md`` exits 1 when the file is not what the schema
 gives (tests/test_scenario_reference.py runs that check). Each key's type, default,
 allowed values and range come from its :class:`~cosim.config.scenario.Key`; its meaning from
@@ -220,7 +220,7 @@ def reference_text() -> str:
     if missing:
         raise KeyError(f"scenario keys without a meaning in MEANING: {', '.join(missing)}")
     lines = ["# Scenario keys", "",
-             "<!-- written by `cosim keys --out docs/scenario.md` from the schema; do not "
+             "<!-- written by `cosim keys --write docs/scenario.md` from the schema; do not "
              "edit by hand -->", "",
              "A scenario is a TOML file of the sections below. Every key is checked on load "
              "(and every `--set`): an unknown section or key, a wrong type or a value out "

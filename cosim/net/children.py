@@ -7,6 +7,7 @@ either way, and the same handle (:class:`ForkedProcess` answers as ``subprocess.
 """
 from __future__ import annotations
 
+import logging
 import contextlib
 import json
 import os
@@ -21,6 +22,8 @@ from pathlib import Path
 from cosim.errors import SimulationError
 
 __all__ = ["Children", "ForkServer", "ForkedProcess"]
+
+log = logging.getLogger(__name__)
 
 #: the fork server's module (run with ``python -m``; it lives with the command line)
 FORKSERVER_MODULE = "cosim.cli.forkserver"
@@ -201,19 +204,18 @@ class Children:
         if name in self.external:
             cmd = " ".join(shlex.quote(a) for a in [sys.executable, "-m", "cosim", *argv])
             self.external_cmds[name] = cmd
-            print(f"cosim: udp: waiting for external {name}; start it with:\n  {cmd}",
-                  file=sys.stderr, flush=True)
+            log.warning("cosim: udp: waiting for external %s; start it with:\n  %s", name, cmd)
             return
         if self.server is not None:
             with _signals_deferred():  # a child started is a child registered
                 self.procs[name] = self.server.spawn(name, argv, env,
                                                      self.log_dir / f"{name}.log")
             return
-        log = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop()
-        self._logs.append(log)
+        out = open(self.log_dir / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop()
+        self._logs.append(out)
         with _signals_deferred():  # a child started is a child registered (stopped later)
             self.procs[name] = subprocess.Popen(
-                [sys.executable, "-m", "cosim", *argv], stdin=subprocess.DEVNULL, stdout=log,
+                [sys.executable, "-m", "cosim", *argv], stdin=subprocess.DEVNULL, stdout=out,
                 stderr=subprocess.STDOUT, env=env, start_new_session=True)
 
     def newly_exited(self) -> list[tuple[str, int]]:

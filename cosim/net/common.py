@@ -18,11 +18,11 @@ component 190 (a ground station: it records and relays, it flies nothing).
 """
 from __future__ import annotations
 
+import logging
 import json
 import math
 import os
 import signal
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -58,6 +58,8 @@ __all__ = [
     "uav_setup",
     "write_report",
 ]
+
+log = logging.getLogger(__name__)
 
 HOST = net_default("host")
 DEFAULT_BASE_PORT = net_default("base_port")
@@ -281,7 +283,8 @@ def sigterm_exits() -> None:
 
 
 def stderr(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+    """An error of a plant or controller process, on its stderr (its log under cosim run)."""
+    log.error(msg)
 
 
 def run_node(label: str, make, run, close) -> int:

@@ -80,7 +80,7 @@ class ControllerNode:
         # The command line, else the scenario's [net] (loopback defaults without one; the
         # port only with one, else any free port).
         host, port = u.ports.controller(self.i)
-        host = args.host or host
+        host = args.bind or host
         port = args.port if args.port is not None else (port if u.net else 0)
         self.router = parse_addr(args.router) if args.router else u.ports.router
         plant = parse_addr(args.plant_addr) if args.plant_addr else u.ports.plant(self.i)
@@ -97,7 +97,7 @@ class ControllerNode:
         # (cosim.net.plant_proc), so no copy is sent (cosim run passes --no-router-copy)
         self.copy_to_router = not getattr(args, "no_router_copy", False)
         self.watch = ParentWatch()
-        self.report_path = args.report
+        self.report_path = args.summary_json
         self.k = 0
         self.cpu0 = time.process_time()
         self.buf: dict[int, object] = {}  # uav -> its COSIM_STATE message of step k

@@ -45,7 +45,7 @@ param1 = param2 = 2; :func:`cosim.transport.messages.encode_end_of_run`) ends th
 plant (exit ``ended``): how a plant started by hand (``--external``) learns it.
 
 On exit (SIGTERM from the orchestrator, Ctrl-C, the orchestrator gone, an
-error) the plant writes ``--report`` (JSON: steps, fallbacks with the first
+error) the plant writes ``--summary-json`` (JSON: steps, fallbacks with the first
 one's step and time, holds, late set-points, link counters).
 """
 from __future__ import annotations
@@ -111,7 +111,7 @@ class PlantServer:
         # The command line, else the scenario's [net] (port and router only if it has one:
         # without them the plant serves whoever talks to it first), else loopback defaults.
         host, port = u.ports.plant(self.i)
-        host = args.host or host
+        host = args.bind or host
         port = args.port if args.port is not None else (port if u.net else 0)
         router = parse_addr(args.router) if args.router else (u.ports.router if u.net else None)
         peers = {router: ("router", None)} if router is not None else {}
@@ -132,7 +132,7 @@ class PlantServer:
             (u.net["hold_ms"] if u.net else net_default("hold_ms"))
         self.hold_steps = int(hold_ms / 1e3 / self.dt + 1e-9)
         self.watch = ParentWatch(enabled=router is not None)
-        self.report_path = args.report
+        self.report_path = args.summary_json
         self.k = 0
         self.st = self.plant.state()
         self.applied_any = False

@@ -79,18 +79,18 @@ class Supervisor:
         for i in range(self.n):
             self.children.spawn(f"plant{i}", [
                 "plant", *common, *key(i), "--id", str(i), "--plant", plant_kind,
-                "--host", self.ports.plant(i)[0],
+                "--bind", self.ports.plant(i)[0],
                 "--port", str(self.ports.plant(i)[1]), "--router", router,
                 "--clock", net.clock, "--fallback-ms", str(self.plant_fallback_ms()),
                 "--hold-ms", str(net.hold_ms),
-                "--report", str(self.net_dir / f"plant{i}.json")], env)
+                "--summary-json", str(self.net_dir / f"plant{i}.json")], env)
         for i in range(self.n):
             host, port = self.ports.plant(i)
             self.children.spawn(f"controller{i}", [
                 "controller", *common, *key(i), "--id", str(i), "--controller", controller,
-                "--host", self.ports.controller(i)[0],
+                "--bind", self.ports.controller(i)[0],
                 "--port", str(self.ports.controller(i)[1]), "--plant-addr", f"{host}:{port}",
-                "--router", router, "--report", str(self.net_dir / f"controller{i}.json"),
+                "--router", router, "--summary-json", str(self.net_dir / f"controller{i}.json"),
                 *(["--no-router-copy"] if net.clock == "lockstep" else [])], env)
 
     def plant_fallback_ms(self) -> float:

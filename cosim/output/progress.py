@@ -2,7 +2,8 @@
 
 ``make_progress(...)`` returns a callable for ``RunOptions.progress`` (the run
 loop calls it at every telemetry sample with ``(t_s, wall_s, swarm_metrics)``),
-or None when stdout is not a terminal or ``quiet`` is set. The bar appears
+or None when stderr (where every command's progress goes) is not a terminal or ``quiet``
+is set. The bar appears
 once a run has taken ``SHOW_AFTER_S`` of wall time (short runs stay silent),
 redraws at most every ``REDRAW_S``, and shows the simulated time, the
 real-time factor, the time left and the current outcome estimate (what the
@@ -47,7 +48,7 @@ class ProgressBar:
         self.duration_s = float(duration_s)
         self.label = label
         self.thresholds = thresholds or {}
-        self.stream = stream if stream is not None else sys.stdout
+        self.stream = stream if stream is not None else sys.stderr
         self.show_after_s = show_after_s
         self._last_draw = -1e9
         self._drawn = False
@@ -90,8 +91,8 @@ class ProgressBar:
 
 def make_progress(duration_s: float, label: str = "", thresholds: dict | None = None,
                   quiet: bool = False, stream=None) -> ProgressBar | None:
-    """A ProgressBar when ``stream`` (default stdout) is a terminal and not quiet, else None."""
-    stream = stream if stream is not None else sys.stdout
+    """A ProgressBar when ``stream`` (default stderr) is a terminal and not quiet, else None."""
+    stream = stream if stream is not None else sys.stderr
     if quiet:
         return None
     try:

@@ -18,6 +18,7 @@ them (:class:`RunAborted`), keeping what was written.
 """
 from __future__ import annotations
 
+import logging
 import contextlib
 import hashlib
 import math
@@ -61,6 +62,8 @@ __all__ = [
     "handle_signals",
     "new_run_id",
 ]
+
+log = logging.getLogger(__name__)
 
 
 
@@ -373,14 +376,14 @@ def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop) -
         try:
             write_run_recording(out, res.telemetry.arrays(), summary.to_dict())
         except Exception as exc:  # noqa: BLE001 - the run's own outputs are kept
-            print(f"cosim: recording not written: {type(exc).__name__}: {exc}", file=sys.stderr)
+            log.error("cosim: recording not written: %s: %s", type(exc).__name__, exc)
     if opts.report:
         from cosim.output.report import write_report
 
         try:
             write_report(out)
         except Exception as exc:  # noqa: BLE001 - the run's own outputs are kept
-            print(f"cosim: figures not written: {type(exc).__name__}: {exc}", file=sys.stderr)
+            log.error("cosim: figures not written: %s: %s", type(exc).__name__, exc)
 
 
 def _desired_distances(ctrl, cfg):

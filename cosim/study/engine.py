@@ -46,6 +46,8 @@ from .task import _base_row, read_finished_row, run_task
 
 __all__ = ["CONNECT_TIMEOUT_S", "SweepResult", "run_study", "warm_numba_cache"]
 
+log = logging.getLogger(__name__)
+
 CONNECT_TIMEOUT_S = 5.0     # an unreachable --scheduler is reported after this
 ALLOWED_FAILURES = 1        # local cluster: a task whose worker died is retried once
 #: The local cluster's worker settings. A sweep's tasks are whole runs, CPU-bound in Python
@@ -115,7 +117,19 @@ def connect(workers: int | None, scheduler: str | None):
                           **WORKER_SETTINGS}):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=":0", silence_logs=logging.ERROR)
+        log.info(dashboard_note(cluster))
         return Client(cluster), cluster
+
+
+def dashboard_note(cluster) -> str:
+    """The line naming the local cluster's Dask dashboard (a random free port), or saying
+    that it needs bokeh (the ``[dashboard]`` extra)."""
+    import importlib.util
+
+    if importlib.util.find_spec("bokeh") is None:
+        return ("cosim sweep: the Dask dashboard needs bokeh: pip install "
+                "'flocking-cosim[dashboard]'")
+    return f"cosim sweep: Dask dashboard at {cluster.dashboard_link}"
 
 
 def _row_of(future, task: Task) -> dict:
@@ -151,7 +165,7 @@ def _write_outputs(rows, study, out: Path, interrupted: bool, command: str | Non
     try:
         write_figure(df, study, out)
     except Exception as exc:  # noqa: BLE001 - the table and the data are kept
-        print(f"cosim sweep: study.png not written: {type(exc).__name__}: {exc}")
+        log.error("cosim sweep: study.png not written: %s: %s", type(exc).__name__, exc)
 
 
 def _submit_all(client, study: Study, todo: list[Task], runs: Path, task_fn) -> dict:
