@@ -1,8 +1,9 @@
 """Extending: a new control law is one registry entry plus its module.
 
-The worked example of README, "Extending": a toy law "damped" (every normal agent
-steers its velocity towards its neighbours' mean, u_i = -c (v_i - mean_{j in N(i)} v_j),
-no potential, no cage) registered in a few lines and run on paper_13uav in process.
+The worked example of README, "Extending", executed from README.md itself: a toy law
+"damped" (every normal agent steers its velocity towards its neighbours' mean,
+u_i = -c (v_i - mean_{j in N(i)} v_j), no potential, no cage) registered in a few lines
+and run on paper_13uav in process.
 """
 from __future__ import annotations
 
@@ -14,23 +15,14 @@ from cosim.config.initial import initial_state
 from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS, run_scenario
-
-C_PER_S = 2.0   # damping gain c, 1/s
-
-
-def damped_law(setup):
-    """Built once from the initial state (controllers.law.LawSetup); returns the law."""
-    def law(s, u):   # s: controllers.law.LawSample; writes the rows s.normal of u (N, m)
-        adj = s.geo.adj
-        mean = (adj @ s.vel_mps) / np.maximum(adj.sum(axis=1), 1)[:, None]
-        u[s.normal] = (-C_PER_S * (s.vel_mps - mean))[s.normal]
-    return law
+from .readme import run_block
 
 
 @pytest.fixture
 def damped():
-    spec = register_law(LawSpec("damped", "velocity consensus only", damped_law))
-    yield spec
+    """README's block, run as it stands: it registers "damped"."""
+    ns = run_block('register_law(LawSpec("damped"')
+    yield get_law("damped"), ns
     LAWS.unregister("damped")
 
 
@@ -39,7 +31,8 @@ def _spread(vel_mps):
 
 
 def test_a_registered_law_runs_through_the_run(damped, tmp_path):
-    assert "damped" in law_names() and get_law("damped") is damped
+    spec, ns = damped
+    assert "damped" in law_names() and spec.build is ns["damped_law"]
     sc = load_scenario(SCENARIOS / "paper_13uav.toml")
     s = run_scenario(sc, tmp_path / "damped", controller="damped", duration_s=2.0, record=False)
     assert s["controller"] == "damped" and s["sim_time_s"] == pytest.approx(2.0)
@@ -62,7 +55,7 @@ def test_an_unknown_law_names_the_registered_ones():
 
 def test_a_taken_name_is_refused(damped):
     with pytest.raises(ValueError, match="already registered"):
-        register_law(LawSpec("damped", "again", damped_law))
+        register_law(LawSpec("damped", "again", damped[1]["damped_law"]))
 
 
 def test_its_rows_evaluated_one_at_a_time_equal_the_whole_swarm(damped):
@@ -82,7 +75,7 @@ def test_its_rows_evaluated_one_at_a_time_equal_the_whole_swarm(damped):
         assert not np.delete(one.u_mps2, i, axis=0).any()
 
 
-def test_a_law_that_declares_its_limits_is_refused_outside_them(tmp_path):
+def test_a_law_that_declares_its_limits_is_refused_outside_them(damped, tmp_path):
     """``inproc_only`` / ``dense_only`` on the spec: the run refuses them before anything is
     created (one line naming the law), for any law, and so does ``cosim controller``."""
     from types import SimpleNamespace
@@ -91,7 +84,8 @@ def test_a_law_that_declares_its_limits_is_refused_outside_them(tmp_path):
     from cosim.net.controller_proc import ControllerNode
     from cosim.run import RunOptions, execute
 
-    spec = register_law(LawSpec("whole-swarm", "needs every row at once", damped_law,
+    law = damped[1]["damped_law"]
+    spec = register_law(LawSpec("whole-swarm", "needs every row at once", law,
                                 inproc_only="it reads every row", dense_only=True))
     try:
         sc = load_scenario(SCENARIOS / "paper_13uav.toml")

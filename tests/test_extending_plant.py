@@ -1,8 +1,9 @@
 """Extending: a new plant is one registry entry (cosim.plants.registry).
 
-A toy plant, a double integrator whose acceleration follows the command through a
-first-order lag of time constant ``tau_s`` (an actuator), registered in a few lines
-and flown through ``cosim.run.execute`` on paper_13uav for 2 s in process:
+README's worked example, executed from README.md itself: a toy plant, a double
+integrator whose acceleration follows the command through a first-order lag of time
+constant ``tau_s`` (an actuator), registered in a few lines and flown through
+``cosim.run.execute`` on paper_13uav for 2 s in process:
 
 * ``tau_s = 0`` is the ideal plant (the same semi-implicit Euler): the same run, bit
   for bit;
@@ -10,61 +11,27 @@ and flown through ``cosim.run.execute`` on paper_13uav for 2 s in process:
 """
 from __future__ import annotations
 
-import math
-
-import numpy as np
 import pytest
 
-from cosim.plants.base import PlantState
 from cosim.plants.registry import PlantSpec, get_plant, register_plant, unregister_plant
 from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS, run_scenario
-
-
-class LagPlant:
-    """N double integrators; acceleration a follows the command u: da/dt = (u - a) / tau.
-
-    pos, vel: (N, m) ENU, m and m/s; exact zero-order-hold update of a over one period,
-    then the ideal plant's semi-implicit Euler with a.
-    """
-
-    def __init__(self, pos_m, vel_mps, dt_s: float, tau_s: float):
-        self.pos, self.vel = np.array(pos_m, dtype=float), np.array(vel_mps, dtype=float)
-        self.acc = np.zeros_like(self.pos)
-        self.n_agents, self.dim = self.pos.shape
-        self.dt_s = dt_s
-        self.gain = 1.0 if tau_s == 0 else -math.expm1(-dt_s / tau_s)
-        self.lagging = [0] * self.n_agents
-
-    def state(self, extra: bool = True) -> PlantState:  # noqa: ARG002
-        return PlantState(self.pos.copy(), self.vel.copy())
-
-    def step(self, accel_cmd_mps2) -> None:
-        self.acc = accel_cmd_mps2 if self.gain == 1.0 else \
-            self.acc + self.gain * (accel_cmd_mps2 - self.acc)
-        for i in np.flatnonzero(np.any(self.acc != accel_cmd_mps2, axis=1)):
-            self.lagging[i] += 1
-        self.vel += self.dt_s * self.acc
-        self.pos += self.dt_s * self.vel
-
-    def counters(self) -> dict:
-        return {"lagging_steps": list(self.lagging)}
-
-    def close(self) -> None:
-        pass
+from .readme import run_block
 
 
 @pytest.fixture
 def lag_plants():
-    for name, tau in (("lag0", 0.0), ("lag5ms", 0.005)):
-        register_plant(PlantSpec(
-            name, f"double integrator behind a {tau * 1e3:g} ms lag",
-            lambda sc, init, dt_s, seed, uav_ids, tau=tau:
-                LagPlant(init.pos_m, init.vel_mps, dt_s, tau)))
+    """README's block as it stands (it defines LagPlant and registers "lag", 5 ms), and
+    README's LagPlant with no lag as "lag0"."""
+    ns = run_block('register_plant(PlantSpec("lag"')
+    lag_plant = ns["LagPlant"]
+    register_plant(PlantSpec("lag0", "double integrator behind no lag",
+                             lambda sc, init, dt_s, seed, uav_ids:
+                                 lag_plant(init.pos_m, init.vel_mps, dt_s, tau_s=0.0)))
     yield
     unregister_plant("lag0")
-    unregister_plant("lag5ms")
+    unregister_plant("lag")
 
 
 def test_a_registered_plant_flies_a_run(lag_plants, tmp_path):
@@ -72,7 +39,7 @@ def test_a_registered_plant_flies_a_run(lag_plants, tmp_path):
     kw = {"duration_s": 2.0, "record": False}
     ideal = run_scenario(sc, tmp_path / "ideal", **kw)
     lag0 = run_scenario(sc, tmp_path / "lag0", plant="lag0", **kw)
-    lag = run_scenario(sc, tmp_path / "lag5ms", plant="lag5ms", **kw)
+    lag = run_scenario(sc, tmp_path / "lag", plant="lag", **kw)
     assert lag0["plant"] == "lag0" and lag0["exit_code"] == 0
     assert lag0["final"]["positions_m"] == ideal["final"]["positions_m"]
     assert lag0["counters"]["lagging_steps"] == [0] * sc.n
