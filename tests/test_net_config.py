@@ -208,12 +208,16 @@ def test_a_bad_udp_time_on_the_command_line_is_refused_before_anything_is_create
     assert not out.exists()
 
 
-def test_cosim_plant_with_an_id_outside_the_swarm_is_bad_input_exit_2():
+@pytest.mark.parametrize("kind", ["plant", "controller"])
+def test_cosim_plant_with_an_id_outside_the_swarm_is_bad_input_exit_2(kind):
+    """Exit 2 of the exit-code table (cosim.cli.common; their exit 0, stopped by SIGTERM, is
+    every UDP run's ``exit_codes``, tests/test_net_lockstep.py)."""
     import subprocess
     import sys
 
-    r = subprocess.run([sys.executable, "-m", "cosim", "plant",
+    r = subprocess.run([sys.executable, "-m", "cosim", kind,
                         str(SCENARIOS / "paper_13uav.toml"), "--id", "13"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2, r.stderr
-    assert r.stderr.strip().splitlines() == ["cosim plant 13: --id 13: the scenario has UAVs 0..12"]
+    assert r.stderr.strip().splitlines() == [f"cosim {kind} 13: --id 13: the scenario has UAVs "
+                                             "0..12"]
