@@ -418,9 +418,9 @@ def test_generate_3d_refusals_are_one_line_exit_2(monkeypatch, tmp_path, capsys)
     for extra, words in ([["--layout", "ring"], "planar"],
                          [["--n", "5"], "--n"],
                          [["--from", str(SCENARIOS / "flight_13uav.toml")], "[sim].plant"]):
-        argv = ["generate", "--n", "20", "--dim", "3", "--out", str(out)]
+        argv = ["generate", "--n", "20", "--dim", "3", "--write", str(out)]
         argv = argv + extra if extra[0] != "--n" else \
-            ["generate", "--dim", "3", *extra, "--out", str(out)]
+            ["generate", "--dim", "3", *extra, "--write", str(out)]
         assert _cli(monkeypatch, argv) == 2
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and words in err, err
