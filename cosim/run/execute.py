@@ -18,6 +18,7 @@ them (:class:`RunAborted`), keeping what was written.
 """
 from __future__ import annotations
 
+import logging
 import contextlib
 import hashlib
 import math
@@ -61,6 +62,8 @@ __all__ = [
     "handle_signals",
     "new_run_id",
 ]
+
+log = logging.getLogger(__name__)
 
 
 
@@ -237,10 +240,6 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
     if impair and not transport.networked:
         raise ScenarioError("--impair / --set net.impair: the network impairment is for "
                             "--transport udp only")
-    if transport.networked and len(impair) < len(sc.overrides):
-        # [net.impair] reaches the processes on their command line (cosim.net.supervisor)
-        raise ScenarioError("--set with --transport udp: the plant and controller processes "
-                            "load the scenario file; write the changed scenario to a file")
     return _Plan(plant_kind, controller, seed, duration,
                  Path(opts.out_dir or default_out_dir(sc, opts)), rate,
                  int(round(duration * rate)), rate // sc["sim"]["output_rate_hz"], delay)
@@ -377,14 +376,14 @@ def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop) -
         try:
             write_run_recording(out, res.telemetry.arrays(), summary.to_dict())
         except Exception as exc:  # noqa: BLE001 - the run's own outputs are kept
-            print(f"cosim: recording not written: {type(exc).__name__}: {exc}", file=sys.stderr)
+            log.error("cosim: recording not written: %s: %s", type(exc).__name__, exc)
     if opts.report:
         from cosim.output.report import write_report
 
         try:
             write_report(out)
         except Exception as exc:  # noqa: BLE001 - the run's own outputs are kept
-            print(f"cosim: figures not written: {type(exc).__name__}: {exc}", file=sys.stderr)
+            log.error("cosim: figures not written: %s: %s", type(exc).__name__, exc)
 
 
 def _desired_distances(ctrl, cfg):
