@@ -87,7 +87,7 @@ def test_command_limiter_clips_the_norm_and_counts():
 
     lim = CommandLimiter(Rec(), 10.0)
     lim.step(np.array([[3.0, 4.0], [60.0, -80.0], [0.0, 0.0]]))
-    np.testing.assert_allclose(lim.plant.a, [[3.0, 4.0], [6.0, -8.0], [0.0, 0.0]])
+    np.testing.assert_allclose(lim.wrapped.a, [[3.0, 4.0], [6.0, -8.0], [0.0, 0.0]])
     assert lim.counters() == {"bank": [0, 0, 0], "accel_limit": [0, 1, 0]}
     # rows under the limit pass to the bit, a NaN row stays NaN (the plant refuses it),
     # and what is clipped has the limit's norm in the command's direction
@@ -95,7 +95,7 @@ def test_command_limiter_clips_the_norm_and_counts():
     a = rng.normal(size=(3, 2)) * [[1.0], [1e6], [1.0]]
     a[2, 0] = np.nan
     lim.step(a)
-    out = lim.plant.a
+    out = lim.wrapped.a
     assert np.array_equal(out[0], a[0]) and np.isnan(out[2, 0])
     assert np.linalg.norm(out[1]) == pytest.approx(10.0, rel=1e-15)
     assert np.allclose(out[1] / np.linalg.norm(out[1]), a[1] / np.linalg.norm(a[1]), atol=1e-15)

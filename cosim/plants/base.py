@@ -72,6 +72,11 @@ class PlantWrapper:
 
     _plant: Plant
 
+    @property
+    def wrapped(self) -> Plant:
+        """The plant behind this one."""
+        return self._plant
+
     def state(self, extra: bool = True) -> PlantState:
         return self._plant.state(extra)
 

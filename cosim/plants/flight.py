@@ -51,7 +51,7 @@ from cosim.errors import ScenarioError, SimulationError
 from cosim.flight import pointmass as pm
 from cosim.flight.fbl import FeedbackLinearisation, inverse_kernel
 from cosim.flight.params import G_MPS2, AircraftParams, aircraft_root
-from cosim.plants.base import PlantState
+from cosim.plants.base import PlantState, PlantWrapper
 from cosim.plants.pointmass import PointMassPlant, substeps_per_period
 
 __all__ = ["TURBULENCE_SEVERITY", "AltitudeOrigin", "CommandLimiter", "JsbsimPlant", "make_plant",
@@ -173,7 +173,7 @@ def _altitudes(sc, init, alt_m: float):
     return alt_m if sc.dim == 2 else alt_m + init.pos_m[:, 2]
 
 
-class AltitudeOrigin:
+class AltitudeOrigin(PlantWrapper):
     r"""A 3-D aircraft plant seen in the scenario's frame: z = altitude - ``z0_m``.
 
     The aircraft plants integrate, and report, the altitude itself (the point-mass
@@ -186,26 +186,20 @@ class AltitudeOrigin:
     """
 
     def __init__(self, plant, z0_m: float) -> None:
-        self.plant = plant
+        self._plant = plant
         self.z0_m = float(z0_m)
         self.n_agents, self.dim = plant.n_agents, plant.dim
 
     def state(self, extra: bool = True) -> PlantState:
-        st = self.plant.state(extra)
+        st = self._plant.state(extra)
         st.pos_m[:, 2] -= self.z0_m   # the plants hand out copies
         return st
 
     def step(self, accel_cmd_mps2: np.ndarray) -> None:
-        self.plant.step(accel_cmd_mps2)
-
-    def counters(self) -> dict[str, list[int]]:
-        return self.plant.counters()
-
-    def close(self) -> None:
-        self.plant.close()
+        self._plant.step(accel_cmd_mps2)
 
 
-class CommandLimiter:
+class CommandLimiter(PlantWrapper):
     r"""The flight computer's command limiter in front of an aircraft plant.
 
     Each aircraft's commanded horizontal acceleration is clipped to a norm of
@@ -227,28 +221,22 @@ class CommandLimiter:
     """
 
     def __init__(self, plant, limit_mps2: float) -> None:
-        self.plant = plant
+        self._plant = plant
         self.limit_mps2 = float(limit_mps2)
         self.n_agents, self.dim = plant.n_agents, plant.dim
         self._count = np.zeros(self.n_agents, dtype=np.int64)
-
-    def state(self, extra: bool = True) -> PlantState:
-        return self.plant.state(extra)
 
     def step(self, accel_cmd_mps2: np.ndarray) -> None:
         a = np.ascontiguousarray(accel_cmd_mps2, dtype=float)
         if a.shape != (self.n_agents, self.dim):
             raise ValueError(f"accel_cmd_mps2 must have shape ({self.n_agents}, {self.dim}), "
                              f"got {a.shape}")
-        self.plant.step(_limit_rows(a, self.limit_mps2, self._count))
+        self._plant.step(_limit_rows(a, self.limit_mps2, self._count))
 
     def counters(self) -> dict[str, list[int]]:
-        out = dict(self.plant.counters())
+        out = dict(self._plant.counters())
         out["accel_limit"] = [int(x) for x in self._count]
         return out
-
-    def close(self) -> None:
-        self.plant.close()
 
 
 @numba.njit(cache=True, nogil=True)
