@@ -74,12 +74,12 @@ def main() -> None:
         ap.error(f"--repeats must be at least 1 and --duration > 0 s, got {a.repeats}, "
                  f"{a.duration}")
     sc = load_scenario(a.scenario)
-    rate = sc["flight"]["physics_rate_hz"]
+    rate = sc.flight.physics_rate_hz
     full, bare, steps_in, steps_bare = [], [], [], []
     clock = _StepClock()
     if a.time_steps:
         _time_the_plants_steps(clock)
-    periods = a.duration * sc["sim"]["control_rate_hz"]
+    periods = a.duration * sc.sim.control_rate_hz
     for _ in range(a.repeats):
         clock.s = 0.0
         with tempfile.TemporaryDirectory() as tmp:

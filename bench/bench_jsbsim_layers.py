@@ -58,12 +58,12 @@ from cosim.run.transports import start_transport  # noqa: E402
 
 def _build(path: Path, out: Path):
     sc = load_scenario(path)
-    init = initial_state(sc, sc["scenario"]["seed"])
+    init = initial_state(sc, sc.scenario.seed)
     cfg = preset(sc.flocking_config(), "paper")
     ctrl = SwarmController(cfg, init.pos_m, init.vel_mps)
-    dt = 1.0 / sc["sim"]["control_rate_hz"]
+    dt = 1.0 / sc.sim.control_rate_hz
     plant, ctrl = start_transport("inproc", sc, RunOptions(plant="jsbsim"), init, ctrl,
-                                  "jsbsim", "paper", sc["scenario"]["seed"], dt, out)
+                                  "jsbsim", "paper", sc.scenario.seed, dt, out)
     return sc, plant, ctrl, dt
 
 
@@ -106,7 +106,7 @@ class _Loops:
         self.junk = np.ones(max(1, int(touch_mb * 2**20 / 64)) * 8)
         self.jp = plant.plant
         self.io, self.k = self.jp._io, self.jp.n_substeps
-        self.every = sc["sim"]["control_rate_hz"] // sc["sim"]["output_rate_hz"]
+        self.every = sc.sim.control_rate_hz // sc.sim.output_rate_hz
         self.runs = [u.fdm.run for u in self.jp.uavs]
         self.cmds: list = []
         st = plant.state()

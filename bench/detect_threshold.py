@@ -37,7 +37,7 @@ def residuals(plant_kind: str, case: str, seed: int, duration_s: float) -> tuple
     if CASES[case]:
         sc = apply_overrides(sc, CASES[case])
     init = initial_state(sc, seed)
-    dt = 1.0 / sc["sim"]["control_rate_hz"]
+    dt = 1.0 / sc.sim.control_rate_hz
     cfg = _with_command_limit(preset(sc.flocking_config(), "paper-detect"), sc, plant_kind)
     cfg = replace(cfg, detect=replace(cfg.detect, threshold_mps2=1e300, hold_s=dt))
     ctrl = SwarmController(cfg, init.pos_m, init.vel_mps)

@@ -6,7 +6,7 @@ import pytest
 
 from cosim.errors import ScenarioError
 from cosim.config.initial import initial_state
-from cosim.config.scenario import load_scenario, parse_scenario
+from cosim.config.scenario import apply_overrides, load_scenario, parse_scenario
 
 from .conftest import SCENARIOS, edited
 
@@ -128,3 +128,21 @@ def test_altitude_tolerance_must_be_positive():
         parse_scenario(flight.replace("altitude_tol_m = 10.0", "altitude_tol_m = -1.0"))
     with pytest.raises(ScenarioError, match=r"\[outcome\]\.altitude_tol_m: expected a number"):
         parse_scenario(flight.replace("altitude_tol_m = 10.0", 'altitude_tol_m = "ten"'))
+
+
+def test_a_section_is_read_as_a_typed_view_with_its_defaults():
+    """sc.sim.delay_steps: every section of the schema as a read-only view, its defaults
+    filled in also where the file has no such section; a wrong key names the right ones."""
+    from cosim.config.scenario import SCHEMA, SectionView, defaults
+
+    sc = load_scenario(SCENARIOS / "paper_13uav.toml")
+    assert sc.sim.delay_steps == sc["sim"]["delay_steps"] == 0
+    assert sc.swarm.sensing_radius_m == sc.R_m
+    assert dict(sc.outcome) == sc["outcome"]
+    assert sc["wmsr"] is None and dict(sc.wmsr) == defaults("wmsr")
+    assert all(isinstance(getattr(sc, name), SectionView) for name in SCHEMA)
+    with pytest.raises(AttributeError, match=r"\[sim\] has no key 'delay'.*delay_steps"):
+        _ = sc.sim.delay
+    with pytest.raises(AttributeError, match="read only"):
+        sc.sim.delay_steps = 3
+    assert apply_overrides(sc, ["sim.delay_steps=2"]).sim.delay_steps == 2

@@ -222,8 +222,8 @@ def _execute_and_print(sc, opts, args) -> int:
     out = opts.out_dir
     opts.record = not args.no_record
     opts.report = not args.no_report
-    duration = sc["scenario"]["duration_s"] if opts.duration_s is None else opts.duration_s
-    opts.progress = make_progress(duration, sc.name, sc["outcome"], quiet=args.quiet,
+    duration = sc.scenario.duration_s if opts.duration_s is None else opts.duration_s
+    opts.progress = make_progress(duration, sc.name, sc.outcome, quiet=args.quiet,
                                   stream=sys.stderr)
     try:   # signals: cosim.run.execute handles them (the loop stops at its next sample)
         summary, code = execute(sc, opts)

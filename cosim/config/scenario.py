@@ -32,6 +32,7 @@ __all__ = [
     "SCHEMA",
     "Key",
     "Scenario",
+    "SectionView",
     "apply_overrides",
     "IMPAIR_SCHEMA",
     "check_duration",
@@ -501,6 +502,44 @@ def _vector(src, section, key, value, length=None, rows=None) -> np.ndarray:
     return arr
 
 
+class SectionView(Mapping):
+    """One ``[section]`` of a :class:`Scenario` with its defaults filled in, read by key as
+    an attribute (``sc.sim.delay_steps``) or as a mapping (``sc.sim["delay_steps"]``,
+    ``dict(sc.outcome)``). Read only; a key the section does not have is an error naming
+    the section's keys."""
+
+    __slots__ = ("_name", "_table")
+
+    def __init__(self, name: str, table: Mapping[str, Any]) -> None:
+        object.__setattr__(self, "_name", name)
+        object.__setattr__(self, "_table", table)
+
+    def __getattr__(self, key: str) -> Any:
+        try:
+            return self._table[key]
+        except KeyError:
+            raise AttributeError(f"[{self._name}] has no key {key!r} (its keys: "
+                                 f"{', '.join(sorted(self._table))})") from None
+
+    def __setattr__(self, key: str, value: Any) -> None:
+        raise AttributeError(f"[{self._name}] is read only (use --set {self._name}.{key}=...)")
+
+    def __getitem__(self, key: str) -> Any:
+        return self._table[key]
+
+    def __iter__(self):
+        return iter(self._table)
+
+    def __len__(self) -> int:
+        return len(self._table)
+
+    def __dir__(self):
+        return sorted(self._table)
+
+    def __repr__(self) -> str:
+        return f"SectionView([{self._name}], {dict(self._table)!r})"
+
+
 @dataclass
 class Scenario:
     """A validated scenario. ``sections`` holds every key with defaults filled in."""
@@ -935,3 +974,18 @@ def apply_overrides(sc_or_text: Scenario | str, overrides: Iterable[str] | Mappi
         return _build(raw, src, done)
     except ScenarioError as exc:
         raise ScenarioError(f"{exc} (with --set {names})") from None
+
+
+def _section_property(name: str) -> property:
+    def get(self: Scenario) -> SectionView:
+        return SectionView(name, self.section(name))
+
+    get.__doc__ = f"``[{name}]`` with its defaults (:class:`SectionView`)."
+    return property(get)
+
+
+for _name in SCHEMA:   # sc.scenario, sc.swarm, sc.sim, ...: one typed view per section
+    if hasattr(Scenario, _name):
+        raise RuntimeError(f"section [{_name}] would hide Scenario.{_name}")
+    setattr(Scenario, _name, _section_property(_name))
+del _name

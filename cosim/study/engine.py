@@ -89,16 +89,15 @@ def warm_numba_cache(study: Study) -> None:
     seen = set()
     for t in study.tasks:
         sc = study.scenarios[t.variant]
-        l2, l3 = sc["layer2"] or {}, sc["layer3"] or {}
-        kind = (t.controller, get_plant(t.plant).aircraft, sc.dim, l2.get("shape"),
-                l3.get("switch"))
+        kind = (t.controller, get_plant(t.plant).aircraft, sc.dim, sc.layer2.shape,
+                sc.layer3.switch)
         if kind in seen:
             continue
         seen.add(kind)
         init = initial_state(sc, t.seed, True)
         cfg = preset(copy.deepcopy(sc.flocking_config()), t.controller)
         warm_up(SwarmController(cfg, init.pos_m, init.vel_mps), init,
-                1.0 / sc["sim"]["control_rate_hz"], aircraft=kind[1], run_loop=True)
+                1.0 / sc.sim.control_rate_hz, aircraft=kind[1], run_loop=True)
 
 
 def connect(workers: int | None, scheduler: str | None):

@@ -326,11 +326,11 @@ def parse_study(text: str, src: str = "<study>", base_dir: Path | None = None) -
     success = (success,) if isinstance(success, str) else tuple(success)
     _names(src, "[study].success", list(success), OUTCOMES)
     controllers = _names(src, "[vary].controllers",
-                         vary.get("controllers", [base["sim"]["controller"]]), CONTROLLERS)
-    plants = _names(src, "[vary].plants", vary.get("plants", [base["sim"]["plant"]]), PLANTS)
+                         vary.get("controllers", [base.sim.controller]), CONTROLLERS)
+    plants = _names(src, "[vary].plants", vary.get("plants", [base.sim.plant]), PLANTS)
     transports = _names(src, "[vary].transports", vary.get("transports", ["inproc"]),
                         TRANSPORTS)
-    seeds = _seeds(src, vary.get("seeds", [base["scenario"]["seed"]]))
+    seeds = _seeds(src, vary.get("seeds", [base.scenario.seed]))
     grid_keys, random_keys, variants = _variants(src, raw)
     base_text = base_path.read_text()
     study = Study(path=src, name=_check_type(src, "[study].name", st["name"], str),

@@ -76,8 +76,8 @@ def _metrics(run_dir: Path, summary: dict, sc) -> dict:
         cont = np.asarray(swarm["containment_error_m"], dtype=float)[np.argsort(swarm["step"])]
     return swarm_metrics.summarise(
         t, pos, vel, malicious=summary["malicious"], R_m=float(summary["sensing_radius_m"]),
-        collision_distance_m=sc["outcome"]["collision_distance_m"],
-        containment_error_m=cont, containment_tol_m=sc["outcome"]["containment_tol_m"])
+        collision_distance_m=sc.outcome.collision_distance_m,
+        containment_error_m=cont, containment_tol_m=sc.outcome.containment_tol_m)
 
 
 def row_from_run(task: Task, summary: dict, code: int, run_dir: Path, sc) -> dict:
