@@ -22,7 +22,7 @@ from cosim.cli.common import (EXIT_BAD_INPUT, EXIT_CODES, EXIT_FAILED, EXIT_INTE
                               add_verbosity, configure_logging, verbosity_level)
 from cosim.errors import RunAborted, ScenarioError, SimulationError, interruption
 from cosim.plants.registry import plant_names
-from cosim.config.scenario import RegistryNames
+from cosim.config.schema import RegistryNames
 from cosim.run.transports import transport_names
 
 __all__ = ["main"]

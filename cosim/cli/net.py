@@ -16,7 +16,7 @@ from controllers.registry import law_names
 from cosim.cli.common import add_renamed
 from cosim.net.options import CLOCK_NAMES, net_default
 from cosim.plants.registry import plant_names
-from cosim.config.scenario import RegistryNames
+from cosim.config.schema import RegistryNames
 
 __all__ = ["add_parsers"]
 

@@ -8,8 +8,8 @@ allowed values and range come from its :class:`~cosim.config.scenario.Key`; its 
 """
 from __future__ import annotations
 
-from cosim.config.scenario import (IMPAIR_SCHEMA, NUM, OPTIONAL_SECTIONS, REQ, SCHEMA, Key,
-                                   RegistryNames)
+from cosim.config.schema import (IMPAIR_SCHEMA, NUM, OPTIONAL_SECTIONS, REQ, SCHEMA, Key,
+                                 RegistryNames)
 
 __all__ = ["MEANING", "reference_text"]
 

@@ -49,7 +49,8 @@ from typing import Any
 import numpy as np
 
 from cosim.errors import ScenarioError
-from cosim.config.scenario import SCHEMA, RegistryNames, Scenario, apply_overrides, load_scenario
+from cosim.config.scenario import Scenario, apply_overrides, load_scenario
+from cosim.config.schema import SCHEMA, RegistryNames
 from cosim.config.toml import toml_value
 from cosim.run.transports import transport_names
 
