@@ -346,3 +346,25 @@ def test_a_3d_layer2_of_seven_holds_with_the_slower_estimator(tmp_path):
                       RunOptions(duration_s=30.0, seed=2, record=False, out_dir=tmp_path / "b"))
     assert slow["outcome"] == "contained"
     assert 0.9 < slow["final"]["group_speed_ratio"] < 1.1
+
+
+@pytest.mark.parametrize("seed", [18, 29])
+def test_the_layouts_that_run_away_keep_their_speed_with_the_gentler_estimator(seed, tmp_path):
+    """The reduced study's two layouts (paper_13uav's Layer 2 turned, 10 % off regular),
+    which run away at 3-5x with the paper's regular cage at Gamma_k = diag(0.1, 0.1, 1e5):
+    with studies/generality_gamma.toml's Gamma_k / 100 (and its sat-sampled) the same cage
+    contains them at their speed."""
+    raw = tomllib.loads((SCENARIOS.parent / "studies" / "generality_gamma.toml").read_text())
+    sets = [f"{k}={_toml(v)}" for k, v in raw["set"].items()]
+    sc = apply_overrides(parse_scenario(PAPER.read_text(), "paper_13uav"),
+                         [*sets, 'layer2.shape="regular"', "initial.layer2_perturb=0.1"])
+    assert sc["estimator"]["gamma_diag"] == [0.001, 0.001, 1000.0]
+    summary, _ = execute(sc, RunOptions(seed=seed, record=False, out_dir=tmp_path / "run"))
+    assert summary["outcome"] == "contained"      # over the study's 75 s
+    assert 0.8 < summary["final"]["group_speed_ratio"] < 1.25   # 3-5x at the larger gain
+
+
+def _toml(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return f'"{value}"' if isinstance(value, str) else str(value)
