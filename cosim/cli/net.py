@@ -13,6 +13,7 @@ from typing import NoReturn
 
 from controllers.registry import law_names
 
+from cosim.net.host import id_list, int_list
 from cosim.net.options import CLOCK_NAMES, net_default
 from cosim.plants.registry import plant_names
 from cosim.config.scenario import RegistryNames
@@ -57,6 +58,10 @@ def _add_run_options(run) -> None:
                    help="udp lockstep: a live process silent this long is reported hung and "
                         "treated as lost (an exited one, or one whose socket is gone, is "
                         f"lost at once; default {net_default('hang_s'):g})")
+    g.add_argument("--uavs-per-process", dest="net_uavs_per_process", type=int, metavar="K",
+                   help="udp lockstep: one process hosts K UAVs' plants, another their "
+                        "controllers, each UAV with its own port, key and messages (default: "
+                        f"[net].uavs_per_process, else {net_default('uavs_per_process')})")
     g.add_argument("--hold-ms", dest="net_hold_ms", type=float, metavar="MS",
                    help="udp realtime: hold a late set-point at most MS, then fall back "
                         f"(default: [net].hold_ms, else {net_default('hold_ms'):g})")
@@ -65,7 +70,10 @@ def _add_run_options(run) -> None:
 def _add_uav_args(p) -> None:
     """The options a plant and a controller process share."""
     p.add_argument("scenario", help="scenario TOML file")
-    p.add_argument("--id", type=int, required=True, metavar="I", help="UAV index (0-based)")
+    p.add_argument("--id", type=id_list, required=True, metavar="I[,J...]",
+                   help="UAV index (0-based); several: one process hosts them all, and "
+                        "--port, --key-file, --report (and --plant-addr) then take one value "
+                        "per UAV, comma-separated (cosim.net.host)")
     p.add_argument("--seed", type=int, help="seed of the initial state (default: scenario's)")
     p.add_argument("--host", help="address to bind (default: the scenario's [net], else "
                                   "127.0.0.1)")
@@ -85,7 +93,7 @@ def _add_plant(sub) -> None:
     _add_uav_args(p)
     p.add_argument("--plant", choices=RegistryNames(plant_names),
                    help="plant fidelity (default: the scenario's [sim].plant)")
-    p.add_argument("--port", type=int, help="UDP port to serve on (0: any free; default: "
+    p.add_argument("--port", type=int_list, help="UDP port to serve on (0: any free; default: "
                                             "B+1+I from the scenario's [net], else 0)")
     p.add_argument("--router", metavar="HOST:PORT",
                    help="where states go (default: the scenario's [net] router, else the "
@@ -114,7 +122,7 @@ def _add_controller(sub) -> None:
     _add_uav_args(p)
     p.add_argument("--controller", choices=RegistryNames(law_names),
                    help="control laws (default: the scenario's [sim].controller)")
-    p.add_argument("--port", type=int, help="UDP port (0: any free; default: B+1+N+I from "
+    p.add_argument("--port", type=int_list, help="UDP port (0: any free; default: B+1+N+I from "
                                             "the scenario's [net], else 0)")
     p.add_argument("--plant-addr", metavar="HOST:PORT",
                    help="this UAV's plant (default: from the scenario's [net], else "
@@ -146,15 +154,15 @@ def _exit_process(code: int) -> NoReturn:
 
 
 def _cmd_plant(args) -> NoReturn:
-    from cosim.net.plant_proc import run_plant
+    from cosim.net.host import run_plants
 
-    _exit_process(run_plant(args))
+    _exit_process(run_plants(args))
 
 
 def _cmd_controller(args) -> NoReturn:
-    from cosim.net.controller_proc import run_controller
+    from cosim.net.host import run_controllers
 
-    _exit_process(run_controller(args))
+    _exit_process(run_controllers(args))
 
 
 def add_parsers(sub) -> dict:

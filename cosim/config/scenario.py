@@ -274,6 +274,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "clock": Key(str, net_default("clock"), CLOCK_NAMES),
         "hold_ms": _pos(net_default("hold_ms")),         # realtime: hold a late set-point
         "telemetry_out": Key(str, None),                 # "HOST:PORT" for a MAVLink viewer
+        # lock step: UAVs per plant process and per controller process (cosim.net.host)
+        "uavs_per_process": Key(int, net_default("uavs_per_process"), lo=1, hi=10000),
         # [net.impair]: the seeded network impairment (IMPAIR_SCHEMA, check_impair_table)
         "impair": Key(dict, None),
     },

@@ -167,18 +167,38 @@ class UavSetup:
     impair: dict | None = None
 
 
+#: (scenario, seed, violations allowed, --impair) -> (scenario, seed, initial state, impair
+#: table): what the K UAVs of one process host (cosim.net.host) share, loaded once
+_SETUPS: dict[tuple, tuple] = {}
+
+
 def uav_setup(args) -> UavSetup:
-    """Load ``args.scenario``, check ``args.id``, and build the seeded initial state."""
+    """Load ``args.scenario``, check ``args.id``, and build the seeded initial state (once
+    per process for the same scenario, seed and options; each caller gets its own copy of
+    the initial state)."""
+    import copy
+
     from cosim.errors import ScenarioError
+
+    spec = getattr(args, "impair", None)
+    key = (str(args.scenario), args.seed, bool(args.allow_assumption_violations), spec)
+    if key not in _SETUPS:
+        _SETUPS[key] = _load_setup(args)
+    sc, seed, init, impair = _SETUPS[key]
+    i = int(args.id)
+    if not 0 <= i < sc.n:
+        raise ScenarioError(f"--id {i}: the scenario has UAVs 0..{sc.n - 1}")
+    rate = sc["sim"]["control_rate_hz"]
+    return UavSetup(sc, i, 1.0 / rate, round(1e6 / rate), seed, copy.deepcopy(init),
+                    scenario_ports(sc), sc["net"], impair)
+
+
+def _load_setup(args) -> tuple:
     from cosim.config.initial import initial_state
     from cosim.config.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
-    i = int(args.id)
-    if not 0 <= i < sc.n:
-        raise ScenarioError(f"--id {i}: the scenario has UAVs 0..{sc.n - 1}")
     seed = sc["scenario"]["seed"] if args.seed is None else int(args.seed)
-    rate = sc["sim"]["control_rate_hz"]
     init = initial_state(sc, seed, args.allow_assumption_violations)
     impair = (sc["net"] or {}).get("impair")
     if getattr(args, "impair", None) is not None:  # the orchestrator's table, complete
@@ -187,8 +207,7 @@ def uav_setup(args) -> UavSetup:
         from .impair import parse_impair_spec
 
         impair = check_impair_table("--impair: ", parse_impair_spec(args.impair))
-    return UavSetup(sc, i, 1.0 / rate, round(1e6 / rate), seed, init, scenario_ports(sc),
-                    sc["net"], impair)
+    return sc, seed, init, impair
 
 
 def parse_addr(text: str) -> tuple[str, int]:

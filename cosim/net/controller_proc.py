@@ -133,40 +133,59 @@ class ControllerNode:
         self.k += 1
         self.buf = {}
 
-    def run(self) -> None:
+    def begin(self) -> None:
+        """From here: HEARTBEATs to the router until the first batch (readiness)."""
         self.cpu0 = time.process_time()
-        hello = encode_heartbeat("controller")
-        self.link.send(hello, self.router)
-        t_sent = time.monotonic()
+        self._hello = encode_heartbeat("controller")
+        self.link.send(self._hello, self.router)
+        self._t_sent = time.monotonic()
+
+    def idle(self, now: float) -> None:
+        """No batch since the last look: every ``--resend-ms`` the last set-point again
+        (before the first batch: a HEARTBEAT to the router)."""
+        if now - self._t_sent < self.resend_s:
+            return
+        if self.last is None:
+            self.link.send(self._hello, self.router)
+        else:
+            self.stats["resends"] += 1
+            self.link.send(self.last[0])
+            if self.last[1] is not None:
+                self.link.send(self.last[1], self.router)
+        self._t_sent = now
+
+    def on_rx(self, rx, now: float) -> bool:
+        """One received message; True when it ends the controller (end of run)."""
+        if is_end(rx):
+            self.exit = "ended"
+            return True
+        if rx.msg.get_type() != "COSIM_STATE":
+            self.idle(now)
+            return False
+        m = rx.msg
+        if m.step < self.k:
+            self.stats["stale_states"] += 1
+            return False
+        if m.step > self.k:
+            self.stats["skipped_steps"] += m.step - self.k
+            self.k, self.buf = int(m.step), {}
+        if 0 <= m.uav_id < self.n:
+            self.buf[m.uav_id] = m
+        if len(self.buf) == self.n:
+            self._compute()
+            self._t_sent = now
+        return False
+
+    def run(self) -> None:
+        self.begin()
         while not self.watch.orphaned():
             rx = self.link.recv(timeout_s=self.resend_s)
             now = time.monotonic()
-            if rx is not None and is_end(rx):
-                self.exit = "ended"
+            if rx is None:
+                self.idle(now)
+                continue
+            if self.on_rx(rx, now):
                 return
-            if rx is None or rx.msg.get_type() != "COSIM_STATE":
-                if now - t_sent >= self.resend_s:
-                    if self.last is None:
-                        self.link.send(hello, self.router)
-                    else:
-                        self.stats["resends"] += 1
-                        self.link.send(self.last[0])
-                        if self.last[1] is not None:
-                            self.link.send(self.last[1], self.router)
-                    t_sent = now
-                continue
-            m = rx.msg
-            if m.step < self.k:
-                self.stats["stale_states"] += 1
-                continue
-            if m.step > self.k:
-                self.stats["skipped_steps"] += m.step - self.k
-                self.k, self.buf = int(m.step), {}
-            if 0 <= m.uav_id < self.n:
-                self.buf[m.uav_id] = m
-            if len(self.buf) == self.n:
-                self._compute()
-                t_sent = now
         self.exit = "orphaned"
 
     def report(self) -> dict:

@@ -56,6 +56,10 @@ class NetOptions:
     # how the 2N processes are started: "fork" (from one fork server that loaded the stack
     # once, cosim.cli.forkserver) or "exec" (each a fresh `python -m cosim`)
     spawn: str = "fork"
+    # lock step: one process hosts the plants of K UAVs, another their controllers (each UAV
+    # keeps its own socket, key and messages; cosim.net.host); 1: a process per plant and
+    # per controller
+    uavs_per_process: int = 1
     telemetry_out: str | None = None   # HOST:PORT for third-party viewers (common messages)
     external: str | None = None        # e.g. "controller3,plant5": started by someone else
     kill: str | None = None            # fault injection, e.g. "controller3@2.0": SIGKILL at t
@@ -72,6 +76,10 @@ class NetOptions:
         if d.get("spawn", "fork") not in SPAWN_MODES:
             raise ScenarioError(f"[net].spawn: choose one of {', '.join(SPAWN_MODES)}, "
                                 f"got {d['spawn']!r}")
+        k = d.get("uavs_per_process", 1)
+        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+            raise ScenarioError(f"--uavs-per-process / [net].uavs_per_process must be an "
+                                f"integer >= 1, got {k!r}")
         for key in _POSITIVE:
             if key in d and not (isinstance(d[key], (int, float)) and math.isfinite(d[key])
                                  and d[key] > 0):
@@ -90,7 +98,7 @@ class NetOptions:
 
 #: The keys a scenario's ``[net]`` section may set (the others are command-line only).
 SCENARIO_KEYS = ("host", "base_port", "plant_hosts", "controller_hosts", "clock", "hold_ms",
-                 "telemetry_out")
+                 "telemetry_out", "uavs_per_process")
 
 _DEFAULTS = {f.name: f.default for f in fields(NetOptions)}
 

@@ -148,6 +148,10 @@ class UdpSwarm:
         self.alt_origin_m = (float(sc["initial"]["altitude_m"])
                              if "alt_m" in self.wire_extras and self.dim == 3 else 0.0)
         self.clock = get_clock(net.clock)
+        if net.uavs_per_process > 1 and net.clock != "lockstep":
+            raise ScenarioError(f"--uavs-per-process {net.uavs_per_process}: process hosts run "
+                                f"in lock step only (--clock lockstep); in real time each "
+                                f"plant paces itself in a process of its own")
         self.scenario_file = _check_setup(sc, dt)
         self.ports = Ports(int(net.base_port), self.n, net.host,
                            hosts_tuple(net.plant_hosts, self.n, "plant hosts"),
@@ -343,7 +347,7 @@ class UdpSwarm:
 
     def reports(self) -> dict:
         out = {}
-        for name in self.sup.children.procs:
+        for name in self.sup.started:   # one report per UAV node, hosted or alone
             p = self.net_dir / f"{name}.json"
             try:
                 out[name] = json.loads(p.read_text())
@@ -392,6 +396,8 @@ class UdpSwarm:
                       "controller_hosts": [ports.controller(i)[0] for i in range(self.n)]},
             "signing": self.runkey.source,
             "processes": len(sup.children.procs),
+            "uavs_per_process": sup.k_per_process,
+            "hosts": sup.hosts(),
             "external": sorted(sup.children.external_cmds),
             "exit_codes": dict(sup.children.exited),
             "hang_s": self.net.hang_s,

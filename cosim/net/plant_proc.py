@@ -197,28 +197,43 @@ class PlantServer:
         self.send_state()
 
     # --- lock-step ----------------------------------------------------------------
-    def run_lockstep(self) -> None:
+    def lockstep_begin(self) -> None:
+        """Lock step from here: state 0 out, the resend and fallback timers started."""
         self.cpu0 = time.process_time()
         self.send_state()
-        t_wait0 = t_sent = time.monotonic()
+        self._t_wait0 = self._t_sent = time.monotonic()
+
+    def lockstep_idle(self, now: float) -> None:
+        """Nothing (for this plant) since the last look: fall back after ``--fallback-ms``
+        without a set-point once started, else re-send the state every ``--resend-ms``."""
+        if self.applied_any and now - self._t_wait0 >= self.fallback_s:
+            self.sp_frame = None
+            self._apply(None, "no set-point within --fallback-ms")
+            self._t_wait0 = self._t_sent = now
+        elif now - self._t_sent >= self.resend_s:
+            self.stats["resends"] += 1
+            self.send_state()
+            self._t_sent = now
+
+    def lockstep_rx(self, rx, now: float) -> bool:
+        """One received message in lock step; True when it ends the plant (end of run)."""
+        if is_end(rx):
+            self.exit = "ended"
+            return True
+        if self._lockstep_message(rx):
+            self._t_wait0 = self._t_sent = now
+        return False
+
+    def run_lockstep(self) -> None:
+        self.lockstep_begin()
         while not self.watch.orphaned():
             rx = self.link.recv(timeout_s=self.resend_s)
             now = time.monotonic()
             if rx is None:
-                if self.applied_any and now - t_wait0 >= self.fallback_s:
-                    self.sp_frame = None
-                    self._apply(None, "no set-point within --fallback-ms")
-                    t_wait0 = t_sent = now
-                elif now - t_sent >= self.resend_s:
-                    self.stats["resends"] += 1
-                    self.send_state()
-                    t_sent = now
+                self.lockstep_idle(now)
                 continue
-            if is_end(rx):
-                self.exit = "ended"
+            if self.lockstep_rx(rx, now):
                 return
-            if self._lockstep_message(rx):
-                t_wait0 = t_sent = now
         self.exit = "orphaned"
 
     def _lockstep_message(self, rx) -> bool:

@@ -26,14 +26,29 @@ class Supervisor:
     def __init__(self, net, ports, n: int, dt: float, net_dir, router):
         self.net, self.ports, self.n, self.dt, self.router = net, ports, n, dt, router
         external = [x.strip() for x in (net.external or "").split(",") if x.strip()]
-        names = {f"{r}{i}" for r in ("plant", "controller") for i in range(n)}
-        bad = [x for x in external if x not in names]
+        uav_names = {f"{r}{i}" for r in ("plant", "controller") for i in range(n)}
+        self.k_per_process = int(net.uavs_per_process)
+        # process name -> (role, its UAVs): plant<i> / controller<i> (one UAV), else the hosts
+        # planthost<g> / controllerhost<g> of up to K UAVs each (cosim.net.host); a UAV named
+        # in --external is in no host (a board, a process started by hand)
+        self.procs_of = self._processes({x for x in external if x in uav_names})
+        bad = [x for x in external if x not in uav_names and x not in self.procs_of]
         if bad:
             raise ScenarioError(f"--external {','.join(bad)}: expected names like plant0 or "
-                                f"controller12 (UAVs 0..{n - 1})")
+                                f"controller12 (UAVs 0..{n - 1})"
+                                + (", or a host of this run ("
+                                   + ", ".join(x for x in self.procs_of if "host" in x) + ")"
+                                   if self.k_per_process > 1 else ""))
         self.net_dir = net_dir
         self.children = Children(net_dir, external)
-        self.kills = parse_kills(net.kill, names - set(external), dt)
+        #: the UAV nodes this run starts itself (plant3, controller5, ...; in hosts or alone)
+        self.started = [f"{role}{i}" for name, (role, uavs) in self.procs_of.items()
+                        if name not in self.children.external for i in uavs]
+        hosted = {f"{role}{i}" for name, (role, uavs) in self.procs_of.items()
+                  if len(uavs) > 1 or name != f"{role}{uavs[0]}" for i in uavs}
+        self.in_host = hosted & set(self.started)   # stopped alone by --kill: no SIGKILL
+        names = set(self.started) | {x for x in self.procs_of if x not in self.children.external}
+        self.kills = parse_kills(net.kill, names, dt)
         self.lost_ctrl = router.lost_ctrl
         self.lost_plant: dict[int, dict] = {}
         self.hung: list[dict] = []   # lock step: live processes silent past the hang limit
@@ -41,6 +56,33 @@ class Supervisor:
         self._sockets_checked = 0.0  # when check_sockets last read the kernel's table
         self._local: dict[str, bool] = {}  # host -> an address of this machine
         self.wall0 = time.monotonic()
+
+    def _processes(self, external_uavs: set[str]) -> dict[str, tuple[str, list[int]]]:
+        """The run's processes in start order (plants, then controllers): with K = 1 one per
+        UAV; else the UAVs of each role that share an address, K at a time in index order."""
+        k = self.k_per_process
+        out: dict[str, tuple[str, list[int]]] = {}
+        for role, addr in (("plant", self.ports.plant), ("controller", self.ports.controller)):
+            alone = [i for i in range(self.n) if f"{role}{i}" in external_uavs]
+            todo = [i for i in range(self.n) if f"{role}{i}" not in external_uavs]
+            groups: list[list[int]] = [[i] for i in alone]
+            if k == 1:
+                groups += [[i] for i in todo]
+            else:
+                by_host: dict[str, list[int]] = {}
+                for i in todo:
+                    by_host.setdefault(addr(i)[0], []).append(i)
+                hosts = [u[c:c + k] for u in by_host.values() for c in range(0, len(u), k)]
+                for g, uavs in enumerate(hosts):
+                    out[f"{role}host{g}"] = (role, uavs)
+            for uavs in sorted(groups):
+                out[f"{role}{uavs[0]}"] = (role, uavs)
+        return dict(sorted(out.items(), key=lambda kv: (kv[1][0] != "plant", kv[1][1][0])))
+
+    def hosts(self) -> dict[str, list[int]]:
+        """The process hosts of the run (name -> UAVs), for the summary."""
+        return {name: uavs for name, (_, uavs) in self.procs_of.items()
+                if name != f"{self.procs_of[name][0]}{uavs[0]}"}
 
     # --- start --------------------------------------------------------------------
     def spawn_all(self, opts, plant_kind, controller, seed, key_paths, scenario_file,
@@ -73,25 +115,33 @@ class Supervisor:
             self.children.server = ForkServer(argv, env, self.net_dir / "forkserver.log")
             self.children.server.wait_ready(self.net.startup_s, check)
 
-        def key(i: int) -> list[str]:
-            return [] if key_paths is None else ["--key-file", str(key_paths[i])]
+        def per_uav(uavs: list[int], values) -> str:
+            return ",".join(str(values(i)) for i in uavs)
 
-        for i in range(self.n):
-            self.children.spawn(f"plant{i}", [
-                "plant", *common, *key(i), "--id", str(i), "--plant", plant_kind,
-                "--host", self.ports.plant(i)[0],
-                "--port", str(self.ports.plant(i)[1]), "--router", router,
-                "--clock", net.clock, "--fallback-ms", str(self.plant_fallback_ms()),
-                "--hold-ms", str(net.hold_ms),
-                "--report", str(self.net_dir / f"plant{i}.json")], env)
-        for i in range(self.n):
-            host, port = self.ports.plant(i)
-            self.children.spawn(f"controller{i}", [
-                "controller", *common, *key(i), "--id", str(i), "--controller", controller,
-                "--host", self.ports.controller(i)[0],
-                "--port", str(self.ports.controller(i)[1]), "--plant-addr", f"{host}:{port}",
-                "--router", router, "--report", str(self.net_dir / f"controller{i}.json"),
-                *(["--no-router-copy"] if net.clock == "lockstep" else [])], env)
+        def key(uavs: list[int]) -> list[str]:
+            return [] if key_paths is None else ["--key-file", per_uav(uavs, key_paths.__getitem__)]
+
+        nd = self.net_dir
+        for name, (role, uavs) in self.procs_of.items():
+            ids = per_uav(uavs, str)
+            if role == "plant":
+                argv = [
+                    "plant", *common, *key(uavs), "--id", ids, "--plant", plant_kind,
+                    "--host", self.ports.plant(uavs[0])[0],
+                    "--port", per_uav(uavs, lambda i: self.ports.plant(i)[1]),
+                    "--router", router, "--clock", net.clock,
+                    "--fallback-ms", str(self.plant_fallback_ms()), "--hold-ms", str(net.hold_ms),
+                    "--report", per_uav(uavs, lambda i: nd / f"plant{i}.json")]
+            else:
+                argv = [
+                    "controller", *common, *key(uavs), "--id", ids, "--controller", controller,
+                    "--host", self.ports.controller(uavs[0])[0],
+                    "--port", per_uav(uavs, lambda i: self.ports.controller(i)[1]),
+                    "--plant-addr", per_uav(uavs, lambda i: "%s:%d" % self.ports.plant(i)),
+                    "--router", router,
+                    "--report", per_uav(uavs, lambda i: nd / f"controller{i}.json"),
+                    *(["--no-router-copy"] if net.clock == "lockstep" else [])]
+            self.children.spawn(name, argv, env)
 
     def plant_fallback_ms(self) -> float:
         """A plant under the router falls back when the router's clock says so (its
@@ -102,12 +152,9 @@ class Supervisor:
 
     def check_local_hosts(self) -> None:
         """Every process started here must be able to bind its host on this machine."""
-        todo = [(f"plant{i}", self.ports.plant(i)[0]) for i in range(self.n)] + \
-            [(f"controller{i}", self.ports.controller(i)[0]) for i in range(self.n)]
         ok: dict[str, bool] = {}
-        for name, host in todo:
-            if name in self.children.external:
-                continue
+        for name in self.started:
+            host = self._addr(name)[0]
             if host not in ok:
                 ok[host] = _bindable(host)
             if not ok[host]:
@@ -133,8 +180,39 @@ class Supervisor:
 
     # --- during the run ---------------------------------------------------------------
     def inject_faults(self, k: int) -> None:
+        """``--kill`` at step ``k``, before batch k is relayed: a fault at a known step. A
+        process is SIGKILLed (and reaped); a UAV inside a host is stopped alone
+        (:meth:`stop_in_host`)."""
         for name in self.kills.pop(k, ()):
-            self.children.kill(name)  # before batch k is relayed: a fault at a known step
+            if name in self.in_host:
+                self.stop_in_host(name, k)
+            else:
+                self.children.kill(name)
+
+    def stop_in_host(self, name: str, k: int) -> None:
+        """``--kill controller3@S`` when controller 3 lives in a host with other UAVs: it is
+        lost from step ``k`` on (its plant falls back on the router's tick; a plant ends the
+        run, as a killed process does), and the router's signed end of the run to its address
+        ends its node alone: it writes its report and closes its socket, which is waited for
+        (on this machine: ``/proc/net/udp``; up to the hang limit), the host's other UAVs
+        go on."""
+        role, i = ("controller", int(name[10:])) if name.startswith("controller") else \
+            ("plant", int(name[5:]))
+        host = next(h for h, (r, uavs) in self.procs_of.items() if r == role and i in uavs)
+        why = f"stopped by --kill (its node in {host} ended, its socket closed)"
+        if role == "controller":
+            self.lose_controller(i, why, k)
+        else:
+            self.lost_plant.setdefault(i, {"uav": i, "step": k, "t_s": k * self.dt,
+                                           "reason": why})
+        addr = self._addr(name)
+        t0 = time.monotonic()
+        while True:
+            self.router.send_end([addr], repeat=1)
+            self.router.pump(0.02)
+            bound = _bound_udp_ports(addr[0], [addr[1]]) if _bindable(addr[0]) else None
+            if not bound or time.monotonic() - t0 > self.net.hang_s:
+                return
 
     def supervise(self, k: int) -> None:
         """Notice children that exited (polled at most every 50 ms: polling 26 processes
@@ -144,13 +222,15 @@ class Supervisor:
             return
         self._polled = now
         for name, code in self.children.newly_exited():
-            why = f"process exited with code {code}"
-            if name.startswith("controller"):
-                self.lose_controller(int(name[10:]), why, k)
-            else:
-                j = int(name[5:])
-                self.lost_plant.setdefault(j, {"uav": j, "step": k, "t_s": k * self.dt,
-                                               "reason": why})
+            role, uavs = self.procs_of[name]
+            why = (f"process exited with code {code}" if name == f"{role}{uavs[0]}" else
+                   f"its host {name} exited with code {code}")
+            for j in uavs:
+                if role == "controller":
+                    self.lose_controller(j, why, k)
+                else:
+                    self.lost_plant.setdefault(j, {"uav": j, "step": k, "t_s": k * self.dt,
+                                                   "reason": why})
 
     def check_sockets(self, names: list[str], waited_s: float, k: int) -> None:
         """Lock step: of the processes ``names`` the run is waiting for, mark those whose
@@ -208,8 +288,8 @@ class Supervisor:
     def end(self) -> None:
         """Tell the external processes the run is over (they exit), stop and reap ours."""
         ext = sorted(self.children.external_cmds)
-        addrs = [self.ports.plant(int(x[5:])) if x.startswith("plant")
-                 else self.ports.controller(int(x[10:])) for x in ext]
+        addrs = [self._addr(f"{role}{i}") for x in ext
+                 for role, uavs in [self.procs_of[x]] for i in uavs]
         try:
             if addrs:
                 self.router.send_end(addrs)

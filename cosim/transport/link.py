@@ -155,6 +155,10 @@ class MavlinkUdpLink:
         for ob in self._outboxes:
             ob.flush()
 
+    def next_due(self) -> float | None:
+        """When (``time.monotonic``) the next delayed datagram is due; None if none waits."""
+        return self._next_due()
+
     def _next_due(self) -> float | None:
         due = [t for t in (ob.next_due() for ob in self._outboxes) if t is not None]
         return min(due) if due else None
