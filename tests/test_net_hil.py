@@ -17,6 +17,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 from cosim.net.common import free_base_port
 from cosim.transport.keys import generate_key_hex
 
@@ -118,9 +120,12 @@ def test_a_plain_pymavlink_board_flies_a_cosim_plant(scenario_50hz, tmp_path):
     assert rep["link"]["accepted"] >= steps and rep["link"]["unsigned"] == 0
 
 
-def test_an_external_controller_started_by_hand_joins_the_lock_step(scenario_50hz, tmp_path):
+@pytest.mark.parametrize("k", [1, 3])
+def test_an_external_controller_started_by_hand_joins_the_lock_step(scenario_50hz, tmp_path, k):
     """``--external controller0``: the orchestrator prints the command line and waits; we
-    start it ourselves (as on another board). The run still reproduces the in-process one."""
+    start it ourselves (as on another board). The run still reproduces the in-process one.
+    With process hosts (``--uavs-per-process 3``) UAV 0's controller is simply in no host:
+    plant hosts {0, 1, 2} and {3, 4, 5}, controller hosts {1, 2, 3} and {4, 5}."""
     from cosim.run import RunOptions, execute
     from cosim.config.scenario import load_scenario
 
@@ -135,7 +140,7 @@ def test_an_external_controller_started_by_hand_joins_the_lock_step(scenario_50h
     run = subprocess.Popen(
         [sys.executable, "-m", "cosim", "run", str(scenario_50hz), "--transport", "udp",
          "--duration", str(duration), "--out", str(out), "--base-port", str(base), "--quiet",
-         "--external", "controller0", *_QUIET_OUTPUTS],
+         "--external", "controller0", "--uavs-per-process", str(k), *_QUIET_OUTPUTS],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     board = None
     try:
@@ -160,7 +165,12 @@ def test_an_external_controller_started_by_hand_joins_the_lock_step(scenario_50h
             run.kill()
     s = json.loads((out / "summary.json").read_text())
     assert s["counters"]["net"]["external"] == ["controller0"]
-    assert s["counters"]["net"]["processes"] == 2 * N - 1   # all but the external one
+    # all but the external one
+    assert s["counters"]["net"]["processes"] == (2 * N - 1 if k == 1 else 4)
+    if k > 1:
+        assert s["counters"]["net"]["hosts"] == {
+            "planthost0": [0, 1, 2], "planthost1": [3, 4, 5],
+            "controllerhost0": [1, 2, 3], "controllerhost1": [4, 5]}
     assert s["outcome"] == ref["outcome"]
     import numpy as np
 

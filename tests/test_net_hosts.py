@@ -109,7 +109,6 @@ def test_jsbsim_in_two_processes_reproduces_inproc(tmp_path):
     _assert_hosts(udp, sc.n, 13)
 
 
-@pytest.mark.slow
 def test_flight_100uav_on_20_processes_reproduces_inproc(tmp_path):
     """100 UAVs over UDP (the point mass), K = 10: 10 plant hosts, 10 controller hosts."""
     sc = load_scenario(SCENARIOS / "flight_100uav.toml")
