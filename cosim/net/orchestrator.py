@@ -24,7 +24,10 @@ loop's calls.
         │ cosim plant i  │◄───────────────────────────────│ cosim controller i│
         │ B+1+i          │   accel only, stamp = step n   │ B+1+N+i           │
         └────────────────┘                                └───────────────────┘
-              ... one pair per UAV i = 0..N-1 (2N processes) ...
+              ... one pair per UAV i = 0..N-1 (2N processes; with
+              --uavs-per-process K, K plants per process and K controllers
+              per process, each UAV still its own socket, key and messages:
+              cosim.net.host) ...
 
 Per step n (lock step): every plant sends its state n to the router; when
 the router has all N it relays the batch to every controller at once (before
@@ -77,7 +80,7 @@ their JSON reports), killed after a grace period, and always reaped; a child
 also exits by itself when its parent is gone. Signing is on by default, with a
 key per UAV derived from the swarm secret (``--key-file``, else COSIM_MAVLINK_KEY, else a fresh one;
 :mod:`.runkey`): plant i and controller i get UAV i's key only (a private
-temporary file, deleted at the end), the router holds all N.
+temporary file, deleted at the end; a host, its K UAVs' keys), the router holds all N.
 """
 from __future__ import annotations
 
