@@ -40,7 +40,7 @@ def test_net_section_defaults_are_filled_in():
     sc = with_net('plant_hosts = "127.0.0.1"')
     assert sc["net"] == {"host": "127.0.0.1", "base_port": 14600, "plant_hosts": "127.0.0.1",
                          "controller_hosts": None, "clock": "lockstep", "hold_ms": 100.0,
-                         "telemetry_out": None}
+                         "telemetry_out": None, "uavs_per_process": 1}
 
 
 @pytest.mark.parametrize("body, message", [
@@ -50,6 +50,7 @@ def test_net_section_defaults_are_filled_in():
     ("plant_hosts = 3", r"\[net\]\.plant_hosts: expected a string or a list, got int"),
     ("hots = 'a'", r"unknown key \[net\]\.hots\b"),
     ('clock = "fast"', r"\[net\]\.clock: must be one of 'lockstep', 'realtime'"),
+    ("uavs_per_process = 0", r"\[net\]\.uavs_per_process must be in \[1, 10000\], got 0"),
     ("base_port = 80", r"\[net\]\.base_port: the run needs ports 80\.\.106 within 1024\.\.65535"),
     ("base_port = 65530", r"\[net\]\.base_port: the run needs ports"),
     ('controller_hosts = ["a", "b"]',

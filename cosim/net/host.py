@@ -41,8 +41,9 @@ from cosim.errors import ScenarioError
 __all__ = ["id_list", "int_list", "per_uav", "run_controllers", "run_plants"]
 
 
-def id_list(text: str) -> list[int]:
-    """``"3"`` or ``"0,1,2"``: the UAV ids of a process (argparse type of ``--id``)."""
+def id_list(text: str) -> int | list[int]:
+    """``"3"`` -> 3, ``"0,1,2"`` -> [0, 1, 2]: the UAV id(s) of a process (argparse type of
+    ``--id``; one id stays a number, as a one-UAV process has always read it)."""
     try:
         ids = [int(x) for x in text.split(",")]
     except ValueError:
@@ -50,15 +51,16 @@ def id_list(text: str) -> list[int]:
             from None
     if len(set(ids)) != len(ids):
         raise argparse.ArgumentTypeError(f"a UAV twice in {text!r}")
-    return ids
+    return ids[0] if len(ids) == 1 else ids
 
 
-def int_list(text: str) -> list[int]:
-    """``"14601"`` or ``"14601,14602"`` (argparse type of ``--port``)."""
+def int_list(text: str) -> int | list[int]:
+    """``"14601"`` -> 14601, ``"14601,14602"`` -> a list (argparse type of ``--port``)."""
     try:
-        return [int(x) for x in text.split(",")]
+        ports = [int(x) for x in text.split(",")]
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected N or N,M,... got {text!r}") from None
+    return ports[0] if len(ports) == 1 else ports
 
 
 #: the options that carry one value per UAV of a host (comma-separated, in ``--id`` order)
