@@ -245,3 +245,63 @@ def test_bad_uavs_per_process_is_refused_in_one_line(scenario_50hz, tmp_path, ar
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and msg in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_a_stopped_host_is_waited_for_then_its_uavs_are_hung(scenario_50hz, tmp_path):
+    """SIGSTOP of a controller host (UAVs 3, 4, 5; alive, bound, silent): waited for up to
+    the hang limit (here 1 s), then each of its UAVs is ``hung`` and lost, their plants fall
+    back on the router's clock, and the run finishes."""
+    import os
+    import signal
+
+    out = tmp_path / "udp"
+    stopped = []
+
+    def progress(t_s, wall_s, swarm):
+        if t_s >= 0.2 and not stopped:
+            pid = json.loads((out / "net" / "pids.json").read_text())["controllerhost1"]
+            os.kill(pid, signal.SIGSTOP)
+            stopped.append(pid)
+
+    s, code = execute(load_scenario(scenario_50hz), RunOptions(
+        out_dir=out, duration_s=0.6, transport="udp", **QUIET, progress=progress,
+        net={"base_port": free_base_port(N), "hang_s": 1.0, "uavs_per_process": 3}))
+    assert code == 0 and stopped, s.get("error")
+    net = s["counters"]["net"]
+    assert sorted(h["name"] for h in net["hung"]) == ["controller3", "controller4",
+                                                      "controller5"]
+    assert [x["uav"] for x in net["controllers_lost"]] == [3, 4, 5]
+    assert all(x["reason"].startswith("hung") for x in net["controllers_lost"])
+    assert sorted(fb["uav"] for fb in net["plant_fallbacks"]) == [3, 4, 5]
+    assert s["sim_time_s"] == pytest.approx(0.6)
+
+
+@pytest.mark.parametrize("sig", ["SIGTERM", "SIGKILL"])
+def test_hosts_go_when_the_run_is_stopped_or_killed(scenario_50hz, tmp_path, sig):
+    """SIGTERM of ``cosim run`` with K = 3: exit 130, every host stopped and reaped, every
+    UAV's report written; SIGKILL: the hosts exit by themselves (their parent is gone)."""
+    import signal
+
+    from cosim.net.common import processes_mentioning
+
+    from .test_net_faults import LONG_S, _wait_ready
+
+    base = free_base_port(N)
+    proc = _start(scenario_50hz, tmp_path, base, LONG_S, "--uavs-per-process", "3")
+    _wait_ready(proc, tmp_path, "running")
+    assert len(processes_mentioning(f"127.0.0.1:{base}")) == 4 + 1   # + the fork server
+    if sig == "SIGKILL":
+        proc.kill()
+        proc.communicate()
+        _none_left(base, within_s=15.0)
+        return
+    proc.send_signal(signal.SIGTERM)
+    code, err = _finish(proc, timeout=60.0)
+    assert code == 130, err
+    s = json.loads((tmp_path / "summary.json").read_text())
+    net = s["counters"]["net"]
+    assert set(net["exit_codes"]) == {"planthost0", "planthost1", "controllerhost0",
+                                      "controllerhost1"}
+    for rep in net["per_process"]["plants"] + net["per_process"]["controllers"]:
+        assert rep["exit"] == "stopped"
+    _none_left(base, within_s=1.0)
