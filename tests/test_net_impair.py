@@ -326,7 +326,10 @@ def _free_port_block(n: int) -> int:
     return free_base_port(n)
 
 
-def test_lockstep_over_an_impaired_network_reproduces_inproc_on_jsbsim(tmp_path):
+@pytest.mark.parametrize("k", [1, 13])
+def test_lockstep_over_an_impaired_network_reproduces_inproc_on_jsbsim(tmp_path, k):
+    """K = 13: the 13 plants in one process, the 13 controllers in another, each UAV's
+    links impaired as its own process's would be (its delayed datagrams sent when due)."""
     pytest.importorskip("jsbsim")
     from cosim.run import RunOptions, execute
 
@@ -340,7 +343,7 @@ def test_lockstep_over_an_impaired_network_reproduces_inproc_on_jsbsim(tmp_path)
         out_dir=tmp_path / "udp", transport="udp",
         # re-sends every 20 ms instead of 50: the same result (stamps decide, not timers), a
         # shorter stall per lost datagram
-        net={"base_port": _free_port_block(sc.n), "resend_ms": 20.0},
+        net={"base_port": _free_port_block(sc.n), "resend_ms": 20.0, "uavs_per_process": k},
         **kw))
     assert code_ref == code_udp == 0, (ref.get("error"), udp.get("error"))
     # why a run would differ, before whether it does
