@@ -127,6 +127,10 @@ class PlantServer:
                        and self.output in ("cosim", "both"))
         self.sp_frame: bytes | None = None  # the set-point frame of the last step taken
         self.resend_s = args.resend_ms / 1e3
+        # lock step: the usual wait from a state to its set-point (a running mean), so that a
+        # swarm whose step simply takes longer than --resend-ms is not flooded with re-sent
+        # states (and the router's re-sent batches of N states each, to every controller)
+        self._round_trip_s = 0.0
         self.fallback_s = args.fallback_ms / 1e3
         hold_ms = args.hold_ms if args.hold_ms is not None else \
             (u.net["hold_ms"] if u.net else net_default("hold_ms"))
@@ -210,10 +214,17 @@ class PlantServer:
             self.sp_frame = None
             self._apply(None, "no set-point within --fallback-ms")
             self._t_wait0 = self._t_sent = now
-        elif now - self._t_sent >= self.resend_s:
+        elif now - self._t_sent >= self.resend_after_s():
             self.stats["resends"] += 1
             self.send_state()
             self._t_sent = now
+
+    def resend_after_s(self) -> float:
+        """Lock step: re-send the state after ``--resend-ms``, or after three times the usual
+        wait for a set-point if that is longer (at most 20 ``--resend-ms``): a lost datagram
+        is still recovered, and a slow step (100 UAVs on 2 cores) is not a lost one. Only
+        when a re-send happens depends on it, never what the plant computes."""
+        return min(max(self.resend_s, 3.0 * self._round_trip_s), 20.0 * self.resend_s)
 
     def lockstep_rx(self, rx, now: float) -> bool:
         """One received message in lock step; True when it ends the plant (end of run)."""
@@ -221,6 +232,8 @@ class PlantServer:
             self.exit = "ended"
             return True
         if self._lockstep_message(rx):
+            if self.k > 1:   # step 0's wait is the start-up's
+                self._round_trip_s += 0.2 * ((now - self._t_wait0) - self._round_trip_s)
             self._t_wait0 = self._t_sent = now
         return False
 
