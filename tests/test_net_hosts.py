@@ -305,3 +305,24 @@ def test_hosts_go_when_the_run_is_stopped_or_killed(scenario_50hz, tmp_path, sig
     for rep in net["per_process"]["plants"] + net["per_process"]["controllers"]:
         assert rep["exit"] == "stopped"
     _none_left(base, within_s=1.0)
+
+
+def test_killing_a_whole_host_loses_all_its_uavs(scenario_50hz, tmp_path):
+    """``--kill controllerhost1@1.0``: the host process of UAVs 3, 4, 5 SIGKILLed; the three
+    are lost, their plants fall back, the run finishes."""
+    import signal
+
+    base = free_base_port(N)
+    proc = _start(scenario_50hz, tmp_path, base, 2.0, "--kill", "controllerhost1@1.0",
+                  "--uavs-per-process", "3")
+    code, err = _finish(proc)
+    assert code == 0, err
+    s = json.loads((tmp_path / "summary.json").read_text())
+    net = s["counters"]["net"]
+    assert net["exit_codes"]["controllerhost1"] == -signal.SIGKILL
+    lost = net["controllers_lost"]
+    assert [x["uav"] for x in lost] == [3, 4, 5]
+    assert all("its host controllerhost1 exited" in x["reason"] for x in lost)
+    assert sorted(fb["uav"] for fb in net["plant_fallbacks"]) == [3, 4, 5]
+    assert s["sim_time_s"] == pytest.approx(2.0)
+    _none_left(base)
