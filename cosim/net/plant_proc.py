@@ -21,8 +21,9 @@ set-point stamped n arrives, then steps and sends state n + 1; under a router,
 in the same datagram, the set-point frame it stepped on (its controller's
 frame as received: the router checks its signature with the UAV's key and
 records it as the step's u, so controllers send the router no copy). Waiting, it
-re-sends state n every ``--resend-ms``. It falls back (zero acceleration:
-for the ideal plant, straight-line flight; for the aircraft plants, through
+re-sends state n every ``--resend-ms`` (or three times its usual wait for a
+set-point, when that is longer: :meth:`PlantServer.resend_after_s`). It falls
+back (zero acceleration: for the ideal plant, straight-line flight; for the aircraft plants, through
 the flight computer, wings level at constant speed, holding altitude) when
 the router's clock tells it to (a TIMESYNC request stamped n: "your
 controller is lost, step now"), or by itself after ``--fallback-ms`` without
@@ -209,7 +210,8 @@ class PlantServer:
 
     def lockstep_idle(self, now: float) -> None:
         """Nothing (for this plant) since the last look: fall back after ``--fallback-ms``
-        without a set-point once started, else re-send the state every ``--resend-ms``."""
+        without a set-point once started, else re-send the state when it is time
+        (:meth:`resend_after_s`)."""
         if self.applied_any and now - self._t_wait0 >= self.fallback_s:
             self.sp_frame = None
             self._apply(None, "no set-point within --fallback-ms")
