@@ -24,7 +24,10 @@ loop's calls.
         │ cosim plant i  │◄───────────────────────────────│ cosim controller i│
         │ B+1+i          │   accel only, stamp = step n   │ B+1+N+i           │
         └────────────────┘                                └───────────────────┘
-              ... one pair per UAV i = 0..N-1 (2N processes) ...
+              ... one pair per UAV i = 0..N-1 (2N processes; with
+              --uavs-per-process K, K plants per process and K controllers
+              per process, each UAV still its own socket, key and messages:
+              cosim.net.host) ...
 
 Per step n (lock step): every plant sends its state n to the router; when
 the router has all N it relays the batch to every controller at once (before
@@ -77,7 +80,7 @@ their JSON reports), killed after a grace period, and always reaped; a child
 also exits by itself when its parent is gone. Signing is on by default, with a
 key per UAV derived from the swarm secret (``--key-file``, else COSIM_MAVLINK_KEY, else a fresh one;
 :mod:`.runkey`): plant i and controller i get UAV i's key only (a private
-temporary file, deleted at the end), the router holds all N.
+temporary file, deleted at the end; a host, its K UAVs' keys), the router holds all N.
 """
 from __future__ import annotations
 
@@ -163,6 +166,10 @@ class UdpSwarm:
         self.alt_origin_m = (float(sc["initial"]["altitude_m"])
                              if "alt_m" in self.wire_extras and self.dim == 3 else 0.0)
         self.clock = get_clock(net.clock)
+        if net.uavs_per_process > 1 and net.clock != "lockstep":
+            raise ScenarioError(f"--uavs-per-process {net.uavs_per_process}: process hosts run "
+                                f"in lock step only (--clock lockstep); in real time each "
+                                f"plant paces itself in a process of its own")
         self.out, self.net_dir = out, out / "net"
         self.scenario_file = _check_setup(sc, dt, self.net_dir)
         self.ports = Ports(int(net.base_port), self.n, net.host,
@@ -358,7 +365,7 @@ class UdpSwarm:
 
     def reports(self) -> dict:
         out = {}
-        for name in self.sup.children.procs:
+        for name in self.sup.started:   # one report per UAV node, hosted or alone
             p = self.net_dir / f"{name}.json"
             try:
                 out[name] = json.loads(p.read_text())
@@ -407,6 +414,8 @@ class UdpSwarm:
                       "controller_hosts": [ports.controller(i)[0] for i in range(self.n)]},
             "signing": self.runkey.source,
             "processes": len(sup.children.procs),
+            "uavs_per_process": sup.k_per_process,
+            "hosts": sup.hosts(),
             "external": sorted(sup.children.external_cmds),
             "exit_codes": dict(sup.children.exited),
             "hang_s": self.net.hang_s,

@@ -21,8 +21,9 @@ set-point stamped n arrives, then steps and sends state n + 1; under a router,
 in the same datagram, the set-point frame it stepped on (its controller's
 frame as received: the router checks its signature with the UAV's key and
 records it as the step's u, so controllers send the router no copy). Waiting, it
-re-sends state n every ``--resend-ms``. It falls back (zero acceleration:
-for the ideal plant, straight-line flight; for the aircraft plants, through
+re-sends state n every ``--resend-ms`` (or three times its usual wait for a
+set-point, when that is longer: :meth:`PlantServer.resend_after_s`). It falls
+back (zero acceleration: for the ideal plant, straight-line flight; for the aircraft plants, through
 the flight computer, wings level at constant speed, holding altitude) when
 the router's clock tells it to (a TIMESYNC request stamped n: "your
 controller is lost, step now"), or by itself after ``--fallback-ms`` without
@@ -127,6 +128,10 @@ class PlantServer:
                        and self.output in ("cosim", "both"))
         self.sp_frame: bytes | None = None  # the set-point frame of the last step taken
         self.resend_s = args.resend_ms / 1e3
+        # lock step: the usual wait from a state to its set-point (a running mean), so that a
+        # swarm whose step simply takes longer than --resend-ms is not flooded with re-sent
+        # states (and the router's re-sent batches of N states each, to every controller)
+        self._round_trip_s = 0.0
         self.fallback_s = args.fallback_ms / 1e3
         hold_ms = args.hold_ms if args.hold_ms is not None else \
             (u.net["hold_ms"] if u.net else net_default("hold_ms"))
@@ -197,28 +202,53 @@ class PlantServer:
         self.send_state()
 
     # --- lock-step ----------------------------------------------------------------
-    def run_lockstep(self) -> None:
+    def lockstep_begin(self) -> None:
+        """Lock step from here: state 0 out, the resend and fallback timers started."""
         self.cpu0 = time.process_time()
         self.send_state()
-        t_wait0 = t_sent = time.monotonic()
+        self._t_wait0 = self._t_sent = time.monotonic()
+
+    def lockstep_idle(self, now: float) -> None:
+        """Nothing (for this plant) since the last look: fall back after ``--fallback-ms``
+        without a set-point once started, else re-send the state when it is time
+        (:meth:`resend_after_s`)."""
+        if self.applied_any and now - self._t_wait0 >= self.fallback_s:
+            self.sp_frame = None
+            self._apply(None, "no set-point within --fallback-ms")
+            self._t_wait0 = self._t_sent = now
+        elif now - self._t_sent >= self.resend_after_s():
+            self.stats["resends"] += 1
+            self.send_state()
+            self._t_sent = now
+
+    def resend_after_s(self) -> float:
+        """Lock step: re-send the state after ``--resend-ms``, or after three times the usual
+        wait for a set-point if that is longer (at most 20 ``--resend-ms``): a lost datagram
+        is still recovered, and a slow step (100 UAVs on 2 cores) is not a lost one. Only
+        when a re-send happens depends on it, never what the plant computes."""
+        return min(max(self.resend_s, 3.0 * self._round_trip_s), 20.0 * self.resend_s)
+
+    def lockstep_rx(self, rx, now: float) -> bool:
+        """One received message in lock step; True when it ends the plant (end of run)."""
+        if is_end(rx):
+            self.exit = "ended"
+            return True
+        if self._lockstep_message(rx):
+            if self.k > 1:   # step 0's wait is the start-up's
+                self._round_trip_s += 0.2 * ((now - self._t_wait0) - self._round_trip_s)
+            self._t_wait0 = self._t_sent = now
+        return False
+
+    def run_lockstep(self) -> None:
+        self.lockstep_begin()
         while not self.watch.orphaned():
             rx = self.link.recv(timeout_s=self.resend_s)
             now = time.monotonic()
             if rx is None:
-                if self.applied_any and now - t_wait0 >= self.fallback_s:
-                    self.sp_frame = None
-                    self._apply(None, "no set-point within --fallback-ms")
-                    t_wait0 = t_sent = now
-                elif now - t_sent >= self.resend_s:
-                    self.stats["resends"] += 1
-                    self.send_state()
-                    t_sent = now
+                self.lockstep_idle(now)
                 continue
-            if is_end(rx):
-                self.exit = "ended"
+            if self.lockstep_rx(rx, now):
                 return
-            if self._lockstep_message(rx):
-                t_wait0 = t_sent = now
         self.exit = "orphaned"
 
     def _lockstep_message(self, rx) -> bool:
