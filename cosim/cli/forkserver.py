@@ -68,7 +68,7 @@ def _warm(args) -> None:
     from cosim.plants.registry import get_plant
 
     sc = load_scenario(args.scenario)
-    dt = 1.0 / sc["sim"]["control_rate_hz"]
+    dt = 1.0 / sc.sim.control_rate_hz
     init = initial_state(sc, args.seed, args.allow_assumption_violations)
     ctrl = SwarmController(preset(sc.flocking_config(), args.controller), init.pos_m,
                            init.vel_mps)

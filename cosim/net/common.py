@@ -190,7 +190,7 @@ def uav_setup(args) -> UavSetup:
     i = int(args.id)
     if not 0 <= i < sc.n:
         raise ScenarioError(f"--id {i}: the scenario has UAVs 0..{sc.n - 1}")
-    rate = sc["sim"]["control_rate_hz"]
+    rate = sc.sim.control_rate_hz
     return UavSetup(sc, i, 1.0 / rate, round(1e6 / rate), seed, copy.deepcopy(init),
                     scenario_ports(sc), sc["net"], impair)
 
@@ -200,7 +200,7 @@ def _load_setup(args) -> tuple:
     from cosim.config.scenario import load_scenario
 
     sc = load_scenario(args.scenario)
-    seed = sc["scenario"]["seed"] if args.seed is None else int(args.seed)
+    seed = sc.scenario.seed if args.seed is None else int(args.seed)
     init = initial_state(sc, seed, args.allow_assumption_violations)
     impair = (sc["net"] or {}).get("impair")
     if getattr(args, "impair", None) is not None:  # the orchestrator's table, complete

@@ -68,7 +68,7 @@ class ControllerNode:
     def __init__(self, args):
         u = uav_setup(args)
         sc, init, self.i, self.dt, self.period_us = u.sc, u.init, u.i, u.dt, u.period_us
-        controller = args.controller or sc["sim"]["controller"]
+        controller = args.controller or sc.sim.controller
         check_law_runs(controller, sc.n, "udp", in_process=False)   # one row per process
         self.n, self.dim = sc.n, sc.dim
         self.ctrl = SwarmController(preset(sc.flocking_config(), controller), init.pos_m,

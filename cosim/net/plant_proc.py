@@ -101,7 +101,7 @@ class PlantServer:
     def __init__(self, args):
         u = uav_setup(args)
         sc, init, self.i, self.dt, self.period_us = u.sc, u.init, u.i, u.dt, u.period_us
-        kind = args.plant or sc["sim"]["plant"]
+        kind = args.plant or sc.sim.plant
         self.dim = sc.dim
         # seeded as UAV i of the in-process swarm (the same turbulence, cosim.plants.flight)
         spec = get_plant(kind)  # the same construction as inproc (cosim.plants.registry)

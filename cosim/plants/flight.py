@@ -124,9 +124,9 @@ def make_plant(kind: str, sc, init, dt_s: float, *, seed: int | None = None, uav
     """
     fl = _flight(sc)
     rate = fl["physics_rate_hz"]
-    alt = sc["initial"]["altitude_m"]
+    alt = sc.initial.altitude_m
     if seed is None:
-        seed = sc["scenario"]["seed"]
+        seed = sc.scenario.seed
     plant = _make(kind, sc, init, dt_s, fl, rate, alt, int(seed), uav_ids)
     if sc.dim == 3:
         plant = AltitudeOrigin(plant, alt)
