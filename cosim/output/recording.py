@@ -87,9 +87,10 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["LAYER_COLORS", "LAYER_NAMES", "TRAIL_S", "agent_colors", "cage_edges",
-           "malicious_agents", "record_run_dir", "recording_id", "recording_name", "roles_of",
-           "write_recording", "write_run_recording"]
+__all__ = ["LAYER_COLORS", "LAYER_NAMES", "TRAIL_S", "RunRecording", "agent_colors",
+           "cage_edges", "malicious_agents", "name_stream", "open_stream", "record_run_dir",
+           "recording_id", "recording_name", "roles_of", "start_summary", "write_recording",
+           "write_run_recording"]
 
 # Layer colours (RGB 0-255), shared with the report's figures.
 LAYER_COLORS = {1: (214, 39, 40), 2: (31, 119, 180), 3: (44, 160, 44)}
@@ -158,25 +159,17 @@ def _edges(pos: np.ndarray, R_m: float, R_add_m: float | None) -> np.ndarray:
     return _edges_of(_pair_distances(pos), R_m, R_add_m)
 
 
-def _edges_of(d: np.ndarray, R_m: float, R_add_m: float | None) -> np.ndarray:
-    """:func:`_edges` from the distances ``d`` (S, N, N) of :func:`_pair_distances`."""
+def _edges_of(d: np.ndarray, R_m: float, R_add_m: float | None, prev=None) -> np.ndarray:
+    """:func:`_edges` from the distances ``d`` (S, N, N) of :func:`_pair_distances`; the
+    hysteresis goes on from ``prev`` (N, N), the adjacency of the sample before ``d``'s
+    first (None: ``d`` starts the run)."""
     adj = (d < R_m) & (d > 0)
     if R_add_m is not None and R_add_m < R_m:
-        for k in range(1, len(adj)):
-            adj[k] &= adj[k - 1] | (d[k] < R_add_m)
+        for k in range(len(adj)):
+            before = adj[k - 1] if k else prev
+            if before is not None:
+                adj[k] &= before | (d[k] < R_add_m)
     return adj
-
-
-def _trail_index(n_samples: int, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Flat sample indices of every sample's trail, and the number per sample."""
-    stride = max(1, round(1.0 / (TRAIL_HZ * dt_s))) if dt_s > 0 else 1
-    back = max(1, round(TRAIL_S / dt_s)) if dt_s > 0 else 1
-    idx, lens = [], np.empty(n_samples, dtype=np.int64)
-    for k in range(n_samples):
-        pts = [*range(max(0, k - back), k, stride), k]
-        idx.extend(pts)
-        lens[k] = len(pts)
-    return np.asarray(idx, dtype=np.int64), lens
 
 
 def _strips(rr, points: np.ndarray, lens) -> object:
@@ -250,7 +243,7 @@ class _Writer:
 
     def __init__(self, rr, rec, t: np.ndarray, steps: np.ndarray, m: int) -> None:
         self.rr, self.rec, self.t, self.steps, self.S = rr, rec, t, steps, len(t)
-        self.three_d = m == 3
+        self.m, self.three_d = m, m == 3
         self.Points = rr.Points3D if self.three_d else rr.Points2D
         self.Strips = rr.LineStrips3D if self.three_d else rr.LineStrips2D
         self.Arrows = rr.Arrows3D if self.three_d else rr.Arrows2D
@@ -274,14 +267,22 @@ class _Writer:
         """Line series on one entity: ``values`` (S,) one series, or (S, K) K series with
         ``colors`` (K, 3) and ``names`` (K,) (one entity per plot: the viewer loads a
         recording chunk by chunk, and an entity per UAV made that minutes in a browser)."""
-        rr = self.rr
+        self.series_static(ent, colors, names, width)
+        self.series_columns(ent, values)
+
+    def series_static(self, ent: str, colors, names, width: float = 1.5) -> None:
+        """The series' look: a colour (K, 3) and a name (K,) each (K = 1: a str)."""
+        names = [names] if isinstance(names, str) else list(names)
+        colors = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
+        self.static(ent, self.rr.SeriesLines(colors=colors, names=names,
+                                             widths=[width] * len(names)))
+
+    def series_columns(self, ent: str, values) -> None:
+        """The series' values at the samples: (S,) or (S, K)."""
         v = np.asarray(values, float)
         v = v[:, None] if v.ndim == 1 else v
-        k = v.shape[1]
-        colors = np.asarray(colors, dtype=np.uint8).reshape(-1, 3)
-        names = [names] if isinstance(names, str) else list(names)
-        self.static(ent, rr.SeriesLines(colors=colors, names=names, widths=[width] * k))
-        self.columns(ent, rr.Scalars.columns(scalars=v.reshape(-1)).partition([k] * self.S))
+        self.columns(ent, self.rr.Scalars.columns(scalars=v.reshape(-1))
+                     .partition([v.shape[1]] * self.S))
 
 
 def _info_text(meta: dict) -> str:
@@ -383,6 +384,9 @@ def record_run_dir(run_dir: Path) -> Path:
 def write_recording(path: Path, data: dict, summary: dict) -> Path:
     """Write the recording of one run to ``path`` (an .rrd file); returns the path.
 
+    The same recording as a run logs as it goes (:class:`RunRecording`), from its
+    samples at once.
+
     Parameters
     ----------
     data : the telemetry as :meth:`cosim.output.telemetry.TelemetryBuffer.arrays` gives it:
@@ -392,66 +396,207 @@ def write_recording(path: Path, data: dict, summary: dict) -> Path:
         layers, ``sensing_radius_m``, ``edge_add_radius_m``, ``cage`` (``radius_m``,
         ``members``, ``offsets_m``), ``estimate.k_true``, ``lyapunov.H_bar``, outcome.
     """
-    meta = _meta(summary)
     import rerun as rr
-    import rerun.blueprint as rrb
 
     path = Path(path)
     t = np.asarray(data["t_s"], dtype=float)
-    steps = np.asarray(data["step"], dtype=np.int64)
-    m = data["pos_m"].shape[2]
-    key = (meta["scenario"], meta["controller"], meta["plant"], meta["seed"])
-    rec = rr.RecordingStream("cosim", recording_id=recording_id(meta["run_id"], *key),
-                             send_properties=False)
     tmp = path.with_name(path.name + ".part")
-    rec.save(tmp)
-    rec.send_recording_name(recording_name(*key))
-    w = _Writer(rr, rec, t, steps, m)
-    layout = _Layout()
-    meta["dim"] = m
-
-    w.static("/info", rr.TextDocument(_info_text(meta), media_type=rr.MediaType.MARKDOWN))
-    _log_scene(w, data, meta)
-    adj = _log_edges(w, "/world", data["pos_m"], meta) if w.S else None
-    _log_cage(w, "/world", data["pos_m"], meta)
-    _log_follow(w, data, meta)
-    _log_fig4(w, data, meta, layout)
-    _log_altitude(w, data, meta, layout)
-    if adj is not None:
-        _log_fig5(w, data["pos_m"], adj, meta, layout)
-    _log_estimate(w, data, meta, layout)
-    _log_metrics(w, data, meta, layout)
-    _log_plant(w, data, meta, layout)
-
-    t_end = float(t[-1]) if w.S else 1.0
-    meta["grid_m"] = _map_grid_step(data["pos_m"])
-    rec.send_blueprint(_blueprint(rrb, w.three_d, meta, layout, t_end), make_active=True,
-                       make_default=True)
+    rec = open_stream(summary)
+    rec.set_sinks(rr.FileSink(str(tmp)))
+    name_stream(rec, summary)
+    log = RunRecording(rec, summary, data["pos_m"].shape[2], _median_dt(t))
+    log.add(data, 0)
+    log.finish(data, summary)
     rec.flush()
     rec.disconnect()
     os.replace(tmp, path)
     return path
 
 
+def open_stream(summary: dict):
+    """A rerun RecordingStream for the run of ``summary`` (its id, no properties but its
+    name; the name is sent with the first sink, ``rec.set_sinks(...)``, see
+    :func:`name_stream`)."""
+    import rerun as rr
+
+    key = (summary["scenario"], summary["controller"], summary["plant"], summary["seed"])
+    rec = rr.RecordingStream("cosim", recording_id=recording_id(summary.get("run_id"), *key),
+                             send_properties=False)
+    return rec
+
+
+def name_stream(rec, summary: dict) -> None:
+    """Send the recording's name (:func:`recording_name`) on ``rec``, once it has sinks."""
+    rec.send_recording_name(recording_name(summary["scenario"], summary["controller"],
+                                           summary["plant"], summary["seed"]))
+
+
+def _median_dt(t: np.ndarray) -> float:
+    """The output period of the samples ``t`` (s): the median step, 0 for one sample."""
+    return float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+
+
+def _stream_key(meta: dict) -> tuple:
+    """What the samples logged as the run went depend on: a run whose layers changed on
+    the way (a detecting law builds them when it flags) is written again at the end."""
+    return (meta["roles"].tolist(), meta["malicious"], meta["layer2"], meta["R_m"],
+            meta["R_add_m"], meta["cage_offsets_m"], meta["other_cages"],
+            [(a["id"], a["suffix"], a["seg"], a["layer2"]) for a in meta["agents"]])
+
+
+class RunRecording:
+    """The recording of one run, logged a batch of samples at a time.
+
+    :meth:`add` logs the samples' time-dependent entities (the scene, the edges, the
+    cage, the view around the malicious agent, the Fig. 4, altitude, estimate, H,
+    swarm-metric and plant series), each entity's static data with the first batch;
+    :meth:`finish` logs what needs the whole run (the map's grid and the paths, Fig. 5,
+    the reference lines, the metrics computed after the run, the description) and the
+    blueprint. A run logs its batches as it goes (:mod:`cosim.output.live`);
+    :func:`write_recording` one batch of every sample: the same recording.
+
+    ``summary``: the run's summary, or at the start of a run its start record with
+    :func:`start_summary`; ``m``: 2 or 3; ``dt_s``: the output period, s.
+    """
+
+    def __init__(self, rec, summary: dict, m: int, dt_s: float) -> None:
+        import rerun as rr
+
+        self.rr, self.rec, self.m = rr, rec, m
+        self.meta = _meta(summary)
+        self.meta["dim"] = m
+        self.key = _stream_key(self.meta)
+        self.dt_s = float(dt_s)
+        self.back = max(1, round(TRAIL_S / self.dt_s)) if self.dt_s > 0 else 1
+        self.done = 0                        # samples logged
+        self.adj = {"/world": None, "/follow": None}   # the last sample's adjacency
+        self.ever: dict[int, np.ndarray] = {}          # malicious id: ever its neighbours
+        self.streamed: set[str] = set()      # series logged batch by batch
+        self.started = False
+
+    def history(self) -> int:
+        """The first sample :meth:`add`'s next batch must start at (the trails' history)."""
+        return max(0, self.done - self.back)
+
+    def add(self, data: dict, first: int) -> None:
+        """Log the samples ``data`` (arrays as :func:`write_recording` takes, samples
+        ``first`` ... of the run, ``first`` at most :meth:`history`) not logged yet."""
+        k = self.done - first
+        new = {key: np.asarray(v)[k:] for key, v in data.items()}
+        if not len(new["t_s"]):
+            return
+        w = _Writer(self.rr, self.rec, new["t_s"], new["step"], self.m)
+        if not self.started:
+            self._statics(w, new)
+        h0 = self.history()
+        _log_scene(w, new, np.asarray(data["pos_m"])[h0 - first:], self.done, h0, self.dt_s)
+        self.adj["/world"] = adj = _log_edges(w, "/world", new["pos_m"], self.meta,
+                                              self.adj["/world"])
+        for agent in self.meta["agents"]:
+            i_f = agent["id"]
+            ever = adj[:, i_f, :].any(axis=0)
+            self.ever[i_f] = ever if i_f not in self.ever else self.ever[i_f] | ever
+        _log_cage(w, "/world", new["pos_m"], self.meta)
+        self.adj["/follow"] = _log_follow(w, new, self.meta, self.adj["/follow"])
+        _log_fig4(w, new)
+        if w.three_d:
+            w.series_columns("/plots/altitude/z", new["pos_m"][:, :, 2])
+        for ent, values, _, _ in _streamed_series(new, self.meta):
+            if ent in self.streamed:
+                w.series_columns(ent, values)
+        for key in _plant_keys(new, new["pos_m"].shape[1]):
+            w.series_columns(f"/plots/plant/{key}", new[key])
+        self.done += len(new["t_s"])
+
+    def _statics(self, w: _Writer, data: dict) -> None:
+        """The static data of the entities :meth:`add` logs (once, with the first batch)."""
+        meta, (S, N, _) = self.meta, data["pos_m"].shape
+        colors = agent_colors(meta["roles"])
+        _scene_statics(w, meta, N, colors)
+        _follow_statics(w, meta, N, colors)
+        for root in ("/world", "/follow"):
+            if S and "roll_rad" in data and "yaw_rad" in data:
+                w.static(f"{root}/uav/wings", w.Strips.from_fields(
+                    colors=colors, radii=[0.25] * N, **w.order("wings")))
+            if S:
+                _edge_statics(w, root)
+                _cage_statics(w, root, meta)
+        names = [f"UAV {i}" for i in range(N)]
+        for key in ("velocity", "control"):
+            for ax in "xyz"[:self.m]:
+                w.series_static(f"/plots/{key}/{ax}", colors, names)
+        if w.three_d:
+            w.series_static("/plots/altitude/z", colors, names)
+        for ent, values, color, label in _streamed_series(data, meta):
+            if np.any(np.isfinite(values)):     # else decided on the whole run (finish)
+                w.series_static(ent, color, label)
+                self.streamed.add(ent)
+        for key in _plant_keys(data, N):
+            w.series_static(f"/plots/plant/{key}", colors, names)
+        self.started = True
+
+    def finish(self, data: dict, summary: dict) -> bool:
+        """Log what needs the whole run (``data``: every sample, as :meth:`add` takes;
+        ``summary``: the run's summary) and the blueprint. False (nothing logged) when the
+        run's layers are not those its samples were logged with: write it again
+        (:func:`write_recording`)."""
+        import rerun.blueprint as rrb
+
+        meta = _meta(summary)
+        meta["dim"] = self.m
+        if _stream_key(meta) != self.key:
+            return False
+        t = np.asarray(data["t_s"], dtype=float)
+        w = _Writer(self.rr, self.rec, t, np.asarray(data["step"], dtype=np.int64), self.m)
+        if not self.started:
+            self._statics(w, data)
+        pos = data["pos_m"]
+        layout = _Layout()
+        w.static("/info", self.rr.TextDocument(_info_text(meta),
+                                               media_type=self.rr.MediaType.MARKDOWN))
+        if not w.three_d:
+            _log_grids(w, pos)
+        _log_paths(w, pos, meta, self.dt_s)
+        _layout_fig4(w, data, layout)
+        if w.three_d:
+            layout.add("Altitude", _Plot("altitude z of every UAV (m, up)", "/plots/altitude/z",
+                                         legend=True))
+        if w.S:
+            _log_fig5(w, pos, self.ever, meta, layout)
+        _log_estimate(w, data, meta, layout, self.streamed)
+        _log_metrics(w, data, meta, layout, self.streamed)
+        _layout_plant(w, data, layout)
+        t_end = float(t[-1]) if w.S else 1.0
+        meta["grid_m"] = _map_grid_step(pos)
+        self.rec.send_blueprint(_blueprint(rrb, w.three_d, meta, layout, t_end),
+                                make_active=True, make_default=True)
+        return True
+
+
+def start_summary(start: dict) -> dict:
+    """A summary for :class:`RunRecording` from a run's journal start record
+    (:mod:`cosim.output.journal`: the summary's keys known at the start, ``recovery``):
+    each malicious agent's Layer 2, gains, H_bar and cage as the run begins."""
+    rec = start["recovery"]
+    each = [{"id": int(i), "layer2": list(l2), "k_true": kt, "H_bar": hb, "cage": cage}
+            for (i, l2), kt, hb, cage in zip(rec["groups"], rec["k_true"], rec["H_bar"],
+                                              rec["cage_entries"])]
+    return {**start, "final": {"per_malicious": each},
+            "estimate": {"k_true": rec["k_true"][0]},
+            "lyapunov": {"H_bar": rec["H_bar"][0]}}
+
+
 # --- the scene ------------------------------------------------------------------------
 
 
-def _log_scene(w: _Writer, data: dict, meta: dict) -> None:
-    """Frames, grids, and every UAV's position, path, trail, velocity and wing."""
+def _scene_statics(w: _Writer, meta: dict, N: int, colors) -> None:
+    """The map's frame and the UAVs' points, trails and velocity arrows (static parts)."""
     rr = w.rr
-    pos, vel = data["pos_m"], data["vel_mps"]
-    S, N, m = pos.shape
-    colors = agent_colors(meta["roles"])
     if w.three_d:
         w.static("/world", rr.ViewCoordinates.RIGHT_HAND_Z_UP)
     else:
         w.static("/world", rr.Transform3D(scale=[1.0, -1.0, 1.0]))
-        _log_grids(w, pos)
-    dt = float(np.median(np.diff(w.t))) if S > 1 else 0.0
-    tidx, tlen = _trail_index(S, dt)
-    pstride = max(1, round(1.0 / (PATH_HZ * dt))) if dt > 0 else 1
     ent = "/world/uav"
-    faint = (colors.astype(float) * 0.35 + 255 * 0.65).astype(np.uint8)
     w.static(ent, w.Points.from_fields(colors=colors, radii=[0.8] * N,
                                        labels=[f"{i}" for i in range(N)],
                                        show_labels=[True], **w.order("uav")))
@@ -459,36 +604,61 @@ def _log_scene(w: _Writer, data: dict, meta: dict) -> None:
                                                   **w.order("trail")))
     w.static(ent + "/velocity", w.Arrows.from_fields(colors=colors, radii=[0.12] * N,
                                                      **w.order("velocity")))
-    if S:
-        paths = [np.vstack([pos[::pstride, i], pos[-1:, i]]) for i in range(N)]
-        w.static(ent + "/path", w.Strips(strips=paths, colors=faint, radii=[0.5] * N,
-                                          **w.order("path")))
-        per_row = [N] * S
-        w.columns(ent, w.Points.columns(positions=pos.reshape(-1, m)).partition(per_row))
-        # every sample's N trails laid end to end: sample-major, then UAV, then trail point
-        offs = np.concatenate([[0], np.cumsum(tlen)[:-1]])
-        rows = np.concatenate([np.tile(np.arange(o, o + n), N) for o, n in zip(offs, tlen)])
-        uavs = np.concatenate([np.repeat(np.arange(N), n) for n in tlen])
-        w.columns(ent + "/trail", w.Strips.columns(
-            strips=_strips(rr, pos[tidx[rows], uavs], np.repeat(tlen, N))).partition(per_row))
-        w.columns(ent + "/velocity", w.Arrows.columns(
-            origins=pos.reshape(-1, m), vectors=(vel * ARROW_S).reshape(-1, m)).partition(per_row))
-    _log_wings(w, "/world", pos, data, colors)
 
 
-def _log_follow(w: _Writer, data: dict, meta: dict) -> None:
-    """The scene around the malicious agent, in its own subtree ``/follow``.
-
-    Positions relative to the malicious agent (``pos - pos[:, i_f]``), with the
-    same north-up mirror (2-D) at ``/follow`` as ``/world`` has: logged as data,
-    not as a moving transform on a view's origin, which rerun's 2-D view does not
-    apply to the entities outside that origin's subtree.
-    """
+def _log_scene(w: _Writer, data: dict, pos_h: np.ndarray, lo: int, h0: int,
+               dt: float) -> None:
+    """Every UAV's position, trail, velocity and wing at the batch's samples (the run's
+    ``lo`` ...). ``pos_h`` (H, N, m): the positions from the run's sample ``h0`` on (the
+    trails' history, :meth:`RunRecording.history`)."""
     rr = w.rr
-    pos = data["pos_m"]
+    pos, vel = data["pos_m"], data["vel_mps"]
     S, N, m = pos.shape
-    rel = pos - pos[:, int(meta["malicious"])][:, None, :]
+    ent = "/world/uav"
+    per_row = [N] * S
+    w.columns(ent, w.Points.columns(positions=pos.reshape(-1, m)).partition(per_row))
+    # every sample's N trails laid end to end: sample-major, then UAV, then trail point
+    tidx, tlen = _trail_rows(lo, lo + S, h0, dt)
+    offs = np.concatenate([[0], np.cumsum(tlen)[:-1]])
+    rows = np.concatenate([np.tile(np.arange(o, o + n), N) for o, n in zip(offs, tlen)])
+    uavs = np.concatenate([np.repeat(np.arange(N), n) for n in tlen])
+    w.columns(ent + "/trail", w.Strips.columns(
+        strips=_strips(rr, pos_h[tidx[rows], uavs], np.repeat(tlen, N))).partition(per_row))
+    w.columns(ent + "/velocity", w.Arrows.columns(
+        origins=pos.reshape(-1, m), vectors=(vel * ARROW_S).reshape(-1, m)).partition(per_row))
+    _log_wings(w, "/world", pos, data)
+
+
+def _trail_rows(lo: int, hi: int, h0: int, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The trails of the run's samples ``lo:hi``: each one's sample indices counted from
+    sample ``h0`` (at most TRAIL_S before ``lo``), flat, and their number per sample. A
+    sample's trail is the same whichever batch it is logged in."""
+    stride = max(1, round(1.0 / (TRAIL_HZ * dt_s))) if dt_s > 0 else 1
+    back = max(1, round(TRAIL_S / dt_s)) if dt_s > 0 else 1
+    idx, lens = [], np.empty(hi - lo, dtype=np.int64)
+    for n, k in enumerate(range(lo, hi)):
+        pts = [*range(max(0, k - back), k, stride), k]
+        idx.extend(p - h0 for p in pts)
+        lens[n] = len(pts)
+    return np.asarray(idx, dtype=np.int64), lens
+
+
+def _log_paths(w: _Writer, pos: np.ndarray, meta: dict, dt: float) -> None:
+    """Each UAV's whole path, static and faint (the overview)."""
+    S, N, _ = pos.shape
+    if not S:
+        return
     colors = agent_colors(meta["roles"])
+    faint = (colors.astype(float) * 0.35 + 255 * 0.65).astype(np.uint8)
+    pstride = max(1, round(1.0 / (PATH_HZ * dt))) if dt > 0 else 1
+    paths = [np.vstack([pos[::pstride, i], pos[-1:, i]]) for i in range(N)]
+    w.static("/world/uav/path", w.Strips(strips=paths, colors=faint, radii=[0.5] * N,
+                                          **w.order("path")))
+
+
+def _follow_statics(w: _Writer, meta: dict, N: int, colors) -> None:
+    """The frame, the grid and the UAVs' points of the view around the malicious agent."""
+    rr = w.rr
     if w.three_d:
         w.static("/follow", rr.ViewCoordinates.RIGHT_HAND_Z_UP)
     else:
@@ -499,12 +669,26 @@ def _log_follow(w: _Writer, data: dict, meta: dict) -> None:
     w.static("/follow/uav", w.Points.from_fields(colors=colors, radii=[0.8] * N,
                                                  labels=[f"{i}" for i in range(N)],
                                                  show_labels=[True], **w.order("uav")))
-    if S:
-        w.columns("/follow/uav", w.Points.columns(positions=rel.reshape(-1, m))
-                  .partition([N] * S))
-        _log_edges(w, "/follow", rel, meta)
+
+
+def _log_follow(w: _Writer, data: dict, meta: dict, adj_prev) -> np.ndarray:
+    """The scene around the malicious agent, in its own subtree ``/follow``; the
+    adjacency of the batch's last sample (the edges' hysteresis goes on from it).
+
+    Positions relative to the malicious agent (``pos - pos[:, i_f]``), with the
+    same north-up mirror (2-D) at ``/follow`` as ``/world`` has: logged as data,
+    not as a moving transform on a view's origin, which rerun's 2-D view does not
+    apply to the entities outside that origin's subtree.
+    """
+    pos = data["pos_m"]
+    S, N, m = pos.shape
+    rel = pos - pos[:, int(meta["malicious"])][:, None, :]
+    w.columns("/follow/uav", w.Points.columns(positions=rel.reshape(-1, m))
+              .partition([N] * S))
+    adj = _log_edges(w, "/follow", rel, meta, adj_prev)
     _log_cage(w, "/follow", rel, meta)
-    _log_wings(w, "/follow", rel, data, colors)
+    _log_wings(w, "/follow", rel, data)
+    return adj
 
 
 def _grid(rr, w: _Writer, ent: str, xs, ys, xlab, ylab) -> None:
@@ -541,7 +725,7 @@ def _log_grids(w: _Writer, pos: np.ndarray) -> None:
         _grid(rr, w, "/world/grid", xs, ys, lambda x: f"x {x:g} m", lambda y: f"y {y:g} m")
 
 
-def _log_wings(w: _Writer, root: str, pos: np.ndarray, data: dict, colors) -> None:
+def _log_wings(w: _Writer, root: str, pos: np.ndarray, data: dict) -> None:
     """Each UAV's wing as seen in the scene, for plants that report roll and yaw.
 
     Drawn WING_HALF_M each side, shortened by cos(roll) in the top-down
@@ -558,32 +742,37 @@ def _log_wings(w: _Writer, root: str, pos: np.ndarray, data: dict, colors) -> No
     half = WING_HALF_M * np.cos(roll)[..., None] * left
     if w.three_d:
         half[..., 2] = WING_HALF_M * np.sin(roll)              # left tip up for roll > 0
-    ent = f"{root}/uav/wings"
-    w.static(ent, w.Strips.from_fields(colors=colors, radii=[0.25] * N, **w.order("wings")))
     tips = np.stack([pos + half, pos - half], axis=2)                      # (S, N, 2, m)
-    w.columns(ent, w.Strips.columns(strips=_strips(w.rr, tips.reshape(-1, m), np.full(S * N, 2)))
-              .partition([N] * S))
+    w.columns(f"{root}/uav/wings", w.Strips.columns(
+        strips=_strips(w.rr, tips.reshape(-1, m), np.full(S * N, 2))).partition([N] * S))
 
 
-def _log_edges(w: _Writer, root: str, pos: np.ndarray, meta: dict) -> np.ndarray:
-    """Neighbour edges at every sample (the malicious agent's apart, on top); the adjacency."""
-    rr = w.rr
+_EDGE_KINDS = (("edges", EDGE_COLOR, "edges", 0.1),
+               ("edges/malicious", LAYER_COLORS[1], "malicious_edges", 0.18))
+
+
+def _edge_statics(w: _Writer, root: str) -> None:
+    for ent, color, what, radius in _EDGE_KINDS:
+        w.static(f"{root}/{ent}", w.Strips.from_fields(colors=[color], radii=[radius],
+                                                       **w.order(what)))
+
+
+def _log_edges(w: _Writer, root: str, pos: np.ndarray, meta: dict, adj_prev=None) -> np.ndarray:
+    """Neighbour edges at the batch's samples (the malicious agent's apart, on top); their
+    adjacency (S, N, N), the hysteresis going on from ``adj_prev`` (N, N), the adjacency
+    of the sample before the batch (None: the batch starts the run)."""
     _, N, m = pos.shape
     i_f = int(meta["malicious"])
-    adj = _edges(pos, float(meta["R_m"]), meta.get("R_add_m"))
+    adj = _edges_of(_pair_distances(pos), float(meta["R_m"]), meta.get("R_add_m"), adj_prev)
     iu, ju = np.triu_indices(N, 1)
     mal = (iu == i_f) | (ju == i_f)
-    for ent, sel, color, what in ((f"{root}/edges", ~mal, EDGE_COLOR, "edges"),
-                                  (f"{root}/edges/malicious", mal, LAYER_COLORS[1],
-                                   "malicious_edges")):
+    for (ent, _, _, _), sel in zip(_EDGE_KINDS, (~mal, mal)):
         e = adj[:, iu[sel], ju[sel]]                               # (S, P)
         kk, pp = np.nonzero(e)
         seg = np.stack([pos[kk, iu[sel][pp]], pos[kk, ju[sel][pp]]], axis=1)   # (E, 2, m)
-        w.static(ent, w.Strips.from_fields(colors=[color], radii=[0.1 if what == "edges" else 0.18],
-                                           **w.order(what)))
-        w.columns(ent, w.Strips.columns(strips=_strips(rr, seg.reshape(-1, m),
-                                                       np.full(len(seg), 2)))
-                  .partition(e.sum(axis=1)))
+        w.columns(f"{root}/{ent}", w.Strips.columns(
+            strips=_strips(w.rr, seg.reshape(-1, m), np.full(len(seg), 2)))
+            .partition(e.sum(axis=1)))
     return adj
 
 
@@ -606,55 +795,73 @@ def cage_edges(off: np.ndarray) -> np.ndarray | None:
     return np.unique(pairs, axis=0)
 
 
+def _cages(root: str, meta: dict, m: int):
+    """(entity, malicious id, offsets (s, m) m) of each malicious agent's desired cage (the
+    first's at ``cage``, the others' at ``cage_uav<id>``), those with vertices only."""
+    out = []
+    for ent, i_f, offsets_m in ((f"{root}/cage", int(meta["malicious"]),
+                                 meta.get("cage_offsets_m")),
+                                *((f"{root}/cage_uav{i}", i, o)
+                                  for i, o in meta.get("other_cages") or [])):
+        off = np.asarray(offsets_m or np.zeros((0, m)), dtype=float)
+        if not len(off):
+            continue
+        if off.shape[1] < m:
+            off = np.hstack([off, np.zeros((len(off), m - off.shape[1]))])
+        out.append((ent, i_f, off[:, :m]))
+    return out
+
+
+def _cage_statics(w: _Writer, root: str, meta: dict) -> None:
+    for ent, _, off in _cages(root, meta, w.m):
+        w.static(ent, w.Strips.from_fields(colors=[CAGE_COLOR], radii=[0.12],
+                                           **w.order("cage")))
+        w.static(f"{ent}/vertices",
+                 w.Points.from_fields(colors=[CAGE_COLOR] * len(off), radii=[0.4] * len(off),
+                                      **w.order("vertices")))
+
+
 def _log_cage(w: _Writer, root: str, pos: np.ndarray, meta: dict) -> None:
-    """The desired cage around each malicious agent (the first's at ``cage``, the others'
-    at ``cage_uav<id>``): in 2-D the polygon of the offsets, in 3-D the edges of their
-    convex hull (:func:`cage_edges`)."""
-    _log_one_cage(w, f"{root}/cage", pos, int(meta["malicious"]), meta.get("cage_offsets_m"))
-    for i_f, off in meta.get("other_cages") or []:
-        _log_one_cage(w, f"{root}/cage_uav{i_f}", pos, i_f, off)
-
-
-def _log_one_cage(w: _Writer, ent: str, pos: np.ndarray, i_f: int, offsets_m) -> None:
-    """One cage, offsets (s, m) m around agent ``i_f``, as entity ``ent``."""
+    """The desired cage around each malicious agent at the batch's samples: in 2-D the
+    polygon of the offsets, in 3-D the edges of their convex hull (:func:`cage_edges`)."""
     S, _, m = pos.shape
-    off = np.asarray(offsets_m or np.zeros((0, m)), dtype=float)
-    if not S or not len(off):
+    if not S:
         return
-    if off.shape[1] < m:
-        off = np.hstack([off, np.zeros((len(off), m - off.shape[1]))])
-    off = off[:, :m]
-    w.static(ent, w.Strips.from_fields(colors=[CAGE_COLOR], radii=[0.12], **w.order("cage")))
-    pairs = cage_edges(off) if m == 3 else None
-    if pairs is None:
-        order = np.argsort(np.arctan2(off[:, 1], off[:, 0]))
-        ring = off[np.append(order, order[0])]                 # closed polygon
-        w.columns(ent, w.Strips.columns(strips=pos[:, i_f][:, None, :] + ring[None]))
-    else:                                                      # the polyhedron's edges
-        seg = pos[:, i_f][:, None, None, :] + off[pairs][None]           # (S, E, 2, m)
-        w.columns(ent, w.Strips.columns(
-            strips=_strips(w.rr, seg.reshape(-1, m), np.full(S * len(pairs), 2)))
-            .partition([len(pairs)] * S))
-    w.static(f"{ent}/vertices",
-             w.Points.from_fields(colors=[CAGE_COLOR] * len(off), radii=[0.4] * len(off),
-                                  **w.order("vertices")))
-    verts = pos[:, i_f][:, None, :] + off[None]                # (S, s, m)
-    w.columns(f"{ent}/vertices",
-              w.Points.columns(positions=verts.reshape(-1, m)).partition([len(off)] * S))
+    for ent, i_f, off in _cages(root, meta, m):
+        pairs = cage_edges(off) if m == 3 else None
+        if pairs is None:
+            order = np.argsort(np.arctan2(off[:, 1], off[:, 0]))
+            ring = off[np.append(order, order[0])]                 # closed polygon
+            w.columns(ent, w.Strips.columns(strips=pos[:, i_f][:, None, :] + ring[None]))
+        else:                                                      # the polyhedron's edges
+            seg = pos[:, i_f][:, None, None, :] + off[pairs][None]           # (S, E, 2, m)
+            w.columns(ent, w.Strips.columns(
+                strips=_strips(w.rr, seg.reshape(-1, m), np.full(S * len(pairs), 2)))
+                .partition([len(pairs)] * S))
+        verts = pos[:, i_f][:, None, :] + off[None]                # (S, s, m)
+        w.columns(f"{ent}/vertices",
+                  w.Points.columns(positions=verts.reshape(-1, m)).partition([len(off)] * S))
 
 
 # --- time series ----------------------------------------------------------------------
 
+_FIG4 = (("Velocity", "velocity", "vel_mps", "m/s"), ("Control", "control", "u_mps2", "m/s^2"))
 
-def _log_fig4(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
-    """Fig. 4: every UAV's velocity and control components, one plot per component."""
-    vel, u = data["vel_mps"], data["u_mps2"]
-    N, m = vel.shape[1], vel.shape[2]
-    colors = agent_colors(meta["roles"])
-    for tab, key, arr, unit in (("Velocity", "velocity", vel, "m/s"),
-                                ("Control", "control", u, "m/s^2")):
+
+def _log_fig4(w: _Writer, data: dict) -> None:
+    """Fig. 4 at the batch's samples: every UAV's velocity and control components."""
+    for _, key, col, _ in _FIG4:
+        arr = data[col]
+        for k, ax in enumerate("xyz"[:arr.shape[2]]):
+            w.series_columns(f"/plots/{key}/{ax}", arr[:, :, k])
+
+
+def _layout_fig4(w: _Writer, data: dict, layout: _Layout) -> None:
+    """Fig. 4's plots, one per component, their axes kept off the start-up transient."""
+    for tab, key, col, unit in _FIG4:
+        arr = data[col]
+        m = arr.shape[2]
         for k, ax in enumerate("xyz"[:m]):
-            w.series(f"/plots/{key}/{ax}", arr[:, :, k], colors, [f"UAV {i}" for i in range(N)])
             rng = _robust_range(w.t, arr[:, :, k])
             name = f"Fig. 4: {key} {ax} ({unit})"
             if rng is not None:
@@ -663,29 +870,17 @@ def _log_fig4(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
             layout.add(tab, _Plot(name, f"/plots/{key}/{ax}", legend=k == m - 1, y_range=rng))
 
 
-def _log_altitude(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
-    """3-D runs: every UAV's altitude z (telemetry ``z_m``, m, local ENU), a series each."""
-    pos = data["pos_m"]
-    if not w.three_d:
-        return
-    N = pos.shape[1]
-    w.series("/plots/altitude/z", pos[:, :, 2], agent_colors(meta["roles"]),
-             [f"UAV {i}" for i in range(N)])
-    layout.add("Altitude", _Plot("altitude z of every UAV (m, up)", "/plots/altitude/z",
-                                 legend=True))
-
-
-def _log_fig5(w: _Writer, pos: np.ndarray, adj: np.ndarray, meta: dict,
-              layout: _Layout) -> None:
-    """Fig. 5: distances between each malicious agent and its (ever-)neighbours."""
+def _log_fig5(w: _Writer, pos: np.ndarray, ever: dict, meta: dict, layout: _Layout) -> None:
+    """Fig. 5: distances between each malicious agent and its (ever-)neighbours (``ever``:
+    malicious id -> (N,) bool, a neighbour at some sample)."""
     colors = agent_colors(meta["roles"])
     delta = float(meta["cage_radius_m"])
     for agent in meta["agents"]:
         i_f = agent["id"]
         root = "/plots/distance_to_malicious" + agent["seg"]
         d = np.linalg.norm(pos - pos[:, i_f][:, None, :], axis=-1)          # (S, N)
-        ever = np.flatnonzero(adj[:, i_f, :].any(axis=0))
-        shown = sorted({int(j) for j in agent["layer2"]} | {int(j) for j in ever} - {i_f})
+        was = np.flatnonzero(ever[i_f])
+        shown = sorted({int(j) for j in agent["layer2"]} | {int(j) for j in was} - {i_f})
         w.series(f"{root}/uav", d[:, shown], colors[shown], [f"UAV {j}" for j in shown])
         w.series(f"{root}/target", np.full(w.S, delta), (0, 0, 0), f"target {delta:g} m",
                  width=1.0)
@@ -703,9 +898,29 @@ def _same_scale(values: np.ndarray, ref: float) -> bool:
     return max(float(v.max()), ref) - min(float(v.min()), ref) <= 10 * mag
 
 
-def _log_estimate(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
+def _streamed_series(data: dict, meta: dict):
+    """(entity, values (S,), colour, name) of the one-series plots logged as the run goes:
+    each malicious agent's k_hat and H, the swarm metrics the loop records."""
+    out = []
+    for agent in meta["agents"]:
+        seg, suffix = agent["seg"], agent["suffix"]
+        for name in ("k_v", "k_a", "k_r"):
+            key = f"swarm.k_hat_{name[-1]}{suffix}"
+            if key in data:
+                out.append((f"/plots/estimate{seg}/{name}/k_hat", data[key], PALETTE[0],
+                            f"{name} estimate"))
+        if f"swarm.H{suffix}" in data:
+            out.append((f"/plots/lyapunov{seg}/H", data[f"swarm.H{suffix}"], PALETTE[4], "H"))
+    for name, color, label in _metric_looks(data, meta):
+        out.append((f"/plots/metrics/{name}", data["swarm." + name], color, label))
+    return out
+
+
+def _log_estimate(w: _Writer, data: dict, meta: dict, layout: _Layout,
+                  streamed: set) -> None:
     """k_hat against k (each gain its own plot) and H (against H_bar if on its scale), for
-    each malicious agent (several: the titles name the agent)."""
+    each malicious agent (several: the titles name the agent); the series not in
+    ``streamed`` logged here."""
     for agent in meta["agents"]:
         seg, suffix, who = agent["seg"], agent["suffix"], agent["who"]
         k_true = agent.get("k_true")
@@ -715,7 +930,8 @@ def _log_estimate(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
                 continue
             v = np.asarray(data[key], float)
             root = f"/plots/estimate{seg}/{name}"
-            w.series(f"{root}/k_hat", v, PALETTE[0], f"{name} estimate")
+            if f"{root}/k_hat" not in streamed:
+                w.series(f"{root}/k_hat", v, PALETTE[0], f"{name} estimate")
             title = f"{who}{name}: estimate of the malicious gain"
             legend = False
             if k_true is not None:
@@ -731,7 +947,8 @@ def _log_estimate(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
         if key in data and np.any(np.isfinite(data[key])):
             H = np.asarray(data[key], float)
             root = f"/plots/lyapunov{seg}"
-            w.series(f"{root}/H", H, PALETTE[4], "H")
+            if f"{root}/H" not in streamed:
+                w.series(f"{root}/H", H, PALETTE[4], "H")
             title, legend = f"{who}energy function H of (H)", False
             H_bar = agent.get("H_bar")
             if H_bar is not None:
@@ -759,25 +976,35 @@ def _label(name: str) -> str:
     return base.replace("_", " ") + (f" ({unit})" if unit else "")
 
 
-def _log_metrics(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
-    """The swarm metrics, one plot each in its own colour; log10 where they span decades.
-    With several malicious agents each one's containment error has a plot of its own (the
-    unsuffixed column, the first agent's, is not drawn twice) and the first agent's other
-    metrics say whose they are."""
+def _metric_looks(data: dict, meta: dict) -> list[tuple[str, tuple, str]]:
+    """(name, colour, label) of every swarm metric in ``data``, in its order (the loop's
+    own first, then those computed after the run: the colours of the first do not depend
+    on the second). With several malicious agents each one's containment error has a plot
+    of its own (the unsuffixed column, the first agent's, is not drawn twice) and the first
+    agent's other metrics say whose they are."""
     many = len(meta["agents"]) > 1
     first = meta["agents"][0]["id"]
     names = [k[len("swarm."):] for k in data
              if k.startswith("swarm.") and not k.startswith(("swarm.k_hat", "swarm.H"))]
     if many:
         names = [n for n in names if n != "containment_error_m"]
+    out = []
     for n, name in enumerate(names):
-        v = np.asarray(data["swarm." + name], float)
-        color = PALETTE[n % len(PALETTE)]
         base, _, who = name.partition(".")
         label = _label(base) + (f", UAV {who}" if who else "")
         if many and not who and base.startswith("malicious_"):
             label += f", UAV {first}"
-        w.series(f"/plots/metrics/{name}", v, color, label)
+        out.append((name, PALETTE[n % len(PALETTE)], label))
+    return out
+
+
+def _log_metrics(w: _Writer, data: dict, meta: dict, layout: _Layout, streamed: set) -> None:
+    """The swarm metrics, one plot each in its own colour; log10 where they span decades
+    (the series not in ``streamed`` logged here)."""
+    for name, color, label in _metric_looks(data, meta):
+        v = np.asarray(data["swarm." + name], float)
+        if f"/plots/metrics/{name}" not in streamed:
+            w.series(f"/plots/metrics/{name}", v, color, label)
         fin = v[np.isfinite(v)]
         if len(fin) and fin.min() > 0 and np.log10(fin.max() / fin.min()) > LOG_DECADES:
             w.series(f"/plots/metrics_log10/{name}", np.log10(v), color, "log10 " + label)
@@ -786,20 +1013,19 @@ def _log_metrics(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
             layout.add("Metrics", _Plot(label, f"/plots/metrics/{name}"))
 
 
-def _log_plant(w: _Writer, data: dict, meta: dict, layout: _Layout) -> None:
-    """Per-agent plant extras (S, N): a plot each, the state's and the commands' tabs."""
-    N = data["pos_m"].shape[1]
-    colors = agent_colors(meta["roles"])
-    for key, v in data.items():
-        if key in ("step", "t_s", "pos_m", "vel_mps", "u_mps2") or key.startswith("swarm."):
-            continue
-        v = np.asarray(v)
-        if v.ndim != 2 or v.shape[1] != N:
-            continue
-        w.series(f"/plots/plant/{key}", v, colors, [f"UAV {i}" for i in range(N)])
+def _plant_keys(data: dict, N: int) -> list[str]:
+    """The per-agent plant extras (S, N) of ``data``, in its order."""
+    return [key for key, v in data.items()
+            if key not in ("step", "t_s", "pos_m", "vel_mps", "u_mps2")
+            and not key.startswith("swarm.") and np.ndim(v) == 2 and np.shape(v)[1] == N]
+
+
+def _layout_plant(w: _Writer, data: dict, layout: _Layout) -> None:
+    """A plot per plant extra, in the state's and the commands' tabs."""
+    for key in _plant_keys(data, data["pos_m"].shape[1]):
         tab = "Plant commands" if "_cmd" in key else "Plant state"
         layout.add(tab, _Plot(_label(key), f"/plots/plant/{key}",
-                              y_range=_robust_range(w.t, v)))
+                              y_range=_robust_range(w.t, np.asarray(data[key]))))
 
 
 # --- the default blueprint ------------------------------------------------------------
