@@ -75,6 +75,16 @@ def _add_run(sub) -> None:
                    help="write the samples to DIR's journal at least every S seconds of wall "
                         "time (default 5; 0: every sample), so a killed run keeps them "
                         "(cosim recover DIR)")
+    p.add_argument("--live", nargs="?", const="spawn", metavar="spawn|web|ADDRESS",
+                   help="stream the recording to a rerun viewer as the run goes: spawn (the "
+                        "default) the native viewer, serve the web viewer (web), or a running "
+                        "viewer's address rerun+http://HOST:PORT/proxy (cosim.output.live)")
+    p.add_argument("--live-bind", metavar="ADDR",
+                   help="--live web: the address to serve on (default 127.0.0.1)")
+    p.add_argument("--live-port", type=int, metavar="PORT",
+                   help="--live web: the page's port (default 9090)")
+    p.add_argument("--live-data-port", type=int, metavar="PORT",
+                   help="--live web/spawn: the viewer's gRPC port (default 9876)")
     p.epilog = ("Ctrl-C or SIGTERM: the run stops at its next control sample; telemetry and "
                 "summary.json (outcome 'interrupted', the current verdict in "
                 "'outcome_estimate') are written, the recording and figures skipped; exit "
@@ -196,6 +206,7 @@ def _cmd_rerun(args) -> int:
 
 
 def _cmd_run(args) -> int:
+    from cosim.output.live import parse_live
     from cosim.run import RunOptions, default_out_dir
 
     sc = _scenario_of(args)
@@ -209,6 +220,7 @@ def _cmd_run(args) -> int:
         if not args.flush_s >= 0:
             raise ScenarioError(f"--flush-s {args.flush_s:g}: must be >= 0")
         opts.flush_s = args.flush_s
+    opts.live = parse_live(args.live, args.live_bind, args.live_port, args.live_data_port)
     opts.out_dir = Path(opts.out_dir or default_out_dir(sc, opts))
     return _execute_and_print(sc, opts, args)
 

@@ -9,12 +9,13 @@ in the rerun viewer.
 from __future__ import annotations
 
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
-__all__ = ["add_parsers", "cmd_record", "cmd_report", "cmd_replay", "find_viewer"]
+from cosim.output.live import find_viewer, web_url
+
+__all__ = ["add_parsers", "cmd_record", "cmd_report", "cmd_replay", "find_viewer", "web_url"]
 
 INSTALL_HINT = ("the rerun viewer is not installed: pip install rerun-sdk==0.41.* (it ships "
                 "the `rerun` viewer), or see https://rerun.io/docs/getting-started/installing-viewer")
@@ -97,14 +98,6 @@ def cmd_report(args) -> int:
     return 0
 
 
-def find_viewer() -> str | None:
-    """Path of the ``rerun`` executable: next to this Python first, then on PATH."""
-    here = Path(sys.executable).parent / ("rerun.exe" if os.name == "nt" else "rerun")
-    if here.is_file() and os.access(here, os.X_OK):
-        return str(here)
-    return shutil.which("rerun")
-
-
 def cmd_replay(args) -> int:
     rrd = Path(args.run_dir) / "recording.rrd"
     if not rrd.is_file():
@@ -139,14 +132,6 @@ def cmd_replay(args) -> int:
 
 class _Stop(Exception):
     """SIGTERM while serving (handled like Ctrl-C)."""
-
-
-def web_url(host: str, port: int, data_port: int) -> str:
-    """The address of rerun's web viewer page that loads the served recording."""
-    from urllib.parse import quote
-
-    return (f"http://{host}:{port}/?url="
-            + quote(f"rerun+http://{host}:{data_port}/proxy", safe=""))
 
 
 def _serve_web(viewer: str, rrd: Path, args) -> int:

@@ -295,11 +295,12 @@ class _SparseChecks:
 def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
              malicious: int, layer2, cage_radius_m, divergence_speed_mps: float,
              progress=None, stop: StopRequest | None = None, groups=(),
-             journal=None) -> LoopResult:
+             journal=None, live=None) -> LoopResult:
     """Run ``n_steps`` control samples; see the module docstring. ``journal``
-    (cosim.output.journal.Journal): the samples also go to disk as the run goes."""
+    (cosim.output.journal.Journal): the samples also go to disk as the run goes; ``live``
+    (cosim.output.live.LiveRecording): and to the recording."""
     tel = TelemetryBuffer(plant.n_agents, plant.dim, controller.roles)
-    tel.journal = journal
+    tel.journal, tel.live = journal, live
     l2 = list(layer2)
     not_l2 = np.ones(plant.n_agents, dtype=bool)
     not_l2[l2] = False

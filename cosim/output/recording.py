@@ -490,14 +490,14 @@ class RunRecording:
             self._statics(w, new)
         h0 = self.history()
         _log_scene(w, new, np.asarray(data["pos_m"])[h0 - first:], self.done, h0, self.dt_s)
-        self.adj["/world"] = adj = _log_edges(w, "/world", new["pos_m"], self.meta,
-                                              self.adj["/world"])
+        adj = _log_edges(w, "/world", new["pos_m"], self.meta, self.adj["/world"])
+        self.adj["/world"] = adj[-1]
         for agent in self.meta["agents"]:
             i_f = agent["id"]
             ever = adj[:, i_f, :].any(axis=0)
             self.ever[i_f] = ever if i_f not in self.ever else self.ever[i_f] | ever
         _log_cage(w, "/world", new["pos_m"], self.meta)
-        self.adj["/follow"] = _log_follow(w, new, self.meta, self.adj["/follow"])
+        self.adj["/follow"] = _log_follow(w, new, self.meta, self.adj["/follow"])[-1]
         _log_fig4(w, new)
         if w.three_d:
             w.series_columns("/plots/altitude/z", new["pos_m"][:, :, 2])

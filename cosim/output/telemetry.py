@@ -44,6 +44,8 @@ class TelemetryBuffer:
         self.swarm: dict[str, list[float]] = {}
         #: the run's journal (cosim.output.journal.Journal): told of every sample added
         self.journal = None
+        #: the run's recording as it goes (cosim.output.live.LiveRecording): likewise
+        self.live = None
 
     def add(self, step: int, t_s: float, pos, vel, u, extra: dict, swarm: dict) -> None:
         self.steps.append(step)
@@ -57,6 +59,8 @@ class TelemetryBuffer:
             self.swarm.setdefault(k, []).append(float(v))
         if self.journal is not None:
             self.journal.added(self)
+        if self.live is not None:
+            self.live.added(self)
 
     def add_series(self, columns: dict) -> None:
         """Whole-run swarm columns computed after the run, one value per sample each
@@ -82,17 +86,19 @@ class TelemetryBuffer:
     def __len__(self) -> int:
         return len(self.t)
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        """Stacked arrays: t_s (S,), pos_m/vel_mps/u_mps2 (S, N, m), extras (S, N, ...)."""
-        out = {"step": np.array(self.steps, dtype=np.int64), "t_s": np.array(self.t)}
-        shape = (0, self.n, self.dim)
-        out["pos_m"] = np.array(self.pos).reshape(shape if not self.pos else (-1, self.n, self.dim))
-        out["vel_mps"] = np.array(self.vel).reshape(out["pos_m"].shape)
-        out["u_mps2"] = np.array(self.u).reshape(out["pos_m"].shape)
+    def arrays(self, lo: int = 0, hi: int | None = None) -> dict[str, np.ndarray]:
+        """Stacked arrays of samples ``lo:hi`` (default all): t_s (S,), pos_m/vel_mps/u_mps2
+        (S, N, m), extras (S, N, ...)."""
+        sl = slice(lo, hi)
+        out = {"step": np.array(self.steps[sl], dtype=np.int64), "t_s": np.array(self.t[sl])}
+        pos = self.pos[sl]
+        out["pos_m"] = np.array(pos).reshape((0 if not pos else -1, self.n, self.dim))
+        out["vel_mps"] = np.array(self.vel[sl]).reshape(out["pos_m"].shape)
+        out["u_mps2"] = np.array(self.u[sl]).reshape(out["pos_m"].shape)
         for k, v in self.extra.items():
-            out[k] = np.array(v)
+            out[k] = np.array(v[sl])
         for k, v in self.swarm.items():
-            out["swarm." + k] = np.array(v)
+            out["swarm." + k] = np.array(v[sl])
         return out
 
     def columns(self, lo: int = 0, hi: int | None = None) -> tuple[dict, dict]:

@@ -82,6 +82,8 @@ class RunOptions:
     run_id: str | None = None  # default: new_run_id()
     #: the longest wall time between two writes of the journal, s (cosim.output.journal)
     flush_s: float = FLUSH_S
+    #: --live: stream the recording to a rerun viewer (cosim.output.live.LiveTarget)
+    live: object = None
 
 
 def new_run_id(sc: Scenario) -> str:
@@ -332,16 +334,20 @@ def _run(sc: Scenario, opts: RunOptions, p: _Plan, dt: float, init, cfg, ctrl, r
     if sim["setpoint_loss"] > 0:   # lost before the delay line: held, then zero (cosim.loop.loss)
         plant = SetpointLoss(plant, sim["setpoint_loss"], hold_steps(sim["setpoint_hold_ms"], dt),
                              p.seed, sim["setpoint_loss_burst_periods"])
-    journal = Journal(out, _start_record(sc, opts, p, ctrl, cfg, init, run_id), opts.flush_s)
+    start = _start_record(sc, opts, p, ctrl, cfg, init, run_id)
+    journal = Journal(out, start, opts.flush_s)
+    live = _live_recording(out, start, sc, opts, p, plant, journal)
     try:
         res = run_loop(plant, loop_ctrl, n_steps=p.n_steps, dt_s=dt, output_every=p.output_every,
                        malicious=cfg.malicious, layer2=ctrl.groups[0].layer2,
                        groups=[(g.id, g.layer2) for g in ctrl.groups],
                        cage_radius_m=_desired_distances(ctrl, cfg),
                        divergence_speed_mps=sc["outcome"]["divergence_speed_mps"],
-                       progress=opts.progress, stop=stop, journal=journal)
+                       progress=opts.progress, stop=stop, journal=journal, live=live)
     except BaseException:
         journal.close(remove=False)   # what it holds is recoverable (cosim recover)
+        if live is not None:          # and the recording to its last batch
+            live.close()
         plant.close()
         raise
     finally:
@@ -359,25 +365,44 @@ def _run(sc: Scenario, opts: RunOptions, p: _Plan, dt: float, init, cfg, ctrl, r
     write_json_atomic(out / "summary.json", summary.to_dict())
     journal.close(remove=True)   # the run's own files hold it all now
     signalled = stop is not None and stop.requested
+    if signalled and live is not None:   # skipped with the figures (cosim record DIR)
+        live.close(remove=True)
     if not signalled:
-        _write_extras(out, res, summary, opts, stop)
+        _write_extras(out, res, summary, opts, stop, live)
     code = 0 if res.error is None else (EXIT_INTERRUPTED if res.interrupted else 1)
     if signalled:
         code = EXIT_INTERRUPTED
     return summary.to_dict(), code
 
 
-def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop) -> None:
+def _live_recording(out: Path, start: dict, sc: Scenario, opts: RunOptions, p: _Plan, plant,
+                    journal: Journal):
+    """The run's recording as it goes (cosim.output.live): to DIR/recording.rrd unless
+    ``--no-record``, to the ``--live`` viewer; None for neither. Its batches are the
+    journal's (at least every ``--flush-s``), with a viewer at least every
+    :data:`cosim.output.live.LIVE_FLUSH_S`."""
+    if not opts.record and opts.live is None:
+        return None
+    from cosim.output.live import LiveRecording
+
+    return LiveRecording(out, start, plant.dim, p.output_every / p.rate_hz, file=opts.record,
+                         target=opts.live, flush_s=journal.flush_s)
+
+
+def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop,
+                  live=None) -> None:
     """The recording and the figures; a signal meanwhile abandons them (RunAborted)."""
     if stop is not None:
         stop.phase = "extras"
-    if opts.record:
-        from cosim.output.recording import write_run_recording
-
+    if live is not None:
         try:
-            write_run_recording(out, res.telemetry.arrays(), summary.to_dict())
+            live.finish(res.telemetry.arrays(), summary.to_dict())
         except Exception as exc:  # noqa: BLE001 - the run's own outputs are kept
+            live.close(remove=True)
             print(f"cosim: recording not written: {type(exc).__name__}: {exc}", file=sys.stderr)
+        except BaseException:     # RunAborted: no recording cut short under its name
+            live.close(remove=True)
+            raise
     if opts.report:
         from cosim.output.report import write_report
 

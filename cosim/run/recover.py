@@ -64,9 +64,11 @@ def _journal_of(d: Path):
 
 
 def recover(run_dir: Path) -> dict:
-    """Turn the journal of ``run_dir`` into its Parquet files and summary.json; returns the
-    summary (a dict). ScenarioError (one line, nothing changed) when there is no journal
-    or it holds no whole sample."""
+    """Turn the journal of ``run_dir`` into its Parquet files and summary.json (and the
+    recording the run streamed to its last flush into the whole one,
+    :func:`cosim.output.recording.record_run_dir`); returns the summary (a dict).
+    ScenarioError (one line, nothing changed) when there is no journal or it holds no
+    whole sample."""
     d = Path(run_dir)
     start, tel, sw = _journal_of(d)
     rec = start.pop("recovery")
@@ -94,6 +96,10 @@ def recover(run_dir: Path) -> dict:
     write_json_atomic(d / "summary.json", summary.to_dict())
     for p in journal_files(d):
         p.unlink(missing_ok=True)
+    if (d / "recording.rrd").is_file():   # the run's, to its last flush: the whole one now
+        from cosim.output.recording import record_run_dir
+
+        record_run_dir(d)
     return summary.to_dict()
 
 

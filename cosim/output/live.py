@@ -1,0 +1,198 @@
+"""The run's recording as the run goes: to ``DIR/recording.rrd`` and, with ``--live``, to
+a rerun viewer.
+
+One rerun stream (:func:`cosim.output.recording.open_stream`: the run's id and name)
+with a sink per destination: a file sink on ``DIR/recording.rrd`` and, for ``--live``, a
+gRPC sink to a viewer. The samples are logged batch by batch
+(:class:`cosim.output.recording.RunRecording`) at the first sample, then at least every
+``flush_s`` of wall time (the journal's :data:`cosim.output.journal.FLUSH_S`, 5 s; with a
+live viewer every :data:`LIVE_FLUSH_S`), each batch flushed to the sinks, so a run killed
+by SIGKILL leaves a recording readable up to its last flush (an .rrd without its footer:
+``RrdReader(path).stream()`` reads it; ``cosim recover DIR`` writes the whole one). At the
+end of the run :meth:`LiveRecording.finish` logs what needs the whole run and the
+blueprint: the file is then the recording :func:`cosim.output.recording.write_recording`
+writes from the run's files (``cosim record DIR``), and the viewer has the same entities,
+blueprint and recording id. A run whose layers change on the way (a detecting law) gets
+its file written again at the end; its live view keeps the layers of the start.
+
+``--live`` (:func:`parse_live`): ``spawn`` starts the native viewer (``rerun``, detached:
+it stays open after the run) listening on ``data_port``; ``web`` starts ``rerun
+--serve-web`` (detached, bound to ``bind``, default 127.0.0.1) and prints the page's
+address; anything else is the gRPC address of a running viewer or server
+(``rerun+http://HOST:PORT/proxy``).
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from cosim.errors import ScenarioError
+
+__all__ = ["LIVE_FLUSH_S", "LiveRecording", "LiveTarget", "find_viewer", "parse_live",
+           "web_url"]
+
+#: with a live viewer, the longest wall time between two batches, s
+LIVE_FLUSH_S = 0.5
+RECORDING = "recording.rrd"
+
+
+@dataclass(frozen=True)
+class LiveTarget:
+    """Where ``--live`` streams: ``kind`` "spawn", "web" or "address" (``url``), with the
+    web viewer's ``bind`` address and ports (``port`` the page, ``data_port`` gRPC)."""
+
+    kind: str
+    url: str | None = None
+    bind: str = "127.0.0.1"
+    port: int = 9090
+    data_port: int = 9876
+
+
+def parse_live(value: str | None, bind: str | None = None, port: int | None = None,
+               data_port: int | None = None) -> LiveTarget | None:
+    """``--live VALUE`` (None: no live viewer); a ScenarioError naming the option for a
+    value that is none of spawn, web, a ``rerun://``/``rerun+http(s)://`` address."""
+    if value is None:
+        if bind is not None or port is not None or data_port is not None:
+            raise ScenarioError("--live-bind / --live-port / --live-data-port: only with "
+                                "--live web or --live spawn")
+        return None
+    for name, p in (("--live-port", port), ("--live-data-port", data_port)):
+        if p is not None and not 1 <= p <= 65535:
+            raise ScenarioError(f"{name} {p}: not a port (1-65535)")
+    kw = {k: v for k, v in (("bind", bind), ("port", port), ("data_port", data_port))
+          if v is not None}
+    if value in ("spawn", "web"):
+        return LiveTarget(value, **kw)
+    if value.startswith(("rerun://", "rerun+http://", "rerun+https://")):
+        if kw:
+            raise ScenarioError("--live-bind / --live-port / --live-data-port: only with "
+                                "--live web or --live spawn")
+        return LiveTarget("address", url=value)
+    raise ScenarioError(f"--live {value}: expected spawn, web or a viewer's address "
+                        "(rerun+http://HOST:PORT/proxy)")
+
+
+def find_viewer() -> str | None:
+    """Path of the ``rerun`` executable: next to this Python first, then on PATH."""
+    here = Path(sys.executable).parent / ("rerun.exe" if os.name == "nt" else "rerun")
+    if here.is_file() and os.access(here, os.X_OK):
+        return str(here)
+    return shutil.which("rerun")
+
+
+def web_url(host: str, port: int, data_port: int) -> str:
+    """The address of rerun's web viewer page that loads the served recording."""
+    from urllib.parse import quote
+
+    return (f"http://{host}:{port}/?url="
+            + quote(f"rerun+http://{host}:{data_port}/proxy", safe=""))
+
+
+def _start_viewer(target: LiveTarget) -> str:
+    """Start the viewer of ``spawn`` / ``web`` (detached, in its own session); its gRPC
+    address. ScenarioError when rerun's executable is missing or does not start."""
+    viewer = find_viewer()
+    if viewer is None:
+        raise ScenarioError("--live: the rerun viewer is not installed (pip install "
+                            "rerun-sdk==0.41.*)")
+    if target.kind == "spawn":
+        argv = [viewer, "--port", str(target.data_port), "--expect-data-soon"]
+        host = "127.0.0.1"
+    else:
+        argv = [viewer, "--serve-web", "--bind", target.bind, "--web-viewer-port",
+                str(target.port), "--port", str(target.data_port)]
+        host = "127.0.0.1" if target.bind in ("127.0.0.1", "localhost", "::1", "0.0.0.0") \
+            else target.bind
+    try:
+        proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                start_new_session=True)
+    except OSError as exc:
+        raise ScenarioError(f"--live {target.kind}: could not start {viewer}: {exc}") from None
+    if target.kind == "web":
+        print(f"cosim: live recording in rerun's web viewer at\n  "
+              f"{web_url(host, target.port, target.data_port)}\n  (pid {proc.pid}, serving "
+              f"on {target.bind} after the run too: kill {proc.pid} stops it)",
+              file=sys.stderr, flush=True)
+    return f"rerun+http://{host}:{target.data_port}/proxy"
+
+
+class LiveRecording:
+    """The run's recording, logged as the run goes (the module docstring).
+
+    ``run_dir``: the run directory (``file``: write ``recording.rrd`` there); ``start``:
+    the journal's start record; ``dim``: 2 or 3; ``output_dt_s``: the output period, s;
+    ``target``: the live viewer (:func:`parse_live`) or None; ``flush_s``: the longest wall
+    time between two batches, s (with a viewer at most :data:`LIVE_FLUSH_S`).
+    """
+
+    def __init__(self, run_dir: Path, start: dict, dim: int, output_dt_s: float, *,
+                 file: bool = True, target: LiveTarget | None = None,
+                 flush_s: float = 5.0) -> None:
+        import rerun as rr
+
+        from cosim.output.recording import RunRecording, name_stream, open_stream, start_summary
+
+        self.path = Path(run_dir) / RECORDING if file else None
+        self.flush_s = float(flush_s) if target is None else min(float(flush_s), LIVE_FLUSH_S)
+        self.rec = open_stream(start)
+        sinks = [] if self.path is None else [rr.FileSink(str(self.path))]
+        if target is not None:
+            url = target.url if target.kind == "address" else _start_viewer(target)
+            sinks.append(rr.GrpcSink(url))
+        self.live = target is not None
+        self.rec.set_sinks(*sinks)
+        name_stream(self.rec, start)
+        self.log = RunRecording(self.rec, start_summary(start), dim, output_dt_s)
+        self._last = -float("inf")
+        self._warned = False
+
+    def added(self, tel) -> None:
+        """A sample was added to ``tel`` (:class:`cosim.output.telemetry.TelemetryBuffer`):
+        log the new ones if the last batch is ``flush_s`` old."""
+        if time.monotonic() - self._last >= self.flush_s:
+            self.flush(tel)
+
+    def flush(self, tel) -> None:
+        """Log the samples of ``tel`` not logged yet, as one batch, and flush the sinks."""
+        self._last = time.monotonic()
+        n, lo = len(tel), self.log.history()
+        if n <= self.log.done:
+            return
+        self.log.add(tel.arrays(lo, n), lo)
+        self._flush_sinks()
+
+    def _flush_sinks(self, timeout_s: float = 1e38) -> None:
+        try:
+            self.rec.flush(timeout_sec=timeout_s)
+        except RuntimeError as exc:   # a viewer gone or unreachable: the file goes on
+            if not self._warned:
+                print(f"cosim: live viewer: {exc}", file=sys.stderr)
+                self._warned = True
+
+    def finish(self, data: dict, summary: dict) -> Path | None:
+        """The run ended: log what needs the whole run (``data``: every sample, as
+        :meth:`cosim.output.telemetry.TelemetryBuffer.arrays` gives them; ``summary``: the
+        run's summary) and close; the recording's path (None without a file)."""
+        from cosim.output.recording import write_run_recording
+
+        first = self.log.history()
+        self.log.add({k: v[first:] for k, v in data.items()}, first)
+        whole = self.log.finish(data, summary)
+        self.close()
+        if self.path is not None and not whole:
+            write_run_recording(self.path.parent, data, summary)
+        return self.path
+
+    def close(self, remove: bool = False) -> None:
+        """Flush and close the sinks; ``remove``: delete the file (a run that ends without
+        its recording: ``cosim record DIR`` writes it from the run's files)."""
+        self._flush_sinks()
+        self.rec.disconnect()
+        if remove and self.path is not None:
+            self.path.unlink(missing_ok=True)
