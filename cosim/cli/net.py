@@ -13,7 +13,7 @@ from typing import NoReturn
 
 from controllers.registry import law_names
 
-from cosim.net.options import CLOCK_NAMES, net_default
+from cosim.net.options import CLOCK_NAMES, PACE_NAMES, net_default
 from cosim.plants.registry import plant_names
 from cosim.config.scenario import RegistryNames
 
@@ -21,7 +21,7 @@ __all__ = ["add_parsers"]
 
 
 def _add_run_options(run) -> None:
-    g = run.add_argument_group("--transport udp (cosim.net)")
+    g = run.add_argument_group("--transport udp (cosim.net); --telemetry-out for every transport")
     g.add_argument("--clock", dest="net_clock", choices=CLOCK_NAMES,
                    help="udp: lockstep (deterministic) or realtime (wall clock); default: "
                         f"[net].clock, else {net_default('clock')}")
@@ -44,8 +44,13 @@ def _add_run_options(run) -> None:
     g.add_argument("--no-signing", dest="net_signing", action="store_false", default=None,
                    help="udp: sign nothing and check nothing (trusted set-ups only)")
     g.add_argument("--telemetry-out", dest="net_telemetry_out", metavar="HOST:PORT",
-                   help="udp: also send every UAV's HEARTBEAT, LOCAL_POSITION_NED and ATTITUDE "
-                        "(system id = UAV + 1) here, for MAVProxy or any MAVLink viewer")
+                   help="any transport: send the swarm here as N MAVLink systems (system id = "
+                        "UAV + 1: GLOBAL_POSITION_INT from [initial].origin_*, HOME_POSITION, "
+                        "VFR_HUD, ...), for QGroundControl, MAVProxy or any MAVLink viewer "
+                        "(cosim.net.viewer)")
+    g.add_argument("--telemetry-pace", dest="net_telemetry_pace", choices=PACE_NAMES,
+                   help="--telemetry-out: realtime (default: no faster than the simulated "
+                        "time) or off (as fast as the run goes)")
     g.add_argument("--external", dest="net_external", metavar="NAMES",
                    help="udp: do not start these (e.g. controller3,plant5): print their command "
                         "lines and wait for them (a controller board, another machine)")

@@ -59,6 +59,12 @@ MEANING = {
     "initial.speed_range_mps": "[low, high] of the initial speeds, m/s",
     "initial.heading_range_rad": "[low, high] of the initial headings, rad",
     "initial.altitude_m": "aircraft plants: the altitude of z = 0, m",
+    "initial.origin_lat_deg": "geodetic latitude of the local frame's origin (WGS-84), deg: "
+                              "the JSBSim plant's reference point and the MAVLink viewer "
+                              "output's; 45.5 is where JSBSim's gravity is g0",
+    "initial.origin_lon_deg": "geodetic longitude of the origin (WGS-84), deg",
+    "initial.origin_alt_m": "height of the origin above the WGS-84 ellipsoid, m: an aircraft "
+                            "flies at this + its altitude",
     "initial.layer2_perturb": "an irregular cage for studies: each malicious agent's initial "
                               "neighbours moved by this fraction of their distance to it, in "
                               "a random direction seeded by the run's seed",

@@ -153,6 +153,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "speed_range_mps": _vec((2,), lo=0.0),
         "heading_range_rad": _vec((2,)),
         "altitude_m": Key(NUM, 100.0, lo=0.0, hi=20000.0),
+        # the geodetic origin of the local ENU frame (WGS-84): the JSBSim plant's reference
+        # point (cosim.flight.frames) and the MAVLink viewer output's (cosim.net.viewer)
+        "origin_lat_deg": Key(NUM, 45.5, lo=-85.0, hi=85.0),
+        "origin_lon_deg": Key(NUM, 0.0, lo=-180.0, hi=180.0),
+        "origin_alt_m": Key(NUM, 0.0, lo=-500.0, hi=9000.0),
         # an irregular cage for studies (cosim.config.initial.perturb_layer2, seeded by the run's
         # seed): each malicious agent's initial neighbours moved by this fraction of their
         # distance to it, in a random direction; layer2_rotate turns them about it at random

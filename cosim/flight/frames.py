@@ -1,8 +1,9 @@
 r"""Frame conversions of the flight models: geodetic <-> local ENU, NED <-> ENU, heading.
 
 The local frame is the one of :mod:`cosim.plants.base`: ``x`` east, ``y`` north,
-``z`` up, origin at a reference point ``(lat0, lon0)`` on the WGS84 ellipsoid
-(height 0). SI units: m, m/s, rad.
+``z`` up, origin at a reference point ``(lat0, lon0)`` at height ``h0`` above the WGS84
+ellipsoid (default 0; a scenario's ``[initial].origin_lat_deg``, ``origin_lon_deg``,
+``origin_alt_m``). SI units: m, m/s, rad.
 
 Geodetic <-> ENU
 ----------------
@@ -14,7 +15,7 @@ WGS84 radii of curvature at the reference latitude :math:`\varphi_0`:
     R_N &= a / \sqrt{1 - e^2 \sin^2\varphi_0}              \quad\text{(prime vertical)} \\
     R_M &= a (1 - e^2) / (1 - e^2 \sin^2\varphi_0)^{3/2}    \quad\text{(meridian)} \\
     x &= \operatorname{wrap}(\lambda - \lambda_0)\, R_N \cos\varphi_0, \qquad
-    y = (\varphi - \varphi_0)\, R_M, \qquad z = h
+    y = (\varphi - \varphi_0)\, R_M, \qquad z = h - h_0
 
 with the geodetic latitude :math:`\varphi`, the longitude :math:`\lambda` and the
 height :math:`h` above the ellipsoid; :meth:`LocalTangentPlane.geodetic_from_enu` is
@@ -91,22 +92,25 @@ class LocalTangentPlane:
     """The local ENU plane about a reference point of the WGS84 ellipsoid.
 
     Attributes: ``lat0_rad``, ``lon0_rad`` (geodetic origin), ``r_meridian_m`` (R_M),
-    ``r_parallel_m`` (R_N cos lat0, the radius of the parallel through the origin).
+    ``r_parallel_m`` (R_N cos lat0, the radius of the parallel through the origin),
+    ``h0_m`` (the origin's height above the ellipsoid: z = h - h0).
     """
 
     lat0_rad: float
     lon0_rad: float
     r_meridian_m: float
     r_parallel_m: float
+    h0_m: float = 0.0
 
     @classmethod
-    def at(cls, ref_lat_deg: float, ref_lon_deg: float) -> LocalTangentPlane:
-        """The plane about ``(ref_lat_deg, ref_lon_deg)`` (geodetic, degrees)."""
+    def at(cls, ref_lat_deg: float, ref_lon_deg: float, h0_m: float = 0.0) -> LocalTangentPlane:
+        """The plane about ``(ref_lat_deg, ref_lon_deg)`` (geodetic, degrees) at height
+        ``h0_m`` above the ellipsoid."""
         lat0 = math.radians(ref_lat_deg)
         s2 = math.sin(lat0) ** 2
         r_n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * s2)
         r_m = WGS84_A_M * (1.0 - WGS84_E2) / (1.0 - WGS84_E2 * s2) ** 1.5
-        return cls(lat0, math.radians(ref_lon_deg), r_m, r_n * math.cos(lat0))
+        return cls(lat0, math.radians(ref_lon_deg), r_m, r_n * math.cos(lat0), float(h0_m))
 
     def geodetic_from_enu(self, x_m: float, y_m: float) -> tuple[float, float]:
         """(latitude, longitude), rad, of the plane point (x east, y north), m."""
@@ -116,4 +120,4 @@ class LocalTangentPlane:
         """(3,) ENU position, m, of a geodetic point (rad, rad, m above the ellipsoid)."""
         x, y = enu_xy_from_geodetic(lat_rad, lon_rad, self.lat0_rad, self.lon0_rad,
                                     self.r_meridian_m, self.r_parallel_m)
-        return np.array([x, y, h_m])
+        return np.array([x, y, h_m - self.h0_m])

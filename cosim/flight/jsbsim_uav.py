@@ -21,9 +21,10 @@ Frames and units
 ----------------
 SI everywhere (m, s, rad, N, kg). The local frame is the one of
 :mod:`cosim.plants.base`: ``x`` east, ``y`` north, ``z`` up, origin at the
-reference point ``(ref_lat_deg, ref_lon_deg)`` on the WGS84 ellipsoid (height
-0), with the flat-earth conversion of :mod:`cosim.flight.frames`; ``z`` is
-JSBSim's ``position/h-sl-ft`` (metres above the ellipsoid), latitude and
+reference point ``(ref_lat_deg, ref_lon_deg)`` at height ``ref_alt_m`` (default 0)
+above the WGS84 ellipsoid, with the flat-earth conversion of :mod:`cosim.flight.frames`;
+``z`` is JSBSim's ``position/h-sl-ft`` (metres above the ellipsoid) minus ``ref_alt_m``,
+latitude and
 longitude are ``position/lat-geod-rad`` and ``position/long-gc-rad``.
 Velocities are JSBSim's Earth-relative NED ground velocity rotated to ENU.
 JSBSim itself integrates the full rotating, ellipsoidal Earth. Heading ``chi``
@@ -134,7 +135,7 @@ class JsbsimUav:
         component is the altitude and then ``alt_m`` must be None.
     speed_mps : initial ground speed, m/s.
     chi_rad : initial course, rad, from +x (east) towards +y (north).
-    alt_m : initial altitude above the ellipsoid, m (default 100).
+    alt_m : initial altitude above the origin (``ref_alt_m``), m (default 100).
     wind_ned_mps : constant wind (north, east, down), m/s (velocity of the air).
     turb_severity : 0 = no turbulence; 1..7 = JSBSim MIL-spec Dryden severity.
     turb_wind20_mps : wind speed at 20 ft AGL for the Dryden low-altitude model.
@@ -146,6 +147,8 @@ class JsbsimUav:
         (lift = m g0 = ``weight_N``) is level flight; at the equator level
         flight needs n = 0.9973. The Eotvos (Coriolis) term adds
         +-3e-4 g depending on heading (east: less lift needed).
+    ref_alt_m : the origin's height above the ellipsoid, m: JSBSim flies at
+        ``ref_alt_m + alt_m`` and z is the height above the origin.
 
     Attributes
     ----------
@@ -170,13 +173,14 @@ class JsbsimUav:
         seed: int | None = None,
         ref_lat_deg: float = 45.5,
         ref_lon_deg: float = 0.0,
+        ref_alt_m: float = 0.0,
     ) -> None:
         self.model = model
         self.root_dir = Path(root_dir) if root_dir is not None else aircraft_root()
         self.rate_hz = float(rate_hz)
         self.dt_s = 1.0 / self.rate_hz
         pos_xy, alt_m = _initial_position(pos_enu_m, alt_m)
-        self.plane = LocalTangentPlane.at(ref_lat_deg, ref_lon_deg)
+        self.plane = LocalTangentPlane.at(ref_lat_deg, ref_lon_deg, ref_alt_m)
 
         self.fdm = fdm = _load_fdm(self.root_dir, model, self.dt_s)
         pm = fdm.get_property_manager()
@@ -192,7 +196,7 @@ class JsbsimUav:
         wn, we, wd = (float(v) for v in wind_ned_mps)
         self.wind_ned_mps = np.array([wn, we, wd])
         self.initial_condition, airspeed = LevelFlightIC.from_ground_track(
-            self.plane, pos_xy, alt_m, speed_mps, chi_rad, wn, we)
+            self.plane, pos_xy, alt_m + self.plane.h0_m, speed_mps, chi_rad, wn, we)
         self.trim_result = self.trim(airspeed)
         self._set_air_after_trim(wd, seed, turb_severity, turb_wind20_mps)
         self.set_command(0.0, 1.0, self.trim_result.thrust_N)

@@ -62,13 +62,14 @@ class SwarmAttitude:
 
 
 @numba.njit(cache=True, nogil=True)
-def motion_enu(g, lat0, lon0, r_m, r_p):
+def motion_enu(g, lat0, lon0, r_m, r_p, h0):
     """Raw JSBSim values to the local ENU frame.
 
     ``g``: (7 N,) the :data:`MOTION_PROPS` of UAV 0, then UAV 1, ... (rad, ft, ft/s);
-    lat0, lon0, r_m, r_p: (N,) each UAV's :class:`cosim.flight.frames.LocalTangentPlane`
-    (origin, meridian and parallel radii). Returns pos_m (N, 3), vel_mps (N, 3) ENU and
-    the airspeed (N,), m/s. Compiled: as ~15 numpy operations on (N,) arrays it was
+    lat0, lon0, r_m, r_p, h0: (N,) each UAV's
+    :class:`cosim.flight.frames.LocalTangentPlane` (origin, meridian and parallel radii,
+    the origin's height: z = h - h0). Returns pos_m (N, 3), vel_mps (N, 3) ENU and the
+    airspeed (N,), m/s. Compiled: as ~15 numpy operations on (N,) arrays it was
     ~30 us a period.
     """
     n = lat0.shape[0]
@@ -79,7 +80,7 @@ def motion_enu(g, lat0, lon0, r_m, r_p):
         k = 7 * i   # lat, lon, h, v_n, v_e, v_d, vt
         pos[i, 0], pos[i, 1] = enu_xy_from_geodetic(g[k], g[k + 1], lat0[i], lon0[i], r_m[i],
                                                     r_p[i])
-        pos[i, 2] = g[k + 2] * FT_M
+        pos[i, 2] = g[k + 2] * FT_M - h0[i]
         vel[i, 0], vel[i, 1], vel[i, 2] = ned_to_enu(g[k + 3] * FT_M, g[k + 4] * FT_M,
                                                      g[k + 5] * FT_M)
         vt[i] = g[k + 6] * FT_M
@@ -143,6 +144,7 @@ class SwarmIO:
         self._lon0 = np.array([u.plane.lon0_rad for u in self.uavs])
         self._r_m = np.array([u.plane.r_meridian_m for u in self.uavs])
         self._r_p = np.array([u.plane.r_parallel_m for u in self.uavs])
+        self._h0 = np.array([u.plane.h0_m for u in self.uavs])
         self._weight_N = np.array([u.weight_N for u in self.uavs])
 
     def _commands(self, bank_rad, load_factor, thrust_N) -> tuple[list, list, list]:
@@ -197,7 +199,7 @@ class SwarmIO:
                                         len(self._get_motion)))
 
     def _motion(self, g: np.ndarray) -> SwarmMotion:
-        pos, vel, vt = motion_enu(g, self._lat0, self._lon0, self._r_m, self._r_p)
+        pos, vel, vt = motion_enu(g, self._lat0, self._lon0, self._r_m, self._r_p, self._h0)
         return SwarmMotion(pos_m=pos, vel_mps=vel, airspeed_mps=vt)
 
     def attitude(self) -> SwarmAttitude:

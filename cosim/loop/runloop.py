@@ -295,12 +295,13 @@ class _SparseChecks:
 def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
              malicious: int, layer2, cage_radius_m, divergence_speed_mps: float,
              progress=None, stop: StopRequest | None = None, groups=(),
-             journal=None, live=None) -> LoopResult:
+             journal=None, live=None, viewer=None) -> LoopResult:
     """Run ``n_steps`` control samples; see the module docstring. ``journal``
     (cosim.output.journal.Journal): the samples also go to disk as the run goes; ``live``
-    (cosim.output.live.LiveRecording): and to the recording."""
+    (cosim.output.live.LiveRecording): and to the recording; ``viewer``
+    (cosim.net.viewer.ViewerOut): and to a MAVLink viewer."""
     tel = TelemetryBuffer(plant.n_agents, plant.dim, controller.roles)
-    tel.journal, tel.live = journal, live
+    tel.followers = [f for f in (journal, live, viewer) if f is not None]
     l2 = list(layer2)
     not_l2 = np.ones(plant.n_agents, dtype=bool)
     not_l2[l2] = False

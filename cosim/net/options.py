@@ -13,13 +13,16 @@ from dataclasses import dataclass, fields
 
 from cosim.errors import ScenarioError
 
-__all__ = ["CLOCK_NAMES", "SCENARIO_KEYS", "NetOptions", "net_default", "parse_kills"]
+__all__ = ["CLOCK_NAMES", "PACE_NAMES", "SCENARIO_KEYS", "NetOptions", "net_default", "parse_kills"]
 
 #: The clock policies (:mod:`cosim.net.clock`).
 CLOCK_NAMES = ("lockstep", "realtime")
 #: How the processes are started (:mod:`cosim.net.children`).
 SPAWN_MODES = ("fork", "exec")
 
+
+#: --telemetry-pace: the viewer output paced to real time, or as fast as the run goes
+PACE_NAMES = ("realtime", "off")
 
 #: the times that must be finite and > 0 (the command line reaches them unchecked otherwise)
 _POSITIVE = ("resend_ms", "hang_s", "plant_fallback_ms", "plant_lost_s", "hold_ms",
@@ -57,6 +60,7 @@ class NetOptions:
     # once, cosim.cli.forkserver) or "exec" (each a fresh `python -m cosim`)
     spawn: str = "fork"
     telemetry_out: str | None = None   # HOST:PORT for third-party viewers (common messages)
+    telemetry_pace: str = "realtime"   # --telemetry-pace: realtime or off (cosim.net.viewer)
     external: str | None = None        # e.g. "controller3,plant5": started by someone else
     kill: str | None = None            # fault injection, e.g. "controller3@2.0": SIGKILL at t
 
@@ -69,6 +73,9 @@ class NetOptions:
         bad = set(d) - set(known)
         if bad:
             raise ScenarioError(f"unknown UDP option(s): {', '.join(sorted(bad))}")
+        if d.get("telemetry_pace", "realtime") not in PACE_NAMES:
+            raise ScenarioError(f"--telemetry-pace: choose one of {', '.join(PACE_NAMES)}, "
+                                f"got {d['telemetry_pace']!r}")
         if d.get("spawn", "fork") not in SPAWN_MODES:
             raise ScenarioError(f"[net].spawn: choose one of {', '.join(SPAWN_MODES)}, "
                                 f"got {d['spawn']!r}")

@@ -94,14 +94,14 @@ from cosim.plants.base import PlantState
 from cosim.plants.registry import WIRE_EXTRAS, get_plant
 
 from .clock import get_clock
-from .common import Ports, hosts_tuple, parse_addr, peers_of, process_impairment
+from .common import Ports, hosts_tuple, peers_of, process_impairment
 from .impair import summarise_links
 from .options import NetOptions
 from .recorder import RX_DROPS, InterruptedStart, RemoteController, RemoteSwarmPlant
 from .router import Router
 from .runkey import RunKey
 from .supervisor import Supervisor
-from .viewer import ViewerOut
+from .viewer import viewer_for_run
 
 __all__ = ["NetOptions", "RemoteController", "RemoteSwarmPlant", "UdpSwarm", "start_swarm"]
 
@@ -163,8 +163,9 @@ class UdpSwarm:
         viewer = None
         if net.telemetry_out:
             rate = sc["sim"]["control_rate_hz"]
-            viewer = ViewerOut(parse_addr(net.telemetry_out), self.n, self.runkey.uav_keys,
-                               max(1, rate // sc["sim"]["output_rate_hz"]), rate)
+            viewer = viewer_for_run(sc, net.telemetry_out, self.period_us,
+                                    max(1, rate // sc["sim"]["output_rate_hz"]),
+                                    self.runkey.uav_keys, self.wire_extras, net.telemetry_pace)
         # [net.impair] (with --impair): the router's own links here, the others' in their
         # processes (the table on their command line, cosim.net.supervisor)
         self.impair_table = (sc["net"] or {}).get("impair")

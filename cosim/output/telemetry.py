@@ -42,10 +42,10 @@ class TelemetryBuffer:
         self.u: list[np.ndarray] = []
         self.extra: dict[str, list[np.ndarray]] = {}
         self.swarm: dict[str, list[float]] = {}
-        #: the run's journal (cosim.output.journal.Journal): told of every sample added
-        self.journal = None
-        #: the run's recording as it goes (cosim.output.live.LiveRecording): likewise
-        self.live = None
+        #: told of every sample added (``added(self)``): the run's journal
+        #: (cosim.output.journal.Journal), its recording as it goes
+        #: (cosim.output.live.LiveRecording), a MAVLink viewer (cosim.net.viewer.ViewerOut)
+        self.followers: list = []
 
     def add(self, step: int, t_s: float, pos, vel, u, extra: dict, swarm: dict) -> None:
         self.steps.append(step)
@@ -57,10 +57,8 @@ class TelemetryBuffer:
             self.extra.setdefault(k, []).append(np.asarray(v, dtype=float))
         for k, v in swarm.items():
             self.swarm.setdefault(k, []).append(float(v))
-        if self.journal is not None:
-            self.journal.added(self)
-        if self.live is not None:
-            self.live.added(self)
+        for f in self.followers:
+            f.added(self)
 
     def add_series(self, columns: dict) -> None:
         """Whole-run swarm columns computed after the run, one value per sample each

@@ -54,8 +54,8 @@ from cosim.flight.params import G_MPS2, AircraftParams, aircraft_root
 from cosim.plants.base import PlantState
 from cosim.plants.pointmass import PointMassPlant, substeps_per_period
 
-__all__ = ["TURBULENCE_SEVERITY", "AltitudeOrigin", "CommandLimiter", "JsbsimPlant", "make_plant",
-           "params_path"]
+__all__ = ["TURBULENCE_SEVERITY", "AltitudeOrigin", "CommandLimiter", "JsbsimPlant",
+           "geodetic_origin", "make_plant", "params_path"]
 
 #: [flight].turbulence -> (JSBSim MIL-spec severity index, wind at 20 ft AGL, m/s).
 #: JSBSim's milspec severity index selects a probability of exceedance of the
@@ -163,8 +163,17 @@ def _make(kind, sc, init, dt_s, fl, rate, alt, seed, uav_ids):
                            ground_speed_mps=init.speed_mps, heading_rad=init.heading_rad,
                            alt_m=_altitudes(sc, init, alt), dt_s=dt_s, physics_rate_hz=rate,
                            wind_ne_mps=_wind_ne(sc, fl), turb_severity=sev,
-                           turb_wind20_mps=w20, seed=seed, uav_ids=uav_ids, dim=sc.dim)
+                           turb_wind20_mps=w20, seed=seed, uav_ids=uav_ids, dim=sc.dim,
+                           origin=geodetic_origin(sc))
     raise ScenarioError(f"unknown aircraft plant {kind!r}")
+
+
+def geodetic_origin(sc) -> tuple[float, float, float]:
+    """(lat deg, lon deg, height m above the WGS-84 ellipsoid) of the scenario's local
+    frame: ``[initial].origin_lat_deg``, ``origin_lon_deg``, ``origin_alt_m``."""
+    ini = sc["initial"]
+    return (float(ini["origin_lat_deg"]), float(ini["origin_lon_deg"]),
+            float(ini["origin_alt_m"]))
 
 
 def _altitudes(sc, init, alt_m: float):
@@ -386,7 +395,8 @@ class JsbsimPlant:
     def __init__(self, params: AircraftParams, *, model: str, pos_m, ground_speed_mps,
                  heading_rad, alt_m, dt_s: float, physics_rate_hz: float,
                  wind_ne_mps=(0.0, 0.0), turb_severity: int = 0, turb_wind20_mps: float = 0.0,
-                 seed: int | None = None, uav_ids=None, root_dir=None, dim: int = 2) -> None:
+                 seed: int | None = None, uav_ids=None, root_dir=None, dim: int = 2,
+                 origin=(45.5, 0.0, 0.0)) -> None:
         from cosim.flight.jsbsim_uav import JsbsimUav, SwarmIO
 
         pos = np.asarray(pos_m, dtype=float)
@@ -411,7 +421,9 @@ class JsbsimPlant:
                     pos_enu_m=(pos[i, 0], pos[i, 1]), speed_mps=float(spd[i]),
                     chi_rad=float(hdg[i]), alt_m=float(alt[i]), wind_ned_mps=(wn, we, 0.0),
                     turb_severity=int(turb_severity), turb_wind20_mps=float(turb_wind20_mps),
-                    seed=None if seed is None else int(seed) * 1000 + ids[i]))
+                    seed=None if seed is None else int(seed) * 1000 + ids[i],
+                    ref_lat_deg=float(origin[0]), ref_lon_deg=float(origin[1]),
+                    ref_alt_m=float(origin[2])))
         except Exception as exc:  # noqa: BLE001
             self.close()
             raise ScenarioError(f"jsbsim plant not available yet: building UAV {len(self.uavs)} "

@@ -45,7 +45,7 @@ from cosim.output.rundir import prepare_run_dir, run_identity
 from cosim.loop.runloop import StopRequest, run_loop
 from cosim.measure import swarm_metrics
 from cosim.config.scenario import Scenario, check_run_values
-from cosim.run.transports import get_transport, start_transport
+from cosim.run.transports import get_transport, refuse_idle_options, start_transport
 from cosim.output.journal import FLUSH_S, Journal
 from cosim.output.provenance import provenance
 from cosim.output.summary import Estimate, FinalState, Lyapunov, RunSummary, write_json_atomic
@@ -226,6 +226,7 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
     rate = sc["sim"]["control_rate_hz"]
     delay = sc["sim"]["delay_steps"]
     transport = get_transport(opts.transport)
+    refuse_idle_options(opts.transport, opts.net)   # never an option silently ignored
     if delay > 0 and not transport.in_process:
         raise ScenarioError(f"[sim].delay_steps = {delay}: the control delay is in-process only "
                             f"(--transport inproc), not --transport {opts.transport}")
@@ -337,13 +338,15 @@ def _run(sc: Scenario, opts: RunOptions, p: _Plan, dt: float, init, cfg, ctrl, r
     start = _start_record(sc, opts, p, ctrl, cfg, init, run_id)
     journal = Journal(out, start, opts.flush_s)
     live = _live_recording(out, start, sc, opts, p, plant, journal)
+    viewer = _loop_viewer(sc, opts, p, plant)
     try:
         res = run_loop(plant, loop_ctrl, n_steps=p.n_steps, dt_s=dt, output_every=p.output_every,
                        malicious=cfg.malicious, layer2=ctrl.groups[0].layer2,
                        groups=[(g.id, g.layer2) for g in ctrl.groups],
                        cage_radius_m=_desired_distances(ctrl, cfg),
                        divergence_speed_mps=sc["outcome"]["divergence_speed_mps"],
-                       progress=opts.progress, stop=stop, journal=journal, live=live)
+                       progress=opts.progress, stop=stop, journal=journal, live=live,
+                       viewer=viewer)
     except BaseException:
         journal.close(remove=False)   # what it holds is recoverable (cosim recover)
         if live is not None:          # and the recording to its last batch
@@ -351,6 +354,8 @@ def _run(sc: Scenario, opts: RunOptions, p: _Plan, dt: float, init, cfg, ctrl, r
         plant.close()
         raise
     finally:
+        if viewer is not None:
+            viewer.close()
         if stop is not None:
             stop.phase = "run"   # the data first: a signal from here on waits for them
     ids = list(ctrl.layers.malicious_ids())
@@ -387,6 +392,20 @@ def _live_recording(out: Path, start: dict, sc: Scenario, opts: RunOptions, p: _
 
     return LiveRecording(out, start, plant.dim, p.output_every / p.rate_hz, file=opts.record,
                          target=opts.live, flush_s=journal.flush_s)
+
+
+def _loop_viewer(sc: Scenario, opts: RunOptions, p: _Plan, plant):
+    """``--telemetry-out`` (or ``[net].telemetry_out``) sent by the run loop, for a
+    transport whose ``loop_viewer`` it is (cosim.net.viewer); else None."""
+    net = opts.net or {}
+    addr = net.get("telemetry_out") or (sc["net"] or {}).get("telemetry_out")
+    if not addr or not get_transport(opts.transport).loop_viewer:
+        return None
+    from cosim.net.viewer import viewer_for_run
+
+    extras = ("alt_m",) if get_plant(p.plant_kind).aircraft else ()
+    return viewer_for_run(sc, addr, round(1e6 / p.rate_hz), p.output_every,
+                          wire_extras=extras, pace=net.get("telemetry_pace") or "realtime")
 
 
 def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop,

@@ -21,8 +21,12 @@ What a run allows depends on the spec's fields, never on its name: ``in_process`
 plant and the whole swarm's controller are in this process: the control delay, the
 set-point loss and the laws that are ``inproc_only``), ``networked`` (processes talk over
 a network: ``[net]``, ``[net.impair]`` and the UDP options apply, the processes load the
-scenario from a file and a sweep gives each run its own block of ports) and
-``marks_run_dir`` (the default run directory's name carries ``-<name>``).
+scenario from a file and a sweep gives each run its own block of ports),
+``marks_run_dir`` (the default run directory's name carries ``-<name>``), ``options``
+(the network options of :class:`cosim.net.options.NetOptions`, by field name, that act
+on it: any other given for a run of it is refused, never ignored) and ``loop_viewer``
+(the run loop sends ``--telemetry-out``, :mod:`cosim.net.viewer`; else the transport
+does, as the UDP router).
 
 The start function gets a :class:`TransportSetup` and returns an object with
 the :class:`cosim.plants.base.Plant` interface and one with the controller's
@@ -38,6 +42,9 @@ from controllers.table import Registry
 
 __all__ = [
     "TRANSPORTS",
+    "VIEWER_OPTIONS",
+    "option_flag",
+    "refuse_idle_options",
     "TransportSetup",
     "TransportSpec",
     "register_transport",
@@ -80,6 +87,8 @@ class TransportSpec:
     in_process: bool = True
     networked: bool = False
     marks_run_dir: bool = True
+    options: frozenset = frozenset()
+    loop_viewer: bool = True
 
 
 #: every transport by name, in the order they were registered
@@ -93,6 +102,27 @@ def register_transport(name: str, start: Callable, *, replace: bool = False,
                        **capabilities) -> TransportSpec:
     """``TRANSPORTS.register(TransportSpec(name, start, **capabilities))``."""
     return TRANSPORTS.register(TransportSpec(name, start, **capabilities), replace=replace)
+
+
+def option_flag(key: str) -> str:
+    """The command-line option of network option ``key`` (``signing`` -> ``--no-signing``)."""
+    return "--no-signing" if key == "signing" else "--" + key.replace("_", "-")
+
+
+def refuse_idle_options(name: str, net: dict | None) -> None:
+    """A ScenarioError (one line) for a network option in ``net`` (given, not None) that
+    does nothing for transport ``name`` (not in its ``options``), naming the transports
+    it is for."""
+    from cosim.errors import ScenarioError
+
+    spec = get_transport(name)
+    idle = sorted(k for k, v in (net or {}).items() if v is not None and k not in spec.options)
+    if idle:
+        flags = ", ".join(option_flag(k) for k in idle)
+        takers = [t for t in transport_names() if idle[0] in get_transport(t).options]
+        where = " or ".join(f"--transport {t}" for t in takers) or "no transport"
+        raise ScenarioError(f"{flags}: does nothing for --transport {name} (an option of "
+                            f"{where})")
 
 
 def start_transport(name: str, sc, opts, init, controller, plant_kind: str,
@@ -121,5 +151,16 @@ def _start_udp(s: TransportSetup):
                        s.seed, s.dt_s, s.out)
 
 
-TRANSPORTS.register(TransportSpec("inproc", _start_inproc, marks_run_dir=False))
-TRANSPORTS.register(TransportSpec("udp", _start_udp, in_process=False, networked=True))
+def _udp_options() -> frozenset:
+    from cosim.net.options import NetOptions
+
+    return frozenset(NetOptions.__dataclass_fields__)
+
+
+#: the viewer output's options: every transport that sends it takes them
+VIEWER_OPTIONS = frozenset({"telemetry_out", "telemetry_pace"})
+
+TRANSPORTS.register(TransportSpec("inproc", _start_inproc, marks_run_dir=False,
+                                  options=VIEWER_OPTIONS))
+TRANSPORTS.register(TransportSpec("udp", _start_udp, in_process=False, networked=True,
+                                  options=_udp_options(), loop_viewer=False))
