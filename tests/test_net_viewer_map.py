@@ -169,3 +169,20 @@ def test_a_transport_without_options_refuses_the_viewer_too(tmp_path, capsys):
         unregister_transport("bare")
     err = capsys.readouterr().err
     assert "--telemetry-out" in err and "--transport bare" in err
+
+
+def test_the_jsbsim_plant_flies_at_the_scenarios_origin():
+    """[initial].origin_*: JSBSim's reference point; z stays the height above the origin,
+    JSBSim's own height is the origin's plus it (the air it flies in)."""
+    pytest.importorskip("jsbsim")
+    from cosim.flight.jsbsim_props import FT_M, PROP
+    from cosim.flight.jsbsim_uav import JsbsimUav
+
+    uav = JsbsimUav(pos_enu_m=(100.0, -50.0), alt_m=120.0, ref_lat_deg=ORIGIN[0],
+                    ref_lon_deg=ORIGIN[1], ref_alt_m=ORIGIN[2])
+    assert uav.pos_m == pytest.approx([100.0, -50.0, 120.0], abs=1e-6)
+    assert uav.fdm[PROP.H] * FT_M == pytest.approx(ORIGIN[2] + 120.0, abs=1e-6)
+    lat, lon = LocalTangentPlane.at(ORIGIN[0], ORIGIN[1]).geodetic_from_enu(100.0, -50.0)
+    assert uav.fdm[PROP.LAT] == pytest.approx(lat, abs=1e-12)
+    assert uav.fdm[PROP.LON] == pytest.approx(lon, abs=1e-12)
+    assert uav.state().pos_m == pytest.approx([100.0, -50.0, 120.0], abs=1e-6)
