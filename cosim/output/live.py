@@ -10,10 +10,12 @@ live viewer every :data:`LIVE_FLUSH_S`), each batch flushed to the sinks, so a r
 by SIGKILL leaves a recording readable up to its last flush (an .rrd without its footer:
 ``RrdReader(path).stream()`` reads it; ``cosim recover DIR`` writes the whole one). At the
 end of the run :meth:`LiveRecording.finish` logs what needs the whole run and the
-blueprint: the file is then the recording :func:`cosim.output.recording.write_recording`
-writes from the run's files (``cosim record DIR``), and the viewer has the same entities,
-blueprint and recording id. A run whose layers change on the way (a detecting law) gets
-its file written again at the end; its live view keeps the layers of the start.
+blueprint (a live viewer has had one from the first batch on, sent to it alone:
+:func:`cosim.output.recording.provisional_blueprint`): the file is then the recording
+:func:`cosim.output.recording.write_recording` writes from the run's files (``cosim record
+DIR``), and the viewer has the same entities, blueprint and recording id. A run whose
+layers change on the way (a detecting law) gets its file written again at the end; its
+live view keeps the layers of the start.
 
 ``--live`` (:func:`parse_live`): ``spawn`` starts the native viewer (``rerun``, detached:
 it stays open after the run) listening on ``data_port``; ``web`` starts ``rerun
@@ -133,7 +135,7 @@ class LiveRecording:
 
     def __init__(self, run_dir: Path, start: dict, dim: int, output_dt_s: float, *,
                  file: bool = True, target: LiveTarget | None = None,
-                 flush_s: float = 5.0) -> None:
+                 flush_s: float = 5.0, duration_s: float | None = None) -> None:
         import rerun as rr
 
         from cosim.output.recording import RunRecording, name_stream, open_stream, start_summary
@@ -142,9 +144,13 @@ class LiveRecording:
         self.flush_s = float(flush_s) if target is None else min(float(flush_s), LIVE_FLUSH_S)
         self.rec = open_stream(start)
         sinks = [] if self.path is None else [rr.FileSink(str(self.path))]
+        self.bp_rec = None   # the viewer's blueprint until the run's: to the viewer only
         if target is not None:
             url = target.url if target.kind == "address" else _start_viewer(target)
             sinks.append(rr.GrpcSink(url))
+            self.bp_rec = open_stream(start)
+            self.bp_rec.set_sinks(rr.GrpcSink(url))
+        self.duration_s = duration_s
         self.live = target is not None
         self.rec.set_sinks(*sinks)
         name_stream(self.rec, start)
@@ -164,7 +170,16 @@ class LiveRecording:
         n, lo = len(tel), self.log.history()
         if n <= self.log.done:
             return
-        self.log.add(tel.arrays(lo, n), lo)
+        first = self.log.done == 0
+        data = tel.arrays(lo, n)
+        self.log.add(data, lo)
+        if first and self.bp_rec is not None:
+            from cosim.output.recording import provisional_blueprint, running_text
+
+            self.bp_rec.send_blueprint(provisional_blueprint(self.log, data, self.duration_s
+                                                             or float(data["t_s"][-1]) or 1.0),
+                                       make_active=True, make_default=False)
+            self.bp_rec.log("/info", running_text(self.log), static=True)
         self._flush_sinks()
 
     def _flush_sinks(self, timeout_s: float = 1e38) -> None:
@@ -194,5 +209,8 @@ class LiveRecording:
         its recording: ``cosim record DIR`` writes it from the run's files)."""
         self._flush_sinks()
         self.rec.disconnect()
+        if self.bp_rec is not None:
+            self.bp_rec.disconnect()
+            self.bp_rec = None
         if remove and self.path is not None:
             self.path.unlink(missing_ok=True)

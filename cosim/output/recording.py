@@ -88,9 +88,9 @@ from pathlib import Path
 import numpy as np
 
 __all__ = ["LAYER_COLORS", "LAYER_NAMES", "TRAIL_S", "RunRecording", "agent_colors",
-           "cage_edges", "malicious_agents", "name_stream", "open_stream", "record_run_dir",
-           "recording_id", "recording_name", "roles_of", "start_summary", "write_recording",
-           "write_run_recording"]
+           "cage_edges", "malicious_agents", "name_stream", "open_stream",
+           "provisional_blueprint", "record_run_dir", "recording_id", "recording_name",
+           "roles_of", "running_text", "start_summary", "write_recording", "write_run_recording"]
 
 # Layer colours (RGB 0-255), shared with the report's figures.
 LAYER_COLORS = {1: (214, 39, 40), 2: (31, 119, 180), 3: (44, 160, 44)}
@@ -571,6 +571,39 @@ class RunRecording:
         self.rec.send_blueprint(_blueprint(rrb, w.three_d, meta, layout, t_end),
                                 make_active=True, make_default=True)
         return True
+
+
+def running_text(log: RunRecording):
+    """The description of a run that has begun (a live viewer's until the run's own)."""
+    meta = dict(log.meta, outcome="(running: the outcome at the end)")
+    return log.rr.TextDocument(_info_text(meta), media_type=log.rr.MediaType.MARKDOWN)
+
+
+def provisional_blueprint(log: RunRecording, data: dict, duration_s: float):
+    """The blueprint of a run that has begun (a live viewer's until :meth:`RunRecording.finish`
+    sends the run's): the views of what :meth:`RunRecording.add` logs, from the first
+    batch ``data``, the time axes over the run's ``duration_s``."""
+    import rerun.blueprint as rrb
+
+    meta = dict(log.meta)
+    w = _Writer(log.rr, None, np.asarray(data["t_s"], dtype=float),
+                np.asarray(data["step"], dtype=np.int64), log.m)
+    layout = _Layout()
+    _layout_fig4(w, data, layout)
+    if w.three_d:
+        layout.add("Altitude", _Plot("altitude z of every UAV (m, up)", "/plots/altitude/z",
+                                     legend=True))
+    for agent in meta["agents"]:
+        layout.add("Distance", _Plot(f"Fig. 5: distance from UAV {agent['id']} (m) (at the "
+                                     "end of the run)",
+                                     "/plots/distance_to_malicious" + agent["seg"], legend=True))
+    for ent, _, _, label in _streamed_series(data, meta):
+        if ent in log.streamed:
+            tab = "Metrics" if ent.startswith("/plots/metrics/") else "Estimate, H"
+            layout.add(tab, _Plot(label, ent.rsplit("/", 1)[0] if tab != "Metrics" else ent))
+    _layout_plant(w, data, layout)
+    meta["grid_m"] = _map_grid_step(data["pos_m"])
+    return _blueprint(rrb, w.three_d, meta, layout, float(duration_s))
 
 
 def start_summary(start: dict) -> dict:

@@ -391,7 +391,7 @@ def _live_recording(out: Path, start: dict, sc: Scenario, opts: RunOptions, p: _
     from cosim.output.live import LiveRecording
 
     return LiveRecording(out, start, plant.dim, p.output_every / p.rate_hz, file=opts.record,
-                         target=opts.live, flush_s=journal.flush_s)
+                         target=opts.live, flush_s=journal.flush_s, duration_s=p.duration_s)
 
 
 def _loop_viewer(sc: Scenario, opts: RunOptions, p: _Plan, plant):
