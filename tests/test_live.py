@@ -72,17 +72,19 @@ def _positions(path, entity="/world/uav"):
 
 
 def _views(path):
-    """The blueprint's views as (name, origin) pairs, sorted (footer or not)."""
-    r = RrdReader(path)
-    (bp,) = r.blueprints()
-    rows = []
-    for ch in _chunks(path, bp):
-        rb = ch.to_record_batch()
-        if "ViewBlueprint:display_name" in rb.schema.names:
-            (name,) = _column(rb, "ViewBlueprint:display_name")
-            (origin,) = _column(rb, "ViewBlueprint:space_origin")
-            rows.append((name[0], origin[0]))
-    return sorted(rows)
+    """Each blueprint's views as sorted (name, origin) pairs (footer or not): a live
+    viewer gets the one of the run's start and the run's own."""
+    out = []
+    for bp in RrdReader(path).blueprints():
+        rows = []
+        for ch in _chunks(path, bp):
+            rb = ch.to_record_batch()
+            if "ViewBlueprint:display_name" in rb.schema.names:
+                (name,) = _column(rb, "ViewBlueprint:display_name")
+                (origin,) = _column(rb, "ViewBlueprint:space_origin")
+                rows.append((name[0], origin[0]))
+        out.append(sorted(rows))
+    return out
 
 
 def test_a_recording_logged_sample_by_sample_is_the_one_written_at_once(tmp_path):
@@ -139,19 +141,18 @@ def grpc_server(tmp_path):
             proc.wait()
 
 
-def _wait_for_blueprint(path):
-    """Wait until ``path`` holds a recording with its blueprint (the last thing a run
-    sends); the recording's reader."""
+def _wait_for_blueprint(path, views):
+    """Wait until ``path`` holds the blueprint ``views`` (the last thing a run sends)."""
     deadline = time.monotonic() + HANG_S
     while time.monotonic() < deadline:
         if path.exists() and _read_stream(path) is not None:
             try:
-                if _views(path):
+                if views in _views(path):
                     return
             except Exception:  # noqa: BLE001 - not there yet
                 pass
         time.sleep(0.2)   # polling a file another process writes; the data decides
-    raise AssertionError(f"no blueprint in {path} after {HANG_S} s")
+    raise AssertionError(f"not the run's blueprint in {path} after {HANG_S} s")
 
 
 def test_live_run_streams_the_recording_to_a_grpc_server(tmp_path, grpc_server):
@@ -161,7 +162,9 @@ def test_live_run_streams_the_recording_to_a_grpc_server(tmp_path, grpc_server):
     d = tmp_path / "run"
     assert main(["run", str(SCENARIOS / "paper_13uav.toml"), "--out", str(d), "--quiet",
                  "--duration", "1", "--no-report", "--live", url]) == 0
-    _wait_for_blueprint(saved)
+    (views,) = _views(d / "recording.rrd")      # the file: one blueprint, the run's
+    assert views
+    _wait_for_blueprint(saved, views)
     import json
 
     run_id = json.loads((d / "summary.json").read_text())["run_id"]
@@ -172,7 +175,6 @@ def test_live_run_streams_the_recording_to_a_grpc_server(tmp_path, grpc_server):
     for k, t in enumerate(t_ns):
         want = np.stack([cols["x_m"][k], cols["y_m"][k]], axis=1).astype(np.float32)
         assert np.array_equal(np.asarray(received[t], dtype=np.float32), want)
-    assert _views(saved) == _views(d / "recording.rrd") != []
     again = tmp_path / "again"
     shutil.copytree(d, again)
     assert main(["record", str(again), "--quiet"]) == 0
@@ -180,8 +182,11 @@ def test_live_run_streams_the_recording_to_a_grpc_server(tmp_path, grpc_server):
 
 
 def test_a_killed_run_leaves_its_recording_to_the_last_flush(tmp_path):
-    """SIGKILL once the recording holds samples: it reads back (without its footer) and
-    every position in it is the journal's (cosim recover's telemetry) at that time."""
+    """SIGKILL once the recording holds samples: rerun reads it back to its last whole
+    message (without its footer) and every position in it is the journal's (cosim
+    recover's telemetry) at that time."""
+    if find_viewer() is None:
+        pytest.skip("no rerun executable")
     d = tmp_path / "run"
     env = {**os.environ, "JSBSIM_DEBUG": "0"}
     proc = subprocess.Popen([sys.executable, "-m", "cosim", "run",
@@ -192,9 +197,11 @@ def test_a_killed_run_leaves_its_recording_to_the_last_flush(tmp_path):
     deadline = time.monotonic() + HANG_S
     try:
         while time.monotonic() < deadline:   # the data decides: 20 samples in the file
-            got = _read_stream(rrd) if rrd.exists() else None
-            if got is not None and len(_positions(rrd)) >= 20:
-                break
+            try:
+                if rrd.exists() and len(_positions(rrd)) >= 20:
+                    break
+            except RuntimeError:   # a message half written: read again
+                pass
             assert proc.poll() is None, "the run ended before it was killed"
             time.sleep(0.2)
         else:
@@ -202,7 +209,12 @@ def test_a_killed_run_leaves_its_recording_to_the_last_flush(tmp_path):
     finally:
         proc.kill()
         proc.wait()
-    pos = _positions(rrd)
+    # a write cut short by the kill ends the file: rerun's tools read what comes before
+    readable = tmp_path / "readable.rrd"
+    subprocess.run([find_viewer(), "rrd", "merge", "--continue-on-error", str(rrd), "-o",
+                    str(readable)], check=True, stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL)
+    pos = _positions(readable)
     assert len(pos) >= 20
     assert main(["recover", str(d), "--quiet"]) == 0
     t_ns, cols = _telemetry(d)
@@ -211,3 +223,5 @@ def test_a_killed_run_leaves_its_recording_to_the_last_flush(tmp_path):
         k = rows[t]
         want = np.stack([cols["x_m"][k], cols["y_m"][k]], axis=1).astype(np.float32)
         assert np.array_equal(np.asarray(p, dtype=np.float32), want)
+    # recover made the whole recording of what the journal kept (a footer, a blueprint)
+    assert len(_positions(rrd)) == len(t_ns) and _views(rrd)[0]

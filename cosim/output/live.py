@@ -7,8 +7,10 @@ gRPC sink to a viewer. The samples are logged batch by batch
 (:class:`cosim.output.recording.RunRecording`) at the first sample, then at least every
 ``flush_s`` of wall time (the journal's :data:`cosim.output.journal.FLUSH_S`, 5 s; with a
 live viewer every :data:`LIVE_FLUSH_S`), each batch flushed to the sinks, so a run killed
-by SIGKILL leaves a recording readable up to its last flush (an .rrd without its footer:
-``RrdReader(path).stream()`` reads it; ``cosim recover DIR`` writes the whole one). At the
+by SIGKILL leaves a recording readable up to its last flush (an .rrd without its footer,
+perhaps ending in a message cut short: the viewer opens it, ``rerun rrd merge
+--continue-on-error recording.rrd -o whole.rrd`` makes one that any reader takes; ``cosim
+recover DIR`` writes the whole recording). At the
 end of the run :meth:`LiveRecording.finish` logs what needs the whole run and the
 blueprint (a live viewer has had one from the first batch on, sent to it alone:
 :func:`cosim.output.recording.provisional_blueprint`): the file is then the recording
