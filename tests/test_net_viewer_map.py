@@ -186,3 +186,32 @@ def test_the_jsbsim_plant_flies_at_the_scenarios_origin():
     assert uav.fdm[PROP.LAT] == pytest.approx(lat, abs=1e-12)
     assert uav.fdm[PROP.LON] == pytest.approx(lon, abs=1e-12)
     assert uav.state().pos_m == pytest.approx([100.0, -50.0, 120.0], abs=1e-6)
+
+
+def test_mavproxy_places_each_vehicle_of_an_in_process_run(tmp_path):
+    """MAVProxy (the test extra), headless, as the ground station of an in-process run:
+    it detects the 13 vehicles and its telemetry log holds each one's GLOBAL_POSITION_INT
+    through the scenario's origin, HOME_POSITION and GPS_GLOBAL_ORIGIN."""
+    import importlib.util
+
+    if not all(importlib.util.find_spec(m) is not None for m in ("MAVProxy", "future")):
+        pytest.skip("MAVProxy or future not installed (the test extra)")
+    from .test_net_attitude import _start_ground_station, _stop_ground_station, _tlog
+
+    master, sink = free_base_port(0), free_base_port(0)
+    gs = _start_ground_station(tmp_path / "gs", master, sink)
+    try:
+        code = main(["run", str(_scenario(tmp_path)), "--out", str(tmp_path / "run"),
+                     "--quiet", "--no-record", "--no-report", "--duration", "1",
+                     "--telemetry-out", f"127.0.0.1:{master}", "--telemetry-pace", "off"])
+    finally:
+        gs_out = _stop_ground_station(gs)
+    assert code == 0
+    import re
+
+    detected = {int(s) for s, _ in re.findall(r"Detected vehicle (\d+):(\d+)", gs_out)}
+    assert detected == set(range(1, 14)), gs_out
+    log = _tlog(tmp_path / "gs" / "gs.tlog")
+    msgs = [m for msgs in log.values() for m in msgs]
+    tel = pq.read_table(tmp_path / "run" / "telemetry.parquet").to_pydict()
+    _check_map(msgs, tel)
