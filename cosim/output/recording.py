@@ -1,8 +1,10 @@
 """A rerun recording of a run (``DIR/recording.rrd``), for replay in the rerun viewer.
 
-Written once at the end of a run from the in-memory telemetry, in batches
-(``send_columns``: one call per entity for the whole run), so it costs a
-fraction of the run (``bench/bench_recording.py``).
+Logged as the run goes, a batch of samples at a time (:class:`RunRecording`, driven by
+:mod:`cosim.output.live`: ``send_columns``, one call per entity and batch), what needs
+the whole run at its end; :func:`write_recording` logs every sample of a finished run as
+one batch (``cosim record DIR``): the same recording. It costs a fraction of the run
+(``bench/bench_recording.py``, ``bench/bench_stream.py``).
 
 Timelines: ``sim_time`` (a duration, the simulated time of each telemetry
 sample) and ``step`` (the control sample index). There is no wall-clock
@@ -151,12 +153,6 @@ def _pair_distances(pos: np.ndarray) -> np.ndarray:
     UAV whose position went non-finite, without a warning for it."""
     with np.errstate(invalid="ignore", over="ignore"):
         return np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
-
-
-def _edges(pos: np.ndarray, R_m: float, R_add_m: float | None) -> np.ndarray:
-    """(S, N, N) adjacency at the samples, with the controller's hysteresis (a UAV whose
-    position went non-finite has no edges from then on)."""
-    return _edges_of(_pair_distances(pos), R_m, R_add_m)
 
 
 def _edges_of(d: np.ndarray, R_m: float, R_add_m: float | None, prev=None) -> np.ndarray:
