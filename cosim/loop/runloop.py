@@ -301,7 +301,8 @@ def run_loop(plant, controller, *, n_steps: int, dt_s: float, output_every: int,
     (cosim.output.live.LiveRecording): and to the recording; ``viewer``
     (cosim.net.viewer.ViewerOut): and to a MAVLink viewer."""
     tel = TelemetryBuffer(plant.n_agents, plant.dim, controller.roles)
-    tel.followers = [f for f in (journal, live, viewer) if f is not None]
+    tel.journal = journal
+    tel.followers = [f for f in (live, viewer) if f is not None]
     l2 = list(layer2)
     not_l2 = np.ones(plant.n_agents, dtype=bool)
     not_l2[l2] = False

@@ -42,8 +42,9 @@ class TelemetryBuffer:
         self.u: list[np.ndarray] = []
         self.extra: dict[str, list[np.ndarray]] = {}
         self.swarm: dict[str, list[float]] = {}
-        #: told of every sample added (``added(self)``): the run's journal
-        #: (cosim.output.journal.Journal), its recording as it goes
+        #: the run's journal (cosim.output.journal.Journal): told of every sample added
+        self.journal = None
+        #: likewise, after the journal (``added(self)``): the run's recording as it goes
         #: (cosim.output.live.LiveRecording), a MAVLink viewer (cosim.net.viewer.ViewerOut)
         self.followers: list = []
 
@@ -57,6 +58,8 @@ class TelemetryBuffer:
             self.extra.setdefault(k, []).append(np.asarray(v, dtype=float))
         for k, v in swarm.items():
             self.swarm.setdefault(k, []).append(float(v))
+        if self.journal is not None:
+            self.journal.added(self)
         for f in self.followers:
             f.added(self)
 
