@@ -165,7 +165,9 @@ class UdpSwarm:
             rate = sc["sim"]["control_rate_hz"]
             viewer = viewer_for_run(sc, net.telemetry_out, self.period_us,
                                     max(1, rate // sc["sim"]["output_rate_hz"]),
-                                    self.runkey.uav_keys, self.wire_extras, net.telemetry_pace)
+                                    self.runkey.uav_keys, self.wire_extras,
+                                    # a wall-clocked run is paced already: no waits
+                                    "off" if net.clock == "realtime" else net.telemetry_pace)
         # [net.impair] (with --impair): the router's own links here, the others' in their
         # processes (the table on their command line, cosim.net.supervisor)
         self.impair_table = (sc["net"] or {}).get("impair")
