@@ -71,6 +71,19 @@ def _positions(path, entity="/world/uav"):
     return out
 
 
+def _tolerant_positions(path, readable):
+    """:func:`_positions` of ``path`` as rerun's own tools read a file that may end in a
+    message cut short (a write in progress, or one a kill ended): ``rerun rrd merge
+    --continue-on-error`` into ``readable`` first."""
+    readable.unlink(missing_ok=True)
+    done = subprocess.run([find_viewer(), "rrd", "merge", "--continue-on-error", str(path),
+                           "-o", str(readable)], stdout=subprocess.DEVNULL,
+                          stderr=subprocess.DEVNULL)
+    if done.returncode or not readable.exists():   # not even the file's header yet
+        return {}
+    return _positions(readable)
+
+
 def _views(path):
     """Each blueprint's views as sorted (name, origin) pairs (footer or not): a live
     viewer gets the one of the run's start and the run's own."""
@@ -107,7 +120,8 @@ def test_a_recording_logged_sample_by_sample_is_the_one_written_at_once(tmp_path
 def test_live_bad_values_are_refused_in_one_line(tmp_path, capsys):
     for argv in (["--live", "nowhere"], ["--live-port", "9000"],
                  ["--live", "web", "--live-port", "0"],
-                 ["--live", "rerun+http://127.0.0.1:9/proxy", "--live-bind", "0.0.0.0"]):
+                 ["--live", "rerun+http://127.0.0.1:9/proxy", "--live-bind", "0.0.0.0"],
+                 ["--live", f"rerun+http://127.0.0.1:{_free_port()}/proxy"]):   # nobody there
         assert main(["run", str(SCENARIOS / "paper_13uav.toml"), "--out", str(tmp_path / "x"),
                      "--duration", "0.1", *argv]) == 2
         err = capsys.readouterr().err
@@ -130,6 +144,14 @@ def grpc_server(tmp_path):
                              "--save", str(saved)], stdin=subprocess.DEVNULL,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
+    deadline = time.monotonic() + HANG_S
+    while True:   # its port decides when it is up (a run refuses a viewer that is not)
+        try:
+            socket.create_connection(("127.0.0.1", port), timeout=2.0).close()
+            break
+        except OSError:
+            assert proc.poll() is None and time.monotonic() < deadline, "no gRPC server"
+            time.sleep(0.1)
     try:
         yield f"rerun+http://127.0.0.1:{port}/proxy", saved
     finally:
@@ -194,14 +216,12 @@ def test_a_killed_run_leaves_its_recording_to_the_last_flush(tmp_path):
                              "--no-report", "--flush-s", "0", "--duration", "600"],
                             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     rrd = d / "recording.rrd"
+    readable = tmp_path / "readable.rrd"
     deadline = time.monotonic() + HANG_S
     try:
         while time.monotonic() < deadline:   # the data decides: 20 samples in the file
-            try:
-                if rrd.exists() and len(_positions(rrd)) >= 20:
-                    break
-            except RuntimeError:   # a message half written: read again
-                pass
+            if rrd.exists() and len(_tolerant_positions(rrd, readable)) >= 20:
+                break
             assert proc.poll() is None, "the run ended before it was killed"
             time.sleep(0.2)
         else:
@@ -210,11 +230,7 @@ def test_a_killed_run_leaves_its_recording_to_the_last_flush(tmp_path):
         proc.kill()
         proc.wait()
     # a write cut short by the kill ends the file: rerun's tools read what comes before
-    readable = tmp_path / "readable.rrd"
-    subprocess.run([find_viewer(), "rrd", "merge", "--continue-on-error", str(rrd), "-o",
-                    str(readable)], check=True, stdout=subprocess.DEVNULL,
-                   stderr=subprocess.DEVNULL)
-    pos = _positions(readable)
+    pos = _tolerant_positions(rrd, readable)
     assert len(pos) >= 20
     assert main(["recover", str(d), "--quiet"]) == 0
     t_ns, cols = _telemetry(d)

@@ -38,7 +38,7 @@ from pathlib import Path
 from cosim.errors import ScenarioError
 
 __all__ = ["LIVE_FLUSH_S", "LiveRecording", "LiveTarget", "find_viewer", "parse_live",
-           "web_url"]
+           "resolve_live", "web_url"]
 
 #: with a live viewer, the longest wall time between two batches, s
 LIVE_FLUSH_S = 0.5
@@ -98,6 +98,45 @@ def web_url(host: str, port: int, data_port: int) -> str:
             + quote(f"rerun+http://{host}:{data_port}/proxy", safe=""))
 
 
+#: the longest wait for a viewer to listen (a start-up on a loaded machine), s
+VIEWER_START_S = 60.0
+
+
+def _host_port(url: str) -> tuple[str, int]:
+    """(host, port) of a ``rerun+http://HOST:PORT/proxy`` address."""
+    from urllib.parse import urlsplit
+
+    u = urlsplit(url.replace("rerun+", "", 1).replace("rerun://", "http://", 1))
+    return u.hostname or "127.0.0.1", u.port or 9876
+
+
+def _listening(host: str, port: int) -> bool:
+    import socket
+
+    try:
+        with socket.create_connection((host, port), timeout=2.0):
+            return True
+    except OSError:
+        return False
+
+
+def _wait_listening(url: str, proc=None) -> None:
+    """Return once the viewer of ``url`` accepts connections; a ScenarioError (one line)
+    when it does not (``proc``, the viewer started for the run, exited or never listens):
+    a viewer that is not there would stall every flush of the recording."""
+    host, port = _host_port(url)
+    deadline = time.monotonic() + (VIEWER_START_S if proc is not None else 0.0)
+    while True:
+        if _listening(host, port):
+            return
+        if proc is not None and proc.poll() is not None:
+            raise ScenarioError(f"--live: the viewer exited at once (code {proc.returncode}; "
+                                "no display? try --live web)")
+        if time.monotonic() >= deadline:
+            raise ScenarioError(f"--live {url}: no viewer listens at {host}:{port}")
+        time.sleep(0.2)   # the viewer's start-up: its port decides
+
+
 def _start_viewer(target: LiveTarget) -> str:
     """Start the viewer of ``spawn`` / ``web`` (detached, in its own session); its gRPC
     address. ScenarioError when rerun's executable is missing or does not start."""
@@ -118,12 +157,31 @@ def _start_viewer(target: LiveTarget) -> str:
                                 start_new_session=True)
     except OSError as exc:
         raise ScenarioError(f"--live {target.kind}: could not start {viewer}: {exc}") from None
+    url = f"rerun+http://{host}:{target.data_port}/proxy"
+    _wait_listening(url, proc)
     if target.kind == "web":
         print(f"cosim: live recording in rerun's web viewer at\n  "
               f"{web_url(host, target.port, target.data_port)}\n  (pid {proc.pid}, serving "
               f"on {target.bind} after the run too: kill {proc.pid} stops it)",
               file=sys.stderr, flush=True)
-    return f"rerun+http://{host}:{target.data_port}/proxy"
+    return url
+
+
+def resolve_live(target: LiveTarget | None) -> LiveTarget | None:
+    """``target`` as the address of a viewer that listens: ``spawn`` and ``web`` start
+    theirs, an address is checked. A ScenarioError (one line) when none listens; a run
+    calls it before it creates anything."""
+    if target is None or target.kind == "address" and target.url is not None and \
+            getattr(target, "_checked", False):
+        return target
+    if target.kind == "address":
+        _wait_listening(target.url)
+        url = target.url
+    else:
+        url = _start_viewer(target)
+    out = LiveTarget("address", url=url)
+    object.__setattr__(out, "_checked", True)
+    return out
 
 
 class LiveRecording:
@@ -148,7 +206,7 @@ class LiveRecording:
         sinks = [] if self.path is None else [rr.FileSink(str(self.path))]
         self.bp_rec = None   # the viewer's blueprint until the run's: to the viewer only
         if target is not None:
-            url = target.url if target.kind == "address" else _start_viewer(target)
+            url = resolve_live(target).url
             sinks.append(rr.GrpcSink(url))
             self.bp_rec = open_stream(start)
             self.bp_rec.set_sinks(rr.GrpcSink(url))
@@ -184,12 +242,17 @@ class LiveRecording:
             self.bp_rec.log("/info", running_text(self.log), static=True)
         self._flush_sinks()
 
-    def _flush_sinks(self, timeout_s: float = 1e38) -> None:
+    def _flush_sinks(self, last: bool = False) -> None:
+        """Flush the sinks (a viewer that has gone stalls a flush: after the first failure
+        the run goes on without them until its end)."""
+        if self._warned and not last:
+            return
         try:
-            self.rec.flush(timeout_sec=timeout_s)
+            self.rec.flush()
         except RuntimeError as exc:   # a viewer gone or unreachable: the file goes on
             if not self._warned:
-                print(f"cosim: live viewer: {exc}", file=sys.stderr)
+                print(f"cosim: live viewer: {exc}; the recording is flushed at the end "
+                      "only", file=sys.stderr)
                 self._warned = True
 
     def finish(self, data: dict, summary: dict) -> Path | None:
@@ -209,7 +272,7 @@ class LiveRecording:
     def close(self, remove: bool = False) -> None:
         """Flush and close the sinks; ``remove``: delete the file (a run that ends without
         its recording: ``cosim record DIR`` writes it from the run's files)."""
-        self._flush_sinks()
+        self._flush_sinks(last=True)
         self.rec.disconnect()
         if self.bp_rec is not None:
             self.bp_rec.disconnect()

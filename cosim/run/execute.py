@@ -300,6 +300,10 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     ctrl = SwarmController(cfg, init.pos_m, init.vel_mps)
     ident = _identity(sc, opts, p)
     run_id = opts.run_id or new_run_id(sc)
+    if opts.live is not None:   # a viewer that listens, before anything is created
+        from cosim.output.live import resolve_live
+
+        opts = replace(opts, live=resolve_live(opts.live))
     out = prepare_run_dir(p.out, ident, opts.overwrite)
     with _signals_of_the_run(opts) as opts:
         return _run(sc, opts, p, dt, init, cfg, ctrl, run_id, out)
