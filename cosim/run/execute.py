@@ -46,7 +46,7 @@ from cosim.output.rundir import prepare_run_dir, run_identity
 from cosim.loop.runloop import StopRequest, run_loop
 from cosim.measure import swarm_metrics
 from cosim.config.scenario import Scenario, check_run_values
-from cosim.run.transports import get_transport, start_transport
+from cosim.run.transports import get_transport, refuse_idle_options, start_transport
 from cosim.output.journal import FLUSH_S, Journal
 from cosim.output.provenance import provenance
 from cosim.output.summary import Estimate, FinalState, Lyapunov, RunSummary, write_json_atomic
@@ -85,6 +85,8 @@ class RunOptions:
     run_id: str | None = None  # default: new_run_id()
     #: the longest wall time between two writes of the journal, s (cosim.output.journal)
     flush_s: float = FLUSH_S
+    #: --live: stream the recording to a rerun viewer (cosim.output.live.LiveTarget)
+    live: object = None
 
 
 def new_run_id(sc: Scenario) -> str:
@@ -227,6 +229,7 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
     rate = sc["sim"]["control_rate_hz"]
     delay = sc["sim"]["delay_steps"]
     transport = get_transport(opts.transport)
+    refuse_idle_options(opts.transport, opts.net)   # never an option silently ignored
     if delay > 0 and not transport.in_process:
         raise ScenarioError(f"[sim].delay_steps = {delay}: the control delay is in-process only "
                             f"(--transport inproc), not --transport {opts.transport}")
@@ -296,6 +299,10 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     ctrl = SwarmController(cfg, init.pos_m, init.vel_mps)
     ident = _identity(sc, opts, p)
     run_id = opts.run_id or new_run_id(sc)
+    if opts.live is not None:   # a viewer that listens, before anything is created
+        from cosim.output.live import resolve_live
+
+        opts = replace(opts, live=resolve_live(opts.live))
     out = prepare_run_dir(p.out, ident, opts.overwrite)
     with _signals_of_the_run(opts) as opts:
         return _run(sc, opts, p, dt, init, cfg, ctrl, run_id, out)
@@ -331,19 +338,27 @@ def _run(sc: Scenario, opts: RunOptions, p: _Plan, dt: float, init, cfg, ctrl, r
     if sim["setpoint_loss"] > 0:   # lost before the delay line: held, then zero (cosim.loop.loss)
         plant = SetpointLoss(plant, sim["setpoint_loss"], hold_steps(sim["setpoint_hold_ms"], dt),
                              p.seed, sim["setpoint_loss_burst_periods"])
-    journal = Journal(out, _start_record(sc, opts, p, ctrl, cfg, init, run_id), opts.flush_s)
+    start = _start_record(sc, opts, p, ctrl, cfg, init, run_id)
+    journal = Journal(out, start, opts.flush_s)
+    live = _live_recording(out, start, sc, opts, p, plant, journal)
+    viewer = _loop_viewer(sc, opts, p, plant)
     try:
         res = run_loop(plant, loop_ctrl, n_steps=p.n_steps, dt_s=dt, output_every=p.output_every,
                        malicious=cfg.malicious, layer2=ctrl.groups[0].layer2,
                        groups=[(g.id, g.layer2) for g in ctrl.groups],
                        cage_radius_m=_desired_distances(ctrl, cfg),
                        divergence_speed_mps=sc["outcome"]["divergence_speed_mps"],
-                       progress=opts.progress, stop=stop, journal=journal)
+                       progress=opts.progress, stop=stop, journal=journal, live=live,
+                       viewer=viewer)
     except BaseException:
         journal.close(remove=False)   # what it holds is recoverable (cosim recover)
+        if live is not None:          # and the recording to its last batch
+            live.close()
         plant.close()
         raise
     finally:
+        if viewer is not None:
+            viewer.close()
         if stop is not None:
             stop.phase = "run"   # the data first: a signal from here on waits for them
     ids = list(ctrl.layers.malicious_ids())
@@ -358,25 +373,58 @@ def _run(sc: Scenario, opts: RunOptions, p: _Plan, dt: float, init, cfg, ctrl, r
     write_json_atomic(out / "summary.json", summary.to_dict())
     journal.close(remove=True)   # the run's own files hold it all now
     signalled = stop is not None and stop.requested
+    if signalled and live is not None:   # skipped with the figures (cosim record DIR)
+        live.close(remove=True)
     if not signalled:
-        _write_extras(out, res, summary, opts, stop)
+        _write_extras(out, res, summary, opts, stop, live)
     code = 0 if res.error is None else (EXIT_INTERRUPTED if res.interrupted else 1)
     if signalled:
         code = EXIT_INTERRUPTED
     return summary.to_dict(), code
 
 
-def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop) -> None:
+def _live_recording(out: Path, start: dict, sc: Scenario, opts: RunOptions, p: _Plan, plant,
+                    journal: Journal):
+    """The run's recording as it goes (cosim.output.live): to DIR/recording.rrd unless
+    ``--no-record``, to the ``--live`` viewer; None for neither. Its batches are the
+    journal's (at least every ``--flush-s``), with a viewer at least every
+    :data:`cosim.output.live.LIVE_FLUSH_S`."""
+    if not opts.record and opts.live is None:
+        return None
+    from cosim.output.live import LiveRecording
+
+    return LiveRecording(out, start, plant.dim, p.output_every / p.rate_hz, file=opts.record,
+                         target=opts.live, flush_s=journal.flush_s, duration_s=p.duration_s)
+
+
+def _loop_viewer(sc: Scenario, opts: RunOptions, p: _Plan, plant):
+    """``--telemetry-out`` (or ``[net].telemetry_out``) sent by the run loop, for a
+    transport whose ``loop_viewer`` it is (cosim.net.viewer); else None."""
+    net = opts.net or {}
+    addr = net.get("telemetry_out") or (sc["net"] or {}).get("telemetry_out")
+    if not addr or not get_transport(opts.transport).loop_viewer:
+        return None
+    from cosim.net.viewer import viewer_for_run
+
+    extras = ("alt_m",) if get_plant(p.plant_kind).aircraft else ()
+    return viewer_for_run(sc, addr, round(1e6 / p.rate_hz), p.output_every,
+                          wire_extras=extras, pace=net.get("telemetry_pace") or "realtime")
+
+
+def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop,
+                  live=None) -> None:
     """The recording and the figures; a signal meanwhile abandons them (RunAborted)."""
     if stop is not None:
         stop.phase = "extras"
-    if opts.record:
-        from cosim.output.recording import write_run_recording
-
+    if live is not None:
         try:
-            write_run_recording(out, res.telemetry.arrays(), summary.to_dict())
+            live.finish(res.telemetry.arrays(), summary.to_dict())
         except Exception as exc:  # noqa: BLE001 - the run's own outputs are kept
+            live.close(remove=True)
             log.error("cosim: recording not written: %s: %s", type(exc).__name__, exc)
+        except BaseException:     # RunAborted: no recording cut short under its name
+            live.close(remove=True)
+            raise
     if opts.report:
         from cosim.output.report import write_report
 
