@@ -81,7 +81,12 @@ def _tolerant_positions(path, readable):
                           stderr=subprocess.DEVNULL)
     if done.returncode or not readable.exists():   # not even the file's header yet
         return {}
-    return _positions(readable)
+    try:
+        return _positions(readable)
+    except ValueError as exc:   # the header, but no store yet: nothing to read so far
+        if "No recording store" not in str(exc):
+            raise
+        return {}
 
 
 def _views(path):
