@@ -163,7 +163,7 @@ class UdpSwarm:
         # scenario's (altitude - [initial].altitude_m, cosim.plants.flight.AltitudeOrigin),
         # so alt_m is z plus that origin
         self.wire_extras = list(spec.wire_extras)
-        self.alt_origin_m = (float(sc["initial"]["altitude_m"])
+        self.alt_origin_m = (float(sc.initial.altitude_m)
                              if "alt_m" in self.wire_extras and self.dim == 3 else 0.0)
         self.clock = get_clock(net.clock)
         if net.uavs_per_process > 1 and net.clock != "lockstep":
@@ -184,9 +184,9 @@ class UdpSwarm:
         self.runkey = RunKey(net.signing, net.key_file, self.n)
         viewer = None
         if net.telemetry_out:
-            rate = sc["sim"]["control_rate_hz"]
+            rate = sc.sim.control_rate_hz
             viewer = viewer_for_run(sc, net.telemetry_out, self.period_us,
-                                    max(1, rate // sc["sim"]["output_rate_hz"]),
+                                    max(1, rate // sc.sim.output_rate_hz),
                                     self.runkey.uav_keys, self.wire_extras,
                                     # a wall-clocked run is paced already: no waits
                                     "off" if net.clock == "realtime" else net.telemetry_pace)

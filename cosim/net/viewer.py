@@ -211,5 +211,5 @@ def viewer_for_run(sc, addr: str, period_us: int, every: int, uav_keys=None,
     aircraft_2d = sc.dim == 2 and "alt_m" in wire_extras
     return ViewerOut(parse_addr(addr), sc.n, uav_keys, period_us, every,
                      origin=geodetic_origin(sc),
-                     alt_offset_m=0.0 if aircraft_2d else float(sc["initial"]["altitude_m"]),
+                     alt_offset_m=0.0 if aircraft_2d else float(sc.initial.altitude_m),
                      pace=pace)

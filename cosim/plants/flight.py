@@ -171,7 +171,7 @@ def _make(kind, sc, init, dt_s, fl, rate, alt, seed, uav_ids):
 def geodetic_origin(sc) -> tuple[float, float, float]:
     """(lat deg, lon deg, height m above the WGS-84 ellipsoid) of the scenario's local
     frame: ``[initial].origin_lat_deg``, ``origin_lon_deg``, ``origin_alt_m``."""
-    ini = sc["initial"]
+    ini = sc.initial
     return (float(ini["origin_lat_deg"]), float(ini["origin_lon_deg"]),
             float(ini["origin_alt_m"]))
 

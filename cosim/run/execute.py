@@ -98,11 +98,11 @@ def default_out_dir(sc: Scenario, opts: RunOptions) -> Path:
     """``runs/<scenario>-<controller>-<plant>-seed<N>``, plus what else makes the run differ:
     ``-<duration>s`` (not the scenario's), ``-<transport>`` (not inproc), ``-set<hash>``
     (``--set`` overrides)."""
-    plant = opts.plant or sc["sim"]["plant"]
-    ctrl = opts.controller or sc["sim"]["controller"]
-    seed = sc["scenario"]["seed"] if opts.seed is None else opts.seed
+    plant = opts.plant or sc.sim.plant
+    ctrl = opts.controller or sc.sim.controller
+    seed = sc.scenario.seed if opts.seed is None else opts.seed
     name = f"{sc.name}-{ctrl}-{plant}-seed{seed}"
-    if opts.duration_s is not None and opts.duration_s != sc["scenario"]["duration_s"]:
+    if opts.duration_s is not None and opts.duration_s != sc.scenario.duration_s:
         name += f"-{opts.duration_s:g}s"
     if get_transport(opts.transport).marks_run_dir:
         name += f"-{opts.transport}"
@@ -178,14 +178,14 @@ def _swarm_metrics(res, sc: Scenario, i_f: int, R_m: float) -> dict | None:
     a = res.telemetry.arrays()
     if sc.n > SWARM_METRICS_MAX_N or len(a["t_s"]) == 0:
         return None
-    coll = sc["outcome"]["collision_distance_m"]
+    coll = sc.outcome.collision_distance_m
     per_sample = swarm_metrics.series(a["pos_m"], a["vel_mps"], malicious=i_f, R_m=R_m,
                                       collision_distance_m=coll)
     res.telemetry.add_series(per_sample)
     m = swarm_metrics.summarise(
         a["t_s"], a["pos_m"], a["vel_mps"], malicious=i_f, R_m=R_m, collision_distance_m=coll,
         containment_error_m=a.get("swarm.containment_error_m"),
-        containment_tol_m=sc["outcome"]["containment_tol_m"], per_sample=per_sample)
+        containment_tol_m=sc.outcome.containment_tol_m, per_sample=per_sample)
     return {k: _num(v) for k, v in m.items()}
 
 
@@ -216,25 +216,25 @@ class _Plan:
 
 
 def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
-    plant_kind = opts.plant or sc["sim"]["plant"]
-    controller = opts.controller or sc["sim"]["controller"]
+    plant_kind = opts.plant or sc.sim.plant
+    controller = opts.controller or sc.sim.controller
     dims = get_plant(plant_kind).dims
     if sc.dim not in dims:   # before anything is created
         raise ScenarioError(f"{sc.path}: [scenario].dim: {sc.dim} is not flown by the "
                             f"{plant_kind!r} plant (dim {' or '.join(map(str, dims))} only): "
                             "use --plant ideal or pointmass")
     check_run_values(sc, duration_s=opts.duration_s, seed=opts.seed)
-    seed = sc["scenario"]["seed"] if opts.seed is None else int(opts.seed)
-    duration = sc["scenario"]["duration_s"] if opts.duration_s is None else float(opts.duration_s)
-    rate = sc["sim"]["control_rate_hz"]
-    delay = sc["sim"]["delay_steps"]
+    seed = sc.scenario.seed if opts.seed is None else int(opts.seed)
+    duration = sc.scenario.duration_s if opts.duration_s is None else float(opts.duration_s)
+    rate = sc.sim.control_rate_hz
+    delay = sc.sim.delay_steps
     transport = get_transport(opts.transport)
     refuse_idle_options(opts.transport, opts.net)   # never an option silently ignored
     if delay > 0 and not transport.in_process:
         raise ScenarioError(f"[sim].delay_steps = {delay}: the control delay is in-process only "
                             f"(--transport inproc), not --transport {opts.transport}")
     check_law_runs(controller, sc.n, opts.transport, transport.in_process)  # the law's limits
-    check_setpoint_loss(sc["sim"], opts.transport, transport.in_process)   # cosim.loop.loss
+    check_setpoint_loss(sc.sim, opts.transport, transport.in_process)   # cosim.loop.loss
     if transport.networked:  # the network options are checked before anything is created
         from cosim.net.options import NetOptions
 
@@ -245,7 +245,7 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
                             "--transport udp only")
     return _Plan(plant_kind, controller, seed, duration,
                  Path(opts.out_dir or default_out_dir(sc, opts)), rate,
-                 int(round(duration * rate)), rate // sc["sim"]["output_rate_hz"], delay)
+                 int(round(duration * rate)), rate // sc.sim.output_rate_hz, delay)
 
 
 def _check_integrable(sc: Scenario, p: _Plan, init, allow_violations: bool) -> None:
@@ -256,7 +256,7 @@ def _check_integrable(sc: Scenario, p: _Plan, init, allow_violations: bool) -> N
     if get_plant(p.plant_kind).aircraft:
         return
     found = unresolved_pairs(init.pos_m, [a.id for a in sc.malicious_agents()], sc.R_m,
-                             sc["swarm"]["potential_E"], 1.0 / p.rate_hz)
+                             sc.swarm.potential_E, 1.0 / p.rate_hz)
     if found and not allow_violations:
         raise ScenarioError(f"{sc.path}: " + "; ".join(found)
                             + " (pass --allow-assumption-violations to run it anyway)")
@@ -334,7 +334,7 @@ def _run(sc: Scenario, opts: RunOptions, p: _Plan, dt: float, init, cfg, ctrl, r
                                        p.controller, p.seed, dt, out)
     if p.delay_steps:   # zero acceleration until the first set-point leaves the line
         plant = DelayedPlant(plant, p.delay_steps)
-    sim = sc["sim"]
+    sim = sc.sim
     if sim["setpoint_loss"] > 0:   # lost before the delay line: held, then zero (cosim.loop.loss)
         plant = SetpointLoss(plant, sim["setpoint_loss"], hold_steps(sim["setpoint_hold_ms"], dt),
                              p.seed, sim["setpoint_loss_burst_periods"])
@@ -347,7 +347,7 @@ def _run(sc: Scenario, opts: RunOptions, p: _Plan, dt: float, init, cfg, ctrl, r
                        malicious=cfg.malicious, layer2=ctrl.groups[0].layer2,
                        groups=[(g.id, g.layer2) for g in ctrl.groups],
                        cage_radius_m=_desired_distances(ctrl, cfg),
-                       divergence_speed_mps=sc["outcome"]["divergence_speed_mps"],
+                       divergence_speed_mps=sc.outcome.divergence_speed_mps,
                        progress=opts.progress, stop=stop, journal=journal, live=live,
                        viewer=viewer)
     except BaseException:
@@ -480,7 +480,7 @@ def _start_record(sc: Scenario, opts: RunOptions, p: _Plan, ctrl, cfg, init,
         "H_bar": [_num(g.H_bar) if g.H_bar is not None else None for g in ctrl.groups],
         "estimator": ctrl.estimator is not None,
         "output_every": p.output_every, "dt_s": 1.0 / p.rate_hz,
-        "outcome": dict(sc["outcome"]),
+        "outcome": dict(sc.outcome),
         "cage_entries": [{"members": [int(j) for j in g.cage.members],
                           "offsets_m": np.asarray(g.cage.offsets_m).tolist()}
                          for g in ctrl.groups],
@@ -509,19 +509,19 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
              metrics: dict | None) -> RunSummary:
     fin_pos, fin_vel = res.final_pos_m, res.final_vel_mps
     ids = list(ctrl.layers.malicious_ids())
-    each = _per_malicious(ctrl, res, cfg, sc["outcome"]["containment_tol_m"])
+    each = _per_malicious(ctrl, res, cfg, sc.outcome.containment_tol_m)
     accel = max(float(np.linalg.norm(res.final_u_mps2[i])) for i in ids)
     alt_samples = res.telemetry.extra.get("alt_m")
     alt_dev = altitude_deviation(np.array(alt_samples)) if alt_samples else None
     v = final_verdict(each, fin_pos, fin_vel, res.final_adj, ids, init.vel_mps,
                       diverged=res.diverged or res.error is not None and not res.interrupted,
                       min_sep_m=res.min_sep_m, altitude_dev_m=alt_dev,
-                      thresholds=sc["outcome"])
+                      thresholds=sc.outcome)
     verdict, worst = v["outcome"], v["worst"]
     stop = opts.stop
     init_edges = np.triu(res.initial_adj, 1)
     detections, latency, detect = detection_summary(ctrl, res, cfg,
-                                                    sc["outcome"]["containment_tol_m"])
+                                                    sc.outcome.containment_tol_m)
     return RunSummary(
         detections=detections, detection_latency_s=latency, detect=detect,
         swarm_metrics=metrics,
