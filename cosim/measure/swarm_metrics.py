@@ -29,6 +29,7 @@ import numpy as np
 __all__ = [
     "algebraic_connectivity",
     "neighbours",
+    "neighbours_with_hysteresis",
     "normal_agents",
     "order",
     "pair_distances",
@@ -52,16 +53,35 @@ def normal_agents(n_agents: int, malicious) -> np.ndarray:
 
 
 def pair_distances(pos_m: np.ndarray) -> np.ndarray:
-    """|x_i - x_j| for positions (S, N, m): distances (S, N, N), m."""
+    """|x_i - x_j| for positions (S, N, m): distances (S, N, N), m; NaN for a UAV whose
+    position went non-finite, without a warning for it. The one definition the metrics,
+    the recording and the figures use."""
     p = np.asarray(pos_m, dtype=float)
-    d = p[:, :, None, :] - p[:, None, :, :]
-    return np.sqrt(np.sum(d * d, axis=-1))
+    with np.errstate(invalid="ignore", over="ignore"):
+        d = p[:, :, None, :] - p[:, None, :, :]
+        return np.sqrt(np.sum(d * d, axis=-1))
 
 
 def neighbours(dist_m: np.ndarray, R_m: float) -> np.ndarray:
     """Neighbour sets ``0 < d_ij < R`` (S, N, N) bool from distances (S, N, N), m."""
     d = np.asarray(dist_m, dtype=float)
     return (d > 0.0) & (d < R_m)
+
+
+def neighbours_with_hysteresis(dist_m: np.ndarray, R_m: float, R_add_m: float | None,
+                               prev=None) -> np.ndarray:
+    """The run's own neighbour sets (S, N, N) bool over samples: :func:`neighbours`, but
+    with ``[swarm].edge_add_radius_m`` = ``R_add_m`` < R a pair that was not neighbours at
+    the sample before becomes one only within R_add (an edge kept until R, added at
+    R_add). ``prev`` (N, N): the sets of the sample before ``dist_m``'s first (None: the
+    first sample starts the run, every pair within R a neighbour)."""
+    adj = neighbours(dist_m, R_m)
+    if R_add_m is not None and R_add_m < R_m:
+        for k in range(len(adj)):
+            before = adj[k - 1] if k else prev
+            if before is not None:
+                adj[k] &= before | (dist_m[k] < R_add_m)
+    return adj
 
 
 def order(vel_mps: np.ndarray, adj: np.ndarray) -> np.ndarray:

@@ -89,6 +89,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cosim.measure.swarm_metrics import neighbours_with_hysteresis, pair_distances
+
 __all__ = ["LAYER_COLORS", "LAYER_NAMES", "TRAIL_S", "RunRecording", "agent_colors",
            "cage_edges", "malicious_agents", "name_stream", "open_stream",
            "provisional_blueprint", "record_run_dir", "recording_id", "recording_name",
@@ -146,26 +148,6 @@ def agent_colors(roles) -> np.ndarray:
             c = np.asarray(base, dtype=float)
             out[i] = c + (255 - c) * f if f > 0 else c * (1 + f)
     return np.clip(np.round(out), 0, 255).astype(np.uint8)
-
-
-def _pair_distances(pos: np.ndarray) -> np.ndarray:
-    """(S, N, N) distances between the UAVs at each sample of ``pos`` (S, N, m); NaN for a
-    UAV whose position went non-finite, without a warning for it."""
-    with np.errstate(invalid="ignore", over="ignore"):
-        return np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
-
-
-def _edges_of(d: np.ndarray, R_m: float, R_add_m: float | None, prev=None) -> np.ndarray:
-    """:func:`_edges` from the distances ``d`` (S, N, N) of :func:`_pair_distances`; the
-    hysteresis goes on from ``prev`` (N, N), the adjacency of the sample before ``d``'s
-    first (None: ``d`` starts the run)."""
-    adj = (d < R_m) & (d > 0)
-    if R_add_m is not None and R_add_m < R_m:
-        for k in range(len(adj)):
-            before = adj[k - 1] if k else prev
-            if before is not None:
-                adj[k] &= before | (d[k] < R_add_m)
-    return adj
 
 
 def _strips(rr, points: np.ndarray, lens) -> object:
@@ -792,7 +774,8 @@ def _log_edges(w: _Writer, root: str, pos: np.ndarray, meta: dict, adj_prev=None
     of the sample before the batch (None: the batch starts the run)."""
     _, N, m = pos.shape
     i_f = int(meta["malicious"])
-    adj = _edges_of(_pair_distances(pos), float(meta["R_m"]), meta.get("R_add_m"), adj_prev)
+    adj = neighbours_with_hysteresis(pair_distances(pos), float(meta["R_m"]),
+                                     meta.get("R_add_m"), adj_prev)
     iu, ju = np.triu_indices(N, 1)
     mal = (iu == i_f) | (ju == i_f)
     for (ent, _, _, _), sel in zip(_EDGE_KINDS, (~mal, mal)):

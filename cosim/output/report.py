@@ -29,9 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.output.recording import (LAYER_COLORS, LAYER_NAMES, _edges_of, _pair_distances,
-                                    agent_colors,
-                        cage_edges, malicious_agents, roles_of)
+from cosim.measure.swarm_metrics import neighbours_with_hysteresis, pair_distances
+from cosim.output.recording import (LAYER_COLORS, LAYER_NAMES, agent_colors, cage_edges,
+                                    malicious_agents, roles_of)
 from cosim.output.rundir import NotARunDir, load_run
 
 __all__ = ["FIGURES", "SNAPSHOT_T_S", "NotARunDir", "check_run", "uav_markers", "write_comparison",
@@ -173,8 +173,9 @@ def fig4(s: dict, a: dict, path: Path) -> Path:
 def _neighbour_pairs(s: dict, a: dict):
     """(S, N, N) adjacency at the samples and the distances (S, N, N)."""
     pos = a["pos_m"]
-    d = _pair_distances(pos)
-    return _edges_of(d, float(s["sensing_radius_m"]), s.get("edge_add_radius_m")), d
+    d = pair_distances(pos)
+    return neighbours_with_hysteresis(d, float(s["sensing_radius_m"]),
+                                      s.get("edge_add_radius_m")), d
 
 
 def _distances_axes(ax, s, a, adj, d, title=True, legend=True):
