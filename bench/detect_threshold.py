@@ -21,7 +21,7 @@ from controllers.registry import preset
 from controllers.swarm import SwarmController
 from cosim.config.initial import initial_state
 from cosim.plants.registry import make_plant
-from cosim.run import _with_command_limit
+from cosim.run import with_command_limit
 from cosim.loop.runloop import setpoint_precision
 from cosim.config.scenario import apply_overrides, load_scenario
 
@@ -38,7 +38,7 @@ def residuals(plant_kind: str, case: str, seed: int, duration_s: float) -> tuple
         sc = apply_overrides(sc, CASES[case])
     init = initial_state(sc, seed)
     dt = 1.0 / sc.sim.control_rate_hz
-    cfg = _with_command_limit(preset(sc.flocking_config(), "paper-detect"), sc, plant_kind)
+    cfg = with_command_limit(preset(sc.flocking_config(), "paper-detect"), sc, plant_kind)
     cfg = replace(cfg, detect=replace(cfg.detect, threshold_mps2=1e300, hold_s=dt))
     ctrl = SwarmController(cfg, init.pos_m, init.vel_mps)
     plant = make_plant(plant_kind, sc, init, dt, seed)

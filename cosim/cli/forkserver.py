@@ -64,7 +64,7 @@ def _warm(args) -> None:
     from cosim.config.initial import initial_state
     from cosim.config.scenario import load_scenario
     from cosim.loop.compiled import warm_up
-    from cosim.net.plant_proc import _one_uav
+    from cosim.net.plant_proc import one_uav
     from cosim.plants.registry import get_plant
 
     sc = load_scenario(args.scenario)
@@ -75,7 +75,7 @@ def _warm(args) -> None:
     warm_up(ctrl, init, dt, (0,))
     spec = get_plant(args.plant)
     warm_up(aircraft=spec.aircraft)
-    plant = spec.make(sc, _one_uav(init, 0), dt, args.seed, [0])
+    plant = spec.make(sc, one_uav(init, 0), dt, args.seed, [0])
     try:
         plant.step(np.zeros((1, sc.dim)))
         plant.state()

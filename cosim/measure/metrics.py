@@ -43,7 +43,9 @@ __all__ = [
     "containment_error",
     "desired_distance",
     "final_verdict",
+    "finite_or_none",
     "group_speed_ratio",
+    "max_increase",
     "malicious_in_hull",
     "normal_components",
     "per_malicious",
@@ -282,3 +284,18 @@ def worst_malicious(entries: list[dict]) -> dict:
     if escaped:
         return escaped[0]
     return max(entries, key=lambda e: e["containment_error_m"])
+
+
+def max_increase(H) -> float:
+    """The largest rise of a series over its running minimum (the Lyapunov function H over
+    the samples: Theorem 1 says it never rises); its non-finite values left out, NaN when
+    none is finite."""
+    h = np.asarray([x for x in H if math.isfinite(x)])
+    if h.size == 0:
+        return float("nan")
+    return float(np.max(h - np.minimum.accumulate(h)))
+
+
+def finite_or_none(x):
+    """``x`` as a float for summary.json, None when it is None or not finite."""
+    return None if x is None or not math.isfinite(x) else float(x)

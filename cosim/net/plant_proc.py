@@ -89,7 +89,7 @@ __all__ = ["PlantServer", "run_plant"]
 
 
 
-def _one_uav(init: InitialState, i: int) -> InitialState:
+def one_uav(init: InitialState, i: int) -> InitialState:
     s = slice(i, i + 1)
     return InitialState(init.pos_m[s].copy(), init.vel_mps[s].copy(), init.speed_mps[s].copy(),
                         init.heading_rad[s].copy(), [])
@@ -105,7 +105,7 @@ class PlantServer:
         self.dim = sc.dim
         # seeded as UAV i of the in-process swarm (the same turbulence, cosim.plants.flight)
         spec = get_plant(kind)  # the same construction as inproc (cosim.plants.registry)
-        self.plant = spec.make(sc, _one_uav(init, self.i), self.dt, u.seed, [self.i])
+        self.plant = spec.make(sc, one_uav(init, self.i), self.dt, u.seed, [self.i])
         warm_up(aircraft=spec.aircraft)   # before the clock (cosim.loop.compiled)
         self.sysid = sysid_for_uav(self.i)
         key = load_key_arg(args.key_file, args.no_signing)

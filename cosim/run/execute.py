@@ -21,7 +21,6 @@ from __future__ import annotations
 import logging
 import contextlib
 import hashlib
-import math
 import secrets
 import signal
 import sys
@@ -40,7 +39,8 @@ from cosim.run.detections import detection_summary
 from cosim.errors import EXIT_INTERRUPTED, RunAborted, ScenarioError
 from cosim.config.initial import initial_state, unresolved_pairs
 from cosim.loop.loss import SetpointLoss, check_setpoint_loss, hold_steps
-from cosim.measure.metrics import altitude_deviation, final_verdict, per_malicious
+from cosim.measure.metrics import (altitude_deviation, final_verdict, finite_or_none,
+                                   max_increase, per_malicious)
 from cosim.plants.registry import get_plant
 from cosim.output.rundir import prepare_run_dir, run_identity
 from cosim.loop.runloop import StopRequest, run_loop
@@ -186,18 +186,7 @@ def _swarm_metrics(res, sc: Scenario, i_f: int, R_m: float) -> dict | None:
         a["t_s"], a["pos_m"], a["vel_mps"], malicious=i_f, R_m=R_m, collision_distance_m=coll,
         containment_error_m=a.get("swarm.containment_error_m"),
         containment_tol_m=sc.outcome.containment_tol_m, per_sample=per_sample)
-    return {k: _num(v) for k, v in m.items()}
-
-
-def _max_increase(H) -> float:
-    h = np.asarray([x for x in H if math.isfinite(x)])
-    if h.size == 0:
-        return float("nan")
-    return float(np.max(h - np.minimum.accumulate(h)))
-
-
-def _num(x):
-    return None if x is None or not math.isfinite(x) else float(x)
+    return {k: finite_or_none(v) for k, v in m.items()}
 
 
 @dataclass
@@ -263,7 +252,7 @@ def _check_integrable(sc: Scenario, p: _Plan, init, allow_violations: bool) -> N
     init.violations.extend(found)
 
 
-def _with_command_limit(cfg, sc: Scenario, plant_kind: str):
+def with_command_limit(cfg, sc: Scenario, plant_kind: str):
     """The detector's command limit: ``[detect].command_limit_mps2``, else on an aircraft
     plant the flight computer's ``[flight].accel_limit_mps2`` (the ideal plant has none)."""
     if cfg.detect.command_limit_mps2 is not None or not get_plant(plant_kind).aircraft:
@@ -295,7 +284,7 @@ def execute(sc: Scenario, opts: RunOptions) -> tuple[dict, int]:
     dt = 1.0 / p.rate_hz
     init = initial_state(sc, p.seed, opts.allow_violations)
     _check_integrable(sc, p, init, opts.allow_violations)
-    cfg = _with_command_limit(preset(sc.flocking_config(), p.controller), sc, p.plant_kind)
+    cfg = with_command_limit(preset(sc.flocking_config(), p.controller), sc, p.plant_kind)
     ctrl = SwarmController(cfg, init.pos_m, init.vel_mps)
     ident = _identity(sc, opts, p)
     run_id = opts.run_id or new_run_id(sc)
@@ -477,7 +466,7 @@ def _start_record(sc: Scenario, opts: RunOptions, p: _Plan, ctrl, cfg, init,
         "desired_distances_m": (float(desired) if not isinstance(desired, dict) else
                                 {str(k): np.asarray(v).tolist() for k, v in desired.items()}),
         "k_true": [g.k_true.tolist() for g in ctrl.groups],
-        "H_bar": [_num(g.H_bar) if g.H_bar is not None else None for g in ctrl.groups],
+        "H_bar": [finite_or_none(g.H_bar) if g.H_bar is not None else None for g in ctrl.groups],
         "estimator": ctrl.estimator is not None,
         "output_every": p.output_every, "dt_s": 1.0 / p.rate_hz,
         "outcome": dict(sc.outcome),
@@ -536,21 +525,21 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
             max_control_mps2=float(np.max(np.linalg.norm(res.final_u_mps2, axis=1))),
             malicious_neighbours=[int(j) for j in worst["malicious_neighbours"]],
             components=v["components"], malicious_in_hull=v["enclosed"], per_malicious=each,
-            group_speed_ratio=_num(v["group_speed_ratio"]),
+            group_speed_ratio=finite_or_none(v["group_speed_ratio"]),
             positions_m=fin_pos.tolist(), velocities_mps=fin_vel.tolist()),
         min_separation_m=res.min_sep_m, min_separation_t_s=res.min_sep_t_s,
         # largest |altitude - initial altitude| over the output samples, m (aircraft plants)
-        altitude_deviation_max_m=None if alt_dev is None else _num(alt_dev),
+        altitude_deviation_max_m=None if alt_dev is None else finite_or_none(alt_dev),
         edges_initial=int(init_edges.sum()),
         edges_lost=int((init_edges & ~np.triu(res.final_adj, 1)).sum()),
         edges_broken_ever=res.edges_broken_ever,
         malicious_intrusion={"steps": res.intrusion_steps,
                              "first_t_s": res.first_intrusion_t_s},
         lyapunov=Lyapunov(
-            H0=_num(res.H[0]) if res.H else None,
-            H_final=_num(res.H[-1]) if res.H else None,
-            max_increase=_num(_max_increase(res.H)),
-            H_bar=_num(ctrl.H_bar) if ctrl.H_bar is not None else None),
+            H0=finite_or_none(res.H[0]) if res.H else None,
+            H_final=finite_or_none(res.H[-1]) if res.H else None,
+            max_increase=finite_or_none(max_increase(res.H)),
+            H_bar=finite_or_none(ctrl.H_bar) if ctrl.H_bar is not None else None),
         estimate=Estimate(
             k_hat=None if ctrl.estimator is None else ctrl.estimator.k_hat.tolist(),
             k_true=ctrl.k_true.tolist()),

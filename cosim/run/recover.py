@@ -34,7 +34,8 @@ from cosim.output.summary import (
     write_json_atomic,
 )
 from cosim.output.telemetry import write_tables
-from cosim.run.execute import SWARM_METRICS_MAX_N, _max_increase, _num
+from cosim.measure.metrics import finite_or_none, max_increase
+from cosim.run.execute import SWARM_METRICS_MAX_N
 
 __all__ = ["recover"]
 
@@ -48,7 +49,7 @@ def _adjacency(pos: np.ndarray, R_m: float) -> np.ndarray:
 
 def _last(a: dict, key: str):
     v = a.get(key)
-    return None if v is None or len(v) == 0 else _num(float(v[-1]))
+    return None if v is None or len(v) == 0 else finite_or_none(float(v[-1]))
 
 
 def _journal_of(d: Path):
@@ -87,7 +88,7 @@ def recover(run_dir: Path) -> dict:
             collision_distance_m=out["collision_distance_m"],
             containment_error_m=a.get("swarm.containment_error_m"),
             containment_tol_m=out["containment_tol_m"], per_sample=per_sample)
-        metrics = {k: _num(v) for k, v in m.items()}
+        metrics = {k: finite_or_none(v) for k, v in m.items()}
         swarm_cols.update({k: np.asarray(v, dtype=float) for k, v in per_sample.items()})
     write_tables([d / "telemetry.parquet", d / "swarm.parquet"],
                  {c: tel.column(c) for c in tel.column_names}, swarm_cols, start["run_id"])
@@ -154,16 +155,17 @@ def _summary(start: dict, rec: dict, a: dict) -> RunSummary:
             max_control_mps2=float(np.max(np.linalg.norm(u, axis=1))),
             malicious_neighbours=[int(j) for j in worst["malicious_neighbours"]],
             components=v["components"], malicious_in_hull=v["enclosed"], per_malicious=each,
-            group_speed_ratio=_num(v["group_speed_ratio"]), positions_m=pos.tolist(),
+            group_speed_ratio=finite_or_none(v["group_speed_ratio"]), positions_m=pos.tolist(),
             velocities_mps=vel.tolist()),
         min_separation_m=min_sep,
         min_separation_t_s=float(a["t_s"][k_min]) if k_min is not None else 0.0,
-        altitude_deviation_max_m=None if alt_dev is None else _num(alt_dev),
+        altitude_deviation_max_m=None if alt_dev is None else finite_or_none(alt_dev),
         edges_initial=int(init_adj.sum()),
         edges_lost=int((init_adj & ~np.triu(adj, 1)).sum()),
         edges_broken_ever=None, malicious_intrusion={"steps": None, "first_t_s": None},
-        lyapunov=Lyapunov(H0=_num(H[0]) if H else None, H_final=_num(H[-1]) if H else None,
-                          max_increase=_num(_max_increase(H)) if H else None,
+        lyapunov=Lyapunov(H0=finite_or_none(H[0]) if H else None,
+                          H_final=finite_or_none(H[-1]) if H else None,
+                          max_increase=finite_or_none(max_increase(H)) if H else None,
                           H_bar=rec["H_bar"][0]),
         estimate=Estimate(k_hat=k_hat, k_true=rec["k_true"][0]),
         counters={})
