@@ -107,7 +107,9 @@ def _wind_ne(sc, fl) -> tuple[float, float]:
 
 
 def make_plant(kind: str, sc, init, dt_s: float, *, seed: int | None = None, uav_ids=None):
-    """Build the ``kind`` ("pointmass" or "jsbsim") plant for scenario ``sc``.
+    """Build the ``kind`` ("pointmass" or "jsbsim", :data:`AIRCRAFT`) plant for scenario
+    ``sc``: the aircraft behind :class:`AltitudeOrigin` (3-D) and the flight computer's
+    :class:`CommandLimiter`.
 
     ``seed``: the run's seed (``cosim run --seed``; default the scenario's); the
     JSBSim turbulence of UAV ``k`` is seeded with ``seed * 1000 + k``, ``k`` from
@@ -122,12 +124,14 @@ def make_plant(kind: str, sc, init, dt_s: float, *, seed: int | None = None, uav
         turbulence asked of the point-mass plant, or a JSBSim plant that cannot
         be built.
     """
+    build = AIRCRAFT.get(kind)
+    if build is None:
+        raise ScenarioError(f"unknown aircraft plant {kind!r} (known: {', '.join(AIRCRAFT)})")
     fl = _flight(sc)
-    rate = fl["physics_rate_hz"]
     alt = sc.initial.altitude_m
     if seed is None:
         seed = sc.scenario.seed
-    plant = _make(kind, sc, init, dt_s, fl, rate, alt, int(seed), uav_ids)
+    plant = build(sc, init, dt_s, fl, int(seed), uav_ids)
     if sc.dim == 3:
         plant = AltitudeOrigin(plant, alt)
     lim = fl.get("accel_limit_mps2")
@@ -139,41 +143,47 @@ def make_plant(kind: str, sc, init, dt_s: float, *, seed: int | None = None, uav
     return CommandLimiter(plant, lim)
 
 
-def _make(kind, sc, init, dt_s, fl, rate, alt, seed, uav_ids):
-    if kind == "pointmass":
-        wn, we = _wind_ne(sc, fl)
-        if wn or we or fl["turbulence"] != "none":
-            raise ScenarioError(f"{sc.path}: the point-mass plant has no air mass: "
-                                "[flight].wind_ne_mps must be zero and [flight].turbulence "
-                                "'none' (use --plant jsbsim)")
-        # 3-D: the altitude channel is a flocking coordinate (the full inverse with the
-        # flight-path angle), each UAV starting at [initial].altitude_m + its z
-        alt_m = _altitudes(sc, init, alt)
-        return PointMassPlant(_load_params(sc), pos_m=init.pos_m[:, :2],
-                              ground_speed_mps=init.speed_mps, heading_rad=init.heading_rad,
-                              alt_m=alt_m, dt_s=dt_s, physics_rate_hz=rate, dim=sc.dim)
-    if kind == "jsbsim":
-        try:
-            from cosim.flight.jsbsim_uav import JsbsimUav  # noqa: F401
-        except Exception as exc:  # noqa: BLE001 - any failure means: not available
-            raise ScenarioError(f"jsbsim plant not available yet: cannot import "
-                                f"cosim.flight.jsbsim_uav ({type(exc).__name__}: {exc})") from None
-        sev, w20 = TURBULENCE_SEVERITY[fl["turbulence"]]
-        return JsbsimPlant(_load_params(sc), model=fl["aircraft"], pos_m=init.pos_m[:, :2],
-                           ground_speed_mps=init.speed_mps, heading_rad=init.heading_rad,
-                           alt_m=_altitudes(sc, init, alt), dt_s=dt_s, physics_rate_hz=rate,
-                           wind_ne_mps=_wind_ne(sc, fl), turb_severity=sev,
-                           turb_wind20_mps=w20, seed=seed, uav_ids=uav_ids, dim=sc.dim,
-                           origin=geodetic_origin(sc))
-    raise ScenarioError(f"unknown aircraft plant {kind!r}")
+def _point_mass(sc, init, dt_s, fl, seed, uav_ids):
+    """The Menon point-mass aircraft (no air mass: no wind, no turbulence)."""
+    wn, we = _wind_ne(sc, fl)
+    if wn or we or fl["turbulence"] != "none":
+        raise ScenarioError(f"{sc.path}: the point-mass plant has no air mass: "
+                            "[flight].wind_ne_mps must be zero and [flight].turbulence "
+                            "'none' (use --plant jsbsim)")
+    # 3-D: the altitude channel is a flocking coordinate (the full inverse with the
+    # flight-path angle), each UAV starting at [initial].altitude_m + its z
+    alt_m = _altitudes(sc, init, sc.initial.altitude_m)
+    return PointMassPlant(_load_params(sc), pos_m=init.pos_m[:, :2],
+                          ground_speed_mps=init.speed_mps, heading_rad=init.heading_rad,
+                          alt_m=alt_m, dt_s=dt_s, physics_rate_hz=fl["physics_rate_hz"],
+                          dim=sc.dim)
+
+
+def _jsbsim(sc, init, dt_s, fl, seed, uav_ids):
+    """N JSBSim aircraft behind the FBL layer, at the scenario's geodetic origin."""
+    try:
+        from cosim.flight.jsbsim_uav import JsbsimUav  # noqa: F401
+    except Exception as exc:  # noqa: BLE001 - any failure means: not available
+        raise ScenarioError(f"jsbsim plant not available yet: cannot import "
+                            f"cosim.flight.jsbsim_uav ({type(exc).__name__}: {exc})") from None
+    sev, w20 = TURBULENCE_SEVERITY[fl["turbulence"]]
+    return JsbsimPlant(_load_params(sc), model=fl["aircraft"], pos_m=init.pos_m[:, :2],
+                       ground_speed_mps=init.speed_mps, heading_rad=init.heading_rad,
+                       alt_m=_altitudes(sc, init, sc.initial.altitude_m), dt_s=dt_s,
+                       physics_rate_hz=fl["physics_rate_hz"], wind_ne_mps=_wind_ne(sc, fl),
+                       turb_severity=sev, turb_wind20_mps=w20, seed=seed, uav_ids=uav_ids,
+                       dim=sc.dim, origin=geodetic_origin(sc))
+
+
+#: the aircraft models by plant name (the plant table, cosim.plants.registry, names them)
+AIRCRAFT = {"pointmass": _point_mass, "jsbsim": _jsbsim}
 
 
 def geodetic_origin(sc) -> tuple[float, float, float]:
     """(lat deg, lon deg, height m above the WGS-84 ellipsoid) of the scenario's local
     frame: ``[initial].origin_lat_deg``, ``origin_lon_deg``, ``origin_alt_m``."""
     ini = sc.initial
-    return (float(ini["origin_lat_deg"]), float(ini["origin_lon_deg"]),
-            float(ini["origin_alt_m"]))
+    return (float(ini.origin_lat_deg), float(ini.origin_lon_deg), float(ini.origin_alt_m))
 
 
 def _altitudes(sc, init, alt_m: float):
