@@ -146,3 +146,8 @@ def test_a_section_is_read_as_a_typed_view_with_its_defaults():
     with pytest.raises(AttributeError, match="read only"):
         sc.sim.delay_steps = 3
     assert apply_overrides(sc, ["sim.delay_steps=2"]).sim.delay_steps == 2
+    import copy
+    import pickle
+
+    for view in (copy.deepcopy(sc.outcome), pickle.loads(pickle.dumps(sc.outcome))):
+        assert dict(view) == sc["outcome"]   # a copy (a Dask task's) reads the same

@@ -85,6 +85,8 @@ class SectionView(Mapping):
         object.__setattr__(self, "_table", table)
 
     def __getattr__(self, key: str) -> Any:
+        if key.startswith("_"):   # not set yet (a copy or an unpickling): no recursion
+            raise AttributeError(key)
         try:
             return self._table[key]
         except KeyError:
@@ -108,6 +110,9 @@ class SectionView(Mapping):
 
     def __repr__(self) -> str:
         return f"SectionView([{self._name}], {dict(self._table)!r})"
+
+    def __reduce__(self):
+        return (SectionView, (self._name, dict(self._table)))
 
 
 @dataclass
