@@ -25,6 +25,7 @@ from controllers.malicious import MaliciousGains
 from cosim.errors import ScenarioError
 from cosim.config.generate import generate
 from cosim.config.initial import initial_state
+from cosim.config.toml import toml_value
 from cosim.measure.metrics import classify, malicious_in_hull
 from cosim.run import RunOptions, execute
 from cosim.config.scenario import apply_overrides, load_scenario, parse_scenario
@@ -314,7 +315,10 @@ def test_detection_flags_both_agents_of_the_identifying_scenario(tmp_path):
     assert summary["detect"]["false_positives"] == 0
 
 
-SLOW_GAMMA = "estimator.gamma_diag=[0.001, 0.001, 1000.0]"
+#: studies/generality_gamma.toml's [set]: the gentler estimator and the sampled boundary layer
+GAMMA_STUDY_SET = tomllib.loads((SCENARIOS.parent / "studies" / "generality_gamma.toml")
+                                .read_text())["set"]
+SLOW_GAMMA = f"estimator.gamma_diag={toml_value(GAMMA_STUDY_SET['estimator.gamma_diag'])}"
 
 
 def test_the_estimators_gain_sets_how_far_the_cage_propels_the_swarm(tmp_path):
@@ -354,8 +358,7 @@ def test_the_layouts_that_run_away_keep_their_speed_with_the_gentler_estimator(s
     which run away at 3-5x with the paper's regular cage at Gamma_k = diag(0.1, 0.1, 1e5):
     with studies/generality_gamma.toml's Gamma_k / 100 (and its sat-sampled) the same cage
     contains them at their speed."""
-    raw = tomllib.loads((SCENARIOS.parent / "studies" / "generality_gamma.toml").read_text())
-    sets = [f"{k}={_toml(v)}" for k, v in raw["set"].items()]
+    sets = [f"{k}={toml_value(v)}" for k, v in GAMMA_STUDY_SET.items()]
     sc = apply_overrides(parse_scenario(PAPER.read_text(), "paper_13uav"),
                          [*sets, 'layer2.shape="regular"', "initial.layer2_perturb=0.1"])
     assert sc["estimator"]["gamma_diag"] == [0.001, 0.001, 1000.0]
@@ -363,8 +366,3 @@ def test_the_layouts_that_run_away_keep_their_speed_with_the_gentler_estimator(s
     assert summary["outcome"] == "contained"      # over the study's 75 s
     assert 0.8 < summary["final"]["group_speed_ratio"] < 1.25   # 3-5x at the larger gain
 
-
-def _toml(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    return f'"{value}"' if isinstance(value, str) else str(value)

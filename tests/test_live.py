@@ -189,6 +189,13 @@ def test_live_run_streams_the_recording_to_a_grpc_server(tmp_path, grpc_server):
     d = tmp_path / "run"
     assert main(["run", str(SCENARIOS / "paper_13uav.toml"), "--out", str(d), "--quiet",
                  "--duration", "1", "--no-report", "--live", url]) == 0
+    assert_the_server_got_the_run(d, saved, tmp_path)
+
+
+def assert_the_server_got_the_run(d, saved, tmp_path) -> None:
+    """What the server of a live run in run directory ``d`` saved (``saved``): the file's
+    blueprint (waited for), the run's id, every position of telemetry.parquet; and the
+    file is the recording ``cosim record`` writes from ``d``."""
     (views,) = _views(d / "recording.rrd")      # the file: one blueprint, the run's
     assert views
     _wait_for_blueprint(saved, views)
