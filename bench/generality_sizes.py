@@ -15,19 +15,23 @@ from __future__ import annotations
 import argparse
 import sys
 import tempfile
+import tomllib
 from collections import defaultdict
 from pathlib import Path
 
 from cosim.config.generate import LAYER2_SIZES, generate
 from cosim.config.scenario import apply_overrides, parse_scenario
+from cosim.config.toml import toml_value
 from cosim.errors import ScenarioError
 from cosim.run import RunOptions, execute
 from cosim.study.results import refusal_condition, wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
 BASES = {2: ROOT / "scenarios" / "paper_13uav.toml", 3: ROOT / "scenarios" / "paper_13uav_3d.toml"}
-#: the estimator's gains divided by 100 (paper_13uav and paper_13uav_3d: diag(0.1, 0.1, 1e5))
-SLOW_GAMMA = "estimator.gamma_diag=[0.001, 0.001, 1000.0]"
+#: the estimator's gains divided by 100 (paper_13uav and paper_13uav_3d: diag(0.1, 0.1, 1e5)),
+#: as studies/generality_gamma.toml sets them
+SLOW_GAMMA = "estimator.gamma_diag=" + toml_value(tomllib.loads(
+    (ROOT / "studies" / "generality_gamma.toml").read_text())["set"]["estimator.gamma_diag"])
 VARIANTS = {"regular, sat": ['layer2.shape="regular"', 'layer3.switch="sat"'],
             "start, sat-sampled": ['layer2.shape="start"', 'layer3.switch="sat-sampled"'],
             "regular, sat-sampled, Gamma/100": ['layer2.shape="regular"',
