@@ -308,10 +308,10 @@ class Scenario:
             guard_rho_m=guard,
             guard_weight=l3["guard_weight"],
             degree_normalised_ref=l3["degree_normalised_ref"],
-            wmsr_F=(self["wmsr"] or defaults("wmsr"))["F"],
+            wmsr_F=self.wmsr.F,
             delay_steps=self["sim"]["delay_steps"],
             control_period_s=1.0 / self["sim"]["control_rate_hz"],
-            detect=DetectConfig(**(self["detect"] or defaults("detect"))))
+            detect=DetectConfig(**self.detect))
 
 
 def _climb_damping(sc: Scenario) -> float | None:
