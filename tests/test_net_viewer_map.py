@@ -155,6 +155,18 @@ def test_an_option_that_does_nothing_in_process_is_refused(tmp_path, capsys, opt
     assert "--transport udp" in err and not out.exists()
 
 
+@pytest.mark.parametrize("transport", ["inproc", "udp"])
+@pytest.mark.parametrize("addr", ["127.0.0.1:99999", "127.0.0.1:0", "nonsense"])
+def test_a_wrong_viewer_address_is_refused_before_anything_is_created(tmp_path, capsys,
+                                                                      transport, addr):
+    """In process the port was handed to sendto in the loop: a traceback after the run."""
+    out = tmp_path / "run"
+    assert main(["run", str(SCENARIOS / "paper_13uav.toml"), "--out", str(out), "--quiet",
+                 "--duration", "0.1", "--transport", transport, "--telemetry-out", addr]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and repr(addr) in err and not out.exists()
+
+
 def test_a_transport_without_options_refuses_the_viewer_too(tmp_path, capsys):
     """A registered transport takes the network options its entry lists, no others."""
     from cosim.run.transports import (TransportSpec, TRANSPORTS, get_transport,

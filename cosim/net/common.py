@@ -33,7 +33,7 @@ from cosim.transport.dialect import cosim as mavlink
 from cosim.transport.keys import load_signing_key
 from cosim.transport.messages import AgentState, is_end_of_run
 
-from .options import net_default
+from .options import net_default, parse_addr
 
 __all__ = [
     "DEFAULT_BASE_PORT",
@@ -210,15 +210,6 @@ def _load_setup(args) -> tuple:
 
         impair = check_impair_table("--impair: ", parse_impair_spec(args.impair))
     return sc, seed, init, impair
-
-
-def parse_addr(text: str) -> tuple[str, int]:
-    """``HOST:PORT`` (or ``PORT``, on 127.0.0.1) as an address tuple."""
-    host, _, port = text.rpartition(":")
-    try:
-        return (host or HOST, int(port))
-    except ValueError:
-        raise ScenarioError(f"address {text!r}: expected HOST:PORT") from None
 
 
 def pad3(v) -> np.ndarray:

@@ -13,7 +13,8 @@ from dataclasses import dataclass, fields
 
 from cosim.errors import ScenarioError
 
-__all__ = ["CLOCK_NAMES", "PACE_NAMES", "SCENARIO_KEYS", "NetOptions", "net_default", "parse_kills"]
+__all__ = ["CLOCK_NAMES", "PACE_NAMES", "SCENARIO_KEYS", "NetOptions", "net_default", "parse_addr",
+           "parse_kills"]
 
 #: The clock policies (:mod:`cosim.net.clock`).
 CLOCK_NAMES = ("lockstep", "realtime")
@@ -87,6 +88,8 @@ class NetOptions:
         if isinstance(k, bool) or not isinstance(k, int) or k < 1:
             raise ScenarioError(f"--uavs-per-process / [net].uavs_per_process must be an "
                                 f"integer >= 1, got {k!r}")
+        if d.get("telemetry_out"):
+            parse_addr(d["telemetry_out"])   # a wrong address: one line, before anything runs
         for key in _POSITIVE:
             if key in d and not (isinstance(d[key], (int, float)) and math.isfinite(d[key])
                                  and d[key] > 0):
@@ -113,6 +116,19 @@ _DEFAULTS = {f.name: f.default for f in fields(NetOptions)}
 def net_default(key: str):
     """The default of ``[net].key`` / ``--key`` (:class:`NetOptions`)."""
     return _DEFAULTS[key]
+
+
+def parse_addr(text: str) -> tuple[str, int]:
+    """``HOST:PORT`` (or ``PORT``, on ``[net].host``'s default) as an address tuple; a port
+    outside [1, 65535] is a :class:`ScenarioError`."""
+    host, _, port = text.rpartition(":")
+    try:
+        number = int(port)
+    except ValueError:
+        raise ScenarioError(f"address {text!r}: expected HOST:PORT") from None
+    if not 1 <= number <= 65535:
+        raise ScenarioError(f"address {text!r}: the port must be in [1, 65535], got {number}")
+    return (host or net_default("host"), number)
 
 
 def parse_kills(spec: str | None, names: set[str], dt: float) -> dict[int, list[str]]:

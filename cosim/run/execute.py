@@ -224,7 +224,7 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
                             f"(--transport inproc), not --transport {opts.transport}")
     check_law_runs(controller, sc.n, opts.transport, transport.in_process)  # the law's limits
     check_setpoint_loss(sc.sim, opts.transport, transport.in_process)   # cosim.loop.loss
-    if transport.networked:  # the network options are checked before anything is created
+    if transport.networked or transport.loop_viewer:  # checked before anything is created
         from cosim.net.options import NetOptions
 
         NetOptions.merged(sc["net"], opts.net)
