@@ -28,12 +28,16 @@ from cosim.study.results import refusal_condition, wilson_interval
 
 ROOT = Path(__file__).resolve().parents[1]
 BASES = {2: ROOT / "scenarios" / "paper_13uav.toml", 3: ROOT / "scenarios" / "paper_13uav_3d.toml"}
-#: the estimator's gains divided by 100 (paper_13uav and paper_13uav_3d: diag(0.1, 0.1, 1e5)),
-#: as studies/generality_gamma.toml sets them
+#: the estimator's gain at which the first variants were measured (the scenarios' first
+#: choice, as studies/generality_2d.toml sets it), and 1/100 of it (what paper_13uav and
+#: paper_13uav_3d ship now), as studies/generality_gamma.toml sets it
+FIRST_GAMMA = "estimator.gamma_diag=" + toml_value(tomllib.loads(
+    (ROOT / "studies" / "generality_2d.toml").read_text())["set"]["estimator.gamma_diag"])
 SLOW_GAMMA = "estimator.gamma_diag=" + toml_value(tomllib.loads(
     (ROOT / "studies" / "generality_gamma.toml").read_text())["set"]["estimator.gamma_diag"])
-VARIANTS = {"regular, sat": ['layer2.shape="regular"', 'layer3.switch="sat"'],
-            "start, sat-sampled": ['layer2.shape="start"', 'layer3.switch="sat-sampled"'],
+VARIANTS = {"regular, sat": ['layer2.shape="regular"', 'layer3.switch="sat"', FIRST_GAMMA],
+            "start, sat-sampled": ['layer2.shape="start"', 'layer3.switch="sat-sampled"',
+                                   FIRST_GAMMA],
             "regular, sat-sampled, Gamma/100": ['layer2.shape="regular"',
                                                 'layer3.switch="sat-sampled"', SLOW_GAMMA],
             "start, sat-sampled, Gamma/100": ['layer2.shape="start"',

@@ -17,6 +17,18 @@ from cosim.config.scenario import load_scenario, parse_scenario
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIOS = ROOT / "scenarios"
 
+#: Gamma_k as the paper scenarios first chose it, diag(0.1, 0.1, 1e5) (they ship 1/100 of it
+#: now): the tests that show what a fast estimator does use it, as an override and as text
+FIRST_GAMMA = [0.1, 0.1, 1.0e5]
+FIRST_GAMMA_SET = f"estimator.gamma_diag={FIRST_GAMMA}"
+
+
+def with_first_gamma(text: str) -> str:
+    """A scenario's TOML text with its ``gamma_diag`` line set to :data:`FIRST_GAMMA`."""
+    text, n = re.subn(r"(?m)^gamma_diag = .*$", f"gamma_diag = {FIRST_GAMMA}", text)
+    assert n == 1, "gamma_diag not found exactly once"
+    return text
+
 
 def _terminated(signum, frame):
     raise KeyboardInterrupt(f"signal {signum}")

@@ -21,6 +21,7 @@ from cosim.cli.common import COMMAND_EXIT_CODES, EXIT_CODES
 from cosim.run import RunOptions, execute
 from cosim.config.scenario import load_scenario
 
+from .conftest import with_first_gamma
 from .readme import README
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -54,7 +55,8 @@ def dirs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("cli")
     assert main(["run", PAPER, *QUICK, "--out", str(tmp / "ok")]) == 0
     blowup = tmp / "blowup.toml"
-    blowup.write_text(Path(PAPER).read_text().replace('sign = "proof"', 'sign = "printed"')
+    blowup.write_text(with_first_gamma(Path(PAPER).read_text())
+                      .replace('sign = "proof"', 'sign = "printed"')
                       .replace("divergence_speed_mps = 10000.0", "divergence_speed_mps = 200.0"))
     calls = []
 

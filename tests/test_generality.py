@@ -30,7 +30,7 @@ from cosim.measure.metrics import classify, malicious_in_hull
 from cosim.run import RunOptions, execute
 from cosim.config.scenario import apply_overrides, load_scenario, parse_scenario
 
-from .conftest import SCENARIOS
+from .conftest import FIRST_GAMMA_SET, SCENARIOS
 
 PAPER = SCENARIOS / "paper_13uav.toml"
 R = 25.455844122715710
@@ -119,10 +119,11 @@ def test_a_pair_started_just_inside_R_is_refused_on_the_ideal_plant(tmp_path):
 
 
 def test_a_swarm_propelled_by_its_cage_is_a_runaway(tmp_path):
-    """The 30-UAV layout with its Layer 2 20 % off regular (seed 2): the cage holds and the
-    velocities agree while the estimator's feed-forward drives the group from ~31 to ~4x
-    that speed: ``runaway``, with the ratio in summary.json."""
-    sc = _generated(30, layer2_perturb=0.2)
+    """The 30-UAV layout with its Layer 2 20 % off regular (seed 2), at Gamma_k = diag(0.1,
+    0.1, 1e5) (the scenarios' first choice): the cage holds and the velocities agree while
+    the estimator's feed-forward drives the group from ~31 to ~4x that speed: ``runaway``,
+    with the ratio in summary.json."""
+    sc = apply_overrides(_generated(30, layer2_perturb=0.2), [FIRST_GAMMA_SET])
     summary, _ = execute(sc, RunOptions(duration_s=20.0, seed=2, record=False,
                                         out_dir=tmp_path / "run"))
     assert summary["outcome"] == "runaway"
@@ -249,7 +250,8 @@ def test_two_malicious_agents_in_irregular_octahedra_are_held_in_3d(tmp_path):
     """scenarios/two_malicious_30uav_3d.toml (a repulsive and a collide agent, each in an
     octahedron turned and 5 % off regular, the cages held at their start): 20 s contained,
     both cages to 1e-6 m, both malicious agents inside their hulls, the swarm at its speed;
-    with the paper's regular cage the two groups are kicked apart and it diverges."""
+    with the paper's regular cage at Gamma_k = diag(0.1, 0.1, 1e5) the two groups are kicked
+    apart and it diverges."""
     sc = load_scenario(THREE_D_TWO)
     summary, _ = execute(sc, RunOptions(duration_s=20.0, record=False, out_dir=tmp_path / "a"))
     assert summary["outcome"] == "contained"
@@ -259,7 +261,7 @@ def test_two_malicious_agents_in_irregular_octahedra_are_held_in_3d(tmp_path):
     assert [e["k_true"] for e in each] == [[0.8, 0.0, 450000.0], [0.8, 40.0, 0.0]]
     assert 0.95 < summary["final"]["group_speed_ratio"] < 1.05
     assert summary["min_separation_m"] > 5.0
-    regular = apply_overrides(sc, ['layer2.shape="regular"'])
+    regular = apply_overrides(sc, ['layer2.shape="regular"', FIRST_GAMMA_SET])
     summary, _ = execute(regular, RunOptions(duration_s=8.0, record=False,
                                              out_dir=tmp_path / "b"))
     assert summary["outcome"] == "diverged"
@@ -336,15 +338,16 @@ def test_the_estimators_gain_sets_how_far_the_cage_propels_the_swarm(tmp_path):
 
 def test_a_3d_layer2_of_seven_holds_with_the_slower_estimator(tmp_path):
     """A 20-UAV 3-D swarm, Layer 2 the balanced set of 7 turned and 10 % off (seed 2), the
-    cage held at its start and sat-sampled: with paper_13uav_3d's Gamma_k it diverges within
-    0.2 s (k_hat_v -> -31), with Gamma_k / 100 it is contained at the swarm's speed."""
+    cage held at its start and sat-sampled: at Gamma_k = diag(0.1, 0.1, 1e5) it diverges
+    within 0.2 s (k_hat_v -> -31), with Gamma_k / 100 (paper_13uav_3d's) it is contained at
+    the swarm's speed."""
     text = generate(20, dim=3, layout="random", seed=1,
                     base_scenario_path=SCENARIOS / "paper_13uav_3d.toml", n_layer2=7)
     sc = apply_overrides(parse_scenario(text, "layer2_7"),
                          ['layer2.shape="start"', 'layer3.switch="sat-sampled"',
                           "initial.layer2_rotate=true", "initial.layer2_perturb=0.1"])
-    fast, _ = execute(sc, RunOptions(duration_s=1.0, seed=2, record=False,
-                                     out_dir=tmp_path / "a"))
+    fast, _ = execute(apply_overrides(sc, [FIRST_GAMMA_SET]),
+                      RunOptions(duration_s=1.0, seed=2, record=False, out_dir=tmp_path / "a"))
     assert fast["outcome"] == "diverged"
     slow, _ = execute(apply_overrides(sc, [SLOW_GAMMA]),
                       RunOptions(duration_s=30.0, seed=2, record=False, out_dir=tmp_path / "b"))
@@ -366,3 +369,16 @@ def test_the_layouts_that_run_away_keep_their_speed_with_the_gentler_estimator(s
     assert summary["outcome"] == "contained"      # over the study's 75 s
     assert 0.8 < summary["final"]["group_speed_ratio"] < 1.25   # 3-5x at the larger gain
 
+
+
+@pytest.mark.parametrize("name", ["paper_13uav.toml", "paper_13uav_3d.toml"])
+def test_the_paper_scenarios_keep_their_speed_at_their_gain(name, tmp_path):
+    """The shipped Gamma_k (1/100 of the first choice, diag(0.1, 0.1, 1e5)): over the whole
+    run the swarm keeps its initial speed and k_hat_v keeps its sign. At the first choice
+    paper_13uav went 31 -> 41 m/s with k_hat_v at -2.9 (true 0.8), and paper_13uav_3d ran
+    away (31 -> 54 m/s, k_hat_v -8.1)."""
+    summary, _ = execute(load_scenario(SCENARIOS / name),
+                         RunOptions(record=False, report=False, out_dir=tmp_path / "run"))
+    assert summary["outcome"] == "contained"
+    assert 0.9 < summary["final"]["group_speed_ratio"] < 1.1
+    assert 0.0 < summary["estimate"]["k_hat"][0] < 1.0     # from k_hat0 = 1 toward 0.8

@@ -4,7 +4,7 @@ import pyarrow.parquet as pq
 
 from cosim.config.scenario import load_scenario
 
-from .conftest import SCENARIOS, edited, run_scenario
+from .conftest import FIRST_GAMMA, SCENARIOS, edited, run_scenario
 
 
 def _H(run_dir):
@@ -12,11 +12,14 @@ def _H(run_dir):
 
 
 def test_printed_estimator_sign_makes_H_rise_and_the_proof_sign_does_not(tmp_path):
-    """(estimate) as printed adds the cross term of dH/dt instead of cancelling it."""
-    proof = run_scenario(load_scenario(SCENARIOS / "paper_13uav.toml"), tmp_path / "p",
+    """(estimate) as printed adds the cross term of dH/dt instead of cancelling it. Shown at
+    Gamma_k = diag(0.1, 0.1, 1e5), where the estimate moves fast; at the shipped 1/100 of it
+    the printed sign's paper_13uav run happens to stay contained (paper note 1)."""
+    gamma = str(FIRST_GAMMA)
+    proof = run_scenario(edited("paper_13uav.toml", gamma_diag=gamma), tmp_path / "p",
                          duration_s=3.0)
-    printed = run_scenario(edited("paper_13uav.toml", sign='"printed"'), tmp_path / "q",
-                           duration_s=3.0)
+    printed = run_scenario(edited("paper_13uav.toml", sign='"printed"', gamma_diag=gamma),
+                           tmp_path / "q", duration_s=3.0)
     assert proof["exit_code"] == 0
     h_p, h_q = _H(tmp_path / "p"), _H(tmp_path / "q")
     assert np.max(h_p) < h_p[0] * (1 + 1e-3)

@@ -28,7 +28,7 @@ from .conftest import SCENARIOS, run_scenario
 pytest.importorskip("rerun")
 from rerun.chunk import RrdReader
 
-DURATION_S = 1.0
+DURATION_S = 3.0
 
 
 @pytest.fixture(scope="module")

@@ -43,7 +43,7 @@ def _refused(capsys, argv, key: str) -> str:
     (["--set", "estimator.k_hat0=[1, 1]"], "[estimator].k_hat0: expected 3 numbers"),
     # paper_13uav: dt = 2 ms, max eig(Gamma) = 1e5, so sigma must stay below 0.005 1/s
     (["--set", "estimator.leakage_per_s=1e300"], "[estimator].leakage_per_s: 1e+300 1/s is too"),
-    (["--set", "estimator.leakage_per_s=0.005"], "dt sigma max eig(Gamma) = 1 must be < 1"),
+    (["--set", "estimator.leakage_per_s=0.5"], "dt sigma max eig(Gamma) = 1 must be < 1"),
     (["--set", "sim.control_rate_hz=0"], "[sim].control_rate_hz must be"),
     (["--set", "scenario.seed=-1"], "[scenario].seed must be >= 0"),
     (["--set", "malicious.k_x=1"], "unknown key [malicious].k_x"),

@@ -1,4 +1,5 @@
 """Scenario files are validated on load: errors name the key; assumptions are checked."""
+import re
 import subprocess
 import sys
 
@@ -8,7 +9,7 @@ from cosim.errors import ScenarioError
 from cosim.config.initial import initial_state
 from cosim.config.scenario import apply_overrides, load_scenario, parse_scenario
 
-from .conftest import SCENARIOS, edited
+from .conftest import SCENARIOS, edited, with_first_gamma
 
 TEXT = (SCENARIOS / "paper_13uav.toml").read_text()
 
@@ -94,7 +95,7 @@ def test_cli_numerical_blow_up_exits_nonzero_and_keeps_outputs(tmp_path):
     import pyarrow.parquet as pq
 
     src = tmp_path / "blowup.toml"
-    src.write_text(TEXT.replace('sign = "proof"', 'sign = "printed"')
+    src.write_text(with_first_gamma(TEXT).replace('sign = "proof"', 'sign = "printed"')
                    .replace("divergence_speed_mps = 10000.0", "divergence_speed_mps = 200.0"))
     out = tmp_path / "o"
     p = subprocess.run([sys.executable, "-m", "cosim", "run", str(src), "--out", str(out),
@@ -110,15 +111,17 @@ def test_cli_numerical_blow_up_exits_nonzero_and_keeps_outputs(tmp_path):
 
 
 def test_gamma_may_be_a_full_positive_definite_matrix():
-    full = TEXT.replace("gamma_diag = [0.1, 0.1, 1.0e5]",
-                        "gamma_matrix = [[0.1, 0.01, 0.0], [0.01, 0.1, 0.0], [0.0, 0.0, 1.0e5]]")
+    full, n = re.subn(r"(?m)^gamma_diag = .*$",
+                      "gamma_matrix = [[0.1, 0.01, 0.0], [0.01, 0.1, 0.0], [0.0, 0.0, 1.0e5]]",
+                      TEXT)
+    assert n == 1
     cfg = parse_scenario(full).flocking_config()
     assert cfg.estimator.gamma[0, 1] == 0.01 and cfg.estimator.gamma[2, 2] == 1.0e5
     indefinite = full.replace("[0.01, 0.1, 0.0]", "[0.01, -0.1, 0.0]")
     with pytest.raises(ScenarioError, match=r"\[estimator\].*positive definite"):
         parse_scenario(indefinite)
     with pytest.raises(ScenarioError, match=r"exactly one of gamma_diag"):
-        parse_scenario(TEXT.replace("gamma_diag = [0.1, 0.1, 1.0e5]", ""))
+        parse_scenario(re.sub(r"(?m)^gamma_diag = .*$", "", TEXT))
 
 
 def test_altitude_tolerance_must_be_positive():
