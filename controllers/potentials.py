@@ -17,6 +17,8 @@ __all__ = [
     "bounded_gradient_factors",
     "bounded_potential",
     "bounded_potential_split",
+    "barrier_potential",
+    "barrier_stiffness",
     "cage_gradient",
     "cage_potential",
     "optimal_distance",
@@ -90,6 +92,31 @@ def pair_stiffness(r_m, R_m: float, E: float):
     phi_r, phi_a = bounded_gradient_factors(r, R_m, E)
     num = 8.0 * (R_m**2 + c)
     return phi_r + phi_a + r2 * (num / (r2 + c) ** 3 + num / (R_m**2 - r2 + c) ** 3)
+
+
+def barrier_potential(d_m, R_m: float, rho_m: float, weight: float):
+    """The barrier W that keeps a Layer-3 agent out of a malicious agent's sensing disc
+    (``[layer3].guard = "barrier"``, controllers.adaptive), m^2/s^2, at distance ``d_m``:
+
+    .. math:: W(d) = w \\frac{(\\rho - d)^2}{d - R},\\quad R < d < \\rho;\\qquad
+              W = 0,\\ d \\ge \\rho
+
+    (inf at d <= R). It is the energy a unit-mass agent started at d is flung out with.
+    """
+    d = np.asarray(d_m, dtype=float)
+    s = np.where(d > R_m, d - R_m, np.nan)
+    w = np.where(d >= rho_m, 0.0, weight * (rho_m - d) ** 2 / s)
+    return np.where(d > R_m, w, np.inf)
+
+
+def barrier_stiffness(d_m, R_m: float, rho_m: float, weight: float):
+    """:math:`d^2 W/dd^2 = 2 w (\\rho - R)^2 / (d - R)^3` for R < d < rho (0 beyond), 1/s^2:
+    an agent in the barrier alone (the malicious agent does not feel it) oscillates at
+    :math:`\\omega = \\sqrt{W''}`; inf at d <= R."""
+    d = np.asarray(d_m, dtype=float)
+    s = np.where(d > R_m, d - R_m, np.nan)
+    k = np.where(d >= rho_m, 0.0, 2.0 * weight * (rho_m - R_m) ** 2 / s**3)
+    return np.where(d > R_m, k, np.inf)
 
 
 def stiff_band_start(R_m: float, E: float, dt_s: float, omega_dt: float) -> float:

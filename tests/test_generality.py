@@ -22,12 +22,14 @@ import pytest
 
 from controllers.balance import NoBalancePoint, balance_point, malicious_potential
 from controllers.malicious import MaliciousGains
+from controllers.potentials import barrier_potential, barrier_stiffness
 from cosim.errors import ScenarioError
 from cosim.config.generate import generate
 from cosim.config.initial import initial_state
 from cosim.config.toml import toml_value
 from cosim.measure.metrics import classify, malicious_in_hull
 from cosim.run import RunOptions, execute
+from cosim.study.results import refusal_condition
 from cosim.config.scenario import apply_overrides, load_scenario, parse_scenario
 
 from .conftest import FIRST_GAMMA_SET, SCENARIOS
@@ -129,6 +131,40 @@ def test_a_swarm_propelled_by_its_cage_is_a_runaway(tmp_path):
     assert summary["outcome"] == "runaway"
     assert summary["final"]["group_speed_ratio"] > 3.0
     assert summary["final"]["containment_error_m"] < 0.5
+
+
+def test_a_layer3_uav_started_at_the_barriers_edge_is_refused_on_the_ideal_plant(tmp_path):
+    """paper_13uav's Layer 2 turned and 30 % off regular (seed 46) moves UAV 6's balance
+    point so that Layer-3 UAV 11 starts 0.0316 m outside its sensing disc, inside the
+    barrier of [layer3].guard where omega*dt = 2.02 at 500 Hz (stable below 2): refused
+    at load with the condition; allowed, its first command is ~1.6e4 m/s^2 and the swarm
+    diverges within 0.4 s (the one accepted layout of studies/generality_gamma.toml that
+    diverged)."""
+    sc = apply_overrides(parse_scenario(PAPER.read_text(), "paper_13uav"),
+                         ["initial.layer2_rotate=true", "initial.layer2_perturb=0.3"])
+    with pytest.raises(ScenarioError, match=r"Layer-3 UAV 11 starts 25\.4874 m from malicious "
+                       r"agent 6, 0\.0316 m outside .*barrier of \[layer3\]\.guard is too "
+                       r"stiff for the step: omega\*dt = 2\.02 >= 2 at 500 Hz"):
+        execute(sc, RunOptions(seed=46, duration_s=1.0, out_dir=tmp_path / "a", record=False))
+    assert not (tmp_path / "a").exists()
+    summary, _ = execute(sc, RunOptions(seed=46, duration_s=1.0, out_dir=tmp_path / "b",
+                                        record=False, allow_violations=True))
+    assert any("barrier" in v for v in summary["assumption_violations"])
+    assert summary["outcome"] == "diverged" and summary["sim_time_s"] < 0.5
+    # the study's table names the condition
+    assert refusal_condition(summary["assumption_violations"][0]) == \
+        "barrier too stiff for the step"
+
+
+def test_the_barrier_stiffness_is_the_curvature_of_the_barrier():
+    rho = R + 4.0
+    d = np.array([R + 0.03, R + 0.5, R + 3.9])
+    h = 1e-5
+    numeric = (barrier_potential(d + h, R, rho, 1.0) - 2 * barrier_potential(d, R, rho, 1.0)
+               + barrier_potential(d - h, R, rho, 1.0)) / h**2
+    np.testing.assert_allclose(barrier_stiffness(d, R, rho, 1.0), numeric, rtol=1e-4)
+    assert barrier_stiffness(rho + 1.0, R, rho, 1.0) == 0.0
+    assert np.isinf(barrier_stiffness(R, R, rho, 1.0))
 
 
 def test_runaway_is_ruled_before_contained_both_ways():

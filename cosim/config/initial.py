@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controllers.layers import check_assumptions, layer_conflicts
-from controllers.potentials import pair_stiffness, stiff_band_start
+from controllers.potentials import barrier_stiffness, pair_stiffness, stiff_band_start
 from controllers.balance import NoBalancePoint, balance_point, not_at_rest
 
 from cosim.errors import ScenarioError
@@ -118,6 +118,43 @@ def unresolved_pairs(pos_m: np.ndarray, malicious, R_m: float, E: float,
             f"R = {R_m:g} m, where the attraction of (E1) is too stiff for the step: "
             f"omega*dt = {omega_dt[k]:.3g} >= {OMEGA_DT_LIMIT:g} at {1.0 / dt_s:g} Hz "
             f"({n_bad} such pair(s)); start every pair of neighbours below {start:.3f} m"]
+
+
+def unresolved_barrier(pos_m: np.ndarray, malicious, R_m: float, rho_m: float,
+                       weight: float, dt_s: float) -> list[str]:
+    """Layer-3 agents that start in a malicious agent's barrier (``[layer3].guard =
+    "barrier"``) so close to its sensing disc that the step cannot integrate them.
+
+    The barrier W is unbounded at R (:func:`controllers.potentials.barrier_potential`);
+    an agent at d oscillates in it at :math:`\\omega = \\sqrt{W''(d)}`, and semi-implicit
+    Euler is unstable for :math:`\\omega\\, dt \\ge 2`. Measured: paper_13uav's Layer 2
+    turned and 30 % off regular (seed 46) left UAV 11 0.0316 m outside R (omega dt =
+    2.015): its first command was 1.6e4 m/s^2 and the swarm diverged at 0.37 s; started
+    1.3e-5 m farther out the same run was contained. Past the limit rounding decides.
+    Layer 3 = the normal agents within R of no malicious agent. One sentence for the worst
+    such agent, or none. ``pos_m`` (N, m), m; ``rho_m`` the barrier's outer radius R +
+    ``[layer3].guard_width_m``.
+    """
+    ids = np.atleast_1d(np.asarray(malicious, dtype=np.intp))
+    d = np.linalg.norm(pos_m[:, None, :] - pos_m[None, ids, :], axis=2)    # (N, M)
+    layer3 = (d >= R_m).all(axis=1)
+    layer3[ids] = False
+    if not layer3.any():
+        return []
+    d3 = d[layer3]
+    omega_dt = np.sqrt(np.minimum(barrier_stiffness(d3, R_m, rho_m, weight), 1e300)) * dt_s
+    k, m = np.unravel_index(int(np.argmax(omega_dt)), omega_dt.shape)
+    if omega_dt[k, m] < OMEGA_DT_LIMIT:
+        return []
+    # the distance outside R below which omega dt >= the limit: 2 w a^2 dt^2 / s^3 = limit^2
+    s_min = (2.0 * weight * (rho_m - R_m) ** 2 * dt_s**2 / OMEGA_DT_LIMIT**2) ** (1.0 / 3.0)
+    agent, i_f, dk = int(np.flatnonzero(layer3)[k]), int(ids[m]), float(d3[k, m])
+    n_bad = int(np.sum(omega_dt >= OMEGA_DT_LIMIT))
+    return [f"Layer-3 UAV {agent} starts {dk:.4f} m from malicious agent {i_f}, "
+            f"{dk - R_m:.3g} m outside its sensing disc (R = {R_m:g} m), where the barrier of "
+            f"[layer3].guard is too stiff for the step: omega*dt = {omega_dt[k, m]:.3g} >= "
+            f"{OMEGA_DT_LIMIT:g} at {1.0 / dt_s:g} Hz ({n_bad} such UAV(s)); start Layer 3 "
+            f"beyond {R_m + s_min:.4f} m from it"]
 
 
 def _start_cage_at_rest(sc: Scenario, pos: np.ndarray, agents) -> list[str]:

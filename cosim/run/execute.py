@@ -37,7 +37,7 @@ from controllers.swarm import SwarmController, preset
 from cosim.loop.delay import DelayedPlant
 from cosim.run.detections import detection_summary
 from cosim.errors import EXIT_INTERRUPTED, RunAborted, ScenarioError
-from cosim.config.initial import initial_state, unresolved_pairs
+from cosim.config.initial import initial_state, unresolved_barrier, unresolved_pairs
 from cosim.loop.loss import SetpointLoss, check_setpoint_loss, hold_steps
 from cosim.measure.metrics import (altitude_deviation, final_verdict, finite_or_none,
                                    max_increase, per_malicious)
@@ -239,13 +239,18 @@ def _plan(sc: Scenario, opts: RunOptions) -> _Plan:
 
 def _check_integrable(sc: Scenario, p: _Plan, init, allow_violations: bool) -> None:
     """A plant that integrates the command as it is (not an aircraft's flight computer,
-    which limits it): no pair of neighbours may start too stiff for the step
-    (:func:`cosim.config.initial.unresolved_pairs`). Refused like an assumption, or recorded
-    among init.violations with --allow-assumption-violations."""
+    which limits it): no pair of neighbours, and no Layer-3 UAV in a malicious agent's
+    barrier, may start too stiff for the step (:func:`cosim.config.initial.unresolved_pairs`,
+    :func:`~cosim.config.initial.unresolved_barrier`). Refused like an assumption, or
+    recorded among init.violations with --allow-assumption-violations."""
     if get_plant(p.plant_kind).aircraft:
         return
-    found = unresolved_pairs(init.pos_m, [a.id for a in sc.malicious_agents()], sc.R_m,
-                             sc.swarm.potential_E, 1.0 / p.rate_hz)
+    ids, dt_s = [a.id for a in sc.malicious_agents()], 1.0 / p.rate_hz
+    found = unresolved_pairs(init.pos_m, ids, sc.R_m, sc.swarm.potential_E, dt_s)
+    l3 = sc.layer3
+    if l3.guard == "barrier":
+        found += unresolved_barrier(init.pos_m, ids, sc.R_m, sc.R_m + l3.guard_width_m,
+                                    l3.guard_weight, dt_s)
     if found and not allow_violations:
         raise ScenarioError(f"{sc.path}: " + "; ".join(found)
                             + " (pass --allow-assumption-violations to run it anyway)")

@@ -153,6 +153,7 @@ def group_table(df: list[dict], grid_keys) -> list[dict]:
 
 #: the conditions a refusal names, by the words of its message (cosim.config.initial, cosim.run)
 _CONDITIONS = (("no balance point", "no balance point"), ("saddle", "no balance point"),
+               ("barrier of [layer3].guard", "barrier too stiff for the step"),
                ("omega*dt", "pair too stiff for the step"))
 
 
