@@ -29,6 +29,9 @@ FLUSH_S = 5.0
 #: the start record: the summary's keys known before the loop
 START = "run.partial.json"
 STREAMS = ("telemetry.partial.arrows", "swarm.partial.arrows")
+#: a batch is written once this many telemetry rows (samples x agents) wait, whatever
+#: the wall time since the last one
+BATCH_ROWS = 1 << 17
 
 
 class Journal:
@@ -41,27 +44,40 @@ class Journal:
 
         self.dir = Path(run_dir)
         self.flush_s = float(flush_s)
-        self.done = 0            # samples written
+        self.written = [0, 0]    # samples written to each stream
         self.batches = 0         # record batches written (to each stream)
         self._open: list = [None, None]     # (file, writer) of each stream
         self._last = -math.inf   # the first sample is written at once
         write_json_atomic(self.dir / START, start)
 
     def added(self, tel) -> None:
-        """A sample was added to ``tel``: flush if the last flush is ``flush_s`` old."""
-        if time.monotonic() - self._last >= self.flush_s:
+        """A sample was added to ``tel``: flush if the last flush is ``flush_s`` old, or
+        if :data:`BATCH_ROWS` telemetry rows wait (so the buffer, which drops what the
+        journal has written, holds a bounded number of samples however fast the run)."""
+        if (time.monotonic() - self._last >= self.flush_s
+                or (len(tel) - self.done) * tel.n >= BATCH_ROWS):
             self.flush(tel)
+
+    @property
+    def done(self) -> int:
+        """Samples written to both streams."""
+        return min(self.written)
 
     def flush(self, tel) -> None:
         """Write the samples of ``tel`` not written yet, one batch per stream (a sample's
-        columns are those of the first: TelemetryBuffer keeps no other)."""
+        columns are those of the first: TelemetryBuffer keeps no other). Each stream
+        counts its own: an interruption between the two writes repeats no sample."""
         import pyarrow as pa
 
         n = len(tel)
         self._last = time.monotonic()
         if n <= self.done:
             return
-        for k, cols in enumerate(tel.columns(self.done, n)):
+        both = tel.columns(self.done, n) if self.written[0] == self.written[1] else None
+        for k in range(2):
+            if self.written[k] >= n:
+                continue
+            cols = both[k] if both is not None else tel.columns(self.written[k], n)[k]
             batch = pa.RecordBatch.from_pydict(cols)
             if self._open[k] is None:
                 f = open(self.dir / STREAMS[k], "wb")
@@ -69,7 +85,18 @@ class Journal:
             f, w = self._open[k]
             w.write_batch(batch)
             f.flush()
-        self.done, self.batches = n, self.batches + 1
+            self.written[k] = n
+        self.batches += 1
+
+    def read(self, n_samples: int, n_agents: int) -> tuple:
+        """(the telemetry stream's record batches, an iterator: its first ``n_samples``
+        samples, read a batch at a time; the swarm stream's first ``n_samples`` rows as a
+        table) of a journal that is closed (:meth:`close` with ``remove=False``)."""
+        import pyarrow as pa
+
+        sw = _read_stream(self.dir / STREAMS[1])
+        return (_batches(self.dir / STREAMS[0], n_samples * n_agents),
+                pa.Table.from_batches(sw).slice(0, n_samples))
 
     def close(self, remove: bool = True) -> None:
         """Close the streams; ``remove``: the run's own files are written, delete them."""
@@ -87,6 +114,20 @@ def journal_files(run_dir: Path) -> list[Path]:
     """The journal's files in ``run_dir``."""
     d = Path(run_dir)
     return [p for p in (d / START, *(d / s for s in STREAMS)) if p.exists()]
+
+
+def _batches(path: Path, rows: int):
+    """The record batches of one stream, one at a time, up to ``rows`` rows in all."""
+    import pyarrow as pa
+
+    with pa.OSFile(str(path)) as f, pa.ipc.open_stream(f) as reader:
+        for batch in reader:
+            if rows <= 0:
+                return
+            if batch.num_rows > rows:
+                batch = batch.slice(0, rows)
+            rows -= batch.num_rows
+            yield batch
 
 
 def _read_stream(path: Path) -> list:

@@ -224,6 +224,11 @@ class LiveRecording:
         if time.monotonic() - self._last >= self.flush_s:
             self.flush(tel)
 
+    def keep_from(self) -> int:
+        """The first sample the next batch reads (the trails' history): the buffer may
+        drop those before it."""
+        return self.log.history()
+
     def flush(self, tel) -> None:
         """Log the samples of ``tel`` not logged yet, as one batch, and flush the sinks."""
         self._last = time.monotonic()

@@ -39,8 +39,7 @@ from cosim.run.detections import detection_summary
 from cosim.errors import EXIT_INTERRUPTED, RunAborted, ScenarioError
 from cosim.config.initial import initial_state, unresolved_pairs
 from cosim.loop.loss import SetpointLoss, check_setpoint_loss, hold_steps
-from cosim.measure.metrics import (altitude_deviation, final_verdict, finite_or_none,
-                                   max_increase, per_malicious)
+from cosim.measure.metrics import final_verdict, finite_or_none, max_increase, per_malicious
 from cosim.plants.registry import get_plant
 from cosim.output.rundir import prepare_run_dir, run_identity
 from cosim.loop.runloop import StopRequest, run_loop
@@ -170,22 +169,36 @@ IMPAIR_OVERRIDE = "net.impair="
 SWARM_METRICS_MAX_N = 300
 
 
-def _swarm_metrics(res, sc: Scenario, i_f: int, R_m: float) -> dict | None:
-    """order, safety, union, lambda_2/N and the times to containment and to order over the
-    telemetry samples (:func:`cosim.measure.swarm_metrics.summarise`); None above
-    :data:`SWARM_METRICS_MAX_N` agents or without samples. The per-sample series become
-    columns of the run's swarm telemetry (swarm.parquet), so call it before writing that."""
-    a = res.telemetry.arrays()
-    if sc.n > SWARM_METRICS_MAX_N or len(a["t_s"]) == 0:
+def _series(sc: Scenario, i_f, R_m: float):
+    """The per-sample swarm series (cosim.measure.swarm_metrics.series) of (S, N, m)
+    samples, for swarm.parquet; None above :data:`SWARM_METRICS_MAX_N` agents."""
+    if sc.n > SWARM_METRICS_MAX_N:
         return None
     coll = sc.outcome.collision_distance_m
-    per_sample = swarm_metrics.series(a["pos_m"], a["vel_mps"], malicious=i_f, R_m=R_m,
-                                      collision_distance_m=coll)
-    res.telemetry.add_series(per_sample)
+
+    def series(pos_m, vel_mps):
+        return swarm_metrics.series(pos_m, vel_mps, malicious=i_f, R_m=R_m,
+                                    collision_distance_m=coll)
+    return series
+
+
+def _swarm_metrics(out: Path, sc: Scenario, i_f, R_m: float) -> dict | None:
+    """order, safety, union, lambda_2/N and the times to containment and to order over the
+    telemetry samples (:func:`cosim.measure.swarm_metrics.summarise`), from the per-sample
+    series of the run's swarm.parquet (one row a sample); None above
+    :data:`SWARM_METRICS_MAX_N` agents or without samples."""
+    import pyarrow.parquet as pq
+
+    sw = pq.read_table(out / "swarm.parquet")
+    if sc.n > SWARM_METRICS_MAX_N or sw.num_rows == 0:
+        return None
+    col = {c: sw.column(c).to_numpy() for c in sw.column_names}
     m = swarm_metrics.summarise(
-        a["t_s"], a["pos_m"], a["vel_mps"], malicious=i_f, R_m=R_m, collision_distance_m=coll,
-        containment_error_m=a.get("swarm.containment_error_m"),
-        containment_tol_m=sc.outcome.containment_tol_m, per_sample=per_sample)
+        col["t_s"], None, None, malicious=i_f, R_m=R_m,
+        collision_distance_m=sc.outcome.collision_distance_m,
+        containment_error_m=col.get("containment_error_m"),
+        containment_tol_m=sc.outcome.containment_tol_m,
+        per_sample={k: col[k] for k in swarm_metrics.SERIES})
     return {k: finite_or_none(v) for k, v in m.items()}
 
 
@@ -355,9 +368,9 @@ def _run(sc: Scenario, opts: RunOptions, p: _Plan, dt: float, init, cfg, ctrl, r
         counters = plant.counters()   # over UDP: stops, reaps and reads the processes
     finally:
         plant.close()
-    # adds swarm.parquet columns
-    metrics = _swarm_metrics(res, sc, cfg.malicious if len(ids) == 1 else ids, cfg.R_m)
-    res.telemetry.write(out, run_id)
+    i_f = cfg.malicious if len(ids) == 1 else ids
+    res.telemetry.write(out, run_id, series=_series(sc, i_f, cfg.R_m))
+    metrics = _swarm_metrics(out, sc, i_f, cfg.R_m)
     summary = _summary(sc, opts, p, res, ctrl, cfg, init, counters, run_id, metrics)
     write_json_atomic(out / "summary.json", summary.to_dict())
     journal.close(remove=True)   # the run's own files hold it all now
@@ -407,7 +420,7 @@ def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop,
         stop.phase = "extras"
     if live is not None:
         try:
-            live.finish(res.telemetry.arrays(), summary.to_dict())
+            live.finish(_whole_run(out, summary), summary.to_dict())
         except Exception as exc:  # noqa: BLE001 - the run's own outputs are kept
             live.close(remove=True)
             log.error("cosim: recording not written: %s: %s", type(exc).__name__, exc)
@@ -421,6 +434,17 @@ def _write_extras(out: Path, res, summary: RunSummary, opts: RunOptions, stop,
             write_report(out)
         except Exception as exc:  # noqa: BLE001 - the run's own outputs are kept
             log.error("cosim: figures not written: %s: %s", type(exc).__name__, exc)
+
+
+def _whole_run(out: Path, summary: RunSummary) -> dict:
+    """Every sample of the run, as TelemetryBuffer.arrays() gives them, from its Parquet
+    files (the buffer holds the last ones only)."""
+    import pyarrow.parquet as pq
+
+    from cosim.output.rundir import table_arrays
+
+    return table_arrays(out, summary.n_agents, pq.read_table(out / "telemetry.parquet"),
+                        pq.read_table(out / "swarm.parquet"))
 
 
 def _desired_distances(ctrl, cfg):
@@ -500,8 +524,7 @@ def _summary(sc, opts, p: _Plan, res, ctrl, cfg, init, counters, run_id: str,
     ids = list(ctrl.layers.malicious_ids())
     each = _per_malicious(ctrl, res, cfg, sc.outcome.containment_tol_m)
     accel = max(float(np.linalg.norm(res.final_u_mps2[i])) for i in ids)
-    alt_samples = res.telemetry.extra.get("alt_m")
-    alt_dev = altitude_deviation(np.array(alt_samples)) if alt_samples else None
+    alt_dev = res.telemetry.altitude_deviation_m()
     v = final_verdict(each, fin_pos, fin_vel, res.final_adj, ids, init.vel_mps,
                       diverged=res.diverged or res.error is not None and not res.interrupted,
                       min_sep_m=res.min_sep_m, altitude_dev_m=alt_dev,
