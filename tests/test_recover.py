@@ -31,9 +31,10 @@ OUTPUT_EVERY = 10   # 500 Hz control, 50 Hz output
 
 def _samples(d) -> int:
     """Whole samples in the journal of ``d`` now (0 before its first flush)."""
-    if not (d / START).is_file():
+    try:
+        _, tel, sw = read_journal(d)
+    except (OSError, ValueError):     # none yet, or replaced this moment (a retry)
         return 0
-    _, tel, sw = read_journal(d)
     return 0 if sw is None else sw.num_rows
 
 
@@ -208,3 +209,85 @@ def test_a_sweep_killed_with_its_workers_keeps_the_runs_samples(tmp_path):
     steps = pq.read_table(run / "swarm.parquet").column("step").to_numpy()
     assert np.array_equal(steps, np.arange(on_disk) * 50)     # 500 Hz control, 10 Hz output
     assert json.loads((run / "summary.json").read_text())["outcome"] == "killed"
+
+
+def _running_the_run(sweep_pid: int, run):
+    """The sweep's process that has ``run``'s journal open (the worker running it), or
+    None."""
+    import psutil
+
+    want = str(run / STREAMS[0])
+    for p in psutil.Process(sweep_pid).children(recursive=True):
+        try:
+            if any(f.path == want for f in p.open_files()):
+                return p
+        except (psutil.NoSuchProcess, psutil.AccessDenied):
+            continue
+    return None
+
+
+def _attempt(run, not_id: str | None, want: int) -> str | None:
+    """The run id of the attempt whose journal in ``run`` holds ``want`` samples, if it
+    is not ``not_id`` (a retry replaces the killed attempt's journal)."""
+    if _samples(run) < want:
+        return None
+    try:
+        rid = json.loads((run / START).read_text())["run_id"]
+    except (OSError, ValueError):
+        return None
+    return rid if rid != not_id else None
+
+
+def test_a_sweep_worker_killed_twice_is_a_row_and_its_run_recovers(tmp_path):
+    """The worker running a sweep's run SIGKILLed (the OOM killer takes one process) once
+    a seeded random number of samples is on disk: the task is retried on a new worker,
+    whose attempt replaces the journal; killed again, the task is a worker_died row and the
+    sweep ends. The second attempt's journal holds every sample it flushed: recover gives
+    killed, steps contiguous from 0 (none of the first attempt's)."""
+    study = tmp_path / "s.toml"
+    base = SCENARIOS / "paper_13uav.toml"
+    study.write_text(f'[study]\nname = "w"\nbase = "{base}"\n'
+                     '[set]\n"sim.output_rate_hz" = 10\n'
+                     '[grid]\n"scenario.duration_s" = [100000.0]\n')
+    out = tmp_path / "out"
+    rng = random.Random(os.getpid())
+    proc = subprocess.Popen([sys.executable, "-m", "cosim.cli.sweep", str(study), "--workers",
+                             "1", "--out", str(out), "--quiet"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+    ids: list[str] = []
+    try:
+        deadline = time.monotonic() + WAIT_S
+        for _ in range(2):
+            want = rng.randint(1, 2)     # the first flush, or the next one
+            while True:
+                runs = [d for d in (out / "runs").glob("*") if (d / START).is_file()]
+                rid = _attempt(runs[0], ids[-1] if ids else None, want) if runs else None
+                worker = _running_the_run(proc.pid, runs[0]) if rid else None
+                if worker is not None:
+                    break
+                assert proc.poll() is None, proc.communicate()[0]
+                assert time.monotonic() < deadline, "the sweep's run never flushed samples"
+                time.sleep(0.05)
+            ids.append(rid)
+            worker.send_signal(signal.SIGKILL)
+            worker.wait(timeout=WAIT_S)
+        output, _ = proc.communicate(timeout=WAIT_S)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert ids[0] != ids[1]
+    rows = pq.read_table(out / "results.parquet").to_pylist()
+    assert [r["status"] for r in rows] == ["worker_died"], output
+    (run,) = runs
+    on_disk = _samples(run)
+    assert json.loads((run / START).read_text())["run_id"] == ids[1]
+    assert main(["recover", str(run), "--quiet"]) == 0
+    s = json.loads((run / "summary.json").read_text())
+    assert s["outcome"] == "killed" and s["run_id"] == ids[1]
+    steps = pq.read_table(run / "swarm.parquet").column("step").to_numpy()
+    assert len(steps) == on_disk
+    assert np.array_equal(steps, np.arange(on_disk) * 50)     # 500 Hz control, 10 Hz output
+    tel = pq.read_table(run / "telemetry.parquet", columns=["step"]).column("step")
+    assert np.array_equal(tel.to_numpy(), np.repeat(steps, N))

@@ -6,14 +6,16 @@ state, the provenance) and two Arrow IPC streams, ``telemetry.partial.arrows`` a
 ``swarm.partial.arrows``, with the columns of telemetry.parquet and swarm.parquet. The
 samples are appended as record batches at least every ``flush_s`` of wall time (the
 first sample at once, then the first sample recorded that long after the last flush;
-:data:`FLUSH_S`), each written whole and handed
+:data:`FLUSH_S`; sooner once :data:`BATCH_ROWS` rows wait), each written whole and handed
 to the operating system, so a run killed by SIGKILL, the OOM killer or a pre-emption
 leaves every sample up to its last flush. A batch cut short at the end of a stream is
 left out when it is read (:func:`read_journal`); a stream never stops being readable.
 
-A run that ends (whatever its outcome, also interrupted or failed) writes its Parquet
-files and summary.json as before and removes the journal; ``cosim recover DIR`` turns
-the journal of one that did not into those files (:mod:`cosim.run.recover`).
+A run that ends (whatever its outcome, also interrupted or failed) makes its Parquet
+files from these streams (the run's buffer holds the last samples only:
+:meth:`cosim.output.telemetry.TelemetryBuffer.write`), writes summary.json and removes
+the journal; ``cosim recover DIR`` turns the journal of one that did not into those
+files (:mod:`cosim.run.recover`).
 """
 from __future__ import annotations
 
@@ -22,7 +24,7 @@ import math
 import time
 from pathlib import Path
 
-__all__ = ["FLUSH_S", "START", "STREAMS", "Journal", "journal_files", "read_journal"]
+__all__ = ["BATCH_ROWS", "FLUSH_S", "START", "STREAMS", "Journal", "journal_files", "read_journal"]
 
 #: the longest wall time between two flushes of the journal, s
 FLUSH_S = 5.0

@@ -17,6 +17,13 @@ Two files in the run directory, both readable by ``pandas.read_parquet`` or
   swarm metrics ``order``, ``safety``, ``union``, ``lambda2_norm``
   (cosim.measure.swarm_metrics.series; left out above 300 UAVs, whose Laplacian spectra
   would cost O(N^3) per sample).
+
+Memory: a run's :class:`TelemetryBuffer` has a journal (cosim.output.journal) and holds
+only the samples the journal has not written yet or a follower still reads (the
+recording's trail window); the files are made at the end from the journal's Arrow IPC
+streams, a record batch at a time (:func:`write_streamed`), so neither grows with the
+run's duration. They are the files the buffer would write holding every sample, to the
+bit (tests/test_bounded_memory.py).
 """
 from __future__ import annotations
 
@@ -24,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["TelemetryBuffer", "write_tables"]
+__all__ = ["TelemetryBuffer", "write_streamed", "write_tables"]
 
 AXES = ("x", "y", "z")
 
@@ -286,7 +293,7 @@ def write_streamed(paths, tel_batches, swarm, n_agents: int, dim: int, run_id: s
     sp = _SeriesPass(series, n_agents, dim)
     group = ROW_GROUP_ROWS if swarm.num_rows * n_agents <= ROW_GROUP_ROWS else \
         STREAM_ROW_GROUP_ROWS
-    writer, held, rows = None, [], 0
+    writer, held, rows, wrote = None, [], 0, False
     try:
         for batch in tel_batches:
             sp.add(batch)
@@ -298,10 +305,10 @@ def write_streamed(paths, tel_batches, swarm, n_agents: int, dim: int, run_id: s
                 table = pa.Table.from_batches(held)
                 whole = rows // group * group
                 writer.write_table(table.slice(0, whole), row_group_size=group)
-                held, rows = table.slice(whole).to_batches(), rows - whole
+                held, rows, wrote = table.slice(whole).to_batches(), rows - whole, True
         if writer is None:   # no batch: an empty table, as write_table makes it
             pq.write_table(pa.table({}, metadata=meta), tmp[0])
-        elif rows:
+        elif rows or not wrote:   # no sample: one empty row group, as write_table makes
             writer.write_table(pa.Table.from_batches(held), row_group_size=group)
         if writer is not None:
             writer.close()

@@ -2,8 +2,9 @@
 
 Outputs in the run directory: ``summary.json`` (always, also after a failure or
 an interruption; :class:`cosim.output.summary.RunSummary`), ``telemetry.parquet`` and
-``swarm.parquet`` (see :mod:`cosim.output.telemetry`), then ``recording.rrd`` and the
-figures unless turned off.
+``swarm.parquet`` (see :mod:`cosim.output.telemetry`; made from the journal's streams,
+the run holding a window of samples in memory), then ``recording.rrd`` and the
+figures unless turned off (the end of both reads the Parquet files).
 
 Every check of the scenario, the options and the output directory happens
 before anything is created (:func:`execute`). Signals (:func:`handle_signals`,
