@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cosim.errors import ScenarioError
+from cosim.output.journal import BATCH_ROWS
 
 __all__ = ["LIVE_FLUSH_S", "LiveRecording", "LiveTarget", "find_viewer", "parse_live",
            "resolve_live", "web_url"]
@@ -220,8 +221,11 @@ class LiveRecording:
 
     def added(self, tel) -> None:
         """A sample was added to ``tel`` (:class:`cosim.output.telemetry.TelemetryBuffer`):
-        log the new ones if the last batch is ``flush_s`` old."""
-        if time.monotonic() - self._last >= self.flush_s:
+        log the new ones if the last batch is ``flush_s`` old, or if as many telemetry
+        rows wait as make a batch of the journal (:data:`cosim.output.journal.BATCH_ROWS`:
+        the buffer keeps what the recording has not logged)."""
+        if (time.monotonic() - self._last >= self.flush_s
+                or (len(tel) - self.log.done) * tel.n >= BATCH_ROWS):
             self.flush(tel)
 
     def keep_from(self) -> int:

@@ -95,7 +95,7 @@ def recover(run_dir: Path) -> dict:
     summary = _summary(start, rec, a)
     summary.swarm_metrics = metrics
     write_json_atomic(d / "summary.json", summary.to_dict())
-    for p in journal_files(d):
+    for p in [*journal_files(d), *d.glob("*.parquet.part")]:   # and a write cut short
         p.unlink(missing_ok=True)
     if (d / "recording.rrd").is_file():   # the run's, to its last flush: the whole one now
         from cosim.output.recording import record_run_dir
