@@ -74,7 +74,9 @@ def test_the_buffer_holds_a_window_and_writes_the_same_files(tmp_path, nan_at):
     lagging = _Lagging(4)
     tel.followers = [lagging]
     _fill(tel, 200, nan_at=nan_at)
-    assert len(tel) == 200 and tel.base == 196 and max(lagging.held) <= 5
+    # at most DROP_EVERY samples held besides the 4 the follower still reads and the last
+    assert len(tel) == 200 and max(lagging.held) <= 5 + telemetry.DROP_EVERY
+    assert tel.base >= 200 - 5 - telemetry.DROP_EVERY
     dev = tel.altitude_deviation_m()
     assert (np.isnan(dev) if nan_at is not None else dev == whole.altitude_deviation_m())
     tel.write(tmp_path / "win", "r", series=_series)
@@ -93,12 +95,13 @@ def test_truncating_after_a_drop_keeps_the_dropped_samples_in_the_files(tmp_path
     also when the journal has written a sample the buffer then cuts."""
     tel = TelemetryBuffer(N, DIM, np.arange(N) % 3 + 1)
     tel.journal = Journal(tmp_path, {"n_agents": N, "run_id": "r"}, flush_s=0.0)
-    _fill(tel, 30)
-    tel.truncate(29)
-    assert len(tel) == 29
+    _fill(tel, 100)
+    assert tel.base > 0 and tel.journal.done == 100
+    tel.truncate(99)
+    assert len(tel) == 99
     tel.write(tmp_path, "r")
     steps = pq.read_table(tmp_path / "swarm.parquet").column("step").to_numpy()
-    assert np.array_equal(steps, 10 * np.arange(29))
+    assert np.array_equal(steps, 10 * np.arange(99))
 
 
 @pytest.mark.parametrize("samples", [1, 2, 6, 7, 9])

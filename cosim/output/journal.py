@@ -47,6 +47,7 @@ class Journal:
         self.dir = Path(run_dir)
         self.flush_s = float(flush_s)
         self.written = [0, 0]    # samples written to each stream
+        self.done = 0            # samples written to both
         self.batches = 0         # record batches written (to each stream)
         self._open: list = [None, None]     # (file, writer) of each stream
         self._last = -math.inf   # the first sample is written at once
@@ -56,14 +57,9 @@ class Journal:
         """A sample was added to ``tel``: flush if the last flush is ``flush_s`` old, or
         if :data:`BATCH_ROWS` telemetry rows wait (so the buffer, which drops what the
         journal has written, holds a bounded number of samples however fast the run)."""
-        if (time.monotonic() - self._last >= self.flush_s
-                or (len(tel) - self.done) * tel.n >= BATCH_ROWS):
+        if (len(tel) - self.done >= max(1, BATCH_ROWS // tel.n)
+                or time.monotonic() - self._last >= self.flush_s):
             self.flush(tel)
-
-    @property
-    def done(self) -> int:
-        """Samples written to both streams."""
-        return min(self.written)
 
     def flush(self, tel) -> None:
         """Write the samples of ``tel`` not written yet, one batch per stream (a sample's
@@ -88,6 +84,7 @@ class Journal:
             w.write_batch(batch)
             f.flush()
             self.written[k] = n
+            self.done = min(self.written)
         self.batches += 1
 
     def read(self, n_samples: int, n_agents: int) -> tuple:

@@ -36,6 +36,11 @@ __all__ = ["TelemetryBuffer", "write_streamed", "write_tables"]
 AXES = ("x", "y", "z")
 
 
+#: the buffer looks for samples to drop when it holds this many more than after its last
+#: look (so it holds at most this many besides those its journal and followers need)
+DROP_EVERY = 64
+
+
 class TelemetryBuffer:
     """The samples of a run as they come, in lists of arrays: all of them, or with a
     journal (:class:`cosim.output.journal.Journal`) a bounded window.
@@ -65,6 +70,7 @@ class TelemetryBuffer:
         #: likewise, after the journal (``added(self)``): the run's recording as it goes
         #: (cosim.output.live.LiveRecording), a MAVLink viewer (cosim.net.viewer.ViewerOut)
         self.followers: list = []
+        self._check_at = DROP_EVERY   # held samples at which to look for some to drop
         self._alt0 = None        # (N,) the first sample's alt_m, m
         self._alt_dropped = None  # max |alt_m - alt0| over the samples dropped, m
 
@@ -82,8 +88,9 @@ class TelemetryBuffer:
             self.journal.added(self)
         for f in self.followers:
             f.added(self)
-        if self.journal is not None:
+        if self.journal is not None and len(self.t) >= self._check_at:
             self._drop_consumed()
+            self._check_at = len(self.t) + DROP_EVERY
 
     def _drop_consumed(self) -> None:
         """Drop the samples the journal has written and no follower reads any more
