@@ -69,9 +69,11 @@ class Journal:
 
         n = len(tel)
         self._last = time.monotonic()
+        self.done = min(self.written)   # also after an interruption between the two below
         if n <= self.done:
             return
         both = tel.columns(self.done, n) if self.written[0] == self.written[1] else None
+        # each stream from its own count (written[k]), so none repeats a sample
         for k in range(2):
             if self.written[k] >= n:
                 continue
