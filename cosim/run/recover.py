@@ -33,7 +33,7 @@ from cosim.output.summary import (
     RunSummary,
     write_json_atomic,
 )
-from cosim.output.telemetry import write_tables
+from cosim.output.telemetry import write_streamed
 from cosim.measure.metrics import finite_or_none, max_increase
 from cosim.run.execute import SWARM_METRICS_MAX_N
 
@@ -78,20 +78,25 @@ def recover(run_dir: Path) -> dict:
     ids = [int(i) for i in start["malicious"]]
     i_f = ids[0] if len(ids) == 1 else ids
     out = rec["outcome"]
-    swarm_cols = {c: sw.column(c) for c in sw.column_names}
+    coll = out["collision_distance_m"]
+    series = None
+    if n <= SWARM_METRICS_MAX_N:   # over chunks of samples, as a run computes them
+        def series(pos_m, vel_mps):
+            return swarm_metrics.series(pos_m, vel_mps, malicious=i_f, R_m=R,
+                                        collision_distance_m=coll)
+    write_streamed([d / "telemetry.parquet", d / "swarm.parquet"], tel.to_batches(), sw, n,
+                   a["pos_m"].shape[2], start["run_id"], series)
     metrics = None
-    if n <= SWARM_METRICS_MAX_N:
-        per_sample = swarm_metrics.series(a["pos_m"], a["vel_mps"], malicious=i_f, R_m=R,
-                                          collision_distance_m=out["collision_distance_m"])
+    if series is not None:
+        import pyarrow.parquet as pq
+
+        col = pq.read_table(d / "swarm.parquet", columns=list(swarm_metrics.SERIES))
         m = swarm_metrics.summarise(
-            a["t_s"], a["pos_m"], a["vel_mps"], malicious=i_f, R_m=R,
-            collision_distance_m=out["collision_distance_m"],
+            a["t_s"], None, None, malicious=i_f, R_m=R, collision_distance_m=coll,
             containment_error_m=a.get("swarm.containment_error_m"),
-            containment_tol_m=out["containment_tol_m"], per_sample=per_sample)
+            containment_tol_m=out["containment_tol_m"],
+            per_sample={k: col.column(k).to_numpy() for k in swarm_metrics.SERIES})
         metrics = {k: finite_or_none(v) for k, v in m.items()}
-        swarm_cols.update({k: np.asarray(v, dtype=float) for k, v in per_sample.items()})
-    write_tables([d / "telemetry.parquet", d / "swarm.parquet"],
-                 {c: tel.column(c) for c in tel.column_names}, swarm_cols, start["run_id"])
     summary = _summary(start, rec, a)
     summary.swarm_metrics = metrics
     write_json_atomic(d / "summary.json", summary.to_dict())
