@@ -150,3 +150,33 @@ def test_a_run_that_drops_every_sample_writes_what_the_whole_buffer_would(tmp_pa
         {k: v for k, v in new.items() if k not in skip}
     s = json.loads((tmp_path / "window" / "summary.json").read_text())
     assert s["swarm_metrics"] is not None and s["swarm_metrics"]["order_final"] is not None
+
+
+def test_a_large_run_with_its_recording_holds_a_bounded_window(tmp_path, monkeypatch):
+    """310 UAVs for 120 s at 10 Hz (1201 samples, 372310 rows) with the recording on and no
+    flush by wall time (flush_s 1e9): the journal and the recording take a batch whenever
+    BATCH_ROWS rows wait, so the buffer never holds more than such a batch, the
+    recording's trail window and DROP_EVERY samples; the files hold every sample."""
+    from cosim.config.generate import generate
+    from cosim.config.scenario import parse_scenario
+    from cosim.output.journal import BATCH_ROWS
+    from cosim.output.recording import TRAIL_S
+
+    n = 310
+    text = generate(n, layout="lattice", seed=1,
+                    base_scenario_path=SCENARIOS / "flight_13uav.toml")
+    sc = parse_scenario(text.replace('plant = "pointmass"', 'plant = "ideal"'), "generated")
+    held = []
+    real_drop = TelemetryBuffer._drop_consumed
+
+    def noting(self):
+        held.append(len(self.t))
+        real_drop(self)
+    monkeypatch.setattr(TelemetryBuffer, "_drop_consumed", noting)
+    s = run_scenario(sc, tmp_path, duration_s=120.0, flush_s=1e9, record=True)
+    assert s["exit_code"] == 0 and s["sim_time_s"] == pytest.approx(120.0)
+    bound = BATCH_ROWS // n + round(TRAIL_S * 10) + telemetry.DROP_EVERY + 1
+    assert held and max(held) <= bound < 1201
+    steps = pq.read_table(tmp_path / "swarm.parquet").column("step").to_numpy()
+    assert np.array_equal(steps, 5 * np.arange(1201))        # 50 Hz control, 10 Hz output
+    assert (tmp_path / "recording.rrd").is_file()
