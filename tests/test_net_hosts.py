@@ -237,7 +237,7 @@ def test_a_hosts_options_are_one_per_uav():
 
 @pytest.mark.parametrize("args,msg", [
     (["--uavs-per-process", "0"], "must be an integer >= 1"),
-    (["--uavs-per-process", "3", "--clock", "realtime"], "lock step only"),
+    (["--uavs-per-process", "-3"], "must be an integer >= 1"),
 ])
 def test_bad_uavs_per_process_is_refused_in_one_line(scenario_50hz, tmp_path, args, msg):
     r = subprocess.run([sys.executable, "-m", "cosim", "run", str(scenario_50hz), "--transport",

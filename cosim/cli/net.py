@@ -65,7 +65,7 @@ def _add_run_options(run) -> None:
                         "treated as lost (an exited one, or one whose socket is gone, is "
                         f"lost at once; default {net_default('hang_s'):g})")
     g.add_argument("--uavs-per-process", dest="net_uavs_per_process", type=int, metavar="K",
-                   help="udp lockstep: one process hosts K UAVs' plants, another their "
+                   help="udp: one process hosts K UAVs' plants, another their "
                         "controllers, each UAV with its own port, key and messages (default: "
                         f"[net].uavs_per_process, else {net_default('uavs_per_process')})")
     g.add_argument("--hold-ms", dest="net_hold_ms", type=float, metavar="MS",

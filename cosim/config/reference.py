@@ -148,7 +148,7 @@ MEANING = {
     "net.clock": "`lockstep` (deterministic) or `realtime`",
     "net.hold_ms": "realtime: a plant holds a late set-point this long, ms",
     "net.telemetry_out": "\"HOST:PORT\" of a MAVLink viewer",
-    "net.uavs_per_process": "lock step: one process hosts K UAVs' plants, another their "
+    "net.uavs_per_process": "one process hosts K UAVs' plants, another their "
                             "controllers, each UAV with its own port, key and messages "
                             "(docs/udp.md, process hosts); 1: a process per plant and per "
                             "controller",

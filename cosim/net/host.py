@@ -23,8 +23,16 @@ A UAV's node ends alone on the router's end-of-run message to its address
 (``--kill controller3@S`` with K > 1: :mod:`cosim.net.supervisor`): it
 writes its report and closes its socket; the host's other UAVs go on. The
 host ends when all its nodes have, or on SIGTERM / Ctrl-C / its parent gone
-(all nodes write their reports). Lock step only: a real-time plant paces
-itself on its own clock, one UAV per process.
+(all nodes write their reports).
+
+Real time (``--clock realtime``): a plant host paces its K plants off one
+clock, the wall clock, each from its own start epoch (the router's TIMESYNC to
+its own address; under one router they are the same). At the end of each
+period it reads every socket of the plants due, then each due plant takes its
+step by the one-UAV rule (:meth:`cosim.net.plant_proc.PlantServer.realtime_step`:
+set-point n applied, else the newest older one held for at most ``--hold-ms``,
+else the fallback), counted in that UAV's own report as in a process of its
+own. A controller host answers each batch as it comes, as in lock step.
 
 Each node's report is its own (``--summary-json``, as before); its ``loop_cpu_s``
 is the host's CPU divided among its K UAVs (``host`` holds the host's total),
@@ -172,6 +180,72 @@ class NodeGroup:
         for node in live.values():
             node.exit = "orphaned"
 
+    def serve_realtime(self) -> None:
+        """Plants in real time (see the module docstring): one ``select`` over the K
+        sockets until the next period ends (or the next hello is due before the start),
+        then the sockets of the plants due read to the last datagram and those plants
+        stepped, in UAV order."""
+        self.cpu0 = time.process_time()
+        live = {node.link.fileno(): node for node in self.nodes}
+        epoch: dict[int, float] = {}   # UAV -> its start epoch, once received
+        self._next_hello = time.monotonic()
+        watch = self.nodes[0].watch
+        while live and not watch.orphaned():
+            wait = self._realtime_wait(live, epoch)
+            ready, _, _ = select.select(list(live), [], [], wait)
+            for node in live.values():
+                node.link.flush()   # datagrams an impairment delays (--impair), when due
+            for fd in ready:
+                if self._realtime_read(live[fd], epoch):
+                    self._retire(live.pop(fd))
+            now = time.time()
+            for fd, node in list(live.items()):
+                if node.rt_begun and now >= node.realtime_deadline():
+                    if self._realtime_read(node, epoch):   # all that came by the deadline
+                        self._retire(live.pop(fd))
+                    else:
+                        node.realtime_step()
+        for node in live.values():
+            node.exit = "orphaned"
+
+    HELLO_S = 0.1   # real time: a hello every 0.1 s until the start epoch (as one UAV's)
+
+    def _realtime_wait(self, live: dict, epoch: dict[int, float]) -> float:
+        """Nodes whose epoch has come begin (state 0); hellos from those still without
+        one when due; then how long the host may wait (s): to the next end of a period,
+        epoch, hello or delayed datagram."""
+        now = time.time()
+        for node in live.values():
+            if not node.rt_begun and node.i in epoch and now >= epoch[node.i]:
+                node.realtime_begin(epoch[node.i])
+        times = [n.realtime_deadline() - now if n.rt_begun else epoch[n.i] - now
+                 for n in live.values() if n.rt_begun or n.i in epoch]
+        unsynced = [n for n in live.values() if not n.rt_begun and n.i not in epoch]
+        if unsynced:
+            if time.monotonic() >= self._next_hello:
+                for node in unsynced:
+                    node.realtime_hello()
+                self._next_hello = time.monotonic() + self.HELLO_S
+            times.append(self._next_hello - time.monotonic())
+        held = [t for t in (n.link.next_due() for n in live.values()) if t is not None]
+        if held:
+            times.append(min(held) - time.monotonic())
+        return max(0.0, min(times, default=self.HELLO_S))
+
+    @staticmethod
+    def _realtime_read(node, epoch: dict[int, float]) -> bool:
+        """Every message queued for ``node``: before its epoch, the one that gives it;
+        after, each one of its period (True: the end of the run for it)."""
+        for rx in node.link.recv_all():
+            if node.rt_begun:
+                if node.realtime_rx(rx):
+                    return True
+            elif node.i not in epoch:
+                t0 = node.realtime_epoch(rx)
+                if t0 is not None:
+                    epoch[node.i] = t0
+        return False
+
     def _cpu_share(self, rep: dict) -> dict:
         cpu = time.process_time() - self.cpu0
         return {**rep, "loop_cpu_s": round(cpu / len(self.nodes), 4),
@@ -212,24 +286,24 @@ def run_plants(args) -> int:
     if len(nodes) == 1:
         return run_plant(nodes[0])
 
-    def make(a):
-        srv = PlantServer(a)
-        if srv.clock != "lockstep":
-            srv.link.close()
-            srv.plant.close()
-            raise ScenarioError("a plant host (--id I,J,...) runs in lock step only; in real "
-                                "time start one plant per process")
-        return srv
-
     def close_node(srv):
         srv.link.close()
         srv.plant.close()
 
+    def serve(group: NodeGroup) -> None:
+        clocks = {node.clock for node in group.nodes}
+        if clocks == {"lockstep"}:
+            group.serve()
+        elif clocks == {"realtime"}:
+            group.serve_realtime()
+        else:
+            raise ScenarioError(f"a plant host runs one clock, got {sorted(clocks)}")
+
     return run_node(_label("plant", [a.id for a in nodes]),
-                    lambda: NodeGroup(make, nodes, lambda s: s.lockstep_begin(),
+                    lambda: NodeGroup(PlantServer, nodes, lambda s: s.lockstep_begin(),
                                       lambda s, rx, now: s.lockstep_rx(rx, now),
                                       lambda s, now: s.lockstep_idle(now), close_node),
-                    lambda group: group.serve(), lambda group: group.close())
+                    serve, lambda group: group.close())
 
 
 def run_controllers(args) -> int:

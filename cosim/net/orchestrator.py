@@ -166,10 +166,6 @@ class UdpSwarm:
         self.alt_origin_m = (float(sc.initial.altitude_m)
                              if "alt_m" in self.wire_extras and self.dim == 3 else 0.0)
         self.clock = get_clock(net.clock)
-        if net.uavs_per_process > 1 and net.clock != "lockstep":
-            raise ScenarioError(f"--uavs-per-process {net.uavs_per_process}: process hosts run "
-                                f"in lock step only (--clock lockstep); in real time each "
-                                f"plant paces itself in a process of its own")
         self.out, self.net_dir = out, out / "net"
         self.scenario_file = _check_setup(sc, dt, self.net_dir)
         self.ports = Ports(int(net.base_port), self.n, net.host,
@@ -219,7 +215,6 @@ class UdpSwarm:
             pids = {name: p.pid for name, p in self.sup.children.procs.items()}
             (self.net_dir / "pids.json").write_text(json.dumps(pids) + "\n")
             (self.net_dir / "ready").write_text(f"{time.time():.6f}\n")  # for supervisors, tests
-            self.clock.start(self)
         except BaseException:
             self.close()
             raise
@@ -321,6 +316,8 @@ class UdpSwarm:
         as the in-process plant's extras.
         """
         k = self.k
+        if k == 0:   # the clock starts when the run loop asks for step 0 (real time: the
+            self.clock.start(self)   # epoch; what the run sets up before is not late)
         if k == 1:  # step 0 is done: the run loop is under way (for supervisors, tests)
             (self.net_dir / "running").write_text(f"{time.time():.6f}\n")
         self.sup.inject_faults(k)

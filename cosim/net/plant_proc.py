@@ -275,75 +275,114 @@ class PlantServer:
         return False
 
     # --- real time ----------------------------------------------------------------
-    def _wait_start(self) -> float:
-        """The wall-clock epoch (s) of step 0: the router's TIMESYNC, else the peer's hello."""
-        hello = encode_heartbeat("plant")
-        while not self.watch.orphaned():
-            rx = self.link.recv(timeout_s=0.1)
-            if rx is None:
-                if self.link.remote_addr is not None:
-                    self.link.send(hello)  # readiness, until the start epoch arrives
-                continue
-            if is_tick(rx):
-                return rx.msg.ts1 / 1e9
-            if self.link.remote_addr is not None and not self.watch._ppid:
-                return time.time()  # standalone: a peer has appeared
-        raise SystemExit(0)
+    # One UAV's real-time rule, in pieces that a process of one UAV (run_realtime) and a
+    # host of K (cosim.net.host) call alike: the epoch from the first message that gives
+    # it (realtime_epoch), step 0 at the epoch (realtime_begin), every message of a
+    # period (realtime_rx), and at the end of each period the newest set-point applied,
+    # held or fallen back from (realtime_step).
+    rt_t0: float | None = None   # Unix s of step 0, once known
+    rt_begun = False
+    rt_latest = None             # the newest usable set-point so far: (accel, step)
+    rt_last_sp_step: int | None = None   # the step of the last set-point applied or held
+
+    def realtime_hello(self) -> None:
+        """Readiness, until the start epoch arrives (to the router or the peer)."""
+        if self.link.remote_addr is not None:
+            self.link.send(encode_heartbeat("plant"))
+
+    def realtime_epoch(self, rx) -> float | None:
+        """The wall-clock epoch (Unix s) of step 0 that message ``rx`` gives, else None: the
+        router's TIMESYNC; standalone (no router), the first message of a peer."""
+        if is_tick(rx):
+            return rx.msg.ts1 / 1e9
+        if self.link.remote_addr is not None and not self.watch._ppid:
+            return time.time()  # standalone: a peer has appeared
+        return None
+
+    def realtime_begin(self, t0: float) -> None:
+        """Step 0 at the epoch ``t0`` (Unix s): state 0 out."""
+        self.rt_t0, self.rt_begun, self.rt_latest = t0, True, None
+        self.cpu0 = time.process_time()
+        self.send_state()
+
+    def realtime_deadline(self) -> float:
+        """The end of the current period (Unix s): when :meth:`realtime_step` is due."""
+        return self.rt_t0 + (self.k + 1) * self.dt
+
+    def realtime_rx(self, rx) -> bool:
+        """One message of the current period; True when it ends the plant (end of run).
+        A set-point stamped later than the current step is counted and dropped; one
+        stamped earlier is counted late (and kept if it is the newest so far)."""
+        if is_end(rx):
+            self.exit = "ended"
+            return True
+        if rx.msg.get_type() != "SET_POSITION_TARGET_LOCAL_NED":
+            return False
+        sp = self._setpoint(rx)
+        if sp is None:
+            return False
+        if sp[1] > self.k:
+            self.stats["future_setpoints"] += 1
+            return False
+        if sp[1] < self.k:
+            self.stats["late_setpoints"] += 1
+        if self.rt_latest is None or sp[1] > self.rt_latest[1]:
+            self.rt_latest = sp
+        return False
+
+    def realtime_step(self) -> None:
+        """The end of period k: set-point k applied; else the newest older one held while
+        it is at most ``--hold-ms`` old; else the fallback. A period ended more than a
+        period late is counted (``overruns``)."""
+        if time.time() > self.realtime_deadline() + self.dt:
+            self.stats["overruns"] += 1
+        latest = self.rt_latest
+        if latest is not None and latest[1] == self.k:
+            self.rt_last_sp_step = latest[1]
+            self._apply(latest[0])
+        elif latest is not None and self.k - latest[1] <= self.hold_steps:
+            self.stats["held_steps"] += 1
+            self.rt_last_sp_step = latest[1]
+            self._apply(latest[0], held=True)
+        else:
+            why = "no set-point yet" if latest is None else \
+                f"last set-point older than --hold-ms (step {latest[1]})"
+            self._apply(None, why)
 
     def run_realtime(self) -> None:
-        t0 = self._wait_start()
+        """One UAV in its own process: the epoch, then each period's messages until its
+        deadline, then :meth:`realtime_step`."""
+        t0 = None
+        while t0 is None:
+            if self.watch.orphaned():
+                raise SystemExit(0)
+            rx = self.link.recv(timeout_s=0.1)
+            if rx is None:
+                self.realtime_hello()
+            else:
+                t0 = self.realtime_epoch(rx)
         while time.time() < t0:
             time.sleep(min(0.01, max(0.0, t0 - time.time())))
-        self.send_state()
-        latest = None  # (accel, step)
+        self.realtime_begin(t0)
         while not self.watch.orphaned():
-            deadline = t0 + (self.k + 1) * self.dt
-            latest = self._collect(deadline, latest)
-            if self.exit == "ended":
-                return
-            if time.time() > deadline + self.dt:
-                self.stats["overruns"] += 1
-            if latest is not None and latest[1] == self.k:
-                self._apply(latest[0])
-            elif latest is not None and self.k - latest[1] <= self.hold_steps:
-                self.stats["held_steps"] += 1
-                self._apply(latest[0], held=True)
-            else:
-                why = "no set-point yet" if latest is None else \
-                    f"last set-point older than --hold-ms (step {latest[1]})"
-                self._apply(None, why)
+            deadline = self.realtime_deadline()
+            while True:
+                rx = self.link.recv(timeout_s=max(0.0, deadline - time.time()))
+                if rx is None:
+                    if time.time() >= deadline:
+                        break
+                    continue
+                if self.realtime_rx(rx):
+                    return
+            self.realtime_step()
         self.exit = "orphaned"
-
-    def _collect(self, deadline: float, latest):
-        """Real time: the newest usable set-point (accel, step) received until ``deadline``
-        (Unix s); an end-of-run message sets ``exit`` and returns at once."""
-        while True:
-            rx = self.link.recv(timeout_s=max(0.0, deadline - time.time()))
-            if rx is None:
-                if time.time() >= deadline:
-                    return latest
-                continue
-            if is_end(rx):
-                self.exit = "ended"
-                return latest
-            if rx.msg.get_type() != "SET_POSITION_TARGET_LOCAL_NED":
-                continue
-            sp = self._setpoint(rx)
-            if sp is None:
-                continue
-            if sp[1] > self.k:
-                self.stats["future_setpoints"] += 1
-                continue
-            if sp[1] < self.k:
-                self.stats["late_setpoints"] += 1
-            if latest is None or sp[1] > latest[1]:
-                latest = sp
 
     def report(self) -> dict:
         return {"role": "plant", "uav": self.i, "clock": self.clock, "steps": self.k,
                 "sim_time_s": self.k * self.dt, **self.stats,
                 "loop_cpu_s": round(time.process_time() - self.cpu0, 4),
                 "first_fallback": self.first_fallback, "fallback_episodes": self.episodes,
+                "last_setpoint_step": self.rt_last_sp_step,
                 "lost_setpoints": self.k - sum(1 for s in self.sp_stamps if s < self.k),
                 "plant_counters": self.plant.counters(),
                 "link": self.link.counters.as_dict(),

@@ -35,7 +35,8 @@ class Journal:
     """Appends a TelemetryBuffer's new samples to the streams (see the module docstring)."""
 
     def __init__(self, run_dir: Path, start: dict, flush_s: float = FLUSH_S):
-        import pyarrow  # noqa: F401 - imported here, before the loop whose wall time counts
+        import pyarrow as pa   # imported here, before the loop whose wall time counts,
+        pa.RecordBatch.from_pydict({"t_s": [0.0]})   # and its first batch (imports pandas)
 
         from cosim.output.summary import write_json_atomic
 
