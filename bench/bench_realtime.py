@@ -13,7 +13,9 @@ the load average (1 min, ``os.getloadavg``) before it, the processes, the outcom
 the real-time factor, and the plants' counters summed over the UAVs (summary.json
 ``counters.net.per_process.plants``): set-points applied on time, held, late
 (received after their period ended), fallback steps, overruns (a period ended more
-than a period late), and the router's steps relayed with filled states.
+than a period late), the router's steps relayed with filled states, and how early the set-points on
+time came (``setpoint_margin_ms``, pooled over the UAVs: the 1st percentile and the
+median, in whole ms before the end of their period).
 """
 from __future__ import annotations
 
@@ -54,7 +56,19 @@ def _case(args, k: int, busy: int, out: Path) -> dict:
     for key in PLANT_KEYS:
         row[key] = sum(int(p.get(key) or 0) for p in plants)
     row["filled"] = net["router"].get("states_filled", 0)
+    hist = [sum(col) for col in zip(*(p.get("setpoint_margin_ms") or [] for p in plants))]
+    row["margin_p01_ms"], row["margin_p50_ms"] = (_quantile(hist, q) for q in (0.01, 0.5))
     return row
+
+
+def _quantile(hist: list[int], q: float) -> int | str:
+    """The bin (whole ms) below which a fraction ``q`` of the counts of ``hist`` lie."""
+    total, acc = sum(hist), 0
+    for m, c in enumerate(hist):
+        acc += c
+        if total and acc >= q * total:
+            return m
+    return "-"
 
 
 def main(argv=None) -> int:
@@ -70,7 +84,8 @@ def main(argv=None) -> int:
     ks = [int(x) for x in args.uavs_per_process.split(",")]
     busies = [int(x) for x in args.busy.split(",")]
     os.environ.setdefault("JSBSIM_DEBUG", "0")
-    cols = ("K", "busy", "load", "processes", "outcome", "rtf", *PLANT_KEYS, "filled")
+    cols = ("K", "busy", "load", "processes", "outcome", "rtf", *PLANT_KEYS, "filled",
+            "margin_p01_ms", "margin_p50_ms")
     print(" ".join(f"{c:>12}" for c in cols), flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         for r, (k, busy) in itertools.product(range(args.repeat), itertools.product(ks, busies)):

@@ -65,6 +65,9 @@ def test_realtime_is_paced_and_ends_cleanly(realtime_run):
         assert p["clock"] == "realtime" and p["exit"] == "stopped"
         assert p["steps"] >= 1
         assert p["setpoints_applied"] + p["held_steps"] + p["fallback_steps"] == p["steps"]
+        # each set-point applied came on time, counted by how early (whole ms, one bin a ms)
+        assert len(p["setpoint_margin_ms"]) == round(DT_S * 1e3) + 1
+        assert sum(p["setpoint_margin_ms"]) >= p["setpoints_applied"]
     _none_left(base)
 
 

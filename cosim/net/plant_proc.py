@@ -148,6 +148,9 @@ class PlantServer:
         self.first_fallback = None
         self.sp_stamps: set[int] = set()  # the steps a set-point was received for
         self.episodes: list[dict] = []  # fallback episodes: first step, time, reason, length
+        # real time: the set-points on time, by whole ms before the end of their period
+        # (bin m: m to m + 1 ms; the last: a whole period or more)
+        self.rt_margin_ms: list[int] = []
         self.exit = "running"
         self.error = None
 
@@ -302,6 +305,7 @@ class PlantServer:
     def realtime_begin(self, t0: float) -> None:
         """Step 0 at the epoch ``t0`` (Unix s): state 0 out."""
         self.rt_t0, self.rt_begun, self.rt_latest = t0, True, None
+        self.rt_margin_ms = [0] * (int(self.dt * 1e3) + 1)
         self.cpu0 = time.process_time()
         self.send_state()
 
@@ -326,6 +330,9 @@ class PlantServer:
             return False
         if sp[1] < self.k:
             self.stats["late_setpoints"] += 1
+        else:   # on time: how long before the end of its period (ms, 1 ms bins)
+            margin = int((self.realtime_deadline() - time.time()) * 1e3)
+            self.rt_margin_ms[min(max(margin, 0), len(self.rt_margin_ms) - 1)] += 1
         if self.rt_latest is None or sp[1] > self.rt_latest[1]:
             self.rt_latest = sp
         return False
@@ -383,6 +390,7 @@ class PlantServer:
                 "loop_cpu_s": round(time.process_time() - self.cpu0, 4),
                 "first_fallback": self.first_fallback, "fallback_episodes": self.episodes,
                 "last_setpoint_step": self.rt_last_sp_step,
+                "setpoint_margin_ms": self.rt_margin_ms,
                 "lost_setpoints": self.k - sum(1 for s in self.sp_stamps if s < self.k),
                 "plant_counters": self.plant.counters(),
                 "link": self.link.counters.as_dict(),
