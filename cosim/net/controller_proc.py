@@ -106,9 +106,6 @@ class ControllerNode:
                       "unsendable": 0, "compute_s": 0.0, "law_cpu_s": 0.0}
         self.exit = "running"
         self.error = None
-        #: in a host: the set-points of the host's current turn, sent after it
-        #: (cosim.net.host.NodeGroup.hold_sends); None: sent at once
-        self.held_sends: list | None = None
 
     def _compute(self) -> None:
         t = time.perf_counter()
@@ -127,21 +124,14 @@ class ControllerNode:
             self.stats["unsendable"] += 1
             sp = copy = None
         if sp is not None:
-            self._send(sp)
+            self.link.send(sp)
             if self.copy_to_router:
-                self._send(copy, self.router)
+                self.link.send(copy, self.router)
             self.last = (sp, copy)
         self.stats["steps"] += 1
         self.stats["compute_s"] += time.perf_counter() - t
         self.k += 1
         self.buf = {}
-
-    def _send(self, msg, addr=None) -> None:
-        """To the plant (or ``addr``) now, or after the host's turn (``held_sends``)."""
-        if self.held_sends is None:
-            self.link.send(msg, addr)
-        else:
-            self.held_sends.append((msg, addr))
 
     def begin(self) -> None:
         """From here: HEARTBEATs to the router until the first batch (readiness)."""

@@ -32,10 +32,7 @@ period it reads every socket of the plants due, then each due plant takes its
 step by the one-UAV rule (:meth:`cosim.net.plant_proc.PlantServer.realtime_step`:
 set-point n applied, else the newest older one held for at most ``--hold-ms``,
 else the fallback), counted in that UAV's own report as in a process of its
-own; the states of the plants that stepped go out together once all have (the
-router wakes once for them). A controller host answers each batch as it comes,
-as in lock step, and sends the set-points of one turn of its ``select``
-together after it (their plants' host wakes once for them).
+own. A controller host answers each batch as it comes, as in lock step.
 
 Each node's report is its own (``--summary-json``, as before); its ``loop_cpu_s``
 is the host's CPU divided among its K UAVs (``host`` holds the host's total),
@@ -114,11 +111,8 @@ class NodeGroup:
 
     report_path = None   # each node writes its own report (close())
 
-    def __init__(self, make, node_args, begin, on_rx, idle, close_node, hold_sends=False):
+    def __init__(self, make, node_args, begin, on_rx, idle, close_node):
         self.begin, self.on_rx, self.idle, self.close_node = begin, on_rx, idle, close_node
-        #: the nodes' messages of one turn sent after it (controllers: the K set-points of
-        #: a relayed step go out together, so their plants' host wakes once, not K times)
-        self.hold_sends = hold_sends
         self.nodes = []
         try:
             for a in node_args:
@@ -172,31 +166,19 @@ class NodeGroup:
                 wait = max(0.0, min(wait, min(due) - time.monotonic()))
             ready, _, _ = select.select(list(live), [], [], wait)
             now = time.monotonic()
-            self._serve_ready(live, ready, now)
+            for fd in ready:
+                node = live[fd]
+                for rx in node.link.recv_all():
+                    if self.on_rx(node, rx, now):
+                        del live[fd]
+                        self._retire(node)
+                        break
             for node in live.values():
                 if due:
                     node.link.flush()
                 self.idle(node, now)
         for node in live.values():
             node.exit = "orphaned"
-
-    def _serve_ready(self, live: dict, ready: list, now: float) -> None:
-        """The messages of the sockets ``ready``, each to its node (a node the end of the
-        run reached is retired, its socket closed)."""
-        held = [live[fd] for fd in ready] if self.hold_sends else []
-        for node in held:
-            node.held_sends = []
-        for fd in ready:
-            node = live[fd]
-            for rx in node.link.recv_all():
-                if self.on_rx(node, rx, now):
-                    del live[fd]
-                    if self.hold_sends:
-                        _release(node)
-                    self._retire(node)
-                    break
-        for node in held:
-            _release(node)
 
     def serve_realtime(self) -> None:
         """Plants in real time (see the module docstring): one ``select`` over the K
@@ -217,20 +199,12 @@ class NodeGroup:
                 if self._realtime_read(live[fd], epoch):
                     self._retire(live.pop(fd))
             now = time.time()
-            stepped = []
             for fd, node in list(live.items()):
                 if node.rt_begun and now >= node.realtime_deadline():
                     if self._realtime_read(node, epoch):   # all that came by the deadline
                         self._retire(live.pop(fd))
-                        continue
-                    node.rt_hold_send = True   # each state sent once all due have stepped
-                    try:
+                    else:
                         node.realtime_step()
-                    finally:
-                        node.rt_hold_send = False
-                    stepped.append(node)
-            for node in stepped:
-                node.send_state()
         for node in live.values():
             node.exit = "orphaned"
 
@@ -299,13 +273,6 @@ class NodeGroup:
             self.close_node(node)
 
 
-def _release(node) -> None:
-    """Send what a node held back during a turn (:attr:`NodeGroup.hold_sends`)."""
-    sends, node.held_sends = node.held_sends, None
-    for msg, addr in sends or ():
-        node.link.send(msg, addr)
-
-
 def _label(role: str, ids: list[int]) -> str:
     return f"cosim {role} {','.join(map(str, ids))}"
 
@@ -350,6 +317,5 @@ def run_controllers(args) -> int:
     return run_node(_label("controller", [a.id for a in nodes]),
                     lambda: NodeGroup(ControllerNode, nodes, lambda c: c.begin(),
                                       lambda c, rx, now: c.on_rx(rx, now),
-                                      lambda c, now: c.idle(now), lambda c: c.link.close(),
-                                      hold_sends=True),
+                                      lambda c, now: c.idle(now), lambda c: c.link.close()),
                     lambda group: group.serve(), lambda group: group.close())

@@ -202,8 +202,7 @@ class PlantServer:
         self.st = self.plant.state()
         self.stats["plant_cpu_s"] += time.process_time() - t
         self.applied_any = True
-        if not self.rt_hold_send:
-            self.send_state()
+        self.send_state()
 
     # --- lock-step ----------------------------------------------------------------
     def lockstep_begin(self) -> None:
@@ -288,9 +287,6 @@ class PlantServer:
     rt_begun = False
     rt_latest = None             # the newest usable set-point so far: (accel, step)
     rt_last_sp_step: int | None = None   # the step of the last set-point applied or held
-    #: a host's plants in real time: the state of a step is sent by the host once every
-    #: plant due has stepped (send_state), so the router wakes once for the K states
-    rt_hold_send = False
 
     def realtime_hello(self) -> None:
         """Readiness, until the start epoch arrives (to the router or the peer)."""
