@@ -107,10 +107,12 @@ def _views(path):
 
 def test_a_recording_logged_sample_by_sample_is_the_one_written_at_once(tmp_path):
     """--flush-s 0: every sample its own batch (trails over batches, edge hysteresis
-    carried on); cosim record from the run's files writes it at once: the same."""
+    carried on); cosim record from the run's files writes it at once: the same. Its
+    sim_time is telemetry's t_s to the nanosecond (5 s: from 4.1 s on, float seconds given to
+    rerun were truncated, 4.099999999 s)."""
     d = tmp_path / "run"
     assert main(["run", str(SCENARIOS / "paper_13uav.toml"), "--out", str(d), "--quiet",
-                 "--duration", "1", "--no-report", "--flush-s", "0"]) == 0
+                 "--duration", "5", "--no-report", "--flush-s", "0"]) == 0
     again = tmp_path / "again"
     shutil.copytree(d, again)
     assert main(["record", str(again), "--quiet"]) == 0

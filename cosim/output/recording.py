@@ -227,7 +227,9 @@ class _Writer:
         self.Arrows = rr.Arrows3D if self.three_d else rr.Arrows2D
 
     def index(self):
-        return [self.rr.TimeColumn("sim_time", duration=self.t),
+        # whole nanoseconds, rounded: given float seconds rerun truncates (4.1 s -> 4.099999999)
+        ns = np.round(np.asarray(self.t, dtype=float) * 1e9).astype("timedelta64[ns]")
+        return [self.rr.TimeColumn("sim_time", duration=ns),
                 self.rr.TimeColumn("step", sequence=self.steps)]
 
     def static(self, ent: str, arch) -> None:
