@@ -99,6 +99,17 @@ def _plant_and_board(scenario, tmp_path, fallback_ms: int):
     return plant, port, key, report, board_py
 
 
+
+def external_command(run, name: str) -> list[str]:
+    """The command line the orchestrator ``run`` (stderr a text pipe) prints for the
+    external process ``name``, read once it says it waits for it."""
+    line = ""
+    while f"waiting for external {name}" not in line:
+        line = run.stderr.readline()
+        assert line, run.communicate()
+    return run.stderr.readline().split()
+
+
 def test_a_plain_pymavlink_board_flies_a_cosim_plant(scenario_50hz, tmp_path):
     plant, port, key, report, board_py = _plant_and_board(scenario_50hz, tmp_path, 60000)
     steps = 600  # 12 s at 50 Hz
@@ -145,11 +156,7 @@ def test_an_external_controller_started_by_hand_joins_the_lock_step(scenario_50h
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     board = None
     try:
-        line = ""
-        while "waiting for external controller0" not in line:
-            line = run.stderr.readline()
-            assert line, run.communicate()
-        cmd = run.stderr.readline().split()
+        cmd = external_command(run, "controller0")
         assert cmd[1:4] == ["-m", "cosim", "controller"] and "--id" in cmd
         board = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         _, err = run.communicate(timeout=300)

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import math
-import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -27,12 +26,14 @@ import pytest
 from cosim.errors import ScenarioError
 from cosim.net.common import free_base_port
 from cosim.net.host import per_uav
+from cosim.net.supervisor import bindable
 from cosim.run import RunOptions, execute
 from cosim.config.scenario import load_scenario
 
 from .conftest import SCENARIOS
 from .test_net_faults import _QUIET_OUTPUTS, N, _finish, _none_left, _start
 from .test_net_faults import scenario_50hz  # noqa: F401 - fixture
+from .test_net_hil import external_command
 
 QUIET = {"record": False, "report": False}
 
@@ -162,20 +163,11 @@ def test_killing_a_plant_in_a_host_ends_the_run_as_a_lost_plant(scenario_50hz, t
     _none_left(base)
 
 
-def _bindable(host: str) -> bool:
-    try:
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-            s.bind((host, 0))
-        return True
-    except OSError:
-        return False
-
-
 def test_hosts_on_other_addresses_one_started_by_hand(scenario_50hz, tmp_path):
     """Two "machines" on loopback addresses: the plants on 127.0.0.2, the controllers on
     127.0.0.3, K = 3. ``--external planthost1`` is started by hand from the command line
     the run prints (as on the other machine); the run equals the in-process one."""
-    if not (_bindable("127.0.0.2") and _bindable("127.0.0.3")):
+    if not (bindable("127.0.0.2") and bindable("127.0.0.3")):
         pytest.skip("this kernel binds 127.0.0.1 only")
     duration = 1.0
     ref, _ = execute(load_scenario(scenario_50hz),
@@ -190,11 +182,7 @@ def test_hosts_on_other_addresses_one_started_by_hand(scenario_50hz, tmp_path):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     other = None
     try:
-        line = ""
-        while "waiting for external planthost1" not in line:
-            line = run.stderr.readline()
-            assert line, run.communicate()
-        cmd = run.stderr.readline().split()
+        cmd = external_command(run, "planthost1")
         assert cmd[1:4] == ["-m", "cosim", "plant"]
         assert cmd[cmd.index("--id") + 1] == "3,4,5"
         assert cmd[cmd.index("--bind") + 1] == "127.0.0.2"

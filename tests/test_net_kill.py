@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import os
 import random
-import signal
 import time
 
 import numpy as np
@@ -17,19 +16,12 @@ import pytest
 
 from cosim.cli import main
 from cosim.net.common import free_base_port, processes_mentioning
-from cosim.output.journal import START, read_journal
+from cosim.output.journal import START
 
 from .test_net_faults import LONG_S, N, _start, scenario_50hz  # noqa: F401 - the fixture
+from .test_recover import journal_samples, sigkill_once_flushed
 
 WAIT_S = 300.0      # a bound on a failure, never on the order of events
-
-
-def _samples(d) -> int:
-    """Whole samples in the journal of ``d`` now (0 before its first flush)."""
-    if not (d / START).is_file():
-        return 0
-    _, _, sw = read_journal(d)
-    return 0 if sw is None else sw.num_rows
 
 
 def test_a_udp_run_killed_keeps_every_flushed_sample(scenario_50hz, tmp_path):  # noqa: F811
@@ -37,26 +29,14 @@ def test_a_udp_run_killed_keeps_every_flushed_sample(scenario_50hz, tmp_path):  
     want = random.Random(os.getpid()).randint(2, 40)
     base = free_base_port(N)
     proc = _start(scenario_50hz, out, base, LONG_S, "--flush-s", "0")
-    try:
-        deadline = time.monotonic() + WAIT_S
-        while (seen := _samples(out)) < want:
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "the run never flushed its samples"
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=WAIT_S)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == -signal.SIGKILL
+    seen = sigkill_once_flushed(proc, out, want)
     # the plants and controllers exit by themselves (their orchestrator is gone)
     deadline = time.monotonic() + WAIT_S
     while processes_mentioning(f"127.0.0.1:{base}"):
         assert time.monotonic() < deadline, processes_mentioning(f"127.0.0.1:{base}")
         time.sleep(0.2)
     assert not (out / "summary.json").exists() and not (out / "telemetry.parquet").exists()
-    on_disk = _samples(out)
+    on_disk = journal_samples(out)
     assert on_disk >= seen
     assert main(["recover", str(out), "--quiet"]) == 0
     s = json.loads((out / "summary.json").read_text())

@@ -29,13 +29,32 @@ N = 13              # paper_13uav
 OUTPUT_EVERY = 10   # 500 Hz control, 50 Hz output
 
 
-def _samples(d) -> int:
+def journal_samples(d) -> int:
     """Whole samples in the journal of ``d`` now (0 before its first flush)."""
     try:
         _, tel, sw = read_journal(d)
     except (OSError, ValueError):     # none yet, or replaced this moment (a retry)
         return 0
     return 0 if sw is None else sw.num_rows
+
+
+def sigkill_once_flushed(proc, out, want: int) -> int:
+    """SIGKILL ``proc`` once the journal of ``out`` holds ``want`` samples (the data
+    decides, WAIT_S bounds a failure only); the samples on disk seen before the kill."""
+    try:
+        deadline = time.monotonic() + WAIT_S
+        while (seen := journal_samples(out)) < want:
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "the run never flushed its samples"
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=WAIT_S)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    return seen
 
 
 @pytest.fixture
@@ -49,26 +68,14 @@ def killed(tmp_path):
                              "--flush-s", "0", "--out", str(out), "--no-record", "--no-report",
                              "--quiet"], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
-    try:
-        deadline = time.monotonic() + WAIT_S
-        while (seen := _samples(out)) < want:
-            assert proc.poll() is None, proc.communicate()[0]
-            assert time.monotonic() < deadline, "the run never flushed its samples"
-            time.sleep(0.02)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=WAIT_S)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == -signal.SIGKILL
+    seen = sigkill_once_flushed(proc, out, want)
     assert not (out / "summary.json").exists() and not (out / "telemetry.parquet").exists()
     return out, seen
 
 
 def test_a_killed_run_keeps_every_flushed_sample(killed):
     out, seen = killed
-    on_disk = _samples(out)             # the journal, read after the kill
+    on_disk = journal_samples(out)             # the journal, read after the kill
     assert on_disk >= seen
     assert main(["recover", str(out), "--quiet"]) == 0
     tel = pq.read_table(out / "telemetry.parquet")
@@ -188,7 +195,7 @@ def test_a_sweep_killed_with_its_workers_keeps_the_runs_samples(tmp_path):
                             start_new_session=True)
     try:
         deadline = time.monotonic() + WAIT_S
-        while not [d for d in (out / "runs").glob("*") if _samples(d) >= want]:
+        while not [d for d in (out / "runs").glob("*") if journal_samples(d) >= want]:
             assert proc.poll() is None, proc.communicate()[0]
             assert time.monotonic() < deadline, "the sweep's run never flushed its samples"
             time.sleep(0.05)
@@ -203,7 +210,7 @@ def test_a_sweep_killed_with_its_workers_keeps_the_runs_samples(tmp_path):
     _, alive = psutil.wait_procs(kids, timeout=WAIT_S)    # none left running the run
     assert not [p for p in alive if p.status() != psutil.STATUS_ZOMBIE], alive
     (run,) = [d for d in (out / "runs").iterdir() if (d / START).is_file()]
-    on_disk = _samples(run)
+    on_disk = journal_samples(run)
     assert on_disk >= want and not (run / "summary.json").exists()
     assert main(["recover", str(run), "--quiet"]) == 0
     steps = pq.read_table(run / "swarm.parquet").column("step").to_numpy()
@@ -229,7 +236,7 @@ def _running_the_run(sweep_pid: int, run):
 def _attempt(run, not_id: str | None, want: int) -> str | None:
     """The run id of the attempt whose journal in ``run`` holds ``want`` samples, if it
     is not ``not_id`` (a retry replaces the killed attempt's journal)."""
-    if _samples(run) < want:
+    if journal_samples(run) < want:
         return None
     try:
         rid = json.loads((run / START).read_text())["run_id"]
@@ -281,7 +288,7 @@ def test_a_sweep_worker_killed_twice_is_a_row_and_its_run_recovers(tmp_path):
     rows = pq.read_table(out / "results.parquet").to_pylist()
     assert [r["status"] for r in rows] == ["worker_died"], output
     (run,) = runs
-    on_disk = _samples(run)
+    on_disk = journal_samples(run)
     assert json.loads((run / START).read_text())["run_id"] == ids[1]
     assert main(["recover", str(run), "--quiet"]) == 0
     s = json.loads((run / "summary.json").read_text())

@@ -14,7 +14,7 @@ from .children import Children, ForkServer
 from .impair import format_impair_spec
 from .options import parse_kills
 
-__all__ = ["Supervisor"]
+__all__ = ["Supervisor", "bindable"]
 
 
 class Supervisor:
@@ -156,7 +156,7 @@ class Supervisor:
         for name in self.started:
             host = self._addr(name)[0]
             if host not in ok:
-                ok[host] = _bindable(host)
+                ok[host] = bindable(host)
             if not ok[host]:
                 raise ScenarioError(f"{name}: host {host} is not an address of this machine; "
                                     f"start it there and name it in --external")
@@ -210,7 +210,7 @@ class Supervisor:
         while True:
             self.router.send_end([addr], repeat=1)
             self.router.pump(0.02)
-            bound = _bound_udp_ports(addr[0], [addr[1]]) if _bindable(addr[0]) else None
+            bound = _bound_udp_ports(addr[0], [addr[1]]) if bindable(addr[0]) else None
             if not bound or time.monotonic() - t0 > self.net.hang_s:
                 return
 
@@ -247,7 +247,7 @@ class Supervisor:
         for name in names:
             host, port = self._addr(name)
             if host not in self._local:
-                self._local[host] = _bindable(host)
+                self._local[host] = bindable(host)
             if self._local[host]:
                 by_host.setdefault(host, []).append((name, port))
         for host, items in by_host.items():
@@ -312,7 +312,8 @@ def _bound_udp_ports(host: str, ports: list[int]) -> set[int] | None:
     return {want[f[1]] for f in (line.split() for line in lines) if len(f) > 1 and f[1] in want}
 
 
-def _bindable(host: str) -> bool:
+def bindable(host: str) -> bool:
+    """Whether this machine can bind a UDP socket on ``host`` (an address of its own)."""
     try:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind((host, 0))
